@@ -1,0 +1,120 @@
+//! TriAccel: each triangle precomputed into 48 bytes (the paper's section 1, restated in
+//! `NOTES.md`). The plane is stored scaled so that its dominant component `w` is 1, the edges
+//! pre-divided by `n[w]`; the hit test then needs no division until a ray has passed the aperture
+//! test.
+
+use glam::Vec3;
+
+/// `ci` bits: `w` (the projection axis) in bits 0-1.
+pub const CI_W_MASK: u32 = 0b11;
+/// `ci` bit: the triangle is axis-aligned (`nu == nv == 0`): the kernel's cheaper path.
+pub const CI_AXIS_ALIGNED: u32 = 1 << 2;
+/// `ci` bit: `n[w] < 0`; recovers the sign of the geometric normal, which the scaling drops.
+pub const CI_NEG_NW: u32 = 1 << 3;
+
+/// `(u, v)` for each projection axis `w`, with `u < v`.
+pub const UV_OF_W: [(usize, usize); 3] = [(1, 2), (0, 2), (0, 1)];
+
+/// The 48-byte per-triangle record of the paper.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TriAccel {
+    /// Plane: `n[u]/n[w]`, `n[v]/n[w]`, and the offset `np = nu*pu + nv*pv + p[w]`.
+    pub nu: f32,
+    pub nv: f32,
+    pub np: f32,
+    /// Vertex `p = v0` projected onto the (u, v) plane.
+    pub pu: f32,
+    pub pv: f32,
+    /// Edges `e0 = v1 - v0`, `e1 = v2 - v0` in the (u, v) plane, times `s / n[w]`.
+    pub e0u: f32,
+    pub e0v: f32,
+    pub e1u: f32,
+    pub e1v: f32,
+    /// `w` and flags ([`CI_W_MASK`], [`CI_AXIS_ALIGNED`], [`CI_NEG_NW`]).
+    pub ci: u32,
+    /// The two padding words of the paper's 40 -> 48 bytes carry the ids.
+    pub prim_id: u32,
+    pub geom_id: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<TriAccel>() == 48);
+
+impl TriAccel {
+    /// Precomputes a triangle. `None` for a triangle that cannot be hit (zero area or non-finite
+    /// in single precision), which the scene keeps out of the kd-tree.
+    pub fn new(p: [Vec3; 3], prim_id: u32, geom_id: u32) -> Option<TriAccel> {
+        if !crate::geometry::mesh::is_valid_triangle(&p) {
+            return None;
+        }
+        // Edges and normal in double precision: the record is rounded once, at the end.
+        let d = |v: Vec3| v.as_dvec3();
+        let (p0, e0, e1) = (d(p[0]), d(p[1]) - d(p[0]), d(p[2]) - d(p[0]));
+        let n = e0.cross(e1);
+        let a = n.abs();
+        let w = if a.x >= a.y && a.x >= a.z {
+            0
+        } else if a.y >= a.z {
+            1
+        } else {
+            2
+        };
+        let (u, v) = UV_OF_W[w];
+        let nw = n[w];
+        let s = if w == 1 { -1.0 } else { 1.0 };
+        let nu = n[u] / nw;
+        let nv = n[v] / nw;
+        let rec = TriAccel {
+            nu: nu as f32,
+            nv: nv as f32,
+            np: (nu * p0[u] + nv * p0[v] + p0[w]) as f32,
+            pu: p0[u] as f32,
+            pv: p0[v] as f32,
+            e0u: (s * e0[u] / nw) as f32,
+            e0v: (s * e0[v] / nw) as f32,
+            e1u: (s * e1[u] / nw) as f32,
+            e1v: (s * e1[v] / nw) as f32,
+            ci: w as u32
+                | if nu == 0.0 && nv == 0.0 {
+                    CI_AXIS_ALIGNED
+                } else {
+                    0
+                }
+                | if nw < 0.0 { CI_NEG_NW } else { 0 },
+            prim_id,
+            geom_id,
+        };
+        let all_finite = [rec.nu, rec.nv, rec.np, rec.e0u, rec.e0v, rec.e1u, rec.e1v]
+            .iter()
+            .all(|x| x.is_finite());
+        // A triangle so thin that its pre-divided edges overflow or vanish in f32 is degenerate
+        // for this kernel: it would report NaN or miss everywhere.
+        let edges_ok =
+            rec.e0u.abs().max(rec.e0v.abs()) > 0.0 && rec.e1u.abs().max(rec.e1v.abs()) > 0.0;
+        (all_finite && edges_ok).then_some(rec)
+    }
+
+    /// The projection axis `w` (0, 1 or 2).
+    #[inline]
+    pub fn w(&self) -> usize {
+        (self.ci & CI_W_MASK) as usize
+    }
+
+    #[inline]
+    pub fn is_axis_aligned(&self) -> bool {
+        self.ci & CI_AXIS_ALIGNED != 0
+    }
+
+    /// Geometric normal, in the direction of `cross(v1 - v0, v2 - v0)`, scaled to `|n[w]| = 1`.
+    #[inline]
+    pub fn normal(&self) -> [f32; 3] {
+        let w = self.w();
+        let (u, v) = UV_OF_W[w];
+        let sign = if self.ci & CI_NEG_NW != 0 { -1.0 } else { 1.0 };
+        let mut n = [0.0f32; 3];
+        n[u] = sign * self.nu;
+        n[v] = sign * self.nv;
+        n[w] = sign;
+        n
+    }
+}

@@ -1,0 +1,62 @@
+//! Kernels: the ray/triangle tests, written once over [`Lanes`] — a small SIMD-lane trait — and
+//! instantiated for each width: `f32` (scalar, 1 lane) here, SSE4.1, AVX2 and AVX-512 in their
+//! own modules. Only the lane implementations and the dispatch hold `unsafe` intrinsics.
+
+pub mod scalar;
+pub mod triaccel;
+
+/// A vector of `WIDTH` f32 lanes, with the mask and u32-id vectors of the same width.
+///
+/// # Safety
+/// Implementations for SIMD types may only be called on a CPU that has the instruction set, and
+/// only from inside a function compiled with it (`#[target_feature]`), into which the
+/// `#[inline(always)]` generic kernels are then inlined whole.
+pub unsafe trait Lanes: Copy {
+    const WIDTH: usize;
+    type Mask: Copy;
+    type Ids: Copy;
+
+    unsafe fn splat(x: f32) -> Self;
+    /// Loads `WIDTH` floats (no alignment required).
+    unsafe fn load(p: *const f32) -> Self;
+    unsafe fn store(self, p: *mut f32);
+    unsafe fn add(self, o: Self) -> Self;
+    unsafe fn sub(self, o: Self) -> Self;
+    unsafe fn mul(self, o: Self) -> Self;
+    unsafe fn div(self, o: Self) -> Self;
+    /// `self <= o`, false where either is NaN.
+    unsafe fn le(self, o: Self) -> Self::Mask;
+    /// `self < o`, false where either is NaN.
+    unsafe fn lt(self, o: Self) -> Self::Mask;
+    /// `self == o`, false where either is NaN.
+    unsafe fn eq(self, o: Self) -> Self::Mask;
+    /// `self != 0`, false where NaN.
+    unsafe fn nonzero(self) -> Self::Mask;
+    /// The paper's branch-free aperture test: lanes where `a`, `b` and `c` have equal sign bits,
+    /// `NOT ((a XOR c) OR (b XOR c))` on the sign.
+    unsafe fn same_sign3(a: Self, b: Self, c: Self) -> Self::Mask;
+    /// `m ? a : b` per lane.
+    unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+
+    unsafe fn mask_and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    unsafe fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    /// `a AND NOT b`.
+    unsafe fn mask_andnot(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    /// One bit per lane, lane 0 in bit 0 (movemask).
+    unsafe fn mask_bits(m: Self::Mask) -> u32;
+    unsafe fn mask_from_bits(bits: u32) -> Self::Mask;
+
+    unsafe fn ids_splat(x: u32) -> Self::Ids;
+    unsafe fn ids_load(p: *const u32) -> Self::Ids;
+    unsafe fn ids_store(v: Self::Ids, p: *mut u32);
+    /// Signed `a < b`: ids stay below `2^31`.
+    unsafe fn ids_lt(a: Self::Ids, b: Self::Ids) -> Self::Mask;
+    unsafe fn ids_eq(a: Self::Ids, b: Self::Ids) -> Self::Mask;
+    unsafe fn ids_select(m: Self::Mask, a: Self::Ids, b: Self::Ids) -> Self::Ids;
+
+    #[inline(always)]
+    unsafe fn any(m: Self::Mask) -> bool {
+        // SAFETY: forwarded to the implementation under the caller's contract.
+        unsafe { Self::mask_bits(m) != 0 }
+    }
+}

@@ -1,0 +1,91 @@
+//! The paper's hit test (section 2 of `NOTES.md`): Plücker/barycentric hybrid, aperture test
+//! before distance test, branch-free over the lanes of a packet. Written once for every width.
+
+use super::Lanes;
+use crate::geometry::TriAccel;
+use crate::geometry::triaccel::UV_OF_W;
+
+/// "No triangle yet" in a [`HitLanes::id`]; triangle indices stay below it, so the signed integer
+/// compares of every ISA order them correctly.
+pub const NO_HIT: u32 = i32::MAX as u32;
+
+/// The rays of one kernel call, `WIDTH` lanes in SoA form.
+#[derive(Clone, Copy)]
+pub struct RayLanes<L> {
+    pub org: [L; 3],
+    pub dir: [L; 3],
+    pub tnear: L,
+}
+
+/// The running closest hit of each lane; `t` starts at the ray's `tfar`, `id` at [`NO_HIT`].
+#[derive(Clone, Copy)]
+pub struct HitLanes<L: Lanes> {
+    pub t: L,
+    pub u: L,
+    pub v: L,
+    /// Index of the triangle in the scene's TriAccel array.
+    pub id: L::Ids,
+}
+
+/// Tests triangle `tri` (index `id`) against the `active` lanes and records closer hits in `hit`.
+/// Returns the lanes that hit it within `[tnear, hit.t]`.
+///
+/// Ties are broken toward the lower triangle index, so the reported triangle does not depend on
+/// the order in which a traversal happens to visit the triangles (single ray vs packet).
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+pub unsafe fn intersect<L: Lanes>(
+    tri: &TriAccel,
+    id: u32,
+    ray: &RayLanes<L>,
+    hit: &mut HitLanes<L>,
+    active: L::Mask,
+    axis_aligned_path: bool,
+) -> L::Mask {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        let w = tri.w();
+        let (u, v) = UV_OF_W[w];
+        let (o, d) = (&ray.org, &ray.dir);
+        let np = L::splat(tri.np);
+        let (det, dett) = if axis_aligned_path && tri.is_axis_aligned() {
+            // nu = nv = 0: four multiplies fewer.
+            (d[w], np.sub(o[w]))
+        } else {
+            let nu = L::splat(tri.nu);
+            let nv = L::splat(tri.nv);
+            let det = d[u].mul(nu).add(d[v].mul(nv)).add(d[w]);
+            let dett = np.sub(o[u].mul(nu).add(o[v].mul(nv)).add(o[w]));
+            (det, dett)
+        };
+        // det * (hit - p) in the (u, v) plane, without dividing by det.
+        let du = d[u].mul(dett).sub(L::splat(tri.pu).sub(o[u]).mul(det));
+        let dv = d[v].mul(dett).sub(L::splat(tri.pv).sub(o[v]).mul(det));
+        let detu = L::splat(tri.e1v).mul(du).sub(L::splat(tri.e1u).mul(dv));
+        let detv = L::splat(tri.e0u).mul(dv).sub(L::splat(tri.e0v).mul(du));
+        let det_w = det.sub(detu).sub(detv);
+        // Aperture test: det*u, det*v and det*(1-u-v) share det's sign. det = 0 (a ray in the
+        // triangle's plane) would pass on signed zeros alone, so it is excluded explicitly.
+        let inside = L::mask_and(L::same_sign3(detu, detv, det_w), det.nonzero());
+        let m = L::mask_and(inside, active);
+        if !L::any(m) {
+            return m;
+        }
+        // Distance test, only for rays through the aperture: the one division.
+        let rdet = L::splat(1.0).div(det);
+        let t = dett.mul(rdet);
+        let ids = L::ids_splat(id);
+        let closer = L::mask_or(
+            t.lt(hit.t),
+            L::mask_and(t.eq(hit.t), L::ids_lt(ids, hit.id)),
+        );
+        let m = L::mask_and(m, L::mask_and(ray.tnear.le(t), closer));
+        hit.t = L::select(m, t, hit.t);
+        hit.u = L::select(m, detu.mul(rdet), hit.u);
+        hit.v = L::select(m, detv.mul(rdet), hit.v);
+        hit.id = L::ids_select(m, ids, hit.id);
+        m
+    }
+}

@@ -1,0 +1,179 @@
+//! Rays and hits, in the memory layout of the C ABI (`KdrRay`, `KdrHit`, `KdrRayPacket16`, ...),
+//! so the C boundary passes them through without copying.
+
+/// `geom_id` of a miss, and of "no triangle" everywhere.
+pub const INVALID_ID: u32 = u32::MAX;
+
+/// Per-call trace flags (bits).
+pub mod flags {
+    /// Default behaviour.
+    pub const DEFAULT: u32 = 0;
+    /// Disable inverse mailboxing in the packet traversal (for measurement).
+    pub const NO_MAILBOX: u32 = 1;
+    /// Every flag this version knows; other bits are rejected.
+    pub const ALL: u32 = NO_MAILBOX;
+}
+
+/// A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Ray {
+    pub org: [f32; 3],
+    pub tnear: f32,
+    pub dir: [f32; 3],
+    pub tfar: f32,
+}
+
+impl Ray {
+    pub fn new(org: [f32; 3], dir: [f32; 3]) -> Self {
+        Ray {
+            org,
+            tnear: 0.0,
+            dir,
+            tfar: f32::INFINITY,
+        }
+    }
+
+    /// The contract's validity rule: finite origin and direction, non-zero direction,
+    /// `tnear <= tfar` (neither NaN). Invalid rays miss.
+    #[inline]
+    pub fn is_valid(&self) -> bool {
+        let finite = self
+            .org
+            .iter()
+            .chain(self.dir.iter())
+            .all(|c| c.is_finite());
+        finite && self.dir != [0.0; 3] && self.tnear <= self.tfar
+    }
+}
+
+/// The closest (or any) hit of a ray.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    pub t: f32,
+    /// Barycentrics: the hit point is `(1-u-v)*v0 + u*v1 + v*v2`.
+    pub u: f32,
+    pub v: f32,
+    /// Geometric normal, in the direction of `cross(v1 - v0, v2 - v0)`; length unspecified.
+    pub ng: [f32; 3],
+    /// Triangle index within its mesh.
+    pub prim_id: u32,
+    /// Mesh id; [`INVALID_ID`] on a miss.
+    pub geom_id: u32,
+}
+
+impl Hit {
+    pub const MISS: Hit = Hit {
+        t: f32::INFINITY,
+        u: 0.0,
+        v: 0.0,
+        ng: [0.0; 3],
+        prim_id: INVALID_ID,
+        geom_id: INVALID_ID,
+    };
+
+    #[inline]
+    pub fn is_hit(&self) -> bool {
+        self.geom_id != INVALID_ID
+    }
+}
+
+impl Default for Hit {
+    fn default() -> Self {
+        Hit::MISS
+    }
+}
+
+/// 16 rays in SoA layout (a 4x4 tile in the sample renderer).
+#[repr(C, align(64))]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RayPacket16 {
+    pub org_x: [f32; 16],
+    pub org_y: [f32; 16],
+    pub org_z: [f32; 16],
+    pub dir_x: [f32; 16],
+    pub dir_y: [f32; 16],
+    pub dir_z: [f32; 16],
+    pub tnear: [f32; 16],
+    pub tfar: [f32; 16],
+}
+
+impl RayPacket16 {
+    #[inline]
+    pub fn get(&self, i: usize) -> Ray {
+        Ray {
+            org: [self.org_x[i], self.org_y[i], self.org_z[i]],
+            tnear: self.tnear[i],
+            dir: [self.dir_x[i], self.dir_y[i], self.dir_z[i]],
+            tfar: self.tfar[i],
+        }
+    }
+
+    #[inline]
+    pub fn set(&mut self, i: usize, r: &Ray) {
+        self.org_x[i] = r.org[0];
+        self.org_y[i] = r.org[1];
+        self.org_z[i] = r.org[2];
+        self.dir_x[i] = r.dir[0];
+        self.dir_y[i] = r.dir[1];
+        self.dir_z[i] = r.dir[2];
+        self.tnear[i] = r.tnear;
+        self.tfar[i] = r.tfar;
+    }
+}
+
+/// Hits of 16 rays in SoA layout.
+#[repr(C, align(64))]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HitPacket16 {
+    pub t: [f32; 16],
+    pub u: [f32; 16],
+    pub v: [f32; 16],
+    pub ng_x: [f32; 16],
+    pub ng_y: [f32; 16],
+    pub ng_z: [f32; 16],
+    pub prim_id: [u32; 16],
+    pub geom_id: [u32; 16],
+}
+
+impl Default for HitPacket16 {
+    fn default() -> Self {
+        HitPacket16 {
+            t: [f32::INFINITY; 16],
+            u: [0.0; 16],
+            v: [0.0; 16],
+            ng_x: [0.0; 16],
+            ng_y: [0.0; 16],
+            ng_z: [0.0; 16],
+            prim_id: [INVALID_ID; 16],
+            geom_id: [INVALID_ID; 16],
+        }
+    }
+}
+
+impl HitPacket16 {
+    #[inline]
+    pub fn get(&self, i: usize) -> Hit {
+        Hit {
+            t: self.t[i],
+            u: self.u[i],
+            v: self.v[i],
+            ng: [self.ng_x[i], self.ng_y[i], self.ng_z[i]],
+            prim_id: self.prim_id[i],
+            geom_id: self.geom_id[i],
+        }
+    }
+
+    #[inline]
+    pub fn set(&mut self, i: usize, h: &Hit) {
+        self.t[i] = h.t;
+        self.u[i] = h.u;
+        self.v[i] = h.v;
+        self.ng_x[i] = h.ng[0];
+        self.ng_y[i] = h.ng[1];
+        self.ng_z[i] = h.ng[2];
+        self.prim_id[i] = h.prim_id;
+        self.geom_id[i] = h.geom_id;
+    }
+}

@@ -1,0 +1,106 @@
+//! Single-ray traversal: front to back with a small stack, early exit at the first leaf whose
+//! interval ends beyond the closest hit.
+
+use crate::geometry::TriAccel;
+use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
+use crate::kernels::triaccel::{HitLanes, NO_HIT, RayLanes, intersect};
+use crate::ray::Ray;
+use glam::Vec3;
+
+/// A single ray's closest hit: `(t, u, v, TriAccel index)`, or `None`.
+/// With `ANY`, stops at the first hit found (occlusion); `t`, `u`, `v` are then that hit's.
+/// The ray must be valid ([`Ray::is_valid`]).
+#[inline]
+pub fn trace<const ANY: bool>(
+    tree: &KdTree,
+    tris: &[TriAccel],
+    ray: &Ray,
+    axis_aligned_path: bool,
+) -> Option<(f32, f32, f32, u32)> {
+    let org = Vec3::from(ray.org);
+    let dir = Vec3::from(ray.dir);
+    let inv = dir.recip();
+    let (mut tmin, mut tmax) = tree.bounds.clip(org, inv, ray.tnear, ray.tfar)?;
+    let lanes = RayLanes {
+        org: ray.org,
+        dir: ray.dir,
+        tnear: ray.tnear,
+    };
+    let mut hit = HitLanes::<f32> {
+        t: ray.tfar,
+        u: 0.0,
+        v: 0.0,
+        id: NO_HIT,
+    };
+    let mut stack = [(0u32, 0f32, 0f32); MAX_DEPTH_LIMIT as usize + 1];
+    let mut sp = 0usize;
+    let mut node = 0usize;
+    loop {
+        let n = tree.nodes[node];
+        if !n.is_leaf() {
+            let a = n.axis();
+            let split = n.split();
+            let t = (split - org[a]) * inv[a];
+            // The child the ray is in at lower t. Deciding on the sign of inv (not of dir) keeps
+            // a zero component consistent with t = ±inf below.
+            let below_first = inv[a] >= 0.0;
+            let (first, second) = if below_first {
+                (n.first_child(), n.first_child() + 1)
+            } else {
+                (n.first_child() + 1, n.first_child())
+            };
+            if t > tmax {
+                node = first;
+            } else if t < tmin {
+                node = second;
+            } else if t.is_nan() {
+                // Origin on the plane and the ray parallel to it: it lies in the plane, and
+                // triangles touching the plane may sit on either side.
+                stack[sp] = (second as u32, tmin, tmax);
+                sp += 1;
+                node = first;
+            } else {
+                stack[sp] = (second as u32, t, tmax);
+                sp += 1;
+                node = first;
+                tmax = t;
+            }
+            continue;
+        }
+        for &p in n.prims(&tree.refs) {
+            // SAFETY: the scalar lanes need no particular CPU.
+            let m = unsafe {
+                intersect::<f32>(
+                    &tris[p as usize],
+                    p,
+                    &lanes,
+                    &mut hit,
+                    true,
+                    axis_aligned_path,
+                )
+            };
+            if ANY && m {
+                return Some((hit.t, hit.u, hit.v, hit.id));
+            }
+        }
+        // Every later cell starts at or beyond tmax: a hit up to there cannot be beaten.
+        if hit.id != NO_HIT && hit.t <= tmax {
+            break;
+        }
+        if sp == 0 {
+            break;
+        }
+        sp -= 1;
+        let (nd, lo, hi) = stack[sp];
+        node = nd as usize;
+        tmin = lo;
+        tmax = hi.min(hit.t);
+        if tmin > tmax {
+            // Closer hit already found: the rest of the stack lies behind it too (front to back).
+            if hit.id != NO_HIT {
+                break;
+            }
+        }
+    }
+    (hit.id != NO_HIT).then_some((hit.t, hit.u, hit.v, hit.id))
+}

@@ -1,0 +1,138 @@
+//! Shared test fixtures: procedural meshes, a tiny deterministic RNG, the real scenes.
+#![allow(dead_code)]
+
+use kdray::Mesh;
+use std::path::PathBuf;
+
+/// xorshift64*: deterministic per seed, fresh inputs per seed.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Rng {
+        Rng(seed.wrapping_mul(0x9E3779B97F4A7C15) | 1)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545F4914F6CDD1D)
+    }
+    /// Uniform in [0, 1).
+    pub fn f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.f32()
+    }
+    pub fn unit_vector(&mut self) -> [f32; 3] {
+        loop {
+            let v = [self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0)];
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if l > 0.1 && l <= 1.0 {
+                return v.map(|c| c / l);
+            }
+        }
+    }
+}
+
+/// A UV sphere of `2 * n * (n - 1)` triangles (welded, closed).
+pub fn uv_sphere(n: u32, center: [f32; 3], radius: f32) -> Mesh {
+    let mut v = Vec::new();
+    let mut idx = Vec::new();
+    let rings = n;
+    let segs = 2 * n;
+    v.push([center[0], center[1], center[2] + radius]);
+    for r in 1..rings {
+        let th = std::f32::consts::PI * r as f32 / rings as f32;
+        for s in 0..segs {
+            let ph = 2.0 * std::f32::consts::PI * s as f32 / segs as f32;
+            v.push([
+                center[0] + radius * th.sin() * ph.cos(),
+                center[1] + radius * th.sin() * ph.sin(),
+                center[2] + radius * th.cos(),
+            ]);
+        }
+    }
+    v.push([center[0], center[1], center[2] - radius]);
+    let ring = |r: u32, s: u32| 1 + (r - 1) * segs + (s % segs);
+    for s in 0..segs {
+        idx.push([0, ring(1, s), ring(1, s + 1)]);
+    }
+    for r in 1..rings - 1 {
+        for s in 0..segs {
+            let (a, b, c, d) = (ring(r, s), ring(r, s + 1), ring(r + 1, s), ring(r + 1, s + 1));
+            idx.push([a, c, b]);
+            idx.push([b, c, d]);
+        }
+    }
+    let south = v.len() as u32 - 1;
+    for s in 0..segs {
+        idx.push([south, ring(rings - 1, s + 1), ring(rings - 1, s)]);
+    }
+    Mesh::new(&v, &idx).unwrap()
+}
+
+/// An `n x n` grid of quads in the plane `axis = offset` (axis-aligned triangles), side `size`.
+pub fn grid(n: u32, axis: usize, offset: f32, size: f32) -> Mesh {
+    let mut v = Vec::new();
+    let mut idx = Vec::new();
+    for j in 0..=n {
+        for i in 0..=n {
+            let a = size * (i as f32 / n as f32 - 0.5);
+            let b = size * (j as f32 / n as f32 - 0.5);
+            let mut p = [0.0; 3];
+            p[axis] = offset;
+            p[(axis + 1) % 3] = a;
+            p[(axis + 2) % 3] = b;
+            v.push(p);
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            let k = j * (n + 1) + i;
+            idx.push([k, k + 1, k + n + 1]);
+            idx.push([k + 1, k + n + 2, k + n + 1]);
+        }
+    }
+    Mesh::new(&v, &idx).unwrap()
+}
+
+/// `n` random triangles in the cube [-1, 1]^3, of edge up to `size`.
+pub fn soup(n: usize, size: f32, rng: &mut Rng) -> Mesh {
+    let mut v = Vec::new();
+    let mut idx = Vec::new();
+    for t in 0..n {
+        let c = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
+        for _ in 0..3 {
+            v.push([
+                c[0] + size * rng.range(-0.5, 0.5),
+                c[1] + size * rng.range(-0.5, 0.5),
+                c[2] + size * rng.range(-0.5, 0.5),
+            ]);
+        }
+        let b = 3 * t as u32;
+        idx.push([b, b + 1, b + 2]);
+    }
+    Mesh::new(&v, &idx).unwrap()
+}
+
+/// `$KDRAY_SCENES`, or `../shared/scenes` beside the project.
+pub fn scenes_dir() -> PathBuf {
+    std::env::var_os("KDRAY_SCENES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"))
+}
+
+/// A real scene file, or `None` after printing a clear skip notice.
+pub fn scene_file(name: &str) -> Option<PathBuf> {
+    let p = scenes_dir().join(name);
+    if p.is_file() {
+        Some(p)
+    } else {
+        eprintln!(
+            "skipped: scene {} not found (set KDRAY_SCENES to the folder holding it)",
+            p.display()
+        );
+        None
+    }
+}
