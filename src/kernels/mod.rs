@@ -60,3 +60,8 @@ pub unsafe trait Lanes: Copy {
         unsafe { Self::mask_bits(m) != 0 }
     }
 }
+
+/// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar".
+pub fn isa_name() -> &'static str {
+    "scalar"
+}
