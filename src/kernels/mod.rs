@@ -10,7 +10,9 @@ pub mod triaccel;
 /// # Safety
 /// Implementations for SIMD types may only be called on a CPU that has the instruction set, and
 /// only from inside a function compiled with it (`#[target_feature]`), into which the
-/// `#[inline(always)]` generic kernels are then inlined whole.
+/// `#[inline(always)]` generic kernels are then inlined whole. That contract is the `# Safety`
+/// section of every method.
+#[allow(clippy::missing_safety_doc)]
 pub unsafe trait Lanes: Copy {
     const WIDTH: usize;
     type Mask: Copy;

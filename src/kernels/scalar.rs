@@ -52,7 +52,7 @@ unsafe impl Lanes for f32 {
     }
     #[inline(always)]
     unsafe fn nonzero(self) -> bool {
-        self < 0.0 || self > 0.0
+        self.abs() > 0.0
     }
     #[inline(always)]
     unsafe fn same_sign3(a: f32, b: f32, c: f32) -> bool {

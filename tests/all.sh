@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Runs the whole test suite (Rust unit, integration and doc tests, the C test program, the sample
+# renderer's test) once per kernel ISA this CPU can run, forcing the dispatch with KDRAY_ISA.
+# Usage: bash tests/all.sh [extra cargo test args]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+isas="scalar"
+if [ "$(uname -m)" = "x86_64" ] && [ -r /proc/cpuinfo ]; then
+  flags=$(grep -m1 '^flags' /proc/cpuinfo)
+  has() { for f in "$@"; do [[ " $flags " == *" $f "* ]] || return 1; done; }
+  has sse4_1 && isas="$isas sse"
+  has avx2 fma && isas="$isas avx2"
+  has avx512f avx512bw avx512dq avx512vl && isas="$isas avx512"
+fi
+
+echo "tests/all.sh: kernel ISAs to test: $isas"
+first=1
+for isa in $isas; do
+  echo "=== KDRAY_ISA=$isa ==="
+  if [ $first = 1 ]; then
+    KDRAY_ISA=$isa cargo test "$@"
+    first=0
+  else
+    # Doc tests do not depend on the ISA; run them once.
+    KDRAY_ISA=$isa cargo test --lib --bins --tests "$@"
+  fi
+done
+echo "tests/all.sh: all suites passed for: $isas"
