@@ -1,0 +1,1048 @@
+// Side-by-side benchmark: kdray (through its C API) against Intel Embree 3, in one process.
+//
+// Workload (issue 3): an NxN image (default 1024) of primary rays from a pinhole camera framing the
+// scene, traced in 4x4 tiles, plus one shadow ray per hit toward a point light; T threads
+// (default 2) take tiles from an atomic counter. Packets: kdr_intersect16 / kdr_occluded16 against
+// rtcIntersect16 / rtcOccluded16. Single rays: kdr_intersect1 / kdr_occluded1 against
+// rtcIntersect1 / rtcOccluded1. Contestants alternate within every round so machine drift hits all
+// of them alike; figures are medians over the rounds with their min..max.
+//
+// Both libraries get the very same triangles, in the same order, from one OBJ loader below that
+// triangulates exactly as tobj does inside kdr_scene_add_obj (checked at run time), so prim ids
+// can be compared pixel by pixel.
+//
+// Run through benches/embree.sh; `--help` lists the options.
+
+#include <embree3/rtcore.h>
+#include <kdray.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#if defined(__SSE__) || defined(__x86_64__) || defined(_M_X64)
+#include <pmmintrin.h>
+#include <xmmintrin.h>
+#define HAVE_FTZ_DAZ 1
+#endif
+
+namespace {
+
+// ------------------------------------------------------------------------------------------------
+// Small helpers
+
+double now_seconds() {
+  using clk = std::chrono::steady_clock;
+  return std::chrono::duration<double>(clk::now().time_since_epoch()).count();
+}
+
+// Flush-to-zero and denormals-are-zero: Embree's tutorials run this way, and the issue asks for
+// both libraries to be measured under the same floating-point mode.
+void set_ftz_daz() {
+#ifdef HAVE_FTZ_DAZ
+  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+#endif
+}
+
+[[noreturn]] void die(const std::string &msg) {
+  std::fprintf(stderr, "embree-bench: %s\n", msg.c_str());
+  std::exit(1);
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+struct Spread {
+  double med = 0, lo = 0, hi = 0;
+};
+
+Spread spread_of(const std::vector<double> &v) {
+  Spread s;
+  if (v.empty()) return s;
+  s.med = median(v);
+  s.lo = *std::min_element(v.begin(), v.end());
+  s.hi = *std::max_element(v.begin(), v.end());
+  return s;
+}
+
+std::string fmt_spread(const Spread &s, int prec) {
+  char buf[128];
+  std::snprintf(buf, sizeof buf, "%.*f [%.*f..%.*f]", prec, s.med, prec, s.lo, prec, s.hi);
+  return buf;
+}
+
+std::string basename_of(const std::string &p) {
+  size_t k = p.find_last_of('/');
+  return k == std::string::npos ? p : p.substr(k + 1);
+}
+
+struct V3 {
+  float x, y, z;
+};
+V3 operator+(V3 a, V3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+V3 operator-(V3 a, V3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+V3 operator*(V3 a, float s) { return {a.x * s, a.y * s, a.z * s}; }
+float dot(V3 a, V3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+V3 cross(V3 a, V3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
+V3 normalize(V3 a) {
+  float l = std::sqrt(dot(a, a));
+  return l > 0 ? a * (1.0f / l) : a;
+}
+bool finite3(V3 a) { return std::isfinite(a.x) && std::isfinite(a.y) && std::isfinite(a.z); }
+
+// ------------------------------------------------------------------------------------------------
+// OBJ loading, the way tobj 4 does it with kdray's options (triangulate = true,
+// single_index = false, points and lines kept): every 'f' or 'l' record becomes a fan
+// (a,b,c), (a,c,d), ...; one index gives (a,a,a), two give (a,b,b) (degenerate, never hit, but
+// they hold an id). Groups, objects and materials only split tobj's models, which kdray
+// concatenates in file order, so the triangle order is the order of the records in the file.
+
+struct Mesh {
+  std::string path;
+  std::vector<float> vertices;  // xyz, tightly packed
+  std::vector<uint32_t> indices;  // 3 per triangle
+  std::vector<V3> normals;  // unit geometric normal per triangle, for the shadow-ray offset
+  V3 lo{0, 0, 0}, hi{0, 0, 0};
+  size_t triangles() const { return indices.size() / 3; }
+  V3 vertex(uint32_t i) const { return {vertices[3 * i], vertices[3 * i + 1], vertices[3 * i + 2]}; }
+};
+
+bool load_obj(const std::string &path, Mesh &mesh, std::string &err, bool &missing) {
+  std::ifstream in(path);
+  missing = false;
+  if (!in) {
+    missing = errno == ENOENT;
+    err = "cannot open '" + path + "': " + std::strerror(errno);
+    return false;
+  }
+  mesh = Mesh{};
+  mesh.path = path;
+  std::string line, word;
+  std::vector<long long> face;
+  size_t lineno = 0;
+  while (std::getline(in, line)) {
+    ++lineno;
+    std::istringstream ws(line);
+    if (!(ws >> word)) continue;
+    if (word == "v") {
+      std::string tok[7];
+      int n = 0;
+      while (n < 7 && ws >> tok[n]) ++n;
+      if (n < 3) {
+        err = path + ":" + std::to_string(lineno) + ": vertex with fewer than 3 coordinates";
+        return false;
+      }
+      float c[3];
+      for (int k = 0; k < 3; ++k) {
+        char *end = nullptr;
+        c[k] = std::strtof(tok[k].c_str(), &end);
+        if (end == tok[k].c_str() || *end) {
+          err = path + ":" + std::to_string(lineno) + ": bad vertex coordinate '" + tok[k] + "'";
+          return false;
+        }
+      }
+      if (n == 4) {  // homogeneous w, which tobj divides out (in f32, as here)
+        float w = std::strtof(tok[3].c_str(), nullptr);
+        if (w == 0.0f) {
+          err = path + ":" + std::to_string(lineno) + ": vertex w is zero";
+          return false;
+        }
+        for (float &x : c) x /= w;
+      }
+      mesh.vertices.insert(mesh.vertices.end(), c, c + 3);
+    } else if (word == "f" || word == "l") {
+      face.clear();
+      long long npos = (long long)(mesh.vertices.size() / 3);
+      while (ws >> word) {
+        std::string first = word.substr(0, word.find('/'));
+        char *end = nullptr;
+        long long x = std::strtoll(first.c_str(), &end, 10);
+        if (first.empty() || *end) {
+          err = path + ":" + std::to_string(lineno) + ": bad face index '" + word + "'";
+          return false;
+        }
+        face.push_back(x < 0 ? npos + x : x - 1);
+      }
+      if (face.empty()) continue;
+      auto tri = [&](long long a, long long b, long long c) {
+        for (long long i : {a, b, c}) mesh.indices.push_back((uint32_t)i);
+      };
+      for (long long i : face) {
+        if (i < 0 || i > 0xFFFFFFFEll) {
+          err = path + ":" + std::to_string(lineno) + ": face index out of range";
+          return false;
+        }
+      }
+      if (face.size() == 1) {
+        tri(face[0], face[0], face[0]);
+      } else if (face.size() == 2) {
+        tri(face[0], face[1], face[1]);
+      } else {
+        for (size_t k = 2; k < face.size(); ++k) tri(face[0], face[k - 1], face[k]);
+      }
+    }
+  }
+  size_t nv = mesh.vertices.size() / 3;
+  for (size_t t = 0; t < mesh.indices.size(); ++t) {
+    if (mesh.indices[t] >= nv) {
+      err = path + ": triangle " + std::to_string(t / 3) + " uses vertex " +
+            std::to_string(mesh.indices[t]) + " of " + std::to_string(nv);
+      return false;
+    }
+  }
+  bool any = false;
+  mesh.normals.resize(mesh.triangles());
+  for (size_t t = 0; t < mesh.triangles(); ++t) {
+    V3 v0 = mesh.vertex(mesh.indices[3 * t]), v1 = mesh.vertex(mesh.indices[3 * t + 1]),
+       v2 = mesh.vertex(mesh.indices[3 * t + 2]);
+    mesh.normals[t] = normalize(cross(v1 - v0, v2 - v0));
+    for (V3 v : {v0, v1, v2}) {
+      if (!finite3(v)) continue;
+      if (!any) {
+        mesh.lo = mesh.hi = v;
+        any = true;
+      }
+      mesh.lo = {std::min(mesh.lo.x, v.x), std::min(mesh.lo.y, v.y), std::min(mesh.lo.z, v.z)};
+      mesh.hi = {std::max(mesh.hi.x, v.x), std::max(mesh.hi.y, v.y), std::max(mesh.hi.z, v.z)};
+    }
+  }
+  return true;
+}
+
+// ------------------------------------------------------------------------------------------------
+// Camera, light, rays
+
+struct View {
+  int size = 1024;  // image is size x size, size a multiple of 4
+  V3 eye, fwd, right, up;  // right and up already scaled by tan(fov/2)
+  V3 light;
+  float eps = 0;  // shadow-ray origin offset along the normal
+};
+
+View make_view(const Mesh &m, int size) {
+  View v;
+  v.size = size;
+  V3 c = (m.lo + m.hi) * 0.5f;
+  float r = std::sqrt(dot(m.hi - m.lo, m.hi - m.lo)) * 0.5f;
+  if (!(r > 0)) r = 1;
+  // Looking from the front (+z), a little from the right and above: y is up in all the scenes.
+  V3 back = normalize({0.35f, 0.3f, 1.0f});
+  const float half_fov = 0.5f * 45.0f * 3.14159265f / 180.0f;
+  float th = std::tan(half_fov);
+  V3 fwd = back * -1.0f;
+  V3 rgt = normalize(cross(fwd, {0, 1, 0}));
+  V3 up = cross(rgt, fwd);
+  // Frame the box: the closest eye distance at which all eight corners project into the image,
+  // so flat or wide scenes fill it as well as they can.
+  float dist = 0;
+  for (int k = 0; k < 8; ++k) {
+    V3 q = V3{k & 1 ? m.hi.x : m.lo.x, k & 2 ? m.hi.y : m.lo.y, k & 4 ? m.hi.z : m.lo.z} - c;
+    float z = dot(q, fwd);
+    dist = std::max({dist, std::fabs(dot(q, rgt)) / th - z, std::fabs(dot(q, up)) / th - z});
+  }
+  dist = dist * 1.02f + 1e-3f * r;
+  v.eye = c - fwd * dist;
+  v.fwd = fwd;
+  v.right = rgt * th;
+  v.up = up * th;
+  v.light = c + normalize({-0.6f, 1.0f, 0.5f}) * (2.5f * r);
+  v.eps = 1e-4f * r;
+  return v;
+}
+
+void primary_ray(const View &v, int px, int py, V3 &org, V3 &dir) {
+  float sx = (2.0f * (px + 0.5f) / v.size - 1.0f);
+  float sy = (1.0f - 2.0f * (py + 0.5f) / v.size);
+  org = v.eye;
+  dir = normalize(v.fwd + v.right * sx + v.up * sy);
+}
+
+// Shadow ray for a hit: origin pushed off the surface toward the light's side along the
+// triangle's own normal (from the shared mesh, so both libraries build it the same way from
+// their t and prim id). Returns false if it cannot be made finite: such rays are never traced,
+// which also keeps NaN origins away from Embree.
+bool shadow_ray(const Mesh &m, const View &v, V3 org, V3 dir, float t, uint32_t prim, V3 &so,
+                V3 &sd, float &tfar) {
+  V3 p = org + dir * t;
+  V3 n = m.normals[prim];
+  V3 l = v.light - p;
+  float side = dot(n, l) >= 0 ? 1.0f : -1.0f;
+  so = p + n * (side * v.eps);
+  V3 d = v.light - so;
+  float len = std::sqrt(dot(d, d));
+  sd = d * (1.0f / len);
+  tfar = len * (1.0f - 1e-5f);
+  return finite3(so) && finite3(sd) && std::isfinite(tfar) && tfar > 0;
+}
+
+// ------------------------------------------------------------------------------------------------
+// Per-pixel results and frames
+
+constexpr uint32_t NONE = 0xFFFFFFFFu;
+
+struct Image {
+  std::vector<uint32_t> prim, geom;
+  std::vector<float> t;
+  std::vector<int8_t> occ;  // 1 occluded, 0 lit, -1 no shadow ray
+  explicit Image(size_t n = 0) : prim(n, NONE), geom(n, NONE), t(n, 0), occ(n, -1) {}
+  size_t hits() const {
+    size_t h = 0;
+    for (uint32_t g : geom) h += g != NONE;
+    return h;
+  }
+  size_t shadow_rays() const {
+    size_t s = 0;
+    for (int8_t o : occ) s += o >= 0;
+    return s;
+  }
+};
+
+// Runs `tile(index)` over all tiles on `threads` threads; returns the wall time from the moment
+// every thread is up (with FTZ/DAZ set) until the last tile is done, so thread start-up is not
+// charged to the library.
+template <class F>
+double run_tiles(int threads, int ntiles, F tile) {
+  std::atomic<int> next{0}, ready{0};
+  std::atomic<bool> go{false};
+  std::vector<std::thread> pool;
+  for (int k = 0; k < threads; ++k) {
+    pool.emplace_back([&] {
+      set_ftz_daz();
+      ready.fetch_add(1);
+      while (!go.load(std::memory_order_acquire)) std::this_thread::yield();
+      for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < ntiles;) tile(i);
+    });
+  }
+  while (ready.load() < threads) std::this_thread::yield();
+  double t0 = now_seconds();
+  go.store(true, std::memory_order_release);
+  for (auto &th : pool) th.join();
+  return now_seconds() - t0;
+}
+
+// Error reporting from worker threads: the first failure wins and stops the run.
+struct Failure {
+  std::atomic<bool> failed{false};
+  std::mutex mu;
+  std::string msg;
+  void set(const std::string &m) {
+    std::lock_guard<std::mutex> g(mu);
+    if (!failed.exchange(true)) msg = m;
+  }
+};
+
+void check_kdr(KdrStatus s, const char *what) {
+  if (s != KDR_OK) die(std::string(what) + " failed (" + std::to_string((int)s) + "): " + kdr_last_error_message());
+}
+
+// ------------------------------------------------------------------------------------------------
+// kdray frames
+
+struct KdrayFrames {
+  const KdrScene *scene;
+  const Mesh *mesh;
+  const View *view;
+  uint32_t flags = KDR_TRACE_DEFAULT;
+
+  void packet_tile(int tile, Image &img, Failure &fail) const {
+    const View &v = *view;
+    int tw = v.size / 4, tx = tile % tw * 4, ty = tile / tw * 4;
+    alignas(64) KdrRayPacket16 rp;
+    alignas(64) KdrHitPacket16 hp;
+    alignas(64) KdrRayPacket16 sp;
+    alignas(64) int32_t valid[16], svalid[16], occ[16];
+    V3 dirs[16];
+    for (int i = 0; i < 16; ++i) {
+      V3 o, d;
+      primary_ray(v, tx + i % 4, ty + i / 4, o, d);
+      dirs[i] = d;
+      rp.org_x[i] = o.x, rp.org_y[i] = o.y, rp.org_z[i] = o.z;
+      rp.dir_x[i] = d.x, rp.dir_y[i] = d.y, rp.dir_z[i] = d.z;
+      rp.tnear[i] = 0.0f, rp.tfar[i] = INFINITY;
+      valid[i] = -1;
+    }
+    KdrStatus s = kdr_intersect16(scene, valid, &rp, &hp, flags);
+    if (s != KDR_OK) return fail.set(std::string("kdr_intersect16: ") + kdr_last_error_message());
+    int nshadow = 0;
+    for (int i = 0; i < 16; ++i) {
+      V3 so{0, 0, 0}, sd{0, 0, 1};
+      float tf = 0;
+      svalid[i] = 0;
+      if (hp.geom_id[i] != KDR_INVALID_ID &&
+          shadow_ray(*mesh, v, v.eye, dirs[i], hp.t[i], hp.prim_id[i], so, sd, tf)) {
+        svalid[i] = -1;
+        ++nshadow;
+      }
+      sp.org_x[i] = so.x, sp.org_y[i] = so.y, sp.org_z[i] = so.z;
+      sp.dir_x[i] = sd.x, sp.dir_y[i] = sd.y, sp.dir_z[i] = sd.z;
+      sp.tnear[i] = 0.0f, sp.tfar[i] = tf;
+      occ[i] = 0;
+    }
+    if (nshadow) {
+      s = kdr_occluded16(scene, svalid, &sp, occ, flags);
+      if (s != KDR_OK) return fail.set(std::string("kdr_occluded16: ") + kdr_last_error_message());
+    }
+    for (int i = 0; i < 16; ++i) {
+      size_t px = (size_t)(ty + i / 4) * v.size + tx + i % 4;
+      bool hit = hp.geom_id[i] != KDR_INVALID_ID;
+      img.geom[px] = hit ? hp.geom_id[i] : NONE;
+      img.prim[px] = hit ? hp.prim_id[i] : NONE;
+      img.t[px] = hit ? hp.t[i] : 0;
+      img.occ[px] = svalid[i] ? (occ[i] != 0) : -1;
+    }
+  }
+
+  void single_tile(int tile, Image &img, Failure &fail) const {
+    const View &v = *view;
+    int tw = v.size / 4, tx = tile % tw * 4, ty = tile / tw * 4;
+    for (int i = 0; i < 16; ++i) {
+      V3 o, d;
+      primary_ray(v, tx + i % 4, ty + i / 4, o, d);
+      KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+      KdrHit h;
+      KdrStatus s = kdr_intersect1(scene, &r, &h, flags);
+      if (s != KDR_OK) return fail.set(std::string("kdr_intersect1: ") + kdr_last_error_message());
+      size_t px = (size_t)(ty + i / 4) * v.size + tx + i % 4;
+      int8_t oc = -1;
+      bool hit = h.geom_id != KDR_INVALID_ID;
+      V3 so, sd;
+      float tf;
+      if (hit && shadow_ray(*mesh, v, o, d, h.t, h.prim_id, so, sd, tf)) {
+        KdrRay sr{{so.x, so.y, so.z}, 0.0f, {sd.x, sd.y, sd.z}, tf};
+        int32_t occluded = 0;
+        s = kdr_occluded1(scene, &sr, &occluded, flags);
+        if (s != KDR_OK) return fail.set(std::string("kdr_occluded1: ") + kdr_last_error_message());
+        oc = occluded != 0;
+      }
+      img.geom[px] = hit ? h.geom_id : NONE;
+      img.prim[px] = hit ? h.prim_id : NONE;
+      img.t[px] = hit ? h.t : 0;
+      img.occ[px] = oc;
+    }
+  }
+};
+
+// ------------------------------------------------------------------------------------------------
+// Embree frames
+
+struct EmbreeFrames {
+  RTCScene scene;
+  const Mesh *mesh;
+  const View *view;
+
+  void packet_tile(int tile, Image &img) const {
+    const View &v = *view;
+    int tw = v.size / 4, tx = tile % tw * 4, ty = tile / tw * 4;
+    alignas(64) RTCRayHit16 rh;
+    alignas(64) RTCRay16 sr;
+    alignas(64) int valid[16], svalid[16];
+    V3 dirs[16];
+    for (int i = 0; i < 16; ++i) {
+      V3 o, d;
+      primary_ray(v, tx + i % 4, ty + i / 4, o, d);
+      dirs[i] = d;
+      rh.ray.org_x[i] = o.x, rh.ray.org_y[i] = o.y, rh.ray.org_z[i] = o.z;
+      rh.ray.dir_x[i] = d.x, rh.ray.dir_y[i] = d.y, rh.ray.dir_z[i] = d.z;
+      rh.ray.tnear[i] = 0.0f, rh.ray.tfar[i] = INFINITY;
+      rh.ray.time[i] = 0.0f, rh.ray.mask[i] = 0xFFFFFFFFu, rh.ray.id[i] = i, rh.ray.flags[i] = 0;
+      rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+      valid[i] = -1;
+    }
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;  // primary rays of a 4x4 tile are
+    rtcIntersect16(valid, scene, &ctx, &rh);
+    int nshadow = 0;
+    for (int i = 0; i < 16; ++i) {
+      V3 so{0, 0, 0}, sd{0, 0, 1};
+      float tf = 0;
+      svalid[i] = 0;
+      if (rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID &&
+          shadow_ray(*mesh, v, v.eye, dirs[i], rh.ray.tfar[i], rh.hit.primID[i], so, sd, tf)) {
+        svalid[i] = -1;
+        ++nshadow;
+      }
+      // Inactive lanes still get finite values: Embree must never see a NaN origin.
+      sr.org_x[i] = so.x, sr.org_y[i] = so.y, sr.org_z[i] = so.z;
+      sr.dir_x[i] = sd.x, sr.dir_y[i] = sd.y, sr.dir_z[i] = sd.z;
+      sr.tnear[i] = 0.0f, sr.tfar[i] = tf;
+      sr.time[i] = 0.0f, sr.mask[i] = 0xFFFFFFFFu, sr.id[i] = i, sr.flags[i] = 0;
+    }
+    if (nshadow) {
+      RTCIntersectContext sctx;
+      rtcInitIntersectContext(&sctx);
+      rtcOccluded16(svalid, scene, &sctx, &sr);
+    }
+    for (int i = 0; i < 16; ++i) {
+      size_t px = (size_t)(ty + i / 4) * v.size + tx + i % 4;
+      bool hit = rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+      img.geom[px] = hit ? rh.hit.geomID[i] : NONE;
+      img.prim[px] = hit ? rh.hit.primID[i] : NONE;
+      img.t[px] = hit ? rh.ray.tfar[i] : 0;
+      img.occ[px] = svalid[i] ? (sr.tfar[i] < 0.0f) : -1;  // occluded: tfar set to -inf
+    }
+  }
+
+  void single_tile(int tile, Image &img) const {
+    const View &v = *view;
+    int tw = v.size / 4, tx = tile % tw * 4, ty = tile / tw * 4;
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    for (int i = 0; i < 16; ++i) {
+      V3 o, d;
+      primary_ray(v, tx + i % 4, ty + i / 4, o, d);
+      alignas(16) RTCRayHit rh;
+      rh.ray.org_x = o.x, rh.ray.org_y = o.y, rh.ray.org_z = o.z;
+      rh.ray.dir_x = d.x, rh.ray.dir_y = d.y, rh.ray.dir_z = d.z;
+      rh.ray.tnear = 0.0f, rh.ray.tfar = INFINITY;
+      rh.ray.time = 0.0f, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
+      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+      rtcIntersect1(scene, &ctx, &rh);
+      size_t px = (size_t)(ty + i / 4) * v.size + tx + i % 4;
+      bool hit = rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
+      int8_t oc = -1;
+      V3 so, sd;
+      float tf;
+      if (hit && shadow_ray(*mesh, v, o, d, rh.ray.tfar, rh.hit.primID, so, sd, tf)) {
+        alignas(16) RTCRay sr;
+        sr.org_x = so.x, sr.org_y = so.y, sr.org_z = so.z;
+        sr.dir_x = sd.x, sr.dir_y = sd.y, sr.dir_z = sd.z;
+        sr.tnear = 0.0f, sr.tfar = tf;
+        sr.time = 0.0f, sr.mask = 0xFFFFFFFFu, sr.id = 0, sr.flags = 0;
+        rtcOccluded1(scene, &ctx, &sr);
+        oc = sr.tfar < 0.0f;
+      }
+      img.geom[px] = hit ? rh.hit.geomID : NONE;
+      img.prim[px] = hit ? rh.hit.primID : NONE;
+      img.t[px] = hit ? rh.ray.tfar : 0;
+      img.occ[px] = oc;
+    }
+  }
+};
+
+// ------------------------------------------------------------------------------------------------
+// Embree device with a memory monitor
+
+struct EmbreeMemory {
+  std::atomic<long long> current{0}, peak{0};
+};
+
+bool embree_memory_monitor(void *user, ssize_t bytes, bool /*post*/) {
+  auto *m = static_cast<EmbreeMemory *>(user);
+  long long c = m->current.fetch_add(bytes) + bytes;
+  long long p = m->peak.load();
+  while (c > p && !m->peak.compare_exchange_weak(p, c)) {
+  }
+  return true;
+}
+
+void embree_error(void *, RTCError code, const char *str) {
+  std::fprintf(stderr, "embree-bench: Embree error %d: %s\n", (int)code, str ? str : "");
+  std::exit(1);
+}
+
+struct EmbreeBuild {
+  RTCScene scene = nullptr;
+  std::vector<double> setup_ms, commit_ms;  // per build round
+  long long bytes = 0;  // held by the scene after commit (geometry buffers + BVH)
+  long long buffer_bytes = 0;  // of which vertex and index buffers
+  long long peak_extra = 0;  // peak during commit above the level before the scene existed
+};
+
+// Builds `rounds` times from scratch (keeping the last scene): Embree keeps its own copy of the
+// vertices and indices (rtcSetNewGeometryBuffer), like kdray does, so memory compares like with like.
+EmbreeBuild embree_build(RTCDevice dev, EmbreeMemory &mem, const Mesh &m, RTCBuildQuality q,
+                         int rounds) {
+  EmbreeBuild b;
+  for (int r = 0; r < rounds; ++r) {
+    if (b.scene) rtcReleaseScene(b.scene);
+    b.scene = nullptr;
+    long long base = mem.current.load();
+    double t0 = now_seconds();
+    RTCScene s = rtcNewScene(dev);
+    rtcSetSceneFlags(s, RTC_SCENE_FLAG_NONE);
+    rtcSetSceneBuildQuality(s, q);
+    RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
+    size_t nv = m.vertices.size() / 3, nt = m.triangles();
+    void *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                       3 * sizeof(float), nv);
+    std::memcpy(vb, m.vertices.data(), nv * 3 * sizeof(float));
+    void *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                       3 * sizeof(uint32_t), nt);
+    std::memcpy(ib, m.indices.data(), nt * 3 * sizeof(uint32_t));
+    rtcCommitGeometry(g);
+    unsigned gid = rtcAttachGeometry(s, g);
+    rtcReleaseGeometry(g);
+    if (gid != 0) die("Embree gave geometry id " + std::to_string(gid) + ", expected 0");
+    long long after_buffers = mem.current.load();
+    mem.peak.store(after_buffers);
+    double t1 = now_seconds();
+    rtcCommitScene(s);
+    double t2 = now_seconds();
+    b.scene = s;
+    b.setup_ms.push_back((t1 - t0) * 1e3);
+    b.commit_ms.push_back((t2 - t1) * 1e3);
+    b.bytes = mem.current.load() - base;
+    b.buffer_bytes = after_buffers - base;
+    b.peak_extra = mem.peak.load() - base;
+  }
+  return b;
+}
+
+// ------------------------------------------------------------------------------------------------
+// Options
+
+struct Options {
+  std::vector<std::string> objs;
+  int size = 1024;
+  int rounds = 7;
+  int build_rounds = 3;
+  int threads = 2;
+  int build_threads = 0;  // 0 = library default (all cores) for both
+  bool only_embree_build = false;
+  bool smoke = false;
+  bool medium = true;  // also trace the MEDIUM-quality Embree scene
+  bool obj_check = true;
+  std::string embree_config;
+  std::string ppm;  // write images with this prefix
+};
+
+void usage() {
+  std::puts(
+      "usage: bash benches/embree.sh [options]\n"
+      "  --obj FILE[,FILE..]  scene(s); repeatable (default: bunny.obj and sponza_column.obj\n"
+      "                       from $KDRAY_SCENES, default ../shared/scenes from the repo root)\n"
+      "  --size N             image N x N, N a multiple of 4 (default 1024)\n"
+      "  --rounds N           timed rounds per contestant, alternating (default 7)\n"
+      "  --build-rounds N     builds per library and scene, median reported (default 3)\n"
+      "  --threads N          tracing threads (default 2)\n"
+      "  --build-threads N    build threads for both libraries, 0 = all cores (default 0)\n"
+      "  --only-embree-build  build Embree scenes only (high and medium) and report time and\n"
+      "                       memory; --rounds builds each (for the build-scaling bench)\n"
+      "  --no-medium          do not trace Embree's MEDIUM-quality scene\n"
+      "  --no-obj-check       skip checking the loader against kdr_scene_add_obj\n"
+      "  --embree-config STR  extra rtcNewDevice config, e.g. verbose=1\n"
+      "  --ppm PREFIX         write PREFIX-<scene>-<contestant>.ppm images\n"
+      "  --smoke              64x64, 1 round, 1 build: a seconds-long run for CI\n"
+      "Machine-readable lines start with 'RESULT '.");
+}
+
+int to_int(const char *s, const char *opt) {
+  char *end = nullptr;
+  long v = std::strtol(s, &end, 10);
+  if (!*s || *end || v < 0 || v > 1 << 20) die(std::string("bad value for ") + opt + ": " + s);
+  return (int)v;
+}
+
+Options parse_args(int argc, char **argv) {
+  Options o;
+  bool rounds_set = false, build_rounds_set = false, size_set = false;
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    auto val = [&]() -> const char * {
+      if (i + 1 >= argc) die("missing value for " + a);
+      return argv[++i];
+    };
+    if (a == "--obj") {
+      std::string list = val();
+      size_t p = 0;
+      while (p <= list.size()) {
+        size_t q = list.find(',', p);
+        if (q == std::string::npos) q = list.size();
+        if (q > p) o.objs.push_back(list.substr(p, q - p));
+        p = q + 1;
+      }
+    } else if (a == "--size") {
+      o.size = to_int(val(), "--size"), size_set = true;
+    } else if (a == "--rounds") {
+      o.rounds = to_int(val(), "--rounds"), rounds_set = true;
+    } else if (a == "--build-rounds") {
+      o.build_rounds = to_int(val(), "--build-rounds"), build_rounds_set = true;
+    } else if (a == "--threads") {
+      o.threads = to_int(val(), "--threads");
+    } else if (a == "--build-threads") {
+      o.build_threads = to_int(val(), "--build-threads");
+    } else if (a == "--only-embree-build") {
+      o.only_embree_build = true;
+    } else if (a == "--no-medium") {
+      o.medium = false;
+    } else if (a == "--no-obj-check") {
+      o.obj_check = false;
+    } else if (a == "--embree-config") {
+      o.embree_config = val();
+    } else if (a == "--ppm") {
+      o.ppm = val();
+    } else if (a == "--smoke") {
+      o.smoke = true;
+    } else if (a == "-h" || a == "--help") {
+      usage();
+      std::exit(0);
+    } else {
+      usage();
+      die("unknown option " + a);
+    }
+  }
+  if (o.smoke) {
+    if (!size_set) o.size = 64;
+    if (!rounds_set) o.rounds = 1;
+    if (!build_rounds_set) o.build_rounds = 1;
+  }
+  if (o.only_embree_build && !build_rounds_set) o.build_rounds = rounds_set ? o.rounds : 7;
+  if (o.size < 4 || o.size % 4) die("--size must be a positive multiple of 4");
+  if (o.rounds < 1 || o.build_rounds < 1 || o.threads < 1) die("--rounds, --build-rounds, --threads must be >= 1");
+  return o;
+}
+
+// ------------------------------------------------------------------------------------------------
+// Comparing images
+
+struct Diff {
+  size_t primary = 0;  // pixels whose primary hit differs in (geom_id, prim_id), misses included
+  size_t shadow = 0;  // pixels with the same primary hit whose shadow result differs
+};
+
+Diff compare(const Image &a, const Image &b) {
+  Diff d;
+  for (size_t i = 0; i < a.prim.size(); ++i) {
+    if (a.geom[i] != b.geom[i] || a.prim[i] != b.prim[i]) {
+      ++d.primary;
+    } else if (a.occ[i] != b.occ[i]) {
+      ++d.shadow;
+    }
+  }
+  return d;
+}
+
+void write_ppm(const std::string &path, const Image &img, const Mesh &m, const View &v) {
+  std::FILE *f = std::fopen(path.c_str(), "wb");
+  if (!f) die("cannot write " + path);
+  std::fprintf(f, "P6\n%d %d\n255\n", v.size, v.size);
+  for (int y = 0; y < v.size; ++y) {
+    for (int x = 0; x < v.size; ++x) {
+      size_t i = (size_t)y * v.size + x;
+      unsigned char c[3] = {30, 30, 40};
+      if (img.geom[i] != NONE) {
+        V3 o, d;
+        primary_ray(v, x, y, o, d);
+        float k = std::fabs(dot(m.normals[img.prim[i]], d));
+        float lit = img.occ[i] == 1 ? 0.25f : 1.0f;
+        unsigned char g = (unsigned char)(40 + 200 * k * lit);
+        c[0] = c[1] = c[2] = g;
+      }
+      std::fwrite(c, 1, 3, f);
+    }
+  }
+  std::fclose(f);
+}
+
+// ------------------------------------------------------------------------------------------------
+// One scene
+
+std::string pct(size_t n, size_t of) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%zu (%.4f%%)", n, of ? 100.0 * n / of : 0.0);
+  return buf;
+}
+
+void report_embree_build(const std::string &name, const Mesh &m, const char *q, const EmbreeBuild &b) {
+  Spread c = spread_of(b.commit_ms), s = spread_of(b.setup_ms);
+  double nt = (double)std::max<size_t>(1, m.triangles());
+  std::printf("  embree %-6s   rtcCommitScene %s ms, geometry setup %s ms\n", q,
+              fmt_spread(c, 1).c_str(), fmt_spread(s, 1).c_str());
+  std::printf("                  memory %.1f MB = %.1f B/tri (BVH %.1f B/tri + buffers %.1f B/tri), peak during commit %.1f MB\n",
+              b.bytes / 1e6, b.bytes / nt, (b.bytes - b.buffer_bytes) / nt, b.buffer_bytes / nt,
+              b.peak_extra / 1e6);
+  std::printf("RESULT build lib=embree quality=%s scene=%s tris=%zu commit_ms=%.3f commit_ms_min=%.3f commit_ms_max=%.3f setup_ms=%.3f bytes=%lld bvh_bytes=%lld bytes_per_tri=%.2f bvh_bytes_per_tri=%.2f peak_bytes=%lld rounds=%zu\n",
+              q, name.c_str(), m.triangles(), c.med, c.lo, c.hi, s.med, b.bytes, b.bytes - b.buffer_bytes,
+              b.bytes / nt, (b.bytes - b.buffer_bytes) / nt, b.peak_extra, b.commit_ms.size());
+}
+
+KdrScene *kdray_build(const Mesh &m, const Options &o, std::vector<double> &add_ms,
+                      std::vector<double> &build_ms, std::vector<double> &info_s, KdrSceneInfo &info) {
+  KdrScene *scene = nullptr;
+  for (int r = 0; r < o.build_rounds; ++r) {
+    kdr_scene_destroy(scene);
+    scene = nullptr;
+    check_kdr(kdr_scene_create(&scene), "kdr_scene_create");
+    uint32_t gid = 0;
+    double t0 = now_seconds();
+    check_kdr(kdr_scene_add_triangles(scene, m.vertices.data(), m.vertices.size() / 3, 12,
+                                      m.indices.data(), m.triangles(), &gid),
+              "kdr_scene_add_triangles");
+    if (gid != 0) die("kdray gave geometry id " + std::to_string(gid) + ", expected 0");
+    KdrBuildOptions bo;
+    kdr_build_options_init(&bo);
+    bo.threads = (uint32_t)o.build_threads;
+    double t1 = now_seconds();
+    check_kdr(kdr_scene_build(scene, &bo), "kdr_scene_build");
+    double t2 = now_seconds();
+    check_kdr(kdr_scene_get_info(scene, &info), "kdr_scene_get_info");
+    add_ms.push_back((t1 - t0) * 1e3);
+    build_ms.push_back((t2 - t1) * 1e3);
+    info_s.push_back(info.build_seconds * 1e3);
+  }
+  return scene;
+}
+
+// The loader above must give the same triangles, in the same order, as kdr_scene_add_obj: check
+// the counts and that a coarse grid of primary rays finds the same prim ids in both scenes.
+void check_against_add_obj(const Mesh &m, const KdrScene *ours, const KdrSceneInfo &our_info,
+                           const View &v) {
+  KdrScene *s = nullptr;
+  check_kdr(kdr_scene_create(&s), "kdr_scene_create");
+  uint32_t gid = 0;
+  check_kdr(kdr_scene_add_obj(s, m.path.c_str(), &gid), "kdr_scene_add_obj");
+  check_kdr(kdr_scene_build(s, nullptr), "kdr_scene_build");
+  KdrSceneInfo info;
+  check_kdr(kdr_scene_get_info(s, &info), "kdr_scene_get_info");
+  if (info.triangles != m.triangles() || info.invalid_triangles != our_info.invalid_triangles)
+    die("loader mismatch: kdr_scene_add_obj has " + std::to_string(info.triangles) + " triangles (" +
+        std::to_string(info.invalid_triangles) + " invalid), this loader " +
+        std::to_string(m.triangles()) + " (" + std::to_string(our_info.invalid_triangles) + ")");
+  const int n = 64;
+  int differ = 0, hits = 0;
+  for (int y = 0; y < n; ++y) {
+    for (int x = 0; x < n; ++x) {
+      View g = v;
+      g.size = n;
+      V3 o, d;
+      primary_ray(g, x, y, o, d);
+      KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+      KdrHit a, b;
+      check_kdr(kdr_intersect1(ours, &r, &a, 0), "kdr_intersect1");
+      check_kdr(kdr_intersect1(s, &r, &b, 0), "kdr_intersect1");
+      hits += a.geom_id != KDR_INVALID_ID;
+      differ += a.geom_id != b.geom_id || (a.geom_id != KDR_INVALID_ID && a.prim_id != b.prim_id);
+    }
+  }
+  kdr_scene_destroy(s);
+  if (differ) die("loader mismatch: " + std::to_string(differ) + " of " + std::to_string(n * n) +
+                  " rays hit different triangles than through kdr_scene_add_obj");
+  std::printf("  loader check     same %zu triangles as kdr_scene_add_obj, %d/%d probe rays agree (%d hits)\n",
+              m.triangles(), n * n, n * n, hits);
+}
+
+struct Contestant {
+  std::string name;
+  bool packet;
+  std::vector<double> mrays, ms;
+  Image img;
+  double rays = 0;
+};
+
+void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem) {
+  std::string name = basename_of(m.path);
+  size_t nt = m.triangles();
+  std::printf("\n== %s: %zu triangles, %zu vertices\n", name.c_str(), nt, m.vertices.size() / 3);
+  View view = make_view(m, o.size);
+
+  std::printf("build (%d round%s, median [min..max])\n", o.build_rounds, o.build_rounds > 1 ? "s" : "");
+  EmbreeBuild high = embree_build(dev, mem, m, RTC_BUILD_QUALITY_HIGH, o.build_rounds);
+  report_embree_build(name, m, "high", high);
+  EmbreeBuild med = embree_build(dev, mem, m, RTC_BUILD_QUALITY_MEDIUM, o.build_rounds);
+  report_embree_build(name, m, "medium", med);
+  if (o.only_embree_build) {
+    rtcReleaseScene(high.scene);
+    rtcReleaseScene(med.scene);
+    return;
+  }
+
+  std::vector<double> add_ms, build_ms, info_ms;
+  KdrSceneInfo info;
+  KdrScene *ks = kdray_build(m, o, add_ms, build_ms, info_ms, info);
+  {
+    Spread b = spread_of(build_ms), bi = spread_of(info_ms), a = spread_of(add_ms);
+    double ntd = (double)std::max<size_t>(1, nt);
+    std::printf("  kdray            kdr_scene_build %s ms wall, build_seconds %s ms; add_triangles %s ms\n",
+                fmt_spread(b, 1).c_str(), fmt_spread(bi, 1).c_str(), fmt_spread(a, 1).c_str());
+    std::printf("                   memory %.1f MB = %.1f B/tri (triangles %.1f, nodes %.1f, references %.1f B/tri)\n",
+                info.bytes_total / 1e6, info.bytes_total / ntd, info.bytes_triangles / ntd,
+                info.bytes_nodes / ntd, info.bytes_references / ntd);
+    std::printf("                   %llu nodes, %llu leaves, %llu references (%.2f/tri), depth %u, SAH %.2f, %llu invalid, %llu axis-aligned\n",
+                (unsigned long long)info.nodes, (unsigned long long)info.leaves,
+                (unsigned long long)info.references, info.references / ntd, info.max_depth,
+                info.sah_cost, (unsigned long long)info.invalid_triangles,
+                (unsigned long long)info.axis_aligned_triangles);
+    std::printf("RESULT build lib=kdray scene=%s tris=%zu build_ms=%.3f build_ms_min=%.3f build_ms_max=%.3f build_seconds_ms=%.3f add_ms=%.3f bytes=%llu bytes_per_tri=%.2f nodes=%llu leaves=%llu references=%llu max_depth=%u rounds=%zu\n",
+                name.c_str(), nt, b.med, b.lo, b.hi, bi.med, a.med,
+                (unsigned long long)info.bytes_total, info.bytes_total / ntd,
+                (unsigned long long)info.nodes, (unsigned long long)info.leaves,
+                (unsigned long long)info.references, info.max_depth, build_ms.size());
+  }
+  if (o.obj_check) check_against_add_obj(m, ks, info, view);
+
+  const int ntiles = (o.size / 4) * (o.size / 4);
+  const size_t npx = (size_t)o.size * o.size;
+  KdrayFrames kf{ks, &m, &view};
+  EmbreeFrames eh{high.scene, &m, &view}, em{med.scene, &m, &view};
+
+  // Contestants in the order they take turns within a round.
+  std::vector<Contestant> cs;
+  for (bool packet : {true, false}) {
+    cs.push_back({"kdray", packet, {}, {}, Image(npx)});
+    cs.push_back({"embree-high", packet, {}, {}, Image(npx)});
+    if (o.medium) cs.push_back({"embree-medium", packet, {}, {}, Image(npx)});
+  }
+  auto run = [&](Contestant &c) {
+    Failure fail;
+    Image &img = c.img;
+    double s;
+    const EmbreeFrames &ef = c.name == "embree-high" ? eh : em;
+    if (c.name == "kdray") {
+      if (c.packet)
+        s = run_tiles(o.threads, ntiles, [&](int t) { if (!fail.failed) kf.packet_tile(t, img, fail); });
+      else
+        s = run_tiles(o.threads, ntiles, [&](int t) { if (!fail.failed) kf.single_tile(t, img, fail); });
+    } else {
+      if (c.packet)
+        s = run_tiles(o.threads, ntiles, [&](int t) { ef.packet_tile(t, img); });
+      else
+        s = run_tiles(o.threads, ntiles, [&](int t) { ef.single_tile(t, img); });
+    }
+    if (fail.failed) die(fail.msg);
+    return s;
+  };
+  // One untimed frame each: warms caches and page-faults the image, and gives the pixels compared.
+  for (auto &c : cs) {
+    run(c);
+    c.rays = (double)npx + (double)c.img.shadow_rays();
+  }
+  for (int r = 0; r < o.rounds; ++r) {
+    for (auto &c : cs) {
+      double s = run(c);
+      c.ms.push_back(s * 1e3);
+      c.mrays.push_back(c.rays / s / 1e6);
+    }
+  }
+
+  const Image &ref = cs[1].img;
+  size_t hits = ref.hits(), shadows = ref.shadow_rays(), lit = 0;
+  for (int8_t x : ref.occ) lit += x == 0;
+  std::printf("trace  %dx%d = %zu primary rays in 4x4 tiles, %d threads, %d round%s; embree-high: %.1f%% hit, %zu shadow rays (%.1f%% lit)\n",
+              o.size, o.size, npx, o.threads, o.rounds, o.rounds > 1 ? "s" : "", 100.0 * hits / npx,
+              shadows, shadows ? 100.0 * lit / shadows : 0.0);
+  std::printf("  Mrays/s (primary+shadow), median [min..max]; ratio = kdray/embree per round, median [min..max]\n");
+  for (bool packet : {true, false}) {
+    const char *mode = packet ? "packet" : "single";
+    Contestant *k = nullptr, *e = nullptr, *e2 = nullptr;
+    for (auto &c : cs) {
+      if (c.packet != packet) continue;
+      if (c.name == "kdray") k = &c;
+      if (c.name == "embree-high") e = &c;
+      if (c.name == "embree-medium") e2 = &c;
+    }
+    std::vector<double> ratio, ratio2;
+    for (int r = 0; r < o.rounds; ++r) {
+      ratio.push_back(k->mrays[r] / e->mrays[r]);
+      if (e2) ratio2.push_back(k->mrays[r] / e2->mrays[r]);
+    }
+    Spread sk = spread_of(k->mrays), se = spread_of(e->mrays), sr = spread_of(ratio);
+    Diff d = compare(k->img, e->img);
+    std::printf("  %s  kdray %s   embree-high %s   ratio %s\n", mode, fmt_spread(sk, 2).c_str(),
+                fmt_spread(se, 2).c_str(), fmt_spread(sr, 3).c_str());
+    if (e2) {
+      Spread s2 = spread_of(e2->mrays), r2 = spread_of(ratio2);
+      std::printf("          embree-medium %s   ratio %s\n", fmt_spread(s2, 2).c_str(), fmt_spread(r2, 3).c_str());
+    }
+    std::printf("          pixels differing from embree-high: primary %s, shadow %s\n",
+                pct(d.primary, npx).c_str(), pct(d.shadow, npx).c_str());
+    std::printf("RESULT trace mode=%s scene=%s tris=%zu size=%d threads=%d rounds=%d kdray_mrays=%.3f kdray_min=%.3f kdray_max=%.3f embree_high_mrays=%.3f embree_high_min=%.3f embree_high_max=%.3f ratio=%.4f ratio_min=%.4f ratio_max=%.4f",
+                mode, name.c_str(), nt, o.size, o.threads, o.rounds, sk.med, sk.lo, sk.hi, se.med, se.lo,
+                se.hi, sr.med, sr.lo, sr.hi);
+    if (e2) std::printf(" embree_medium_mrays=%.3f ratio_medium=%.4f", spread_of(e2->mrays).med, spread_of(ratio2).med);
+    std::printf(" primary_diff=%zu shadow_diff=%zu pixels=%zu kdray_isa=%s\n", d.primary, d.shadow, npx, kdr_isa_name());
+  }
+  {
+    // The contract says packets and single rays give the same hits: a free check on real rays.
+    Diff kd = compare(cs[0].img, cs[o.medium ? 3 : 2].img);
+    Diff ed = compare(cs[1].img, cs[o.medium ? 4 : 3].img);
+    std::printf("  packet vs single within a library: kdray primary %zu, shadow %zu; embree-high primary %zu, shadow %zu\n",
+                kd.primary, kd.shadow, ed.primary, ed.shadow);
+  }
+  if (!o.ppm.empty()) {
+    std::string stem = name.substr(0, name.find_last_of('.'));
+    for (auto &c : cs) {
+      std::string p = o.ppm + "-" + stem + "-" + c.name + (c.packet ? "-packet" : "-single") + ".ppm";
+      write_ppm(p, c.img, m, view);
+    }
+    std::printf("  images written to %s-%s-*.ppm\n", o.ppm.c_str(), stem.c_str());
+  }
+
+  kdr_scene_destroy(ks);
+  rtcReleaseScene(high.scene);
+  rtcReleaseScene(med.scene);
+}
+
+}  // namespace
+
+int main(int argc, char **argv) {
+  Options o = parse_args(argc, argv);
+  set_ftz_daz();
+
+  bool defaults = o.objs.empty();
+  if (defaults) {
+    const char *env = std::getenv("KDRAY_SCENES");
+    std::string dir = env && *env ? env : "../shared/scenes";
+    for (const char *f : {"bunny.obj", "sponza_column.obj"}) o.objs.push_back(dir + "/" + f);
+  }
+
+  std::string config = o.build_threads ? "threads=" + std::to_string(o.build_threads) : "";
+  if (!o.embree_config.empty()) config += (config.empty() ? "" : ",") + o.embree_config;
+  RTCDevice dev = rtcNewDevice(config.empty() ? nullptr : config.c_str());
+  if (!dev) die("rtcNewDevice failed (error " + std::to_string((int)rtcGetDeviceError(nullptr)) + ")");
+  rtcSetDeviceErrorFunction(dev, embree_error, nullptr);
+  EmbreeMemory mem;
+  rtcSetDeviceMemoryMonitorFunction(dev, embree_memory_monitor, &mem);
+
+  std::printf("kdray %s (isa %s) vs Embree %d.%d.%d (native ray16 %s, tasking %s)\n",
+              kdr_version_string(), kdr_isa_name(),
+              (int)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_VERSION_MAJOR),
+              (int)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_VERSION_MINOR),
+              (int)rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_VERSION_PATCH),
+              rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED) ? "yes" : "no",
+              rtcGetDeviceProperty(dev, RTC_DEVICE_PROPERTY_TASKING_SYSTEM) == 1 ? "TBB" : "internal");
+  std::printf("FTZ+DAZ %s in every tracing thread; build threads %s; Embree scenes RTC_SCENE_FLAG_NONE\n",
+#ifdef HAVE_FTZ_DAZ
+              "on",
+#else
+              "unavailable",
+#endif
+              o.build_threads ? std::to_string(o.build_threads).c_str() : "all cores");
+  if (o.smoke) std::printf("smoke mode: figures are not benchmarks\n");
+
+  int ran = 0;
+  for (const std::string &path : o.objs) {
+    Mesh m;
+    std::string err;
+    bool missing = false;
+    if (!load_obj(path, m, err, missing)) {
+      if (defaults && missing) {
+        std::printf("\nskipped: %s not found (set KDRAY_SCENES to the scenes folder)\n", path.c_str());
+        continue;
+      }
+      die(err);
+    }
+    run_scene(o, m, dev, mem);
+    ++ran;
+  }
+  rtcReleaseDevice(dev);
+  if (!ran) std::printf("\nno scene found: nothing measured\n");
+  return 0;
+}
