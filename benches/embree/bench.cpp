@@ -30,6 +30,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <time.h>
 #include <vector>
 
 #if defined(__SSE__) || defined(__x86_64__) || defined(_M_X64)
@@ -314,27 +315,43 @@ struct Image {
   }
 };
 
-// Runs `tile(index)` over all tiles on `threads` threads; returns the wall time from the moment
-// every thread is up (with FTZ/DAZ set) until the last tile is done, so thread start-up is not
-// charged to the library.
+double thread_cpu_seconds() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+struct Timing {
+  double wall = 0;  // seconds from the moment every thread is up until the last tile is done
+  double cpu = 0;  // CPU seconds the tracing threads used, summed: less sensitive to other load
+};
+
+// Runs `tile(index)` over all tiles on `threads` threads, which take tiles from an atomic
+// counter. Thread start-up (and setting FTZ/DAZ) is not charged to the library.
 template <class F>
-double run_tiles(int threads, int ntiles, F tile) {
+Timing run_tiles(int threads, int ntiles, F tile) {
   std::atomic<int> next{0}, ready{0};
   std::atomic<bool> go{false};
+  std::vector<double> cpu(threads, 0.0);
   std::vector<std::thread> pool;
   for (int k = 0; k < threads; ++k) {
-    pool.emplace_back([&] {
+    pool.emplace_back([&, k] {
       set_ftz_daz();
       ready.fetch_add(1);
       while (!go.load(std::memory_order_acquire)) std::this_thread::yield();
+      double c0 = thread_cpu_seconds();
       for (int i; (i = next.fetch_add(1, std::memory_order_relaxed)) < ntiles;) tile(i);
+      cpu[k] = thread_cpu_seconds() - c0;
     });
   }
   while (ready.load() < threads) std::this_thread::yield();
   double t0 = now_seconds();
   go.store(true, std::memory_order_release);
   for (auto &th : pool) th.join();
-  return now_seconds() - t0;
+  Timing t;
+  t.wall = now_seconds() - t0;
+  for (double c : cpu) t.cpu += c;
+  return t;
 }
 
 // Error reporting from worker threads: the first failure wins and stops the run.
@@ -842,7 +859,7 @@ void check_against_add_obj(const Mesh &m, const KdrScene *ours, const KdrSceneIn
 struct Contestant {
   std::string name;
   bool packet;
-  std::vector<double> mrays, ms;
+  std::vector<double> mrays, cpu_mrays;
   Image img;
   double rays = 0;
 };
@@ -903,7 +920,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   auto run = [&](Contestant &c) {
     Failure fail;
     Image &img = c.img;
-    double s;
+    Timing s;
     const EmbreeFrames &ef = c.name == "embree-high" ? eh : em;
     if (c.name == "kdray") {
       if (c.packet)
@@ -926,9 +943,11 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   }
   for (int r = 0; r < o.rounds; ++r) {
     for (auto &c : cs) {
-      double s = run(c);
-      c.ms.push_back(s * 1e3);
-      c.mrays.push_back(c.rays / s / 1e6);
+      Timing s = run(c);
+      c.mrays.push_back(c.rays / s.wall / 1e6);
+      // Per thread-CPU-second, times the thread count: what the run would give on an idle machine
+      // if contention only stole time slices.
+      c.cpu_mrays.push_back(c.rays / (s.cpu / o.threads) / 1e6);
     }
   }
 
@@ -961,12 +980,18 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
       Spread s2 = spread_of(e2->mrays), r2 = spread_of(ratio2);
       std::printf("          embree-medium %s   ratio %s\n", fmt_spread(s2, 2).c_str(), fmt_spread(r2, 3).c_str());
     }
+    std::vector<double> cratio;
+    for (int r = 0; r < o.rounds; ++r) cratio.push_back(k->cpu_mrays[r] / e->cpu_mrays[r]);
+    Spread ck = spread_of(k->cpu_mrays), ce = spread_of(e->cpu_mrays), cr = spread_of(cratio);
+    std::printf("          per thread-CPU-second x threads: kdray %.2f, embree-high %.2f, ratio %.3f\n",
+                ck.med, ce.med, cr.med);
     std::printf("          pixels differing from embree-high: primary %s, shadow %s\n",
                 pct(d.primary, npx).c_str(), pct(d.shadow, npx).c_str());
     std::printf("RESULT trace mode=%s scene=%s tris=%zu size=%d threads=%d rounds=%d kdray_mrays=%.3f kdray_min=%.3f kdray_max=%.3f embree_high_mrays=%.3f embree_high_min=%.3f embree_high_max=%.3f ratio=%.4f ratio_min=%.4f ratio_max=%.4f",
                 mode, name.c_str(), nt, o.size, o.threads, o.rounds, sk.med, sk.lo, sk.hi, se.med, se.lo,
                 se.hi, sr.med, sr.lo, sr.hi);
     if (e2) std::printf(" embree_medium_mrays=%.3f ratio_medium=%.4f", spread_of(e2->mrays).med, spread_of(ratio2).med);
+    std::printf(" kdray_cpu_mrays=%.3f embree_high_cpu_mrays=%.3f cpu_ratio=%.4f", ck.med, ce.med, cr.med);
     std::printf(" primary_diff=%zu shadow_diff=%zu pixels=%zu kdray_isa=%s\n", d.primary, d.shadow, npx, kdr_isa_name());
   }
   {
