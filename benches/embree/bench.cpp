@@ -637,6 +637,7 @@ struct Options {
   bool smoke = false;
   bool medium = true;  // also trace the MEDIUM-quality Embree scene
   bool obj_check = true;
+  bool kdray_variants = false;  // also trace kdray without mailboxing and without the axis-aligned path
   std::string embree_config;
   std::string ppm;  // write images with this prefix
 };
@@ -654,6 +655,8 @@ void usage() {
       "  --only-embree-build  build Embree scenes only (high and medium) and report time and\n"
       "                       memory; --rounds builds each (for the build-scaling bench)\n"
       "  --no-medium          do not trace Embree's MEDIUM-quality scene\n"
+      "  --kdray-variants     also trace kdray with KDR_TRACE_NO_MAILBOX and with a scene\n"
+      "                       built with axis_aligned_path = 0 (fps and ratios)\n"
       "  --no-obj-check       skip checking the loader against kdr_scene_add_obj\n"
       "  --embree-config STR  extra rtcNewDevice config, e.g. verbose=1\n"
       "  --ppm PREFIX         write PREFIX-<scene>-<contestant>.ppm images\n"
@@ -700,6 +703,8 @@ Options parse_args(int argc, char **argv) {
       o.only_embree_build = true;
     } else if (a == "--no-medium") {
       o.medium = false;
+    } else if (a == "--kdray-variants") {
+      o.kdray_variants = true;
     } else if (a == "--no-obj-check") {
       o.obj_check = false;
     } else if (a == "--embree-config") {
@@ -859,8 +864,10 @@ void check_against_add_obj(const Mesh &m, const KdrScene *ours, const KdrSceneIn
 struct Contestant {
   std::string name;
   bool packet;
-  std::vector<double> mrays, cpu_mrays;
+  const KdrayFrames *kf;  // exactly one of kf, ef is set
+  const EmbreeFrames *ef;
   Image img;
+  std::vector<double> mrays, cpu_mrays, fps;
   double rays = 0;
 };
 
@@ -905,35 +912,60 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   }
   if (o.obj_check) check_against_add_obj(m, ks, info, view);
 
+  KdrScene *ks_noaa = nullptr;
+  if (o.kdray_variants) {
+    KdrBuildOptions bo;
+    kdr_build_options_init(&bo);
+    bo.threads = (uint32_t)o.build_threads;
+    bo.axis_aligned_path = 0;
+    check_kdr(kdr_scene_create(&ks_noaa), "kdr_scene_create");
+    uint32_t gid = 0;
+    check_kdr(kdr_scene_add_triangles(ks_noaa, m.vertices.data(), m.vertices.size() / 3, 12,
+                                      m.indices.data(), m.triangles(), &gid),
+              "kdr_scene_add_triangles");
+    check_kdr(kdr_scene_build(ks_noaa, &bo), "kdr_scene_build (axis_aligned_path = 0)");
+  }
+
   const int ntiles = (o.size / 4) * (o.size / 4);
   const size_t npx = (size_t)o.size * o.size;
   KdrayFrames kf{ks, &m, &view};
+  KdrayFrames kf_nomb{ks, &m, &view, KDR_TRACE_NO_MAILBOX}, kf_noaa{ks_noaa, &m, &view};
   EmbreeFrames eh{high.scene, &m, &view}, em{med.scene, &m, &view};
 
-  // Contestants in the order they take turns within a round.
+  // Contestants, in the order they take turns within a round.
   std::vector<Contestant> cs;
   for (bool packet : {true, false}) {
-    cs.push_back({"kdray", packet, {}, {}, Image(npx)});
-    cs.push_back({"embree-high", packet, {}, {}, Image(npx)});
-    if (o.medium) cs.push_back({"embree-medium", packet, {}, {}, Image(npx)});
+    cs.push_back({"kdray", packet, &kf, nullptr, Image(npx), {}, {}, {}});
+    cs.push_back({"embree-high", packet, nullptr, &eh, Image(npx), {}, {}, {}});
+    if (o.medium) cs.push_back({"embree-medium", packet, nullptr, &em, Image(npx), {}, {}, {}});
+    if (o.kdray_variants) {
+      cs.push_back({"kdray-no-mailbox", packet, &kf_nomb, nullptr, Image(npx), {}, {}, {}});
+      cs.push_back({"kdray-no-axis-path", packet, &kf_noaa, nullptr, Image(npx), {}, {}, {}});
+    }
   }
+  auto find = [&](const char *n, bool packet) -> Contestant * {
+    for (auto &c : cs)
+      if (c.packet == packet && c.name == n) return &c;
+    return nullptr;
+  };
   auto run = [&](Contestant &c) {
     Failure fail;
     Image &img = c.img;
     Timing s;
-    const EmbreeFrames &ef = c.name == "embree-high" ? eh : em;
-    if (c.name == "kdray") {
+    if (c.kf) {
+      const KdrayFrames &f = *c.kf;
       if (c.packet)
-        s = run_tiles(o.threads, ntiles, [&](int t) { if (!fail.failed) kf.packet_tile(t, img, fail); });
+        s = run_tiles(o.threads, ntiles, [&](int t) { if (!fail.failed) f.packet_tile(t, img, fail); });
       else
-        s = run_tiles(o.threads, ntiles, [&](int t) { if (!fail.failed) kf.single_tile(t, img, fail); });
+        s = run_tiles(o.threads, ntiles, [&](int t) { if (!fail.failed) f.single_tile(t, img, fail); });
     } else {
+      const EmbreeFrames &f = *c.ef;
       if (c.packet)
-        s = run_tiles(o.threads, ntiles, [&](int t) { ef.packet_tile(t, img); });
+        s = run_tiles(o.threads, ntiles, [&](int t) { f.packet_tile(t, img); });
       else
-        s = run_tiles(o.threads, ntiles, [&](int t) { ef.single_tile(t, img); });
+        s = run_tiles(o.threads, ntiles, [&](int t) { f.single_tile(t, img); });
     }
-    if (fail.failed) die(fail.msg);
+    if (fail.failed) die(c.name + ": " + fail.msg);
     return s;
   };
   // One untimed frame each: warms caches and page-faults the image, and gives the pixels compared.
@@ -945,59 +977,66 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     for (auto &c : cs) {
       Timing s = run(c);
       c.mrays.push_back(c.rays / s.wall / 1e6);
+      c.fps.push_back(1.0 / s.wall);
       // Per thread-CPU-second, times the thread count: what the run would give on an idle machine
       // if contention only stole time slices.
       c.cpu_mrays.push_back(c.rays / (s.cpu / o.threads) / 1e6);
     }
   }
 
-  const Image &ref = cs[1].img;
+  const Image &ref = find("embree-high", true)->img;
   size_t hits = ref.hits(), shadows = ref.shadow_rays(), lit = 0;
   for (int8_t x : ref.occ) lit += x == 0;
-  std::printf("trace  %dx%d = %zu primary rays in 4x4 tiles, %d threads, %d round%s; embree-high: %.1f%% hit, %zu shadow rays (%.1f%% lit)\n",
-              o.size, o.size, npx, o.threads, o.rounds, o.rounds > 1 ? "s" : "", 100.0 * hits / npx,
-              shadows, shadows ? 100.0 * lit / shadows : 0.0);
-  std::printf("  Mrays/s (primary+shadow), median [min..max]; ratio = kdray/embree per round, median [min..max]\n");
+  std::printf("trace  %dx%d = %zu primary rays in 4x4 tiles, %d threads, %d round%s, kdray isa %s; embree-high: %.1f%% hit, %zu shadow rays (%.1f%% lit)\n",
+              o.size, o.size, npx, o.threads, o.rounds, o.rounds > 1 ? "s" : "", kdr_isa_name(),
+              100.0 * hits / npx, shadows, shadows ? 100.0 * lit / shadows : 0.0);
+  std::printf("  Mrays/s = (primary + shadow rays) / wall time, median [min..max]; ratio = to embree-high in the same round\n");
+  std::printf("  cpu = Mrays per thread-CPU-second x threads (less sensitive to other load on the machine)\n");
+  auto per_round_ratio = [&](const Contestant &a, const Contestant &b, bool cpu) {
+    std::vector<double> r;
+    for (int i = 0; i < o.rounds; ++i)
+      r.push_back(cpu ? a.cpu_mrays[i] / b.cpu_mrays[i] : a.mrays[i] / b.mrays[i]);
+    return spread_of(r);
+  };
   for (bool packet : {true, false}) {
     const char *mode = packet ? "packet" : "single";
-    Contestant *k = nullptr, *e = nullptr, *e2 = nullptr;
+    Contestant *k = find("kdray", packet), *e = find("embree-high", packet);
+    std::printf("  %s%s\n", mode, packet ? " (kdr_intersect16/kdr_occluded16, rtcIntersect16/rtcOccluded16)"
+                                         : " (kdr_intersect1/kdr_occluded1, rtcIntersect1/rtcOccluded1)");
     for (auto &c : cs) {
       if (c.packet != packet) continue;
-      if (c.name == "kdray") k = &c;
-      if (c.name == "embree-high") e = &c;
-      if (c.name == "embree-medium") e2 = &c;
+      Spread sm = spread_of(c.mrays), sc = spread_of(c.cpu_mrays), sf = spread_of(c.fps);
+      std::printf("    %-19s %-24s %6.2f fps  cpu %7.2f", c.name.c_str(), fmt_spread(sm, 2).c_str(), sf.med, sc.med);
+      if (&c != e) std::printf("   ratio %s", fmt_spread(per_round_ratio(c, *e, false), 3).c_str());
+      std::printf("\n");
     }
-    std::vector<double> ratio, ratio2;
-    for (int r = 0; r < o.rounds; ++r) {
-      ratio.push_back(k->mrays[r] / e->mrays[r]);
-      if (e2) ratio2.push_back(k->mrays[r] / e2->mrays[r]);
-    }
-    Spread sk = spread_of(k->mrays), se = spread_of(e->mrays), sr = spread_of(ratio);
     Diff d = compare(k->img, e->img);
-    std::printf("  %s  kdray %s   embree-high %s   ratio %s\n", mode, fmt_spread(sk, 2).c_str(),
-                fmt_spread(se, 2).c_str(), fmt_spread(sr, 3).c_str());
-    if (e2) {
-      Spread s2 = spread_of(e2->mrays), r2 = spread_of(ratio2);
-      std::printf("          embree-medium %s   ratio %s\n", fmt_spread(s2, 2).c_str(), fmt_spread(r2, 3).c_str());
-    }
-    std::vector<double> cratio;
-    for (int r = 0; r < o.rounds; ++r) cratio.push_back(k->cpu_mrays[r] / e->cpu_mrays[r]);
-    Spread ck = spread_of(k->cpu_mrays), ce = spread_of(e->cpu_mrays), cr = spread_of(cratio);
-    std::printf("          per thread-CPU-second x threads: kdray %.2f, embree-high %.2f, ratio %.3f\n",
-                ck.med, ce.med, cr.med);
-    std::printf("          pixels differing from embree-high: primary %s, shadow %s\n",
+    std::printf("    pixels where kdray differs from embree-high: primary hit %s, shadow %s\n",
                 pct(d.primary, npx).c_str(), pct(d.shadow, npx).c_str());
+    Spread sk = spread_of(k->mrays), se = spread_of(e->mrays), sr = per_round_ratio(*k, *e, false);
+    Spread ck = spread_of(k->cpu_mrays), ce = spread_of(e->cpu_mrays), cr = per_round_ratio(*k, *e, true);
     std::printf("RESULT trace mode=%s scene=%s tris=%zu size=%d threads=%d rounds=%d kdray_mrays=%.3f kdray_min=%.3f kdray_max=%.3f embree_high_mrays=%.3f embree_high_min=%.3f embree_high_max=%.3f ratio=%.4f ratio_min=%.4f ratio_max=%.4f",
                 mode, name.c_str(), nt, o.size, o.threads, o.rounds, sk.med, sk.lo, sk.hi, se.med, se.lo,
                 se.hi, sr.med, sr.lo, sr.hi);
-    if (e2) std::printf(" embree_medium_mrays=%.3f ratio_medium=%.4f", spread_of(e2->mrays).med, spread_of(ratio2).med);
-    std::printf(" kdray_cpu_mrays=%.3f embree_high_cpu_mrays=%.3f cpu_ratio=%.4f", ck.med, ce.med, cr.med);
+    if (Contestant *e2 = find("embree-medium", packet))
+      std::printf(" embree_medium_mrays=%.3f ratio_medium=%.4f", spread_of(e2->mrays).med,
+                  per_round_ratio(*k, *e2, false).med);
+    std::printf(" kdray_fps=%.3f embree_high_fps=%.3f kdray_cpu_mrays=%.3f embree_high_cpu_mrays=%.3f cpu_ratio=%.4f",
+                spread_of(k->fps).med, spread_of(e->fps).med, ck.med, ce.med, cr.med);
     std::printf(" primary_diff=%zu shadow_diff=%zu pixels=%zu kdray_isa=%s\n", d.primary, d.shadow, npx, kdr_isa_name());
+    for (const char *v : {"kdray-no-mailbox", "kdray-no-axis-path"}) {
+      Contestant *c = find(v, packet);
+      if (!c) continue;
+      Diff dv = compare(c->img, k->img);
+      std::printf("RESULT variant mode=%s scene=%s tris=%zu name=%s mrays=%.3f fps=%.3f kdray_mrays=%.3f kdray_fps=%.3f ratio_to_kdray=%.4f primary_diff_to_kdray=%zu\n",
+                  mode, name.c_str(), nt, v, spread_of(c->mrays).med, spread_of(c->fps).med, sk.med,
+                  spread_of(k->fps).med, per_round_ratio(*c, *k, false).med, dv.primary);
+    }
   }
   {
     // The contract says packets and single rays give the same hits: a free check on real rays.
-    Diff kd = compare(cs[0].img, cs[o.medium ? 3 : 2].img);
-    Diff ed = compare(cs[1].img, cs[o.medium ? 4 : 3].img);
+    Diff kd = compare(find("kdray", true)->img, find("kdray", false)->img);
+    Diff ed = compare(find("embree-high", true)->img, find("embree-high", false)->img);
     std::printf("  packet vs single within a library: kdray primary %zu, shadow %zu; embree-high primary %zu, shadow %zu\n",
                 kd.primary, kd.shadow, ed.primary, ed.shadow);
   }
@@ -1010,6 +1049,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     std::printf("  images written to %s-%s-*.ppm\n", o.ppm.c_str(), stem.c_str());
   }
 
+  kdr_scene_destroy(ks_noaa);
   kdr_scene_destroy(ks);
   rtcReleaseScene(high.scene);
   rtcReleaseScene(med.scene);
