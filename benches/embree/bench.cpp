@@ -18,6 +18,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -27,7 +28,6 @@
 #include <cstring>
 #include <fstream>
 #include <mutex>
-#include <sstream>
 #include <string>
 #include <thread>
 #include <time.h>
@@ -135,48 +135,56 @@ bool load_obj(const std::string &path, Mesh &mesh, std::string &err, bool &missi
   }
   mesh = Mesh{};
   mesh.path = path;
-  std::string line, word;
+  std::string line;
+  std::vector<char *> tok;
   std::vector<long long> face;
   size_t lineno = 0;
+  auto where = [&] { return path + ":" + std::to_string(lineno) + ": "; };
   while (std::getline(in, line)) {
     ++lineno;
-    std::istringstream ws(line);
-    if (!(ws >> word)) continue;
-    if (word == "v") {
-      std::string tok[7];
-      int n = 0;
-      while (n < 7 && ws >> tok[n]) ++n;
+    // Split in place at whitespace, as Rust's split_whitespace does for ASCII (tobj's tokenizer).
+    tok.clear();
+    for (char *p = line.data(), *e = p + line.size(); p < e;) {
+      while (p < e && std::isspace((unsigned char)*p)) *p++ = '\0';
+      if (p == e) break;
+      tok.push_back(p);
+      while (p < e && !std::isspace((unsigned char)*p)) ++p;
+    }
+    if (tok.empty()) continue;
+    if (!std::strcmp(tok[0], "v")) {
+      size_t n = tok.size() - 1;
       if (n < 3) {
-        err = path + ":" + std::to_string(lineno) + ": vertex with fewer than 3 coordinates";
+        err = where() + "vertex with fewer than 3 coordinates";
         return false;
       }
       float c[3];
       for (int k = 0; k < 3; ++k) {
         char *end = nullptr;
-        c[k] = std::strtof(tok[k].c_str(), &end);
-        if (end == tok[k].c_str() || *end) {
-          err = path + ":" + std::to_string(lineno) + ": bad vertex coordinate '" + tok[k] + "'";
+        c[k] = std::strtof(tok[1 + k], &end);
+        if (end == tok[1 + k] || *end) {
+          err = where() + "bad vertex coordinate '" + tok[1 + k] + "'";
           return false;
         }
       }
       if (n == 4) {  // homogeneous w, which tobj divides out (in f32, as here)
-        float w = std::strtof(tok[3].c_str(), nullptr);
+        float w = std::strtof(tok[4], nullptr);
         if (w == 0.0f) {
-          err = path + ":" + std::to_string(lineno) + ": vertex w is zero";
+          err = where() + "vertex w is zero";
           return false;
         }
         for (float &x : c) x /= w;
       }
       mesh.vertices.insert(mesh.vertices.end(), c, c + 3);
-    } else if (word == "f" || word == "l") {
+    } else if (!std::strcmp(tok[0], "f") || !std::strcmp(tok[0], "l")) {
       face.clear();
       long long npos = (long long)(mesh.vertices.size() / 3);
-      while (ws >> word) {
-        std::string first = word.substr(0, word.find('/'));
+      for (size_t k = 1; k < tok.size(); ++k) {
+        char *slash = std::strchr(tok[k], '/');
+        if (slash) *slash = '\0';  // only the position index matters here
         char *end = nullptr;
-        long long x = std::strtoll(first.c_str(), &end, 10);
-        if (first.empty() || *end) {
-          err = path + ":" + std::to_string(lineno) + ": bad face index '" + word + "'";
+        long long x = std::strtoll(tok[k], &end, 10);
+        if (end == tok[k] || *end) {
+          err = where() + "bad face index '" + tok[k] + "'";
           return false;
         }
         face.push_back(x < 0 ? npos + x : x - 1);
@@ -187,7 +195,7 @@ bool load_obj(const std::string &path, Mesh &mesh, std::string &err, bool &missi
       };
       for (long long i : face) {
         if (i < 0 || i > 0xFFFFFFFEll) {
-          err = path + ":" + std::to_string(lineno) + ": face index out of range";
+          err = where() + "face index out of range";
           return false;
         }
       }
@@ -1091,6 +1099,23 @@ int main(int argc, char **argv) {
 #endif
               o.build_threads ? std::to_string(o.build_threads).c_str() : "all cores");
   if (o.smoke) std::printf("smoke mode: figures are not benchmarks\n");
+
+  {
+    // Start both libraries' thread pools (TBB, rayon) on a throwaway scene, so the first timed
+    // build is not charged with it.
+    Mesh tiny;
+    tiny.vertices = {0, 0, 0, 1, 0, 0, 0, 1, 0, 1, 1, 0};
+    tiny.indices = {0, 1, 2, 1, 3, 2};
+    EmbreeBuild b = embree_build(dev, mem, tiny, RTC_BUILD_QUALITY_HIGH, 1);
+    rtcReleaseScene(b.scene);
+    if (!o.only_embree_build) {
+      Options one = o;
+      one.build_rounds = 1;
+      std::vector<double> a, bm, bi;
+      KdrSceneInfo info;
+      kdr_scene_destroy(kdray_build(tiny, one, a, bm, bi, info));
+    }
+  }
 
   int ran = 0;
   for (const std::string &path : o.objs) {
