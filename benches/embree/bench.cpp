@@ -289,6 +289,7 @@ void primary_ray(const View &v, int px, int py, V3 &org, V3 &dir) {
 // which also keeps NaN origins away from Embree.
 bool shadow_ray(const Mesh &m, const View &v, V3 org, V3 dir, float t, uint32_t prim, V3 &so,
                 V3 &sd, float &tfar) {
+  if (prim >= m.normals.size()) return false;  // a bogus id shows up as a differing pixel instead
   V3 p = org + dir * t;
   V3 n = m.normals[prim];
   V3 l = v.light - p;
@@ -771,7 +772,7 @@ void write_ppm(const std::string &path, const Image &img, const Mesh &m, const V
       if (img.geom[i] != NONE) {
         V3 o, d;
         primary_ray(v, x, y, o, d);
-        float k = std::fabs(dot(m.normals[img.prim[i]], d));
+        float k = img.prim[i] < m.normals.size() ? std::fabs(dot(m.normals[img.prim[i]], d)) : 1.0f;
         float lit = img.occ[i] == 1 ? 0.25f : 1.0f;
         unsigned char g = (unsigned char)(40 + 200 * k * lit);
         c[0] = c[1] = c[2] = g;
