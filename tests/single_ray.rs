@@ -2,59 +2,7 @@
 
 mod common;
 use common::*;
-use kdray::reference::all_hits;
-use kdray::{BuildOptions, Mesh, Ray, Scene};
-
-/// Checks `scene`'s hit for `ray` against the reference: same triangle unless the reference has
-/// another hit within rounding of the first, t within 1e-5 relative.
-fn check(scene: &Scene, meshes: &[Mesh], ray: &Ray) -> bool {
-    let hit = scene.intersect1(ray, 0).unwrap();
-    let refs = all_hits(meshes, ray.org, ray.dir, ray.tnear, ray.tfar);
-    let scale = ray
-        .org
-        .iter()
-        .chain(ray.dir.iter())
-        .fold(1.0f64, |m, c| m.max(c.abs() as f64));
-    let tol = |t: f64| 1e-5 * t.abs().max(1e-3 * scale) + 1e-6;
-    match refs.first() {
-        None => {
-            // A hit the reference misses must be a grazing / edge case: allowed only if the
-            // reference, slightly widened, would see it. Count it as a failure here.
-            assert!(!hit.is_hit(), "false hit {hit:?} for {ray:?}");
-            assert!(!scene.occluded1(ray, 0).unwrap());
-        }
-        Some(r0) => {
-            if !hit.is_hit() {
-                // Misses are only excusable at edges: reference barycentrics at the boundary.
-                let near_edge = r0.u.min(r0.v).min(1.0 - r0.u - r0.v) < 1e-5;
-                assert!(near_edge, "missed {r0:?} for {ray:?}");
-                return false;
-            }
-            let ok = refs.iter().any(|r| {
-                r.geom_id == hit.geom_id
-                    && r.prim_id == hit.prim_id
-                    && (r.t - r0.t).abs() <= tol(r0.t)
-                    && (hit.t as f64 - r.t).abs() <= tol(r.t)
-            });
-            assert!(
-                ok,
-                "hit {hit:?} but reference {:?} for {ray:?}",
-                &refs[..refs.len().min(3)]
-            );
-            assert!(scene.occluded1(ray, 0).unwrap());
-        }
-    }
-    true
-}
-
-fn build(meshes: Vec<Mesh>) -> Scene {
-    let mut s = Scene::new();
-    for m in meshes {
-        s.add_mesh(m).unwrap();
-    }
-    s.build(&BuildOptions::default()).unwrap();
-    s
-}
+use kdray::Ray;
 
 #[test]
 fn random_soup_matches_reference() {

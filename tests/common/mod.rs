@@ -1,7 +1,8 @@
 //! Shared test fixtures: procedural meshes, a tiny deterministic RNG, the real scenes.
 #![allow(dead_code)]
 
-use kdray::Mesh;
+use kdray::reference::all_hits;
+use kdray::{BuildOptions, Mesh, Ray, Scene};
 use std::path::PathBuf;
 
 /// xorshift64*: deterministic per seed, fresh inputs per seed.
@@ -148,4 +149,90 @@ pub fn scene_file(name: &str) -> Option<PathBuf> {
         );
         None
     }
+}
+
+/// Checks `scene`'s hit for `ray` against the reference: same triangle unless the reference has
+/// another hit within rounding of the first, t within 1e-5 relative.
+pub fn check(scene: &Scene, meshes: &[Mesh], ray: &Ray) -> bool {
+    let hit = scene.intersect1(ray, 0).unwrap();
+    let refs = all_hits(meshes, ray.org, ray.dir, ray.tnear, ray.tfar);
+    let scale = ray
+        .org
+        .iter()
+        .chain(ray.dir.iter())
+        .fold(1.0f64, |m, c| m.max(c.abs() as f64));
+    let tol = |t: f64| 1e-5 * t.abs().max(1e-3 * scale) + 1e-6;
+    match refs.first() {
+        None => {
+            // A hit the reference misses must be a grazing / edge case: allowed only if the
+            // reference, slightly widened, would see it. Count it as a failure here.
+            assert!(!hit.is_hit(), "false hit {hit:?} for {ray:?}");
+            assert!(!scene.occluded1(ray, 0).unwrap());
+        }
+        Some(r0) => {
+            if !hit.is_hit() {
+                // Misses are only excusable at edges: reference barycentrics at the boundary.
+                let near_edge = r0.u.min(r0.v).min(1.0 - r0.u - r0.v) < 1e-5;
+                assert!(near_edge, "missed {r0:?} for {ray:?}");
+                return false;
+            }
+            let ok = refs.iter().any(|r| {
+                r.geom_id == hit.geom_id
+                    && r.prim_id == hit.prim_id
+                    && (r.t - r0.t).abs() <= tol(r0.t)
+                    && (hit.t as f64 - r.t).abs() <= tol(r.t)
+            });
+            assert!(
+                ok,
+                "hit {hit:?} but reference {:?} for {ray:?}",
+                &refs[..refs.len().min(3)]
+            );
+            assert!(scene.occluded1(ray, 0).unwrap());
+        }
+    }
+    true
+}
+
+pub fn build(meshes: Vec<Mesh>) -> Scene {
+    let mut s = Scene::new();
+    for m in meshes {
+        s.add_mesh(m).unwrap();
+    }
+    s.build(&BuildOptions::default()).unwrap();
+    s
+}
+
+/// A pinhole camera looking at the box `[lo, hi]` from the -z/+y side: `n x n` primary rays.
+pub fn camera_rays(lo: [f32; 3], hi: [f32; 3], n: usize) -> Vec<Ray> {
+    let c = [
+        0.5 * (lo[0] + hi[0]),
+        0.5 * (lo[1] + hi[1]),
+        0.5 * (lo[2] + hi[2]),
+    ];
+    let r =
+        0.5 * ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+    let eye = [c[0] + 0.3 * r, c[1] + 0.5 * r, c[2] + 2.2 * r];
+    let mut rays = Vec::with_capacity(n * n);
+    for j in 0..n {
+        for i in 0..n {
+            let x = c[0] + r * (2.0 * (i as f32 + 0.5) / n as f32 - 1.0);
+            let y = c[1] + r * (1.0 - 2.0 * (j as f32 + 0.5) / n as f32);
+            let d = [x - eye[0], y - eye[1], c[2] - eye[2]];
+            rays.push(Ray::new(eye, d));
+        }
+    }
+    rays
+}
+
+/// Bounds of a mesh's vertices.
+pub fn bounds(m: &Mesh) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for v in m.vertices() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(v[a]);
+            hi[a] = hi[a].max(v[a]);
+        }
+    }
+    (lo, hi)
 }
