@@ -51,6 +51,7 @@ impl Ray {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
+    /// The hit point is `org + t*dir`.
     pub t: f32,
     /// Barycentrics: the hit point is `(1-u-v)*v0 + u*v1 + v*v2`.
     pub u: f32,
@@ -59,7 +60,7 @@ pub struct Hit {
     pub ng: [f32; 3],
     /// Triangle index within its mesh.
     pub prim_id: u32,
-    /// Mesh id; [`INVALID_ID`] on a miss.
+    /// Mesh id; [`INVALID_ID`] (`KDR_INVALID_ID` in C) on a miss.
     pub geom_id: u32,
 }
 

@@ -1,0 +1,670 @@
+//! The entry points, in the contract's order.
+
+use super::guard::{array, entry, entry_void, last_error_ptr, non_null, overlap};
+use super::{KdrBuildOptions, KdrIntersector, KdrScene, KdrSceneInfo, KdrStatus, RawBuildOptions};
+use crate::error::{Error, ErrorKind, Result};
+use crate::geometry::Mesh;
+use crate::ray::{Hit, HitPacket16, Ray, RayPacket16};
+use crate::scene::{BuildOptions, Intersector, Scene};
+use std::ffi::{CStr, CString, c_char};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The library's version, "MAJOR.MINOR.PATCH" (the `KDR_VERSION_*` constants of the header it was
+/// built with). Static; never NULL.
+#[unsafe(no_mangle)]
+pub extern "C" fn kdr_version_string() -> *const c_char {
+    concat!(env!("CARGO_PKG_VERSION"), "\0").as_ptr().cast()
+}
+
+/// The message of the last failed `KdrStatus`-returning call on this thread, naming the argument
+/// or element at fault and prefixed with the function's name; "" if that call succeeded. Valid
+/// until the next `KdrStatus`-returning kdray call on this thread. Calls that return no status
+/// (this one, `kdr_version_string`, `kdr_isa_name`, `kdr_build_options_init`,
+/// `kdr_scene_destroy`) leave it as it is. Never NULL.
+#[unsafe(no_mangle)]
+pub extern "C" fn kdr_last_error_message() -> *const c_char {
+    last_error_ptr()
+}
+
+/// The kernel set in use: "avx512", "avx2", "sse4.1" or "scalar". Static; never NULL.
+#[unsafe(no_mangle)]
+pub extern "C" fn kdr_isa_name() -> *const c_char {
+    static NAME: OnceLock<CString> = OnceLock::new();
+    NAME.get_or_init(|| CString::new(crate::kernels::isa_name()).unwrap_or_default())
+        .as_ptr()
+}
+
+/// Fills `*options` with the library's defaults (the values documented on each field).
+/// `options == NULL` is ignored.
+///
+/// # Safety
+/// `options` is NULL or points to writable memory for one `KdrBuildOptions`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
+    entry_void("kdr_build_options_init", || {
+        if options.is_null() {
+            return;
+        }
+        let d = BuildOptions::default();
+        let init = KdrBuildOptions {
+            intersector: match d.intersector {
+                Intersector::TriaccelPluecker => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PLUECKER,
+                Intersector::Watertight => KdrIntersector::KDR_INTERSECTOR_WATERTIGHT,
+                Intersector::MollerTrumbore => KdrIntersector::KDR_INTERSECTOR_MOLLER_TRUMBORE,
+                Intersector::TriaccelProjection => {
+                    KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PROJECTION
+                }
+            },
+            axis_aligned_path: d.axis_aligned_path as u32,
+            threads: d.threads,
+            traversal_cost: d.kd.traversal_cost,
+            intersection_cost: d.kd.intersection_cost,
+            max_depth: d.kd.max_depth,
+            max_leaf_size: d.kd.max_leaf_size,
+            progress: None,
+            progress_user: std::ptr::null_mut(),
+        };
+        // SAFETY: non-null, and writable for one struct by the caller's contract; C does not
+        // promise Rust's alignment for it, hence unaligned.
+        unsafe { options.write_unaligned(init) };
+    })
+}
+
+/// Creates an empty scene into `*out_scene`. Free it with `kdr_scene_destroy`.
+///
+/// # Safety
+/// `out_scene` is NULL or writable for one pointer.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_create(out_scene: *mut *mut KdrScene) -> KdrStatus {
+    entry("kdr_scene_create", || {
+        non_null(out_scene, "out_scene")?;
+        let scene = Box::into_raw(Box::<KdrScene>::default());
+        // SAFETY: non-null and writable by the caller's contract.
+        unsafe { out_scene.write_unaligned(scene) };
+        Ok(())
+    })
+}
+
+/// Frees a scene and everything it holds. `kdr_scene_destroy(NULL)` is a no-op. Calling it from
+/// the scene's own progress callback is ignored (and sets the last-error message).
+///
+/// # Safety
+/// `scene` is NULL or a scene from `kdr_scene_create` not yet destroyed, not in use by any other
+/// call.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_destroy(scene: *mut KdrScene) {
+    entry_void("kdr_scene_destroy", || {
+        if scene.is_null() {
+            return;
+        }
+        // SAFETY: a live scene by the caller's contract; only the flag is borrowed, which a
+        // build in progress on this very scene does not hold mutably.
+        if unsafe { &(*scene).building }.load(Ordering::Acquire) {
+            panic!("called from the progress callback of a build of this scene: ignored");
+        }
+        // SAFETY: made by `Box::into_raw` in `kdr_scene_create`, and no longer used by the caller.
+        drop(unsafe { Box::from_raw(scene) });
+    })
+}
+
+fn busy_error() -> Error {
+    Error::new(
+        ErrorKind::InvalidState,
+        "the scene is being built (a call from the progress callback?)",
+    )
+}
+
+/// The scene behind a handle, for reading.
+///
+/// # Safety
+/// `p` is NULL or a live scene from `kdr_scene_create`.
+unsafe fn scene_ref<'a>(p: *const KdrScene) -> Result<&'a Scene> {
+    non_null(p, "scene")?;
+    // SAFETY: live by the caller's contract. Only the fields are borrowed, each on its own: a
+    // build of this scene (reentered from its progress callback) holds `scene` mutably, and
+    // the flag tells us so before we borrow it.
+    unsafe {
+        if (*p).building.load(Ordering::Acquire) {
+            return Err(busy_error());
+        }
+        Ok(&(*p).scene)
+    }
+}
+
+/// The scene behind a handle, for changing, and its "being built" flag.
+///
+/// # Safety
+/// `p` is NULL or a live scene from `kdr_scene_create`, used by no other call meanwhile (the
+/// contract's rule for calls that change a scene).
+unsafe fn scene_mut<'a>(p: *mut KdrScene) -> Result<(&'a AtomicBool, &'a mut Scene)> {
+    non_null(p, "scene")?;
+    // SAFETY: as in `scene_ref`; the flag is an atomic, shared, and disjoint from `scene`.
+    unsafe {
+        let building = &(*p).building;
+        if building.load(Ordering::Acquire) {
+            return Err(busy_error());
+        }
+        Ok((building, &mut (*p).scene))
+    }
+}
+
+/// Adds a triangle mesh; copies the data. `vertices`: `vertex_count` points of 3 floats (x, y, z),
+/// `vertex_stride` bytes apart (>= 12 and a multiple of 4; 12 = tightly packed), 4-byte aligned.
+/// `indices`: 3 per triangle, each < `vertex_count`, else `KDR_ERROR_INVALID_GEOMETRY`.
+/// `vertices` / `indices` may be NULL only if `vertex_count` / `triangle_count` is 0. Triangles
+/// with a non-finite vertex or zero area are kept (their index is their `prim_id`) but never hit.
+/// On success `*out_geom_id` gets the mesh id (0, 1, 2, ... in call order) and the scene
+/// becomes unbuilt until the next `kdr_scene_build`.
+///
+/// # Safety
+/// `scene` is NULL or live; `vertices` is NULL or readable for `(vertex_count - 1) *
+/// vertex_stride + 12` bytes; `indices` is NULL or readable for `3 * triangle_count` u32;
+/// `out_geom_id` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_add_triangles(
+    scene: *mut KdrScene,
+    vertices: *const f32,
+    vertex_count: usize,
+    vertex_stride: usize,
+    indices: *const u32,
+    triangle_count: usize,
+    out_geom_id: *mut u32,
+) -> KdrStatus {
+    entry("kdr_scene_add_triangles", || {
+        // SAFETY: the caller's contract on `scene`.
+        let (_, s) = unsafe { scene_mut(scene) }?;
+        non_null(out_geom_id, "out_geom_id")?;
+        if vertex_stride < 12 {
+            return Err(Error::invalid_argument(format!(
+                "vertex_stride {vertex_stride} is below 12 bytes (one xyz of floats)"
+            )));
+        }
+        if vertex_stride % 4 != 0 {
+            return Err(Error::invalid_argument(format!(
+                "vertex_stride {vertex_stride} is not a multiple of 4 bytes"
+            )));
+        }
+        let stride = vertex_stride / 4;
+        let floats = match vertex_count {
+            0 => 0,
+            n => (n - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(3))
+                .ok_or_else(|| {
+                    Error::invalid_argument(format!(
+                        "vertex_count {vertex_count} at vertex_stride {vertex_stride} overflows"
+                    ))
+                })?,
+        };
+        let index_count = triangle_count.checked_mul(3).ok_or_else(|| {
+            Error::invalid_argument(format!("triangle_count {triangle_count} overflows"))
+        })?;
+        array(vertices, floats, "vertices")?;
+        array(indices, index_count, "indices")?;
+        // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked above);
+        // readable for that length by the caller's contract.
+        let v = unsafe { slice(vertices, floats) };
+        // SAFETY: as for `v`.
+        let i = unsafe { slice(indices, index_count) };
+        let mesh = Mesh::from_strided(v, vertex_count, stride, i)?;
+        let id = s.add_mesh(mesh)?;
+        // SAFETY: non-null, writable by the caller's contract.
+        unsafe { out_geom_id.write_unaligned(id) };
+        Ok(())
+    })
+}
+
+/// `&[]` for an empty array (whose pointer may be NULL), else the slice.
+///
+/// # Safety
+/// If `len > 0`: `p` is non-null, aligned, and readable for `len` elements, not written meanwhile.
+unsafe fn slice<'a, T>(p: *const T, len: usize) -> &'a [T] {
+    if len == 0 {
+        &[]
+    } else {
+        // SAFETY: the function's contract.
+        unsafe { std::slice::from_raw_parts(p, len) }
+    }
+}
+
+/// As [`slice`], writable.
+///
+/// # Safety
+/// If `len > 0`: `p` is non-null, aligned, writable for `len` elements, not otherwise accessed
+/// meanwhile.
+unsafe fn slice_mut<'a, T>(p: *mut T, len: usize) -> &'a mut [T] {
+    if len == 0 {
+        &mut []
+    } else {
+        // SAFETY: the function's contract.
+        unsafe { std::slice::from_raw_parts_mut(p, len) }
+    }
+}
+
+/// Loads every shape of a Wavefront OBJ file (polygons triangulated) as one mesh, as
+/// `kdr_scene_add_triangles` would add it. `path` is a NUL-terminated UTF-8 file name. A file
+/// that cannot be opened or read is `KDR_ERROR_IO`, a malformed one `KDR_ERROR_PARSE`; the
+/// message names the path.
+///
+/// # Safety
+/// `scene` is NULL or live; `path` is NULL or a NUL-terminated string; `out_geom_id` is NULL or
+/// writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_add_obj(
+    scene: *mut KdrScene,
+    path: *const c_char,
+    out_geom_id: *mut u32,
+) -> KdrStatus {
+    entry("kdr_scene_add_obj", || {
+        // SAFETY: the caller's contract on `scene`.
+        let (_, s) = unsafe { scene_mut(scene) }?;
+        non_null(path, "path")?;
+        non_null(out_geom_id, "out_geom_id")?;
+        // SAFETY: non-null and NUL-terminated by the caller's contract.
+        let path = unsafe { CStr::from_ptr(path) }
+            .to_str()
+            .map_err(|e| Error::invalid_argument(format!("path is not valid UTF-8 ({e})")))?;
+        let id = s.add_obj(path)?;
+        // SAFETY: non-null, writable by the caller's contract.
+        unsafe { out_geom_id.write_unaligned(id) };
+        Ok(())
+    })
+}
+
+/// The safe API's options from the C struct, validating what only C can get wrong.
+fn build_options(raw: &RawBuildOptions) -> Result<BuildOptions> {
+    let intersector = Intersector::from_u32(raw.intersector).ok_or_else(|| {
+        Error::invalid_argument(format!(
+            "options->intersector {} is not a KdrIntersector value",
+            raw.intersector
+        ))
+    })?;
+    let axis_aligned_path = match raw.axis_aligned_path {
+        0 => false,
+        1 => true,
+        x => {
+            return Err(Error::invalid_argument(format!(
+                "options->axis_aligned_path must be 0 or 1, got {x}"
+            )));
+        }
+    };
+    let defaults = BuildOptions::default();
+    let mut kd = defaults.kd;
+    kd.traversal_cost = raw.traversal_cost;
+    kd.intersection_cost = raw.intersection_cost;
+    // 0 means "default" in both APIs for the depth; the safe API has no such value for the leaf.
+    kd.max_depth = raw.max_depth;
+    if raw.max_leaf_size != 0 {
+        kd.max_leaf_size = raw.max_leaf_size;
+    }
+    let options = BuildOptions {
+        intersector,
+        axis_aligned_path,
+        threads: raw.threads,
+        kd,
+    };
+    options
+        .validate()
+        .map_err(|e| Error::new(e.kind(), format!("options->{}", e.message())))?;
+    Ok(options)
+}
+
+/// Clears the "being built" flag however the build ends.
+struct BuildingGuard<'a>(&'a AtomicBool);
+
+impl Drop for BuildingGuard<'_> {
+    fn drop(&mut self) {
+        self.0.store(false, Ordering::Release);
+    }
+}
+
+/// Builds (or rebuilds, after more meshes were added) the acceleration structure. `options` may
+/// be NULL for the defaults; every field is validated (`KDR_ERROR_INVALID_ARGUMENT` naming it).
+/// A scene with no triangles builds fine and never hits. On failure the scene is as before (a
+/// scene built before stays built). During the build, calls on this scene from the progress
+/// callback return `KDR_ERROR_INVALID_STATE`.
+///
+/// # Safety
+/// `scene` is NULL or live, used by no other call meanwhile; `options` is NULL or readable for
+/// one `KdrBuildOptions`, whose `progress`, if not NULL, is a function of that type.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_build(
+    scene: *mut KdrScene,
+    options: *const KdrBuildOptions,
+) -> KdrStatus {
+    entry("kdr_scene_build", || {
+        // SAFETY: the caller's contract on `scene`.
+        let (building, s) = unsafe { scene_mut(scene) }?;
+        let (opts, progress, user) = if options.is_null() {
+            (BuildOptions::default(), None, std::ptr::null_mut())
+        } else {
+            // SAFETY: readable by the caller's contract; read as `RawBuildOptions` (same layout,
+            // asserted in mod.rs) so that any `intersector` bits are a valid value.
+            let raw = unsafe { options.cast::<RawBuildOptions>().read_unaligned() };
+            (build_options(&raw)?, raw.progress, raw.progress_user)
+        };
+        building.store(true, Ordering::Release);
+        let _clear = BuildingGuard(building);
+        s.build_with_progress(&opts, &mut |f| {
+            if let Some(cb) = progress {
+                // SAFETY: a function of this type by the caller's contract, given its own
+                // `progress_user`.
+                unsafe { cb(user, f) }
+            }
+        })
+    })
+}
+
+/// Figures of the built scene into `*out_info`. An unbuilt scene is `KDR_ERROR_INVALID_STATE`.
+///
+/// # Safety
+/// `scene` is NULL or live; `out_info` is NULL or writable for one `KdrSceneInfo`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_get_info(
+    scene: *const KdrScene,
+    out_info: *mut KdrSceneInfo,
+) -> KdrStatus {
+    entry("kdr_scene_get_info", || {
+        // SAFETY: the caller's contract on `scene`.
+        let s = unsafe { scene_ref(scene) }?;
+        non_null(out_info, "out_info")?;
+        let i = s.info()?;
+        let info = KdrSceneInfo {
+            triangles: i.triangles,
+            invalid_triangles: i.invalid_triangles,
+            axis_aligned_triangles: i.axis_aligned_triangles,
+            nodes: i.nodes,
+            leaves: i.leaves,
+            references: i.references,
+            max_depth: i.max_depth,
+            intersector: i.intersector as u32,
+            bytes_triangles: i.bytes_triangles,
+            bytes_nodes: i.bytes_nodes,
+            bytes_references: i.bytes_references,
+            bytes_total: i.bytes_total,
+            build_seconds: i.build_seconds,
+            sah_cost: i.sah_cost,
+        };
+        // SAFETY: non-null, writable by the caller's contract.
+        unsafe { out_info.write_unaligned(info) };
+        Ok(())
+    })
+}
+
+/// Closest hit of `*ray` in the closed interval [tnear, tfar] into `*hit`. On a miss
+/// `hit->geom_id = KDR_INVALID_ID` and the rest is unspecified. A ray with a NaN or infinite
+/// origin or direction, a zero direction, or tnear > tfar misses. `flags`: `KDR_TRACE_*` bits;
+/// others are `KDR_ERROR_INVALID_ARGUMENT`. An unbuilt scene is `KDR_ERROR_INVALID_STATE`.
+/// Any number of threads may trace a built scene at once.
+///
+/// # Safety
+/// `scene` is NULL or live; `ray` is NULL or readable for one `KdrRay`; `hit` is NULL or
+/// writable for one `KdrHit`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_intersect1(
+    scene: *const KdrScene,
+    ray: *const Ray,
+    hit: *mut Hit,
+    flags: u32,
+) -> KdrStatus {
+    entry("kdr_intersect1", || {
+        // SAFETY: the caller's contract on `scene`.
+        let s = unsafe { scene_ref(scene) }?;
+        non_null(ray, "ray")?;
+        non_null(hit, "hit")?;
+        // SAFETY: non-null, readable by the caller's contract; every bit pattern is a Ray.
+        let r = unsafe { ray.read_unaligned() };
+        let h = s.intersect1(&r, flags)?;
+        // SAFETY: non-null, writable by the caller's contract.
+        unsafe { hit.write_unaligned(h) };
+        Ok(())
+    })
+}
+
+/// Whether anything lies on `*ray` within [tnear, tfar]: `*occluded` = 1 or 0. Rays and errors
+/// as for `kdr_intersect1`.
+///
+/// # Safety
+/// `scene` is NULL or live; `ray` is NULL or readable; `occluded` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_occluded1(
+    scene: *const KdrScene,
+    ray: *const Ray,
+    occluded: *mut i32,
+    flags: u32,
+) -> KdrStatus {
+    entry("kdr_occluded1", || {
+        // SAFETY: the caller's contract on `scene`.
+        let s = unsafe { scene_ref(scene) }?;
+        non_null(ray, "ray")?;
+        non_null(occluded, "occluded")?;
+        // SAFETY: non-null, readable by the caller's contract; every bit pattern is a Ray.
+        let r = unsafe { ray.read_unaligned() };
+        let o = s.occluded1(&r, flags)?;
+        // SAFETY: non-null, writable by the caller's contract.
+        unsafe { occluded.write_unaligned(o as i32) };
+        Ok(())
+    })
+}
+
+/// Both packet types are 8 rows of 16 four-byte lanes, without padding; lane-wise copies treat
+/// them as such.
+const ROWS: usize = 8;
+const _: () = assert!(std::mem::size_of::<RayPacket16>() == ROWS * 16 * 4);
+const _: () = assert!(std::mem::size_of::<HitPacket16>() == ROWS * 16 * 4);
+
+fn lane_mask(valid: *const i32) -> [bool; 16] {
+    // SAFETY: the callers checked `valid` non-null; it is readable for 16 int32 by their
+    // contract.
+    let v: [i32; 16] = unsafe { valid.cast::<[i32; 16]>().read_unaligned() };
+    v.map(|x| x != 0)
+}
+
+/// The active lanes of a packet that is not 64-byte aligned, copied into one that is. Inactive
+/// lanes are not read.
+///
+/// # Safety
+/// `src` is readable for one packet.
+unsafe fn gather_rays(src: *const RayPacket16, valid: &[bool; 16]) -> RayPacket16 {
+    let mut dst = RayPacket16::default();
+    let d = (&raw mut dst).cast::<u32>();
+    let s = src.cast::<u32>();
+    for row in 0..ROWS {
+        for lane in (0..16).filter(|&l| valid[l]) {
+            // SAFETY: within both packets (ROWS x 16 lanes of 4 bytes, asserted above); `d` is
+            // aligned, `s` read unaligned. f32 and u32 take any bit pattern.
+            unsafe {
+                d.add(row * 16 + lane)
+                    .write(s.add(row * 16 + lane).read_unaligned())
+            };
+        }
+    }
+    dst
+}
+
+/// The active lanes of `src` written into a packet that is not 64-byte aligned. Inactive lanes
+/// are not written.
+///
+/// # Safety
+/// `dst` is writable for one packet.
+unsafe fn scatter_hits(src: &HitPacket16, dst: *mut HitPacket16, valid: &[bool; 16]) {
+    let s = (src as *const HitPacket16).cast::<u32>();
+    let d = dst.cast::<u32>();
+    for row in 0..ROWS {
+        for lane in (0..16).filter(|&l| valid[l]) {
+            // SAFETY: within both packets, as in `gather_rays`.
+            unsafe {
+                d.add(row * 16 + lane)
+                    .write_unaligned(s.add(row * 16 + lane).read())
+            };
+        }
+    }
+}
+
+/// Closest hits of 16 rays (SoA). `valid[i] != 0` marks active lanes; inactive lanes of `rays`
+/// and `hits` are neither read nor written. Per lane as `kdr_intersect1`. Packets should be
+/// 64-byte aligned (the header declares the types so): then they are used in place; any other
+/// (4-byte) alignment is accepted and costs a copy of the active lanes. `rays` and `hits` must
+/// not overlap (`KDR_ERROR_INVALID_ARGUMENT`).
+///
+/// # Safety
+/// `scene` is NULL or live; `valid` is NULL or readable for 16 int32; `rays` is NULL or readable
+/// for one packet; `hits` is NULL or writable for one packet.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_intersect16(
+    scene: *const KdrScene,
+    valid: *const i32,
+    rays: *const RayPacket16,
+    hits: *mut HitPacket16,
+    flags: u32,
+) -> KdrStatus {
+    entry("kdr_intersect16", || {
+        // SAFETY: the caller's contract on `scene`.
+        let s = unsafe { scene_ref(scene) }?;
+        non_null(valid, "valid")?;
+        non_null(rays, "rays")?;
+        non_null(hits, "hits")?;
+        let size = std::mem::size_of::<RayPacket16>();
+        if overlap(rays, size, hits, size) {
+            return Err(Error::invalid_argument("rays and hits overlap"));
+        }
+        let mask = lane_mask(valid);
+        let copy;
+        let r: &RayPacket16 = if rays.is_aligned() {
+            // SAFETY: aligned, readable by the caller's contract, not written meanwhile (it
+            // does not overlap `hits`).
+            unsafe { &*rays }
+        } else {
+            // SAFETY: readable by the caller's contract.
+            copy = unsafe { gather_rays(rays, &mask) };
+            &copy
+        };
+        if hits.is_aligned() {
+            // SAFETY: aligned, writable by the caller's contract, disjoint from `r`.
+            s.intersect16(&mask, r, unsafe { &mut *hits }, flags)
+        } else {
+            let mut h = HitPacket16::default();
+            s.intersect16(&mask, r, &mut h, flags)?;
+            // SAFETY: writable by the caller's contract.
+            unsafe { scatter_hits(&h, hits, &mask) };
+            Ok(())
+        }
+    })
+}
+
+/// Occlusion of 16 rays: `occluded[i]` = 1 or 0 for active lanes; inactive lanes of `rays` and
+/// `occluded` are neither read nor written. Alignment as for `kdr_intersect16`.
+///
+/// # Safety
+/// `scene` is NULL or live; `valid` is NULL or readable for 16 int32; `rays` is NULL or readable
+/// for one packet; `occluded` is NULL or writable for 16 int32.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_occluded16(
+    scene: *const KdrScene,
+    valid: *const i32,
+    rays: *const RayPacket16,
+    occluded: *mut i32,
+    flags: u32,
+) -> KdrStatus {
+    entry("kdr_occluded16", || {
+        // SAFETY: the caller's contract on `scene`.
+        let s = unsafe { scene_ref(scene) }?;
+        non_null(valid, "valid")?;
+        non_null(rays, "rays")?;
+        non_null(occluded, "occluded")?;
+        let mask = lane_mask(valid);
+        let mut out = [false; 16];
+        if rays.is_aligned() {
+            // SAFETY: aligned, readable by the caller's contract; `occluded` is written only
+            // after this borrow ends.
+            s.occluded16(&mask, unsafe { &*rays }, &mut out, flags)?;
+        } else {
+            // SAFETY: readable by the caller's contract.
+            let r = unsafe { gather_rays(rays, &mask) };
+            s.occluded16(&mask, &r, &mut out, flags)?;
+        }
+        for i in (0..16).filter(|&i| mask[i]) {
+            // SAFETY: lane `i` of 16 writable int32, by the caller's contract.
+            unsafe { occluded.add(i).write_unaligned(out[i] as i32) };
+        }
+        Ok(())
+    })
+}
+
+/// Closest hits of `count` rays into `hits[0..count]`, each as `kdr_intersect1`. Neighbours in
+/// the array are assumed coherent (e.g. one 4x4 tile after another), but any order gives the
+/// same hits. `rays` and `hits` may be NULL only if `count` is 0, must be 4-byte aligned, and
+/// must not overlap (`KDR_ERROR_INVALID_ARGUMENT`).
+///
+/// # Safety
+/// `scene` is NULL or live; `rays` readable and `hits` writable for `count` elements (or NULL).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_intersect_stream(
+    scene: *const KdrScene,
+    rays: *const Ray,
+    hits: *mut Hit,
+    count: usize,
+    flags: u32,
+) -> KdrStatus {
+    entry("kdr_intersect_stream", || {
+        // SAFETY: the caller's contract on `scene`.
+        let s = unsafe { scene_ref(scene) }?;
+        array(rays, count, "rays")?;
+        array(hits.cast_const(), count, "hits")?;
+        let bytes = count * std::mem::size_of::<Ray>();
+        if overlap(rays, bytes, hits, bytes) {
+            return Err(Error::invalid_argument("rays and hits overlap"));
+        }
+        // SAFETY: checked non-null, aligned, within isize::MAX and disjoint; readable /
+        // writable for `count` by the caller's contract.
+        let (r, h) = unsafe { (slice(rays, count), slice_mut(hits, count)) };
+        s.intersect_stream(r, h, flags)
+    })
+}
+
+/// Occlusion of `count` rays into `occluded[0..count]` (1 or 0), each as `kdr_occluded1`.
+/// Arrays as for `kdr_intersect_stream`.
+///
+/// # Safety
+/// `scene` is NULL or live; `rays` readable and `occluded` writable for `count` elements (or
+/// NULL).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_occluded_stream(
+    scene: *const KdrScene,
+    rays: *const Ray,
+    occluded: *mut i32,
+    count: usize,
+    flags: u32,
+) -> KdrStatus {
+    entry("kdr_occluded_stream", || {
+        // SAFETY: the caller's contract on `scene`.
+        let s = unsafe { scene_ref(scene) }?;
+        array(rays, count, "rays")?;
+        array(occluded.cast_const(), count, "occluded")?;
+        if overlap(
+            rays,
+            count * std::mem::size_of::<Ray>(),
+            occluded,
+            count * 4,
+        ) {
+            return Err(Error::invalid_argument("rays and occluded overlap"));
+        }
+        // SAFETY: as in `kdr_intersect_stream`.
+        let (r, o) = unsafe { (slice(rays, count), slice_mut(occluded, count)) };
+        // The safe API answers in bools: go through a small buffer, in chunks that keep whole
+        // packets together. State and flags are checked once, before anything is written, so
+        // a failure leaves `occluded` untouched.
+        s.occluded_stream(&[], &mut [], flags)?;
+        const CHUNK: usize = 1024;
+        let mut buf = [false; CHUNK];
+        for (rc, oc) in r.chunks(CHUNK).zip(o.chunks_mut(CHUNK)) {
+            let b = &mut buf[..rc.len()];
+            s.occluded_stream(rc, b, flags)?;
+            for (dst, &src) in oc.iter_mut().zip(b.iter()) {
+                *dst = src as i32;
+            }
+        }
+        Ok(())
+    })
+}

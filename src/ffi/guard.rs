@@ -1,0 +1,139 @@
+//! What every entry point shares: the thread-local last-error message, the panic barrier, and the
+//! pointer checks.
+
+use super::KdrStatus;
+use crate::error::{Error, ErrorKind, Result};
+use std::cell::RefCell;
+use std::ffi::{CString, c_char};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+thread_local! {
+    /// `None` after a successful call: success then costs no allocation.
+    static LAST_ERROR: RefCell<Option<CString>> = const { RefCell::new(None) };
+}
+
+/// The message of the last failed call on this thread, or "".
+pub(super) fn last_error_ptr() -> *const c_char {
+    LAST_ERROR
+        .try_with(|e| match &*e.borrow() {
+            Some(m) => m.as_ptr(),
+            None => c"".as_ptr(),
+        })
+        .unwrap_or(c"".as_ptr())
+}
+
+fn set_last_error(message: Option<String>) {
+    let message = message.map(|m| {
+        // A message cannot carry a NUL into C; a path with one is reported with it replaced.
+        CString::new(m.replace('\0', "\\0")).unwrap_or_default()
+    });
+    // During thread teardown the slot may be gone: then there is nobody left to read it.
+    let _ = LAST_ERROR.try_with(|e| *e.borrow_mut() = message);
+}
+
+pub(super) fn status_of(kind: ErrorKind) -> KdrStatus {
+    match kind {
+        ErrorKind::NullPointer => KdrStatus::KDR_ERROR_NULL_POINTER,
+        ErrorKind::InvalidArgument => KdrStatus::KDR_ERROR_INVALID_ARGUMENT,
+        ErrorKind::InvalidGeometry => KdrStatus::KDR_ERROR_INVALID_GEOMETRY,
+        ErrorKind::InvalidState => KdrStatus::KDR_ERROR_INVALID_STATE,
+        ErrorKind::OutOfMemory => KdrStatus::KDR_ERROR_OUT_OF_MEMORY,
+        ErrorKind::Io => KdrStatus::KDR_ERROR_IO,
+        ErrorKind::Parse => KdrStatus::KDR_ERROR_PARSE,
+        ErrorKind::Internal => KdrStatus::KDR_ERROR_INTERNAL,
+    }
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        s
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s
+    } else {
+        "(no message)"
+    }
+}
+
+/// Runs the body of the status-returning entry point `function`: maps its error to a status and
+/// a message prefixed with `function`, a panic to `KDR_ERROR_INTERNAL`, success to `KDR_OK` and
+/// the message "".
+pub(super) fn entry(function: &str, body: impl FnOnce() -> Result<()>) -> KdrStatus {
+    // The bodies mutate the scene only as their last, infallible step (or through the safe API,
+    // which leaves the scene unchanged on error), so state seen after a panic is consistent.
+    match catch_unwind(AssertUnwindSafe(body)) {
+        Ok(Ok(())) => {
+            set_last_error(None);
+            KdrStatus::KDR_OK
+        }
+        Ok(Err(e)) => {
+            set_last_error(Some(format!("{function}: {}", e.message())));
+            status_of(e.kind())
+        }
+        Err(payload) => {
+            set_last_error(Some(format!(
+                "{function}: internal error (panic): {}",
+                panic_message(&*payload)
+            )));
+            KdrStatus::KDR_ERROR_INTERNAL
+        }
+    }
+}
+
+/// For the entry points without a status (`kdr_scene_destroy`, `kdr_build_options_init`): a
+/// panic still must not unwind into C. It is recorded; the message is otherwise left alone.
+pub(super) fn entry_void(function: &str, body: impl FnOnce()) {
+    if let Err(payload) = catch_unwind(AssertUnwindSafe(body)) {
+        set_last_error(Some(format!(
+            "{function}: internal error (panic): {}",
+            panic_message(&*payload)
+        )));
+    }
+}
+
+/// `NULL` -> `KDR_ERROR_NULL_POINTER` naming the argument.
+pub(super) fn non_null<T>(p: *const T, name: &str) -> Result<()> {
+    if p.is_null() {
+        Err(Error::new(
+            ErrorKind::NullPointer,
+            format!("{name} is NULL"),
+        ))
+    } else {
+        Ok(())
+    }
+}
+
+/// Array arguments become Rust slices, which need their element type's alignment.
+pub(super) fn aligned<T>(p: *const T, name: &str) -> Result<()> {
+    if p.is_aligned() {
+        Ok(())
+    } else {
+        Err(Error::invalid_argument(format!(
+            "{name} ({p:p}) is not aligned to {} bytes",
+            std::mem::align_of::<T>()
+        )))
+    }
+}
+
+/// `NULL` is fine for an empty array; otherwise non-null and aligned.
+pub(super) fn array<T>(p: *const T, count: usize, name: &str) -> Result<()> {
+    if count == 0 {
+        return Ok(());
+    }
+    non_null(p, name)?;
+    aligned(p, name)?;
+    if count
+        .checked_mul(std::mem::size_of::<T>())
+        .is_none_or(|b| b > isize::MAX as usize)
+    {
+        return Err(Error::invalid_argument(format!(
+            "{name}: {count} elements exceed the address space"
+        )));
+    }
+    Ok(())
+}
+
+/// Whether `[a, a + a_bytes)` and `[b, b + b_bytes)` share a byte.
+pub(super) fn overlap<A, B>(a: *const A, a_bytes: usize, b: *const B, b_bytes: usize) -> bool {
+    let (a, b) = (a as usize, b as usize);
+    a_bytes != 0 && b_bytes != 0 && a < b.saturating_add(b_bytes) && b < a.saturating_add(a_bytes)
+}

@@ -1,0 +1,189 @@
+//! The C ABI, contract v1 (`../shared/design/c-api.md`): a thin shell over the safe API in
+//! [`crate::scene`]. `include/kdray.h` is generated from this module (and the ray/hit types of
+//! [`crate::ray`], which are shared with the safe API as they are) by cbindgen; `tests/header.rs`
+//! keeps the committed header in step with it.
+//!
+//! Every entry point checks its pointers, catches panics, and records a thread-local message
+//! (see [`guard`]); mesh and option validation stays in the safe API.
+
+mod api;
+mod guard;
+
+pub use api::*;
+
+use crate::ray::{Hit, HitPacket16, Ray, RayPacket16};
+use std::ffi::c_void;
+
+/// Version of the library (and of this header): major part.
+pub const KDR_VERSION_MAJOR: u32 = 0;
+/// Version of the library (and of this header): minor part.
+pub const KDR_VERSION_MINOR: u32 = 1;
+/// Version of the library (and of this header): patch part.
+pub const KDR_VERSION_PATCH: u32 = 0;
+
+/// `geom_id` / `prim_id` of a miss.
+pub const KDR_INVALID_ID: u32 = 0xFFFF_FFFFu32;
+
+/// Trace flag: default behaviour.
+pub const KDR_TRACE_DEFAULT: u32 = 0u32;
+/// Trace flag: disable inverse mailboxing (for measurement).
+pub const KDR_TRACE_NO_MAILBOX: u32 = 1u32;
+
+// cbindgen cannot evaluate paths, so the constants above are literals; these keep them equal to
+// the safe API's.
+const _: () = assert!(KDR_INVALID_ID == crate::ray::INVALID_ID);
+const _: () = assert!(KDR_TRACE_DEFAULT == crate::ray::flags::DEFAULT);
+const _: () = assert!(KDR_TRACE_NO_MAILBOX == crate::ray::flags::NO_MAILBOX);
+
+/// Result of every fallible call. On anything but `KDR_OK`, `kdr_last_error_message()` says
+/// what went wrong and names the argument or element at fault; the call changed nothing.
+#[repr(C)]
+#[allow(non_camel_case_types)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum KdrStatus {
+    /// Success.
+    KDR_OK = 0,
+    /// A required pointer argument was NULL.
+    KDR_ERROR_NULL_POINTER = 1,
+    /// A count, stride, flag or option value is out of its domain (or a pointer is misaligned).
+    KDR_ERROR_INVALID_ARGUMENT = 2,
+    /// Mesh data is malformed: an out-of-range index, too many triangles, ...
+    KDR_ERROR_INVALID_GEOMETRY = 3,
+    /// The call is not valid in the scene's state: tracing (or querying) an unbuilt scene.
+    KDR_ERROR_INVALID_STATE = 4,
+    /// An allocation failed; nothing was changed.
+    KDR_ERROR_OUT_OF_MEMORY = 5,
+    /// A file cannot be opened or read.
+    KDR_ERROR_IO = 6,
+    /// A file is not valid Wavefront OBJ.
+    KDR_ERROR_PARSE = 7,
+    /// A bug in kdray: a panic was caught at the boundary. The message carries the panic's.
+    KDR_ERROR_INTERNAL = 8,
+}
+
+/// The ray/triangle test a scene is built for (`KdrBuildOptions.intersector`). A value outside
+/// this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`; so is, in this version, any test
+/// but `KDR_INTERSECTOR_TRIACCEL_PLUECKER`.
+#[repr(C)]
+#[allow(non_camel_case_types)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum KdrIntersector {
+    /// The paper's TriAccel test (Plücker/barycentric hybrid): the default.
+    KDR_INTERSECTOR_TRIACCEL_PLUECKER = 0,
+    /// Woop, Benthin and Wald 2013: no leaks at shared edges.
+    KDR_INTERSECTOR_WATERTIGHT = 1,
+    /// Möller and Trumbore 1997.
+    KDR_INTERSECTOR_MOLLER_TRUMBORE = 2,
+    /// Wald 2004's projection test.
+    KDR_INTERSECTOR_TRIACCEL_PROJECTION = 3,
+}
+
+// C code may store any value in an enum-typed field; the library reads `intersector` as these 4
+// bytes and validates them (see `RawBuildOptions`).
+const _: () = assert!(std::mem::size_of::<KdrIntersector>() == 4);
+
+/// How to build a scene. Fill with `kdr_build_options_init`, then change what you need.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct KdrBuildOptions {
+    /// The ray/triangle test (default `KDR_INTERSECTOR_TRIACCEL_PLUECKER`).
+    pub intersector: KdrIntersector,
+    /// 1 = special-case axis-aligned triangles (default), 0 = off; other values are rejected.
+    pub axis_aligned_path: u32,
+    /// Build threads; 0 = all cores (default).
+    pub threads: u32,
+    /// SAH cost of one traversal step, relative to `intersection_cost`; finite and > 0.
+    pub traversal_cost: f32,
+    /// SAH cost of one ray/triangle test; finite and > 0. Both costs default to the library's
+    /// tuned values (see `kdr_build_options_init`).
+    pub intersection_cost: f32,
+    /// Deepest kd-tree leaf, at most 64; 0 = library default for the scene's size (default 0).
+    pub max_depth: u32,
+    /// A node with more triangles than this is split even where the cost model would stop;
+    /// 0 = library default (which `kdr_build_options_init` fills in).
+    pub max_leaf_size: u32,
+    /// May be NULL. Called during `kdr_scene_build` from the thread that called it, with a
+    /// fraction that only grows and ends at exactly 1.
+    pub progress: Option<unsafe extern "C" fn(user: *mut c_void, fraction: f32)>,
+    /// Passed to `progress` as is.
+    pub progress_user: *mut c_void,
+}
+
+/// Figures of a built scene (`kdr_scene_get_info`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct KdrSceneInfo {
+    /// Triangles as added, including invalid ones.
+    pub triangles: u64,
+    /// Degenerate or non-finite triangles: kept in the id space, never hit.
+    pub invalid_triangles: u64,
+    /// Triangles in a plane normal to an axis (the kernel's cheaper path).
+    pub axis_aligned_triangles: u64,
+    /// kd-tree nodes, inner and leaves.
+    pub nodes: u64,
+    /// kd-tree leaves.
+    pub leaves: u64,
+    /// Triangle slots in leaves (a triangle straddling a split counts once per leaf).
+    pub references: u64,
+    /// Depth of the deepest leaf.
+    pub max_depth: u32,
+    /// The `KdrIntersector` the scene was built for.
+    pub intersector: u32,
+    /// Bytes of the TriAccel records.
+    pub bytes_triangles: u64,
+    /// Bytes of the kd-tree nodes.
+    pub bytes_nodes: u64,
+    /// Bytes of the leaves' triangle references.
+    pub bytes_references: u64,
+    /// All memory the scene holds: the above plus its copies of the meshes.
+    pub bytes_total: u64,
+    /// Wall-clock time of the last `kdr_scene_build`.
+    pub build_seconds: f64,
+    /// SAH cost of the tree.
+    pub sah_cost: f32,
+}
+
+/// A scene: meshes, and once built, the acceleration structure over them. Opaque; create with
+/// `kdr_scene_create`, free with `kdr_scene_destroy`.
+#[derive(Debug, Default)]
+pub struct KdrScene {
+    scene: crate::scene::Scene,
+    /// Set while `kdr_scene_build` runs, so that calls from its progress callback are refused
+    /// instead of aliasing the scene it is changing.
+    building: std::sync::atomic::AtomicBool,
+}
+
+/// `KdrBuildOptions` as its bytes may be: `intersector` as a plain integer, so that a value
+/// outside the enum never becomes a Rust enum (which would be undefined behaviour).
+#[repr(C)]
+#[derive(Clone, Copy)]
+struct RawBuildOptions {
+    intersector: u32,
+    axis_aligned_path: u32,
+    threads: u32,
+    traversal_cost: f32,
+    intersection_cost: f32,
+    max_depth: u32,
+    max_leaf_size: u32,
+    progress: Option<unsafe extern "C" fn(user: *mut c_void, fraction: f32)>,
+    progress_user: *mut c_void,
+}
+
+const _: () = {
+    use std::mem::{align_of, offset_of, size_of};
+    assert!(size_of::<RawBuildOptions>() == size_of::<KdrBuildOptions>());
+    assert!(align_of::<RawBuildOptions>() == align_of::<KdrBuildOptions>());
+    assert!(
+        offset_of!(RawBuildOptions, max_leaf_size) == offset_of!(KdrBuildOptions, max_leaf_size)
+    );
+    assert!(offset_of!(RawBuildOptions, progress) == offset_of!(KdrBuildOptions, progress));
+    assert!(
+        offset_of!(RawBuildOptions, progress_user) == offset_of!(KdrBuildOptions, progress_user)
+    );
+    // The ray and hit types are passed through as the safe API's, without copying: their C
+    // layouts are fixed here.
+    assert!(size_of::<Ray>() == 32 && align_of::<Ray>() == 4);
+    assert!(size_of::<Hit>() == 32 && align_of::<Hit>() == 4);
+    assert!(size_of::<RayPacket16>() == 512 && align_of::<RayPacket16>() == 64);
+    assert!(size_of::<HitPacket16>() == 512 && align_of::<HitPacket16>() == 64);
+};
