@@ -1,0 +1,480 @@
+/* The C API v1 from C: every function, the error cases, and hits against known answers.
+ * C99. Usage: test_api TEMP_DIR (a writable folder for the OBJ files it writes).
+ * Prints one line per failure and ends with "N passed, M failed"; exits non-zero on a failure. */
+
+#include "kdray.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static int passed = 0;
+static int failed = 0;
+
+#define CHECK(cond)                                                     \
+  do {                                                                  \
+    if (cond) {                                                         \
+      passed++;                                                         \
+    } else {                                                            \
+      failed++;                                                         \
+      printf("FAILED line %d: %s (last error: \"%s\")\n", __LINE__, #cond, \
+             kdr_last_error_message());                                 \
+    }                                                                   \
+  } while (0)
+
+/* Status and message together: the message names what it must. */
+#define CHECK_ERR(call, status, word)                                   \
+  do {                                                                  \
+    KdrStatus st_ = (call);                                             \
+    CHECK(st_ == (status));                                             \
+    CHECK(strstr(kdr_last_error_message(), (word)) != NULL);            \
+  } while (0)
+
+#define CHECK_OK(call)                                                  \
+  do {                                                                  \
+    KdrStatus st_ = (call);                                             \
+    CHECK(st_ == KDR_OK);                                               \
+    CHECK(strcmp(kdr_last_error_message(), "") == 0);                   \
+  } while (0)
+
+static int near(float a, float b) { return fabsf(a - b) <= 1e-5f * (1.0f + fabsf(b)); }
+
+static KdrRay ray(float ox, float oy, float oz, float dx, float dy, float dz) {
+  KdrRay r;
+  r.org[0] = ox; r.org[1] = oy; r.org[2] = oz;
+  r.dir[0] = dx; r.dir[1] = dy; r.dir[2] = dz;
+  r.tnear = 0.0f;
+  r.tfar = INFINITY;
+  return r;
+}
+
+/* The unit quad in z = 0: triangles (0,1,2) and (0,2,3), ng = +z. */
+static const float quad_v[12] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};
+static const uint32_t quad_i[6] = {0, 1, 2, 0, 2, 3};
+
+/* The same quad at z = 2 with a 16-byte stride (xyz + one unused float). */
+static const float quad2_v[16] = {0, 0, 2, -1, 1, 0, 2, -1, 1, 1, 2, -1, 0, 1, 2, -1};
+
+static float last_fraction = -1.0f;
+static int monotone = 1;
+static int progress_calls = 0;
+
+static void on_progress(void *user, float f) {
+  if (f < last_fraction || f < 0.0f || f > 1.0f) monotone = 0;
+  last_fraction = f;
+  progress_calls++;
+  *(int *)user += 1;
+}
+
+static int write_file(const char *path, const char *text) {
+  FILE *f = fopen(path, "w");
+  if (!f) return 0;
+  fputs(text, f);
+  return fclose(f) == 0;
+}
+
+static void test_misc(void) {
+  char expect[64];
+  const char *isa = kdr_isa_name();
+  sprintf(expect, "%d.%d.%d", KDR_VERSION_MAJOR, KDR_VERSION_MINOR, KDR_VERSION_PATCH);
+  CHECK(strcmp(kdr_version_string(), expect) == 0);
+  CHECK(isa != NULL);
+  CHECK(strcmp(isa, "avx512") == 0 || strcmp(isa, "avx2") == 0 || strcmp(isa, "sse4.1") == 0 ||
+        strcmp(isa, "scalar") == 0);
+  CHECK(kdr_last_error_message() != NULL);
+  CHECK(KDR_INVALID_ID == 0xFFFFFFFFu);
+  CHECK(KDR_OK == 0);
+  kdr_scene_destroy(NULL); /* a no-op */
+  kdr_build_options_init(NULL); /* ignored */
+  CHECK(sizeof(KdrRay) == 32 && sizeof(KdrHit) == 32);
+  CHECK(sizeof(KdrRayPacket16) == 512 && sizeof(KdrHitPacket16) == 512);
+}
+
+static void test_errors(void) {
+  KdrScene *s = NULL;
+  uint32_t id = 777;
+  KdrHit hit;
+  KdrRay r = ray(0.5f, 0.25f, -1, 0, 0, 1);
+  KdrSceneInfo info;
+  int32_t occ = 5;
+  const uint32_t bad_i[6] = {0, 1, 2, 0, 7, 3};
+
+  CHECK_ERR(kdr_scene_create(NULL), KDR_ERROR_NULL_POINTER, "out_scene");
+  CHECK_OK(kdr_scene_create(&s));
+  CHECK(s != NULL);
+
+  /* NULL pointers, named. */
+  CHECK_ERR(kdr_scene_add_triangles(NULL, quad_v, 4, 12, quad_i, 2, &id), KDR_ERROR_NULL_POINTER,
+            "scene");
+  CHECK_ERR(kdr_scene_add_triangles(s, NULL, 4, 12, quad_i, 2, &id), KDR_ERROR_NULL_POINTER,
+            "vertices");
+  CHECK_ERR(kdr_scene_add_triangles(s, quad_v, 4, 12, NULL, 2, &id), KDR_ERROR_NULL_POINTER,
+            "indices");
+  CHECK_ERR(kdr_scene_add_triangles(s, quad_v, 4, 12, quad_i, 2, NULL), KDR_ERROR_NULL_POINTER,
+            "out_geom_id");
+  CHECK_ERR(kdr_scene_add_obj(s, NULL, &id), KDR_ERROR_NULL_POINTER, "path");
+  CHECK_ERR(kdr_scene_build(NULL, NULL), KDR_ERROR_NULL_POINTER, "scene");
+  CHECK_ERR(kdr_scene_get_info(NULL, &info), KDR_ERROR_NULL_POINTER, "scene");
+
+  /* Bad strides and indices; nothing added, the out-pointer untouched. */
+  CHECK_ERR(kdr_scene_add_triangles(s, quad_v, 4, 8, quad_i, 2, &id), KDR_ERROR_INVALID_ARGUMENT,
+            "vertex_stride");
+  CHECK_ERR(kdr_scene_add_triangles(s, quad_v, 4, 14, quad_i, 2, &id),
+            KDR_ERROR_INVALID_ARGUMENT, "vertex_stride");
+  CHECK_ERR(kdr_scene_add_triangles(s, quad_v, 4, 12, bad_i, 2, &id), KDR_ERROR_INVALID_GEOMETRY,
+            "index 7 of triangle 1 is out of range (vertex_count 4)");
+  CHECK(strstr(kdr_last_error_message(), "kdr_scene_add_triangles: ") == kdr_last_error_message());
+  CHECK(id == 777);
+
+  /* Unbuilt scene. */
+  CHECK_ERR(kdr_intersect1(s, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "built");
+  CHECK_ERR(kdr_occluded1(s, &r, &occ, 0), KDR_ERROR_INVALID_STATE, "built");
+  CHECK(occ == 5);
+  CHECK_ERR(kdr_scene_get_info(s, &info), KDR_ERROR_INVALID_STATE, "built");
+
+  /* Empty meshes may pass NULL arrays. */
+  CHECK_OK(kdr_scene_add_triangles(s, NULL, 0, 12, NULL, 0, &id));
+  CHECK(id == 0);
+  CHECK_OK(kdr_scene_build(s, NULL));
+  CHECK_ERR(kdr_intersect1(s, &r, NULL, 0), KDR_ERROR_NULL_POINTER, "hit");
+  CHECK_ERR(kdr_intersect1(s, NULL, &hit, 0), KDR_ERROR_NULL_POINTER, "ray");
+  CHECK_ERR(kdr_intersect1(s, &r, &hit, 0x80u), KDR_ERROR_INVALID_ARGUMENT, "flags");
+  CHECK_ERR(kdr_occluded1(s, &r, &occ, 0x2u), KDR_ERROR_INVALID_ARGUMENT, "flags");
+  CHECK_ERR(kdr_scene_get_info(s, NULL), KDR_ERROR_NULL_POINTER, "out_info");
+
+  /* The empty scene never hits. */
+  CHECK_OK(kdr_intersect1(s, &r, &hit, KDR_TRACE_DEFAULT));
+  CHECK(hit.geom_id == KDR_INVALID_ID);
+  CHECK_OK(kdr_occluded1(s, &r, &occ, KDR_TRACE_NO_MAILBOX));
+  CHECK(occ == 0);
+  CHECK_OK(kdr_scene_get_info(s, &info));
+  CHECK(info.triangles == 0 && info.references == 0);
+  kdr_scene_destroy(s);
+}
+
+static void test_options(void) {
+  KdrScene *s = NULL;
+  KdrBuildOptions o;
+  uint32_t id;
+  KdrSceneInfo info;
+  int calls = 0;
+
+  CHECK_OK(kdr_scene_create(&s));
+  CHECK_OK(kdr_scene_add_triangles(s, quad_v, 4, 12, quad_i, 2, &id));
+
+  kdr_build_options_init(&o);
+  CHECK(o.intersector == KDR_INTERSECTOR_TRIACCEL_PLUECKER);
+  CHECK(o.axis_aligned_path == 1 && o.threads == 0);
+  CHECK(o.traversal_cost > 0 && o.intersection_cost > 0);
+  CHECK(o.progress == NULL && o.progress_user == NULL);
+
+  o.traversal_cost = NAN;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "traversal_cost");
+  kdr_build_options_init(&o);
+  o.intersection_cost = -1.0f;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "intersection_cost");
+  kdr_build_options_init(&o);
+  o.traversal_cost = INFINITY;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "traversal_cost");
+  kdr_build_options_init(&o);
+  o.intersector = (KdrIntersector)99;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "intersector");
+  kdr_build_options_init(&o);
+  o.axis_aligned_path = 2;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "axis_aligned_path");
+  kdr_build_options_init(&o);
+  o.max_depth = 1000;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "max_depth");
+  /* None of those built it. */
+  CHECK_ERR(kdr_scene_get_info(s, &info), KDR_ERROR_INVALID_STATE, "built");
+
+  kdr_build_options_init(&o);
+  o.threads = 1;
+  o.max_leaf_size = 0; /* library default */
+  o.progress = on_progress;
+  o.progress_user = &calls;
+  CHECK_OK(kdr_scene_build(s, &o));
+  CHECK(progress_calls >= 1 && calls == progress_calls);
+  CHECK(monotone);
+  CHECK(last_fraction == 1.0f);
+  CHECK_OK(kdr_scene_get_info(s, &info));
+  CHECK(info.intersector == (uint32_t)KDR_INTERSECTOR_TRIACCEL_PLUECKER);
+  kdr_scene_destroy(s);
+}
+
+static void test_obj(const char *dir) {
+  char good[1024], bad[1024], missing[1024];
+  KdrScene *s = NULL;
+  uint32_t id = 777;
+  KdrSceneInfo info;
+  KdrHit hit;
+  KdrRay r = ray(0.75f, 0.25f, 1, 0, 0, -1);
+
+  sprintf(good, "%s/kdray_c_quad.obj", dir);
+  sprintf(bad, "%s/kdray_c_bad.obj", dir);
+  sprintf(missing, "%s/kdray_c_no_such_file.obj", dir);
+  CHECK(write_file(good, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n"));
+  CHECK(write_file(bad, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n"));
+
+  CHECK_OK(kdr_scene_create(&s));
+  CHECK_ERR(kdr_scene_add_obj(s, missing, &id), KDR_ERROR_IO, missing);
+  CHECK_ERR(kdr_scene_add_obj(s, bad, &id), KDR_ERROR_PARSE, bad);
+  CHECK(id == 777);
+  CHECK_ERR(kdr_scene_add_obj(s, "\xff\xfe.obj", &id), KDR_ERROR_INVALID_ARGUMENT, "UTF-8");
+  CHECK_OK(kdr_scene_add_obj(s, good, &id));
+  CHECK(id == 0);
+  CHECK_OK(kdr_scene_build(s, NULL));
+  CHECK_OK(kdr_scene_get_info(s, &info));
+  CHECK(info.triangles == 2);
+  CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+  CHECK(hit.geom_id == 0 && near(hit.t, 1.0f));
+  kdr_scene_destroy(s);
+  remove(good);
+  remove(bad);
+}
+
+/* Two quads (z = 0 packed, z = 2 strided) plus a mesh of invalid triangles. */
+static KdrScene *quads(void) {
+  KdrScene *s = NULL;
+  uint32_t id = 777;
+  const float bad_v[12] = {0, 0, 1, 1, 1, 1, 2, 2, 1, 0.5f, 0.5f, NAN};
+  const uint32_t bad_i[6] = {0, 1, 2, 0, 1, 3}; /* collinear; a NaN vertex */
+  CHECK_OK(kdr_scene_create(&s));
+  CHECK_OK(kdr_scene_add_triangles(s, quad_v, 4, 12, quad_i, 2, &id));
+  CHECK(id == 0);
+  CHECK_OK(kdr_scene_add_triangles(s, quad2_v, 4, 16, quad_i, 2, &id));
+  CHECK(id == 1);
+  CHECK_OK(kdr_scene_add_triangles(s, bad_v, 4, 12, bad_i, 2, &id));
+  CHECK(id == 2);
+  CHECK_OK(kdr_scene_build(s, NULL));
+  return s;
+}
+
+static void test_hits(void) {
+  KdrScene *s = quads();
+  KdrHit h;
+  KdrRay r;
+  int32_t occ = 5;
+  KdrSceneInfo info;
+  float nan = NAN, inf = INFINITY;
+  uint32_t id;
+
+  /* From below: the z = 0 quad, triangle 0, at t = 1. */
+  r = ray(0.75f, 0.25f, -1, 0, 0, 1);
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == 0 && h.prim_id == 0);
+  CHECK(near(h.t, 1) && near(h.u, 0.5f) && near(h.v, 0.25f));
+  CHECK(h.ng[2] > 0 && near(h.ng[0], 0) && near(h.ng[1], 0));
+  /* Triangle 1 of the same quad. */
+  r = ray(0.25f, 0.75f, -1, 0, 0, 1);
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == 0 && h.prim_id == 1);
+  CHECK(near(h.t, 1) && near(h.u, 0.25f) && near(h.v, 0.5f));
+  /* From above: the strided quad at z = 2 first, two-sided. */
+  r = ray(0.75f, 0.25f, 3, 0, 0, -1);
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == 1 && h.prim_id == 0 && near(h.t, 1) && h.ng[2] > 0);
+  CHECK_OK(kdr_occluded1(s, &r, &occ, 0));
+  CHECK(occ == 1);
+
+  /* Closed interval [tnear, tfar]. */
+  r = ray(0.75f, 0.25f, -1, 0, 0, 1);
+  r.tfar = 1.0f;
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == 0 && near(h.t, 1));
+  r.tnear = 1.0f;
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == 0);
+  r.tnear = 0.0f;
+  r.tfar = 0.999f;
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == KDR_INVALID_ID);
+  CHECK_OK(kdr_occluded1(s, &r, &occ, 0));
+  CHECK(occ == 0);
+  r.tnear = 1.001f;
+  r.tfar = 2.5f;
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == KDR_INVALID_ID);
+  r.tnear = 1.5f;
+  r.tfar = 10.0f;
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == 1 && near(h.t, 3));
+
+  /* Invalid rays miss. */
+  r = ray(nan, 0.25f, -1, 0, 0, 1);
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == KDR_INVALID_ID);
+  r = ray(0.75f, 0.25f, -1, 0, inf, 1);
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == KDR_INVALID_ID);
+  r = ray(0.75f, 0.25f, -1, 0, 0, 0);
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == KDR_INVALID_ID);
+  CHECK_OK(kdr_occluded1(s, &r, &occ, 0));
+  CHECK(occ == 0);
+  r = ray(0.75f, 0.25f, -1, 0, 0, 1);
+  r.tnear = 2.0f;
+  r.tfar = 1.0f;
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == KDR_INVALID_ID);
+
+  /* Invalid triangles: counted, never hit (a ray through where they lie). */
+  r = ray(1.2f, 1.2f, 0.5f, 0, 0, 1);
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK(h.geom_id == KDR_INVALID_ID);
+  CHECK_OK(kdr_scene_get_info(s, &info));
+  CHECK(info.triangles == 6 && info.invalid_triangles == 2);
+  CHECK(info.axis_aligned_triangles == 4);
+  CHECK(info.nodes >= info.leaves && info.leaves >= 1 && info.references >= 4);
+  CHECK(info.bytes_total >= info.bytes_triangles + info.bytes_nodes + info.bytes_references);
+  CHECK(info.build_seconds >= 0);
+
+  /* Adding a mesh unbuilds the scene until the next build. */
+  CHECK_OK(kdr_scene_add_triangles(s, quad_v, 4, 12, quad_i, 2, &id));
+  CHECK(id == 3);
+  r = ray(0.75f, 0.25f, -1, 0, 0, 1);
+  CHECK_ERR(kdr_intersect1(s, &r, &h, 0), KDR_ERROR_INVALID_STATE, "built");
+  CHECK_OK(kdr_scene_build(s, NULL));
+  CHECK_OK(kdr_intersect1(s, &r, &h, 0));
+  CHECK((h.geom_id == 0 || h.geom_id == 3) && near(h.t, 1));
+  kdr_scene_destroy(s);
+}
+
+static void set_lane(KdrRayPacket16 *p, int i, const KdrRay *r) {
+  p->org_x[i] = r->org[0]; p->org_y[i] = r->org[1]; p->org_z[i] = r->org[2];
+  p->dir_x[i] = r->dir[0]; p->dir_y[i] = r->dir[1]; p->dir_z[i] = r->dir[2];
+  p->tnear[i] = r->tnear; p->tfar[i] = r->tfar;
+}
+
+/* Lane i: rays over the quads, from below or above, some invalid. */
+static KdrRay lane_ray(int i) {
+  float x = 0.05f + 0.06f * (float)i, y = 0.9f - 0.05f * (float)i;
+  KdrRay r = (i % 3 == 0) ? ray(x, y, 3, 0, 0, -1) : ray(x, y, -1, 0.01f, 0, 1);
+  if (i == 5) r.dir[2] = NAN;
+  if (i == 7) r.org[0] = 5; /* outside: miss */
+  return r;
+}
+
+static int same_hit(const KdrHit *a, const KdrHitPacket16 *p, int i) {
+  if (a->geom_id != p->geom_id[i]) return 0;
+  if (a->geom_id == KDR_INVALID_ID) return 1;
+  return a->prim_id == p->prim_id[i] && near(a->t, p->t[i]) && near(a->u, p->u[i]) &&
+         near(a->v, p->v[i]);
+}
+
+static void test_packets_and_streams(void) {
+  KdrScene *s = quads();
+  KdrRayPacket16 rays;
+  KdrHitPacket16 hits;
+  KdrHit single[16];
+  int32_t valid[16], occ[16], occ1;
+  int i, ok_active = 1, untouched = 1;
+  KdrRay stream_rays[37];
+  KdrHit stream_hits[37];
+  int32_t stream_occ[37];
+  int stream_same = 1;
+  KdrScene *unbuilt = NULL;
+  uint32_t id;
+
+  for (i = 0; i < 16; i++) {
+    KdrRay r = lane_ray(i);
+    valid[i] = (i % 4 != 1); /* lanes 1, 5, 9, 13 inactive */
+    if (valid[i]) {
+      set_lane(&rays, i, &r);
+    } else {
+      KdrRay junk = ray(NAN, NAN, NAN, NAN, NAN, NAN);
+      set_lane(&rays, i, &junk);
+    }
+    CHECK_OK(kdr_intersect1(s, &r, &single[i], 0));
+    hits.t[i] = -7.0f; hits.u[i] = -7.0f; hits.v[i] = -7.0f;
+    hits.ng_x[i] = -7.0f; hits.ng_y[i] = -7.0f; hits.ng_z[i] = -7.0f;
+    hits.prim_id[i] = 12345u; hits.geom_id[i] = 54321u;
+    occ[i] = 9;
+  }
+  CHECK_OK(kdr_intersect16(s, valid, &rays, &hits, 0));
+  for (i = 0; i < 16; i++) {
+    if (valid[i]) {
+      if (!same_hit(&single[i], &hits, i)) ok_active = 0;
+    } else if (hits.t[i] != -7.0f || hits.u[i] != -7.0f || hits.v[i] != -7.0f ||
+               hits.ng_x[i] != -7.0f || hits.ng_y[i] != -7.0f || hits.ng_z[i] != -7.0f ||
+               hits.prim_id[i] != 12345u || hits.geom_id[i] != 54321u) {
+      untouched = 0;
+    }
+  }
+  CHECK(ok_active);
+  CHECK(untouched);
+  CHECK(hits.geom_id[0] == 1 && hits.geom_id[2] == 0 && hits.geom_id[7] == KDR_INVALID_ID);
+
+  CHECK_OK(kdr_occluded16(s, valid, &rays, occ, KDR_TRACE_NO_MAILBOX));
+  ok_active = 1;
+  untouched = 1;
+  for (i = 0; i < 16; i++) {
+    if (valid[i]) {
+      if (occ[i] != (single[i].geom_id != KDR_INVALID_ID)) ok_active = 0;
+    } else if (occ[i] != 9) {
+      untouched = 0;
+    }
+  }
+  CHECK(ok_active);
+  CHECK(untouched);
+
+  CHECK_ERR(kdr_intersect16(s, NULL, &rays, &hits, 0), KDR_ERROR_NULL_POINTER, "valid");
+  CHECK_ERR(kdr_intersect16(s, valid, NULL, &hits, 0), KDR_ERROR_NULL_POINTER, "rays");
+  CHECK_ERR(kdr_intersect16(s, valid, &rays, NULL, 0), KDR_ERROR_NULL_POINTER, "hits");
+  CHECK_ERR(kdr_occluded16(s, valid, &rays, NULL, 0), KDR_ERROR_NULL_POINTER, "occluded");
+  CHECK_ERR(kdr_intersect16(s, valid, &rays, &hits, 0x10u), KDR_ERROR_INVALID_ARGUMENT, "flags");
+  CHECK_ERR(kdr_occluded16(s, valid, &rays, occ, 0x10u), KDR_ERROR_INVALID_ARGUMENT, "flags");
+
+  /* Streams: a count that is not a multiple of 16, the same hits as single rays. */
+  for (i = 0; i < 37; i++) {
+    stream_rays[i] = lane_ray(i % 16);
+    stream_rays[i].org[1] += 0.001f * (float)(i / 16);
+  }
+  CHECK_OK(kdr_intersect_stream(s, stream_rays, stream_hits, 37, 0));
+  CHECK_OK(kdr_occluded_stream(s, stream_rays, stream_occ, 37, 0));
+  for (i = 0; i < 37; i++) {
+    KdrHit h;
+    KdrStatus st = kdr_intersect1(s, &stream_rays[i], &h, 0);
+    KdrStatus st2 = kdr_occluded1(s, &stream_rays[i], &occ1, 0);
+    if (st != KDR_OK || st2 != KDR_OK || h.geom_id != stream_hits[i].geom_id ||
+        occ1 != stream_occ[i] ||
+        (h.geom_id != KDR_INVALID_ID &&
+         (h.prim_id != stream_hits[i].prim_id || !near(h.t, stream_hits[i].t))))
+      stream_same = 0;
+  }
+  CHECK(stream_same);
+  CHECK_OK(kdr_intersect_stream(s, NULL, NULL, 0, 0));
+  CHECK_OK(kdr_occluded_stream(s, NULL, NULL, 0, 0));
+  CHECK_ERR(kdr_intersect_stream(s, NULL, stream_hits, 3, 0), KDR_ERROR_NULL_POINTER, "rays");
+  CHECK_ERR(kdr_intersect_stream(s, stream_rays, NULL, 3, 0), KDR_ERROR_NULL_POINTER, "hits");
+  CHECK_ERR(kdr_occluded_stream(s, stream_rays, NULL, 3, 0), KDR_ERROR_NULL_POINTER, "occluded");
+  CHECK_ERR(kdr_intersect_stream(s, stream_rays, stream_hits, 3, 0x4u),
+            KDR_ERROR_INVALID_ARGUMENT, "flags");
+  CHECK_ERR(kdr_occluded_stream(s, stream_rays, stream_occ, 3, 0x4u), KDR_ERROR_INVALID_ARGUMENT,
+            "flags");
+
+  /* Unbuilt: every trace call refuses. */
+  CHECK_OK(kdr_scene_create(&unbuilt));
+  CHECK_OK(kdr_scene_add_triangles(unbuilt, quad_v, 4, 12, quad_i, 2, &id));
+  CHECK_ERR(kdr_intersect16(unbuilt, valid, &rays, &hits, 0), KDR_ERROR_INVALID_STATE, "built");
+  CHECK_ERR(kdr_occluded16(unbuilt, valid, &rays, occ, 0), KDR_ERROR_INVALID_STATE, "built");
+  CHECK_ERR(kdr_intersect_stream(unbuilt, stream_rays, stream_hits, 37, 0),
+            KDR_ERROR_INVALID_STATE, "built");
+  CHECK_ERR(kdr_occluded_stream(unbuilt, stream_rays, stream_occ, 37, 0), KDR_ERROR_INVALID_STATE,
+            "built");
+  kdr_scene_destroy(unbuilt);
+  kdr_scene_destroy(s);
+}
+
+int main(int argc, char **argv) {
+  const char *dir = argc > 1 ? argv[1] : ".";
+  test_misc();
+  test_errors();
+  test_options();
+  test_obj(dir);
+  test_hits();
+  test_packets_and_streams();
+  printf("%d passed, %d failed\n", passed, failed);
+  return failed == 0 ? 0 : 1;
+}

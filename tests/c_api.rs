@@ -1,0 +1,161 @@
+//! The C side of the contract: `c_tests/test_api.c` compiled with the host's C compiler, linked
+//! against the static library, and run; and `include/kdray.h` compiled alone as C99 and C++17.
+//!
+//! Where the static library comes from: the crate's `crate-type` includes "staticlib", and cargo
+//! builds the library target once, with all its crate types, before any integration test that
+//! depends on it (this one does, through `kdray::`). So in a plain `cargo test` the freshly built
+//! `libkdray.a` is beside this test's executable, one folder up (`target/<profile>/`, the
+//! executable being in `target/<profile>/deps/`). `KDRAY_STATICLIB` overrides the path.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const STRICT: [&str; 4] = ["-Wall", "-Wextra", "-Werror", "-pedantic"];
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The host triple, from rustc (build-script variables such as `TARGET` are not set for tests).
+fn host() -> String {
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+    let out = Command::new(&rustc)
+        .arg("-vV")
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run `{rustc} -vV` to find the host triple: {e}"));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: "))
+        .expect("`rustc -vV` printed no host line")
+        .trim()
+        .to_string()
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("kdray-c-api-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The host's C (or C++) compiler, through `cc`, configured explicitly.
+fn compiler(cpp: bool, out: &Path) -> cc::Tool {
+    let host = host();
+    cc::Build::new()
+        .cpp(cpp)
+        .target(&host)
+        .host(&host)
+        .opt_level(0)
+        .debug(false)
+        .out_dir(out)
+        .cargo_metadata(false)
+        .try_get_compiler()
+        .unwrap_or_else(|e| {
+            panic!(
+                "no {} compiler found for {host} (install gcc/clang or set {}): {e}",
+                if cpp { "C++" } else { "C" },
+                if cpp { "CXX" } else { "CC" }
+            )
+        })
+}
+
+fn run(mut cmd: Command, what: &str) -> String {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot run {cmd:?}: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "{what} failed ({}):\n{text}",
+        out.status
+    );
+    text
+}
+
+fn staticlib() -> PathBuf {
+    if let Some(p) = std::env::var_os("KDRAY_STATICLIB") {
+        return PathBuf::from(p);
+    }
+    let exe = std::env::current_exe().unwrap();
+    let deps = exe.parent().unwrap();
+    let lib = deps.parent().unwrap().join("libkdray.a");
+    assert!(
+        lib.is_file(),
+        "{} not found: the staticlib crate type should be built with the library \
+         (or set KDRAY_STATICLIB)",
+        lib.display()
+    );
+    lib
+}
+
+#[test]
+fn c_test_program_passes() {
+    let out = out_dir("prog");
+    let cc = compiler(false, &out);
+    let exe = out.join("test_api");
+    let mut cmd = cc.to_command();
+    cmd.arg("-std=c99")
+        .args(STRICT)
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(root().join("c_tests/test_api.c"))
+        .arg("-o")
+        .arg(&exe)
+        .arg(staticlib())
+        .args(["-lpthread", "-ldl", "-lm"]);
+    run(cmd, "compiling c_tests/test_api.c");
+    let mut prog = Command::new(&exe);
+    prog.arg(&out);
+    let text = run(prog, "c_tests/test_api");
+    print!("{text}");
+    let last = text.lines().last().unwrap_or("");
+    let ok = last
+        .strip_suffix(" passed, 0 failed")
+        .is_some_and(|n| n.parse::<u32>().is_ok_and(|n| n > 0));
+    assert!(ok, "unexpected last line {last:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn compile_header_alone(cpp: bool) {
+    let out = out_dir(if cpp { "hpp" } else { "h" });
+    let cc = compiler(cpp, &out);
+    let src = out.join(if cpp { "header.cpp" } else { "header.c" });
+    std::fs::write(&src, "#include \"kdray.h\"\n").unwrap();
+    let mut cmd = cc.to_command();
+    cmd.arg(if cpp { "-std=c++17" } else { "-std=c99" })
+        .args(STRICT)
+        .arg("-fsyntax-only")
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(&src);
+    run(
+        cmd,
+        if cpp {
+            "include/kdray.h as C++17"
+        } else {
+            "include/kdray.h as C99"
+        },
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn header_compiles_as_c99() {
+    compile_header_alone(false);
+}
+
+#[test]
+fn header_compiles_as_cpp17() {
+    compile_header_alone(true);
+}
+
+/// Keeps the dependency on the library explicit, so cargo builds (and links) it for this test.
+#[test]
+fn linked_library_is_this_version() {
+    // SAFETY: a static NUL-terminated string.
+    let v = unsafe { std::ffi::CStr::from_ptr(kdray::ffi::kdr_version_string()) };
+    assert_eq!(v.to_str().unwrap(), env!("CARGO_PKG_VERSION"));
+}
