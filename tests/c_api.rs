@@ -4,8 +4,8 @@
 //! Where the static library comes from: the crate's `crate-type` includes "staticlib", and cargo
 //! builds the library target once, with all its crate types, before any integration test that
 //! depends on it (this one does, through `kdray::`). So in a plain `cargo test` the freshly built
-//! `libkdray.a` is beside this test's executable, one folder up (`target/<profile>/`, the
-//! executable being in `target/<profile>/deps/`). `KDRAY_STATICLIB` overrides the path.
+//! `libkdray.a` is beside this test's executable, in `target/<profile>/deps/` (the copy in
+//! `target/<profile>/` is refreshed only by `cargo build`). `KDRAY_STATICLIB` overrides the path.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -81,7 +81,9 @@ fn staticlib() -> PathBuf {
     }
     let exe = std::env::current_exe().unwrap();
     let deps = exe.parent().unwrap();
-    let lib = deps.parent().unwrap().join("libkdray.a");
+    // `cargo test` writes the fresh archive into deps/ and only `cargo build` copies it one folder
+    // up, so the copy up there may be stale: take the one in deps/.
+    let lib = deps.join("libkdray.a");
     assert!(
         lib.is_file(),
         "{} not found: the staticlib crate type should be built with the library \
