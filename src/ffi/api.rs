@@ -44,7 +44,7 @@ pub extern "C" fn kdr_isa_name() -> *const c_char {
 pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
     entry_void("kdr_build_options_init", || {
         if options.is_null() {
-            return;
+            return Ok(());
         }
         let d = BuildOptions::default();
         let init = KdrBuildOptions {
@@ -68,6 +68,7 @@ pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
         // SAFETY: non-null, and writable for one struct by the caller's contract; C does not
         // promise Rust's alignment for it, hence unaligned.
         unsafe { options.write_unaligned(init) };
+        Ok(())
     })
 }
 
@@ -96,15 +97,19 @@ pub unsafe extern "C" fn kdr_scene_create(out_scene: *mut *mut KdrScene) -> KdrS
 pub unsafe extern "C" fn kdr_scene_destroy(scene: *mut KdrScene) {
     entry_void("kdr_scene_destroy", || {
         if scene.is_null() {
-            return;
+            return Ok(());
         }
         // SAFETY: a live scene by the caller's contract; only the flag is borrowed, which a
         // build in progress on this very scene does not hold mutably.
         if unsafe { &(*scene).building }.load(Ordering::Acquire) {
-            panic!("called from the progress callback of a build of this scene: ignored");
+            return Err(Error::new(
+                ErrorKind::InvalidState,
+                "called from the progress callback of a build of this scene: ignored",
+            ));
         }
         // SAFETY: made by `Box::into_raw` in `kdr_scene_create`, and no longer used by the caller.
         drop(unsafe { Box::from_raw(scene) });
+        Ok(())
     })
 }
 

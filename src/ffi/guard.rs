@@ -79,14 +79,17 @@ pub(super) fn entry(function: &str, body: impl FnOnce() -> Result<()>) -> KdrSta
     }
 }
 
-/// For the entry points without a status (`kdr_scene_destroy`, `kdr_build_options_init`): a
-/// panic still must not unwind into C. It is recorded; the message is otherwise left alone.
-pub(super) fn entry_void(function: &str, body: impl FnOnce()) {
-    if let Err(payload) = catch_unwind(AssertUnwindSafe(body)) {
-        set_last_error(Some(format!(
+/// For the entry points without a status (`kdr_scene_destroy`, `kdr_build_options_init`): an
+/// error or a panic is recorded as the message (there is no status to return, and a panic must
+/// not unwind into C); success leaves the message alone.
+pub(super) fn entry_void(function: &str, body: impl FnOnce() -> Result<()>) {
+    match catch_unwind(AssertUnwindSafe(body)) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => set_last_error(Some(format!("{function}: {}", e.message()))),
+        Err(payload) => set_last_error(Some(format!(
             "{function}: internal error (panic): {}",
             panic_message(&*payload)
-        )));
+        ))),
     }
 }
 
@@ -136,4 +139,45 @@ pub(super) fn array<T>(p: *const T, count: usize, name: &str) -> Result<()> {
 pub(super) fn overlap<A, B>(a: *const A, a_bytes: usize, b: *const B, b_bytes: usize) -> bool {
     let (a, b) = (a as usize, b as usize);
     a_bytes != 0 && b_bytes != 0 && a < b.saturating_add(b_bytes) && b < a.saturating_add(a_bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn message() -> String {
+        // SAFETY: `last_error_ptr` returns a NUL-terminated string, valid until the next call.
+        unsafe { std::ffi::CStr::from_ptr(last_error_ptr()) }
+            .to_string_lossy()
+            .into_owned()
+    }
+
+    #[test]
+    fn a_panic_becomes_internal_with_its_message() {
+        let st = entry("kdr_test", || panic!("boom {}", 42));
+        assert_eq!(st, KdrStatus::KDR_ERROR_INTERNAL);
+        assert_eq!(message(), "kdr_test: internal error (panic): boom 42");
+        assert_eq!(entry("kdr_test", || Ok(())), KdrStatus::KDR_OK);
+        assert_eq!(message(), "");
+        entry_void("kdr_void", || panic!("static str"));
+        assert_eq!(message(), "kdr_void: internal error (panic): static str");
+    }
+
+    #[test]
+    fn errors_map_to_their_status_and_prefix_the_function() {
+        let st = entry("kdr_f", || Err(Error::new(ErrorKind::Parse, "bad")));
+        assert_eq!(st, KdrStatus::KDR_ERROR_PARSE);
+        assert_eq!(message(), "kdr_f: bad");
+        // A NUL in a message (e.g. from a path) cannot end the C string early.
+        entry("kdr_f", || Err(Error::new(ErrorKind::Io, "a\0b")));
+        assert_eq!(message(), "kdr_f: a\\0b");
+    }
+
+    #[test]
+    fn overlap_is_exact_at_the_edges() {
+        let base = 1000 as *const u8;
+        assert!(!overlap(base, 16, base.wrapping_add(16), 16));
+        assert!(overlap(base, 17, base.wrapping_add(16), 16));
+        assert!(!overlap(base, 0, base, 16));
+    }
 }
