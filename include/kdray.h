@@ -144,7 +144,7 @@ typedef struct KdrBuildOptions {
    */
   uint32_t axis_aligned_path;
   /**
-   * Build threads; 0 = all cores (default).
+   * Build threads; 0 = all cores (default); at most 1024.
    */
   uint32_t threads;
   /**

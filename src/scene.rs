@@ -69,9 +69,18 @@ impl Default for BuildOptions {
     }
 }
 
+/// Most build threads a scene accepts: a garbage count from C must not spawn billions.
+pub const MAX_BUILD_THREADS: u32 = 1024;
+
 impl BuildOptions {
     /// Checks every field; the message names the one at fault.
     pub fn validate(&self) -> Result<()> {
+        if self.threads > MAX_BUILD_THREADS {
+            return Err(Error::invalid_argument(format!(
+                "threads {} exceeds the limit {MAX_BUILD_THREADS}",
+                self.threads
+            )));
+        }
         let k = &self.kd;
         let positive = |name: &str, x: f32| {
             if x.is_finite() && x > 0.0 {

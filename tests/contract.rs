@@ -811,7 +811,8 @@ fn build_options_are_validated_field_by_field() {
     assert_ok(s.add(&QUAD_V, 12, &QUAD_I).0);
     let f = "kdr_scene_build";
     type Change = fn(&mut KdrBuildOptions);
-    let bad: [(Change, &str); 10] = [
+    let bad: [(Change, &str); 11] = [
+        (|o| o.threads = u32::MAX, "threads"),
         (|o| o.traversal_cost = f32::NAN, "traversal_cost"),
         (|o| o.traversal_cost = 0.0, "traversal_cost"),
         (|o| o.traversal_cost = f32::INFINITY, "traversal_cost"),
@@ -1252,4 +1253,56 @@ fn a_real_scene_loads_and_hits_through_the_c_api() {
         }
     }
     assert!(hits > 50, "{hits} hits of 200 rays at the bunny's centre");
+}
+
+#[test]
+fn garbage_in_is_a_status_not_a_crash() {
+    let s = S::new();
+    s.add_mesh(&uv_sphere(8, [0.0; 3], 1.0));
+    let mut rng = Rng::new(99);
+    let mut bits = |rng: &mut Rng| f32::from_bits(rng.next_u64() as u32);
+    for k in 0..200 {
+        let mut o = options();
+        match k % 6 {
+            0 => o.traversal_cost = bits(&mut rng),
+            1 => o.intersection_cost = bits(&mut rng),
+            2 => o.max_depth = rng.next_u64() as u32 % 100,
+            3 => o.max_leaf_size = rng.next_u64() as u32,
+            4 => o.threads = [0, 1, 2, 1025, u32::MAX][k / 6 % 5],
+            _ => set_intersector(&mut o, rng.next_u64() as u32 % 8),
+        }
+        let st = s.build_with(&o);
+        assert!(
+            matches!(st, KDR_OK | KDR_ERROR_INVALID_ARGUMENT),
+            "{st:?}: {}",
+            message()
+        );
+    }
+    assert_ok(s.build());
+    // Rays of arbitrary bits: every call succeeds, and a hit is within the ray's interval.
+    let rays: Vec<Ray> = (0..512)
+        .map(|_| Ray {
+            org: [bits(&mut rng), bits(&mut rng), bits(&mut rng)],
+            tnear: bits(&mut rng),
+            dir: [bits(&mut rng), bits(&mut rng), bits(&mut rng)],
+            tfar: bits(&mut rng),
+        })
+        .collect();
+    let (st, hits) = s.stream(&rays, 0);
+    assert_ok(st);
+    for (r, h) in rays.iter().zip(&hits) {
+        if h.geom_id != INVALID_ID {
+            assert!(r.tnear <= h.t && h.t <= r.tfar, "{r:?} {h:?}");
+        }
+        assert_ok(s.hit(r, 0).0);
+    }
+    for c in rays.chunks_exact(16) {
+        let mut p = RayPacket16::default();
+        for (i, r) in c.iter().enumerate() {
+            p.set(i, r);
+        }
+        let valid = std::array::from_fn(|_| rng.next_u64() as i32);
+        assert_ok(s.hits16(&valid, &p, 0).0);
+        assert_ok(s.occ16(&valid, &p, 0).0);
+    }
 }

@@ -34,6 +34,8 @@ pub const KDR_TRACE_NO_MAILBOX: u32 = 1u32;
 const _: () = assert!(KDR_INVALID_ID == crate::ray::INVALID_ID);
 const _: () = assert!(KDR_TRACE_DEFAULT == crate::ray::flags::DEFAULT);
 const _: () = assert!(KDR_TRACE_NO_MAILBOX == crate::ray::flags::NO_MAILBOX);
+// The limit documented on `KdrBuildOptions.threads`.
+const _: () = assert!(crate::scene::MAX_BUILD_THREADS == 1024);
 
 /// Result of every fallible call. On anything but `KDR_OK`, `kdr_last_error_message()` says
 /// what went wrong and names the argument or element at fault; the call changed nothing.
@@ -90,7 +92,7 @@ pub struct KdrBuildOptions {
     pub intersector: KdrIntersector,
     /// 1 = special-case axis-aligned triangles (default), 0 = off; other values are rejected.
     pub axis_aligned_path: u32,
-    /// Build threads; 0 = all cores (default).
+    /// Build threads; 0 = all cores (default); at most 1024.
     pub threads: u32,
     /// SAH cost of one traversal step, relative to `intersection_cost`; finite and > 0.
     pub traversal_cost: f32,
