@@ -811,7 +811,7 @@ fn build_options_are_validated_field_by_field() {
     assert_ok(s.add(&QUAD_V, 12, &QUAD_I).0);
     let f = "kdr_scene_build";
     type Change = fn(&mut KdrBuildOptions);
-    let bad: [(Change, &str); 11] = [
+    let bad: [(Change, &str); 10] = [
         (|o| o.threads = u32::MAX, "threads"),
         (|o| o.traversal_cost = f32::NAN, "traversal_cost"),
         (|o| o.traversal_cost = 0.0, "traversal_cost"),
@@ -822,7 +822,6 @@ fn build_options_are_validated_field_by_field() {
         (|o| o.max_depth = 65, "max_depth"),
         (|o| o.max_depth = u32::MAX, "max_depth"),
         (|o| o.max_leaf_size = u32::MAX, "max_leaf_size"),
-        (|o| set_intersector(o, 4), "intersector"),
     ];
     for (change, field) in bad {
         let mut o = options();
@@ -830,11 +829,10 @@ fn build_options_are_validated_field_by_field() {
         assert_err(s.build_with(&o), KDR_ERROR_INVALID_ARGUMENT, f, field);
         assert_eq!(s.info().0, KDR_ERROR_INVALID_STATE, "{field}: not built");
     }
-    for raw in [99u32, 0x8000_0000, u32::MAX] {
-        let mut o = options();
-        set_intersector(&mut o, raw);
+    for raw in [4u32, 99, 0x8000_0000, u32::MAX] {
+        let st = build_with_intersector(&s, raw);
         assert_err(
-            s.build_with(&o),
+            st,
             KDR_ERROR_INVALID_ARGUMENT,
             f,
             &format!("intersector {raw}"),
@@ -842,9 +840,7 @@ fn build_options_are_validated_field_by_field() {
     }
     // The contract's values either build or are refused by name (not implemented yet).
     for k in 0..4 {
-        let mut o = options();
-        set_intersector(&mut o, k);
-        let st = s.build_with(&o);
+        let st = build_with_intersector(&s, k);
         if st != KDR_OK {
             assert_err(st, KDR_ERROR_INVALID_ARGUMENT, f, "intersector");
         }
@@ -860,11 +856,17 @@ fn build_options_are_validated_field_by_field() {
     assert_eq!(s.hit(&r_good(), 0).1.geom_id, 0);
 }
 
-/// C may store any bits in an enum field: write them the way C would, as a 4-byte integer.
-fn set_intersector(o: &mut KdrBuildOptions, raw: u32) {
-    // SAFETY: the field is 4 bytes (asserted in src/ffi); the struct is only ever read back by
-    // the library as a u32 there, never as a Rust enum.
-    unsafe { (&raw mut o.intersector).cast::<u32>().write(raw) }
+/// Builds with default options whose `intersector` holds `raw`, as C may store any integer in
+/// an enum field. The options stay in a `MaybeUninit` (plain bytes to Rust), so no invalid
+/// Rust enum value ever exists on this side either.
+fn build_with_intersector(s: &S, raw: u32) -> KdrStatus {
+    let mut o = std::mem::MaybeUninit::new(options());
+    let at = std::mem::offset_of!(KdrBuildOptions, intersector);
+    // SAFETY: the field is 4 bytes at `at` (asserted in src/ffi); the library reads it as a u32.
+    unsafe {
+        o.as_mut_ptr().cast::<u8>().add(at).cast::<u32>().write(raw);
+        kdr_scene_build(s.0, o.as_ptr())
+    }
 }
 
 #[derive(Default)]
@@ -1260,7 +1262,7 @@ fn garbage_in_is_a_status_not_a_crash() {
     let s = S::new();
     s.add_mesh(&uv_sphere(8, [0.0; 3], 1.0));
     let mut rng = Rng::new(99);
-    let mut bits = |rng: &mut Rng| f32::from_bits(rng.next_u64() as u32);
+    let bits = |rng: &mut Rng| f32::from_bits(rng.next_u64() as u32);
     for k in 0..200 {
         let mut o = options();
         match k % 6 {
@@ -1269,9 +1271,13 @@ fn garbage_in_is_a_status_not_a_crash() {
             2 => o.max_depth = rng.next_u64() as u32 % 100,
             3 => o.max_leaf_size = rng.next_u64() as u32,
             4 => o.threads = [0, 1, 2, 1025, u32::MAX][k / 6 % 5],
-            _ => set_intersector(&mut o, rng.next_u64() as u32 % 8),
+            _ => {}
         }
-        let st = s.build_with(&o);
+        let st = if k % 6 == 5 {
+            build_with_intersector(&s, rng.next_u64() as u32 % 8)
+        } else {
+            s.build_with(&o)
+        };
         assert!(
             matches!(st, KDR_OK | KDR_ERROR_INVALID_ARGUMENT),
             "{st:?}: {}",
