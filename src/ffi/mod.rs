@@ -4,7 +4,7 @@
 //! keeps the committed header in step with it.
 //!
 //! Every entry point checks its pointers, catches panics, and records a thread-local message
-//! (see [`guard`]); mesh and option validation stays in the safe API.
+//! (`guard.rs`); mesh and option validation stays in the safe API.
 
 mod api;
 mod guard;
