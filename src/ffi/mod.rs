@@ -155,6 +155,14 @@ pub struct KdrScene {
     building: std::sync::atomic::AtomicBool,
 }
 
+// The contract lets any number of threads trace one built scene through a shared pointer, and
+// lets a scene move between threads: the handle must stay `Sync + Send` whatever the safe API
+// grows (a cache in a `Cell` would break it silently behind the raw pointers).
+const _: fn() = || {
+    fn shareable<T: Sync + Send>() {}
+    shareable::<KdrScene>();
+};
+
 /// `KdrBuildOptions` as its bytes may be: `intersector` as a plain integer, so that a value
 /// outside the enum never becomes a Rust enum (which would be undefined behaviour).
 #[repr(C)]
