@@ -91,18 +91,25 @@ fn staticlib() -> PathBuf {
     lib
 }
 
-#[test]
-fn c_test_program_passes() {
-    let out = out_dir("prog");
-    let cc = compiler(false, &out);
+/// Compiles `c_tests/test_api.c` (as C99, or as C++17 to check the header in real C++ use),
+/// links it against the static library, runs it, and checks its verdict.
+fn build_and_run_test_program(cpp: bool) {
+    let out = out_dir(if cpp { "prog-cpp" } else { "prog" });
+    let cc = compiler(cpp, &out);
     let exe = out.join("test_api");
     let mut cmd = cc.to_command();
-    cmd.arg("-std=c99")
+    cmd.arg(if cpp { "-std=c++17" } else { "-std=c99" })
         .args(STRICT)
         .arg("-I")
-        .arg(root().join("include"))
-        .arg(root().join("c_tests/test_api.c"))
-        .arg("-o")
+        .arg(root().join("include"));
+    if cpp {
+        cmd.args(["-x", "c++"]);
+    }
+    cmd.arg(root().join("c_tests/test_api.c"));
+    if cpp {
+        cmd.args(["-x", "none"]);
+    }
+    cmd.arg("-o")
         .arg(&exe)
         .arg(staticlib())
         .args(["-lpthread", "-ldl", "-lm"]);
@@ -117,6 +124,16 @@ fn c_test_program_passes() {
         .is_some_and(|n| n.parse::<u32>().is_ok_and(|n| n > 0));
     assert!(ok, "unexpected last line {last:?}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn c_test_program_passes() {
+    build_and_run_test_program(false);
+}
+
+#[test]
+fn c_test_program_passes_as_cpp17() {
+    build_and_run_test_program(true);
 }
 
 fn compile_header_alone(cpp: bool) {
