@@ -1,6 +1,7 @@
 /* The C API v1 from C: every function, the error cases, and hits against known answers.
- * C99. Usage: test_api TEMP_DIR (a writable folder for the OBJ files it writes).
- * Prints one line per failure and ends with "N passed, M failed"; exits non-zero on a failure. */
+ * C99 (and valid C++17: the harness builds it both ways). Usage: test_api TEMP_DIR (a writable
+ * folder for the OBJ files it writes). Prints one line per failure and ends with
+ * "N passed, M failed"; exits non-zero on a failure. */
 
 #include "kdray.h"
 
