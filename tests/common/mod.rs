@@ -40,7 +40,7 @@ impl Rng {
     }
 }
 
-/// A UV sphere of `2 * n * (n - 1)` triangles (welded, closed).
+/// A UV sphere of `4 * n * (n - 1)` triangles (welded, closed).
 pub fn uv_sphere(n: u32, center: [f32; 3], radius: f32) -> Mesh {
     let mut v = Vec::new();
     let mut idx = Vec::new();
