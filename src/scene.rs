@@ -4,8 +4,9 @@
 use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::{Mesh, TriAccel, obj};
 use crate::kdtree::{self, KdBuildParams, KdTree, Progress};
+use crate::kernels::triaccel::NO_HIT;
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
-use crate::traverse::single;
+use crate::traverse::{packet, single, stream};
 use glam::Vec3;
 use std::path::Path;
 use std::time::Instant;
@@ -195,6 +196,8 @@ impl Scene {
         progress: &mut dyn FnMut(f32),
     ) -> Result<()> {
         options.validate()?;
+        // A KDRAY_ISA this CPU cannot run refuses here, before anything is traced with it.
+        crate::kernels::dispatch::isa()?;
         let start = Instant::now();
         let cell = Progress::new();
         let meshes = &self.meshes;
@@ -275,8 +278,10 @@ impl Scene {
     ) -> Result<()> {
         let a = self.accel()?;
         check_flags(trace_flags)?;
+        let lanes = lane_bits(valid);
+        let h = packet::intersect16(&a.tree, &a.tris, rays, lanes, a.opts(trace_flags));
         for i in (0..16).filter(|&i| valid[i]) {
-            hits.set(i, &a.intersect1(&rays.get(i)));
+            hits.set(i, &a.hit_or_miss(h.t[i], h.u[i], h.v[i], h.id[i]));
         }
         Ok(())
     }
@@ -291,8 +296,10 @@ impl Scene {
     ) -> Result<()> {
         let a = self.accel()?;
         check_flags(trace_flags)?;
+        let lanes = lane_bits(valid);
+        let blocked = packet::occluded16(&a.tree, &a.tris, rays, lanes, a.opts(trace_flags));
         for i in (0..16).filter(|&i| valid[i]) {
-            occluded[i] = a.occluded1(&rays.get(i));
+            occluded[i] = blocked & (1 << i) != 0;
         }
         Ok(())
     }
@@ -302,9 +309,12 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         check_lengths(rays.len(), hits.len())?;
-        for (r, h) in rays.iter().zip(hits.iter_mut()) {
-            *h = a.intersect1(r);
-        }
+        stream::intersect(&a.tree, &a.tris, rays, a.opts(trace_flags), &mut |i, h| {
+            hits[i] = match h {
+                Some((t, u, v, id)) => a.hit_record(t, u, v, id),
+                None => Hit::MISS,
+            }
+        });
         Ok(())
     }
 
@@ -318,9 +328,9 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         check_lengths(rays.len(), occluded.len())?;
-        for (r, o) in rays.iter().zip(occluded.iter_mut()) {
-            *o = a.occluded1(r);
-        }
+        stream::occluded(&a.tree, &a.tris, rays, a.opts(trace_flags), &mut |i, o| {
+            occluded[i] = o
+        });
         Ok(())
     }
 }
@@ -342,6 +352,10 @@ fn check_flags(f: u32) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+fn lane_bits(valid: &[bool; 16]) -> u32 {
+    (0..16).filter(|&i| valid[i]).map(|i| 1u32 << i).sum()
 }
 
 fn check_lengths(rays: usize, out: usize) -> Result<()> {
@@ -370,6 +384,25 @@ impl Accel {
         ray.is_valid()
             && single::trace::<true>(&self.tree, &self.tris, ray, self.options.axis_aligned_path)
                 .is_some()
+    }
+
+    /// The traversal switches for a call with `trace_flags` (already checked).
+    #[inline]
+    pub(crate) fn opts(&self, trace_flags: u32) -> packet::Opts {
+        packet::Opts {
+            axis_aligned_path: self.options.axis_aligned_path,
+            mailbox: trace_flags & flags::NO_MAILBOX == 0,
+        }
+    }
+
+    /// [`Accel::hit_record`], or a miss for [`NO_HIT`].
+    #[inline]
+    pub(crate) fn hit_or_miss(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
+        if id == NO_HIT {
+            Hit::MISS
+        } else {
+            self.hit_record(t, u, v, id)
+        }
     }
 
     /// The user-facing hit from the kernel's `(t, u, v, TriAccel index)`.

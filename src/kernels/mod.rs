@@ -2,7 +2,15 @@
 //! instantiated for each width: `f32` (scalar, 1 lane) here, SSE4.1, AVX2 and AVX-512 in their
 //! own modules. Only the lane implementations and the dispatch hold `unsafe` intrinsics.
 
+#[cfg(target_arch = "x86_64")]
+pub mod avx2;
+#[cfg(target_arch = "x86_64")]
+pub mod avx512;
+pub mod dispatch;
+pub mod mailbox;
 pub mod scalar;
+#[cfg(target_arch = "x86_64")]
+pub mod sse;
 pub mod triaccel;
 
 /// A vector of `WIDTH` f32 lanes, with the mask and u32-id vectors of the same width.
@@ -61,7 +69,9 @@ pub unsafe trait Lanes: Copy {
     }
 }
 
-/// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar".
+/// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar". When `KDRAY_ISA`
+/// forces a width this CPU lacks (or an unknown one), scenes refuse to build and this says
+/// "scalar".
 pub fn isa_name() -> &'static str {
-    "scalar"
+    dispatch::isa_or_scalar().name()
 }

@@ -1,3 +1,6 @@
-//! kd-tree traversal: single rays here, 16-ray packets and streams in their own modules.
+//! kd-tree traversal: single rays, 16-ray packets, and streams that gather rays into packets.
 
+pub mod packet;
 pub mod single;
+pub mod stats;
+pub mod stream;

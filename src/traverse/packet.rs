@@ -1,0 +1,566 @@
+//! 16-ray packet traversal (the paper's 4x4 packets), written once over [`Lanes`]: a packet is
+//! `G = 16 / WIDTH` register groups (SSE 4, AVX2 2, AVX-512 1, scalar 16 groups of one lane).
+//!
+//! Every lane keeps its own `[tmin, tmax]`, clipped by the scene box; the near/far order at a
+//! split comes from the direction signs, which all lanes of a traced packet share (packets with
+//! mixed signs are split by octant first). Whether to visit a child is decided for the whole
+//! packet from movemasks: a child is visited when any live lane needs it. The stack holds
+//! (node, per-lane interval). The packet stops when every active lane has a hit no farther than
+//! its current interval's end (the rest of its stack lies behind it), and occlusion stops when
+//! every active lane is blocked.
+//!
+//! Each lane reports what the single-ray traversal reports: the kernel arithmetic per lane is the
+//! same, ties go to the lower triangle index, and a lane only ever tests triangles the packet
+//! visits, a superset of those its own traversal would test, all within its `[tnear, tfar]`.
+
+use crate::geometry::TriAccel;
+use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
+use crate::kernels::Lanes;
+use crate::kernels::dispatch::{Isa, isa_or_scalar};
+use crate::kernels::mailbox::Mailbox;
+use crate::kernels::triaccel::{HitLanes, NO_HIT, RayLanes, intersect};
+use crate::ray::{Ray, RayPacket16};
+use crate::traverse::{single, stats};
+use glam::Vec3;
+use std::mem::MaybeUninit;
+use std::sync::atomic::{AtomicU32, Ordering};
+
+/// Per-call switches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Opts {
+    /// The kernel's axis-aligned path (`BuildOptions::axis_aligned_path`).
+    pub axis_aligned_path: bool,
+    /// Inverse mailboxing (off with `flags::NO_MAILBOX`).
+    pub mailbox: bool,
+}
+
+/// A packet ready for traversal, SoA: lanes checked for validity and clipped to the scene box by
+/// the same scalar code as single rays, so both start from bit-identical intervals.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+pub struct Prepared {
+    pub org: [[f32; 16]; 3],
+    pub dir: [[f32; 16]; 3],
+    pub inv: [[f32; 16]; 3],
+    pub tnear: [f32; 16],
+    pub tfar: [f32; 16],
+    pub tmin: [f32; 16],
+    pub tmax: [f32; 16],
+    /// Lanes to trace: requested, valid, and meeting the scene box.
+    pub active: u32,
+    /// Octant of each lane: the sign bits of its direction (x in bit 0).
+    pub octant: [u8; 16],
+}
+
+/// The closest hit of each lane: `id` is a TriAccel index, [`NO_HIT`] where none.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(64))]
+pub struct PacketHits {
+    pub t: [f32; 16],
+    pub u: [f32; 16],
+    pub v: [f32; 16],
+    pub id: [u32; 16],
+}
+
+impl Default for PacketHits {
+    fn default() -> Self {
+        PacketHits {
+            t: [f32::INFINITY; 16],
+            u: [0.0; 16],
+            v: [0.0; 16],
+            id: [NO_HIT; 16],
+        }
+    }
+}
+
+impl Prepared {
+    /// Lanes `lanes` (bit i = lane i) of `rays`; invalid rays and rays that miss the box are
+    /// left out of `active`.
+    #[inline]
+    pub fn new(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
+        let mut p = Prepared {
+            org: [rays.org_x, rays.org_y, rays.org_z],
+            dir: [rays.dir_x, rays.dir_y, rays.dir_z],
+            inv: [[0.0; 16]; 3],
+            tnear: rays.tnear,
+            tfar: rays.tfar,
+            tmin: [f32::INFINITY; 16],
+            tmax: [f32::NEG_INFINITY; 16],
+            active: 0,
+            octant: [0; 16],
+        };
+        for i in 0..16 {
+            if lanes & (1 << i) == 0 {
+                continue;
+            }
+            let ray = rays.get(i);
+            if !ray.is_valid() {
+                continue;
+            }
+            let org = Vec3::from(ray.org);
+            let inv = Vec3::from(ray.dir).recip();
+            if let Some((lo, hi)) = tree.bounds.clip(org, inv, ray.tnear, ray.tfar) {
+                for a in 0..3 {
+                    p.inv[a][i] = inv[a];
+                }
+                p.tmin[i] = lo;
+                p.tmax[i] = hi;
+                p.active |= 1 << i;
+                p.octant[i] = (0..3)
+                    .map(|a| ((ray.dir[a].to_bits() >> 31) as u8) << a)
+                    .sum();
+            }
+        }
+        p
+    }
+
+    /// The active lanes grouped by octant: `(octant bits, lanes)` for each octant present.
+    #[inline]
+    fn octant_lanes(&self) -> ([u32; 8], u32) {
+        let mut by = [0u32; 8];
+        let mut present = 0u32;
+        let mut bits = self.active;
+        while bits != 0 {
+            let i = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let o = self.octant[i] as usize;
+            by[o] |= 1 << i;
+            present |= 1 << o;
+        }
+        (by, present)
+    }
+
+    fn ray(&self, i: usize) -> Ray {
+        Ray {
+            org: [self.org[0][i], self.org[1][i], self.org[2][i]],
+            tnear: self.tnear[i],
+            dir: [self.dir[0][i], self.dir[1][i], self.dir[2][i]],
+            tfar: self.tfar[i],
+        }
+    }
+}
+
+/// How a packet whose rays do not share direction signs is traced: one sub-packet per octant
+/// holding at least this many lanes; the lanes of smaller octants go as single rays. 1 = always
+/// sub-packets, 17 = always single rays. Tunable for measurement (`benches/packet.rs`).
+static MIXED_MIN_LANES: AtomicU32 = AtomicU32::new(DEFAULT_MIXED_MIN_LANES);
+
+/// The default of [`set_mixed_sign_min_lanes`], from `benches/packet.rs` (see the report there).
+pub const DEFAULT_MIXED_MIN_LANES: u32 = 4;
+
+#[doc(hidden)]
+pub fn set_mixed_sign_min_lanes(n: u32) {
+    MIXED_MIN_LANES.store(n, Ordering::Relaxed);
+}
+
+/// One packet traversal of the lanes `active` (sharing one octant) of `p`: returns the lanes
+/// blocked (with `ANY`), writes the hits of the `active` lanes (without).
+type PacketFn = unsafe fn(&KdTree, &[TriAccel], &Prepared, u32, &mut PacketHits, Opts) -> u32;
+
+struct PacketFns {
+    intersect: PacketFn,
+    occluded: PacketFn,
+}
+
+static SCALAR_FNS: PacketFns = PacketFns {
+    intersect: trace_scalar::<false>,
+    occluded: trace_scalar::<true>,
+};
+
+#[cfg(target_arch = "x86_64")]
+static SSE_FNS: PacketFns = PacketFns {
+    intersect: x86::trace_sse::<false>,
+    occluded: x86::trace_sse::<true>,
+};
+#[cfg(target_arch = "x86_64")]
+static AVX2_FNS: PacketFns = PacketFns {
+    intersect: x86::trace_avx2::<false>,
+    occluded: x86::trace_avx2::<true>,
+};
+#[cfg(target_arch = "x86_64")]
+static AVX512_FNS: PacketFns = PacketFns {
+    intersect: x86::trace_avx512::<false>,
+    occluded: x86::trace_avx512::<true>,
+};
+
+#[inline]
+fn fns() -> &'static PacketFns {
+    match isa_or_scalar() {
+        Isa::Scalar => &SCALAR_FNS,
+        #[cfg(target_arch = "x86_64")]
+        Isa::Sse41 => &SSE_FNS,
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => &AVX2_FNS,
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => &AVX512_FNS,
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => &SCALAR_FNS,
+    }
+}
+
+/// Runs `f` on sub-packets of one octant each, and `single` on lanes better traced alone.
+#[inline]
+fn by_octant(p: &Prepared, mut packet: impl FnMut(u32), mut single: impl FnMut(usize)) {
+    if p.active == 0 {
+        return;
+    }
+    let first = p.octant[p.active.trailing_zeros() as usize];
+    let mut bits = p.active;
+    let mut same = true;
+    while bits != 0 {
+        let i = bits.trailing_zeros() as usize;
+        bits &= bits - 1;
+        same &= p.octant[i] == first;
+    }
+    if same {
+        packet(p.active);
+        return;
+    }
+    let min = MIXED_MIN_LANES.load(Ordering::Relaxed);
+    let (by, mut present) = p.octant_lanes();
+    while present != 0 {
+        let o = present.trailing_zeros() as usize;
+        present &= present - 1;
+        let lanes = by[o];
+        if lanes.count_ones() >= min {
+            packet(lanes);
+        } else {
+            stats::bump(|s| s.packet_rays_single += lanes.count_ones() as u64);
+            let mut b = lanes;
+            while b != 0 {
+                single(b.trailing_zeros() as usize);
+                b &= b - 1;
+            }
+        }
+    }
+}
+
+/// Closest hits of the lanes `lanes` of `rays`; other lanes of the result are misses.
+#[inline]
+pub fn intersect16(
+    tree: &KdTree,
+    tris: &[TriAccel],
+    rays: &RayPacket16,
+    lanes: u32,
+    opts: Opts,
+) -> PacketHits {
+    let p = Prepared::new(tree, rays, lanes);
+    let mut out = PacketHits::default();
+    let f = fns().intersect;
+    let mut singles = 0u32;
+    by_octant(
+        &p,
+        // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that
+        // this CPU has it; `lanes` is a subset of `p.active` sharing one octant.
+        |lanes| unsafe {
+            f(tree, tris, &p, lanes, &mut out, opts);
+        },
+        |i| singles |= 1 << i,
+    );
+    while singles != 0 {
+        let i = singles.trailing_zeros() as usize;
+        singles &= singles - 1;
+        if let Some((t, u, v, id)) =
+            single::trace::<false>(tree, tris, &p.ray(i), opts.axis_aligned_path)
+        {
+            (out.t[i], out.u[i], out.v[i], out.id[i]) = (t, u, v, id);
+        }
+    }
+    out
+}
+
+/// Which of the lanes `lanes` of `rays` are blocked (bit i = lane i).
+#[inline]
+pub fn occluded16(
+    tree: &KdTree,
+    tris: &[TriAccel],
+    rays: &RayPacket16,
+    lanes: u32,
+    opts: Opts,
+) -> u32 {
+    let p = Prepared::new(tree, rays, lanes);
+    let mut out = PacketHits::default();
+    let f = fns().occluded;
+    let mut blocked = 0u32;
+    let mut singles = 0u32;
+    by_octant(
+        &p,
+        // SAFETY: as in `intersect16`.
+        |lanes| blocked |= unsafe { f(tree, tris, &p, lanes, &mut out, opts) },
+        |i| singles |= 1 << i,
+    );
+    while singles != 0 {
+        let i = singles.trailing_zeros() as usize;
+        singles &= singles - 1;
+        if single::trace::<true>(tree, tris, &p.ray(i), opts.axis_aligned_path).is_some() {
+            blocked |= 1 << i;
+        }
+    }
+    blocked
+}
+
+/// The scalar width: 16 groups of one `f32` lane, the same generic code.
+///
+/// # Safety
+/// As [`PacketFn`]: `active` is a subset of `p.active` whose lanes share one octant.
+unsafe fn trace_scalar<const ANY: bool>(
+    tree: &KdTree,
+    tris: &[TriAccel],
+    p: &Prepared,
+    active: u32,
+    out: &mut PacketHits,
+    opts: Opts,
+) -> u32 {
+    // SAFETY: the scalar lanes need no particular CPU.
+    unsafe { trace::<f32, 16, ANY>(tree, tris, p, active, out, opts) }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::*;
+    use std::arch::x86_64::{__m128, __m256, __m512};
+
+    /// # Safety
+    /// SSE4.1 must be available; otherwise as [`PacketFn`].
+    #[target_feature(enable = "sse4.1")]
+    pub unsafe fn trace_sse<const ANY: bool>(
+        tree: &KdTree,
+        tris: &[TriAccel],
+        p: &Prepared,
+        active: u32,
+        out: &mut PacketHits,
+        opts: Opts,
+    ) -> u32 {
+        // SAFETY: compiled with SSE4.1, which the caller guarantees.
+        unsafe { trace::<__m128, 4, ANY>(tree, tris, p, active, out, opts) }
+    }
+
+    /// # Safety
+    /// AVX2 must be available; otherwise as [`PacketFn`].
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn trace_avx2<const ANY: bool>(
+        tree: &KdTree,
+        tris: &[TriAccel],
+        p: &Prepared,
+        active: u32,
+        out: &mut PacketHits,
+        opts: Opts,
+    ) -> u32 {
+        // SAFETY: compiled with AVX2, which the caller guarantees.
+        unsafe { trace::<__m256, 2, ANY>(tree, tris, p, active, out, opts) }
+    }
+
+    /// # Safety
+    /// AVX-512F must be available; otherwise as [`PacketFn`].
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn trace_avx512<const ANY: bool>(
+        tree: &KdTree,
+        tris: &[TriAccel],
+        p: &Prepared,
+        active: u32,
+        out: &mut PacketHits,
+        opts: Opts,
+    ) -> u32 {
+        // SAFETY: compiled with AVX-512F, which the caller guarantees.
+        unsafe { trace::<__m512, 1, ANY>(tree, tris, p, active, out, opts) }
+    }
+}
+
+/// A stack entry: the far child and each lane's interval in it.
+#[derive(Clone, Copy)]
+struct Entry<L, const G: usize> {
+    node: u32,
+    tmin: [L; G],
+    tmax: [L; G],
+}
+
+/// The generic packet traversal (see the module comment).
+///
+/// # Safety
+/// `L`'s instruction set must be available and `G * L::WIDTH == 16`; `active` is a subset of
+/// `p.active` whose lanes share one octant.
+#[inline(always)]
+unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
+    tree: &KdTree,
+    tris: &[TriAccel],
+    p: &Prepared,
+    mut active: u32,
+    out: &mut PacketHits,
+    opts: Opts,
+) -> u32 {
+    debug_assert_eq!(G * L::WIDTH, 16);
+    debug_assert_eq!(active & !p.active, 0);
+    let w = L::WIDTH;
+    let all = 0xFFFFu32;
+    let first = active.trailing_zeros() as usize;
+    // Shared signs: the child below the plane comes first where the direction is positive (the
+    // sign of 1/dir, as in single.rs, so -0 counts as negative like its -inf).
+    let neg = [0, 1, 2].map(|a| p.octant[first] >> a & 1 != 0);
+    // SAFETY: lane operations under the caller's ISA contract; loads read `w` floats at
+    // `g * w < 16` from 16-float arrays.
+    unsafe {
+        let ld = |a: &[f32; 16], g: usize| L::load(a.as_ptr().add(g * w));
+        let groups = |f: &dyn Fn(usize) -> L| -> [L; G] { std::array::from_fn(f) };
+        let org: [[L; G]; 3] = std::array::from_fn(|a| groups(&|g| ld(&p.org[a], g)));
+        let inv: [[L; G]; 3] = std::array::from_fn(|a| groups(&|g| ld(&p.inv[a], g)));
+        let rays: [RayLanes<L>; G] = std::array::from_fn(|g| RayLanes {
+            org: [org[0][g], org[1][g], org[2][g]],
+            dir: [ld(&p.dir[0], g), ld(&p.dir[1], g), ld(&p.dir[2], g)],
+            tnear: ld(&p.tnear, g),
+        });
+        let mut hit: [HitLanes<L>; G] = std::array::from_fn(|g| HitLanes {
+            t: ld(&p.tfar, g),
+            u: L::splat(0.0),
+            v: L::splat(0.0),
+            id: L::ids_splat(NO_HIT),
+        });
+        let mut tmin: [L; G] = groups(&|g| ld(&p.tmin, g));
+        let mut tmax: [L; G] = groups(&|g| ld(&p.tmax, g));
+        let masks = |bits: u32| -> [L::Mask; G] {
+            std::array::from_fn(|g| L::mask_from_bits(bits >> (g * w)))
+        };
+        let mut act = masks(active);
+        let mut blocked = 0u32;
+        let mut mailbox = Mailbox::new();
+        let mut stack: [MaybeUninit<Entry<L, G>>; MAX_DEPTH_LIMIT as usize + 1] =
+            [const { MaybeUninit::uninit() }; MAX_DEPTH_LIMIT as usize + 1];
+        let mut sp = 0usize;
+        let mut node = 0usize;
+        stats::bump(|s| s.packets += 1);
+
+        'traverse: loop {
+            stats::bump(|s| s.packet_nodes += 1);
+            let n = tree.nodes[node];
+            if !n.is_leaf() {
+                let a = n.axis();
+                let split = L::splat(n.split());
+                let mut tsplit = [split; G];
+                let mut near_bits = 0u32;
+                let mut far_bits = 0u32;
+                for g in 0..G {
+                    // Same expression as single.rs: bit-identical split distances.
+                    let t = split.sub(org[a][g]).mul(inv[a][g]);
+                    tsplit[g] = t;
+                    let live = tmin[g].le(tmax[g]);
+                    // NaN (origin on the plane, parallel ray) needs both children, as in
+                    // single.rs: both compares are false on NaN.
+                    near_bits |= L::mask_bits(L::mask_andnot(live, t.lt(tmin[g]))) << (g * w);
+                    far_bits |= L::mask_bits(L::mask_andnot(live, tmax[g].lt(t))) << (g * w);
+                }
+                near_bits &= active;
+                far_bits &= active;
+                let (near, far) = if neg[a] {
+                    (n.first_child() + 1, n.first_child())
+                } else {
+                    (n.first_child(), n.first_child() + 1)
+                };
+                if far_bits == 0 && near_bits != 0 {
+                    node = near;
+                    continue;
+                }
+                if near_bits == 0 && far_bits != 0 {
+                    node = far;
+                    continue;
+                }
+                if near_bits != 0 {
+                    let mut e = Entry {
+                        node: far as u32,
+                        tmin,
+                        tmax,
+                    };
+                    for g in 0..G {
+                        let t = tsplit[g];
+                        // max(t, tmin) and min(t, tmax), keeping the interval on NaN.
+                        e.tmin[g] = L::select(tmin[g].lt(t), t, tmin[g]);
+                        tmax[g] = L::select(t.lt(tmax[g]), t, tmax[g]);
+                    }
+                    stack[sp].write(e);
+                    sp += 1;
+                    node = near;
+                    continue;
+                }
+                // No live lane here: fall through to the stack.
+            } else {
+                for &prim in n.prims(&tree.refs) {
+                    // A triangle straddling several leaves was already tested against every
+                    // active lane (tests are not limited to lanes live in the leaf).
+                    if opts.mailbox && mailbox.seen_or_insert::<L>(prim) {
+                        stats::bump(|s| s.mailbox_skips += 1);
+                        continue;
+                    }
+                    stats::bump(|s| s.packet_tests += 1);
+                    let tri = &tris[prim as usize];
+                    let mut hits = 0u32;
+                    for g in 0..G {
+                        let m = intersect(
+                            tri,
+                            prim,
+                            &rays[g],
+                            &mut hit[g],
+                            act[g],
+                            opts.axis_aligned_path,
+                        );
+                        if ANY {
+                            hits |= L::mask_bits(m) << (g * w);
+                        }
+                    }
+                    if ANY && hits != 0 {
+                        blocked |= hits;
+                        active &= !hits;
+                        if active == 0 {
+                            break 'traverse;
+                        }
+                        act = masks(active);
+                    }
+                }
+                // Lanes whose hit (or tfar) lies within the current interval are done: the rest
+                // of their stack starts at or beyond it.
+                let mut done = !active & all;
+                for g in 0..G {
+                    done |= L::mask_bits(hit[g].t.le(tmax[g])) << (g * w);
+                }
+                if done & all == all {
+                    break;
+                }
+            }
+            loop {
+                if sp == 0 {
+                    break 'traverse;
+                }
+                sp -= 1;
+                let e = stack[sp].assume_init_read();
+                let mut live = 0u32;
+                for g in 0..G {
+                    tmin[g] = e.tmin[g];
+                    // min(tmax, hit.t): nothing beyond the closest hit matters.
+                    tmax[g] = L::select(hit[g].t.lt(e.tmax[g]), hit[g].t, e.tmax[g]);
+                    live |= L::mask_bits(tmin[g].le(tmax[g])) << (g * w);
+                }
+                if live & active != 0 {
+                    node = e.node as usize;
+                    break;
+                }
+            }
+        }
+
+        if !ANY {
+            let mut t = [0f32; 16];
+            let mut u = [0f32; 16];
+            let mut v = [0f32; 16];
+            let mut id = [0u32; 16];
+            for g in 0..G {
+                hit[g].t.store(t.as_mut_ptr().add(g * w));
+                hit[g].u.store(u.as_mut_ptr().add(g * w));
+                hit[g].v.store(v.as_mut_ptr().add(g * w));
+                L::ids_store(hit[g].id, id.as_mut_ptr().add(g * w));
+            }
+            let mut bits = active;
+            while bits != 0 {
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                (out.t[i], out.u[i], out.v[i], out.id[i]) = (t[i], u[i], v[i], id[i]);
+            }
+        }
+        blocked
+    }
+}

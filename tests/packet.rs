@@ -1,0 +1,535 @@
+//! Packets and streams report exactly what single rays report, for the ISA in force
+//! (`KDRAY_ISA`; CI runs this suite once per value): same triangle, bit-identical t, u, v.
+
+mod common;
+use common::*;
+use kdray::kernels::dispatch::{CpuFeatures, Isa, choose};
+use kdray::{BuildOptions, ErrorKind, Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene, flags};
+
+fn build_with(meshes: Vec<Mesh>, axis_aligned_path: bool) -> Scene {
+    let mut s = Scene::new();
+    for m in meshes {
+        s.add_mesh(m).unwrap();
+    }
+    let opts = BuildOptions {
+        axis_aligned_path,
+        ..BuildOptions::default()
+    };
+    s.build(&opts).unwrap();
+    s
+}
+
+fn build(meshes: Vec<Mesh>) -> Scene {
+    build_with(meshes, true)
+}
+
+/// Same hit, to the bit: the kernel arithmetic per lane is the same in every path.
+fn assert_same(what: &str, got: &Hit, want: &Hit, ray: &Ray) {
+    let bits = |h: &Hit| {
+        (
+            h.geom_id,
+            h.prim_id,
+            h.is_hit().then(|| {
+                (
+                    h.t.to_bits(),
+                    h.u.to_bits(),
+                    h.v.to_bits(),
+                    h.ng.map(f32::to_bits),
+                )
+            }),
+        )
+    };
+    assert_eq!(
+        bits(got),
+        bits(want),
+        "{what}: {got:?} but single ray {want:?} for {ray:?}"
+    );
+}
+
+/// A hit record no trace call writes: shows that inactive lanes stay untouched.
+const SENTINEL: Hit = Hit {
+    t: -7.0,
+    u: 3.0,
+    v: 4.0,
+    ng: [9.0; 3],
+    prim_id: 12345,
+    geom_id: 54321,
+};
+
+/// Checks one packet (and its lanes as a stream) against single rays, mailbox on and off.
+fn check_packet(scene: &Scene, rays: &[Ray; 16], valid: &[bool; 16]) {
+    let mut packet = RayPacket16::default();
+    for (i, r) in rays.iter().enumerate() {
+        packet.set(i, r);
+    }
+    let single: Vec<Hit> = rays
+        .iter()
+        .map(|r| scene.intersect1(r, 0).unwrap())
+        .collect();
+    let single_occ: Vec<bool> = rays
+        .iter()
+        .map(|r| scene.occluded1(r, 0).unwrap())
+        .collect();
+    for f in [flags::DEFAULT, flags::NO_MAILBOX] {
+        let mut hits = HitPacket16::default();
+        for i in 0..16 {
+            hits.set(i, &SENTINEL);
+        }
+        scene.intersect16(valid, &packet, &mut hits, f).unwrap();
+        let mut occ = [false; 16];
+        let sentinel_occ: [bool; 16] = std::array::from_fn(|i| i % 2 == 0);
+        occ.copy_from_slice(&sentinel_occ);
+        scene.occluded16(valid, &packet, &mut occ, f).unwrap();
+        for i in 0..16 {
+            if valid[i] {
+                assert_same("intersect16", &hits.get(i), &single[i], &rays[i]);
+                assert_eq!(
+                    occ[i], single_occ[i],
+                    "occluded16 lane {i} for {:?}",
+                    rays[i]
+                );
+                assert_eq!(single_occ[i], single[i].is_hit(), "occluded1 vs intersect1");
+            } else {
+                assert_eq!(hits.get(i), SENTINEL, "inactive lane {i} written");
+                assert_eq!(occ[i], sentinel_occ[i], "inactive lane {i} written");
+            }
+        }
+    }
+}
+
+/// Checks a whole stream against single rays, mailbox on and off.
+fn check_stream(scene: &Scene, rays: &[Ray]) {
+    let single: Vec<Hit> = rays
+        .iter()
+        .map(|r| scene.intersect1(r, 0).unwrap())
+        .collect();
+    for f in [flags::DEFAULT, flags::NO_MAILBOX] {
+        let mut hits = vec![SENTINEL; rays.len()];
+        scene.intersect_stream(rays, &mut hits, f).unwrap();
+        let mut occ = vec![false; rays.len()];
+        scene.occluded_stream(rays, &mut occ, f).unwrap();
+        for i in 0..rays.len() {
+            assert_same("intersect_stream", &hits[i], &single[i], &rays[i]);
+            assert_eq!(
+                occ[i],
+                single[i].is_hit(),
+                "occluded_stream {i} for {:?}",
+                rays[i]
+            );
+        }
+    }
+}
+
+fn normalize(v: [f32; 3]) -> [f32; 3] {
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    v.map(|c| c / l)
+}
+
+/// A 4x4 tile of a pinhole camera at `eye` looking at `at` (a tile of `width` x `width` pixels
+/// of a 90-degree view), the tile's corner at pixel (px, py).
+fn camera_tile(eye: [f32; 3], at: [f32; 3], px: u32, py: u32, width: u32) -> [Ray; 16] {
+    let f = normalize([at[0] - eye[0], at[1] - eye[1], at[2] - eye[2]]);
+    let up = if f[1].abs() > 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let r = normalize([
+        f[1] * up[2] - f[2] * up[1],
+        f[2] * up[0] - f[0] * up[2],
+        f[0] * up[1] - f[1] * up[0],
+    ]);
+    let u = [
+        r[1] * f[2] - r[2] * f[1],
+        r[2] * f[0] - r[0] * f[2],
+        r[0] * f[1] - r[1] * f[0],
+    ];
+    std::array::from_fn(|i| {
+        let x = 2.0 * ((px + (i as u32 % 4)) as f32 + 0.5) / width as f32 - 1.0;
+        let y = 1.0 - 2.0 * ((py + (i as u32 / 4)) as f32 + 0.5) / width as f32;
+        let d = [0, 1, 2].map(|k| f[k] + x * r[k] + y * u[k]);
+        Ray::new(eye, d)
+    })
+}
+
+/// Coherent camera tiles from a few eye points around `center` at distance `dist`, the whole
+/// image of `width` x `width` pixels every `step` tiles; returns the tiles.
+fn camera_tiles(center: [f32; 3], dist: f32, width: u32, step: u32) -> Vec<[Ray; 16]> {
+    let eyes = [
+        [center[0], center[1], center[2] + dist],
+        [
+            center[0] + dist * 0.6,
+            center[1] + dist * 0.5,
+            center[2] - dist * 0.6,
+        ],
+        [
+            center[0] - dist * 0.7,
+            center[1] - dist * 0.3,
+            center[2] + dist * 0.6,
+        ],
+    ];
+    let mut tiles = Vec::new();
+    for eye in eyes {
+        for ty in (0..width / 4).step_by(step as usize) {
+            for tx in (0..width / 4).step_by(step as usize) {
+                tiles.push(camera_tile(eye, center, tx * 4, ty * 4, width));
+            }
+        }
+    }
+    tiles
+}
+
+/// Shadow rays toward a point light from the hits of a tile (others invalid: tnear > tfar).
+fn shadow_tile(scene: &Scene, tile: &[Ray; 16], light: [f32; 3]) -> ([Ray; 16], [bool; 16]) {
+    let mut valid = [false; 16];
+    let rays = std::array::from_fn(|i| {
+        let h = scene.intersect1(&tile[i], 0).unwrap();
+        if !h.is_hit() {
+            return Ray {
+                tnear: 1.0,
+                tfar: 0.0,
+                ..tile[i]
+            };
+        }
+        valid[i] = true;
+        let r = &tile[i];
+        let p = [0, 1, 2].map(|k| r.org[k] + h.t * r.dir[k]);
+        let d = [0, 1, 2].map(|k| light[k] - p[k]);
+        Ray {
+            org: p,
+            tnear: 1e-4,
+            dir: d,
+            tfar: 1.0 - 1e-4,
+        }
+    });
+    (rays, valid)
+}
+
+fn random_rays(rng: &mut Rng, n: usize, extent: f32) -> Vec<Ray> {
+    (0..n)
+        .map(|_| {
+            let o = [0; 3].map(|_| rng.range(-extent, extent));
+            Ray::new(o, rng.unit_vector())
+        })
+        .collect()
+}
+
+/// Lanes that must miss whatever the scene: NaN, infinities, zero direction, tnear > tfar.
+fn poison(i: usize, r: Ray) -> Ray {
+    match i % 6 {
+        0 => Ray {
+            org: [f32::NAN, r.org[1], r.org[2]],
+            ..r
+        },
+        1 => Ray {
+            dir: [r.dir[0], f32::INFINITY, r.dir[2]],
+            ..r
+        },
+        2 => Ray { dir: [0.0; 3], ..r },
+        3 => Ray {
+            tnear: 2.0,
+            tfar: 1.0,
+            ..r
+        },
+        4 => Ray {
+            tfar: f32::NAN,
+            ..r
+        },
+        _ => Ray {
+            org: [r.org[0], f32::NEG_INFINITY, r.org[2]],
+            ..r
+        },
+    }
+}
+
+/// Runs the packet and stream checks over `tiles`: as given, with every third lane inactive,
+/// with poisoned lanes, with random lanes mixed in (mixed signs), and as one stream.
+fn check_tiles(scene: &Scene, tiles: &[[Ray; 16]], rng: &mut Rng) {
+    let all = [true; 16];
+    let mut stream = Vec::new();
+    for (k, tile) in tiles.iter().enumerate() {
+        check_packet(scene, tile, &all);
+        stream.extend_from_slice(tile);
+        match k % 4 {
+            0 => {
+                let valid: [bool; 16] = std::array::from_fn(|i| (i + k) % 3 != 0);
+                check_packet(scene, tile, &valid);
+            }
+            1 => {
+                let mut t = *tile;
+                for i in (k % 5..16).step_by(5) {
+                    t[i] = poison(i + k, t[i]);
+                }
+                check_packet(scene, &t, &all);
+                stream.extend_from_slice(&t);
+            }
+            2 => {
+                let mut t = *tile;
+                for i in (k % 3..16).step_by(3) {
+                    t[i].dir = rng.unit_vector();
+                }
+                check_packet(scene, &t, &all);
+            }
+            _ => {
+                // Mirror some lanes: same line, opposite sign on one axis.
+                let mut t = *tile;
+                for i in (0..16).step_by(2) {
+                    t[i].dir[k % 3] = -t[i].dir[k % 3];
+                }
+                check_packet(scene, &t, &all);
+            }
+        }
+    }
+    check_stream(scene, &stream);
+}
+
+fn procedural() -> Vec<Mesh> {
+    vec![
+        uv_sphere(24, [0.0, 0.0, 0.0], 1.0),
+        grid(16, 0, -2.0, 5.0),
+        grid(16, 1, 2.0, 5.0),
+        grid(16, 2, -2.0, 5.0),
+    ]
+}
+
+#[test]
+fn isa_in_force_is_named() {
+    let name = kdray::kernels::isa_name();
+    assert!(
+        ["avx512", "avx2", "sse4.1", "scalar"].contains(&name),
+        "{name}"
+    );
+    if let Ok(v) = std::env::var("KDRAY_ISA") {
+        let want = match v.as_str() {
+            "sse" => "sse4.1",
+            other => other,
+        };
+        if !v.is_empty() {
+            assert_eq!(name, want);
+        }
+    }
+}
+
+#[test]
+fn unknown_or_unavailable_isa_is_refused() {
+    let err = choose(Some("avx512"), CpuFeatures::NONE).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::InvalidArgument);
+    assert!(err.message().contains("KDRAY_ISA=avx512") && err.message().contains("AVX-512F"));
+    let cpu = CpuFeatures {
+        sse41: true,
+        avx2: false,
+        avx512f: false,
+    };
+    assert_eq!(
+        choose(Some("avx2"), cpu).unwrap_err().kind(),
+        ErrorKind::InvalidArgument
+    );
+    assert_eq!(choose(Some("sse"), cpu).unwrap(), Isa::Sse41);
+    let err = choose(Some("neon"), CpuFeatures::detect()).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::InvalidArgument);
+    assert!(err.message().contains("neon"), "{}", err.message());
+    assert_eq!(
+        choose(Some("scalar"), CpuFeatures::NONE).unwrap(),
+        Isa::Scalar
+    );
+    assert_eq!(choose(None, CpuFeatures::NONE).unwrap(), Isa::Scalar);
+    let all = CpuFeatures {
+        sse41: true,
+        avx2: true,
+        avx512f: true,
+    };
+    assert_eq!(choose(None, all).unwrap(), Isa::Avx512);
+}
+
+/// The refusal reaches `Scene::build` (checked in a child process: the choice is cached per
+/// process, so it must not be made in this one).
+#[test]
+fn build_refuses_a_bad_kdray_isa() {
+    if std::env::var_os("KDRAY_PACKET_TEST_CHILD").is_some() {
+        let mut s = Scene::new();
+        s.add_mesh(grid(2, 2, 0.0, 1.0)).unwrap();
+        let err = s.build(&BuildOptions::default()).unwrap_err();
+        assert_eq!(err.kind(), ErrorKind::InvalidArgument);
+        assert!(
+            err.message().contains("KDRAY_ISA=bogus"),
+            "{}",
+            err.message()
+        );
+        return;
+    }
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "build_refuses_a_bad_kdray_isa",
+            "--exact",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env("KDRAY_ISA", "bogus")
+        .env("KDRAY_PACKET_TEST_CHILD", "1")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && text.contains("1 passed"),
+        "child: {text}"
+    );
+}
+
+#[test]
+fn procedural_coherent_and_mixed_packets_match_single_rays() {
+    let mut rng = Rng::new(11);
+    let scene = build(procedural());
+    let tiles = camera_tiles([0.0, 0.0, 0.0], 4.5, 64, 3);
+    check_tiles(&scene, &tiles, &mut rng);
+    // Shadow rays toward a light, as a renderer casts them.
+    for tile in tiles.iter().step_by(2) {
+        let (rays, valid) = shadow_tile(&scene, tile, [1.5, 1.7, 1.2]);
+        check_packet(&scene, &rays, &valid);
+    }
+}
+
+#[test]
+fn random_rays_match_single_rays() {
+    let mut rng = Rng::new(12);
+    let scene = build(vec![soup(3000, 0.3, &mut rng), soup(500, 0.1, &mut rng)]);
+    let rays = random_rays(&mut rng, 16 * 120, 2.0);
+    for chunk in rays.chunks(16) {
+        let tile: [Ray; 16] = chunk.try_into().unwrap();
+        check_packet(&scene, &tile, &[true; 16]);
+    }
+    check_stream(&scene, &rays);
+    // Coherent rays through the soup too.
+    let tiles = camera_tiles([0.0, 0.0, 0.0], 3.0, 32, 2);
+    check_tiles(&scene, &tiles, &mut rng);
+}
+
+/// Axis-parallel rays (zero and negative-zero components), rays in a grid's plane, and origins
+/// on the planes: the cases where the split distance is ±inf or the NaN of 0 * inf.
+#[test]
+fn axis_parallel_and_in_plane_rays_match_single_rays() {
+    let mut rng = Rng::new(13);
+    for aap in [true, false] {
+        let scene = build_with(procedural(), aap);
+        for k in 0..40 {
+            let axis = k % 3;
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            let zero = if k % 4 < 2 { 0.0 } else { -0.0 };
+            let tile: [Ray; 16] = std::array::from_fn(|i| {
+                let mut o = [0; 3].map(|_| rng.range(-2.5, 2.5));
+                // Half the lanes start on a grid line / plane of the procedural scene.
+                if i % 2 == 0 {
+                    o[(axis + 1) % 3] = [-2.0, 2.0, 0.0][k % 3];
+                }
+                if i % 4 == 0 {
+                    o[(axis + 2) % 3] = 0.0;
+                }
+                let mut d = [zero; 3];
+                d[axis] = sign;
+                if i % 3 == 0 {
+                    d[(axis + 1) % 3] = 0.25 * sign;
+                }
+                Ray::new(o, d)
+            });
+            check_packet(&scene, &tile, &[true; 16]);
+            check_stream(&scene, &tile);
+        }
+        // In-plane rays: origin in the grid plane z = -2, direction with z = 0.
+        let tile: [Ray; 16] = std::array::from_fn(|i| {
+            let o = [rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), -2.0];
+            let d = [1.0, if i % 2 == 0 { 0.5 } else { 0.25 }, 0.0];
+            Ray::new(o, d)
+        });
+        check_packet(&scene, &tile, &[true; 16]);
+    }
+}
+
+#[test]
+fn finite_tfar_and_tnear_match_single_rays() {
+    let mut rng = Rng::new(14);
+    let scene = build(procedural());
+    for tile in camera_tiles([0.0, 0.0, 0.0], 4.5, 32, 2) {
+        let t: [Ray; 16] = std::array::from_fn(|i| Ray {
+            tnear: rng.range(0.0, 3.0),
+            tfar: rng.range(3.0, 6.0),
+            ..tile[i]
+        });
+        check_packet(&scene, &t, &[true; 16]);
+        check_stream(&scene, &t);
+    }
+}
+
+#[test]
+fn all_lanes_inactive_or_invalid() {
+    let scene = build(procedural());
+    let tile = camera_tile([0.0, 0.0, 4.0], [0.0; 3], 28, 28, 64);
+    check_packet(&scene, &tile, &[false; 16]);
+    let poisoned: [Ray; 16] = std::array::from_fn(|i| poison(i, tile[i]));
+    check_packet(&scene, &poisoned, &[true; 16]);
+    check_stream(&scene, &poisoned);
+    check_stream(&scene, &[]);
+}
+
+fn real_scene(name: &str, aap: bool) -> Option<Scene> {
+    let path = scene_file(name)?;
+    let mut s = Scene::new();
+    s.add_obj(path).unwrap();
+    let opts = BuildOptions {
+        axis_aligned_path: aap,
+        ..BuildOptions::default()
+    };
+    s.build(&opts).unwrap();
+    Some(s)
+}
+
+fn scene_box(scene: &Scene) -> ([f32; 3], f32) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for m in scene.meshes() {
+        for v in m.vertices() {
+            for k in 0..3 {
+                lo[k] = lo[k].min(v[k]);
+                hi[k] = hi[k].max(v[k]);
+            }
+        }
+    }
+    let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+    let r = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f32::max);
+    (c, r)
+}
+
+fn check_real(name: &str, aap: bool, seed: u64) {
+    let Some(scene) = real_scene(name, aap) else {
+        return;
+    };
+    let mut rng = Rng::new(seed);
+    let (c, r) = scene_box(&scene);
+    let tiles = camera_tiles(c, 1.2 * r, 64, 3);
+    check_tiles(&scene, &tiles, &mut rng);
+    let light = [c[0] + r, c[1] + 1.5 * r, c[2] + r];
+    for tile in tiles.iter().step_by(3) {
+        let (rays, valid) = shadow_tile(&scene, tile, light);
+        check_packet(&scene, &rays, &valid);
+    }
+    // Random rays from inside the box.
+    let rays: Vec<Ray> = random_rays(&mut rng, 16 * 40, 0.5 * r)
+        .into_iter()
+        .map(|ray| Ray {
+            org: [0, 1, 2].map(|k| ray.org[k] + c[k]),
+            ..ray
+        })
+        .collect();
+    for chunk in rays.chunks(16) {
+        check_packet(&scene, &chunk.try_into().unwrap(), &[true; 16]);
+    }
+}
+
+#[test]
+fn bunny_packets_match_single_rays() {
+    check_real("bunny.obj", true, 21);
+}
+
+#[test]
+fn sponza_column_packets_match_single_rays() {
+    check_real("sponza_column.obj", true, 22);
+    check_real("sponza_column.obj", false, 23);
+}
