@@ -1,1 +1,470 @@
-fn main() {}
+//! The paper's workload: 1024x1024 primary rays in 4x4 tiles plus one shadow ray per hit toward
+//! a point light, 2 threads; Mrays/s (primary + shadow rays) and frames per second, medians of
+//! runs. For each ISA this CPU has (one child process per `KDRAY_ISA` value, since the choice is
+//! per process): packets (`intersect16`/`occluded16`), single rays, streams; mailbox on/off;
+//! axis-aligned path on/off; for Bunny and sponza_column. Also: how packets with mixed direction
+//! signs are best traced (sub-packets per octant vs single rays), on ambient-occlusion rays.
+//!
+//! `cargo bench --bench packet` (add `--features stats` for the mailbox counters; the counters
+//! cost time, so take speeds from a run without them). Environment: `KDRAY_SCENES` (scene
+//! folder), `KDRAY_BENCH_RUNS` (runs per figure, default 5), `KDRAY_ISA` (only that ISA),
+//! `KDRAY_BENCH_SIZE` (image side, default 1024), `KDRAY_BENCH_ONLY` (words the figure's label,
+//! e.g. "bunny.obj aap=true Packet mailbox=true", must contain).
+
+use kdray::kernels::dispatch::{CpuFeatures, Isa};
+use kdray::traverse::{packet, stats};
+use kdray::{BuildOptions, Hit, HitPacket16, Ray, RayPacket16, Scene, flags};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+const THREADS: usize = 2;
+
+fn env_usize(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn scenes_dir() -> PathBuf {
+    std::env::var_os("KDRAY_SCENES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"))
+}
+
+/// Pinhole camera and light framing a scene's box.
+#[derive(Clone, Copy)]
+struct View {
+    eye: [f32; 3],
+    fwd: [f32; 3],
+    right: [f32; 3],
+    up: [f32; 3],
+    light: [f32; 3],
+    eps: f32,
+    size: u32,
+}
+
+fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+fn normalize(v: [f32; 3]) -> [f32; 3] {
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    v.map(|c| c / l)
+}
+
+impl View {
+    fn new(scene: &Scene, size: u32) -> View {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for m in scene.meshes() {
+            for v in m.vertices() {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(v[k]);
+                    hi[k] = hi[k].max(v[k]);
+                }
+            }
+        }
+        let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+        let r = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f32::max);
+        // Front view (+z), slightly from above; a 40-degree field of view fills the image.
+        let eye = [c[0] + 0.1 * r, c[1] + 0.2 * r, c[2] + 1.5 * r];
+        let fwd = normalize(sub(c, eye));
+        let right = normalize(cross(fwd, [0.0, 1.0, 0.0]));
+        let up = cross(right, fwd);
+        let s = (20.0f32).to_radians().tan();
+        View {
+            eye,
+            fwd,
+            right: right.map(|x| x * s),
+            up: up.map(|x| x * s),
+            light: [c[0] + r, c[1] + 2.0 * r, c[2] + 1.5 * r],
+            eps: 1e-4 * r,
+            size,
+        }
+    }
+
+    fn primary(&self, x: u32, y: u32) -> Ray {
+        let px = 2.0 * (x as f32 + 0.5) / self.size as f32 - 1.0;
+        let py = 1.0 - 2.0 * (y as f32 + 0.5) / self.size as f32;
+        let d = [0, 1, 2].map(|k| self.fwd[k] + px * self.right[k] + py * self.up[k]);
+        Ray::new(self.eye, d)
+    }
+
+    /// Shadow ray from the hit of `r` toward the light (not normalised: t in (0, 1)).
+    fn shadow(&self, r: &Ray, h: &Hit) -> Ray {
+        let p = [0, 1, 2].map(|k| r.org[k] + h.t * r.dir[k]);
+        let d = sub(self.light, p);
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        Ray {
+            org: p,
+            tnear: self.eps / len,
+            dir: d,
+            tfar: 1.0 - self.eps / len,
+        }
+    }
+
+    fn tiles(&self) -> usize {
+        (self.size as usize / 4).pow(2)
+    }
+
+    fn tile(&self, t: usize) -> [Ray; 16] {
+        let per_row = self.size as usize / 4;
+        let (tx, ty) = ((t % per_row) as u32 * 4, (t / per_row) as u32 * 4);
+        std::array::from_fn(|i| self.primary(tx + i as u32 % 4, ty + i as u32 / 4))
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Mode {
+    Packet,
+    Single,
+    Stream,
+}
+
+/// Per frame: rays traced, and the primitive id seen by each pixel (for agreement checks).
+struct Frame {
+    rays: u64,
+    prims: Vec<u32>,
+}
+
+/// Renders one frame with `THREADS` threads; `prims` is filled when `record`.
+fn render(scene: &Scene, view: &View, mode: Mode, f: u32, record: bool) -> Frame {
+    let next = AtomicUsize::new(0);
+    let rays = AtomicUsize::new(0);
+    let n = view.tiles();
+    let prims: Vec<std::sync::atomic::AtomicU32> = if record {
+        (0..n * 16)
+            .map(|_| std::sync::atomic::AtomicU32::new(0))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    const CHUNK: usize = 64; // tiles a thread takes at once
+    std::thread::scope(|s| {
+        for _ in 0..THREADS {
+            s.spawn(|| {
+                let mut count = 0usize;
+                let mut stream_rays = Vec::with_capacity(CHUNK * 16);
+                let mut stream_hits = Vec::with_capacity(CHUNK * 16);
+                let mut shadow = Vec::with_capacity(CHUNK * 16);
+                let mut occ = Vec::with_capacity(CHUNK * 16);
+                loop {
+                    let start = next.fetch_add(CHUNK, Ordering::Relaxed);
+                    if start >= n {
+                        break;
+                    }
+                    let end = (start + CHUNK).min(n);
+                    let put = |t: usize, i: usize, h: &Hit| {
+                        if record {
+                            prims[t * 16 + i].store(h.prim_id, Ordering::Relaxed);
+                        }
+                    };
+                    match mode {
+                        Mode::Packet => {
+                            for t in start..end {
+                                let tile = view.tile(t);
+                                let mut rp = RayPacket16::default();
+                                for (i, r) in tile.iter().enumerate() {
+                                    rp.set(i, r);
+                                }
+                                let mut hp = HitPacket16::default();
+                                scene.intersect16(&[true; 16], &rp, &mut hp, f).unwrap();
+                                let mut valid = [false; 16];
+                                let mut sp = RayPacket16::default();
+                                for i in 0..16 {
+                                    let h = hp.get(i);
+                                    put(t, i, &h);
+                                    if h.is_hit() {
+                                        valid[i] = true;
+                                        sp.set(i, &view.shadow(&tile[i], &h));
+                                    }
+                                }
+                                let mut o = [false; 16];
+                                scene.occluded16(&valid, &sp, &mut o, f).unwrap();
+                                count += 16 + valid.iter().filter(|&&v| v).count();
+                            }
+                        }
+                        Mode::Single => {
+                            for t in start..end {
+                                for (i, r) in view.tile(t).iter().enumerate() {
+                                    let h = scene.intersect1(r, f).unwrap();
+                                    put(t, i, &h);
+                                    count += 1;
+                                    if h.is_hit() {
+                                        scene.occluded1(&view.shadow(r, &h), f).unwrap();
+                                        count += 1;
+                                    }
+                                }
+                            }
+                        }
+                        Mode::Stream => {
+                            stream_rays.clear();
+                            for t in start..end {
+                                stream_rays.extend_from_slice(&view.tile(t));
+                            }
+                            stream_hits.clear();
+                            stream_hits.resize(stream_rays.len(), Hit::MISS);
+                            scene
+                                .intersect_stream(&stream_rays, &mut stream_hits, f)
+                                .unwrap();
+                            shadow.clear();
+                            for (k, (r, h)) in stream_rays.iter().zip(&stream_hits).enumerate() {
+                                put(start + k / 16, k % 16, h);
+                                if h.is_hit() {
+                                    shadow.push(view.shadow(r, h));
+                                }
+                            }
+                            occ.clear();
+                            occ.resize(shadow.len(), false);
+                            scene.occluded_stream(&shadow, &mut occ, f).unwrap();
+                            count += stream_rays.len() + shadow.len();
+                        }
+                    }
+                }
+                rays.fetch_add(count, Ordering::Relaxed);
+            });
+        }
+    });
+    Frame {
+        rays: rays.load(Ordering::Relaxed) as u64,
+        prims: prims.into_iter().map(|p| p.into_inner()).collect(),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+/// (Mrays/s, frames/s) medians over `runs` frames, after one warm-up frame.
+fn measure(runs: usize, mut frame: impl FnMut() -> u64) -> (f64, f64) {
+    frame();
+    let mut mrays = Vec::new();
+    let mut fps = Vec::new();
+    for _ in 0..runs {
+        let t = Instant::now();
+        let n = frame();
+        let s = t.elapsed().as_secs_f64();
+        mrays.push(n as f64 / s / 1e6);
+        fps.push(1.0 / s);
+    }
+    (median(mrays), median(fps))
+}
+
+/// Ambient-occlusion rays: from each primary hit one ray in a random direction (mixed signs
+/// within a packet), length 0.3 of the scene; returns the packets and their valid lanes.
+fn ao_packets(scene: &Scene, view: &View) -> Vec<(RayPacket16, [bool; 16])> {
+    let mut seed = 0x9E3779B97F4A7C15u64;
+    let mut rnd = move || {
+        seed ^= seed >> 12;
+        seed ^= seed << 25;
+        seed ^= seed >> 27;
+        (seed.wrapping_mul(0x2545F4914F6CDD1D) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+    };
+    let r = view.eps * 1e4;
+    let mut out = Vec::new();
+    for t in (0..view.tiles()).step_by(4) {
+        let tile = view.tile(t);
+        let mut rp = RayPacket16::default();
+        let mut valid = [false; 16];
+        for (i, ray) in tile.iter().enumerate() {
+            let h = scene.intersect1(ray, 0).unwrap();
+            if h.is_hit() {
+                let p = [0, 1, 2].map(|k| ray.org[k] + h.t * ray.dir[k]);
+                let d = [rnd(), rnd(), rnd()];
+                rp.set(
+                    i,
+                    &Ray {
+                        org: p,
+                        tnear: view.eps,
+                        dir: d,
+                        tfar: 0.3 * r,
+                    },
+                );
+                valid[i] = true;
+            }
+        }
+        if valid.iter().any(|&v| v) {
+            out.push((rp, valid));
+        }
+    }
+    out
+}
+
+fn child() {
+    let runs = env_usize("KDRAY_BENCH_RUNS", 5);
+    let size = env_usize("KDRAY_BENCH_SIZE", 1024) as u32;
+    let isa = kdray::kernels::isa_name();
+    // `KDRAY_BENCH_ONLY="bunny aap=true Packet"`: only figures whose label has every word.
+    let only: Vec<String> = std::env::var("KDRAY_BENCH_ONLY")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    for name in ["bunny.obj", "sponza_column.obj"] {
+        let path = scenes_dir().join(name);
+        if !path.is_file() {
+            println!(
+                "skipped: scene {} not found (set KDRAY_SCENES)",
+                path.display()
+            );
+            continue;
+        }
+        for aap in [true, false] {
+            let mut scene = Scene::new();
+            scene.add_obj(&path).unwrap();
+            let opts = BuildOptions {
+                axis_aligned_path: aap,
+                ..BuildOptions::default()
+            };
+            scene.build(&opts).unwrap();
+            let view = View::new(&scene, size);
+            let reference = render(&scene, &view, Mode::Single, 0, true);
+            let hits = reference.rays - (size as u64).pow(2);
+            for (mode, f) in [
+                (Mode::Packet, flags::DEFAULT),
+                (Mode::Packet, flags::NO_MAILBOX),
+                (Mode::Stream, flags::DEFAULT),
+                (Mode::Stream, flags::NO_MAILBOX),
+                (Mode::Single, flags::DEFAULT),
+            ] {
+                let label = format!(
+                    "{name} aap={aap} {mode:?} mailbox={}",
+                    f & flags::NO_MAILBOX == 0
+                );
+                if !only.iter().all(|w| label.contains(w.as_str())) {
+                    continue;
+                }
+                let check = render(&scene, &view, mode, f, true);
+                let differ = check
+                    .prims
+                    .iter()
+                    .zip(&reference.prims)
+                    .filter(|(a, b)| a != b)
+                    .count();
+                stats::take();
+                let (mrays, fps) = measure(runs, || render(&scene, &view, mode, f, false).rays);
+                let st = stats::take();
+                let mb = if f & flags::NO_MAILBOX != 0 {
+                    "off"
+                } else {
+                    "on "
+                };
+                let counters = if stats::ENABLED && mode != Mode::Single {
+                    // Counters are per thread: the main thread's are empty; report the ratio
+                    // from a single-threaded frame instead.
+                    let _ = st;
+                    stats::take();
+                    let tiles = view.tiles();
+                    for t in 0..tiles {
+                        let tile = view.tile(t);
+                        let mut rp = RayPacket16::default();
+                        for (i, r) in tile.iter().enumerate() {
+                            rp.set(i, r);
+                        }
+                        let mut hp = HitPacket16::default();
+                        scene.intersect16(&[true; 16], &rp, &mut hp, f).unwrap();
+                    }
+                    let s = stats::take();
+                    format!(
+                        "  primary: {} packets, {} packet-triangle tests, {} skipped by mailbox ({:.1}%), {} nodes",
+                        s.packets,
+                        s.packet_tests,
+                        s.mailbox_skips,
+                        100.0 * s.mailbox_skips as f64
+                            / (s.packet_tests + s.mailbox_skips).max(1) as f64,
+                        s.packet_nodes
+                    )
+                } else {
+                    String::new()
+                };
+                println!(
+                    "{isa:7} {name:18} aap {:3} {:6} mailbox {mb}  {mrays:7.2} Mrays/s  {fps:6.2} fps  ({} shadow rays, {differ} pixels differ from single){counters}",
+                    if aap { "on" } else { "off" },
+                    format!("{mode:?}").to_lowercase(),
+                    hits
+                );
+            }
+            if aap && name == "bunny.obj" && only.iter().all(|w| "bunny mixed".contains(w.as_str()))
+            {
+                // Mixed-sign packets: sub-packets per octant (min lanes 1), single rays (17),
+                // or in between.
+                let ao = ao_packets(&scene, &view);
+                let lanes: usize = ao
+                    .iter()
+                    .map(|(_, v)| v.iter().filter(|&&x| x).count())
+                    .sum();
+                for min in [1u32, 2, 4, 8, 17] {
+                    packet::set_mixed_sign_min_lanes(min);
+                    let (mrays, _) = measure(runs, || {
+                        let next = AtomicUsize::new(0);
+                        std::thread::scope(|s| {
+                            for _ in 0..THREADS {
+                                s.spawn(|| {
+                                    loop {
+                                        let k = next.fetch_add(16, Ordering::Relaxed);
+                                        if k >= ao.len() {
+                                            break;
+                                        }
+                                        for (rp, valid) in &ao[k..(k + 16).min(ao.len())] {
+                                            let mut o = [false; 16];
+                                            scene.occluded16(valid, rp, &mut o, 0).unwrap();
+                                        }
+                                    }
+                                });
+                            }
+                        });
+                        lanes as u64
+                    });
+                    println!(
+                        "{isa:7} {name:18} mixed-sign AO packets, octant sub-packets of >= {min:2} lanes (else single rays): {mrays:7.2} Mrays/s"
+                    );
+                }
+                packet::set_mixed_sign_min_lanes(packet::DEFAULT_MIXED_MIN_LANES);
+            }
+        }
+    }
+}
+
+fn main() {
+    if std::env::var_os("KDRAY_BENCH_CHILD").is_some() {
+        child();
+        return;
+    }
+    let cpu = CpuFeatures::detect();
+    let forced = std::env::var("KDRAY_ISA").ok().filter(|v| !v.is_empty());
+    let isas: Vec<&str> = match &forced {
+        Some(v) => vec![v.as_str()],
+        None => Isa::ALL
+            .iter()
+            .rev()
+            .filter(|&&i| cpu.has(i))
+            .map(|i| match i {
+                Isa::Sse41 => "sse",
+                other => other.name(),
+            })
+            .collect(),
+    };
+    println!(
+        "kdray packet bench: {}x{} primary rays in 4x4 tiles + shadow rays, {THREADS} threads, median of {} runs",
+        env_usize("KDRAY_BENCH_SIZE", 1024),
+        env_usize("KDRAY_BENCH_SIZE", 1024),
+        env_usize("KDRAY_BENCH_RUNS", 5)
+    );
+    for isa in isas {
+        let status = std::process::Command::new(std::env::current_exe().unwrap())
+            .env("KDRAY_ISA", isa)
+            .env("KDRAY_BENCH_CHILD", "1")
+            .status()
+            .unwrap();
+        assert!(status.success(), "bench child for KDRAY_ISA={isa} failed");
+    }
+}

@@ -58,16 +58,16 @@ pub fn closest_hit(
                 continue;
             }
             let p = c.map(|v| v.to_array());
-            if let Some((t, u, v)) = intersect_triangle(org, dir, p, tnear as f64, tfar as f64) {
-                if best.is_none_or(|b| t < b.t) {
-                    best = Some(RefHit {
-                        t,
-                        u,
-                        v,
-                        geom_id: g as u32,
-                        prim_id: i as u32,
-                    });
-                }
+            if let Some((t, u, v)) = intersect_triangle(org, dir, p, tnear as f64, tfar as f64)
+                && best.is_none_or(|b| t < b.t)
+            {
+                best = Some(RefHit {
+                    t,
+                    u,
+                    v,
+                    geom_id: g as u32,
+                    prim_id: i as u32,
+                });
             }
         }
     }

@@ -504,6 +504,13 @@ fn check_real(name: &str, aap: bool, seed: u64) {
     let mut rng = Rng::new(seed);
     let (c, r) = scene_box(&scene);
     let tiles = camera_tiles(c, 1.2 * r, 64, 3);
+    // The views must actually see the model, or the comparisons below would prove little.
+    let seen = tiles
+        .iter()
+        .flatten()
+        .filter(|r| scene.intersect1(r, 0).unwrap().is_hit())
+        .count();
+    assert!(seen * 10 > tiles.len() * 16, "{name}: only {seen} hits");
     check_tiles(&scene, &tiles, &mut rng);
     let light = [c[0] + r, c[1] + 1.5 * r, c[2] + r];
     for tile in tiles.iter().step_by(3) {

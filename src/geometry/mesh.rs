@@ -36,7 +36,7 @@ impl Mesh {
                 "vertex stride {stride} floats is below 3 (one xyz)"
             )));
         }
-        if indices.len() % 3 != 0 {
+        if !indices.len().is_multiple_of(3) {
             return Err(Error::invalid_argument(format!(
                 "{} indices is not a whole number of triangles",
                 indices.len()

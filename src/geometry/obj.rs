@@ -53,7 +53,7 @@ pub fn load_obj(path: impl AsRef<Path>) -> Result<Mesh> {
             indices.push(g as u32);
         }
     }
-    if vertices.len() % 3 != 0 {
+    if !vertices.len().is_multiple_of(3) {
         return Err(Error::new(
             ErrorKind::Parse,
             format!(

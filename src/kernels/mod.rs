@@ -18,7 +18,9 @@ pub mod triaccel;
 /// # Safety
 /// Implementations for SIMD types may only be called on a CPU that has the instruction set, and
 /// only from inside a function compiled with it (`#[target_feature]`), into which the
-/// `#[inline(always)]` generic kernels are then inlined whole.
+/// `#[inline(always)]` generic kernels are then inlined whole. That is the whole contract of
+/// every method (plus valid pointers for the loads and stores).
+#[allow(clippy::missing_safety_doc)]
 pub unsafe trait Lanes: Copy {
     const WIDTH: usize;
     type Mask: Copy;

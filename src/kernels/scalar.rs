@@ -50,6 +50,8 @@ unsafe impl Lanes for f32 {
     unsafe fn eq(self, o: f32) -> bool {
         self == o
     }
+    // `self != 0.0` would be true on NaN.
+    #[allow(clippy::double_comparisons)]
     #[inline(always)]
     unsafe fn nonzero(self) -> bool {
         self < 0.0 || self > 0.0

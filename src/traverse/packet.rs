@@ -548,11 +548,11 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
             let mut u = [0f32; 16];
             let mut v = [0f32; 16];
             let mut id = [0u32; 16];
-            for g in 0..G {
-                hit[g].t.store(t.as_mut_ptr().add(g * w));
-                hit[g].u.store(u.as_mut_ptr().add(g * w));
-                hit[g].v.store(v.as_mut_ptr().add(g * w));
-                L::ids_store(hit[g].id, id.as_mut_ptr().add(g * w));
+            for (g, h) in hit.iter().enumerate() {
+                h.t.store(t.as_mut_ptr().add(g * w));
+                h.u.store(u.as_mut_ptr().add(g * w));
+                h.v.store(v.as_mut_ptr().add(g * w));
+                L::ids_store(h.id, id.as_mut_ptr().add(g * w));
             }
             let mut bits = active;
             while bits != 0 {

@@ -8,6 +8,9 @@ use super::packet::{self, Opts};
 use super::single;
 use crate::geometry::TriAccel;
 use crate::kdtree::KdTree;
+
+/// A kernel hit: `(t, u, v, TriAccel index)`.
+pub type KernelHit = (f32, f32, f32, u32);
 use crate::kernels::triaccel::NO_HIT;
 use crate::ray::{Ray, RayPacket16};
 
@@ -56,7 +59,7 @@ fn gather(rays: &[Ray], mut f: impl FnMut(Run)) {
                     None => lead = Some((o, u)),
                     Some((lo, lu)) => {
                         let cos = lu[0] * u[0] + lu[1] * u[1] + lu[2] * u[2];
-                        if o != lo || !(cos >= MIN_COS) {
+                        if o != lo || cos < MIN_COS || cos.is_nan() {
                             break;
                         }
                     }
@@ -91,7 +94,7 @@ pub fn intersect(
     tris: &[TriAccel],
     rays: &[Ray],
     opts: Opts,
-    emit: &mut dyn FnMut(usize, Option<(f32, f32, f32, u32)>),
+    emit: &mut dyn FnMut(usize, Option<KernelHit>),
 ) {
     gather(rays, |run| match run {
         Run::Packet {
