@@ -10,11 +10,7 @@ use kdray::{BuildOptions, Mesh, Ray, Scene};
 fn check(scene: &Scene, meshes: &[Mesh], ray: &Ray) -> bool {
     let hit = scene.intersect1(ray, 0).unwrap();
     let refs = all_hits(meshes, ray.org, ray.dir, ray.tnear, ray.tfar);
-    let scale = ray
-        .org
-        .iter()
-        .chain(ray.dir.iter())
-        .fold(1.0f64, |m, c| m.max(c.abs() as f64));
+    let scale = ray.org.iter().chain(ray.dir.iter()).fold(1.0f64, |m, c| m.max(c.abs() as f64));
     let tol = |t: f64| 1e-5 * t.abs().max(1e-3 * scale) + 1e-6;
     match refs.first() {
         None => {
@@ -36,11 +32,7 @@ fn check(scene: &Scene, meshes: &[Mesh], ray: &Ray) -> bool {
                     && (r.t - r0.t).abs() <= tol(r0.t)
                     && (hit.t as f64 - r.t).abs() <= tol(r.t)
             });
-            assert!(
-                ok,
-                "hit {hit:?} but reference {:?} for {ray:?}",
-                &refs[..refs.len().min(3)]
-            );
+            assert!(ok, "hit {hit:?} but reference {:?} for {ray:?}", &refs[..refs.len().min(3)]);
             assert!(scene.occluded1(ray, 0).unwrap());
         }
     }
@@ -61,11 +53,7 @@ fn random_soup_matches_reference() {
     let mut rng = Rng::new(1);
     let scene = build(vec![soup(2000, 0.3, &mut rng), soup(500, 0.1, &mut rng)]);
     for _ in 0..3000 {
-        let org = [
-            rng.range(-2.0, 2.0),
-            rng.range(-2.0, 2.0),
-            rng.range(-2.0, 2.0),
-        ];
+        let org = [rng.range(-2.0, 2.0), rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
         let ray = Ray::new(org, rng.unit_vector());
         check(&scene, scene.meshes(), &ray);
     }
@@ -82,11 +70,7 @@ fn spheres_and_axis_aligned_grids_match_reference() {
     ]);
     for i in 0..3000 {
         let org = if i % 2 == 0 {
-            [
-                rng.range(-0.5, 0.5),
-                rng.range(-0.5, 0.5),
-                rng.range(-0.5, 0.5),
-            ]
+            [rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), rng.range(-0.5, 0.5)]
         } else {
             [rng.range(-6.0, 6.0), rng.range(-6.0, 6.0), 6.0]
         };

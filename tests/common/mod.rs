@@ -26,11 +26,7 @@ impl Rng {
     }
     pub fn unit_vector(&mut self) -> [f32; 3] {
         loop {
-            let v = [
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-                self.range(-1.0, 1.0),
-            ];
+            let v = [self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0)];
             let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
             if l > 0.1 && l <= 1.0 {
                 return v.map(|c| c / l);
@@ -64,12 +60,7 @@ pub fn uv_sphere(n: u32, center: [f32; 3], radius: f32) -> Mesh {
     }
     for r in 1..rings - 1 {
         for s in 0..segs {
-            let (a, b, c, d) = (
-                ring(r, s),
-                ring(r, s + 1),
-                ring(r + 1, s),
-                ring(r + 1, s + 1),
-            );
+            let (a, b, c, d) = (ring(r, s), ring(r, s + 1), ring(r + 1, s), ring(r + 1, s + 1));
             idx.push([a, c, b]);
             idx.push([b, c, d]);
         }
@@ -111,11 +102,7 @@ pub fn soup(n: usize, size: f32, rng: &mut Rng) -> Mesh {
     let mut v = Vec::new();
     let mut idx = Vec::new();
     for t in 0..n {
-        let c = [
-            rng.range(-1.0, 1.0),
-            rng.range(-1.0, 1.0),
-            rng.range(-1.0, 1.0),
-        ];
+        let c = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
         for _ in 0..3 {
             v.push([
                 c[0] + size * rng.range(-0.5, 0.5),
