@@ -100,6 +100,11 @@ unsafe impl Lanes for __m256 {
         unsafe { _mm256_andnot_ps(b, a) }
     }
     #[inline(always)]
+    unsafe fn sign_bits(self) -> u32 {
+        // SAFETY: AVX under the trait's contract.
+        unsafe { _mm256_movemask_ps(self) as u32 }
+    }
+    #[inline(always)]
     unsafe fn mask_bits(m: Self::Mask) -> u32 {
         // SAFETY: AVX under the trait's contract.
         unsafe { _mm256_movemask_ps(m) as u32 }

@@ -99,6 +99,11 @@ unsafe impl Lanes for __m512 {
         a & !b
     }
     #[inline(always)]
+    unsafe fn sign_bits(self) -> u32 {
+        // SAFETY: AVX-512F under the trait's contract: a set sign bit is a negative integer.
+        unsafe { _mm512_cmplt_epi32_mask(_mm512_castps_si512(self), _mm512_setzero_si512()) as u32 }
+    }
+    #[inline(always)]
     unsafe fn mask_bits(m: Self::Mask) -> u32 {
         m as u32
     }

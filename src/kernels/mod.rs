@@ -52,6 +52,8 @@ pub unsafe trait Lanes: Copy {
     unsafe fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     /// `a AND NOT b`.
     unsafe fn mask_andnot(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    /// The sign bit of each lane (so -0 and -NaN count), lane 0 in bit 0.
+    unsafe fn sign_bits(self) -> u32;
     /// One bit per lane, lane 0 in bit 0 (movemask).
     unsafe fn mask_bits(m: Self::Mask) -> u32;
     unsafe fn mask_from_bits(bits: u32) -> Self::Mask;

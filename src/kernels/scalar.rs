@@ -78,6 +78,10 @@ unsafe impl Lanes for f32 {
         a & !b
     }
     #[inline(always)]
+    unsafe fn sign_bits(self) -> u32 {
+        self.to_bits() >> 31
+    }
+    #[inline(always)]
     unsafe fn mask_bits(m: bool) -> u32 {
         m as u32
     }

@@ -100,6 +100,11 @@ unsafe impl Lanes for __m128 {
         unsafe { _mm_andnot_ps(b, a) }
     }
     #[inline(always)]
+    unsafe fn sign_bits(self) -> u32 {
+        // SAFETY: SSE under the trait's contract.
+        unsafe { _mm_movemask_ps(self) as u32 }
+    }
+    #[inline(always)]
     unsafe fn mask_bits(m: Self::Mask) -> u32 {
         // SAFETY: SSE under the trait's contract.
         unsafe { _mm_movemask_ps(m) as u32 }

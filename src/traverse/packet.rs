@@ -21,7 +21,6 @@ use crate::kernels::mailbox::Mailbox;
 use crate::kernels::triaccel::{HitLanes, NO_HIT, RayLanes, intersect};
 use crate::ray::{Ray, RayPacket16};
 use crate::traverse::{single, stats};
-use glam::Vec3;
 use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicU32, Ordering};
 
@@ -48,8 +47,8 @@ pub struct Prepared {
     pub tmax: [f32; 16],
     /// Lanes to trace: requested, valid, and meeting the scene box.
     pub active: u32,
-    /// Octant of each lane: the sign bits of its direction (x in bit 0).
-    pub octant: [u8; 16],
+    /// Direction sign bits per axis (bit i = lane i; -0 counts as negative, like its 1/-0).
+    pub signs: [u32; 3],
 }
 
 /// The closest hit of each lane: `id` is a TriAccel index, [`NO_HIT`] where none.
@@ -74,60 +73,24 @@ impl Default for PacketHits {
 }
 
 impl Prepared {
-    /// Lanes `lanes` (bit i = lane i) of `rays`; invalid rays and rays that miss the box are
-    /// left out of `active`.
-    #[inline]
+    /// Lanes `lanes` (bit i = lane i) of `rays`, prepared with the scalar kernels (see
+    /// [`prepare`]); packet calls use the ISA's own instantiation.
     pub fn new(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
-        let mut p = Prepared {
-            org: [rays.org_x, rays.org_y, rays.org_z],
-            dir: [rays.dir_x, rays.dir_y, rays.dir_z],
-            inv: [[0.0; 16]; 3],
-            tnear: rays.tnear,
-            tfar: rays.tfar,
-            tmin: [f32::INFINITY; 16],
-            tmax: [f32::NEG_INFINITY; 16],
-            active: 0,
-            octant: [0; 16],
-        };
-        for i in 0..16 {
-            if lanes & (1 << i) == 0 {
-                continue;
-            }
-            let ray = rays.get(i);
-            if !ray.is_valid() {
-                continue;
-            }
-            let org = Vec3::from(ray.org);
-            let inv = Vec3::from(ray.dir).recip();
-            if let Some((lo, hi)) = tree.bounds.clip(org, inv, ray.tnear, ray.tfar) {
-                for a in 0..3 {
-                    p.inv[a][i] = inv[a];
-                }
-                p.tmin[i] = lo;
-                p.tmax[i] = hi;
-                p.active |= 1 << i;
-                p.octant[i] = (0..3)
-                    .map(|a| ((ray.dir[a].to_bits() >> 31) as u8) << a)
-                    .sum();
-            }
-        }
-        p
+        // SAFETY: the scalar lanes need no particular CPU.
+        unsafe { prepare::<f32, 16>(tree, rays, lanes) }
     }
 
-    /// The active lanes grouped by octant: `(octant bits, lanes)` for each octant present.
-    #[inline]
-    fn octant_lanes(&self) -> ([u32; 8], u32) {
-        let mut by = [0u32; 8];
-        let mut present = 0u32;
-        let mut bits = self.active;
-        while bits != 0 {
-            let i = bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            let o = self.octant[i] as usize;
-            by[o] |= 1 << i;
-            present |= 1 << o;
-        }
-        (by, present)
+    /// The active lanes of octant `o` (sign bits x, y, z in bits 0, 1, 2).
+    #[inline(always)]
+    fn octant_lanes(&self, o: usize) -> u32 {
+        let pick = |a: usize| {
+            if o >> a & 1 != 0 {
+                self.signs[a]
+            } else {
+                !self.signs[a]
+            }
+        };
+        self.active & pick(0) & pick(1) & pick(2)
     }
 
     fn ray(&self, i: usize) -> Ray {
@@ -157,28 +120,36 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
 /// blocked (with `ANY`), writes the hits of the `active` lanes (without).
 type PacketFn = unsafe fn(&KdTree, &[TriAccel], &Prepared, u32, &mut PacketHits, Opts) -> u32;
 
+/// [`prepare`] for one ISA.
+type PrepareFn = unsafe fn(&KdTree, &RayPacket16, u32) -> Prepared;
+
 struct PacketFns {
+    prepare: PrepareFn,
     intersect: PacketFn,
     occluded: PacketFn,
 }
 
 static SCALAR_FNS: PacketFns = PacketFns {
+    prepare: prepare::<f32, 16>,
     intersect: trace_scalar::<false>,
     occluded: trace_scalar::<true>,
 };
 
 #[cfg(target_arch = "x86_64")]
 static SSE_FNS: PacketFns = PacketFns {
+    prepare: x86::prepare_sse,
     intersect: x86::trace_sse::<false>,
     occluded: x86::trace_sse::<true>,
 };
 #[cfg(target_arch = "x86_64")]
 static AVX2_FNS: PacketFns = PacketFns {
+    prepare: x86::prepare_avx2,
     intersect: x86::trace_avx2::<false>,
     occluded: x86::trace_avx2::<true>,
 };
 #[cfg(target_arch = "x86_64")]
 static AVX512_FNS: PacketFns = PacketFns {
+    prepare: x86::prepare_avx512,
     intersect: x86::trace_avx512::<false>,
     occluded: x86::trace_avx512::<true>,
 };
@@ -198,30 +169,24 @@ fn fns() -> &'static PacketFns {
     }
 }
 
-/// Runs `f` on sub-packets of one octant each, and `single` on lanes better traced alone.
+/// Runs `packet` on sub-packets of one octant each, and `single` on lanes better traced alone.
 #[inline]
 fn by_octant(p: &Prepared, mut packet: impl FnMut(u32), mut single: impl FnMut(usize)) {
-    if p.active == 0 {
+    let a = p.active;
+    if a == 0 {
         return;
     }
-    let first = p.octant[p.active.trailing_zeros() as usize];
-    let mut bits = p.active;
-    let mut same = true;
-    while bits != 0 {
-        let i = bits.trailing_zeros() as usize;
-        bits &= bits - 1;
-        same &= p.octant[i] == first;
-    }
-    if same {
-        packet(p.active);
+    // One octant: every sign mask is all-or-nothing over the active lanes.
+    if p.signs.iter().all(|&s| s & a == 0 || s & a == a) {
+        packet(a);
         return;
     }
     let min = MIXED_MIN_LANES.load(Ordering::Relaxed);
-    let (by, mut present) = p.octant_lanes();
-    while present != 0 {
-        let o = present.trailing_zeros() as usize;
-        present &= present - 1;
-        let lanes = by[o];
+    for o in 0..8 {
+        let lanes = p.octant_lanes(o);
+        if lanes == 0 {
+            continue;
+        }
         if lanes.count_ones() >= min {
             packet(lanes);
         } else {
@@ -244,9 +209,12 @@ pub fn intersect16(
     lanes: u32,
     opts: Opts,
 ) -> PacketHits {
-    let p = Prepared::new(tree, rays, lanes);
+    let fns = fns();
+    // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that this
+    // CPU has it.
+    let p = unsafe { (fns.prepare)(tree, rays, lanes) };
     let mut out = PacketHits::default();
-    let f = fns().intersect;
+    let f = fns.intersect;
     let mut singles = 0u32;
     by_octant(
         &p,
@@ -278,9 +246,11 @@ pub fn occluded16(
     lanes: u32,
     opts: Opts,
 ) -> u32 {
-    let p = Prepared::new(tree, rays, lanes);
+    let fns = fns();
+    // SAFETY: as above.
+    let p = unsafe { (fns.prepare)(tree, rays, lanes) };
     let mut out = PacketHits::default();
-    let f = fns().occluded;
+    let f = fns.occluded;
     let mut blocked = 0u32;
     let mut singles = 0u32;
     by_octant(
@@ -321,6 +291,14 @@ mod x86 {
     use std::arch::x86_64::{__m128, __m256, __m512};
 
     /// # Safety
+    /// SSE4.1 must be available.
+    #[target_feature(enable = "sse4.1")]
+    pub unsafe fn prepare_sse(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
+        // SAFETY: compiled with sse4.1, which the caller guarantees.
+        unsafe { prepare::<__m128, 4>(tree, rays, lanes) }
+    }
+
+    /// # Safety
     /// SSE4.1 must be available; otherwise as [`PacketFn`].
     #[target_feature(enable = "sse4.1")]
     pub unsafe fn trace_sse<const ANY: bool>(
@@ -333,6 +311,14 @@ mod x86 {
     ) -> u32 {
         // SAFETY: compiled with SSE4.1, which the caller guarantees.
         unsafe { trace::<__m128, 4, ANY>(tree, tris, p, active, out, opts) }
+    }
+
+    /// # Safety
+    /// AVX2 must be available.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn prepare_avx2(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
+        // SAFETY: compiled with avx2, which the caller guarantees.
+        unsafe { prepare::<__m256, 2>(tree, rays, lanes) }
     }
 
     /// # Safety
@@ -351,6 +337,14 @@ mod x86 {
     }
 
     /// # Safety
+    /// AVX-512F must be available.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn prepare_avx512(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
+        // SAFETY: compiled with avx512f, which the caller guarantees.
+        unsafe { prepare::<__m512, 1>(tree, rays, lanes) }
+    }
+
+    /// # Safety
     /// AVX-512F must be available; otherwise as [`PacketFn`].
     #[target_feature(enable = "avx512f")]
     pub unsafe fn trace_avx512<const ANY: bool>(
@@ -363,6 +357,86 @@ mod x86 {
     ) -> u32 {
         // SAFETY: compiled with AVX-512F, which the caller guarantees.
         unsafe { trace::<__m512, 1, ANY>(tree, tris, p, active, out, opts) }
+    }
+}
+
+/// `f32::min`: the other operand where one is NaN.
+#[inline(always)]
+unsafe fn fmin<L: Lanes>(a: L, b: L) -> L {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe { L::select(a.eq(a), L::select(b.lt(a), b, a), b) }
+}
+
+/// `f32::max`: the other operand where one is NaN.
+#[inline(always)]
+unsafe fn fmax<L: Lanes>(a: L, b: L) -> L {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe { L::select(a.eq(a), L::select(a.lt(b), b, a), b) }
+}
+
+/// Checks the lanes `lanes` of `rays` for validity ([`Ray::is_valid`]) and clips them to the
+/// scene box with the arithmetic of `Aabb::clip` (same operations, same NaN handling of
+/// `f32::min`/`max`), so packets start from the intervals single rays start from.
+///
+/// # Safety
+/// `L`'s instruction set must be available and `G * L::WIDTH == 16`.
+#[inline(always)]
+unsafe fn prepare<L: Lanes, const G: usize>(
+    tree: &KdTree,
+    rays: &RayPacket16,
+    lanes: u32,
+) -> Prepared {
+    let w = L::WIDTH;
+    let org = [rays.org_x, rays.org_y, rays.org_z];
+    let dir = [rays.dir_x, rays.dir_y, rays.dir_z];
+    let mut inv = [[0f32; 16]; 3];
+    let mut tmin = [0f32; 16];
+    let mut tmax = [0f32; 16];
+    let mut active = 0u32;
+    let mut signs = [0u32; 3];
+    let b = &tree.bounds;
+    // SAFETY: lane operations under the caller's ISA contract; loads and stores touch `w`
+    // floats at `g * w < 16` of 16-float arrays.
+    unsafe {
+        let zero = L::splat(0.0);
+        let one = L::splat(1.0);
+        // x - x is 0 for finite x, NaN for infinities and NaN.
+        let finite = |x: L| x.sub(x).eq(zero);
+        for g in 0..G {
+            let at = g * w;
+            let o: [L; 3] = std::array::from_fn(|a| L::load(org[a].as_ptr().add(at)));
+            let d: [L; 3] = std::array::from_fn(|a| L::load(dir[a].as_ptr().add(at)));
+            let tnear = L::load(rays.tnear.as_ptr().add(at));
+            let tfar = L::load(rays.tfar.as_ptr().add(at));
+            let nonzero = L::mask_or(d[0].nonzero(), L::mask_or(d[1].nonzero(), d[2].nonzero()));
+            let mut ok = L::mask_and(tnear.le(tfar), nonzero);
+            let (mut lo, mut hi) = (tnear, tfar);
+            for a in 0..3 {
+                ok = L::mask_and(ok, L::mask_and(finite(o[a]), finite(d[a])));
+                let ia = one.div(d[a]);
+                ia.store(inv[a].as_mut_ptr().add(at));
+                let t0 = L::splat(b.min[a]).sub(o[a]).mul(ia);
+                let t1 = L::splat(b.max[a]).sub(o[a]).mul(ia);
+                lo = fmax(lo, fmin(t0, t1));
+                hi = fmin(hi, fmax(t0, t1));
+                signs[a] |= L::sign_bits(d[a]) << at;
+            }
+            ok = L::mask_and(ok, lo.le(hi));
+            lo.store(tmin.as_mut_ptr().add(at));
+            hi.store(tmax.as_mut_ptr().add(at));
+            active |= L::mask_bits(ok) << at;
+        }
+    }
+    Prepared {
+        org,
+        dir,
+        inv,
+        tnear: rays.tnear,
+        tfar: rays.tfar,
+        tmin,
+        tmax,
+        active: active & lanes,
+        signs,
     }
 }
 
@@ -395,7 +469,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
     let first = active.trailing_zeros() as usize;
     // Shared signs: the child below the plane comes first where the direction is positive (the
     // sign of 1/dir, as in single.rs, so -0 counts as negative like its -inf).
-    let neg = [0, 1, 2].map(|a| p.octant[first] >> a & 1 != 0);
+    let neg = p.signs.map(|s| s >> first & 1 != 0);
     // SAFETY: lane operations under the caller's ISA contract; loads read `w` floats at
     // `g * w < 16` from 16-float arrays.
     unsafe {
