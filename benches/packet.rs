@@ -244,21 +244,6 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// (Mrays/s, frames/s) medians over `runs` frames, after one warm-up frame.
-fn measure(runs: usize, mut frame: impl FnMut() -> u64) -> (f64, f64) {
-    frame();
-    let mut mrays = Vec::new();
-    let mut fps = Vec::new();
-    for _ in 0..runs {
-        let t = Instant::now();
-        let n = frame();
-        let s = t.elapsed().as_secs_f64();
-        mrays.push(n as f64 / s / 1e6);
-        fps.push(1.0 / s);
-    }
-    (median(mrays), median(fps))
-}
-
 /// Ambient-occlusion rays: from each primary hit one ray in a random direction (mixed signs
 /// within a packet), length 0.3 of the scene; returns the packets and their valid lanes.
 fn ao_packets(scene: &Scene, view: &View) -> Vec<(RayPacket16, [bool; 16])> {
@@ -299,6 +284,19 @@ fn ao_packets(scene: &Scene, view: &View) -> Vec<(RayPacket16, [bool; 16])> {
     out
 }
 
+/// One figure: a scene (with the axis-aligned path on or off), a mode and trace flags.
+struct Config<'a> {
+    name: &'static str,
+    aap: bool,
+    scene: &'a Scene,
+    view: View,
+    mode: Mode,
+    flags: u32,
+    label: String,
+    secs: Vec<f64>,
+    rays: u64,
+}
+
 fn child() {
     let runs = env_usize("KDRAY_BENCH_RUNS", 5);
     let size = env_usize("KDRAY_BENCH_SIZE", 1024) as u32;
@@ -309,6 +307,7 @@ fn child() {
         .split_whitespace()
         .map(String::from)
         .collect();
+    let mut scenes = Vec::new();
     for name in ["bunny.obj", "sponza_column.obj"] {
         let path = scenes_dir().join(name);
         if !path.is_file() {
@@ -326,110 +325,158 @@ fn child() {
                 ..BuildOptions::default()
             };
             scene.build(&opts).unwrap();
-            let view = View::new(&scene, size);
-            let reference = render(&scene, &view, Mode::Single, 0, true);
-            let hits = reference.rays - (size as u64).pow(2);
-            for (mode, f) in [
-                (Mode::Packet, flags::DEFAULT),
-                (Mode::Packet, flags::NO_MAILBOX),
-                (Mode::Stream, flags::DEFAULT),
-                (Mode::Stream, flags::NO_MAILBOX),
-                (Mode::Single, flags::DEFAULT),
-            ] {
-                let label = format!(
-                    "{name} aap={aap} {mode:?} mailbox={}",
-                    f & flags::NO_MAILBOX == 0
-                );
-                if !only.iter().all(|w| label.contains(w.as_str())) {
-                    continue;
-                }
-                let check = render(&scene, &view, mode, f, true);
-                let differ = check
-                    .prims
-                    .iter()
-                    .zip(&reference.prims)
-                    .filter(|(a, b)| a != b)
-                    .count();
-                stats::take();
-                let (mrays, fps) = measure(runs, || render(&scene, &view, mode, f, false).rays);
-                let st = stats::take();
-                let mb = if f & flags::NO_MAILBOX != 0 {
-                    "off"
-                } else {
-                    "on "
-                };
-                let counters = if stats::ENABLED && mode != Mode::Single {
-                    // Counters are per thread: the main thread's are empty; report the ratio
-                    // from a single-threaded frame instead.
-                    let _ = st;
-                    stats::take();
-                    let tiles = view.tiles();
-                    for t in 0..tiles {
-                        let tile = view.tile(t);
-                        let mut rp = RayPacket16::default();
-                        for (i, r) in tile.iter().enumerate() {
-                            rp.set(i, r);
-                        }
-                        let mut hp = HitPacket16::default();
-                        scene.intersect16(&[true; 16], &rp, &mut hp, f).unwrap();
-                    }
-                    let s = stats::take();
-                    format!(
-                        "  primary: {} packets, {} packet-triangle tests, {} skipped by mailbox ({:.1}%), {} nodes",
-                        s.packets,
-                        s.packet_tests,
-                        s.mailbox_skips,
-                        100.0 * s.mailbox_skips as f64
-                            / (s.packet_tests + s.mailbox_skips).max(1) as f64,
-                        s.packet_nodes
-                    )
-                } else {
-                    String::new()
-                };
+            if aap {
+                let info = scene.info().unwrap();
                 println!(
-                    "{isa:7} {name:18} aap {:3} {:6} mailbox {mb}  {mrays:7.2} Mrays/s  {fps:6.2} fps  ({} shadow rays, {differ} pixels differ from single){counters}",
-                    if aap { "on" } else { "off" },
-                    format!("{mode:?}").to_lowercase(),
-                    hits
+                    "{isa:7} {name:18} tree: {} nodes, {} leaves, {} references ({:.2} per triangle), depth {}",
+                    info.nodes,
+                    info.leaves,
+                    info.references,
+                    info.references as f64 / info.triangles as f64,
+                    info.max_depth
                 );
             }
-            if aap && name == "bunny.obj" && only.iter().all(|w| "bunny mixed".contains(w.as_str()))
-            {
-                // Mixed-sign packets: sub-packets per octant (min lanes 1), single rays (17),
-                // or in between.
-                let ao = ao_packets(&scene, &view);
-                let lanes: usize = ao
-                    .iter()
-                    .map(|(_, v)| v.iter().filter(|&&x| x).count())
-                    .sum();
-                for min in [1u32, 2, 4, 8, 17] {
-                    packet::set_mixed_sign_min_lanes(min);
-                    let (mrays, _) = measure(runs, || {
-                        let next = AtomicUsize::new(0);
-                        std::thread::scope(|s| {
-                            for _ in 0..THREADS {
-                                s.spawn(|| {
-                                    loop {
-                                        let k = next.fetch_add(16, Ordering::Relaxed);
-                                        if k >= ao.len() {
-                                            break;
-                                        }
-                                        for (rp, valid) in &ao[k..(k + 16).min(ao.len())] {
-                                            let mut o = [false; 16];
-                                            scene.occluded16(valid, rp, &mut o, 0).unwrap();
-                                        }
-                                    }
-                                });
+            scenes.push((name, aap, scene));
+        }
+    }
+    let mut configs = Vec::new();
+    for (name, aap, scene) in &scenes {
+        let view = View::new(scene, size);
+        let reference = render(scene, &view, Mode::Single, 0, true);
+        for (mode, f) in [
+            (Mode::Packet, flags::DEFAULT),
+            (Mode::Packet, flags::NO_MAILBOX),
+            (Mode::Stream, flags::DEFAULT),
+            (Mode::Stream, flags::NO_MAILBOX),
+            (Mode::Single, flags::DEFAULT),
+        ] {
+            let label = format!(
+                "{name} aap={aap} {mode:?} mailbox={}",
+                f & flags::NO_MAILBOX == 0
+            );
+            if !only.iter().all(|w| label.contains(w.as_str())) {
+                continue;
+            }
+            let check = render(scene, &view, mode, f, true);
+            let differ = check
+                .prims
+                .iter()
+                .zip(&reference.prims)
+                .filter(|(a, b)| a != b)
+                .count();
+            let mb = if f & flags::NO_MAILBOX != 0 {
+                "off"
+            } else {
+                "on "
+            };
+            let mut counters = String::new();
+            if stats::ENABLED && mode == Mode::Packet {
+                // Counters are per thread: count a single-threaded pass over the primary rays.
+                stats::take();
+                for t in 0..view.tiles() {
+                    let mut rp = RayPacket16::default();
+                    for (i, r) in view.tile(t).iter().enumerate() {
+                        rp.set(i, r);
+                    }
+                    let mut hp = HitPacket16::default();
+                    scene.intersect16(&[true; 16], &rp, &mut hp, f).unwrap();
+                }
+                let s = stats::take();
+                counters = format!(
+                    "  primary: {} packets, {} packet-triangle tests, {} skipped by mailbox ({:.1}%), {} nodes",
+                    s.packets,
+                    s.packet_tests,
+                    s.mailbox_skips,
+                    100.0 * s.mailbox_skips as f64
+                        / (s.packet_tests + s.mailbox_skips).max(1) as f64,
+                    s.packet_nodes
+                );
+            }
+            configs.push(Config {
+                name,
+                aap: *aap,
+                scene,
+                view,
+                mode,
+                flags: f,
+                label: format!("{:6} mailbox {mb}", format!("{mode:?}").to_lowercase()),
+                secs: Vec::new(),
+                rays: check.rays,
+            });
+            if !counters.is_empty() || differ != 0 {
+                println!(
+                    "{isa:7} {name:18} aap {:3} {}: {differ} pixels differ from single{counters}",
+                    if *aap { "on" } else { "off" },
+                    configs.last().unwrap().label
+                );
+            }
+        }
+    }
+    // Rounds over all figures, one frame each, so that the machine's drift hits every figure
+    // alike; then medians.
+    for c in configs.iter_mut() {
+        render(c.scene, &c.view, c.mode, c.flags, false);
+    }
+    for _ in 0..runs {
+        for c in configs.iter_mut() {
+            let t = Instant::now();
+            render(c.scene, &c.view, c.mode, c.flags, false);
+            c.secs.push(t.elapsed().as_secs_f64());
+        }
+    }
+    for c in configs {
+        let s = median(c.secs);
+        println!(
+            "{isa:7} {:18} aap {:3} {}  {:7.2} Mrays/s  {:6.2} fps",
+            c.name,
+            if c.aap { "on" } else { "off" },
+            c.label,
+            c.rays as f64 / s / 1e6,
+            1.0 / s
+        );
+    }
+    // Mixed-sign packets: sub-packets per octant of at least `min` lanes, the rest single rays.
+    if let Some((name, _, scene)) = scenes.first()
+        && only.iter().all(|w| "bunny mixed".contains(w.as_str()))
+    {
+        let view = View::new(scene, size);
+        let ao = ao_packets(scene, &view);
+        let lanes: usize = ao
+            .iter()
+            .map(|(_, v)| v.iter().filter(|&&x| x).count())
+            .sum();
+        let mins = [1u32, 2, 4, 8, 17];
+        let mut secs = vec![Vec::new(); mins.len()];
+        for _ in 0..runs {
+            for (k, &min) in mins.iter().enumerate() {
+                packet::set_mixed_sign_min_lanes(min);
+                let t = Instant::now();
+                let next = AtomicUsize::new(0);
+                std::thread::scope(|s| {
+                    for _ in 0..THREADS {
+                        s.spawn(|| {
+                            loop {
+                                let k = next.fetch_add(16, Ordering::Relaxed);
+                                if k >= ao.len() {
+                                    break;
+                                }
+                                for (rp, valid) in &ao[k..(k + 16).min(ao.len())] {
+                                    let mut o = [false; 16];
+                                    scene.occluded16(valid, rp, &mut o, 0).unwrap();
+                                }
                             }
                         });
-                        lanes as u64
-                    });
-                    println!(
-                        "{isa:7} {name:18} mixed-sign AO packets, octant sub-packets of >= {min:2} lanes (else single rays): {mrays:7.2} Mrays/s"
-                    );
-                }
-                packet::set_mixed_sign_min_lanes(packet::DEFAULT_MIXED_MIN_LANES);
+                    }
+                });
+                secs[k].push(t.elapsed().as_secs_f64());
             }
+        }
+        packet::set_mixed_sign_min_lanes(packet::DEFAULT_MIXED_MIN_LANES);
+        for (k, min) in mins.iter().enumerate() {
+            println!(
+                "{isa:7} {name:18} mixed-sign AO packets, octant sub-packets of >= {min:2} lanes (else single rays): {:7.2} Mrays/s",
+                lanes as f64 / median(secs[k].clone()) / 1e6
+            );
         }
     }
 }

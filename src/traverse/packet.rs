@@ -12,6 +12,10 @@
 //! Each lane reports what the single-ray traversal reports: the kernel arithmetic per lane is the
 //! same, ties go to the lower triangle index, and a lane only ever tests triangles the packet
 //! visits, a superset of those its own traversal would test, all within its `[tnear, tfar]`.
+//!
+//! `unsafe` here is only the calls into the `Lanes` kernels and the `#[target_feature]` entry
+//! points they are instantiated in; the traversal is generic code over the lane trait, like the
+//! kernel, so it cannot live behind a safe per-ISA wrapper without being written per ISA.
 
 use crate::geometry::TriAccel;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
@@ -33,8 +37,8 @@ pub struct Opts {
     pub mailbox: bool,
 }
 
-/// A packet ready for traversal, SoA: lanes checked for validity and clipped to the scene box by
-/// the same scalar code as single rays, so both start from bit-identical intervals.
+/// A packet ready for traversal, SoA: lanes checked for validity and clipped to the scene box
+/// with the same operations as single rays, so both start from the same intervals.
 #[derive(Clone, Copy)]
 #[repr(C, align(64))]
 pub struct Prepared {
