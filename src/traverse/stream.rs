@@ -8,13 +8,14 @@ use super::packet::{self, Opts};
 use super::single;
 use crate::geometry::TriAccel;
 use crate::kdtree::KdTree;
-
-/// A kernel hit: `(t, u, v, TriAccel index)`.
-pub type KernelHit = (f32, f32, f32, u32);
 use crate::kernels::triaccel::NO_HIT;
 use crate::ray::{Ray, RayPacket16};
 
-/// Shorter runs are traced as single rays: a packet's fixed costs outweigh its sharing below this.
+/// A kernel hit: `(t, u, v, TriAccel index)`.
+pub type KernelHit = (f32, f32, f32, u32);
+
+/// Shorter runs are traced as single rays: a packet's fixed costs outweigh its sharing below
+/// this (the same threshold as mixed-sign packets use, `packet::DEFAULT_MIXED_MIN_LANES`).
 pub const MIN_PACKET_RAYS: usize = 4;
 
 /// Rays join a run while the cosine of their angle to the run's first valid ray is at least this:
