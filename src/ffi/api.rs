@@ -185,7 +185,7 @@ pub unsafe extern "C" fn kdr_scene_add_triangles(
                 "vertex_stride {vertex_stride} is below 12 bytes (one xyz of floats)"
             )));
         }
-        if vertex_stride % 4 != 0 {
+        if !vertex_stride.is_multiple_of(4) {
             return Err(Error::invalid_argument(format!(
                 "vertex_stride {vertex_stride} is not a multiple of 4 bytes"
             )));
