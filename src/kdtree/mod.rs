@@ -1,6 +1,8 @@
 //! The kd-tree: compact nodes, the SAH build, and its figures.
 
 pub mod build;
+mod clip;
+mod event;
 pub mod node;
 
 pub use build::{KdBuildParams, build};

@@ -72,6 +72,12 @@ impl KdNode {
         (self.word >> 2) as usize
     }
 
+    /// First reference slot of a leaf of two or more triangles.
+    #[inline(always)]
+    pub fn first_ref(&self) -> usize {
+        self.data as usize
+    }
+
     /// The TriAccel indices of a leaf.
     #[inline(always)]
     pub fn prims<'a>(&'a self, refs: &'a [u32]) -> &'a [u32] {

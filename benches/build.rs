@@ -1,0 +1,156 @@
+//! kd-tree build benchmark: build time (median of several builds) and memory per triangle on
+//! Bunny and on a ~1M-triangle procedural scene, with the tree's figures and, as a signal of
+//! tree quality, the time to trace 1024x1024 primary rays one by one through `intersect1`.
+//!
+//! `cargo bench --bench build` (scenes from `$KDRAY_SCENES`, default `../shared/scenes`).
+//! Options: `KDRAY_BENCH_RUNS` builds per scene (default 7), `KDRAY_BENCH_THREADS` (default 0 =
+//! all cores).
+
+use kdray::{BuildOptions, Mesh, Ray, Scene};
+use std::path::PathBuf;
+use std::time::Instant;
+
+fn env_u32(name: &str, default: u32) -> u32 {
+    std::env::var(name)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// A torus of `n_major * n_minor * 2` triangles with a bumpy surface.
+fn bumpy_torus(n_major: u32, n_minor: u32) -> Mesh {
+    use std::f32::consts::TAU;
+    let mut v = Vec::with_capacity((n_major * n_minor) as usize);
+    for i in 0..n_major {
+        let a = TAU * i as f32 / n_major as f32;
+        for j in 0..n_minor {
+            let b = TAU * j as f32 / n_minor as f32;
+            let r = 0.35 + 0.03 * (7.0 * a).sin() * (11.0 * b).cos() + 0.01 * (53.0 * a + 29.0 * b).sin();
+            let rr = 1.0 + r * b.cos();
+            v.push([rr * a.cos(), rr * a.sin(), r * b.sin()]);
+        }
+    }
+    let mut idx = Vec::with_capacity(2 * v.len());
+    let at = |i: u32, j: u32| (i % n_major) * n_minor + (j % n_minor);
+    for i in 0..n_major {
+        for j in 0..n_minor {
+            let (p, q, r, s) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
+            idx.push([p, q, s]);
+            idx.push([p, s, r]);
+        }
+    }
+    Mesh::new(&v, &idx).unwrap()
+}
+
+fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {
+    let mut scene = Scene::new();
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for m in meshes {
+        for p in m.vertices() {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        scene.add_mesh(m).unwrap();
+    }
+    let mut opts = BuildOptions {
+        threads,
+        ..Default::default()
+    };
+    // Cost-model overrides, for tuning.
+    let env_f32 = |n: &str| std::env::var(n).ok().and_then(|s| s.parse::<f32>().ok());
+    if let Some(x) = env_f32("KDRAY_KI") {
+        opts.kd.intersection_cost = x;
+    }
+    if let Some(x) = env_f32("KDRAY_EMPTY_BONUS") {
+        opts.kd.empty_bonus = x;
+    }
+    if let Some(x) = env_f32("KDRAY_MAX_LEAF") {
+        opts.kd.max_leaf_size = x as u32;
+    }
+    let mut times = Vec::new();
+    for _ in 0..runs {
+        let t = Instant::now();
+        scene.build(&opts).unwrap();
+        times.push(t.elapsed().as_secs_f64());
+    }
+    let info = scene.info().unwrap();
+    let tris = info.triangles as f64;
+    println!("== {name}: {} triangles", info.triangles);
+    println!(
+        "build: median {:.1} ms over {runs} runs (min {:.1}, max {:.1})",
+        1e3 * median(times.clone()),
+        1e3 * times.iter().cloned().fold(f64::INFINITY, f64::min),
+        1e3 * times.iter().cloned().fold(0.0, f64::max)
+    );
+    println!(
+        "tree: nodes {} leaves {} references {} ({:.2}/tri) max_depth {} sah_cost {:.2}",
+        info.nodes,
+        info.leaves,
+        info.references,
+        info.references as f64 / tris,
+        info.max_depth,
+        info.sah_cost
+    );
+    println!(
+        "bytes/tri: total {:.1} (triangles {:.1}, nodes {:.1}, references {:.1}, meshes+rest {:.1})",
+        info.bytes_total as f64 / tris,
+        info.bytes_triangles as f64 / tris,
+        info.bytes_nodes as f64 / tris,
+        info.bytes_references as f64 / tris,
+        (info.bytes_total - info.bytes_triangles - info.bytes_nodes - info.bytes_references) as f64
+            / tris
+    );
+
+    // Primary rays from a point in front of the box, through a 1024x1024 image plane that frames it.
+    let c = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
+    let ext = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    let eye = [c[0], c[1], c[2] + 2.0 * ext];
+    let res = 1024;
+    let t = Instant::now();
+    let mut hits = 0u64;
+    for y in 0..res {
+        for x in 0..res {
+            let px = c[0] + ext * ((x as f32 + 0.5) / res as f32 - 0.5);
+            let py = c[1] + ext * (0.5 - (y as f32 + 0.5) / res as f32);
+            let d = [px - eye[0], py - eye[1], c[2] - eye[2]];
+            let h = scene.intersect1(&Ray::new(eye, d), 0).unwrap();
+            hits += h.is_hit() as u64;
+        }
+    }
+    let s = t.elapsed().as_secs_f64();
+    println!(
+        "trace: {res}x{res} primary rays, single-ray intersect1, one thread: {:.0} ms ({:.2} Mrays/s, {:.1}% hit)",
+        1e3 * s,
+        (res * res) as f64 / s / 1e6,
+        100.0 * hits as f64 / (res * res) as f64
+    );
+}
+
+fn main() {
+    let runs = env_u32("KDRAY_BENCH_RUNS", 7).max(1);
+    let threads = env_u32("KDRAY_BENCH_THREADS", 0);
+    let dir = std::env::var_os("KDRAY_SCENES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"));
+    let bunny = dir.join("bunny.obj");
+    if bunny.is_file() {
+        let mut s = Scene::new();
+        s.add_obj(&bunny).unwrap();
+        bench_scene("bunny.obj", s.meshes().to_vec(), runs, threads);
+    } else {
+        println!("skipped: scene {} not found (set KDRAY_SCENES)", bunny.display());
+    }
+    if std::env::var_os("KDRAY_BENCH_BUNNY_ONLY").is_some() {
+        return;
+    }
+    // 708 * 706 * 2 = 999,696 triangles.
+    bench_scene("bumpy torus (procedural)", vec![bumpy_torus(708, 706)], runs.min(5), threads);
+}
