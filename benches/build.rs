@@ -30,7 +30,9 @@ fn bumpy_torus(n_major: u32, n_minor: u32) -> Mesh {
         let a = TAU * i as f32 / n_major as f32;
         for j in 0..n_minor {
             let b = TAU * j as f32 / n_minor as f32;
-            let r = 0.35 + 0.03 * (7.0 * a).sin() * (11.0 * b).cos() + 0.01 * (53.0 * a + 29.0 * b).sin();
+            let r = 0.35
+                + 0.03 * (7.0 * a).sin() * (11.0 * b).cos()
+                + 0.01 * (53.0 * a + 29.0 * b).sin();
             let rr = 1.0 + r * b.cos();
             v.push([rr * a.cos(), rr * a.sin(), r * b.sin()]);
         }
@@ -109,8 +111,15 @@ fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {
             / tris
     );
 
+    if std::env::var_os("KDRAY_BENCH_NO_TRACE").is_some() {
+        return;
+    }
     // Primary rays from a point in front of the box, through a 1024x1024 image plane that frames it.
-    let c = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
+    let c = [
+        0.5 * (lo[0] + hi[0]),
+        0.5 * (lo[1] + hi[1]),
+        0.5 * (lo[2] + hi[2]),
+    ];
     let ext = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
     let eye = [c[0], c[1], c[2] + 2.0 * ext];
     let res = 1024;
@@ -146,11 +155,19 @@ fn main() {
         s.add_obj(&bunny).unwrap();
         bench_scene("bunny.obj", s.meshes().to_vec(), runs, threads);
     } else {
-        println!("skipped: scene {} not found (set KDRAY_SCENES)", bunny.display());
+        println!(
+            "skipped: scene {} not found (set KDRAY_SCENES)",
+            bunny.display()
+        );
     }
     if std::env::var_os("KDRAY_BENCH_BUNNY_ONLY").is_some() {
         return;
     }
     // 708 * 706 * 2 = 999,696 triangles.
-    bench_scene("bumpy torus (procedural)", vec![bumpy_torus(708, 706)], runs.min(5), threads);
+    bench_scene(
+        "bumpy torus (procedural)",
+        vec![bumpy_torus(708, 706)],
+        runs.min(5),
+        threads,
+    );
 }

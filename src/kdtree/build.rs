@@ -102,6 +102,8 @@ struct Ctx<'a> {
 struct Work {
     vox: Aabb,
     prims: Vec<u32>,
+    /// Per triangle, bit `a` set when its (clipped) box is flat on axis `a` (one event there).
+    flat: Vec<u8>,
     ev: [Vec<u64>; 3],
     /// This node's part of [`SHARE_TOTAL`], reported when its leaves are made.
     share: u64,
@@ -228,11 +230,18 @@ pub fn build(tris: &[[Vec3; 3]], params: &KdBuildParams, progress: &Progress) ->
     };
     let mut prims = try_vec::<u32>(n, "kd-tree triangle lists")?;
     prims.extend(0..n as u32);
+    let mut flat = try_vec::<u8>(n, "kd-tree triangle lists")?;
+    flat.resize(n, 0);
+    flat.par_iter_mut().zip(tris.par_iter()).for_each(|(f, t)| {
+        let b = Aabb::from_points(t);
+        *f = (0..3).map(|a| ((b.min[a] == b.max[a]) as u8) << a).sum();
+    });
     progress.report(SORTED_FRACTION);
 
     let root = Work {
         vox: bounds,
         prims,
+        flat,
         ev,
         share: SHARE_TOTAL,
     };
@@ -315,7 +324,10 @@ fn node(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
     check_work(&w);
     let par = events > PAR_EVENTS;
     let inv_area = 1.0 / area;
-    let [c0, c1, c2] = par3(par, |a| sweep(&w.ev[a], a, n, &w.vox, &ctx.costs, inv_area));
+    let want_reducing = n > ctx.max_leaf_size;
+    let [c0, c1, c2] = par3(par, |a| {
+        sweep(&w.ev[a], a, n, &w.vox, &ctx.costs, inv_area, want_reducing)
+    });
     let c = c0.merge(c1).merge(c2);
     let split = match c.best {
         Some(s) if s.cost < leaf_cost => s,
@@ -398,58 +410,58 @@ fn leaf(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
         }
     };
     let done = ctx.done.fetch_add(w.share, Ordering::Relaxed) + w.share;
-    ctx.progress
-        .report(SORTED_FRACTION + (1.0 - SORTED_FRACTION) * (done as f64 / SHARE_TOTAL as f64) as f32);
+    ctx.progress.report(
+        SORTED_FRACTION + (1.0 - SORTED_FRACTION) * (done as f64 / SHARE_TOTAL as f64) as f32,
+    );
     Ok((nd, ctx.costs.ki * n as f64 * area64(&w.vox)))
 }
 
-/// The SAH sweep over one axis' sorted events (Wald and Havran's Algorithm 4).
-fn sweep(ev: &[u64], axis: usize, n: usize, vox: &Aabb, c: &Costs, inv_area: f64) -> Candidates {
+/// The SAH sweep over one axis' sorted events (Wald and Havran's Algorithm 4). Tracks the
+/// best count-reducing split too when `want_reducing`.
+fn sweep(
+    ev: &[u64],
+    axis: usize,
+    n: usize,
+    vox: &Aabb,
+    c: &Costs,
+    inv_area: f64,
+    want_reducing: bool,
+) -> Candidates {
     let lo = vox.min[axis] as f64;
     let hi = vox.max[axis] as f64;
     let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
     let eu = vox.max[u] as f64 - vox.min[u] as f64;
     let ev_ = vox.max[v] as f64 - vox.min[v] as f64;
+    // Child area = 2 (eu ev + (eu + ev) w); the factor 2 and 1 / area fold into `scale`.
     let (ab, apb) = (eu * ev_, eu + ev_);
-    // Areas scaled by 1 / area(voxel) / 2 ... folded: cost = kt + ki * (al nl + ar nr) / a.
-    let ki_inv = c.ki * inv_area;
+    let scale = 2.0 * c.ki * inv_area;
     let mut out = Candidates::default();
+    let mut best = f64::INFINITY;
+    let mut best_red = f64::INFINITY;
     let (mut nl, mut nr) = (0usize, n);
     let mut i = 0;
     let len = ev.len();
     while i < len {
         let key = event::pos_key(ev[i]);
-        let (mut pe, mut pp, mut ps) = (0usize, 0usize, 0usize);
-        while i < len && event::pos_key(ev[i]) == key && event::kind(ev[i]) == END {
-            pe += 1;
+        let mut cnt = [0usize; 4];
+        while i < len && event::pos_key(ev[i]) == key {
+            cnt[event::kind(ev[i]) as usize] += 1;
             i += 1;
         }
-        while i < len && event::pos_key(ev[i]) == key && event::kind(ev[i]) == PLANAR {
-            pp += 1;
-            i += 1;
-        }
-        while i < len && event::pos_key(ev[i]) == key && event::kind(ev[i]) == START {
-            ps += 1;
-            i += 1;
-        }
+        let (pe, pp, ps) = (cnt[END as usize], cnt[PLANAR as usize], cnt[START as usize]);
         nr -= pe + pp;
         let pos = event::key_pos(key);
         let wl = pos as f64 - lo;
         let wr = hi - pos as f64;
-        let al = 2.0 * (ab + apb * wl);
-        let ar = 2.0 * (ab + apb * wr);
-        let options: &[(bool, usize, usize)] = if pp == 0 {
-            &[(true, nl, nr)]
-        } else {
-            &[(true, nl + pp, nr), (false, nl, nr + pp)]
-        };
-        for &(planar_left, l, r) in options {
+        let al = ab + apb * wl;
+        let ar = ab + apb * wr;
+        let mut eval = |planar_left: bool, l: usize, r: usize| {
             // A flat child beside a child that keeps every triangle and the whole voxel would
             // repeat the node forever.
             if (wl <= 0.0 && r == n) || (wr <= 0.0 && l == n) {
-                continue;
+                return;
             }
-            let mut cost = c.kt + ki_inv * (al * l as f64 + ar * r as f64);
+            let mut cost = c.kt + scale * (al * l as f64 + ar * r as f64);
             if (l == 0 && wl > 0.0) || (r == 0 && wr > 0.0) {
                 cost *= c.empty_factor;
             }
@@ -459,12 +471,18 @@ fn sweep(ev: &[u64], axis: usize, n: usize, vox: &Aabb, c: &Costs, inv_area: f64
                 planar_left,
                 cost,
             };
-            if out.best.is_none_or(|b| cost < b.cost) {
+            if cost < best {
+                best = cost;
                 out.best = Some(s);
             }
-            if l < n && r < n && out.reducing.is_none_or(|b| cost < b.cost) {
+            if want_reducing && l < n && r < n && cost < best_red {
+                best_red = cost;
                 out.reducing = Some(s);
             }
+        };
+        eval(true, nl + pp, nr);
+        if pp != 0 {
+            eval(false, nl, nr + pp);
         }
         nl += ps + pp;
     }
@@ -510,23 +528,35 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
     let mut map = try_vec::<u32>(n, "kd-tree classification")?;
     let mut prims_l = try_vec::<u32>(cl, "kd-tree triangle lists")?;
     let mut prims_r = try_vec::<u32>(cr, "kd-tree triangle lists")?;
+    let mut flat_l = try_vec::<u8>(cl, "kd-tree triangle lists")?;
+    let mut flat_r = try_vec::<u8>(cr, "kd-tree triangle lists")?;
     let mut strad = try_vec::<(u32, u32, u32)>(cl + cr - n, "kd-tree straddlers")?;
+    // Events the one-sided triangles take along, per side and axis: 2 each, 1 where flat.
+    let mut kept = [[0usize; 3]; 2];
     for (t, &sd) in side.iter().enumerate() {
         let g = w.prims[t];
+        let f = w.flat[t];
         match sd {
-            LEFT => {
-                map.push(prims_l.len() as u32);
-                prims_l.push(g);
-            }
-            RIGHT => {
-                map.push(prims_r.len() as u32);
-                prims_r.push(g);
+            LEFT | RIGHT => {
+                let (prims, flats, k) = if sd == LEFT {
+                    (&mut prims_l, &mut flat_l, &mut kept[0])
+                } else {
+                    (&mut prims_r, &mut flat_r, &mut kept[1])
+                };
+                map.push(prims.len() as u32);
+                prims.push(g);
+                flats.push(f);
+                for (a, c) in k.iter_mut().enumerate() {
+                    *c += 2 - ((f >> a) & 1) as usize;
+                }
             }
             _ => {
                 map.push(0);
                 strad.push((g, prims_l.len() as u32, prims_r.len() as u32));
                 prims_l.push(g);
                 prims_r.push(g);
+                flat_l.push(0);
+                flat_r.push(0);
             }
         }
     }
@@ -554,12 +584,33 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
             .zip(boxes.par_iter_mut())
             .for_each(|(s, b)| clip(s, b));
     } else {
-        strad.iter().zip(boxes.iter_mut()).for_each(|(s, b)| clip(s, b));
+        strad
+            .iter()
+            .zip(boxes.iter_mut())
+            .for_each(|(s, b)| clip(s, b));
+    }
+
+    let flat_of = |b: &Aabb| {
+        (0..3)
+            .map(|a| ((b.min[a] == b.max[a]) as u8) << a)
+            .sum::<u8>()
+    };
+    for (&(_, il, ir), (bl, br)) in strad.iter().zip(&boxes) {
+        flat_l[il as usize] = flat_of(bl);
+        flat_r[ir as usize] = flat_of(br);
     }
 
     let ev = &w.ev;
     let [a0, a1, a2] = par3(par, |j| {
-        split_axis(&ev[j], j, &side, &map, &strad, &boxes)
+        split_axis(
+            &ev[j],
+            j,
+            &side,
+            &map,
+            &strad,
+            &boxes,
+            [kept[0][j], kept[1][j]],
+        )
     });
     let (l0, r0) = a0?;
     let (l1, r1) = a1?;
@@ -573,12 +624,14 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
         Work {
             vox: vl,
             prims: prims_l,
+            flat: flat_l,
             ev: [l0, l1, l2],
             share: share_l,
         },
         Work {
             vox: vr,
             prims: prims_r,
+            flat: flat_r,
             ev: [r0, r1, r2],
             share: share_r,
         },
@@ -594,6 +647,7 @@ fn split_axis(
     map: &[u32],
     strad: &[(u32, u32, u32)],
     boxes: &[(Aabb, Aabb)],
+    [cl, cr]: [usize; 2],
 ) -> Result<(Vec<u64>, Vec<u64>)> {
     let mut new_l = try_vec::<u64>(2 * strad.len(), "kd-tree split events")?;
     let mut new_r = try_vec::<u64>(2 * strad.len(), "kd-tree split events")?;
@@ -604,12 +658,6 @@ fn split_axis(
     new_l.sort_unstable();
     new_r.sort_unstable();
 
-    let (mut cl, mut cr) = (0usize, 0usize);
-    for &e in ev {
-        let sd = side[event::idx(e)];
-        cl += (sd == LEFT) as usize;
-        cr += (sd == RIGHT) as usize;
-    }
     let mut l = try_vec::<u64>(cl + new_l.len(), "kd-tree split events")?;
     let mut r = try_vec::<u64>(cr + new_r.len(), "kd-tree split events")?;
     let (mut il, mut ir) = (0usize, 0usize);
@@ -637,6 +685,7 @@ fn split_axis(
     }
     l.extend_from_slice(&new_l[il..]);
     r.extend_from_slice(&new_r[ir..]);
+    debug_assert!(l.len() == l.capacity() && r.len() == r.capacity());
     Ok((l, r))
 }
 
@@ -649,66 +698,28 @@ fn check_work(w: &Work) {
         assert!(w.ev[a].windows(2).all(|p| p[0] < p[1]), "unsorted");
         for &e in &w.ev[a] {
             let p = event::key_pos(event::pos_key(e));
-            assert!(p >= w.vox.min[a] && p <= w.vox.max[a], "event {p} outside {:?} axis {a}", w.vox);
+            assert!(
+                p >= w.vox.min[a] && p <= w.vox.max[a],
+                "event {p} outside {:?} axis {a}",
+                w.vox
+            );
             let s = &mut seen[event::idx(e)];
             match event::kind(e) {
-                START => { s.0 += 1; s.3 = p; }
-                END => { s.1 += 1; s.4 = p; }
+                START => {
+                    s.0 += 1;
+                    s.3 = p;
+                }
+                END => {
+                    s.1 += 1;
+                    s.4 = p;
+                }
                 _ => s.2 += 1,
             }
         }
         for (t, s) in seen.iter().enumerate() {
-            let ok = (s.0 == 1 && s.1 == 1 && s.2 == 0 && s.3 < s.4) || (s.0 == 0 && s.1 == 0 && s.2 == 1);
+            let ok = (s.0 == 1 && s.1 == 1 && s.2 == 0 && s.3 < s.4)
+                || (s.0 == 0 && s.1 == 0 && s.2 == 1);
             assert!(ok, "triangle {t} axis {a}: {s:?}");
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn dbg_bunny() {
-        let m = crate::geometry::obj::load_obj("../shared/scenes/bunny.obj").unwrap();
-        let tris: Vec<_> = (0..m.triangle_count()).map(|i| m.triangle(i)).collect();
-        let prm = KdBuildParams { intersection_cost: 0.6, empty_bonus: 0.0, ..Default::default() };
-        let t = build(&tris, &prm, &Progress::new()).unwrap();
-        eprintln!("{} {} {} {}", t.leaves, t.references, t.max_depth, t.sah_cost);
-        let mut deep = [0u32; 40];
-        let mut st = vec![(0usize, 0usize)];
-        let mut shown = 0;
-        while let Some((i, d)) = st.pop() {
-            let n = t.nodes[i];
-            if n.is_leaf() { if d == 29 { deep[n.count().min(39)] += 1; if shown < 3 && n.count() > 3 { shown += 1; for &p in n.prims(&t.refs) { eprintln!("  {:?}", tris[p as usize]); } eprintln!(); } } } else { st.push((n.first_child(), d + 1)); st.push((n.first_child() + 1, d + 1)); }
-        }
-        eprintln!("deep {:?}", deep);
-        let mut hist = [0u32; 70];
-        let mut cnt = [0u32; 40];
-        let mut st = vec![(0usize, 0usize)];
-        while let Some((i, d)) = st.pop() {
-            let n = t.nodes[i];
-            if n.is_leaf() { hist[d] += 1; cnt[n.count().min(39)] += 1; } else { st.push((n.first_child(), d + 1)); st.push((n.first_child() + 1, d + 1)); }
-        }
-        eprintln!("depth {:?}", hist);
-        eprintln!("count {:?}", cnt);
-    }
-
-    #[test]
-    fn dbg_small() {
-        let mut tris = Vec::new();
-        for i in 0..4 {
-            let o = Vec3::new(i as f32 * 3.0, 0.0, 0.0);
-            tris.push([o, o + Vec3::X, o + Vec3::Y]);
-        }
-        let t = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
-        for (i, n) in t.nodes.iter().enumerate() {
-            if n.is_leaf() {
-                eprintln!("{i}: leaf {:?}", n.prims(&t.refs));
-            } else {
-                eprintln!("{i}: axis {} at {} -> {}", n.axis(), n.split(), n.first_child());
-            }
-        }
-        eprintln!("{} {} {} {}", t.leaves, t.references, t.max_depth, t.sah_cost);
     }
 }

@@ -123,7 +123,11 @@ mod tests {
 
     #[test]
     fn clipping_keeps_the_inside() {
-        let tri = [Vec3::ZERO, Vec3::new(2.0, 0.0, 0.0), Vec3::new(0.0, 2.0, 0.0)];
+        let tri = [
+            Vec3::ZERO,
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(0.0, 2.0, 0.0),
+        ];
         let vox = Aabb {
             min: Vec3::new(1.0, -1.0, -1.0),
             max: Vec3::new(3.0, 3.0, 1.0),

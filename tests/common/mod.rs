@@ -26,7 +26,11 @@ impl Rng {
     }
     pub fn unit_vector(&mut self) -> [f32; 3] {
         loop {
-            let v = [self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0)];
+            let v = [
+                self.range(-1.0, 1.0),
+                self.range(-1.0, 1.0),
+                self.range(-1.0, 1.0),
+            ];
             let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
             if l > 0.1 && l <= 1.0 {
                 return v.map(|c| c / l);
@@ -60,7 +64,12 @@ pub fn uv_sphere(n: u32, center: [f32; 3], radius: f32) -> Mesh {
     }
     for r in 1..rings - 1 {
         for s in 0..segs {
-            let (a, b, c, d) = (ring(r, s), ring(r, s + 1), ring(r + 1, s), ring(r + 1, s + 1));
+            let (a, b, c, d) = (
+                ring(r, s),
+                ring(r, s + 1),
+                ring(r + 1, s),
+                ring(r + 1, s + 1),
+            );
             idx.push([a, c, b]);
             idx.push([b, c, d]);
         }
@@ -102,7 +111,11 @@ pub fn soup(n: usize, size: f32, rng: &mut Rng) -> Mesh {
     let mut v = Vec::new();
     let mut idx = Vec::new();
     for t in 0..n {
-        let c = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
+        let c = [
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+        ];
         for _ in 0..3 {
             v.push([
                 c[0] + size * rng.range(-0.5, 0.5),
@@ -135,4 +148,28 @@ pub fn scene_file(name: &str) -> Option<PathBuf> {
         );
         None
     }
+}
+
+/// A mesh of separate triangles (no shared vertices), from their corners.
+pub fn triangle_list(tris: &[[[f32; 3]; 3]]) -> Mesh {
+    let v: Vec<[f32; 3]> = tris.iter().flatten().copied().collect();
+    let idx: Vec<[u32; 3]> = (0..tris.len() as u32)
+        .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+        .collect();
+    Mesh::new(&v, &idx).unwrap()
+}
+
+/// A mesh scaled by `s` about the origin.
+pub fn scaled(m: &Mesh, s: f32) -> Mesh {
+    let v: Vec<[f32; 3]> = m.vertices().iter().map(|p| p.map(|c| c * s)).collect();
+    Mesh::new(&v, m.triangles()).unwrap()
+}
+
+/// The valid triangles of `meshes`, in scene order: what the kd-tree build receives.
+pub fn valid_triangles(meshes: &[Mesh]) -> Vec<[glam::Vec3; 3]> {
+    meshes
+        .iter()
+        .flat_map(|m| (0..m.triangle_count()).map(move |i| m.triangle(i)))
+        .filter(kdray::geometry::mesh::is_valid_triangle)
+        .collect()
 }
