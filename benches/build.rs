@@ -167,7 +167,7 @@ fn main() {
     bench_scene(
         "bumpy torus (procedural)",
         vec![bumpy_torus(708, 706)],
-        runs.min(5),
+        runs.min(3),
         threads,
     );
 }

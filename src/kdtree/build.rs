@@ -31,11 +31,17 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub struct KdBuildParams {
     /// Cost of one traversal step (default 1).
     pub traversal_cost: f32,
-    /// Cost of one ray/triangle test, relative to `traversal_cost` (default 1.5: TriAccel's test
-    /// is cheap, and a higher ratio buys little speed for many more nodes).
+    /// Cost of one ray/triangle test, relative to `traversal_cost` (default 0.3).
+    ///
+    /// Lower than the textbook 1.5..4 on purpose: with perfect splits the SAH keeps cutting
+    /// dense meshes down to single triangles and empty cells. On Bunny, 1 : 1.5 gives 5.4
+    /// references and 9.5 nodes per triangle (~98 bytes of tree per triangle, 5x the scene's
+    /// memory budget), 1 : 0.3 gives 2.4 references and 1 node per triangle (~18 bytes), and
+    /// primary-ray tracing speed measured the same within noise.
     pub intersection_cost: f32,
     /// A split that cuts off an empty child of non-zero volume has its cost multiplied by
-    /// `1 - empty_bonus` (default 0.2, Wald and Havran's 0.8 factor). In [0, 1).
+    /// `1 - empty_bonus` (default 0.1; Wald and Havran use 0.2). In [0, 1). Larger values
+    /// wrap every leaf in empty cells: more nodes for little gain at this cost ratio.
     pub empty_bonus: f32,
     /// Deepest leaf, the root being depth 0 (at most [`MAX_DEPTH_LIMIT`]); 0 = the default for
     /// the scene's size, [`KdBuildParams::default_max_depth`].
@@ -59,8 +65,8 @@ impl Default for KdBuildParams {
     fn default() -> Self {
         KdBuildParams {
             traversal_cost: 1.0,
-            intersection_cost: 1.5,
-            empty_bonus: 0.2,
+            intersection_cost: 0.3,
+            empty_bonus: 0.1,
             max_depth: 0,
             max_leaf_size: 32,
         }
@@ -543,7 +549,7 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
                 } else {
                     (&mut prims_r, &mut flat_r, &mut kept[1])
                 };
-                map.push(prims.len() as u32);
+                map.push(((sd as u32) << 30) | prims.len() as u32);
                 prims.push(g);
                 flats.push(f);
                 for (a, c) in k.iter_mut().enumerate() {
@@ -551,7 +557,7 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
                 }
             }
             _ => {
-                map.push(0);
+                map.push((BOTH as u32) << 30);
                 strad.push((g, prims_l.len() as u32, prims_r.len() as u32));
                 prims_l.push(g);
                 prims_r.push(g);
@@ -602,15 +608,7 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
 
     let ev = &w.ev;
     let [a0, a1, a2] = par3(par, |j| {
-        split_axis(
-            &ev[j],
-            j,
-            &side,
-            &map,
-            &strad,
-            &boxes,
-            [kept[0][j], kept[1][j]],
-        )
+        split_axis(&ev[j], j, &map, &strad, &boxes, [kept[0][j], kept[1][j]])
     });
     let (l0, r0) = a0?;
     let (l1, r1) = a1?;
@@ -638,12 +636,12 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
     ))
 }
 
-/// One axis' events for the two children: the one-sided triangles' events in their order,
+/// One axis' events for the two children (`map`: per triangle, its side in bits 30-31 and
+/// its index in that side's list below): the one-sided triangles' events in their order,
 /// merged with the straddlers' new (clipped) events.
 fn split_axis(
     ev: &[u64],
     axis: usize,
-    side: &[u8],
     map: &[u32],
     strad: &[(u32, u32, u32)],
     boxes: &[(Aabb, Aabb)],
@@ -663,9 +661,10 @@ fn split_axis(
     let (mut il, mut ir) = (0usize, 0usize);
     for &e in ev {
         let t = event::idx(e);
-        match side[t] {
+        let m = map[t];
+        match (m >> 30) as u8 {
             LEFT => {
-                let e = event::relabel(e, map[t]);
+                let e = event::relabel(e, m & ((1 << 30) - 1));
                 while il < new_l.len() && new_l[il] < e {
                     l.push(new_l[il]);
                     il += 1;
@@ -673,7 +672,7 @@ fn split_axis(
                 l.push(e);
             }
             RIGHT => {
-                let e = event::relabel(e, map[t]);
+                let e = event::relabel(e, m & ((1 << 30) - 1));
                 while ir < new_r.len() && new_r[ir] < e {
                     r.push(new_r[ir]);
                     ir += 1;
