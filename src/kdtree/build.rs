@@ -509,20 +509,15 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
     // starting at or after it = right only, in the plane = p_side, anything else straddles.
     let mut side = try_vec::<u8>(n, "kd-tree classification")?;
     side.resize(n, BOTH);
+    // Branch-free: each event clears the side bit (LEFT = 1, RIGHT = 2) it rules out.
     for &e in &w.ev[k] {
         let q = event::pos_key(e);
-        match event::kind(e) {
-            END if q <= pk => side[event::idx(e)] = LEFT,
-            START if q >= pk => side[event::idx(e)] = RIGHT,
-            PLANAR => {
-                side[event::idx(e)] = if q < pk || (q == pk && s.planar_left) {
-                    LEFT
-                } else {
-                    RIGHT
-                }
-            }
-            _ => {}
-        }
+        let kd = event::kind(e);
+        let planar = kd == PLANAR;
+        let planar_goes_left = q < pk || (q == pk && s.planar_left);
+        let not_right = (kd == END && q <= pk) | (planar & planar_goes_left);
+        let not_left = (kd == START && q >= pk) | (planar & !planar_goes_left);
+        side[event::idx(e)] &= !(((not_right as u8) << 1) | not_left as u8);
     }
 
     // Renumber: each side's triangles keep their order, so the events keep theirs.
@@ -656,36 +651,49 @@ fn split_axis(
     new_l.sort_unstable();
     new_r.sort_unstable();
 
-    let mut l = try_vec::<u64>(cl + new_l.len(), "kd-tree split events")?;
-    let mut r = try_vec::<u64>(cr + new_r.len(), "kd-tree split events")?;
-    let (mut il, mut ir) = (0usize, 0usize);
+    // Branch-free partition (the side of consecutive events is unpredictable): every event is
+    // written to both lists and kept in the one it belongs to; one spare slot absorbs the
+    // write past the end.
+    let mut l = try_vec::<u64>(cl + new_l.len() + 1, "kd-tree split events")?;
+    let mut r = try_vec::<u64>(cr + new_r.len() + 1, "kd-tree split events")?;
+    l.resize(cl + 1, 0);
+    r.resize(cr + 1, 0);
+    let (mut pl, mut pr) = (0usize, 0usize);
     for &e in ev {
-        let t = event::idx(e);
-        let m = map[t];
-        match (m >> 30) as u8 {
-            LEFT => {
-                let e = event::relabel(e, m & ((1 << 30) - 1));
-                while il < new_l.len() && new_l[il] < e {
-                    l.push(new_l[il]);
-                    il += 1;
-                }
-                l.push(e);
-            }
-            RIGHT => {
-                let e = event::relabel(e, m & ((1 << 30) - 1));
-                while ir < new_r.len() && new_r[ir] < e {
-                    r.push(new_r[ir]);
-                    ir += 1;
-                }
-                r.push(e);
-            }
-            _ => {}
-        }
+        let m = map[event::idx(e)];
+        let e = event::relabel(e, m & ((1 << 30) - 1));
+        let sd = (m >> 30) as u8;
+        l[pl] = e;
+        r[pr] = e;
+        pl += (sd == LEFT) as usize;
+        pr += (sd == RIGHT) as usize;
     }
-    l.extend_from_slice(&new_l[il..]);
-    r.extend_from_slice(&new_r[ir..]);
-    debug_assert!(l.len() == l.capacity() && r.len() == r.capacity());
+    debug_assert!(pl == cl && pr == cr);
+    l.truncate(cl);
+    r.truncate(cr);
+    merge_back(&mut l, &new_l);
+    merge_back(&mut r, &new_r);
     Ok((l, r))
+}
+
+/// Merges the sorted `new` (a few straddlers' events) into the sorted `v` in place: from the
+/// back, each new event finds its place by binary search and the block above it moves up in
+/// one `copy_within`. `v` must have room for `new` (no reallocation).
+fn merge_back(v: &mut Vec<u64>, new: &[u64]) {
+    if new.is_empty() {
+        return;
+    }
+    let old = v.len();
+    debug_assert!(v.capacity() >= old + new.len());
+    v.resize(old + new.len(), 0);
+    // v[..i] holds the old events not yet moved; everything from i + j + 1 up is final.
+    let mut i = old;
+    for (j, &x) in new.iter().enumerate().rev() {
+        let pos = v[..i].partition_point(|&e| e < x);
+        v.copy_within(pos..i, pos + j + 1);
+        v[pos + j] = x;
+        i = pos;
+    }
 }
 
 /// Every triangle of `w` has one planar or a start and a later end event per axis, inside the voxel.
