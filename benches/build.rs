@@ -4,7 +4,8 @@
 //!
 //! `cargo bench --bench build` (scenes from `$KDRAY_SCENES`, default `../shared/scenes`).
 //! Options: `KDRAY_BENCH_RUNS` builds per scene (default 7), `KDRAY_BENCH_THREADS` (default 0 =
-//! all cores).
+//! all cores), `KDRAY_BENCH_ONLY` = `bunny` or `large`, `KDRAY_BENCH_NO_TRACE`; `KDRAY_KI`,
+//! `KDRAY_EMPTY_BONUS`, `KDRAY_MAX_LEAF` override the cost model (for tuning).
 
 use kdray::{BuildOptions, Mesh, Ray, Scene};
 use std::path::PathBuf;
@@ -146,28 +147,32 @@ fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {
 fn main() {
     let runs = env_u32("KDRAY_BENCH_RUNS", 7).max(1);
     let threads = env_u32("KDRAY_BENCH_THREADS", 0);
+    // "bunny" or "large" runs only that scene.
+    let only = std::env::var("KDRAY_BENCH_ONLY").unwrap_or_default();
     let dir = std::env::var_os("KDRAY_SCENES")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"));
-    let bunny = dir.join("bunny.obj");
-    if bunny.is_file() {
-        let mut s = Scene::new();
-        s.add_obj(&bunny).unwrap();
-        bench_scene("bunny.obj", s.meshes().to_vec(), runs, threads);
-    } else {
-        println!(
-            "skipped: scene {} not found (set KDRAY_SCENES)",
-            bunny.display()
+    if only != "large" {
+        let bunny = dir.join("bunny.obj");
+        if bunny.is_file() {
+            let mut s = Scene::new();
+            s.add_obj(&bunny).unwrap();
+            bench_scene("bunny.obj", s.meshes().to_vec(), runs, threads);
+        } else {
+            println!(
+                "skipped: scene {} not found (set KDRAY_SCENES)",
+                bunny.display()
+            );
+        }
+    }
+    if only != "bunny" {
+        // 708 * 706 * 2 = 999,696 triangles.
+        let torus = bumpy_torus(708, 706);
+        bench_scene(
+            "bumpy torus (procedural)",
+            vec![torus],
+            runs.min(3),
+            threads,
         );
     }
-    if std::env::var_os("KDRAY_BENCH_BUNNY_ONLY").is_some() {
-        return;
-    }
-    // 708 * 706 * 2 = 999,696 triangles.
-    bench_scene(
-        "bumpy torus (procedural)",
-        vec![bumpy_torus(708, 706)],
-        runs.min(3),
-        threads,
-    );
 }

@@ -462,14 +462,17 @@ fn sweep(
         let al = ab + apb * wl;
         let ar = ab + apb * wr;
         let mut eval = |planar_left: bool, l: usize, r: usize| {
-            // A flat child beside a child that keeps every triangle and the whole voxel would
-            // repeat the node forever.
-            if (wl <= 0.0 && r == n) || (wr <= 0.0 && l == n) {
-                return;
-            }
             let mut cost = c.kt + scale * (al * l as f64 + ar * r as f64);
-            if (l == 0 && wl > 0.0) || (r == 0 && wr > 0.0) {
-                cost *= c.empty_factor;
+            // One rarely taken branch for the special cases.
+            if l == 0 || r == 0 || wl <= 0.0 || wr <= 0.0 {
+                // A flat child beside a child that keeps every triangle and the whole voxel
+                // would repeat the node forever.
+                if (wl <= 0.0 && r == n) || (wr <= 0.0 && l == n) {
+                    return;
+                }
+                if (l == 0 && wl > 0.0) || (r == 0 && wr > 0.0) {
+                    cost *= c.empty_factor;
+                }
             }
             let s = Split {
                 axis,
@@ -677,8 +680,8 @@ fn split_axis(
 }
 
 /// Merges the sorted `new` (a few straddlers' events) into the sorted `v` in place: from the
-/// back, each new event finds its place by binary search and the block above it moves up in
-/// one `copy_within`. `v` must have room for `new` (no reallocation).
+/// back, each new event finds its place by a galloping search and the block above it moves
+/// up in one `copy_within` (each old event moves once); a plain merge when `new` is dense. `v` must have room for `new` (no reallocation).
 fn merge_back(v: &mut Vec<u64>, new: &[u64]) {
     if new.is_empty() {
         return;
@@ -686,10 +689,32 @@ fn merge_back(v: &mut Vec<u64>, new: &[u64]) {
     let old = v.len();
     debug_assert!(v.capacity() >= old + new.len());
     v.resize(old + new.len(), 0);
+    if new.len() * 16 >= old {
+        // Dense: a plain merge from the back.
+        let (mut i, mut j, mut k) = (old, new.len(), old + new.len());
+        while j > 0 {
+            k -= 1;
+            if i > 0 && v[i - 1] > new[j - 1] {
+                v[k] = v[i - 1];
+                i -= 1;
+            } else {
+                v[k] = new[j - 1];
+                j -= 1;
+            }
+        }
+        return;
+    }
     // v[..i] holds the old events not yet moved; everything from i + j + 1 up is final.
     let mut i = old;
     for (j, &x) in new.iter().enumerate().rev() {
-        let pos = v[..i].partition_point(|&e| e < x);
+        // Galloping search down from i: dense new events lie close together.
+        let mut step = 1;
+        while step <= i && v[i - step] > x {
+            step *= 2;
+        }
+        let lo = i.saturating_sub(step);
+        let hi = i - step / 2;
+        let pos = lo + v[lo..hi].partition_point(|&e| e < x);
         v.copy_within(pos..i, pos + j + 1);
         v[pos + j] = x;
         i = pos;
