@@ -499,6 +499,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
         };
         let mut act = masks(active);
         let mut blocked = 0u32;
+        let mut unordered = 0u32;
         let mut mailbox = Mailbox::new();
         let mut stack: [MaybeUninit<Entry<L, G>>; MAX_DEPTH_LIMIT as usize + 1] =
             [const { MaybeUninit::uninit() }; MAX_DEPTH_LIMIT as usize + 1];
@@ -515,6 +516,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                 let mut tsplit = [split; G];
                 let mut near_bits = 0u32;
                 let mut far_bits = 0u32;
+                let mut nan_bits = 0u32;
                 for g in 0..G {
                     // Same expression as single.rs: bit-identical split distances.
                     let t = split.sub(org[a][g]).mul(inv[a][g]);
@@ -524,7 +526,11 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                     // single.rs: both compares are false on NaN.
                     near_bits |= L::mask_bits(L::mask_andnot(live, t.lt(tmin[g]))) << (g * w);
                     far_bits |= L::mask_bits(L::mask_andnot(live, tmax[g].lt(t))) << (g * w);
+                    nan_bits |= L::mask_bits(L::mask_andnot(live, t.eq(t))) << (g * w);
                 }
+                // Such a lane sees both children over the same interval: its stack is no longer
+                // front to back, so it may not stop at its first hit (below).
+                unordered |= nan_bits & active;
                 near_bits &= active;
                 far_bits &= active;
                 let (near, far) = if neg[a] {
@@ -597,6 +603,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                 for g in 0..G {
                     done |= L::mask_bits(hit[g].t.le(tmax[g])) << (g * w);
                 }
+                done &= !(unordered & active);
                 if done & all == all {
                     break;
                 }

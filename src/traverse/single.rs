@@ -35,6 +35,7 @@ pub fn trace<const ANY: bool>(
     let mut stack = [(0u32, 0f32, 0f32); MAX_DEPTH_LIMIT as usize + 1];
     let mut sp = 0usize;
     let mut node = 0usize;
+    let mut ordered = true;
     loop {
         let n = tree.nodes[node];
         if !n.is_leaf() {
@@ -55,7 +56,9 @@ pub fn trace<const ANY: bool>(
                 node = second;
             } else if t.is_nan() {
                 // Origin on the plane and the ray parallel to it: it lies in the plane, and
-                // triangles touching the plane may sit on either side.
+                // triangles touching the plane may sit on either side. Both children see the
+                // same interval, so the stack is no longer front to back.
+                ordered = false;
                 stack[sp] = (second as u32, tmin, tmax);
                 sp += 1;
                 node = first;
@@ -83,24 +86,24 @@ pub fn trace<const ANY: bool>(
                 return Some((hit.t, hit.u, hit.v, hit.id));
             }
         }
-        // Every later cell starts at or beyond tmax: a hit up to there cannot be beaten.
-        if hit.id != NO_HIT && hit.t <= tmax {
-            break;
-        }
+        // Stacked cells start no earlier than the ones above them (front to back), so the first
+        // one that starts beyond the closest hit ends the walk; one starting exactly at the hit
+        // is still visited, it may hold a tie of lower index. A ray lying in a split plane breaks
+        // the order and only skips cells.
         if sp == 0 {
             break;
         }
         sp -= 1;
         let (nd, lo, hi) = stack[sp];
+        if hit.id != NO_HIT && lo > hit.t {
+            if ordered {
+                break;
+            }
+            continue;
+        }
         node = nd as usize;
         tmin = lo;
         tmax = hi.min(hit.t);
-        if tmin > tmax {
-            // Closer hit already found: the rest of the stack lies behind it too (front to back).
-            if hit.id != NO_HIT {
-                break;
-            }
-        }
     }
     (hit.id != NO_HIT).then_some((hit.t, hit.u, hit.v, hit.id))
 }
