@@ -1,0 +1,670 @@
+// kdray sample renderer: the paper's measurement workload (Shevtsov et al. 2007). A pinhole
+// camera framing the scene, one point light, Lambert shading with hard shadows; primary rays in
+// 4x4 tiles, one shadow ray per lit-facing hit, optionally K ambient-occlusion rays per hit.
+//
+// Uses only include/kdray.h, the kdray library and the C++ standard library:
+//   c++ -O3 -march=native -std=c++17 examples/render.cpp -Iinclude target/release/libkdray.a -lpthread -ldl -lm
+//   c++ -O3 -march=native -std=c++17 examples/render.cpp -Iinclude -Ltarget/release -lkdray
+//       -Wl,-rpath,$PWD/target/release -lpthread -ldl -lm
+// Run `render --help` for the options.
+
+#include "kdray.h"
+#include "png.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cerrno>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#if defined(__x86_64__) || defined(_M_X64) || defined(__i386__) || defined(_M_IX86)
+#include <xmmintrin.h>
+#define KDR_RENDER_X86 1
+#endif
+
+namespace {
+
+constexpr float kPi = 3.14159265358979f;
+
+// ---------------------------------------------------------------------------------------------
+// Small vector maths
+
+struct V3 {
+    float x, y, z;
+};
+inline V3 operator+(V3 a, V3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+inline V3 operator-(V3 a, V3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+inline V3 operator*(V3 a, float s) { return {a.x * s, a.y * s, a.z * s}; }
+inline float dot(V3 a, V3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline V3 cross(V3 a, V3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
+inline float length(V3 a) { return std::sqrt(dot(a, a)); }
+inline V3 normalize(V3 a) { return a * (1.0f / length(a)); }
+inline float max_abs(V3 a) { return std::max(std::fabs(a.x), std::max(std::fabs(a.y), std::fabs(a.z))); }
+
+struct Bounds {
+    V3 lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+    void add(V3 p) {
+        lo = {std::min(lo.x, p.x), std::min(lo.y, p.y), std::min(lo.z, p.z)};
+        hi = {std::max(hi.x, p.x), std::max(hi.y, p.y), std::max(hi.z, p.z)};
+    }
+    bool empty() const { return !(lo.x <= hi.x && lo.y <= hi.y && lo.z <= hi.z); }
+};
+
+// ---------------------------------------------------------------------------------------------
+// Command line
+
+enum class Mode { Packet, Single, Stream };
+
+struct Options {
+    std::string obj;
+    int size = 1024;
+    int frames = 3;
+    int threads = 0;
+    Mode mode = Mode::Packet;
+    bool mailbox = true;
+    bool axis_aligned_path = true;
+    KdrIntersector intersector = KDR_INTERSECTOR_TRIACCEL_PLUECKER;
+    int ao = 0;
+    std::string out = "render.png";
+};
+
+const char *kUsage =
+    "usage: render [--obj FILE] [--size N] [--frames N] [--threads N] [--mode packet|single|stream]\n"
+    "              [--no-mailbox] [--no-aa] [--intersector triaccel|watertight|moller|projection]\n"
+    "              [--ao K] [--out FILE.png]\n"
+    "  --obj FILE     Wavefront OBJ model (default: built-in procedural room, ~100k triangles)\n"
+    "  --size N       image is N x N pixels (default 1024)\n"
+    "  --frames N     frames to render and time (default 3)\n"
+    "  --threads N    render threads (default: all cores)\n"
+    "  --mode M       packet: kdr_intersect16/kdr_occluded16 on 4x4 tiles (default);\n"
+    "                 single: kdr_intersect1/kdr_occluded1; stream: kdr_*_stream; same rays, same image\n"
+    "  --no-mailbox   trace with KDR_TRACE_NO_MAILBOX\n"
+    "  --no-aa        build without the axis-aligned triangle path (axis_aligned_path = 0)\n"
+    "  --intersector  ray/triangle test the scene is built for (default triaccel)\n"
+    "  --ao K         K ambient-occlusion rays per hit, through kdr_occluded_stream (default 0)\n"
+    "  --out FILE     PNG to write (default render.png)\n";
+
+[[noreturn]] void fail(const std::string &message, int code = 2) {
+    std::fprintf(stderr, "render: error: %s\n", message.c_str());
+    std::exit(code);
+}
+
+int parse_int(const std::string &flag, const char *text, int lo, int hi) {
+    char *end = nullptr;
+    errno = 0;
+    long v = std::strtol(text, &end, 10);
+    if (end == text || *end != '\0' || errno != 0 || v < lo || v > hi)
+        fail(flag + " expects an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got '" +
+             text + "'");
+    return int(v);
+}
+
+Options parse_args(int argc, char **argv) {
+    Options o;
+    for (int i = 1; i < argc; i++) {
+        std::string a = argv[i];
+        auto value = [&]() -> const char * {
+            if (i + 1 >= argc) fail(a + " needs a value");
+            return argv[++i];
+        };
+        if (a == "--help" || a == "-h") {
+            std::fputs(kUsage, stdout);
+            std::exit(0);
+        } else if (a == "--obj") {
+            o.obj = value();
+        } else if (a == "--size") {
+            o.size = parse_int(a, value(), 1, 16384);
+        } else if (a == "--frames") {
+            o.frames = parse_int(a, value(), 1, 1000000);
+        } else if (a == "--threads") {
+            o.threads = parse_int(a, value(), 1, 4096);
+        } else if (a == "--ao") {
+            o.ao = parse_int(a, value(), 0, 4096);
+        } else if (a == "--out") {
+            o.out = value();
+        } else if (a == "--no-mailbox") {
+            o.mailbox = false;
+        } else if (a == "--no-aa") {
+            o.axis_aligned_path = false;
+        } else if (a == "--mode") {
+            std::string m = value();
+            if (m == "packet") o.mode = Mode::Packet;
+            else if (m == "single") o.mode = Mode::Single;
+            else if (m == "stream") o.mode = Mode::Stream;
+            else fail("--mode expects packet, single or stream, got '" + m + "'");
+        } else if (a == "--intersector") {
+            std::string m = value();
+            if (m == "triaccel") o.intersector = KDR_INTERSECTOR_TRIACCEL_PLUECKER;
+            else if (m == "watertight") o.intersector = KDR_INTERSECTOR_WATERTIGHT;
+            else if (m == "moller") o.intersector = KDR_INTERSECTOR_MOLLER_TRUMBORE;
+            else if (m == "projection") o.intersector = KDR_INTERSECTOR_TRIACCEL_PROJECTION;
+            else fail("--intersector expects triaccel, watertight, moller or projection, got '" + m + "'");
+        } else {
+            fail("unknown argument '" + a + "' (try --help)");
+        }
+    }
+    if (o.threads == 0) o.threads = int(std::max(1u, std::thread::hardware_concurrency()));
+    return o;
+}
+
+const char *mode_name(Mode m) { return m == Mode::Packet ? "packet" : m == Mode::Single ? "single" : "stream"; }
+
+const char *intersector_name(KdrIntersector i) {
+    switch (i) {
+    case KDR_INTERSECTOR_TRIACCEL_PLUECKER: return "triaccel";
+    case KDR_INTERSECTOR_WATERTIGHT: return "watertight";
+    case KDR_INTERSECTOR_MOLLER_TRUMBORE: return "moller";
+    case KDR_INTERSECTOR_TRIACCEL_PROJECTION: return "projection";
+    }
+    return "?";
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scenes
+
+struct MeshData {
+    std::vector<float> vertices;  // xyz
+    std::vector<uint32_t> indices;
+    void quad(uint32_t a, uint32_t b, uint32_t c, uint32_t d) { indices.insert(indices.end(), {a, b, c, a, c, d}); }
+    uint32_t vertex(V3 p) {
+        vertices.insert(vertices.end(), {p.x, p.y, p.z});
+        return uint32_t(vertices.size() / 3 - 1);
+    }
+};
+
+// An n x n grid of quads spanning corner + s*du + t*dv, s, t in [0, 1]: axis-aligned triangles
+// when du and dv are, which is what the paper's special case is for.
+MeshData grid(V3 corner, V3 du, V3 dv, int n) {
+    MeshData m;
+    for (int j = 0; j <= n; j++)
+        for (int i = 0; i <= n; i++) m.vertex(corner + du * (float(i) / float(n)) + dv * (float(j) / float(n)));
+    for (int j = 0; j < n; j++)
+        for (int i = 0; i < n; i++) {
+            uint32_t a = uint32_t(j * (n + 1) + i);
+            m.quad(a, a + 1, a + uint32_t(n + 1) + 1, a + uint32_t(n + 1));
+        }
+    return m;
+}
+
+// A (2, 3) torus knot swept by a circle: a smooth, finely tessellated closed tube.
+MeshData torus_knot(V3 center, float scale, float tube, int along, int around) {
+    auto curve = [&](float s) {
+        float phi = 2.0f * kPi * s;
+        float r = std::cos(3.0f * phi) + 2.0f;
+        return V3{r * std::cos(2.0f * phi), r * std::sin(2.0f * phi), -std::sin(3.0f * phi)};
+    };
+    MeshData m;
+    for (int i = 0; i < along; i++) {
+        float s = float(i) / float(along), ds = 0.5f / float(along);
+        V3 c = curve(s);
+        V3 t = normalize(curve(s + ds) - curve(s - ds));
+        // The knot never runs radially, so the radial direction gives a well-defined frame.
+        V3 n = normalize(cross(t, normalize(c)));
+        V3 b = cross(n, t);
+        for (int k = 0; k < around; k++) {
+            float th = 2.0f * kPi * float(k) / float(around);
+            V3 p = c * scale + (n * std::cos(th) + b * std::sin(th)) * tube;
+            m.vertex(center + p);
+        }
+    }
+    for (int i = 0; i < along; i++)
+        for (int k = 0; k < around; k++) {
+            auto id = [&](int a, int b) { return uint32_t((a % along) * around + (b % around)); };
+            m.quad(id(i, k), id(i + 1, k), id(i + 1, k + 1), id(i, k + 1));
+        }
+    return m;
+}
+
+struct SceneSetup {
+    std::string name;
+    Bounds bounds;
+    std::vector<V3> albedo;  // by geom_id
+    uint32_t meshes = 0;
+};
+
+void check(KdrStatus s, const std::string &what, int code = 2) {
+    if (s != KDR_OK) fail(what + ": " + kdr_last_error_message(), code);
+}
+
+void add_mesh(KdrScene *scene, SceneSetup &setup, const MeshData &m, V3 albedo) {
+    uint32_t id = 0;
+    check(kdr_scene_add_triangles(scene, m.vertices.data(), m.vertices.size() / 3, 12, m.indices.data(),
+                                  m.indices.size() / 3, &id),
+          "built-in scene", 1);
+    for (size_t i = 0; i < m.vertices.size(); i += 3) setup.bounds.add({m.vertices[i], m.vertices[i + 1], m.vertices[i + 2]});
+    if (setup.albedo.size() <= id) setup.albedo.resize(id + 1, {0.8f, 0.8f, 0.8f});
+    setup.albedo[id] = albedo;
+    setup.meshes++;
+}
+
+// A corner of a room (floor, back and left wall: axis-aligned, as in the paper's indoor
+// scenes) with a torus knot in it; open on two sides so that some rays miss.
+SceneSetup builtin_scene(KdrScene *scene) {
+    SceneSetup s;
+    s.name = "built-in room (3 walls + torus knot)";
+    const int w = 24;
+    add_mesh(scene, s, grid({-2, 0, -2}, {4, 0, 0}, {0, 0, 4}, w), {0.75f, 0.72f, 0.66f});    // floor
+    add_mesh(scene, s, grid({-2, 0, -2}, {0, 2.5f, 0}, {4, 0, 0}, w), {0.55f, 0.65f, 0.80f}); // back
+    add_mesh(scene, s, grid({-2, 0, -2}, {0, 0, 4}, {0, 2.5f, 0}, w), {0.80f, 0.45f, 0.40f}); // left
+    add_mesh(scene, s, torus_knot({0, 1.15f, -0.3f}, 0.3f, 0.13f, 480, 100), {0.90f, 0.75f, 0.35f});
+    return s;
+}
+
+// Bounds from the file's own `v` lines: the library loads the model, but the camera needs its
+// extent and the C API does not report one. Non-finite coordinates are skipped.
+Bounds obj_bounds(const std::string &path) {
+    Bounds b;
+    std::ifstream in(path);
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.size() < 2 || line[0] != 'v' || (line[1] != ' ' && line[1] != '\t')) continue;
+        float x, y, z;
+        if (std::sscanf(line.c_str() + 1, "%f %f %f", &x, &y, &z) == 3 && std::isfinite(x) && std::isfinite(y) &&
+            std::isfinite(z))
+            b.add({x, y, z});
+    }
+    return b;
+}
+
+SceneSetup obj_scene(KdrScene *scene, const std::string &path) {
+    SceneSetup s;
+    uint32_t id = 0;
+    check(kdr_scene_add_obj(scene, path.c_str(), &id), "cannot load model " + path);
+    size_t slash = path.find_last_of('/');
+    s.name = slash == std::string::npos ? path : path.substr(slash + 1);
+    s.bounds = obj_bounds(path);
+    s.albedo.assign(id + 1, {0.80f, 0.78f, 0.74f});
+    s.meshes = 1;
+    return s;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Rendering
+
+struct Camera {
+    V3 eye, forward, right, up;
+    float tan_half_fov;
+};
+
+struct Frame {
+    KdrScene *scene;
+    const Options *opt;
+    const SceneSetup *setup;
+    Camera cam;
+    V3 light;
+    float scene_radius;
+    float ao_distance;
+    uint32_t flags;
+    std::vector<uint8_t> *rgb;
+};
+
+struct Counters {
+    uint64_t shadow_rays = 0, ao_rays = 0, hit_pixels = 0;
+};
+
+const V3 kBackground = {0.12f, 0.24f, 0.43f};  // linear; sRGB (97, 135, 174)
+const float kAmbient = 0.12f;
+const float kAmbientWithAo = 0.3f;  // AO darkens creases, so the ambient term can be stronger
+const int kBlock = 16;  // pixels per side of a job handed to a thread: 16 4x4 tiles
+
+std::atomic<bool> g_trace_failed{false};
+std::mutex g_error_mutex;
+std::string g_trace_error;
+
+void trace_check(KdrStatus s, const char *call) {
+    if (s != KDR_OK && !g_trace_failed.exchange(true)) {
+        std::lock_guard<std::mutex> lock(g_error_mutex);
+        g_trace_error = std::string(call) + ": " + kdr_last_error_message();
+    }
+}
+
+uint8_t to_srgb8(float c) {
+    c = std::min(std::max(c, 0.0f), 1.0f);
+    float s = c <= 0.0031308f ? 12.92f * c : 1.055f * std::pow(c, 1.0f / 2.4f) - 0.055f;
+    return uint8_t(std::lround(s * 255.0f));
+}
+
+// splitmix64: a deterministic stream per pixel, so every frame, thread count and mode gives the
+// same AO rays.
+struct Rng {
+    uint64_t state;
+    explicit Rng(uint64_t seed) : state(seed) {}
+    uint64_t next() {
+        uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+        z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+        z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+        return z ^ (z >> 31);
+    }
+    float uniform() { return float(next() >> 40) * (1.0f / 16777216.0f); }
+};
+
+// Offset of a secondary ray's origin along the normal. Float spacing grows with the coordinates'
+// magnitude, so a fixed epsilon is too small far from the origin and too large near it; the floor
+// relative to the scene size covers points at the origin itself.
+inline float origin_offset(V3 p, float scene_radius) { return 1e-4f * std::max(max_abs(p), 1e-3f * scene_radius); }
+
+// Traces the primary rays of `rays` (16 per 4x4 tile; `active` marks pixels inside the image)
+// through the entry point of the chosen mode.
+void trace_primary(const Frame &f, const std::vector<KdrRay> &rays, const std::vector<int32_t> &active,
+                   std::vector<KdrHit> &hits, std::vector<KdrRay> &scratch_rays, std::vector<KdrHit> &scratch_hits) {
+    const size_t n = rays.size();
+    switch (f.opt->mode) {
+    case Mode::Packet: {
+        KdrRayPacket16 p;
+        KdrHitPacket16 h;
+        for (size_t base = 0; base < n; base += 16) {
+            for (int i = 0; i < 16; i++) {
+                const KdrRay &r = rays[base + size_t(i)];
+                p.org_x[i] = r.org[0], p.org_y[i] = r.org[1], p.org_z[i] = r.org[2];
+                p.dir_x[i] = r.dir[0], p.dir_y[i] = r.dir[1], p.dir_z[i] = r.dir[2];
+                p.tnear[i] = r.tnear, p.tfar[i] = r.tfar;
+            }
+            trace_check(kdr_intersect16(f.scene, &active[base], &p, &h, f.flags), "kdr_intersect16");
+            for (int i = 0; i < 16; i++) {
+                if (!active[base + size_t(i)]) continue;
+                KdrHit &o = hits[base + size_t(i)];
+                o.t = h.t[i], o.u = h.u[i], o.v = h.v[i];
+                o.ng[0] = h.ng_x[i], o.ng[1] = h.ng_y[i], o.ng[2] = h.ng_z[i];
+                o.prim_id = h.prim_id[i], o.geom_id = h.geom_id[i];
+            }
+        }
+        break;
+    }
+    case Mode::Single:
+        for (size_t i = 0; i < n; i++)
+            if (active[i]) trace_check(kdr_intersect1(f.scene, &rays[i], &hits[i], f.flags), "kdr_intersect1");
+        break;
+    case Mode::Stream: {
+        scratch_rays.clear();
+        for (size_t i = 0; i < n; i++)
+            if (active[i]) scratch_rays.push_back(rays[i]);
+        scratch_hits.resize(scratch_rays.size());
+        trace_check(kdr_intersect_stream(f.scene, scratch_rays.data(), scratch_hits.data(), scratch_rays.size(), f.flags),
+                    "kdr_intersect_stream");
+        size_t k = 0;
+        for (size_t i = 0; i < n; i++)
+            if (active[i]) hits[i] = scratch_hits[k++];
+        break;
+    }
+    }
+}
+
+// Occlusion for the rays with want[i] != 0; occluded[i] is written for those only.
+void trace_shadow(const Frame &f, const std::vector<KdrRay> &rays, const std::vector<int32_t> &want,
+                  std::vector<int32_t> &occluded, std::vector<KdrRay> &scratch_rays, std::vector<int32_t> &scratch_occ) {
+    const size_t n = rays.size();
+    switch (f.opt->mode) {
+    case Mode::Packet: {
+        KdrRayPacket16 p;
+        for (size_t base = 0; base < n; base += 16) {
+            bool any = false;
+            for (int i = 0; i < 16; i++) {
+                const KdrRay &r = rays[base + size_t(i)];
+                p.org_x[i] = r.org[0], p.org_y[i] = r.org[1], p.org_z[i] = r.org[2];
+                p.dir_x[i] = r.dir[0], p.dir_y[i] = r.dir[1], p.dir_z[i] = r.dir[2];
+                p.tnear[i] = r.tnear, p.tfar[i] = r.tfar;
+                any = any || want[base + size_t(i)];
+            }
+            if (any)
+                trace_check(kdr_occluded16(f.scene, &want[base], &p, &occluded[base], f.flags), "kdr_occluded16");
+        }
+        break;
+    }
+    case Mode::Single:
+        for (size_t i = 0; i < n; i++)
+            if (want[i]) trace_check(kdr_occluded1(f.scene, &rays[i], &occluded[i], f.flags), "kdr_occluded1");
+        break;
+    case Mode::Stream: {
+        scratch_rays.clear();
+        for (size_t i = 0; i < n; i++)
+            if (want[i]) scratch_rays.push_back(rays[i]);
+        scratch_occ.resize(scratch_rays.size());
+        trace_check(kdr_occluded_stream(f.scene, scratch_rays.data(), scratch_occ.data(), scratch_rays.size(), f.flags),
+                    "kdr_occluded_stream");
+        size_t k = 0;
+        for (size_t i = 0; i < n; i++)
+            if (want[i]) occluded[i] = scratch_occ[k++];
+        break;
+    }
+    }
+}
+
+// An orthonormal basis around unit n (Duff et al. 2017, branch-free up to the sign).
+void basis(V3 n, V3 &t, V3 &b) {
+    float sign = std::copysign(1.0f, n.z);
+    float a = -1.0f / (sign + n.z);
+    float c = n.x * n.y * a;
+    t = {1.0f + sign * n.x * n.x * a, sign * c, -sign * n.x};
+    b = {c, sign + n.y * n.y * a, -n.y};
+}
+
+void render_thread(const Frame &f, std::atomic<int> &next_block, Counters &total, std::mutex &total_mutex) {
+#ifdef KDR_RENDER_X86
+    // Flush-to-zero and denormals-are-zero: denormal arithmetic is very slow on x86 and tracing
+    // never needs it. MXCSR is per thread, so every render thread sets it.
+    _mm_setcsr(_mm_getcsr() | 0x8040);
+#endif
+    const int n = f.opt->size;
+    const int blocks_x = (n + kBlock - 1) / kBlock, blocks = blocks_x * blocks_x;
+    const size_t slots = size_t(kBlock) * kBlock;
+    std::vector<KdrRay> rays(slots), shadow(slots), ao_rays, scratch_rays;
+    std::vector<KdrHit> hits(slots), scratch_hits;
+    std::vector<int32_t> active(slots), want(slots), occluded(slots), ao_occ, scratch_occ;
+    std::vector<int> px(slots), py(slots);
+    std::vector<V3> normal(slots), point(slots);
+    Counters c;
+    for (int block; (block = next_block.fetch_add(1)) < blocks;) {
+        const int bx = (block % blocks_x) * kBlock, by = (block / blocks_x) * kBlock;
+        // Slots run tile after tile (4x4 pixels each), so that 16 consecutive slots are a packet
+        // and neighbours in the stream are coherent.
+        size_t s = 0;
+        for (int ty = 0; ty < kBlock; ty += 4)
+            for (int tx = 0; tx < kBlock; tx += 4)
+                for (int j = 0; j < 4; j++)
+                    for (int i = 0; i < 4; i++, s++) {
+                        int x = bx + tx + i, y = by + ty + j;
+                        px[s] = x, py[s] = y;
+                        active[s] = x < n && y < n;
+                        float sx = (2.0f * (float(x) + 0.5f) / float(n) - 1.0f) * f.cam.tan_half_fov;
+                        float sy = (1.0f - 2.0f * (float(y) + 0.5f) / float(n)) * f.cam.tan_half_fov;
+                        V3 d = normalize(f.cam.forward + f.cam.right * sx + f.cam.up * sy);
+                        rays[s] = {{f.cam.eye.x, f.cam.eye.y, f.cam.eye.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+                        hits[s].geom_id = KDR_INVALID_ID;
+                    }
+        trace_primary(f, rays, active, hits, scratch_rays, scratch_hits);
+
+        // Shadow rays from each hit towards the light, for surfaces that face it.
+        for (size_t k = 0; k < slots; k++) {
+            want[k] = 0;
+            occluded[k] = 0;
+            if (!active[k] || hits[k].geom_id == KDR_INVALID_ID) continue;
+            c.hit_pixels++;
+            const KdrRay &r = rays[k];
+            V3 dir = {r.dir[0], r.dir[1], r.dir[2]};
+            V3 p = V3{r.org[0], r.org[1], r.org[2]} + dir * hits[k].t;
+            V3 ng = normalize({hits[k].ng[0], hits[k].ng[1], hits[k].ng[2]});
+            if (dot(ng, dir) > 0.0f) ng = ng * -1.0f;  // two-sided: face the viewer
+            p = p + ng * origin_offset(p, f.scene_radius);
+            point[k] = p;
+            normal[k] = ng;
+            V3 to_light = f.light - p;
+            if (dot(ng, to_light) <= 0.0f) continue;
+            // Unnormalised direction: t = 1 is the light itself.
+            shadow[k] = {{p.x, p.y, p.z}, 0.0f, {to_light.x, to_light.y, to_light.z}, 1.0f};
+            want[k] = 1;
+            c.shadow_rays++;
+        }
+        trace_shadow(f, shadow, want, occluded, scratch_rays, scratch_occ);
+
+        // Ambient occlusion: incoherent rays, always through the stream call.
+        const int K = f.opt->ao;
+        if (K > 0) {
+            ao_rays.clear();
+            for (size_t k = 0; k < slots; k++) {
+                if (!active[k] || hits[k].geom_id == KDR_INVALID_ID) continue;
+                Rng rng((uint64_t(uint32_t(py[k])) << 32 | uint32_t(px[k])) * 0x2545F4914F6CDD1Dull + 1);
+                V3 t, b;
+                basis(normal[k], t, b);
+                for (int a = 0; a < K; a++) {
+                    // Cosine-distributed: uniform on the disc, projected up onto the hemisphere.
+                    float r1 = rng.uniform(), r2 = rng.uniform();
+                    float phi = 2.0f * kPi * r1, r = std::sqrt(r2);
+                    V3 d = t * (r * std::cos(phi)) + b * (r * std::sin(phi)) + normal[k] * std::sqrt(std::max(0.0f, 1.0f - r2));
+                    ao_rays.push_back({{point[k].x, point[k].y, point[k].z}, 0.0f, {d.x, d.y, d.z}, f.ao_distance});
+                }
+            }
+            ao_occ.resize(ao_rays.size());
+            if (!ao_rays.empty())
+                trace_check(kdr_occluded_stream(f.scene, ao_rays.data(), ao_occ.data(), ao_rays.size(), f.flags),
+                            "kdr_occluded_stream");
+            c.ao_rays += ao_rays.size();
+        }
+
+        // Shade.
+        size_t ao_index = 0;
+        for (size_t k = 0; k < slots; k++) {
+            if (!active[k]) continue;
+            V3 col = kBackground;
+            if (hits[k].geom_id != KDR_INVALID_ID) {
+                const std::vector<V3> &alb = f.setup->albedo;
+                V3 albedo = hits[k].geom_id < alb.size() ? alb[hits[k].geom_id] : V3{0.8f, 0.8f, 0.8f};
+                float ambient = kAmbient;
+                if (K > 0) {
+                    int open = 0;
+                    for (int a = 0; a < K; a++) open += ao_occ[ao_index++] == 0;
+                    ambient = kAmbientWithAo * float(open) / float(K);
+                }
+                float diffuse = 0.0f;
+                if (want[k] && !occluded[k]) {
+                    V3 l = normalize(f.light - point[k]);
+                    diffuse = (1.0f - kAmbient) * dot(normal[k], l);
+                }
+                col = albedo * (ambient + diffuse);
+            }
+            uint8_t *o = f.rgb->data() + (size_t(py[k]) * size_t(n) + size_t(px[k])) * 3;
+            o[0] = to_srgb8(col.x), o[1] = to_srgb8(col.y), o[2] = to_srgb8(col.z);
+        }
+    }
+    std::lock_guard<std::mutex> lock(total_mutex);
+    total.shadow_rays += c.shadow_rays;
+    total.ao_rays += c.ao_rays;
+    total.hit_pixels += c.hit_pixels;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+int main(int argc, char **argv) {
+    Options opt = parse_args(argc, argv);
+
+    KdrScene *scene = nullptr;
+    check(kdr_scene_create(&scene), "kdr_scene_create", 1);
+    SceneSetup setup = opt.obj.empty() ? builtin_scene(scene) : obj_scene(scene, opt.obj);
+
+    KdrBuildOptions bo;
+    kdr_build_options_init(&bo);
+    bo.intersector = opt.intersector;
+    bo.axis_aligned_path = opt.axis_aligned_path ? 1u : 0u;
+    bo.threads = uint32_t(opt.threads);
+    auto t0 = std::chrono::steady_clock::now();
+    check(kdr_scene_build(scene, &bo), std::string("cannot build the scene (intersector ") +
+                                           intersector_name(opt.intersector) + ")");
+    double build_wall = seconds_since(t0);
+    KdrSceneInfo info;
+    check(kdr_scene_get_info(scene, &info), "kdr_scene_get_info", 1);
+    if (setup.bounds.empty()) fail("model " + opt.obj + " has no vertices");
+
+    // Frame the bounding sphere with a 40 degree field of view, looking from the front, a little
+    // above and to the right (y is up, as in most OBJ files).
+    Frame f;
+    f.scene = scene;
+    f.opt = &opt;
+    f.setup = &setup;
+    V3 center = (setup.bounds.lo + setup.bounds.hi) * 0.5f;
+    f.scene_radius = std::max(0.5f * length(setup.bounds.hi - setup.bounds.lo), 1e-6f);
+    const float fov = 40.0f * kPi / 180.0f;
+    f.cam.tan_half_fov = std::tan(0.5f * fov);
+    V3 view = normalize({0.45f, 0.35f, 1.0f});
+    f.cam.eye = center + view * (f.scene_radius / std::sin(0.5f * fov));
+    f.cam.forward = normalize(center - f.cam.eye);
+    f.cam.right = normalize(cross(f.cam.forward, {0, 1, 0}));
+    f.cam.up = cross(f.cam.right, f.cam.forward);
+    f.light = center + V3{0.35f, 0.55f, 0.6f} * (1.6f * f.scene_radius);
+    f.ao_distance = 0.3f * f.scene_radius;
+    f.flags = opt.mailbox ? KDR_TRACE_DEFAULT : KDR_TRACE_NO_MAILBOX;
+    std::vector<uint8_t> rgb(size_t(opt.size) * size_t(opt.size) * 3);
+    f.rgb = &rgb;
+
+    std::printf("kdray %s, isa %s: %s, %llu triangles, %dx%d, mode %s, %d threads\n", kdr_version_string(),
+                kdr_isa_name(), setup.name.c_str(), (unsigned long long)info.triangles, opt.size, opt.size,
+                mode_name(opt.mode), opt.threads);
+    std::fflush(stdout);
+
+    const uint64_t primary = uint64_t(opt.size) * uint64_t(opt.size);
+    std::vector<double> frame_seconds;
+    Counters last;
+    double total_seconds = 0;
+    for (int frame = 0; frame < opt.frames; frame++) {
+        Counters c;
+        std::mutex m;
+        std::atomic<int> next_block{0};
+        auto start = std::chrono::steady_clock::now();
+        std::vector<std::thread> pool;
+        for (int i = 0; i < opt.threads; i++)
+            pool.emplace_back([&] { render_thread(f, next_block, c, m); });
+        for (auto &t : pool) t.join();
+        double dt = seconds_since(start);
+        if (g_trace_failed) fail("tracing failed: " + g_trace_error, 1);
+        frame_seconds.push_back(dt);
+        total_seconds += dt;
+        last = c;
+        uint64_t rays = primary + c.shadow_rays + c.ao_rays;
+        std::printf("frame %d/%d: %.1f ms, %.2f Mrays/s\n", frame + 1, opt.frames, dt * 1e3, double(rays) / dt * 1e-6);
+        std::fflush(stdout);
+    }
+
+    std::string error;
+    if (!png::write_rgb(opt.out, rgb, opt.size, opt.size, error)) fail(error, 1);
+
+    std::vector<double> sorted = frame_seconds;
+    std::sort(sorted.begin(), sorted.end());
+    double median = sorted[sorted.size() / 2];
+    if (sorted.size() % 2 == 0) median = 0.5 * (median + sorted[sorted.size() / 2 - 1]);
+    const double tri = double(std::max<uint64_t>(info.triangles, 1));
+    const uint64_t rays_per_frame = primary + last.shadow_rays + last.ao_rays;
+    std::printf("scene: %s, %llu triangles (%llu invalid, %llu axis-aligned), %u mesh(es)\n", setup.name.c_str(),
+                (unsigned long long)info.triangles, (unsigned long long)info.invalid_triangles,
+                (unsigned long long)info.axis_aligned_triangles, setup.meshes);
+    std::printf("isa: %s\n", kdr_isa_name());
+    std::printf("build: %.3f s (library: %.3f s), intersector %s, axis-aligned path %s, %llu nodes, max depth %u\n",
+                build_wall, info.build_seconds, intersector_name(opt.intersector), opt.axis_aligned_path ? "on" : "off",
+                (unsigned long long)info.nodes, info.max_depth);
+    std::printf("memory: %.1f bytes/triangle (%.1f MB: triangles %.1f, nodes %.1f, references %.1f bytes/triangle)\n",
+                double(info.bytes_total) / tri, double(info.bytes_total) / 1e6, double(info.bytes_triangles) / tri,
+                double(info.bytes_nodes) / tri, double(info.bytes_references) / tri);
+    std::printf("image: %dx%d, mode %s, mailbox %s, ao %d, %d threads\n", opt.size, opt.size, mode_name(opt.mode),
+                opt.mailbox ? "on" : "off", opt.ao, opt.threads);
+    std::printf("fps: %.2f (median frame %.1f ms over %d frame(s))\n", 1.0 / median, median * 1e3, opt.frames);
+    std::printf("rays per frame: %llu primary, %llu shadow, %llu ao, %llu total\n", (unsigned long long)primary,
+                (unsigned long long)last.shadow_rays, (unsigned long long)last.ao_rays,
+                (unsigned long long)rays_per_frame);
+    std::printf("Mrays/s: %.2f (primary + shadow + ao counted; primary only %.2f)\n",
+                double(rays_per_frame) / median * 1e-6, double(primary) / median * 1e-6);
+    std::printf("hit pixels: %llu (%.1f%%)\n", (unsigned long long)last.hit_pixels,
+                100.0 * double(last.hit_pixels) / double(primary));
+    std::printf("wrote %s\n", opt.out.c_str());
+    kdr_scene_destroy(scene);
+    return 0;
+}
