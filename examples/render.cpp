@@ -311,7 +311,7 @@ struct Counters {
     uint64_t shadow_rays = 0, ao_rays = 0, hit_pixels = 0;
 };
 
-const V3 kBackground = {0.12f, 0.24f, 0.43f};  // linear; sRGB (97, 135, 174)
+const uint8_t kBackground[3] = {97, 135, 174};  // sRGB, written as is where a ray misses
 const float kAmbient = 0.12f;
 const float kAmbientWithAo = 0.3f;  // AO darkens creases, so the ambient term can be stronger
 const int kBlock = 16;  // pixels per side of a job handed to a thread: 16 4x4 tiles
@@ -533,8 +533,10 @@ void render_thread(const Frame &f, std::atomic<int> &next_block, Counters &total
         size_t ao_index = 0;
         for (size_t k = 0; k < slots; k++) {
             if (!active[k]) continue;
-            V3 col = kBackground;
-            if (hits[k].geom_id != KDR_INVALID_ID) {
+            uint8_t *o = f.rgb->data() + (size_t(py[k]) * size_t(n) + size_t(px[k])) * 3;
+            if (hits[k].geom_id == KDR_INVALID_ID) {
+                std::memcpy(o, kBackground, 3);
+            } else {
                 const std::vector<V3> &alb = f.setup->albedo;
                 V3 albedo = hits[k].geom_id < alb.size() ? alb[hits[k].geom_id] : V3{0.8f, 0.8f, 0.8f};
                 float ambient = kAmbient;
@@ -548,10 +550,9 @@ void render_thread(const Frame &f, std::atomic<int> &next_block, Counters &total
                     V3 l = normalize(f.light - point[k]);
                     diffuse = (1.0f - kAmbient) * dot(normal[k], l);
                 }
-                col = albedo * (ambient + diffuse);
+                V3 col = albedo * (ambient + diffuse);
+                o[0] = to_srgb8(col.x), o[1] = to_srgb8(col.y), o[2] = to_srgb8(col.z);
             }
-            uint8_t *o = f.rgb->data() + (size_t(py[k]) * size_t(n) + size_t(px[k])) * 3;
-            o[0] = to_srgb8(col.x), o[1] = to_srgb8(col.y), o[2] = to_srgb8(col.z);
         }
     }
     std::lock_guard<std::mutex> lock(total_mutex);
