@@ -327,10 +327,20 @@ void trace_check(KdrStatus s, const char *call) {
     }
 }
 
+// Linear to 8-bit sRGB through a table: three pow() calls per pixel would be a visible share of
+// a frame once the kernels are fast. 4096 steps keep the error under one output level.
 uint8_t to_srgb8(float c) {
-    c = std::min(std::max(c, 0.0f), 1.0f);
-    float s = c <= 0.0031308f ? 12.92f * c : 1.055f * std::pow(c, 1.0f / 2.4f) - 0.055f;
-    return uint8_t(std::lround(s * 255.0f));
+    static const std::vector<uint8_t> table = [] {
+        std::vector<uint8_t> t(4097);
+        for (size_t i = 0; i < t.size(); i++) {
+            float x = float(i) / 4096.0f;
+            float s = x <= 0.0031308f ? 12.92f * x : 1.055f * std::pow(x, 1.0f / 2.4f) - 0.055f;
+            t[i] = uint8_t(std::lround(s * 255.0f));
+        }
+        return t;
+    }();
+    c = c > 0.0f ? std::min(c, 1.0f) : 0.0f;  // NaN goes to 0 too
+    return table[size_t(c * 4096.0f + 0.5f)];
 }
 
 // splitmix64: a deterministic stream per pixel, so every frame, thread count and mode gives the
