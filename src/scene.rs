@@ -4,8 +4,9 @@
 use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::{Mesh, TriAccel, obj};
 use crate::kdtree::{self, KdBuildParams, KdTree, Progress};
+use crate::kernels::triaccel::NO_HIT;
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
-use crate::traverse::single;
+use crate::traverse::{packet, single, stream};
 use glam::Vec3;
 use std::path::Path;
 use std::time::Instant;
@@ -69,9 +70,18 @@ impl Default for BuildOptions {
     }
 }
 
+/// Most build threads a scene accepts: a garbage count from C must not spawn billions.
+pub const MAX_BUILD_THREADS: u32 = 1024;
+
 impl BuildOptions {
     /// Checks every field; the message names the one at fault.
     pub fn validate(&self) -> Result<()> {
+        if self.threads > MAX_BUILD_THREADS {
+            return Err(Error::invalid_argument(format!(
+                "threads {} exceeds the limit {MAX_BUILD_THREADS}",
+                self.threads
+            )));
+        }
         let k = &self.kd;
         let positive = |name: &str, x: f32| {
             if x.is_finite() && x > 0.0 {
@@ -195,6 +205,8 @@ impl Scene {
         progress: &mut dyn FnMut(f32),
     ) -> Result<()> {
         options.validate()?;
+        // A KDRAY_ISA this CPU cannot run refuses here, before anything is traced with it.
+        crate::kernels::dispatch::isa()?;
         let start = Instant::now();
         let cell = Progress::new();
         let meshes = &self.meshes;
@@ -275,8 +287,10 @@ impl Scene {
     ) -> Result<()> {
         let a = self.accel()?;
         check_flags(trace_flags)?;
+        let lanes = lane_bits(valid);
+        let h = packet::intersect16(&a.tree, &a.tris, rays, lanes, a.opts(trace_flags));
         for i in (0..16).filter(|&i| valid[i]) {
-            hits.set(i, &a.intersect1(&rays.get(i)));
+            hits.set(i, &a.hit_or_miss(h.t[i], h.u[i], h.v[i], h.id[i]));
         }
         Ok(())
     }
@@ -291,8 +305,10 @@ impl Scene {
     ) -> Result<()> {
         let a = self.accel()?;
         check_flags(trace_flags)?;
+        let lanes = lane_bits(valid);
+        let blocked = packet::occluded16(&a.tree, &a.tris, rays, lanes, a.opts(trace_flags));
         for i in (0..16).filter(|&i| valid[i]) {
-            occluded[i] = a.occluded1(&rays.get(i));
+            occluded[i] = blocked & (1 << i) != 0;
         }
         Ok(())
     }
@@ -302,9 +318,12 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         check_lengths(rays.len(), hits.len())?;
-        for (r, h) in rays.iter().zip(hits.iter_mut()) {
-            *h = a.intersect1(r);
-        }
+        stream::intersect(&a.tree, &a.tris, rays, a.opts(trace_flags), &mut |i, h| {
+            hits[i] = match h {
+                Some((t, u, v, id)) => a.hit_record(t, u, v, id),
+                None => Hit::MISS,
+            }
+        });
         Ok(())
     }
 
@@ -318,9 +337,9 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         check_lengths(rays.len(), occluded.len())?;
-        for (r, o) in rays.iter().zip(occluded.iter_mut()) {
-            *o = a.occluded1(r);
-        }
+        stream::occluded(&a.tree, &a.tris, rays, a.opts(trace_flags), &mut |i, o| {
+            occluded[i] = o
+        });
         Ok(())
     }
 }
@@ -342,6 +361,10 @@ fn check_flags(f: u32) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+fn lane_bits(valid: &[bool; 16]) -> u32 {
+    (0..16).filter(|&i| valid[i]).map(|i| 1u32 << i).sum()
 }
 
 fn check_lengths(rays: usize, out: usize) -> Result<()> {
@@ -370,6 +393,25 @@ impl Accel {
         ray.is_valid()
             && single::trace::<true>(&self.tree, &self.tris, ray, self.options.axis_aligned_path)
                 .is_some()
+    }
+
+    /// The traversal switches for a call with `trace_flags` (already checked).
+    #[inline]
+    pub(crate) fn opts(&self, trace_flags: u32) -> packet::Opts {
+        packet::Opts {
+            axis_aligned_path: self.options.axis_aligned_path,
+            mailbox: trace_flags & flags::NO_MAILBOX == 0,
+        }
+    }
+
+    /// [`Accel::hit_record`], or a miss for [`NO_HIT`].
+    #[inline]
+    pub(crate) fn hit_or_miss(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
+        if id == NO_HIT {
+            Hit::MISS
+        } else {
+            self.hit_record(t, u, v, id)
+        }
     }
 
     /// The user-facing hit from the kernel's `(t, u, v, TriAccel index)`.

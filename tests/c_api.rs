@@ -4,8 +4,8 @@
 //! Where the static library comes from: the crate's `crate-type` includes "staticlib", and cargo
 //! builds the library target once, with all its crate types, before any integration test that
 //! depends on it (this one does, through `kdray::`). So in a plain `cargo test` the freshly built
-//! `libkdray.a` is beside this test's executable, one folder up (`target/<profile>/`, the
-//! executable being in `target/<profile>/deps/`). `KDRAY_STATICLIB` overrides the path.
+//! `libkdray.a` is beside this test's executable, in `target/<profile>/deps/` (the copy in
+//! `target/<profile>/` is refreshed only by `cargo build`). `KDRAY_STATICLIB` overrides the path.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -81,7 +81,9 @@ fn staticlib() -> PathBuf {
     }
     let exe = std::env::current_exe().unwrap();
     let deps = exe.parent().unwrap();
-    let lib = deps.parent().unwrap().join("libkdray.a");
+    // `cargo test` writes the fresh archive into deps/ and only `cargo build` copies it one folder
+    // up, so the copy up there may be stale: take the one in deps/.
+    let lib = deps.join("libkdray.a");
     assert!(
         lib.is_file(),
         "{} not found: the staticlib crate type should be built with the library \
@@ -91,18 +93,25 @@ fn staticlib() -> PathBuf {
     lib
 }
 
-#[test]
-fn c_test_program_passes() {
-    let out = out_dir("prog");
-    let cc = compiler(false, &out);
+/// Compiles `c_tests/test_api.c` (as C99, or as C++17 to check the header in real C++ use),
+/// links it against the static library, runs it, and checks its verdict.
+fn build_and_run_test_program(cpp: bool) {
+    let out = out_dir(if cpp { "prog-cpp" } else { "prog" });
+    let cc = compiler(cpp, &out);
     let exe = out.join("test_api");
     let mut cmd = cc.to_command();
-    cmd.arg("-std=c99")
+    cmd.arg(if cpp { "-std=c++17" } else { "-std=c99" })
         .args(STRICT)
         .arg("-I")
-        .arg(root().join("include"))
-        .arg(root().join("c_tests/test_api.c"))
-        .arg("-o")
+        .arg(root().join("include"));
+    if cpp {
+        cmd.args(["-x", "c++"]);
+    }
+    cmd.arg(root().join("c_tests/test_api.c"));
+    if cpp {
+        cmd.args(["-x", "none"]);
+    }
+    cmd.arg("-o")
         .arg(&exe)
         .arg(staticlib())
         .args(["-lpthread", "-ldl", "-lm"]);
@@ -117,6 +126,16 @@ fn c_test_program_passes() {
         .is_some_and(|n| n.parse::<u32>().is_ok_and(|n| n > 0));
     assert!(ok, "unexpected last line {last:?}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn c_test_program_passes() {
+    build_and_run_test_program(false);
+}
+
+#[test]
+fn c_test_program_passes_as_cpp17() {
+    build_and_run_test_program(true);
 }
 
 fn compile_header_alone(cpp: bool) {

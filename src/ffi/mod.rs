@@ -4,7 +4,7 @@
 //! keeps the committed header in step with it.
 //!
 //! Every entry point checks its pointers, catches panics, and records a thread-local message
-//! (see [`guard`]); mesh and option validation stays in the safe API.
+//! (`guard.rs`); mesh and option validation stays in the safe API.
 
 mod api;
 mod guard;
@@ -34,6 +34,8 @@ pub const KDR_TRACE_NO_MAILBOX: u32 = 1u32;
 const _: () = assert!(KDR_INVALID_ID == crate::ray::INVALID_ID);
 const _: () = assert!(KDR_TRACE_DEFAULT == crate::ray::flags::DEFAULT);
 const _: () = assert!(KDR_TRACE_NO_MAILBOX == crate::ray::flags::NO_MAILBOX);
+// The limit documented on `KdrBuildOptions.threads`.
+const _: () = assert!(crate::scene::MAX_BUILD_THREADS == 1024);
 
 /// Result of every fallible call. On anything but `KDR_OK`, `kdr_last_error_message()` says
 /// what went wrong and names the argument or element at fault; the call changed nothing.
@@ -90,7 +92,7 @@ pub struct KdrBuildOptions {
     pub intersector: KdrIntersector,
     /// 1 = special-case axis-aligned triangles (default), 0 = off; other values are rejected.
     pub axis_aligned_path: u32,
-    /// Build threads; 0 = all cores (default).
+    /// Build threads; 0 = all cores (default); at most 1024.
     pub threads: u32,
     /// SAH cost of one traversal step, relative to `intersection_cost`; finite and > 0.
     pub traversal_cost: f32,
@@ -152,6 +154,14 @@ pub struct KdrScene {
     /// instead of aliasing the scene it is changing.
     building: std::sync::atomic::AtomicBool,
 }
+
+// The contract lets any number of threads trace one built scene through a shared pointer, and
+// lets a scene move between threads: the handle must stay `Sync + Send` whatever the safe API
+// grows (a cache in a `Cell` would break it silently behind the raw pointers).
+const _: fn() = || {
+    fn shareable<T: Sync + Send>() {}
+    shareable::<KdrScene>();
+};
 
 /// `KdrBuildOptions` as its bytes may be: `intersector` as a plain integer, so that a value
 /// outside the enum never becomes a Rust enum (which would be undefined behaviour).

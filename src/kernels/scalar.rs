@@ -50,6 +50,8 @@ unsafe impl Lanes for f32 {
     unsafe fn eq(self, o: f32) -> bool {
         self == o
     }
+    // `self != 0.0` would be true on NaN.
+    #[allow(clippy::double_comparisons)]
     #[inline(always)]
     unsafe fn nonzero(self) -> bool {
         self.abs() > 0.0
@@ -74,6 +76,10 @@ unsafe impl Lanes for f32 {
     #[inline(always)]
     unsafe fn mask_andnot(a: bool, b: bool) -> bool {
         a & !b
+    }
+    #[inline(always)]
+    unsafe fn sign_bits(self) -> u32 {
+        self.to_bits() >> 31
     }
     #[inline(always)]
     unsafe fn mask_bits(m: bool) -> u32 {
