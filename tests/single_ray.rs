@@ -47,3 +47,38 @@ fn spheres_and_axis_aligned_grids_match_reference() {
         check(&scene, scene.meshes(), &Ray::new(org, dir));
     }
 }
+
+/// Rays lying in split planes: axis-parallel, their origin on a grid line (where the SAH puts
+/// planes). Such a ray sees both children over the same interval; a traversal that stops at its
+/// first hit as if the stack were front to back loses the closer hit in the other child.
+#[test]
+fn rays_in_split_planes_match_reference() {
+    let mut rng = Rng::new(3);
+    let scene = build(vec![
+        uv_sphere(24, [0.0, 0.0, 0.0], 1.0),
+        grid(16, 0, -2.0, 5.0),
+        grid(16, 1, 2.0, 5.0),
+        grid(16, 2, -2.0, 5.0),
+    ]);
+    // The regression case first: x = 0 is a grid line and a split plane, dir.x = -0.
+    let ray = Ray {
+        org: [0.0, -0.79551935, -2.402494],
+        tnear: 0.0,
+        dir: [-0.0, -0.0, 1.0],
+        tfar: f32::INFINITY,
+    };
+    check(&scene, scene.meshes(), &ray);
+    assert_eq!(scene.intersect1(&ray, 0).unwrap().geom_id, 3);
+    for k in 0..600 {
+        let axis = k % 3;
+        let mut o = [0; 3].map(|_| rng.range(-2.5, 2.5));
+        o[(axis + 1) % 3] = -2.5 + 0.3125 * (k % 17) as f32;
+        if k % 2 == 0 {
+            o[(axis + 2) % 3] = 0.0;
+        }
+        let zero = if k % 4 < 2 { 0.0 } else { -0.0 };
+        let mut d = [zero; 3];
+        d[axis] = if k % 5 < 2 { 1.0 } else { -1.0 };
+        check(&scene, scene.meshes(), &Ray::new(o, d));
+    }
+}

@@ -2,7 +2,15 @@
 //! instantiated for each width: `f32` (scalar, 1 lane) here, SSE4.1, AVX2 and AVX-512 in their
 //! own modules. Only the lane implementations and the dispatch hold `unsafe` intrinsics.
 
+#[cfg(target_arch = "x86_64")]
+pub mod avx2;
+#[cfg(target_arch = "x86_64")]
+pub mod avx512;
+pub mod dispatch;
+pub mod mailbox;
 pub mod scalar;
+#[cfg(target_arch = "x86_64")]
+pub mod sse;
 pub mod triaccel;
 
 /// A vector of `WIDTH` f32 lanes, with the mask and u32-id vectors of the same width.
@@ -10,8 +18,8 @@ pub mod triaccel;
 /// # Safety
 /// Implementations for SIMD types may only be called on a CPU that has the instruction set, and
 /// only from inside a function compiled with it (`#[target_feature]`), into which the
-/// `#[inline(always)]` generic kernels are then inlined whole. That contract is the `# Safety`
-/// section of every method.
+/// `#[inline(always)]` generic kernels are then inlined whole. That is the whole contract of
+/// every method (plus valid pointers for the loads and stores).
 #[allow(clippy::missing_safety_doc)]
 pub unsafe trait Lanes: Copy {
     const WIDTH: usize;
@@ -44,6 +52,8 @@ pub unsafe trait Lanes: Copy {
     unsafe fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     /// `a AND NOT b`.
     unsafe fn mask_andnot(a: Self::Mask, b: Self::Mask) -> Self::Mask;
+    /// The sign bit of each lane (so -0 and -NaN count), lane 0 in bit 0.
+    unsafe fn sign_bits(self) -> u32;
     /// One bit per lane, lane 0 in bit 0 (movemask).
     unsafe fn mask_bits(m: Self::Mask) -> u32;
     unsafe fn mask_from_bits(bits: u32) -> Self::Mask;
@@ -63,7 +73,9 @@ pub unsafe trait Lanes: Copy {
     }
 }
 
-/// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar".
+/// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar". When `KDRAY_ISA`
+/// forces a width this CPU lacks (or an unknown one), scenes refuse to build and this says
+/// "scalar".
 pub fn isa_name() -> &'static str {
-    "scalar"
+    dispatch::isa_or_scalar().name()
 }

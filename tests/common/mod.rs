@@ -40,7 +40,7 @@ impl Rng {
     }
 }
 
-/// A UV sphere of `2 * n * (n - 1)` triangles (welded, closed).
+/// A UV sphere of `4 * n * (n - 1)` triangles (welded, closed).
 pub fn uv_sphere(n: u32, center: [f32; 3], radius: f32) -> Mesh {
     let mut v = Vec::new();
     let mut idx = Vec::new();
@@ -235,4 +235,28 @@ pub fn bounds(m: &Mesh) -> ([f32; 3], [f32; 3]) {
         }
     }
     (lo, hi)
+}
+
+/// A mesh of separate triangles (no shared vertices), from their corners.
+pub fn triangle_list(tris: &[[[f32; 3]; 3]]) -> Mesh {
+    let v: Vec<[f32; 3]> = tris.iter().flatten().copied().collect();
+    let idx: Vec<[u32; 3]> = (0..tris.len() as u32)
+        .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+        .collect();
+    Mesh::new(&v, &idx).unwrap()
+}
+
+/// A mesh scaled by `s` about the origin.
+pub fn scaled(m: &Mesh, s: f32) -> Mesh {
+    let v: Vec<[f32; 3]> = m.vertices().iter().map(|p| p.map(|c| c * s)).collect();
+    Mesh::new(&v, m.triangles()).unwrap()
+}
+
+/// The valid triangles of `meshes`, in scene order: what the kd-tree build receives.
+pub fn valid_triangles(meshes: &[Mesh]) -> Vec<[glam::Vec3; 3]> {
+    meshes
+        .iter()
+        .flat_map(|m| (0..m.triangle_count()).map(move |i| m.triangle(i)))
+        .filter(kdray::geometry::mesh::is_valid_triangle)
+        .collect()
 }
