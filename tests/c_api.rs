@@ -178,3 +178,24 @@ fn linked_library_is_this_version() {
     let v = unsafe { std::ffi::CStr::from_ptr(kdray::ffi::kdr_version_string()) };
     assert_eq!(v.to_str().unwrap(), env!("CARGO_PKG_VERSION"));
 }
+
+/// The README's minimal C program builds with the strict flags and finds its hit.
+#[test]
+fn readme_minimal_example_runs() {
+    let out = out_dir("minimal");
+    let cc = compiler(false, &out);
+    let exe = out.join("minimal");
+    let mut cmd = cc.to_command();
+    cmd.arg("-std=c99")
+        .args(STRICT)
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(root().join("examples/minimal.c"))
+        .arg("-o")
+        .arg(&exe)
+        .arg(staticlib())
+        .args(["-lpthread", "-ldl", "-lm"]);
+    run(cmd, "compiling examples/minimal.c");
+    let text = run(Command::new(&exe), "running examples/minimal.c");
+    assert!(text.starts_with("hit mesh 0 triangle 0 at t=1 "), "{text}");
+}
