@@ -6,6 +6,9 @@
 //! depends on it (this one does, through `kdray::`). So in a plain `cargo test` the freshly built
 //! `libkdray.a` is beside this test's executable, in `target/<profile>/deps/` (the copy in
 //! `target/<profile>/` is refreshed only by `cargo build`). `KDRAY_STATICLIB` overrides the path.
+//!
+//! `KDRAY_C_TEST_OUT=PATH` keeps a copy of the compiled C99 test program at `PATH`, so that
+//! `.ci/valgrind.sh` can run the very binary this test ran under memcheck.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -125,6 +128,10 @@ fn build_and_run_test_program(cpp: bool) {
         .strip_suffix(" passed, 0 failed")
         .is_some_and(|n| n.parse::<u32>().is_ok_and(|n| n > 0));
     assert!(ok, "unexpected last line {last:?}");
+    if let (false, Some(keep)) = (cpp, std::env::var_os("KDRAY_C_TEST_OUT")) {
+        std::fs::copy(&exe, &keep)
+            .unwrap_or_else(|e| panic!("cannot copy the C test program to {keep:?}: {e}"));
+    }
     let _ = std::fs::remove_dir_all(&out);
 }
 
