@@ -282,7 +282,8 @@ fn bytes_total_is_what_the_allocator_saw() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // Rayon's global pool (created once, on the first build) is not the scene's memory.
     common::build(vec![grid(2, 2, 0.0, 1.0)]);
-    let scenes: [(&str, fn() -> Vec<Mesh>); 2] = [
+    type Make = fn() -> Vec<Mesh>;
+    let scenes: [(&str, Make); 2] = [
         ("soup", || vec![big_soup()]),
         ("sphere + grid", || {
             vec![uv_sphere(60, [0.0; 3], 1.0), grid(50, 0, 0.5, 2.0)]
