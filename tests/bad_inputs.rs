@@ -1,0 +1,486 @@
+//! The bad-input catalogue, beyond what tests/contract.rs already asserts: for each argument
+//! of each function, the values a careless or hostile caller passes (huge and overflowing counts,
+//! misaligned pointers, huge strides, indices at and past the end, odd paths, extreme option
+//! values, out-of-range lane flags), through the C ABI and the safe API. Each case asserts the
+//! status, the message (function name first, then the argument at fault) and that nothing
+//! changed: no mesh added, a built scene still built with the same hits, out-pointers untouched.
+
+mod common;
+use common::*;
+use kdray::ffi::*;
+use kdray::{BuildOptions, ErrorKind, Hit, Mesh, Ray, RayPacket16, Scene};
+use std::ffi::{CStr, CString};
+use std::ptr::{null, null_mut};
+
+use KdrStatus::*;
+
+fn message() -> String {
+    // SAFETY: never NULL, NUL-terminated, valid until the next call on this thread.
+    unsafe { CStr::from_ptr(kdr_last_error_message()) }
+        .to_string_lossy()
+        .into_owned()
+}
+
+#[track_caller]
+fn assert_err(st: KdrStatus, want: KdrStatus, function: &str, words: &[&str]) {
+    let m = message();
+    assert_eq!(st, want, "message: {m}");
+    assert!(m.starts_with(&format!("{function}: ")), "{m:?}");
+    for w in words {
+        assert!(m.contains(w), "{m:?} does not say {w:?}");
+    }
+}
+
+const QUAD_V: [f32; 12] = [0., 0., 0., 1., 0., 0., 1., 1., 0., 0., 1., 0.];
+const QUAD_I: [u32; 6] = [0, 1, 2, 0, 2, 3];
+
+/// A built scene holding the unit quad as mesh 0.
+struct Quad(*mut KdrScene);
+
+impl Quad {
+    fn new() -> Quad {
+        let mut p = null_mut();
+        // SAFETY: a valid out-pointer.
+        assert_eq!(unsafe { kdr_scene_create(&mut p) }, KDR_OK);
+        let q = Quad(p);
+        let mut id = 9;
+        // SAFETY: live scene; the quad's 4 packed vertices and 2 triangles.
+        let st = unsafe {
+            kdr_scene_add_triangles(p, QUAD_V.as_ptr(), 4, 12, QUAD_I.as_ptr(), 2, &mut id)
+        };
+        assert_eq!((st, id), (KDR_OK, 0));
+        // SAFETY: live scene, default options.
+        assert_eq!(unsafe { kdr_scene_build(p, null()) }, KDR_OK);
+        q
+    }
+
+    /// The scene is as `new` left it: built, 2 triangles, and the quad is hit where it is.
+    #[track_caller]
+    fn assert_unchanged(&self) {
+        let mut info = KdrSceneInfo::default();
+        // SAFETY: live scene, valid out-pointer.
+        assert_eq!(unsafe { kdr_scene_get_info(self.0, &mut info) }, KDR_OK);
+        assert_eq!(info.triangles, 2, "a mesh was (half) added");
+        let mut h = Hit::MISS;
+        let r = Ray::new([0.75, 0.25, -1.0], [0.0, 0.0, 1.0]);
+        // SAFETY: live scene, valid ray and hit.
+        assert_eq!(unsafe { kdr_intersect1(self.0, &r, &mut h, 0) }, KDR_OK);
+        assert_eq!((h.geom_id, h.prim_id, h.t), (0, 0, 1.0));
+    }
+
+    /// `kdr_scene_add_triangles` on this scene; the id must be untouched on failure.
+    ///
+    /// # Safety
+    /// As `kdr_scene_add_triangles`, for the arguments given.
+    unsafe fn add(
+        &self,
+        v: *const f32,
+        vc: usize,
+        stride: usize,
+        i: *const u32,
+        tc: usize,
+    ) -> KdrStatus {
+        let mut id = 777;
+        // SAFETY: the caller's.
+        let st = unsafe { kdr_scene_add_triangles(self.0, v, vc, stride, i, tc, &mut id) };
+        if st != KDR_OK {
+            assert_eq!(id, 777, "a failed call wrote out_geom_id");
+        }
+        st
+    }
+}
+
+impl Drop for Quad {
+    fn drop(&mut self) {
+        // SAFETY: created by kdr_scene_create, destroyed once.
+        unsafe { kdr_scene_destroy(self.0) };
+    }
+}
+
+const ADD: &str = "kdr_scene_add_triangles";
+
+#[test]
+fn add_triangles_counts_that_overflow_or_lack_their_buffer() {
+    let q = Quad::new();
+    let (v, i) = (QUAD_V.as_ptr(), QUAD_I.as_ptr());
+    // SAFETY (every call below): each is refused before anything is read, or reads only the quad.
+    unsafe {
+        // (vertex_count - 1) * stride + 12 overflows.
+        let st = q.add(v, usize::MAX, 12, i, 2);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            ADD,
+            &["vertex_count", "overflows"],
+        );
+        // Two vertices a huge stride apart: the second lies past the address space.
+        let st = q.add(v, 2, usize::MAX & !3, i, 0);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            ADD,
+            &["vertices", "address space"],
+        );
+        // 3 * triangle_count overflows.
+        let st = q.add(v, 4, 12, i, usize::MAX);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            ADD,
+            &["triangle_count", "overflows"],
+        );
+        let st = q.add(v, 4, 12, i, usize::MAX / 3 + 1);
+        assert_err(st, KDR_ERROR_INVALID_ARGUMENT, ADD, &["triangle_count"]);
+        // Counts that fit usize but not the address space, for either array.
+        let st = q.add(v, usize::MAX / 8, 4096, i, 2);
+        assert_eq!(st, KDR_ERROR_INVALID_ARGUMENT, "{}", message());
+        let st = q.add(v, isize::MAX as usize / 4, 12, i, 2);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            ADD,
+            &["vertices", "address space"],
+        );
+        let st = q.add(v, 4, 12, i, isize::MAX as usize / 8);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            ADD,
+            &["indices", "address space"],
+        );
+        // A count with a NULL buffer, at every size.
+        for n in [1, 4, 1 << 40] {
+            let st = q.add(null(), n, 12, i, 0);
+            assert_err(st, KDR_ERROR_NULL_POINTER, ADD, &["vertices is NULL"]);
+            let st = q.add(v, 4, 12, null(), n);
+            assert_err(st, KDR_ERROR_NULL_POINTER, ADD, &["indices is NULL"]);
+        }
+    }
+    q.assert_unchanged();
+}
+
+#[test]
+fn add_triangles_misaligned_buffers_and_huge_strides() {
+    let q = Quad::new();
+    let bytes = [0u8; 64];
+    // One byte past a 4-aligned address: never a valid `float *` / `uint32_t *`.
+    let odd = bytes
+        .as_ptr()
+        .wrapping_add(1 + bytes.as_ptr().align_offset(4));
+    // SAFETY: misaligned pointers are refused before they are read.
+    unsafe {
+        let st = q.add(odd.cast(), 1, 12, QUAD_I.as_ptr(), 0);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            ADD,
+            &["vertices", "not aligned"],
+        );
+        let st = q.add(QUAD_V.as_ptr(), 4, 12, odd.cast(), 1);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            ADD,
+            &["indices", "not aligned"],
+        );
+        // Strides 1 to 3 bytes off a multiple of 4 above 12, and far above 12.
+        for s in [17, 18, 19, 4097, usize::MAX] {
+            let st = q.add(QUAD_V.as_ptr(), 4, s, QUAD_I.as_ptr(), 2);
+            assert_err(st, KDR_ERROR_INVALID_ARGUMENT, ADD, &["vertex_stride"]);
+        }
+    }
+    q.assert_unchanged();
+    // A huge stride is fine for a single vertex: nothing past it is read.
+    let p = [1.0f32, 2.0, 3.0];
+    // SAFETY: one vertex of 12 bytes; no index.
+    assert_eq!(unsafe { q.add(p.as_ptr(), 1, 1 << 40, null(), 0) }, KDR_OK);
+}
+
+#[test]
+fn add_triangles_indices_at_and_past_the_end() {
+    let q = Quad::new();
+    for (idx, vc, words) in [
+        (
+            [0u32, 1, 4],
+            4,
+            "index 4 of triangle 0 is out of range (vertex_count 4)",
+        ),
+        ([0, u32::MAX, 1], 4, "index 4294967295 of triangle 0"),
+        (
+            [0, 0, 0],
+            0,
+            "index 0 of triangle 0 is out of range (vertex_count 0)",
+        ),
+    ] {
+        // SAFETY: `vc` of the quad's vertices (NULL allowed for none); one triangle.
+        let st = unsafe {
+            let v = if vc == 0 { null() } else { QUAD_V.as_ptr() };
+            q.add(v, vc, 12, idx.as_ptr(), 1)
+        };
+        assert_err(st, KDR_ERROR_INVALID_GEOMETRY, ADD, &[words]);
+    }
+    q.assert_unchanged();
+}
+
+/// A fuzz finding (fuzz/regressions/mesh_trace/rebuild_after_failed_add.bin; the harness's
+/// expectation was wrong, the library right): a failed add to a built scene leaves it built,
+/// and a failed rebuild after it too.
+#[test]
+fn a_failed_add_then_a_failed_rebuild_leave_a_built_scene_built() {
+    let q = Quad::new();
+    // SAFETY: refused before the vertices are read.
+    let st = unsafe { q.add(QUAD_V.as_ptr(), 4, 13, QUAD_I.as_ptr(), 2) };
+    assert_eq!(st, KDR_ERROR_INVALID_ARGUMENT);
+    let mut o = std::mem::MaybeUninit::<KdrBuildOptions>::uninit();
+    // SAFETY: init fills every field.
+    let mut o = unsafe {
+        kdr_build_options_init(o.as_mut_ptr());
+        o.assume_init()
+    };
+    o.axis_aligned_path = 2;
+    // SAFETY: live scene, initialised options.
+    let st = unsafe { kdr_scene_build(q.0, &o) };
+    assert_err(
+        st,
+        KDR_ERROR_INVALID_ARGUMENT,
+        "kdr_scene_build",
+        &["axis_aligned_path"],
+    );
+    q.assert_unchanged();
+}
+
+#[test]
+fn streams_with_counts_past_the_address_space() {
+    let q = Quad::new();
+    let r = [Ray::new([0.5, 0.5, -1.0], [0.0, 0.0, 1.0])];
+    let mut h = [Hit::MISS];
+    let mut o = [9i32];
+    for n in [usize::MAX, isize::MAX as usize / 16] {
+        // SAFETY: the count is refused before either array is touched.
+        let (a, b) = unsafe {
+            (
+                kdr_intersect_stream(q.0, r.as_ptr(), h.as_mut_ptr(), n, 0),
+                kdr_occluded_stream(q.0, r.as_ptr(), o.as_mut_ptr(), n, 0),
+            )
+        };
+        assert_eq!(a, KDR_ERROR_INVALID_ARGUMENT);
+        assert_err(
+            b,
+            KDR_ERROR_INVALID_ARGUMENT,
+            "kdr_occluded_stream",
+            &["address space"],
+        );
+    }
+    assert_eq!((h[0], o[0]), (Hit::MISS, 9), "nothing written");
+    q.assert_unchanged();
+}
+
+#[test]
+fn any_nonzero_lane_flag_is_active() {
+    let q = Quad::new();
+    let mut p = RayPacket16::default();
+    for i in 0..16 {
+        p.set(i, &Ray::new([0.75, 0.25, -1.0], [0.0, 0.0, 1.0]));
+    }
+    let valid: [i32; 16] = std::array::from_fn(|i| match i % 4 {
+        0 => 0,
+        1 => -1,
+        2 => i32::MIN,
+        _ => 0x100,
+    });
+    let mut o = [9i32; 16];
+    // SAFETY: live scene, 16 lane flags, aligned packet and outputs.
+    assert_eq!(
+        unsafe { kdr_occluded16(q.0, valid.as_ptr(), &p, o.as_mut_ptr(), 0) },
+        KDR_OK
+    );
+    for (i, &oi) in o.iter().enumerate() {
+        assert_eq!(oi, if i % 4 == 0 { 9 } else { 1 }, "lane {i}");
+    }
+}
+
+#[test]
+fn obj_paths_that_are_not_files() {
+    let q = Quad::new();
+    let dir = std::env::temp_dir();
+    let f = "kdr_scene_add_obj";
+    for (path, status, words) in [
+        (String::new(), KDR_ERROR_IO, vec!["cannot"]),
+        (
+            dir.display().to_string(),
+            KDR_ERROR_IO,
+            vec![dir.to_str().unwrap()],
+        ),
+        (
+            dir.join("kdray-no-such-file.obj").display().to_string(),
+            KDR_ERROR_IO,
+            vec!["kdray-no-such-file.obj"],
+        ),
+    ] {
+        let c = CString::new(path).unwrap();
+        let mut id = 777;
+        // SAFETY: live scene, NUL-terminated path, valid out-pointer.
+        let st = unsafe { kdr_scene_add_obj(q.0, c.as_ptr(), &mut id) };
+        assert_err(st, status, f, &words);
+        assert_eq!(id, 777);
+    }
+    // Not UTF-8.
+    let bad = c"kdray-\xff\xfe.obj";
+    let mut id = 777;
+    // SAFETY: as above.
+    let st = unsafe { kdr_scene_add_obj(q.0, bad.as_ptr(), &mut id) };
+    assert_err(st, KDR_ERROR_INVALID_ARGUMENT, f, &["path", "UTF-8"]);
+    assert_eq!(id, 777);
+    q.assert_unchanged();
+}
+
+#[test]
+fn extreme_but_valid_options_build_or_are_refused_never_crash() {
+    let q = Quad::new();
+    let f = "kdr_scene_build";
+    for (k, (tc, ic)) in [
+        (f32::MAX, f32::MAX),
+        (1e-45, 1.0),  // a denormal traversal cost
+        (1.0, 1e-45),  // a denormal intersection cost
+        (1e30, 1e-30), // the cost model says "never split"
+        (1e-30, 1e30), // ... and "always split"
+        (-0.0, 1.0),   // negative zero is not > 0
+        (f32::NEG_INFINITY, 1.0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut o = std::mem::MaybeUninit::<KdrBuildOptions>::uninit();
+        // SAFETY: init fills every field.
+        let mut o = unsafe {
+            kdr_build_options_init(o.as_mut_ptr());
+            o.assume_init()
+        };
+        o.traversal_cost = tc;
+        o.intersection_cost = ic;
+        o.max_depth = [0, 1, 64][k % 3];
+        o.max_leaf_size = [0, 1, u32::MAX / 2][k % 3];
+        // SAFETY: live scene, initialised options.
+        let st = unsafe { kdr_scene_build(q.0, &o) };
+        match st {
+            KDR_OK => {}
+            KDR_ERROR_INVALID_ARGUMENT => assert!(message().starts_with(f), "{}", message()),
+            other => panic!("case {k}: {other:?}: {}", message()),
+        }
+        if tc <= 0.0 {
+            assert_eq!(st, KDR_ERROR_INVALID_ARGUMENT, "case {k}");
+            assert!(message().contains("traversal_cost"));
+        }
+        q.assert_unchanged();
+    }
+}
+
+// The safe API's own checks (the C layer delegates to them, so their messages reach C users).
+
+#[test]
+fn mesh_from_strided_refuses_what_it_cannot_read() {
+    let v = [0.0f32; 12];
+    type Case<'a> = (&'a [f32], usize, usize, &'a [u32], &'a str);
+    let cases: [Case; 5] = [
+        (&v, 4, 2, &[0, 1, 2], "stride 2 floats is below 3"),
+        (
+            &v,
+            4,
+            3,
+            &[0, 1, 2, 3],
+            "4 indices is not a whole number of triangles",
+        ),
+        (
+            &v,
+            5,
+            3,
+            &[0, 1, 2],
+            "vertex buffer holds 12 floats, 5 vertices at stride 3 need 15",
+        ),
+        (&v, usize::MAX, 3, &[], "overflows"),
+        (&v, 2, usize::MAX, &[], "overflows"),
+    ];
+    for (buf, n, stride, idx, words) in cases {
+        let e = Mesh::from_strided(buf, n, stride, idx).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::InvalidArgument, "{e}");
+        assert!(e.message().contains(words), "{e}");
+    }
+    // A stride of 0 floats too (a C stride of 0 bytes is refused earlier).
+    let e = Mesh::from_strided(&v, 1, 0, &[]).unwrap_err();
+    assert!(e.message().contains("below 3"), "{e}");
+}
+
+#[test]
+fn build_options_fields_the_c_struct_lacks() {
+    let mut s = common::build(vec![grid(2, 2, 0.0, 1.0)]);
+    let before = s.info().unwrap();
+    let base = BuildOptions::default();
+    let bad: [(&str, BuildOptions); 6] = [
+        ("empty_bonus", {
+            let mut o = base;
+            o.kd.empty_bonus = f32::NAN;
+            o
+        }),
+        ("empty_bonus", {
+            let mut o = base;
+            o.kd.empty_bonus = 1.0;
+            o
+        }),
+        ("empty_bonus", {
+            let mut o = base;
+            o.kd.empty_bonus = -0.1;
+            o
+        }),
+        ("max_leaf_size", {
+            let mut o = base;
+            o.kd.max_leaf_size = 0;
+            o
+        }),
+        ("threads", {
+            let mut o = base;
+            o.threads = kdray::scene::MAX_BUILD_THREADS + 1;
+            o
+        }),
+        ("intersector", {
+            let mut o = base;
+            o.intersector = kdray::Intersector::MollerTrumbore;
+            o
+        }),
+    ];
+    for (field, o) in bad {
+        let e = s.build(&o).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::InvalidArgument, "{e}");
+        assert!(e.message().contains(field), "{e} does not name {field}");
+        assert!(s.is_built());
+        assert_eq!(s.info().unwrap().nodes, before.nodes);
+    }
+}
+
+#[test]
+fn safe_api_streams_and_states() {
+    let rays = [Ray::new([0.1, 0.1, -1.0], [0.0, 0.0, 1.0]); 3];
+    let mut s = Scene::new();
+    assert_eq!(
+        s.intersect1(&rays[0], 0).unwrap_err().kind(),
+        ErrorKind::InvalidState
+    );
+    assert_eq!(s.info().unwrap_err().kind(), ErrorKind::InvalidState);
+    s.add_mesh(grid(2, 2, 0.0, 1.0)).unwrap();
+    s.build(&BuildOptions::default()).unwrap();
+    let mut hits = [Hit::MISS; 2];
+    let e = s.intersect_stream(&rays, &mut hits, 0).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidArgument);
+    assert_eq!(e.message(), "3 rays but room for 2 results");
+    assert_eq!(hits, [Hit::MISS; 2], "nothing written");
+    let mut occ = [false; 4];
+    let e = s.occluded_stream(&rays, &mut occ, 0).unwrap_err();
+    assert_eq!(e.message(), "3 rays but room for 4 results");
+    assert_eq!(occ, [false; 4]);
+    let e = s.occluded1(&rays[0], 1 << 31).unwrap_err();
+    assert!(e.message().contains("unknown bits 0x80000000"), "{e}");
+    let e = s.add_obj("/nonexistent/kdray.obj").unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Io);
+    assert!(e.message().contains("/nonexistent/kdray.obj"), "{e}");
+    assert!(s.is_built(), "a failed add leaves the scene built");
+    assert_eq!(s.meshes().len(), 1);
+}
