@@ -26,6 +26,13 @@ pub enum Intersector {
 }
 
 impl Intersector {
+    /// The intersector with this `KdrIntersector` value, `None` for any other number.
+    ///
+    /// ```
+    /// use kdray::Intersector;
+    /// assert_eq!(Intersector::from_u32(1), Some(Intersector::Watertight));
+    /// assert_eq!(Intersector::from_u32(4), None);
+    /// ```
     pub fn from_u32(x: u32) -> Option<Intersector> {
         Some(match x {
             0 => Intersector::TriaccelPluecker,
@@ -36,6 +43,11 @@ impl Intersector {
         })
     }
 
+    /// The name of the C enum value without its `KDR_INTERSECTOR_` prefix, as messages say it.
+    ///
+    /// ```
+    /// assert_eq!(kdray::Intersector::default().name(), "TRIACCEL_PLUECKER");
+    /// ```
     pub fn name(self) -> &'static str {
         match self {
             Intersector::TriaccelPluecker => "TRIACCEL_PLUECKER",
@@ -46,13 +58,25 @@ impl Intersector {
     }
 }
 
-/// How to build a scene. `Default` gives the library's defaults.
+/// How to build a scene. `Default` gives the library's defaults; [`Scene::build`] checks every
+/// field first (see [`BuildOptions::validate`]).
+///
+/// ```
+/// use kdray::BuildOptions;
+/// let mut o = BuildOptions::default();
+/// o.threads = 2;
+/// o.kd.max_leaf_size = 8;
+/// assert!(o.validate().is_ok());
+/// o.kd.traversal_cost = f32::NAN;
+/// assert!(o.validate().unwrap_err().message().contains("traversal_cost"));
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BuildOptions {
+    /// The ray/triangle test; only [`Intersector::TriaccelPluecker`] in this version.
     pub intersector: Intersector,
     /// Special-case axis-aligned triangles in the kernel (default on).
     pub axis_aligned_path: bool,
-    /// Build threads; 0 = all cores.
+    /// Build threads; 0 = all cores (rayon's global pool); at most [`MAX_BUILD_THREADS`].
     pub threads: u32,
     /// kd-tree cost model and limits; 0 for `max_depth` means the default for the scene's size.
     pub kd: KdBuildParams,
@@ -73,7 +97,7 @@ impl Default for BuildOptions {
 pub const MAX_BUILD_THREADS: u32 = 1024;
 
 impl BuildOptions {
-    /// Checks every field; the message names the one at fault.
+    /// Checks every field; the error ([`ErrorKind::InvalidArgument`]) names the one at fault.
     pub fn validate(&self) -> Result<()> {
         if self.threads > MAX_BUILD_THREADS {
             return Err(Error::invalid_argument(format!(
@@ -123,23 +147,51 @@ impl BuildOptions {
     }
 }
 
-/// Figures of a built scene.
+/// Figures of a built scene ([`Scene::info`]; `KdrSceneInfo` in C).
+///
+/// ```
+/// use kdray::{BuildOptions, Mesh, Scene};
+/// let v = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [2.0, 2.0, 2.0]];
+/// // The second triangle has zero area: kept in the id space, never hit, counted.
+/// let mesh = Mesh::new(&v, &[[0, 1, 2], [3, 3, 3]])?;
+/// let mut scene = Scene::new();
+/// scene.add_mesh(mesh)?;
+/// scene.build(&BuildOptions::default())?;
+/// let info = scene.info()?;
+/// assert_eq!((info.triangles, info.invalid_triangles), (2, 1));
+/// assert_eq!(info.axis_aligned_triangles, 1);
+/// assert!(info.bytes_total >= info.bytes_triangles + info.bytes_nodes + info.bytes_references);
+/// # Ok::<(), kdray::Error>(())
+/// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SceneInfo {
+    /// Triangles as added, including invalid ones.
     pub triangles: u64,
+    /// Degenerate or non-finite triangles: kept in the id space, never hit.
     pub invalid_triangles: u64,
+    /// Triangles in a plane `x`, `y` or `z` = const (the kernel's cheaper path).
     pub axis_aligned_triangles: u64,
+    /// kd-tree nodes, inner and leaves.
     pub nodes: u64,
+    /// kd-tree leaves.
     pub leaves: u64,
+    /// Triangle slots in the leaves (a triangle straddling a split counts in each side).
     pub references: u64,
+    /// Depth of the deepest leaf.
     pub max_depth: u32,
+    /// The test the scene was built for.
     pub intersector: Intersector,
+    /// Bytes of the TriAccel records (48 per valid triangle).
     pub bytes_triangles: u64,
+    /// Bytes of the kd-tree nodes (8 each).
     pub bytes_nodes: u64,
+    /// Bytes of the leaves' triangle references.
     pub bytes_references: u64,
     /// All memory the scene holds: the above plus its copies of the meshes.
     pub bytes_total: u64,
+    /// Wall-clock time of the last build.
     pub build_seconds: f64,
+    /// SAH cost of the tree, in the build's cost units.
     pub sah_cost: f32,
 }
 
@@ -153,6 +205,32 @@ pub(crate) struct Accel {
 }
 
 /// A scene: meshes, and once built, the acceleration structure over them.
+///
+/// Add meshes, [`build`](Scene::build), then trace: a built scene is immutable (`&self`) and may
+/// be traced from any number of threads at once. Adding a mesh makes it unbuilt again.
+///
+/// ```
+/// use kdray::{BuildOptions, ErrorKind, Mesh, Ray, Scene};
+/// let quad = Mesh::new(
+///     &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
+///     &[[0, 1, 2], [0, 2, 3]],
+/// )?;
+/// let mut scene = Scene::new();
+/// assert_eq!(scene.add_mesh(quad)?, 0);
+/// let ray = Ray::new([0.25, 0.75, -1.0], [0.0, 0.0, 1.0]);
+/// // Not built yet: tracing is an error.
+/// assert_eq!(scene.intersect1(&ray, 0).unwrap_err().kind(), ErrorKind::InvalidState);
+/// scene.build(&BuildOptions::default())?;
+/// let hit = scene.intersect1(&ray, 0)?;
+/// assert_eq!((hit.geom_id, hit.prim_id, hit.t), (0, 1, 1.0));
+/// // Tracing from several threads at once.
+/// std::thread::scope(|s| {
+///     for _ in 0..2 {
+///         s.spawn(|| assert!(scene.occluded1(&ray, 0).unwrap()));
+///     }
+/// });
+/// # Ok::<(), kdray::Error>(())
+/// ```
 #[derive(Debug, Default)]
 pub struct Scene {
     meshes: Vec<Mesh>,
@@ -160,11 +238,23 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// An empty, unbuilt scene.
     pub fn new() -> Scene {
         Scene::default()
     }
 
-    /// Adds a mesh; returns its id (0, 1, 2, ... in call order). The scene becomes unbuilt.
+    /// Adds a mesh; returns its id (0, 1, 2, ... in call order), which hits report as
+    /// [`Hit::geom_id`]. The scene becomes unbuilt. On error nothing is added.
+    ///
+    /// ```
+    /// use kdray::{Mesh, Scene};
+    /// let mut scene = Scene::new();
+    /// let tri = Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?;
+    /// assert_eq!(scene.add_mesh(tri.clone())?, 0);
+    /// assert_eq!(scene.add_mesh(tri)?, 1);
+    /// assert!(!scene.is_built());
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn add_mesh(&mut self, mesh: Mesh) -> Result<u32> {
         if self.meshes.len() >= INVALID_ID as usize {
             return Err(Error::invalid_argument("too many meshes"));
@@ -177,27 +267,67 @@ impl Scene {
         Ok(self.meshes.len() as u32 - 1)
     }
 
-    /// Loads every shape of an OBJ file as one mesh.
+    /// Loads every shape of a Wavefront OBJ file (polygons triangulated) as one mesh; returns its
+    /// id. A file that cannot be read is [`ErrorKind::Io`], a malformed one [`ErrorKind::Parse`];
+    /// the message names the path.
+    ///
+    /// ```
+    /// let path = std::env::temp_dir().join("kdray-doc-add-obj.obj");
+    /// std::fs::write(&path, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n").unwrap();
+    /// let mut scene = kdray::Scene::new();
+    /// let id = scene.add_obj(&path)?;
+    /// assert_eq!(scene.meshes()[id as usize].triangle_count(), 2);
+    /// let e = scene.add_obj("/no/such/file.obj").unwrap_err();
+    /// assert_eq!(e.kind(), kdray::ErrorKind::Io);
+    /// assert!(e.message().contains("/no/such/file.obj"));
+    /// # std::fs::remove_file(&path).ok();
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn add_obj(&mut self, path: impl AsRef<Path>) -> Result<u32> {
         let mesh = obj::load_obj(path)?;
         self.add_mesh(mesh)
     }
 
+    /// The meshes, indexed by their id.
     pub fn meshes(&self) -> &[Mesh] {
         &self.meshes
     }
 
+    /// Whether the scene can be traced: built, and no mesh added since.
     pub fn is_built(&self) -> bool {
         self.accel.is_some()
     }
 
-    /// Builds (or rebuilds) the acceleration structure. On error the scene is unchanged.
+    /// Builds (or rebuilds) the acceleration structure. On error (invalid options,
+    /// [`ErrorKind::OutOfMemory`]) the scene is unchanged: a scene built before stays built.
+    /// A scene without triangles builds fine and never hits.
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Scene};
+    /// let mut scene = Scene::new();
+    /// scene.build(&BuildOptions::default())?;
+    /// let bad = BuildOptions { threads: 100_000, ..BuildOptions::default() };
+    /// assert!(scene.build(&bad).unwrap_err().message().contains("threads"));
+    /// assert!(scene.is_built());
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn build(&mut self, options: &BuildOptions) -> Result<()> {
         self.build_with_progress(options, &mut |_| {})
     }
 
     /// As [`Scene::build`], calling `progress` with a monotone fraction ending at 1, from the
     /// calling thread.
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Scene};
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// let mut seen = Vec::new();
+    /// scene.build_with_progress(&BuildOptions::default(), &mut |f| seen.push(f))?;
+    /// assert!(seen.windows(2).all(|w| w[0] <= w[1]));
+    /// assert_eq!(seen.last(), Some(&1.0));
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn build_with_progress(
         &mut self,
         options: &BuildOptions,
@@ -246,7 +376,7 @@ impl Scene {
         Ok(())
     }
 
-    /// Figures of the built scene.
+    /// Figures of the built scene ([`SceneInfo`]); [`ErrorKind::InvalidState`] if unbuilt.
     pub fn info(&self) -> Result<SceneInfo> {
         Ok(self.accel()?.info)
     }
@@ -260,21 +390,74 @@ impl Scene {
         })
     }
 
-    /// Closest hit in `[tnear, tfar]`; [`Hit::MISS`] (geom_id = INVALID_ID) on a miss.
+    /// Closest hit in the closed interval `[tnear, tfar]`; [`Hit::MISS`] (`geom_id` =
+    /// [`INVALID_ID`]) on a miss. Triangles are two-sided. An invalid ray ([`Ray::is_valid`])
+    /// misses. `trace_flags`: [`flags`] bits; unknown bits are [`ErrorKind::InvalidArgument`].
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene, INVALID_ID};
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// // From behind: two-sided, and ng follows cross(v1 - v0, v2 - v0) = +z.
+    /// let hit = scene.intersect1(&Ray::new([0.25, 0.25, 2.0], [0.0, 0.0, -1.0]), 0)?;
+    /// assert_eq!(hit.t, 2.0);
+    /// assert!((hit.u - 0.25).abs() < 1e-6 && (hit.v - 0.25).abs() < 1e-6);
+    /// assert!(hit.ng[2] > 0.0);
+    /// // tfar is inclusive; just short of the triangle is a miss.
+    /// let mut r = Ray::new([0.25, 0.25, 2.0], [0.0, 0.0, -1.0]);
+    /// r.tfar = 1.5;
+    /// assert_eq!(scene.intersect1(&r, 0)?.geom_id, INVALID_ID);
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn intersect1(&self, ray: &Ray, trace_flags: u32) -> Result<Hit> {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         Ok(a.intersect1(ray))
     }
 
-    /// Whether anything lies on the ray within `[tnear, tfar]`.
+    /// Whether anything lies on the ray within `[tnear, tfar]` (any hit, the cheaper query for
+    /// shadow rays).
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene};
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// assert!(scene.occluded1(&Ray::new([0.2, 0.2, -1.0], [0.0, 0.0, 1.0]), 0)?);
+    /// assert!(!scene.occluded1(&Ray::new([0.9, 0.9, -1.0], [0.0, 0.0, 1.0]), 0)?);
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn occluded1(&self, ray: &Ray, trace_flags: u32) -> Result<bool> {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         Ok(a.occluded1(ray))
     }
 
-    /// 16 rays; lanes with `valid[i] == false` are neither read nor written.
+    /// 16 rays; lanes with `valid[i] == false` are neither read nor written. Each active lane
+    /// gets the hit [`Scene::intersect1`] gives for its ray.
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, HitPacket16, Mesh, Ray, RayPacket16, Scene};
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// // A 4x4 tile of parallel rays over [0, 1)^2.
+    /// let mut rays = RayPacket16::default();
+    /// for i in 0..16 {
+    ///     let (x, y) = ((i % 4) as f32 / 4.0 + 0.1, (i / 4) as f32 / 4.0 + 0.1);
+    ///     rays.set(i, &Ray::new([x, y, -1.0], [0.0, 0.0, 1.0]));
+    /// }
+    /// let mut valid = [true; 16];
+    /// valid[15] = false;
+    /// let mut hits = HitPacket16::default();
+    /// scene.intersect16(&valid, &rays, &mut hits, 0)?;
+    /// for i in 0..15 {
+    ///     assert_eq!(hits.get(i), scene.intersect1(&rays.get(i), 0)?);
+    /// }
+    /// assert!(hits.get(0).is_hit() && !hits.get(14).is_hit());
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn intersect16(
         &self,
         valid: &[bool; 16],
@@ -291,6 +474,21 @@ impl Scene {
     }
 
     /// 16 occlusion rays; lanes with `valid[i] == false` are neither read nor written.
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, RayPacket16, Scene};
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// let mut rays = RayPacket16::default();
+    /// rays.set(0, &Ray::new([0.1, 0.1, -1.0], [0.0, 0.0, 1.0]));
+    /// rays.set(1, &Ray::new([0.9, 0.9, -1.0], [0.0, 0.0, 1.0]));
+    /// let valid = std::array::from_fn(|i| i < 2);
+    /// let mut occluded = [false; 16];
+    /// scene.occluded16(&valid, &rays, &mut occluded, 0)?;
+    /// assert_eq!(occluded[..2], [true, false]);
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn occluded16(
         &self,
         valid: &[bool; 16],
@@ -306,7 +504,24 @@ impl Scene {
         Ok(())
     }
 
-    /// Any number of rays, in any order (neighbours are assumed coherent).
+    /// Any number of rays, in any order (neighbours are assumed coherent, e.g. one 4x4 tile
+    /// after another); `hits` must be as long as `rays`. Same hits as [`Scene::intersect1`].
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Hit, Mesh, Ray, Scene};
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// let rays: Vec<Ray> = (0..100)
+    ///     .map(|i| Ray::new([(i as f32 + 0.5) / 100.0, 0.25, -1.0], [0.0, 0.0, 1.0]))
+    ///     .collect();
+    /// let mut hits = vec![Hit::MISS; rays.len()];
+    /// scene.intersect_stream(&rays, &mut hits, 0)?;
+    /// // Those with x + 0.25 <= 1 hit the triangle.
+    /// assert_eq!(hits.iter().filter(|h| h.is_hit()).count(), 75);
+    /// assert!(scene.intersect_stream(&rays, &mut hits[..10], 0).is_err());
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn intersect_stream(&self, rays: &[Ray], hits: &mut [Hit], trace_flags: u32) -> Result<()> {
         let a = self.accel()?;
         check_flags(trace_flags)?;
@@ -317,7 +532,22 @@ impl Scene {
         Ok(())
     }
 
-    /// Occlusion for any number of rays.
+    /// Occlusion for any number of rays; `occluded` must be as long as `rays`.
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene};
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// let rays = [
+    ///     Ray::new([0.1, 0.1, -1.0], [0.0, 0.0, 1.0]),
+    ///     Ray::new([0.1, 0.1, -1.0], [0.0, 0.0, -1.0]),
+    /// ];
+    /// let mut occluded = [false; 2];
+    /// scene.occluded_stream(&rays, &mut occluded, 0)?;
+    /// assert_eq!(occluded, [true, false]);
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     pub fn occluded_stream(
         &self,
         rays: &[Ray],
