@@ -341,7 +341,9 @@ impl Scene {
         // only ever called here, on the caller's thread, as the C contract promises.
         let caller = std::thread::current();
         let result = std::thread::scope(|s| {
-            let worker = s.spawn(|| -> Result<Accel> {
+            // Builder::spawn_scoped, not Scope::spawn: a thread that cannot be had (no memory
+            // for its stack) is an error to report, not a panic.
+            let spawned = std::thread::Builder::new().spawn_scoped(s, || -> Result<Accel> {
                 let _wake = WakeOnDrop(caller.clone());
                 if options.threads == 0 {
                     build_accel(meshes, options, &cell)
@@ -355,6 +357,15 @@ impl Scene {
                     pool.install(|| build_accel(meshes, options, &cell))
                 }
             });
+            let worker = match spawned {
+                Ok(w) => w,
+                Err(e) => {
+                    return Ok(Err(Error::new(
+                        ErrorKind::OutOfMemory,
+                        format!("cannot start the build thread: {e}"),
+                    )));
+                }
+            };
             let mut reported = 0.0f32;
             while !worker.is_finished() {
                 let f = cell.get().min(0.999);
@@ -648,7 +659,14 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
             }
         }
     }
-    tris.shrink_to_fit();
+    if tris.len() < tris.capacity() {
+        // Invalid triangles left room unused. `shrink_to_fit` would abort the process if its
+        // reallocation failed; a copy that cannot be had just keeps the room.
+        if let Ok(mut exact) = try_vec::<TriAccel>(tris.len(), "TriAccel records") {
+            exact.extend_from_slice(&tris);
+            tris = exact;
+        }
+    }
     let tree = kdtree::build(&corners, &options.kd, progress)?;
     drop(corners);
     info.nodes = tree.nodes.len() as u64;

@@ -33,8 +33,17 @@ pub fn load_obj(path: impl AsRef<Path>) -> Result<Mesh> {
                 ),
             },
         )?;
+    // Reserved fallibly: a file that describes more than memory holds is OutOfMemory, not an
+    // abort of the host process.
+    let oom = |_| Error::out_of_memory(&format!("the mesh of '{}'", path.display()));
     let mut vertices: Vec<f32> = Vec::new();
+    vertices
+        .try_reserve_exact(models.iter().map(|m| m.mesh.positions.len()).sum())
+        .map_err(oom)?;
     let mut indices: Vec<u32> = Vec::new();
+    indices
+        .try_reserve_exact(models.iter().map(|m| m.mesh.indices.len()).sum())
+        .map_err(oom)?;
     for m in &models {
         let base = (vertices.len() / 3) as u64;
         let mesh = &m.mesh;
