@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Runs each fuzz target (fuzz/fuzz_targets) for a bounded time with cargo fuzz (libFuzzer + ASan).
+# Usage: .ci/fuzz.sh [SECONDS_PER_TARGET (default 60)] [TARGET...]
+# cargo fuzz needs nightly-only rustc flags (-Z sanitizer); on the stable toolchain here
+# RUSTC_BOOTSTRAP=1 unlocks them. Grown corpora go to fuzz/corpus/ (not committed); the committed
+# seeds are in fuzz/seeds/, and past findings in fuzz/regressions/ (replayed first, as part of the
+# corpus). A finding is left in fuzz/artifacts/<target>/ and fails the script.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+secs=${1:-60}
+shift || true
+targets=("$@")
+[ ${#targets[@]} -gt 0 ] || targets=(obj_loader mesh_trace)
+
+if ! command -v cargo-fuzz >/dev/null; then
+  t0=$(date +%s)
+  cargo install cargo-fuzz --locked
+  echo ".ci/fuzz.sh: installed cargo-fuzz in $(( $(date +%s) - t0 )) s"
+fi
+export RUSTC_BOOTSTRAP=1
+for t in "${targets[@]}"; do
+  mkdir -p "fuzz/corpus/$t" "fuzz/regressions/$t"
+  echo "=== .ci/fuzz.sh: $t for ${secs} s ==="
+  # -timeout: an input that takes over 10 s is a hang; -rss_limit_mb: a build that tries to hold
+  # gigabytes for a few bytes of input is a bug too. -max_len keeps OBJ files small.
+  nice -n "${FUZZ_NICE:-10}" cargo fuzz run "$t" "fuzz/corpus/$t" "fuzz/seeds/$t" "fuzz/regressions/$t" -- \
+    -max_total_time="$secs" -timeout=10 -rss_limit_mb=2048 -max_len=4096 -print_final_stats=1
+done
+echo ".ci/fuzz.sh: no findings in ${targets[*]}"

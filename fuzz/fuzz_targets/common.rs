@@ -1,0 +1,252 @@
+//! Shared by the fuzz targets: a byte reader, hostile float values, and "build, then trace a few
+//! rays through every entry point" over the C ABI. Any status is acceptable except
+//! `KDR_ERROR_INTERNAL` (a panic caught at the boundary: a bug); a crash, hang or sanitizer
+//! report is a bug as well.
+#![allow(dead_code)]
+
+use kdray::ffi::*;
+use kdray::{Hit, HitPacket16, Ray, RayPacket16};
+
+/// Reads the fuzzer's bytes front to back; zeros once they run out.
+pub struct Bytes<'a>(pub &'a [u8]);
+
+impl Bytes<'_> {
+    pub fn u8(&mut self) -> u8 {
+        match self.0.split_first() {
+            Some((&b, rest)) => {
+                self.0 = rest;
+                b
+            }
+            None => 0,
+        }
+    }
+    pub fn u32(&mut self) -> u32 {
+        u32::from_le_bytes([self.u8(), self.u8(), self.u8(), self.u8()])
+    }
+    /// A float that is often one of the values kernels get wrong, else arbitrary bits.
+    pub fn f32(&mut self) -> f32 {
+        const SPECIAL: [f32; 16] = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MIN_POSITIVE,
+            1.0e-45, // the smallest denormal
+            -1.0e-40,
+            1.0e38,
+            -1.0e38,
+            f32::MAX,
+            f32::EPSILON,
+            1.0e-20,
+        ];
+        let tag = self.u8();
+        if tag < 128 {
+            SPECIAL[(tag % 16) as usize]
+        } else if tag < 192 {
+            // Small integers and halves: shared edges and axis-aligned triangles.
+            (self.u8() as i8) as f32 * 0.5
+        } else {
+            f32::from_bits(self.u32())
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+#[track_caller]
+pub fn no_internal(st: KdrStatus) -> KdrStatus {
+    if st == KdrStatus::KDR_ERROR_INTERNAL {
+        // SAFETY: never NULL, NUL-terminated.
+        let m = unsafe { std::ffi::CStr::from_ptr(kdr_last_error_message()) };
+        panic!("KDR_ERROR_INTERNAL (a caught panic): {m:?}");
+    }
+    st
+}
+
+pub struct Scene(pub *mut KdrScene);
+
+impl Scene {
+    pub fn new() -> Scene {
+        let mut p = std::ptr::null_mut();
+        // SAFETY: a valid out-pointer.
+        assert_eq!(unsafe { kdr_scene_create(&mut p) }, KdrStatus::KDR_OK);
+        Scene(p)
+    }
+}
+
+impl Drop for Scene {
+    fn drop(&mut self) {
+        // SAFETY: created by kdr_scene_create, destroyed once.
+        unsafe { kdr_scene_destroy(self.0) };
+    }
+}
+
+/// Build options from the bytes: sometimes NULL (defaults), sometimes the defaults with arbitrary
+/// fields, including invalid ones (which must be refused, not obeyed).
+pub fn build(s: &Scene, b: &mut Bytes) -> KdrStatus {
+    let mode = b.u8();
+    if mode % 4 == 0 {
+        // SAFETY: live scene; NULL options = defaults.
+        return no_internal(unsafe { kdr_scene_build(s.0, std::ptr::null()) });
+    }
+    let mut o = std::mem::MaybeUninit::<KdrBuildOptions>::uninit();
+    // SAFETY: init fills every field.
+    let mut o = unsafe {
+        kdr_build_options_init(o.as_mut_ptr());
+        o.assume_init()
+    };
+    // The global pool (threads = 0): a pool of its own per build would let its worker threads
+    // exit after the build returns, which LeakSanitizer reports as a leak at the end of the
+    // input (transient: the memory is freed when those threads finish).
+    o.threads = 0;
+    if mode & 4 != 0 {
+        o.traversal_cost = b.f32();
+        o.intersection_cost = b.f32();
+    }
+    if mode & 8 != 0 {
+        o.max_depth = b.u8() as u32;
+        o.max_leaf_size = b.u8() as u32;
+    }
+    if mode & 16 != 0 {
+        o.axis_aligned_path = (b.u8() % 3) as u32;
+    }
+    // SAFETY: live scene, initialised options, NULL progress.
+    no_internal(unsafe { kdr_scene_build(s.0, &o) })
+}
+
+fn ray(b: &mut Bytes) -> Ray {
+    Ray {
+        org: [b.f32(), b.f32(), b.f32()],
+        tnear: b.f32(),
+        dir: [b.f32(), b.f32(), b.f32()],
+        tfar: b.f32(),
+    }
+}
+
+/// Traces rays from the rest of the bytes (at least one) through the single, packet and stream
+/// calls; the three must agree on which triangle is hit (the contract's "same hits" rule).
+pub fn trace(s: &Scene, b: &mut Bytes, built: bool) {
+    let mut rays: Vec<Ray> = Vec::new();
+    loop {
+        rays.push(ray(b));
+        if b.is_empty() || rays.len() == 20 {
+            break;
+        }
+    }
+    let flags = if b.u8() & 1 != 0 {
+        KDR_TRACE_NO_MAILBOX
+    } else {
+        0
+    };
+    let want = if built {
+        KdrStatus::KDR_OK
+    } else {
+        KdrStatus::KDR_ERROR_INVALID_STATE
+    };
+    let mut single = Vec::new();
+    for r in &rays {
+        let mut h = Hit::MISS;
+        let mut o = 7;
+        // SAFETY: live scene, valid ray and out-pointers.
+        unsafe {
+            assert_eq!(no_internal(kdr_intersect1(s.0, r, &mut h, flags)), want);
+            assert_eq!(no_internal(kdr_occluded1(s.0, r, &mut o, flags)), want);
+        }
+        if built {
+            assert!(o == 0 || o == 1);
+            assert_eq!(
+                h.is_hit(),
+                o == 1,
+                "intersect1 and occluded1 disagree on {r:?}"
+            );
+            if h.is_hit() {
+                assert!(h.t >= r.tnear && h.t <= r.tfar, "{h:?} outside {r:?}");
+            }
+        }
+        single.push(h);
+    }
+    let mut packet = RayPacket16::default();
+    let mut valid = [0i32; 16];
+    for (i, r) in rays.iter().take(16).enumerate() {
+        packet.set(i, r);
+        valid[i] = 1;
+    }
+    let mut hits = HitPacket16::default();
+    let mut occ = [9i32; 16];
+    // SAFETY: live scene, 16 lane flags, aligned packets.
+    unsafe {
+        assert_eq!(
+            no_internal(kdr_intersect16(
+                s.0,
+                valid.as_ptr(),
+                &packet,
+                &mut hits,
+                flags
+            )),
+            want
+        );
+        assert_eq!(
+            no_internal(kdr_occluded16(
+                s.0,
+                valid.as_ptr(),
+                &packet,
+                occ.as_mut_ptr(),
+                flags
+            )),
+            want
+        );
+    }
+    let mut stream = vec![Hit::MISS; rays.len()];
+    let mut socc = vec![9i32; rays.len()];
+    // SAFETY: live scene; `rays`, `stream` and `socc` hold `rays.len()` elements.
+    unsafe {
+        assert_eq!(
+            no_internal(kdr_intersect_stream(
+                s.0,
+                rays.as_ptr(),
+                stream.as_mut_ptr(),
+                rays.len(),
+                flags
+            )),
+            want
+        );
+        assert_eq!(
+            no_internal(kdr_occluded_stream(
+                s.0,
+                rays.as_ptr(),
+                socc.as_mut_ptr(),
+                rays.len(),
+                flags
+            )),
+            want
+        );
+    }
+    if !built {
+        return;
+    }
+    for (i, h) in single.iter().enumerate() {
+        let same = |o: &Hit| o.geom_id == h.geom_id && o.prim_id == h.prim_id;
+        assert!(same(&stream[i]), "stream differs on {:?}", rays[i]);
+        assert_eq!(
+            socc[i],
+            h.is_hit() as i32,
+            "occluded_stream on {:?}",
+            rays[i]
+        );
+        if i < 16 {
+            assert!(same(&hits.get(i)), "packet differs on {:?}", rays[i]);
+            assert_eq!(occ[i], h.is_hit() as i32, "occluded16 on {:?}", rays[i]);
+        } else {
+            assert_eq!(occ.get(i), None);
+        }
+    }
+    for i in rays.len().min(16)..16 {
+        assert_eq!(occ[i], 9, "inactive lane {i} written");
+        assert_eq!(hits.geom_id[i], u32::MAX, "inactive lane {i} written");
+    }
+}
