@@ -61,7 +61,7 @@ fn rays(seed: u64) -> Vec<Ray> {
         Ray::new([0.0, 0.0, -3.0], [0.0; 3]),
     ]);
     // Whole packets make the packet paths cover every ray.
-    while rays.len() % 16 != 0 {
+    while !rays.len().is_multiple_of(16) {
         rays.push(Ray::new([0.1, 0.2, -3.0], [0.0, 0.0, 1.0]));
     }
     rays
