@@ -33,10 +33,14 @@ pub struct HitLanes<L: Lanes> {
 /// Ties are broken toward the lower triangle index, so the reported triangle does not depend on
 /// the order in which a traversal happens to visit the triangles (single ray vs packet).
 ///
+/// With `ANY` (occlusion) only the returned lanes matter: a lane leaves the packet at its first
+/// hit, so nothing is recorded in `hit`, and the index tie-break is moot (any hit at
+/// `t <= hit.t` blocks, as the full test accepts it against the initial [`NO_HIT`]).
+///
 /// # Safety
 /// `L`'s instruction set must be available (see [`Lanes`]).
 #[inline(always)]
-pub unsafe fn intersect<L: Lanes>(
+pub unsafe fn intersect<L: Lanes, const ANY: bool>(
     tri: &TriAccel,
     id: u32,
     ray: &RayLanes<L>,
@@ -76,6 +80,9 @@ pub unsafe fn intersect<L: Lanes>(
         // Distance test, only for rays through the aperture: the one division.
         let rdet = L::splat(1.0).div(det);
         let t = dett.mul(rdet);
+        if ANY {
+            return L::mask_and(m, L::mask_and(ray.tnear.le(t), t.le(hit.t)));
+        }
         let ids = L::ids_splat(id);
         let closer = L::mask_or(
             t.lt(hit.t),

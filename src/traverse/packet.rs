@@ -498,6 +498,12 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
             std::array::from_fn(|g| L::mask_from_bits(bits >> (g * w)))
         };
         let mut act = masks(active);
+        let traced = active;
+        // Active lanes whose current interval is not empty, kept up to date where the interval
+        // changes (push, pop, a lane leaving the packet) instead of per node: descending into
+        // one child keeps every interval.
+        let mut live: [L::Mask; G] =
+            std::array::from_fn(|g| L::mask_and(tmin[g].le(tmax[g]), act[g]));
         let mut blocked = 0u32;
         let mut unordered = 0u32;
         let mut mailbox = Mailbox::new();
@@ -516,37 +522,30 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                 let mut tsplit = [split; G];
                 let mut near_bits = 0u32;
                 let mut far_bits = 0u32;
-                let mut nan_bits = 0u32;
                 for g in 0..G {
                     // Same expression as single.rs: bit-identical split distances.
                     let t = split.sub(org[a][g]).mul(inv[a][g]);
                     tsplit[g] = t;
-                    let live = tmin[g].le(tmax[g]);
                     // NaN (origin on the plane, parallel ray) needs both children, as in
                     // single.rs: both compares are false on NaN.
-                    near_bits |= L::mask_bits(L::mask_andnot(live, t.lt(tmin[g]))) << (g * w);
-                    far_bits |= L::mask_bits(L::mask_andnot(live, tmax[g].lt(t))) << (g * w);
-                    nan_bits |= L::mask_bits(L::mask_andnot(live, t.eq(t))) << (g * w);
+                    near_bits |= L::mask_bits(L::mask_andnot(live[g], t.lt(tmin[g]))) << (g * w);
+                    far_bits |= L::mask_bits(L::mask_andnot(live[g], tmax[g].lt(t))) << (g * w);
                 }
-                // Such a lane sees both children over the same interval: its stack is no longer
-                // front to back, so it may not stop at its first hit (below).
-                unordered |= nan_bits & active;
-                near_bits &= active;
-                far_bits &= active;
                 let (near, far) = if neg[a] {
                     (n.first_child() + 1, n.first_child())
                 } else {
                     (n.first_child(), n.first_child() + 1)
                 };
-                if far_bits == 0 && near_bits != 0 {
-                    node = near;
-                    continue;
-                }
-                if near_bits == 0 && far_bits != 0 {
+                if far_bits == 0 {
+                    if near_bits != 0 {
+                        node = near;
+                        continue;
+                    }
+                    // No live lane here: fall through to the stack.
+                } else if near_bits == 0 {
                     node = far;
                     continue;
-                }
-                if near_bits != 0 {
+                } else {
                     let mut e = Entry {
                         node: far as u32,
                         tmin,
@@ -554,16 +553,20 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                     };
                     for g in 0..G {
                         let t = tsplit[g];
+                        // A NaN lane sees both children over the same interval: its stack is
+                        // no longer front to back, so it may not stop at its first hit (below).
+                        // Only here: such a lane needs both children.
+                        unordered |= L::mask_bits(L::mask_andnot(live[g], t.eq(t))) << (g * w);
                         // max(t, tmin) and min(t, tmax), keeping the interval on NaN.
                         e.tmin[g] = L::select(tmin[g].lt(t), t, tmin[g]);
                         tmax[g] = L::select(t.lt(tmax[g]), t, tmax[g]);
+                        live[g] = L::mask_and(live[g], tmin[g].le(tmax[g]));
                     }
                     stack[sp].write(e);
                     sp += 1;
                     node = near;
                     continue;
                 }
-                // No live lane here: fall through to the stack.
             } else {
                 for &prim in n.prims(&tree.refs) {
                     // A triangle straddling several leaves was already tested against every
@@ -576,7 +579,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                     let tri = &tris[prim as usize];
                     let mut hits = 0u32;
                     for g in 0..G {
-                        let m = intersect(
+                        let m = intersect::<L, ANY>(
                             tri,
                             prim,
                             &rays[g],
@@ -595,6 +598,9 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                             break 'traverse;
                         }
                         act = masks(active);
+                        for g in 0..G {
+                            live[g] = L::mask_and(live[g], act[g]);
+                        }
                     }
                 }
                 // Lanes whose hit (or tfar) lies within the current interval are done: the rest
@@ -614,14 +620,15 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                 }
                 sp -= 1;
                 let e = stack[sp].assume_init_read();
-                let mut live = 0u32;
+                let mut live_bits = 0u32;
                 for g in 0..G {
                     tmin[g] = e.tmin[g];
                     // min(tmax, hit.t): nothing beyond the closest hit matters.
                     tmax[g] = L::select(hit[g].t.lt(e.tmax[g]), hit[g].t, e.tmax[g]);
-                    live |= L::mask_bits(tmin[g].le(tmax[g])) << (g * w);
+                    live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
+                    live_bits |= L::mask_bits(live[g]);
                 }
-                if live & active != 0 {
+                if live_bits != 0 {
                     node = e.node as usize;
                     break;
                 }
@@ -629,21 +636,18 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
         }
 
         if !ANY {
-            let mut t = [0f32; 16];
-            let mut u = [0f32; 16];
-            let mut v = [0f32; 16];
-            let mut id = [0u32; 16];
+            // Blend into `out` under the traced lanes: other octants' lanes are theirs.
+            let keep = masks(traced);
             for (g, h) in hit.iter().enumerate() {
-                h.t.store(t.as_mut_ptr().add(g * w));
-                h.u.store(u.as_mut_ptr().add(g * w));
-                h.v.store(v.as_mut_ptr().add(g * w));
-                L::ids_store(h.id, id.as_mut_ptr().add(g * w));
-            }
-            let mut bits = active;
-            while bits != 0 {
-                let i = bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                (out.t[i], out.u[i], out.v[i], out.id[i]) = (t[i], u[i], v[i], id[i]);
+                let at = g * w;
+                let t = out.t.as_mut_ptr().add(at);
+                L::select(keep[g], h.t, L::load(t)).store(t);
+                let u = out.u.as_mut_ptr().add(at);
+                L::select(keep[g], h.u, L::load(u)).store(u);
+                let v = out.v.as_mut_ptr().add(at);
+                L::select(keep[g], h.v, L::load(v)).store(v);
+                let id = out.id.as_mut_ptr().add(at);
+                L::ids_store(L::ids_select(keep[g], h.id, L::ids_load(id)), id);
             }
         }
         blocked

@@ -73,7 +73,7 @@ pub fn trace<const ANY: bool>(
         for &p in n.prims(&tree.refs) {
             // SAFETY: the scalar lanes need no particular CPU.
             let m = unsafe {
-                intersect::<f32>(
+                intersect::<f32, false>(
                     &tris[p as usize],
                     p,
                     &lanes,
