@@ -241,14 +241,6 @@ typedef struct KdrSceneInfo {
 /**
  * A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).
  * `dir` need not be normalised: `t` is in units of its length.
- *
- * ```
- * use kdray::Ray;
- * let mut r = Ray::new([0.0, 0.0, -1.0], [0.0, 0.0, 2.0]);
- * assert_eq!((r.tnear, r.tfar), (0.0, f32::INFINITY));
- * r.tnear = 0.5; // skip the first half unit of direction: a shadow ray's offset
- * assert!(r.is_valid());
- * ```
  */
 typedef struct KdrRay {
   /**
@@ -272,22 +264,6 @@ typedef struct KdrRay {
 /**
  * The closest hit of a ray (`KdrHit` in C). On a miss `geom_id` is [`INVALID_ID`] and the rest
  * is unspecified (the library writes [`Hit::MISS`]).
- *
- * ```
- * use kdray::{BuildOptions, Mesh, Ray, Scene};
- * let (v0, v1, v2) = ([0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]);
- * let mut scene = Scene::new();
- * scene.add_mesh(Mesh::new(&[v0, v1, v2], &[[0, 1, 2]])?)?;
- * scene.build(&BuildOptions::default())?;
- * let ray = Ray::new([0.5, 0.25, 3.0], [0.0, 0.0, -1.0]);
- * let hit = scene.intersect1(&ray, 0)?;
- * // The hit point from t, and again from the barycentrics.
- * let p = [ray.org[0] + hit.t * ray.dir[0], ray.org[1] + hit.t * ray.dir[1]];
- * let w = 1.0 - hit.u - hit.v;
- * let q = [w * v0[0] + hit.u * v1[0] + hit.v * v2[0], w * v0[1] + hit.u * v1[1] + hit.v * v2[1]];
- * assert!((p[0] - q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6);
- * # Ok::<(), kdray::Error>(())
- * ```
  */
 typedef struct KdrHit {
   /**
@@ -319,15 +295,6 @@ typedef struct KdrHit {
 /**
  * 16 rays in SoA layout (a 4x4 tile in the sample renderer), 64-byte aligned
  * (`KdrRayPacket16` in C). Lane `i` of each array is ray `i`.
- *
- * ```
- * use kdray::{Ray, RayPacket16};
- * let mut p = RayPacket16::default();
- * let r = Ray::new([1.0, 2.0, 3.0], [0.0, 0.0, -1.0]);
- * p.set(5, &r);
- * assert_eq!((p.org_y[5], p.dir_z[5], p.tfar[5]), (2.0, -1.0, f32::INFINITY));
- * assert_eq!(p.get(5), r);
- * ```
  */
 typedef struct KDR_ALIGNED(64) KdrRayPacket16 {
   float org_x[16];
@@ -343,14 +310,6 @@ typedef struct KDR_ALIGNED(64) KdrRayPacket16 {
 /**
  * Hits of 16 rays in SoA layout, 64-byte aligned (`KdrHitPacket16` in C). `Default` is 16
  * misses.
- *
- * ```
- * use kdray::{Hit, HitPacket16};
- * let mut h = HitPacket16::default();
- * assert!((0..16).all(|i| !h.get(i).is_hit()));
- * h.set(3, &Hit { t: 1.5, prim_id: 7, geom_id: 0, ..Hit::MISS });
- * assert_eq!((h.t[3], h.prim_id[3]), (1.5, 7));
- * ```
  */
 typedef struct KDR_ALIGNED(64) KdrHitPacket16 {
   float t[16];
