@@ -78,7 +78,7 @@ impl Default for PacketHits {
 
 impl Prepared {
     /// Lanes `lanes` (bit i = lane i) of `rays`, prepared with the scalar kernels (see
-    /// [`prepare`]); packet calls use the ISA's own instantiation.
+    /// `prepare`); packet calls use the ISA's own instantiation.
     pub fn new(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
         // SAFETY: the scalar lanes need no particular CPU.
         unsafe { prepare::<f32, 16>(tree, rays, lanes) }
