@@ -65,8 +65,8 @@ impl Aabb {
     }
 
     /// Clips the ray's parametric interval `[tmin, tmax]` to the box (slab test). A zero
-    /// direction component gives `inv_dir = ±inf`; the NaN of `0 * inf` (origin on a slab
-    /// plane) is ignored by `f32::min`/`max`, which keeps the ray in that slab.
+    /// direction component gives `inv_dir = ±inf`, and `0 * inf = NaN` where the origin lies on
+    /// a face of that slab: the ray runs inside the closed slab, which then bounds nothing.
     #[inline]
     pub fn clip(&self, org: Vec3, inv_dir: Vec3, tmin: f32, tmax: f32) -> Option<(f32, f32)> {
         let t0 = (self.min - org) * inv_dir;
@@ -74,6 +74,9 @@ impl Aabb {
         let mut lo = tmin;
         let mut hi = tmax;
         for a in 0..3 {
+            if t0[a].is_nan() || t1[a].is_nan() {
+                continue;
+            }
             lo = lo.max(t0[a].min(t1[a]));
             hi = hi.min(t0[a].max(t1[a]));
         }

@@ -379,8 +379,8 @@ unsafe fn fmax<L: Lanes>(a: L, b: L) -> L {
 }
 
 /// Checks the lanes `lanes` of `rays` for validity ([`Ray::is_valid`]) and clips them to the
-/// scene box with the arithmetic of `Aabb::clip` (same operations, same NaN handling of
-/// `f32::min`/`max`), so packets start from the intervals single rays start from.
+/// scene box with the arithmetic of `Aabb::clip` (same operations, same NaN handling), so
+/// packets start from the intervals single rays start from.
 ///
 /// # Safety
 /// `L`'s instruction set must be available and `G * L::WIDTH == 16`.
@@ -421,13 +421,17 @@ unsafe fn prepare<L: Lanes, const G: usize>(
                 ia.store(inv[a].as_mut_ptr().add(at));
                 let t0 = L::splat(b.min[a]).sub(o[a]).mul(ia);
                 let t1 = L::splat(b.max[a]).sub(o[a]).mul(ia);
-                lo = fmax(lo, fmin(t0, t1));
-                hi = fmin(hi, fmax(t0, t1));
+                // A NaN (origin on a face, zero component) leaves the slab unbounded, as in
+                // Aabb::clip.
+                let slab = L::mask_and(t0.eq(t0), t1.eq(t1));
+                lo = L::select(slab, fmax(lo, fmin(t0, t1)), lo);
+                hi = L::select(slab, fmin(hi, fmax(t0, t1)), hi);
                 signs[a] |= L::sign_bits(d[a]) << at;
             }
             ok = L::mask_and(ok, lo.le(hi));
-            lo.store(tmin.as_mut_ptr().add(at));
-            hi.store(tmax.as_mut_ptr().add(at));
+            // Conservative by a few ulps, as single.rs: no cell holding a hit is skipped.
+            widen(lo, -single::SLACK).store(tmin.as_mut_ptr().add(at));
+            widen(hi, single::SLACK).store(tmax.as_mut_ptr().add(at));
             active |= L::mask_bits(ok) << at;
         }
     }
@@ -526,10 +530,12 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                     // Same expression as single.rs: bit-identical split distances.
                     let t = split.sub(org[a][g]).mul(inv[a][g]);
                     tsplit[g] = t;
+                    // The rounded crossing widened by a few ulps each way, as in single.rs.
+                    let (t_lo, t_hi) = (widen(t, -single::SLACK), widen(t, single::SLACK));
                     // NaN (origin on the plane, parallel ray) needs both children, as in
                     // single.rs: both compares are false on NaN.
-                    near_bits |= L::mask_bits(L::mask_andnot(live[g], t.lt(tmin[g]))) << (g * w);
-                    far_bits |= L::mask_bits(L::mask_andnot(live[g], tmax[g].lt(t))) << (g * w);
+                    near_bits |= L::mask_bits(L::mask_andnot(live[g], t_hi.lt(tmin[g]))) << (g * w);
+                    far_bits |= L::mask_bits(L::mask_andnot(live[g], tmax[g].lt(t_lo))) << (g * w);
                 }
                 let (near, far) = if neg[a] {
                     (n.first_child() + 1, n.first_child())
@@ -557,9 +563,10 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                         // no longer front to back, so it may not stop at its first hit (below).
                         // Only here: such a lane needs both children.
                         unordered |= L::mask_bits(L::mask_andnot(live[g], t.eq(t))) << (g * w);
-                        // max(t, tmin) and min(t, tmax), keeping the interval on NaN.
-                        e.tmin[g] = L::select(tmin[g].lt(t), t, tmin[g]);
-                        tmax[g] = L::select(t.lt(tmax[g]), t, tmax[g]);
+                        // max(t_lo, tmin) and min(t_hi, tmax), keeping the interval on NaN.
+                        let (t_lo, t_hi) = (widen(t, -single::SLACK), widen(t, single::SLACK));
+                        e.tmin[g] = L::select(tmin[g].lt(t_lo), t_lo, tmin[g]);
+                        tmax[g] = L::select(t_hi.lt(tmax[g]), t_hi, tmax[g]);
                         live[g] = L::mask_and(live[g], tmin[g].le(tmax[g]));
                     }
                     stack[sp].write(e);
@@ -607,7 +614,10 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                 // of their stack starts at or beyond it.
                 let mut done = !active & all;
                 for g in 0..G {
-                    done |= L::mask_bits(hit[g].t.le(tmax[g])) << (g * w);
+                    // The next cell may start up to 2 slacks before tmax (its bound was widened
+                    // down, this one up): only a hit before that ends the lane.
+                    let start = widen(tmax[g], -3.0 * single::SLACK);
+                    done |= L::mask_bits(hit[g].t.lt(start)) << (g * w);
                 }
                 done &= !(unordered & active);
                 if done & all == all {
@@ -651,5 +661,16 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
             }
         }
         blocked
+    }
+}
+
+/// `t + f * |t|` per lane: moves an interval bound outward by the relative slack `f` (negative
+/// `f` toward -inf).
+#[inline(always)]
+unsafe fn widen<L: Lanes>(t: L, f: f32) -> L {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        let neg = t.lt(L::splat(0.0));
+        L::select(neg, t.mul(L::splat(1.0 - f)), t.mul(L::splat(1.0 + f)))
     }
 }

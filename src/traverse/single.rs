@@ -21,6 +21,7 @@ pub fn trace<const ANY: bool>(
     let dir = Vec3::from(ray.dir);
     let inv = dir.recip();
     let (mut tmin, mut tmax) = tree.bounds.clip(org, inv, ray.tnear, ray.tfar)?;
+    (tmin, tmax) = (widen_down(tmin), widen_up(tmax));
     let lanes = RayLanes {
         org: ray.org,
         dir: ray.dir,
@@ -50,9 +51,12 @@ pub fn trace<const ANY: bool>(
             } else {
                 (n.first_child() + 1, n.first_child())
             };
-            if t > tmax {
+            // The rounded distance may be a few ulps off the true crossing: a cell is skipped
+            // only when it is out of reach by more than that, so no cell holding a hit is lost.
+            let (t_lo, t_hi) = (widen_down(t), widen_up(t));
+            if t_lo > tmax {
                 node = first;
-            } else if t < tmin {
+            } else if t_hi < tmin {
                 node = second;
             } else if t.is_nan() {
                 // Origin on the plane and the ray parallel to it: it lies in the plane, and
@@ -63,10 +67,10 @@ pub fn trace<const ANY: bool>(
                 sp += 1;
                 node = first;
             } else {
-                stack[sp] = (second as u32, t, tmax);
+                stack[sp] = (second as u32, t_lo, tmax);
                 sp += 1;
                 node = first;
-                tmax = t;
+                tmax = t_hi;
             }
             continue;
         }
@@ -106,4 +110,20 @@ pub fn trace<const ANY: bool>(
         tmax = hi.min(hit.t);
     }
     (hit.id != NO_HIT).then_some((hit.t, hit.u, hit.v, hit.id))
+}
+
+/// Relative slack of the traversal's interval bounds: 4 ulps, more than the rounding of a split
+/// distance `(split - org) * (1 / dir)` (three roundings of half an ulp each).
+pub const SLACK: f32 = 4.0 * f32::EPSILON;
+
+/// `t` moved toward -inf by [`SLACK`] (relative).
+#[inline(always)]
+pub fn widen_down(t: f32) -> f32 {
+    t - SLACK * t.abs()
+}
+
+/// `t` moved toward +inf by [`SLACK`] (relative).
+#[inline(always)]
+pub fn widen_up(t: f32) -> f32 {
+    t + SLACK * t.abs()
 }

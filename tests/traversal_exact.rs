@@ -1,0 +1,173 @@
+//! The kd-tree walk never loses a hit the kernel reports: for every ray, the single-ray, packet and
+//! stream traversals return exactly (bit for bit) what testing every triangle of the scene with the
+//! same kernel returns. Rays aimed at shared edges and vertices of axis-aligned grids (where the SAH
+//! puts its split planes), grazing and axis-parallel rays: the cases where a traversal that trusts
+//! rounded split distances skips the cell holding the closest hit.
+//!
+//! A miss here that the brute force also misses is the kernel's own non-watertightness (measured in
+//! the accuracy lab), not the traversal's.
+
+mod common;
+use common::*;
+use kdray::geometry::TriAccel;
+use kdray::kernels::triaccel::{HitLanes, NO_HIT, RayLanes, intersect};
+use kdray::{Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene};
+
+/// Closest hit by testing every triangle, in the scene's TriAccel order.
+fn brute_force(meshes: &[Mesh], ray: &Ray) -> Hit {
+    if !ray.is_valid() {
+        return Hit::MISS;
+    }
+    let lanes = RayLanes {
+        org: ray.org,
+        dir: ray.dir,
+        tnear: ray.tnear,
+    };
+    let mut hit = HitLanes::<f32> {
+        t: ray.tfar,
+        u: 0.0,
+        v: 0.0,
+        id: NO_HIT,
+    };
+    let mut recs = Vec::new();
+    for (g, m) in meshes.iter().enumerate() {
+        for i in 0..m.triangle_count() {
+            if let Some(rec) = TriAccel::new(m.triangle(i), i as u32, g as u32) {
+                let k = recs.len() as u32;
+                // SAFETY: the scalar lanes need no particular CPU.
+                unsafe { intersect::<f32, false>(&rec, k, &lanes, &mut hit, true, true) };
+                recs.push(rec);
+            }
+        }
+    }
+    if hit.id == NO_HIT {
+        return Hit::MISS;
+    }
+    let r = &recs[hit.id as usize];
+    Hit {
+        t: hit.t,
+        u: hit.u,
+        v: hit.v,
+        ng: r.normal(),
+        prim_id: r.prim_id,
+        geom_id: r.geom_id,
+    }
+}
+
+fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
+    if !h.is_hit() {
+        return (u32::MAX, u32::MAX, 0, 0, 0);
+    }
+    (
+        h.geom_id,
+        h.prim_id,
+        h.t.to_bits(),
+        h.u.to_bits(),
+        h.v.to_bits(),
+    )
+}
+
+fn check_all(scene: &Scene, rays: &[Ray]) -> usize {
+    let mut hits = 0;
+    for chunk in rays.chunks(16) {
+        let mut packet = RayPacket16::default();
+        let mut valid = [false; 16];
+        for (i, r) in chunk.iter().enumerate() {
+            packet.set(i, r);
+            valid[i] = true;
+        }
+        let mut ph = HitPacket16::default();
+        scene.intersect16(&valid, &packet, &mut ph, 0).unwrap();
+        let mut sh = vec![Hit::MISS; chunk.len()];
+        scene.intersect_stream(chunk, &mut sh, 0).unwrap();
+        for (i, r) in chunk.iter().enumerate() {
+            let want = brute_force(scene.meshes(), r);
+            let single = scene.intersect1(r, 0).unwrap();
+            assert_eq!(
+                key(&single),
+                key(&want),
+                "single ray {r:?}: {single:?}, kernel over all triangles: {want:?}"
+            );
+            assert_eq!(key(&ph.get(i)), key(&want), "packet lane {i} {r:?}");
+            assert_eq!(key(&sh[i]), key(&want), "stream {r:?}");
+            assert_eq!(
+                scene.occluded1(r, 0).unwrap(),
+                want.is_hit(),
+                "occluded1 {r:?}"
+            );
+            hits += want.is_hit() as usize;
+        }
+    }
+    hits
+}
+
+/// A room of tessellated axis-aligned walls and floor with a sphere in it: the default scene's kind.
+fn room() -> Vec<Mesh> {
+    vec![
+        grid(12, 1, -1.0, 4.0),
+        grid(12, 0, -2.0, 4.0),
+        grid(12, 2, -2.0, 4.0),
+        uv_sphere(16, [0.0, 0.0, 0.0], 0.8),
+    ]
+}
+
+#[test]
+fn rays_at_shared_edges_and_vertices_lose_nothing_in_the_tree() {
+    let scene = build(room());
+    let mut rng = Rng::new(21);
+    let step = 4.0 / 12.0;
+    let mut rays = Vec::new();
+    for k in 0..1600 {
+        // A point on the floor grid (y = -1): a vertex, an edge point or a diagonal point.
+        let i = (k % 13) as f32;
+        let j = ((k / 13) % 13) as f32;
+        let (a, b) = match k % 3 {
+            0 => (i, j),
+            1 => (i + rng.f32(), j),
+            _ => (i + 0.5, j + 0.5),
+        };
+        let target = [-2.0 + a * step, -1.0, -2.0 + b * step];
+        let org = [
+            rng.range(-1.5, 1.5),
+            rng.range(0.5, 1.8),
+            rng.range(-1.5, 1.5),
+        ];
+        let mut d = [target[0] - org[0], target[1] - org[1], target[2] - org[2]];
+        if k % 7 == 0 {
+            // Straight down: zero x and z components, origin on a grid line.
+            let o = [target[0], 1.5, target[2]];
+            d = [0.0, -1.0, 0.0];
+            rays.push(Ray::new(o, d));
+            continue;
+        }
+        if k % 11 == 0 {
+            // Grazing: nearly parallel to the floor.
+            d[1] = -1e-3 * (d[0].abs() + d[2].abs());
+        }
+        rays.push(Ray::new(org, d));
+    }
+    let hits = check_all(&scene, &rays);
+    assert!(
+        hits > rays.len() / 2,
+        "only {hits} of {} rays hit",
+        rays.len()
+    );
+}
+
+#[test]
+fn random_and_axis_parallel_rays_lose_nothing_in_the_tree() {
+    let mut rng = Rng::new(22);
+    let scene = build(vec![soup(1500, 0.25, &mut rng), grid(8, 2, 0.0, 2.0)]);
+    let mut rays = Vec::new();
+    for k in 0..1600 {
+        let mut o = [0; 3].map(|_| rng.range(-1.5, 1.5));
+        let mut d = rng.unit_vector();
+        if k % 3 == 0 {
+            d = [0.0; 3];
+            d[k % 3] = if k % 2 == 0 { 1.0 } else { -1.0 };
+            o[(k + 1) % 3] = (o[(k + 1) % 3] * 4.0).round() / 4.0;
+        }
+        rays.push(Ray::new(o, d));
+    }
+    check_all(&scene, &rays);
+}
