@@ -171,3 +171,29 @@ fn random_and_axis_parallel_rays_lose_nothing_in_the_tree() {
     }
     check_all(&scene, &rays);
 }
+
+/// The real model, rays aimed exactly at its vertices and edge midpoints from outside.
+#[test]
+fn bunny_vertices_and_edges_lose_nothing_in_the_tree() {
+    let Some(path) = scene_file("bunny.obj") else {
+        return;
+    };
+    let mut scene = Scene::new();
+    scene.add_obj(&path).unwrap();
+    scene.build(&kdray::BuildOptions::default()).unwrap();
+    let m = &scene.meshes()[0];
+    let (lo, hi) = bounds(m);
+    let eye = [0.5 * (lo[0] + hi[0]), hi[1] + 0.1, hi[2] + 0.3];
+    let mut rays = Vec::new();
+    for (k, t) in m.triangles().iter().step_by(97).take(240).enumerate() {
+        let (a, b) = (m.vertices()[t[0] as usize], m.vertices()[t[1] as usize]);
+        let target = if k % 2 == 0 {
+            a
+        } else {
+            [0, 1, 2].map(|i| 0.5 * (a[i] + b[i]))
+        };
+        let d = [0, 1, 2].map(|i| target[i] - eye[i]);
+        rays.push(Ray::new(eye, d));
+    }
+    check_all(&scene, &rays);
+}

@@ -116,14 +116,23 @@ pub fn trace<const ANY: bool>(
 /// distance `(split - org) * (1 / dir)` (three roundings of half an ulp each).
 pub const SLACK: f32 = 4.0 * f32::EPSILON;
 
-/// `t` moved toward -inf by [`SLACK`] (relative).
+/// `t` moved toward -inf by [`SLACK`] (relative). Multiplied, not offset: `±inf` (a ray parallel
+/// to a plane) stays itself instead of becoming `inf - inf = NaN`.
 #[inline(always)]
 pub fn widen_down(t: f32) -> f32 {
-    t - SLACK * t.abs()
+    if t < 0.0 {
+        t * (1.0 + SLACK)
+    } else {
+        t * (1.0 - SLACK)
+    }
 }
 
-/// `t` moved toward +inf by [`SLACK`] (relative).
+/// `t` moved toward +inf by [`SLACK`] (relative); `±inf` stays itself.
 #[inline(always)]
 pub fn widen_up(t: f32) -> f32 {
-    t + SLACK * t.abs()
+    if t < 0.0 {
+        t * (1.0 - SLACK)
+    } else {
+        t * (1.0 + SLACK)
+    }
 }
