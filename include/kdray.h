@@ -239,17 +239,31 @@ typedef struct KdrSceneInfo {
 } KdrSceneInfo;
 
 /**
- * A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]`.
+ * A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).
+ * `dir` need not be normalised: `t` is in units of its length.
  */
 typedef struct KdrRay {
+  /**
+   * Origin.
+   */
   float org[3];
+  /**
+   * Start of the interval (inclusive).
+   */
   float tnear;
+  /**
+   * Direction; any non-zero finite length.
+   */
   float dir[3];
+  /**
+   * End of the interval (inclusive); +infinity for no limit.
+   */
   float tfar;
 } KdrRay;
 
 /**
- * The closest (or any) hit of a ray.
+ * The closest hit of a ray (`KdrHit` in C). On a miss `geom_id` is `INVALID_ID`
+ * (`KDR_INVALID_ID` in C) and the rest is unspecified.
  */
 typedef struct KdrHit {
   /**
@@ -260,6 +274,9 @@ typedef struct KdrHit {
    * Barycentrics: the hit point is `(1-u-v)*v0 + u*v1 + v*v2`.
    */
   float u;
+  /**
+   * See `u`.
+   */
   float v;
   /**
    * Geometric normal, in the direction of `cross(v1 - v0, v2 - v0)`; length unspecified.
@@ -276,7 +293,8 @@ typedef struct KdrHit {
 } KdrHit;
 
 /**
- * 16 rays in SoA layout (a 4x4 tile in the sample renderer).
+ * 16 rays in SoA layout (a 4x4 tile in the sample renderer), 64-byte aligned
+ * (`KdrRayPacket16` in C). Lane `i` of each array is ray `i`.
  */
 typedef struct KDR_ALIGNED(64) KdrRayPacket16 {
   float org_x[16];
@@ -290,7 +308,7 @@ typedef struct KDR_ALIGNED(64) KdrRayPacket16 {
 } KdrRayPacket16;
 
 /**
- * Hits of 16 rays in SoA layout.
+ * Hits of 16 rays in SoA layout, 64-byte aligned (`KdrHitPacket16` in C).
  */
 typedef struct KDR_ALIGNED(64) KdrHitPacket16 {
   float t[16];

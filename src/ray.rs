@@ -16,14 +16,6 @@ pub mod flags {
 
 /// A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).
 /// `dir` need not be normalised: `t` is in units of its length.
-///
-/// ```
-/// use kdray::Ray;
-/// let mut r = Ray::new([0.0, 0.0, -1.0], [0.0, 0.0, 2.0]);
-/// assert_eq!((r.tnear, r.tfar), (0.0, f32::INFINITY));
-/// r.tnear = 0.5; // skip the first half unit of direction: a shadow ray's offset
-/// assert!(r.is_valid());
-/// ```
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Ray {
@@ -33,12 +25,20 @@ pub struct Ray {
     pub tnear: f32,
     /// Direction; any non-zero finite length.
     pub dir: [f32; 3],
-    /// End of the interval (inclusive); `f32::INFINITY` for no limit.
+    /// End of the interval (inclusive); +infinity for no limit.
     pub tfar: f32,
 }
 
 impl Ray {
     /// A ray over `[0, +inf]`.
+    ///
+    /// ```
+    /// use kdray::Ray;
+    /// let mut r = Ray::new([0.0, 0.0, -1.0], [0.0, 0.0, 2.0]);
+    /// assert_eq!((r.tnear, r.tfar), (0.0, f32::INFINITY));
+    /// r.tnear = 0.5; // skip the first half unit of direction: a shadow ray's offset
+    /// assert!(r.is_valid());
+    /// ```
     pub fn new(org: [f32; 3], dir: [f32; 3]) -> Self {
         Ray {
             org,
@@ -72,24 +72,8 @@ impl Ray {
     }
 }
 
-/// The closest hit of a ray (`KdrHit` in C). On a miss `geom_id` is [`INVALID_ID`] and the rest
-/// is unspecified (the library writes [`Hit::MISS`]).
-///
-/// ```
-/// use kdray::{BuildOptions, Mesh, Ray, Scene};
-/// let (v0, v1, v2) = ([0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]);
-/// let mut scene = Scene::new();
-/// scene.add_mesh(Mesh::new(&[v0, v1, v2], &[[0, 1, 2]])?)?;
-/// scene.build(&BuildOptions::default())?;
-/// let ray = Ray::new([0.5, 0.25, 3.0], [0.0, 0.0, -1.0]);
-/// let hit = scene.intersect1(&ray, 0)?;
-/// // The hit point from t, and again from the barycentrics.
-/// let p = [ray.org[0] + hit.t * ray.dir[0], ray.org[1] + hit.t * ray.dir[1]];
-/// let w = 1.0 - hit.u - hit.v;
-/// let q = [w * v0[0] + hit.u * v1[0] + hit.v * v2[0], w * v0[1] + hit.u * v1[1] + hit.v * v2[1]];
-/// assert!((p[0] - q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6);
-/// # Ok::<(), kdray::Error>(())
-/// ```
+/// The closest hit of a ray (`KdrHit` in C). On a miss `geom_id` is `INVALID_ID`
+/// (`KDR_INVALID_ID` in C) and the rest is unspecified.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
@@ -119,6 +103,23 @@ impl Hit {
     };
 
     /// Whether a triangle was hit (`geom_id != INVALID_ID`).
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene};
+    /// let (v0, v1, v2) = ([0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]);
+    /// let mut scene = Scene::new();
+    /// scene.add_mesh(Mesh::new(&[v0, v1, v2], &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// let ray = Ray::new([0.5, 0.25, 3.0], [0.0, 0.0, -1.0]);
+    /// let hit = scene.intersect1(&ray, 0)?;
+    /// assert!(hit.is_hit());
+    /// // The hit point from t, and again from the barycentrics.
+    /// let p = [ray.org[0] + hit.t * ray.dir[0], ray.org[1] + hit.t * ray.dir[1]];
+    /// let w = 1.0 - hit.u - hit.v;
+    /// let q = [w * v0[0] + hit.u * v1[0] + hit.v * v2[0], w * v0[1] + hit.u * v1[1] + hit.v * v2[1]];
+    /// assert!((p[0] - q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6);
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
     #[inline]
     pub fn is_hit(&self) -> bool {
         self.geom_id != INVALID_ID
@@ -133,18 +134,8 @@ impl Default for Hit {
 
 /// 16 rays in SoA layout (a 4x4 tile in the sample renderer), 64-byte aligned
 /// (`KdrRayPacket16` in C). Lane `i` of each array is ray `i`.
-///
-/// ```
-/// use kdray::{Ray, RayPacket16};
-/// let mut p = RayPacket16::default();
-/// let r = Ray::new([1.0, 2.0, 3.0], [0.0, 0.0, -1.0]);
-/// p.set(5, &r);
-/// assert_eq!((p.org_y[5], p.dir_z[5], p.tfar[5]), (2.0, -1.0, f32::INFINITY));
-/// assert_eq!(p.get(5), r);
-/// ```
 #[repr(C, align(64))]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[allow(missing_docs)] // the fields of `Ray`, one lane each
 pub struct RayPacket16 {
     pub org_x: [f32; 16],
     pub org_y: [f32; 16],
@@ -158,6 +149,15 @@ pub struct RayPacket16 {
 
 impl RayPacket16 {
     /// Lane `i` as a ray (`i < 16`).
+    ///
+    /// ```
+    /// use kdray::{Ray, RayPacket16};
+    /// let mut p = RayPacket16::default();
+    /// let r = Ray::new([1.0, 2.0, 3.0], [0.0, 0.0, -1.0]);
+    /// p.set(5, &r);
+    /// assert_eq!((p.org_y[5], p.dir_z[5], p.tfar[5]), (2.0, -1.0, f32::INFINITY));
+    /// assert_eq!(p.get(5), r);
+    /// ```
     #[inline]
     pub fn get(&self, i: usize) -> Ray {
         Ray {
@@ -182,19 +182,9 @@ impl RayPacket16 {
     }
 }
 
-/// Hits of 16 rays in SoA layout, 64-byte aligned (`KdrHitPacket16` in C). `Default` is 16
-/// misses.
-///
-/// ```
-/// use kdray::{Hit, HitPacket16};
-/// let mut h = HitPacket16::default();
-/// assert!((0..16).all(|i| !h.get(i).is_hit()));
-/// h.set(3, &Hit { t: 1.5, prim_id: 7, geom_id: 0, ..Hit::MISS });
-/// assert_eq!((h.t[3], h.prim_id[3]), (1.5, 7));
-/// ```
+/// Hits of 16 rays in SoA layout, 64-byte aligned (`KdrHitPacket16` in C).
 #[repr(C, align(64))]
 #[derive(Clone, Copy, Debug, PartialEq)]
-#[allow(missing_docs)] // the fields of `Hit`, one lane each
 pub struct HitPacket16 {
     pub t: [f32; 16],
     pub u: [f32; 16],
@@ -206,6 +196,7 @@ pub struct HitPacket16 {
     pub geom_id: [u32; 16],
 }
 
+/// 16 misses.
 impl Default for HitPacket16 {
     fn default() -> Self {
         HitPacket16 {
@@ -223,6 +214,14 @@ impl Default for HitPacket16 {
 
 impl HitPacket16 {
     /// Lane `i` as a hit (`i < 16`).
+    ///
+    /// ```
+    /// use kdray::{Hit, HitPacket16};
+    /// let mut h = HitPacket16::default();
+    /// assert!((0..16).all(|i| !h.get(i).is_hit()));
+    /// h.set(3, &Hit { t: 1.5, prim_id: 7, geom_id: 0, ..Hit::MISS });
+    /// assert_eq!((h.t[3], h.prim_id[3]), (1.5, 7));
+    /// ```
     #[inline]
     pub fn get(&self, i: usize) -> Hit {
         Hit {
