@@ -256,14 +256,14 @@ typedef struct KdrRay {
    */
   float dir[3];
   /**
-   * End of the interval (inclusive); `f32::INFINITY` for no limit.
+   * End of the interval (inclusive); +infinity for no limit.
    */
   float tfar;
 } KdrRay;
 
 /**
- * The closest hit of a ray (`KdrHit` in C). On a miss `geom_id` is [`INVALID_ID`] and the rest
- * is unspecified (the library writes [`Hit::MISS`]).
+ * The closest hit of a ray (`KdrHit` in C). On a miss `geom_id` is `INVALID_ID`
+ * (`KDR_INVALID_ID` in C) and the rest is unspecified.
  */
 typedef struct KdrHit {
   /**
@@ -308,8 +308,7 @@ typedef struct KDR_ALIGNED(64) KdrRayPacket16 {
 } KdrRayPacket16;
 
 /**
- * Hits of 16 rays in SoA layout, 64-byte aligned (`KdrHitPacket16` in C). `Default` is 16
- * misses.
+ * Hits of 16 rays in SoA layout, 64-byte aligned (`KdrHitPacket16` in C).
  */
 typedef struct KDR_ALIGNED(64) KdrHitPacket16 {
   float t[16];
