@@ -545,3 +545,62 @@ fn sponza_column_packets_match_single_rays() {
     check_real("sponza_column.obj", true, 22);
     check_real("sponza_column.obj", false, 23);
 }
+
+/// Fuzz finding (mesh_trace): a ray starting a denormal's width off a triangle's vertex. The
+/// kernel reports t = 0 for that triangle by rounding, but it lies in a cell the ray's interval
+/// does not reach. Packets used to test every active lane in every leaf any lane reached, so
+/// with other lanes in the packet they reported the hit the single ray (rightly) never tests.
+#[test]
+fn rounding_hit_outside_a_lanes_cells_is_not_reported_by_packets_alone() {
+    let v = [
+        [0.0, 0.0, -9.588486e-38],
+        [0.0, 0.0, 1.0],
+        [1.0, 8.0, 0.0],
+        [1.0, 0.0, 0.0],
+    ];
+    let mesh = Mesh::new(&v, &[[1, 2, 0], [2, 3, 0]]).unwrap();
+    let mut scene = Scene::new();
+    scene.add_mesh(mesh).unwrap();
+    let mut opts = BuildOptions::default();
+    opts.kd.traversal_cost = 1.1754944e-38;
+    opts.kd.intersection_cost = 16.0;
+    scene.build(&opts).unwrap();
+    let ray = Ray {
+        org: [1.0, 4.2322335e-37, 1e-45],
+        tnear: 0.0,
+        dir: [9.0664986e24, 0.5, 0.5],
+        tfar: 0.5,
+    };
+    // The fuzzer's packet, as found: the other lanes take the traversal into the cell below
+    // z = 0, where the triangle is.
+    let r = |org: [f32; 3], tnear: f32, dir: [f32; 3], tfar: f32| Ray {
+        org,
+        tnear,
+        dir,
+        tfar,
+    };
+    let big = f32::MAX;
+    let min = f32::MIN_POSITIVE;
+    let found = [
+        r([-9.0, 0.0, big], -0.0, [1.0, 0.0, 0.0], 1.0),
+        r([1.0, 0.0, 0.0], -63.0, [1.0, 0.0, 0.0], -0.0),
+        ray,
+        r([0.5; 3], 0.5, [0.5; 3], 0.5),
+        r([0.5; 3], 0.5, [0.5; 3], 0.5),
+        r([0.5; 3], 0.5, [0.5; 3], 0.5),
+        r([0.5; 3], min, [0.5, big, 0.0], f32::INFINITY),
+        r([0.0; 3], min, [min, 0.0, 0.0], 0.0),
+        r([0.0; 3], 0.0, [0.0, big, 0.0], f32::INFINITY),
+        r([0.0; 3], 0.0, [0.0, -1e-40, 0.0], 0.0),
+        r([0.0; 3], 0.0, [0.0, min, 0.0], 0.0),
+        r([0.0, 1e-20, 0.0], 0.0, [0.0; 3], 0.0),
+        r([min, min, 0.0], 0.0, [0.0; 3], 0.0),
+        r([0.0; 3], min, [-1.0, 0.0, f32::NAN], 0.0),
+        r([-1e38, 0.0, 0.0], 0.0, [0.0; 3], 0.0),
+        r([0.5; 3], 0.5, [0.5; 3], 0.5),
+    ];
+    let tile = found;
+    let valid: [bool; 16] = std::array::from_fn(|i| i < 15);
+    check_packet(&scene, &tile, &valid);
+    check_stream(&scene, &tile[..15]);
+}

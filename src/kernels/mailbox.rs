@@ -13,6 +13,8 @@ const EMPTY: u32 = u32::MAX;
 #[repr(C, align(64))]
 pub struct Mailbox {
     ring: [u32; 16],
+    /// Lanes (bit i = lane i) each slot's triangle has been tested against.
+    lanes: [u32; 8],
     next: usize,
 }
 
@@ -29,33 +31,49 @@ impl Mailbox {
     pub fn new() -> Mailbox {
         Mailbox {
             ring: [EMPTY; 16],
+            lanes: [0; 8],
             next: 0,
         }
     }
 
-    /// Whether `id` is among the last 8 recorded; if not, records it (evicting the oldest).
+    /// The lanes of `live` that have not been tested against triangle `id` yet, recording them
+    /// as tested: all of `live` for a triangle not among the last 8, none when every live lane
+    /// met it in an earlier leaf. Lanes are tested only in leaves their interval reaches, as a
+    /// single ray is, so a lane live here may not have been live where the triangle was last seen.
     ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]).
     #[inline(always)]
-    pub unsafe fn seen_or_insert<L: Lanes>(&mut self, id: u32) -> bool {
+    pub unsafe fn untested<L: Lanes>(&mut self, id: u32, live: u32) -> u32 {
         // SAFETY: lane operations under the caller's ISA contract; each load reads
         // `L::WIDTH <= 16` slots starting at `k * L::WIDTH < 8`, inside the 16-slot ring.
-        let seen = unsafe {
+        let slot = unsafe {
             let key = L::ids_splat(id);
-            let mut bits = 0;
+            let mut found = None;
             let mut k = 0;
             while k < Self::SLOTS {
                 let slots = L::ids_load(self.ring.as_ptr().add(k));
-                bits |= L::mask_bits(L::ids_eq(slots, key));
+                let bits = L::mask_bits(L::ids_eq(slots, key));
+                if bits != 0 {
+                    found = Some(k + bits.trailing_zeros() as usize);
+                    break;
+                }
                 k += L::WIDTH;
             }
-            bits != 0
+            found
         };
-        if !seen {
-            self.ring[self.next] = id;
-            self.next = (self.next + 1) % Self::SLOTS;
+        match slot {
+            Some(s) => {
+                let new = live & !self.lanes[s];
+                self.lanes[s] |= live;
+                new
+            }
+            None => {
+                self.ring[self.next] = id;
+                self.lanes[self.next] = live;
+                self.next = (self.next + 1) % Self::SLOTS;
+                live
+            }
         }
-        seen
     }
 }

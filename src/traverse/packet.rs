@@ -575,14 +575,26 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                     continue;
                 }
             } else {
+                // Only the lanes whose interval reaches this leaf are tested, as a single ray
+                // is tested only in the leaves it visits: a triangle outside a lane's cells can
+                // still pass the kernel by rounding (a ray starting on a surface), and testing
+                // it would make packets and single rays disagree.
+                let mut leaf = 0u32;
+                for (g, l) in live.iter().enumerate() {
+                    leaf |= L::mask_bits(*l) << (g * w);
+                }
                 for &prim in n.prims(&tree.refs) {
-                    // A triangle straddling several leaves was already tested against every
-                    // active lane (tests are not limited to lanes live in the leaf).
-                    if opts.mailbox && mailbox.seen_or_insert::<L>(prim) {
+                    let test = if opts.mailbox {
+                        mailbox.untested::<L>(prim, leaf)
+                    } else {
+                        leaf
+                    };
+                    if test == 0 {
                         stats::bump(|s| s.mailbox_skips += 1);
                         continue;
                     }
                     stats::bump(|s| s.packet_tests += 1);
+                    let tm = masks(test);
                     let tri = &tris[prim as usize];
                     let mut hits = 0u32;
                     for g in 0..G {
@@ -591,7 +603,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                             prim,
                             &rays[g],
                             &mut hit[g],
-                            act[g],
+                            tm[g],
                             opts.axis_aligned_path,
                         );
                         if ANY {
@@ -601,6 +613,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                     if ANY && hits != 0 {
                         blocked |= hits;
                         active &= !hits;
+                        leaf &= !hits;
                         if active == 0 {
                             break 'traverse;
                         }

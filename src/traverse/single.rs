@@ -67,10 +67,11 @@ pub fn trace<const ANY: bool>(
                 sp += 1;
                 node = first;
             } else {
-                stack[sp] = (second as u32, t_lo, tmax);
+                // Clamped to the current interval, exactly as the packet traversal does.
+                stack[sp] = (second as u32, t_lo.max(tmin), tmax);
                 sp += 1;
                 node = first;
-                tmax = t_hi;
+                tmax = t_hi.min(tmax);
             }
             continue;
         }
