@@ -5,7 +5,9 @@
 //! rounded split distances skips the cell holding the closest hit.
 //!
 //! A miss here that the brute force also misses is the kernel's own non-watertightness (measured in
-//! the accuracy lab), not the traversal's.
+//! the accuracy lab), not the traversal's. The rays start off the surfaces: a ray starting on one
+//! may get a rounding hit at t = 0 from a triangle in a cell its interval never reaches, which no
+//! path tests (tests/packet.rs has that case).
 
 mod common;
 use common::*;
