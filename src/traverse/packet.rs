@@ -294,74 +294,38 @@ mod x86 {
     use super::*;
     use std::arch::x86_64::{__m128, __m256, __m512};
 
-    /// # Safety
-    /// SSE4.1 must be available.
-    #[target_feature(enable = "sse4.1")]
-    pub unsafe fn prepare_sse(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
-        // SAFETY: compiled with sse4.1, which the caller guarantees.
-        unsafe { prepare::<__m128, 4>(tree, rays, lanes) }
+    /// The entry points of one ISA: the generic `prepare` and `trace` compiled with its
+    /// features, `$lanes` its register type, `$g` the register groups of a 16-ray packet.
+    macro_rules! instantiate {
+        ($prepare:ident, $trace:ident, $feature:literal, $lanes:ty, $g:literal) => {
+            /// # Safety
+            #[doc = concat!("`", $feature, "` must be available.")]
+            #[target_feature(enable = $feature)]
+            pub unsafe fn $prepare(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
+                // SAFETY: compiled with the feature, which the caller guarantees.
+                unsafe { prepare::<$lanes, $g>(tree, rays, lanes) }
+            }
+
+            /// # Safety
+            #[doc = concat!("`", $feature, "` must be available; otherwise as [`PacketFn`].")]
+            #[target_feature(enable = $feature)]
+            pub unsafe fn $trace<const ANY: bool>(
+                tree: &KdTree,
+                tris: &[TriAccel],
+                p: &Prepared,
+                active: u32,
+                out: &mut PacketHits,
+                opts: Opts,
+            ) -> u32 {
+                // SAFETY: compiled with the feature, which the caller guarantees.
+                unsafe { trace::<$lanes, $g, ANY>(tree, tris, p, active, out, opts) }
+            }
+        };
     }
 
-    /// # Safety
-    /// SSE4.1 must be available; otherwise as [`PacketFn`].
-    #[target_feature(enable = "sse4.1")]
-    pub unsafe fn trace_sse<const ANY: bool>(
-        tree: &KdTree,
-        tris: &[TriAccel],
-        p: &Prepared,
-        active: u32,
-        out: &mut PacketHits,
-        opts: Opts,
-    ) -> u32 {
-        // SAFETY: compiled with SSE4.1, which the caller guarantees.
-        unsafe { trace::<__m128, 4, ANY>(tree, tris, p, active, out, opts) }
-    }
-
-    /// # Safety
-    /// AVX2 must be available.
-    #[target_feature(enable = "avx2")]
-    pub unsafe fn prepare_avx2(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
-        // SAFETY: compiled with avx2, which the caller guarantees.
-        unsafe { prepare::<__m256, 2>(tree, rays, lanes) }
-    }
-
-    /// # Safety
-    /// AVX2 must be available; otherwise as [`PacketFn`].
-    #[target_feature(enable = "avx2")]
-    pub unsafe fn trace_avx2<const ANY: bool>(
-        tree: &KdTree,
-        tris: &[TriAccel],
-        p: &Prepared,
-        active: u32,
-        out: &mut PacketHits,
-        opts: Opts,
-    ) -> u32 {
-        // SAFETY: compiled with AVX2, which the caller guarantees.
-        unsafe { trace::<__m256, 2, ANY>(tree, tris, p, active, out, opts) }
-    }
-
-    /// # Safety
-    /// AVX-512F must be available.
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn prepare_avx512(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
-        // SAFETY: compiled with avx512f, which the caller guarantees.
-        unsafe { prepare::<__m512, 1>(tree, rays, lanes) }
-    }
-
-    /// # Safety
-    /// AVX-512F must be available; otherwise as [`PacketFn`].
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn trace_avx512<const ANY: bool>(
-        tree: &KdTree,
-        tris: &[TriAccel],
-        p: &Prepared,
-        active: u32,
-        out: &mut PacketHits,
-        opts: Opts,
-    ) -> u32 {
-        // SAFETY: compiled with AVX-512F, which the caller guarantees.
-        unsafe { trace::<__m512, 1, ANY>(tree, tris, p, active, out, opts) }
-    }
+    instantiate!(prepare_sse, trace_sse, "sse4.1", __m128, 4);
+    instantiate!(prepare_avx2, trace_avx2, "avx2", __m256, 2);
+    instantiate!(prepare_avx512, trace_avx512, "avx512f", __m512, 1);
 }
 
 /// `f32::min`: the other operand where one is NaN.
