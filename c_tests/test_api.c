@@ -201,6 +201,27 @@ static void test_options(void) {
   CHECK(last_fraction == 1.0f);
   CHECK_OK(kdr_scene_get_info(s, &info));
   CHECK(info.intersector == (uint32_t)KDR_INTERSECTOR_TRIACCEL_PLUECKER);
+
+  /* Every intersector builds and reports the same hit on the quad. */
+  {
+    const KdrIntersector all[4] = {KDR_INTERSECTOR_TRIACCEL_PLUECKER, KDR_INTERSECTOR_WATERTIGHT,
+                                   KDR_INTERSECTOR_MOLLER_TRUMBORE,
+                                   KDR_INTERSECTOR_TRIACCEL_PROJECTION};
+    const uint64_t bytes[4] = {48, 44, 44, 48};
+    KdrRay r = ray(0.75f, 0.25f, 1, 0, 0, -1);
+    KdrHit hit;
+    int k;
+    for (k = 0; k < 4; k++) {
+      kdr_build_options_init(&o);
+      o.intersector = all[k];
+      CHECK_OK(kdr_scene_build(s, &o));
+      CHECK_OK(kdr_scene_get_info(s, &info));
+      CHECK(info.intersector == (uint32_t)all[k]);
+      CHECK(info.bytes_triangles == 2 * bytes[k]);
+      CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+      CHECK(hit.geom_id == id && hit.t == 1.0f && hit.ng[2] > 0.0f);
+    }
+  }
   kdr_scene_destroy(s);
 }
 

@@ -60,8 +60,10 @@
 
 /**
  * The ray/triangle test a scene is built for (`KdrBuildOptions.intersector`). A value outside
- * this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`; so is, in this version, any test
- * but `KDR_INTERSECTOR_TRIACCEL_PLUECKER`.
+ * this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`. All four trace every path (single,
+ * packet, stream) on every ISA; `bytes_triangles` reports what each stores (48 bytes per
+ * triangle for the two TriAccel tests, 44 for the others). The axis-aligned path applies to
+ * `KDR_INTERSECTOR_TRIACCEL_PLUECKER` only.
  */
 typedef enum KdrIntersector {
   /**
@@ -69,15 +71,16 @@ typedef enum KdrIntersector {
    */
   KDR_INTERSECTOR_TRIACCEL_PLUECKER = 0,
   /**
-   * Woop, Benthin and Wald 2013: no leaks at shared edges.
+   * Woop, Benthin and Wald 2013: no ray passes through a shared edge or vertex of a closed
+   * mesh (single, packet and stream), at the cost of a per-ray shear and 44-byte records.
    */
   KDR_INTERSECTOR_WATERTIGHT = 1,
   /**
-   * Möller and Trumbore 1997.
+   * Möller and Trumbore 1997, no epsilon (only a zero determinant is refused).
    */
   KDR_INTERSECTOR_MOLLER_TRUMBORE = 2,
   /**
-   * Wald 2004's projection test.
+   * Wald 2004's projection test on its own 48-byte TriAccel (distance test first).
    */
   KDR_INTERSECTOR_TRIACCEL_PROJECTION = 3,
 } KdrIntersector;

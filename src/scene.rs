@@ -1,10 +1,11 @@
-//! The safe Rust API: a scene of meshes, built once into TriAccel records and a kd-tree, then
-//! traced from any number of threads. The C ABI (`ffi`) is a thin shell over this.
+//! The safe Rust API: a scene of meshes, built once into per-triangle records for the chosen
+//! intersector and a kd-tree, then traced from any number of threads. The C ABI (`ffi`) is a thin
+//! shell over this.
 
 use crate::error::{Error, ErrorKind, Result, try_vec};
-use crate::geometry::{Mesh, TriAccel, obj};
+use crate::geometry::{Mesh, ProjAccel, TriAccel, TriEdges, TriVerts, obj};
 use crate::kdtree::{self, KdBuildParams, KdTree, Progress};
-use crate::kernels::triaccel::NO_HIT;
+use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
 use crate::traverse::{packet, single, stream};
 use glam::Vec3;
@@ -27,6 +28,14 @@ pub enum Intersector {
 }
 
 impl Intersector {
+    /// Every intersector, in `KdrIntersector` order.
+    pub const ALL: [Intersector; 4] = [
+        Intersector::TriaccelPluecker,
+        Intersector::Watertight,
+        Intersector::MollerTrumbore,
+        Intersector::TriaccelProjection,
+    ];
+
     /// The intersector with this `KdrIntersector` value, `None` for any other number.
     ///
     /// ```
@@ -138,12 +147,6 @@ impl BuildOptions {
                 k.max_leaf_size
             )));
         }
-        if self.intersector != Intersector::TriaccelPluecker {
-            return Err(Error::invalid_argument(format!(
-                "intersector {} is not implemented in this version (only TRIACCEL_PLUECKER)",
-                self.intersector.name()
-            )));
-        }
         Ok(())
     }
 }
@@ -170,7 +173,8 @@ pub struct SceneInfo {
     pub triangles: u64,
     /// Degenerate or non-finite triangles: kept in the id space, never hit.
     pub invalid_triangles: u64,
-    /// Triangles in a plane `x`, `y` or `z` = const (the kernel's cheaper path).
+    /// Triangles in a plane `x`, `y` or `z` = const (those the TRIACCEL_PLUECKER kernel takes
+    /// its cheaper path for).
     pub axis_aligned_triangles: u64,
     /// kd-tree nodes, inner and leaves.
     pub nodes: u64,
@@ -182,7 +186,8 @@ pub struct SceneInfo {
     pub max_depth: u32,
     /// The test the scene was built for.
     pub intersector: Intersector,
-    /// Bytes of the TriAccel records (48 per valid triangle).
+    /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
+    /// (the vertices, or a vertex and two edges, and the ids) for WATERTIGHT and MOLLER_TRUMBORE.
     pub bytes_triangles: u64,
     /// Bytes of the kd-tree nodes (8 each).
     pub bytes_nodes: u64,
@@ -199,10 +204,46 @@ pub struct SceneInfo {
 /// What a build produces; immutable, shared by all tracing threads.
 #[derive(Debug)]
 pub(crate) struct Accel {
-    pub(crate) tris: Vec<TriAccel>,
+    pub(crate) prims: Prims,
     pub(crate) tree: KdTree,
     pub(crate) options: BuildOptions,
     pub(crate) info: SceneInfo,
+}
+
+/// The scene's per-triangle records: one array, of the chosen intersector's type.
+#[derive(Debug)]
+pub(crate) enum Prims {
+    TriaccelPluecker(Vec<TriAccel>),
+    Watertight(Vec<TriVerts>),
+    MollerTrumbore(Vec<TriEdges>),
+    TriaccelProjection(Vec<ProjAccel>),
+}
+
+/// `$body` with `$p` bound to the records of `$x` (an [`Accel`] or [`Prims`]), instantiated
+/// for each record type: one match per call, then the generic traversal of that intersector.
+macro_rules! with_prims {
+    ($x:expr, $p:ident => $body:expr) => {
+        match $x.prims_ref() {
+            Prims::TriaccelPluecker($p) => $body,
+            Prims::Watertight($p) => $body,
+            Prims::MollerTrumbore($p) => $body,
+            Prims::TriaccelProjection($p) => $body,
+        }
+    };
+}
+
+impl Prims {
+    #[inline(always)]
+    fn prims_ref(&self) -> &Prims {
+        self
+    }
+}
+
+impl Accel {
+    #[inline(always)]
+    fn prims_ref(&self) -> &Prims {
+        &self.prims
+    }
 }
 
 /// A scene: meshes, and once built, the acceleration structure over them.
@@ -482,7 +523,8 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         let lanes = lane_bits(valid);
-        let h = packet::intersect16(&a.tree, &a.tris, rays, lanes, a.opts(trace_flags));
+        let opts = a.opts(trace_flags);
+        let h = with_prims!(a, p => packet::intersect16(&a.tree, p, rays, lanes, opts));
         for i in (0..16).filter(|&i| valid[i]) {
             hits.set(i, &a.hit_or_miss(h.t[i], h.u[i], h.v[i], h.id[i]));
         }
@@ -515,7 +557,8 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         let lanes = lane_bits(valid);
-        let blocked = packet::occluded16(&a.tree, &a.tris, rays, lanes, a.opts(trace_flags));
+        let opts = a.opts(trace_flags);
+        let blocked = with_prims!(a, p => packet::occluded16(&a.tree, p, rays, lanes, opts));
         for i in (0..16).filter(|&i| valid[i]) {
             occluded[i] = blocked & (1 << i) != 0;
         }
@@ -544,12 +587,14 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         check_lengths(rays.len(), hits.len())?;
-        stream::intersect(&a.tree, &a.tris, rays, a.opts(trace_flags), &mut |i, h| {
+        let opts = a.opts(trace_flags);
+        let emit = &mut |i: usize, h: Option<stream::KernelHit>| {
             hits[i] = match h {
                 Some((t, u, v, id)) => a.hit_record(t, u, v, id),
                 None => Hit::MISS,
             }
-        });
+        };
+        with_prims!(a, p => stream::intersect(&a.tree, p, rays, opts, emit));
         Ok(())
     }
 
@@ -578,9 +623,9 @@ impl Scene {
         let a = self.accel()?;
         check_flags(trace_flags)?;
         check_lengths(rays.len(), occluded.len())?;
-        stream::occluded(&a.tree, &a.tris, rays, a.opts(trace_flags), &mut |i, o| {
-            occluded[i] = o
-        });
+        let opts = a.opts(trace_flags);
+        let emit = &mut |i: usize, o: bool| occluded[i] = o;
+        with_prims!(a, p => stream::occluded(&a.tree, p, rays, opts, emit));
         Ok(())
     }
 }
@@ -623,7 +668,8 @@ impl Accel {
         if !ray.is_valid() {
             return Hit::MISS;
         }
-        match single::trace::<false>(&self.tree, &self.tris, ray, self.options.axis_aligned_path) {
+        let aa = self.options.axis_aligned_path;
+        match with_prims!(self, p => single::trace::<_, false>(&self.tree, p, ray, aa)) {
             Some((t, u, v, id)) => self.hit_record(t, u, v, id),
             None => Hit::MISS,
         }
@@ -631,9 +677,9 @@ impl Accel {
 
     #[inline]
     pub(crate) fn occluded1(&self, ray: &Ray) -> bool {
+        let aa = self.options.axis_aligned_path;
         ray.is_valid()
-            && single::trace::<true>(&self.tree, &self.tris, ray, self.options.axis_aligned_path)
-                .is_some()
+            && with_prims!(self, p => single::trace::<_, true>(&self.tree, p, ray, aa)).is_some()
     }
 
     /// The traversal switches for a call with `trace_flags` (already checked).
@@ -655,51 +701,43 @@ impl Accel {
         }
     }
 
-    /// The user-facing hit from the kernel's `(t, u, v, TriAccel index)`.
+    /// The user-facing hit from the kernel's `(t, u, v, record index)`.
     #[inline]
     pub(crate) fn hit_record(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
-        let tri = &self.tris[id as usize];
-        Hit {
-            t,
-            u,
-            v,
-            ng: tri.normal(),
-            prim_id: tri.prim_id,
-            geom_id: tri.geom_id,
+        fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
+            let tri = &p[id as usize];
+            Hit {
+                t,
+                u,
+                v,
+                ng: tri.normal(),
+                prim_id: tri.prim_id(),
+                geom_id: tri.geom_id(),
+            }
         }
+        with_prims!(self, p => record(p, t, u, v, id))
     }
 }
 
 fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> Result<Accel> {
     let total: usize = meshes.iter().map(|m| m.triangle_count()).sum();
-    let mut tris = try_vec::<TriAccel>(total, "TriAccel records")?;
-    let mut corners = try_vec::<[Vec3; 3]>(total, "triangle corners")?;
     let mut info = SceneInfo {
         triangles: total as u64,
         intersector: options.intersector,
         ..Default::default()
     };
-    for (g, mesh) in meshes.iter().enumerate() {
-        for i in 0..mesh.triangle_count() {
-            let p = mesh.triangle(i);
-            match TriAccel::new(p, i as u32, g as u32) {
-                Some(rec) => {
-                    info.axis_aligned_triangles += rec.is_axis_aligned() as u64;
-                    tris.push(rec);
-                    corners.push(p);
-                }
-                None => info.invalid_triangles += 1,
-            }
+    let (prims, corners) = match options.intersector {
+        Intersector::TriaccelPluecker => records::<TriAccel>(meshes, total, &mut info)
+            .map(|(r, c)| (Prims::TriaccelPluecker(r), c))?,
+        Intersector::Watertight => {
+            records::<TriVerts>(meshes, total, &mut info).map(|(r, c)| (Prims::Watertight(r), c))?
         }
-    }
-    if tris.len() < tris.capacity() {
-        // Invalid triangles left room unused. `shrink_to_fit` would abort the process if its
-        // reallocation failed; a copy that cannot be had just keeps the room.
-        if let Ok(mut exact) = try_vec::<TriAccel>(tris.len(), "TriAccel records") {
-            exact.extend_from_slice(&tris);
-            tris = exact;
-        }
-    }
+        Intersector::MollerTrumbore => records::<TriEdges>(meshes, total, &mut info)
+            .map(|(r, c)| (Prims::MollerTrumbore(r), c))?,
+        Intersector::TriaccelProjection => records::<ProjAccel>(meshes, total, &mut info)
+            .map(|(r, c)| (Prims::TriaccelProjection(r), c))?,
+    };
+    info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
     let tree = kdtree::build(&corners, &options.kd, progress)?;
     drop(corners);
     info.nodes = tree.nodes.len() as u64;
@@ -707,7 +745,6 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
     info.references = tree.references;
     info.max_depth = tree.max_depth;
     info.sah_cost = tree.sah_cost;
-    info.bytes_triangles = (tris.capacity() * std::mem::size_of::<TriAccel>()) as u64;
     info.bytes_nodes = tree.bytes_nodes() as u64;
     info.bytes_references = tree.bytes_references() as u64;
     let mesh_bytes: usize =
@@ -718,9 +755,47 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         + mesh_bytes as u64
         + std::mem::size_of::<Accel>() as u64;
     Ok(Accel {
-        tris,
+        prims,
         tree,
         options: *options,
         info,
     })
+}
+
+/// The records of every valid triangle for test `P`, in scene order (mesh, then triangle), with
+/// their corners for the kd-tree build; counts invalid and axis-aligned triangles into `info`.
+fn records<P: Primitive>(
+    meshes: &[Mesh],
+    total: usize,
+    info: &mut SceneInfo,
+) -> Result<(Vec<P>, Vec<[Vec3; 3]>)> {
+    let mut recs = try_vec::<P>(total, "triangle records")?;
+    let mut corners = try_vec::<[Vec3; 3]>(total, "triangle corners")?;
+    for (g, mesh) in meshes.iter().enumerate() {
+        for i in 0..mesh.triangle_count() {
+            let p = mesh.triangle(i);
+            match P::new(p, i as u32, g as u32) {
+                Some(rec) => {
+                    info.axis_aligned_triangles += rec.is_axis_aligned() as u64;
+                    recs.push(rec);
+                    corners.push(p);
+                }
+                None => info.invalid_triangles += 1,
+            }
+        }
+    }
+    if recs.len() < recs.capacity() {
+        // Invalid triangles left room unused. `shrink_to_fit` would abort the process if its
+        // reallocation failed; a copy that cannot be had just keeps the room.
+        if let Ok(mut exact) = try_vec::<P>(recs.len(), "triangle records") {
+            exact.extend_from_slice(&recs);
+            recs = exact;
+        }
+    }
+    Ok((recs, corners))
+}
+
+/// What a vector holds on the heap.
+fn heap_bytes<T>(v: &Vec<T>) -> usize {
+    v.capacity() * std::mem::size_of::<T>()
 }

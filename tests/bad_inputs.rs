@@ -415,7 +415,7 @@ fn build_options_fields_the_c_struct_lacks() {
     let mut s = common::build(vec![grid(2, 2, 0.0, 1.0)]);
     let before = s.info().unwrap();
     let base = BuildOptions::default();
-    let bad: [(&str, BuildOptions); 6] = [
+    let bad: [(&str, BuildOptions); 5] = [
         ("empty_bonus", {
             let mut o = base;
             o.kd.empty_bonus = f32::NAN;
@@ -439,11 +439,6 @@ fn build_options_fields_the_c_struct_lacks() {
         ("threads", {
             let mut o = base;
             o.threads = kdray::scene::MAX_BUILD_THREADS + 1;
-            o
-        }),
-        ("intersector", {
-            let mut o = base;
-            o.intersector = kdray::Intersector::MollerTrumbore;
             o
         }),
     ];

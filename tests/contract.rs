@@ -838,12 +838,10 @@ fn build_options_are_validated_field_by_field() {
             &format!("intersector {raw}"),
         );
     }
-    // The contract's values either build or are refused by name (not implemented yet).
+    // Every value of the contract builds, and the scene says which it was built for.
     for k in 0..4 {
-        let st = build_with_intersector(&s, k);
-        if st != KDR_OK {
-            assert_err(st, KDR_ERROR_INVALID_ARGUMENT, f, "intersector");
-        }
+        assert_ok(build_with_intersector(&s, k));
+        assert_eq!(s.info().1.intersector, k, "intersector {k}");
     }
     let mut o = options();
     o.axis_aligned_path = 0;

@@ -4,23 +4,27 @@
 mod common;
 use common::*;
 use kdray::kernels::dispatch::{CpuFeatures, Isa, choose};
-use kdray::{BuildOptions, ErrorKind, Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene, flags};
+use kdray::{
+    BuildOptions, ErrorKind, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene, flags,
+};
 
-fn build_with(meshes: Vec<Mesh>, axis_aligned_path: bool) -> Scene {
+fn build_with(meshes: Vec<Mesh>, axis_aligned_path: bool, intersector: Intersector) -> Scene {
     let mut s = Scene::new();
     for m in meshes {
         s.add_mesh(m).unwrap();
     }
     let opts = BuildOptions {
         axis_aligned_path,
+        intersector,
         ..BuildOptions::default()
     };
     s.build(&opts).unwrap();
     s
 }
 
-fn build(meshes: Vec<Mesh>) -> Scene {
-    build_with(meshes, true)
+/// Every intersector: each has its own kernel in every path, and all must agree with themselves.
+fn build(meshes: Vec<Mesh>, intersector: Intersector) -> Scene {
+    build_with(meshes, true, intersector)
 }
 
 /// Same hit, to the bit: the kernel arithmetic per lane is the same in every path.
@@ -377,30 +381,34 @@ fn build_refuses_a_bad_kdray_isa() {
 
 #[test]
 fn procedural_coherent_and_mixed_packets_match_single_rays() {
-    let mut rng = Rng::new(11);
-    let scene = build(procedural());
-    let tiles = camera_tiles([0.0, 0.0, 0.0], 4.5, 64, 3);
-    check_tiles(&scene, &tiles, &mut rng);
-    // Shadow rays toward a light, as a renderer casts them.
-    for tile in tiles.iter().step_by(2) {
-        let (rays, valid) = shadow_tile(&scene, tile, [1.5, 1.7, 1.2]);
-        check_packet(&scene, &rays, &valid);
+    for k in Intersector::ALL {
+        let mut rng = Rng::new(11);
+        let scene = build(procedural(), k);
+        let tiles = camera_tiles([0.0, 0.0, 0.0], 4.5, 64, 3);
+        check_tiles(&scene, &tiles, &mut rng);
+        // Shadow rays toward a light, as a renderer casts them.
+        for tile in tiles.iter().step_by(2) {
+            let (rays, valid) = shadow_tile(&scene, tile, [1.5, 1.7, 1.2]);
+            check_packet(&scene, &rays, &valid);
+        }
     }
 }
 
 #[test]
 fn random_rays_match_single_rays() {
-    let mut rng = Rng::new(12);
-    let scene = build(vec![soup(3000, 0.3, &mut rng), soup(500, 0.1, &mut rng)]);
-    let rays = random_rays(&mut rng, 16 * 120, 2.0);
-    for chunk in rays.chunks(16) {
-        let tile: [Ray; 16] = chunk.try_into().unwrap();
-        check_packet(&scene, &tile, &[true; 16]);
+    for k in Intersector::ALL {
+        let mut rng = Rng::new(12);
+        let scene = build(vec![soup(3000, 0.3, &mut rng), soup(500, 0.1, &mut rng)], k);
+        let rays = random_rays(&mut rng, 16 * 120, 2.0);
+        for chunk in rays.chunks(16) {
+            let tile: [Ray; 16] = chunk.try_into().unwrap();
+            check_packet(&scene, &tile, &[true; 16]);
+        }
+        check_stream(&scene, &rays);
+        // Coherent rays through the soup too.
+        let tiles = camera_tiles([0.0, 0.0, 0.0], 3.0, 32, 2);
+        check_tiles(&scene, &tiles, &mut rng);
     }
-    check_stream(&scene, &rays);
-    // Coherent rays through the soup too.
-    let tiles = camera_tiles([0.0, 0.0, 0.0], 3.0, 32, 2);
-    check_tiles(&scene, &tiles, &mut rng);
 }
 
 /// Axis-parallel rays (zero and negative-zero components), rays in a grid's plane, and origins
@@ -408,8 +416,12 @@ fn random_rays_match_single_rays() {
 #[test]
 fn axis_parallel_and_in_plane_rays_match_single_rays() {
     let mut rng = Rng::new(13);
-    for aap in [true, false] {
-        let scene = build_with(procedural(), aap);
+    let cases = Intersector::ALL.map(|k| (true, k));
+    for (aap, k) in cases
+        .into_iter()
+        .chain([(false, Intersector::TriaccelPluecker)])
+    {
+        let scene = build_with(procedural(), aap, k);
         for k in 0..40 {
             let axis = k % 3;
             let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
@@ -445,36 +457,41 @@ fn axis_parallel_and_in_plane_rays_match_single_rays() {
 
 #[test]
 fn finite_tfar_and_tnear_match_single_rays() {
-    let mut rng = Rng::new(14);
-    let scene = build(procedural());
-    for tile in camera_tiles([0.0, 0.0, 0.0], 4.5, 32, 2) {
-        let t: [Ray; 16] = std::array::from_fn(|i| Ray {
-            tnear: rng.range(0.0, 3.0),
-            tfar: rng.range(3.0, 6.0),
-            ..tile[i]
-        });
-        check_packet(&scene, &t, &[true; 16]);
-        check_stream(&scene, &t);
+    for k in Intersector::ALL {
+        let mut rng = Rng::new(14);
+        let scene = build(procedural(), k);
+        for tile in camera_tiles([0.0, 0.0, 0.0], 4.5, 32, 2) {
+            let t: [Ray; 16] = std::array::from_fn(|i| Ray {
+                tnear: rng.range(0.0, 3.0),
+                tfar: rng.range(3.0, 6.0),
+                ..tile[i]
+            });
+            check_packet(&scene, &t, &[true; 16]);
+            check_stream(&scene, &t);
+        }
     }
 }
 
 #[test]
 fn all_lanes_inactive_or_invalid() {
-    let scene = build(procedural());
-    let tile = camera_tile([0.0, 0.0, 4.0], [0.0; 3], 28, 28, 64);
-    check_packet(&scene, &tile, &[false; 16]);
-    let poisoned: [Ray; 16] = std::array::from_fn(|i| poison(i, tile[i]));
-    check_packet(&scene, &poisoned, &[true; 16]);
-    check_stream(&scene, &poisoned);
-    check_stream(&scene, &[]);
+    for k in Intersector::ALL {
+        let scene = build(procedural(), k);
+        let tile = camera_tile([0.0, 0.0, 4.0], [0.0; 3], 28, 28, 64);
+        check_packet(&scene, &tile, &[false; 16]);
+        let poisoned: [Ray; 16] = std::array::from_fn(|i| poison(i, tile[i]));
+        check_packet(&scene, &poisoned, &[true; 16]);
+        check_stream(&scene, &poisoned);
+        check_stream(&scene, &[]);
+    }
 }
 
-fn real_scene(name: &str, aap: bool) -> Option<Scene> {
+fn real_scene(name: &str, aap: bool, intersector: Intersector) -> Option<Scene> {
     let path = scene_file(name)?;
     let mut s = Scene::new();
     s.add_obj(path).unwrap();
     let opts = BuildOptions {
         axis_aligned_path: aap,
+        intersector,
         ..BuildOptions::default()
     };
     s.build(&opts).unwrap();
@@ -497,8 +514,8 @@ fn scene_box(scene: &Scene) -> ([f32; 3], f32) {
     (c, r)
 }
 
-fn check_real(name: &str, aap: bool, seed: u64) {
-    let Some(scene) = real_scene(name, aap) else {
+fn check_real(name: &str, aap: bool, intersector: Intersector, seed: u64) {
+    let Some(scene) = real_scene(name, aap, intersector) else {
         return;
     };
     let mut rng = Rng::new(seed);
@@ -537,13 +554,22 @@ fn check_real(name: &str, aap: bool, seed: u64) {
 
 #[test]
 fn bunny_packets_match_single_rays() {
-    check_real("bunny.obj", true, 21);
+    for k in Intersector::ALL {
+        check_real("bunny.obj", true, k, 21);
+    }
 }
 
 #[test]
 fn sponza_column_packets_match_single_rays() {
-    check_real("sponza_column.obj", true, 22);
-    check_real("sponza_column.obj", false, 23);
+    for k in Intersector::ALL {
+        check_real("sponza_column.obj", true, k, 22);
+    }
+    check_real(
+        "sponza_column.obj",
+        false,
+        Intersector::TriaccelPluecker,
+        23,
+    );
 }
 
 /// Fuzz finding (mesh_trace): a ray starting a denormal's width off a triangle's vertex. The
@@ -558,13 +584,20 @@ fn rounding_hit_outside_a_lanes_cells_is_not_reported_by_packets_alone() {
         [1.0, 8.0, 0.0],
         [1.0, 0.0, 0.0],
     ];
-    let mesh = Mesh::new(&v, &[[1, 2, 0], [2, 3, 0]]).unwrap();
-    let mut scene = Scene::new();
-    scene.add_mesh(mesh).unwrap();
-    let mut opts = BuildOptions::default();
-    opts.kd.traversal_cost = 1.1754944e-38;
-    opts.kd.intersection_cost = 16.0;
-    scene.build(&opts).unwrap();
+    for k in Intersector::ALL {
+        let mesh = Mesh::new(&v, &[[1, 2, 0], [2, 3, 0]]).unwrap();
+        let mut scene = Scene::new();
+        scene.add_mesh(mesh).unwrap();
+        let mut opts = BuildOptions::default();
+        opts.kd.traversal_cost = 1.1754944e-38;
+        opts.kd.intersection_cost = 16.0;
+        opts.intersector = k;
+        scene.build(&opts).unwrap();
+        fuzz_packet(&scene);
+    }
+}
+
+fn fuzz_packet(scene: &Scene) {
     let ray = Ray {
         org: [1.0, 4.2322335e-37, 1e-45],
         tnear: 0.0,
@@ -601,6 +634,6 @@ fn rounding_hit_outside_a_lanes_cells_is_not_reported_by_packets_alone() {
     ];
     let tile = found;
     let valid: [bool; 16] = std::array::from_fn(|i| i < 15);
-    check_packet(&scene, &tile, &valid);
-    check_stream(&scene, &tile[..15]);
+    check_packet(scene, &tile, &valid);
+    check_stream(scene, &tile[..15]);
 }

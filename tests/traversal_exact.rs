@@ -11,12 +11,12 @@
 
 mod common;
 use common::*;
-use kdray::geometry::TriAccel;
-use kdray::kernels::triaccel::{HitLanes, NO_HIT, RayLanes, intersect};
-use kdray::{Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene};
+use kdray::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
+use kdray::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
+use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
 
-/// Closest hit by testing every triangle, in the scene's TriAccel order.
-fn brute_force(meshes: &[Mesh], ray: &Ray) -> Hit {
+/// Closest hit by testing every triangle with `P`'s kernel, in the scene's record order.
+fn brute_force_with<P: Primitive>(meshes: &[Mesh], ray: &Ray) -> Hit {
     if !ray.is_valid() {
         return Hit::MISS;
     }
@@ -31,13 +31,15 @@ fn brute_force(meshes: &[Mesh], ray: &Ray) -> Hit {
         v: 0.0,
         id: NO_HIT,
     };
+    // SAFETY: the scalar lanes need no particular CPU.
+    let pre = unsafe { P::prepare(&lanes) };
     let mut recs = Vec::new();
     for (g, m) in meshes.iter().enumerate() {
         for i in 0..m.triangle_count() {
-            if let Some(rec) = TriAccel::new(m.triangle(i), i as u32, g as u32) {
+            if let Some(rec) = P::new(m.triangle(i), i as u32, g as u32) {
                 let k = recs.len() as u32;
                 // SAFETY: the scalar lanes need no particular CPU.
-                unsafe { intersect::<f32, false>(&rec, k, &lanes, &mut hit, true, true) };
+                unsafe { rec.intersect::<f32, false>(k, &lanes, &pre, &mut hit, true, true) };
                 recs.push(rec);
             }
         }
@@ -51,9 +53,50 @@ fn brute_force(meshes: &[Mesh], ray: &Ray) -> Hit {
         u: hit.u,
         v: hit.v,
         ng: r.normal(),
-        prim_id: r.prim_id,
-        geom_id: r.geom_id,
+        prim_id: r.prim_id(),
+        geom_id: r.geom_id(),
     }
+}
+
+fn brute_force(scene: &Scene, ray: &Ray) -> Hit {
+    let m = scene.meshes();
+    match scene.info().unwrap().intersector {
+        Intersector::TriaccelPluecker => brute_force_with::<TriAccel>(m, ray),
+        Intersector::Watertight => brute_force_with::<TriVerts>(m, ray),
+        Intersector::MollerTrumbore => brute_force_with::<TriEdges>(m, ray),
+        Intersector::TriaccelProjection => brute_force_with::<ProjAccel>(m, ray),
+    }
+}
+
+fn build_k(meshes: Vec<Mesh>, intersector: Intersector) -> Scene {
+    let mut s = Scene::new();
+    for m in meshes {
+        s.add_mesh(m).unwrap();
+    }
+    let o = BuildOptions {
+        intersector,
+        ..BuildOptions::default()
+    };
+    s.build(&o).unwrap();
+    s
+}
+
+/// Whether `h`'s hit point on `r` lies outside its triangle's bounding box (in exact arithmetic,
+/// near enough): a hit the kernel reports by rounding at a point no cell of the triangle holds.
+fn outside_its_box(scene: &Scene, h: &Hit, r: &Ray) -> bool {
+    if !h.is_hit() {
+        return false;
+    }
+    let p = scene.meshes()[h.geom_id as usize].triangle(h.prim_id as usize);
+    (0..3).any(|a| {
+        let x = r.org[a] as f64 + h.t as f64 * r.dir[a] as f64;
+        let lo = p.iter().map(|v| v[a] as f64).fold(f64::INFINITY, f64::min);
+        let hi = p
+            .iter()
+            .map(|v| v[a] as f64)
+            .fold(f64::NEG_INFINITY, f64::max);
+        x < lo || x > hi
+    })
 }
 
 fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
@@ -83,8 +126,19 @@ fn check_all(scene: &Scene, rays: &[Ray]) -> usize {
         let mut sh = vec![Hit::MISS; chunk.len()];
         scene.intersect_stream(chunk, &mut sh, 0).unwrap();
         for (i, r) in chunk.iter().enumerate() {
-            let want = brute_force(scene.meshes(), r);
+            let want = brute_force(scene, r);
             let single = scene.intersect1(r, 0).unwrap();
+            if key(&single) != key(&want) && outside_its_box(scene, &want, r) {
+                // A rounding hit the walk cannot find: the cells holding the point are not
+                // the triangle's. Every path must still agree with the others.
+                assert_eq!(key(&ph.get(i)), key(&single), "packet lane {i} {r:?}");
+                assert_eq!(key(&sh[i]), key(&single), "stream {r:?}");
+                eprintln!(
+                    "{:?}: kernel hit outside the triangle's box: {want:?} for {r:?}",
+                    scene.info().unwrap().intersector
+                );
+                continue;
+            }
             assert_eq!(
                 key(&single),
                 key(&want),
@@ -115,7 +169,6 @@ fn room() -> Vec<Mesh> {
 
 #[test]
 fn rays_at_shared_edges_and_vertices_lose_nothing_in_the_tree() {
-    let scene = build(room());
     let mut rng = Rng::new(21);
     let step = 4.0 / 12.0;
     let mut rays = Vec::new();
@@ -148,18 +201,20 @@ fn rays_at_shared_edges_and_vertices_lose_nothing_in_the_tree() {
         }
         rays.push(Ray::new(org, d));
     }
-    let hits = check_all(&scene, &rays);
-    assert!(
-        hits > rays.len() / 2,
-        "only {hits} of {} rays hit",
-        rays.len()
-    );
+    for k in Intersector::ALL {
+        let hits = check_all(&build_k(room(), k), &rays);
+        assert!(
+            hits > rays.len() / 2,
+            "{k:?}: only {hits} of {} rays hit",
+            rays.len()
+        );
+    }
 }
 
 #[test]
 fn random_and_axis_parallel_rays_lose_nothing_in_the_tree() {
     let mut rng = Rng::new(22);
-    let scene = build(vec![soup(1500, 0.25, &mut rng), grid(8, 2, 0.0, 2.0)]);
+    let meshes = vec![soup(1500, 0.25, &mut rng), grid(8, 2, 0.0, 2.0)];
     let mut rays = Vec::new();
     for k in 0..1600 {
         let mut o = [0; 3].map(|_| rng.range(-1.5, 1.5));
@@ -171,7 +226,9 @@ fn random_and_axis_parallel_rays_lose_nothing_in_the_tree() {
         }
         rays.push(Ray::new(o, d));
     }
-    check_all(&scene, &rays);
+    for k in Intersector::ALL {
+        check_all(&build_k(meshes.clone(), k), &rays);
+    }
 }
 
 /// The real model, rays aimed exactly at its vertices and edge midpoints from outside.
@@ -182,7 +239,7 @@ fn bunny_vertices_and_edges_lose_nothing_in_the_tree() {
     };
     let mut scene = Scene::new();
     scene.add_obj(&path).unwrap();
-    scene.build(&kdray::BuildOptions::default()).unwrap();
+    scene.build(&BuildOptions::default()).unwrap();
     let m = &scene.meshes()[0];
     let (lo, hi) = bounds(m);
     let eye = [0.5 * (lo[0] + hi[0]), hi[1] + 0.1, hi[2] + 0.3];
@@ -197,5 +254,12 @@ fn bunny_vertices_and_edges_lose_nothing_in_the_tree() {
         let d = [0, 1, 2].map(|i| target[i] - eye[i]);
         rays.push(Ray::new(eye, d));
     }
-    check_all(&scene, &rays);
+    for k in Intersector::ALL {
+        let o = BuildOptions {
+            intersector: k,
+            ..BuildOptions::default()
+        };
+        scene.build(&o).unwrap();
+        check_all(&scene, &rays);
+    }
 }

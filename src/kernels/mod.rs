@@ -8,10 +8,16 @@ pub mod avx2;
 pub mod avx512;
 pub mod dispatch;
 pub mod mailbox;
+pub mod moller;
+pub mod primitive;
+pub mod projection;
 pub mod scalar;
 #[cfg(target_arch = "x86_64")]
 pub mod sse;
 pub mod triaccel;
+pub mod watertight;
+
+pub use primitive::{HitLanes, NO_HIT, Primitive, RayLanes};
 
 /// A vector of `WIDTH` f32 lanes, with the mask and u32-id vectors of the same width.
 ///
@@ -70,6 +76,16 @@ pub unsafe trait Lanes: Copy {
     unsafe fn any(m: Self::Mask) -> bool {
         // SAFETY: forwarded to the implementation under the caller's contract.
         unsafe { Self::mask_bits(m) != 0 }
+    }
+
+    /// `|self|` (as a select: the kernels need it only outside their inner loops).
+    #[inline(always)]
+    unsafe fn abs(self) -> Self {
+        // SAFETY: forwarded to the implementation under the caller's contract.
+        unsafe {
+            let zero = Self::splat(0.0);
+            Self::select(self.lt(zero), zero.sub(self), self)
+        }
     }
 }
 

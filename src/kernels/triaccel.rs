@@ -2,30 +2,13 @@
 //! before distance test, branch-free over the lanes of a packet. Written once for every width.
 
 use super::Lanes;
+use super::primitive::{Primitive, accept, corners_axis_aligned};
 use crate::geometry::TriAccel;
 use crate::geometry::triaccel::UV_OF_W;
+use glam::Vec3;
 
-/// "No triangle yet" in a [`HitLanes::id`]; triangle indices stay below it, so the signed integer
-/// compares of every ISA order them correctly.
-pub const NO_HIT: u32 = i32::MAX as u32;
-
-/// The rays of one kernel call, `WIDTH` lanes in SoA form.
-#[derive(Clone, Copy)]
-pub struct RayLanes<L> {
-    pub org: [L; 3],
-    pub dir: [L; 3],
-    pub tnear: L,
-}
-
-/// The running closest hit of each lane; `t` starts at the ray's `tfar`, `id` at [`NO_HIT`].
-#[derive(Clone, Copy)]
-pub struct HitLanes<L: Lanes> {
-    pub t: L,
-    pub u: L,
-    pub v: L,
-    /// Index of the triangle in the scene's TriAccel array.
-    pub id: L::Ids,
-}
+// Kept here too: code written against the first (TriAccel-only) kernel finds them where it did.
+pub use super::primitive::{HitLanes, NO_HIT, RayLanes};
 
 /// Tests triangle `tri` (index `id`) against the `active` lanes and records closer hits in `hit`.
 /// Returns the lanes that hit it within `[tnear, hit.t]`.
@@ -80,19 +63,45 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
         // Distance test, only for rays through the aperture: the one division.
         let rdet = L::splat(1.0).div(det);
         let t = dett.mul(rdet);
-        if ANY {
-            return L::mask_and(m, L::mask_and(ray.tnear.le(t), t.le(hit.t)));
-        }
-        let ids = L::ids_splat(id);
-        let closer = L::mask_or(
-            t.lt(hit.t),
-            L::mask_and(t.eq(hit.t), L::ids_lt(ids, hit.id)),
-        );
-        let m = L::mask_and(m, L::mask_and(ray.tnear.le(t), closer));
-        hit.t = L::select(m, t, hit.t);
-        hit.u = L::select(m, detu.mul(rdet), hit.u);
-        hit.v = L::select(m, detv.mul(rdet), hit.v);
-        hit.id = L::ids_select(m, ids, hit.id);
-        m
+        accept::<L, ANY>(m, t, detu.mul(rdet), detv.mul(rdet), id, ray, hit)
+    }
+}
+
+impl Primitive for TriAccel {
+    type RayPre<L: Lanes> = ();
+
+    fn new(p: [Vec3; 3], prim_id: u32, geom_id: u32) -> Option<TriAccel> {
+        let rec = TriAccel::new(p, prim_id, geom_id)?;
+        // The flag is the kernel's test of nu = nv = 0; it should agree with the geometry.
+        debug_assert!(!rec.is_axis_aligned() || corners_axis_aligned(&p));
+        Some(rec)
+    }
+    fn prim_id(&self) -> u32 {
+        self.prim_id
+    }
+    fn geom_id(&self) -> u32 {
+        self.geom_id
+    }
+    fn normal(&self) -> [f32; 3] {
+        TriAccel::normal(self)
+    }
+    fn is_axis_aligned(&self) -> bool {
+        TriAccel::is_axis_aligned(self)
+    }
+    #[inline(always)]
+    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>) {}
+
+    #[inline(always)]
+    unsafe fn intersect<L: Lanes, const ANY: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        _: &(),
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        axis_aligned_path: bool,
+    ) -> L::Mask {
+        // SAFETY: forwarded under the caller's ISA contract.
+        unsafe { intersect::<L, ANY>(self, id, ray, hit, active, axis_aligned_path) }
     }
 }

@@ -17,12 +17,10 @@
 //! points they are instantiated in; the traversal is generic code over the lane trait, like the
 //! kernel, so it cannot live behind a safe per-ISA wrapper without being written per ISA.
 
-use crate::geometry::TriAccel;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
-use crate::kernels::Lanes;
 use crate::kernels::dispatch::{Isa, isa_or_scalar};
 use crate::kernels::mailbox::Mailbox;
-use crate::kernels::triaccel::{HitLanes, NO_HIT, RayLanes, intersect};
+use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::{Ray, RayPacket16};
 use crate::traverse::{single, stats};
 use std::mem::MaybeUninit;
@@ -55,7 +53,7 @@ pub struct Prepared {
     pub signs: [u32; 3],
 }
 
-/// The closest hit of each lane: `id` is a TriAccel index, [`NO_HIT`] where none.
+/// The closest hit of each lane: `id` is a record index, [`NO_HIT`] where none.
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(64))]
 pub struct PacketHits {
@@ -122,54 +120,45 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
 
 /// One packet traversal of the lanes `active` (sharing one octant) of `p`: returns the lanes
 /// blocked (with `ANY`), writes the hits of the `active` lanes (without).
-type PacketFn = unsafe fn(&KdTree, &[TriAccel], &Prepared, u32, &mut PacketHits, Opts) -> u32;
+type PacketFn<P> = unsafe fn(&KdTree, &[P], &Prepared, u32, &mut PacketHits, Opts) -> u32;
 
 /// [`prepare`] for one ISA.
 type PrepareFn = unsafe fn(&KdTree, &RayPacket16, u32) -> Prepared;
 
-struct PacketFns {
+struct PacketFns<P> {
     prepare: PrepareFn,
-    intersect: PacketFn,
-    occluded: PacketFn,
+    intersect: PacketFn<P>,
+    occluded: PacketFn<P>,
 }
 
-static SCALAR_FNS: PacketFns = PacketFns {
-    prepare: prepare::<f32, 16>,
-    intersect: trace_scalar::<false>,
-    occluded: trace_scalar::<true>,
-};
-
-#[cfg(target_arch = "x86_64")]
-static SSE_FNS: PacketFns = PacketFns {
-    prepare: x86::prepare_sse,
-    intersect: x86::trace_sse::<false>,
-    occluded: x86::trace_sse::<true>,
-};
-#[cfg(target_arch = "x86_64")]
-static AVX2_FNS: PacketFns = PacketFns {
-    prepare: x86::prepare_avx2,
-    intersect: x86::trace_avx2::<false>,
-    occluded: x86::trace_avx2::<true>,
-};
-#[cfg(target_arch = "x86_64")]
-static AVX512_FNS: PacketFns = PacketFns {
-    prepare: x86::prepare_avx512,
-    intersect: x86::trace_avx512::<false>,
-    occluded: x86::trace_avx512::<true>,
-};
-
+/// The entry points of the ISA in force for records `P` (constant fn pointers: the match is all
+/// this costs per call).
 #[inline]
-fn fns() -> &'static PacketFns {
+fn fns<P: Primitive>() -> PacketFns<P> {
     match isa_or_scalar() {
-        Isa::Scalar => &SCALAR_FNS,
         #[cfg(target_arch = "x86_64")]
-        Isa::Sse41 => &SSE_FNS,
+        Isa::Sse41 => PacketFns {
+            prepare: x86::prepare_sse,
+            intersect: x86::trace_sse::<P, false>,
+            occluded: x86::trace_sse::<P, true>,
+        },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => &AVX2_FNS,
+        Isa::Avx2 => PacketFns {
+            prepare: x86::prepare_avx2,
+            intersect: x86::trace_avx2::<P, false>,
+            occluded: x86::trace_avx2::<P, true>,
+        },
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => &AVX512_FNS,
-        #[cfg(not(target_arch = "x86_64"))]
-        _ => &SCALAR_FNS,
+        Isa::Avx512 => PacketFns {
+            prepare: x86::prepare_avx512,
+            intersect: x86::trace_avx512::<P, false>,
+            occluded: x86::trace_avx512::<P, true>,
+        },
+        _ => PacketFns {
+            prepare: prepare::<f32, 16>,
+            intersect: trace_scalar::<P, false>,
+            occluded: trace_scalar::<P, true>,
+        },
     }
 }
 
@@ -206,14 +195,14 @@ fn by_octant(p: &Prepared, mut packet: impl FnMut(u32), mut single: impl FnMut(u
 
 /// Closest hits of the lanes `lanes` of `rays`; other lanes of the result are misses.
 #[inline]
-pub fn intersect16(
+pub fn intersect16<P: Primitive>(
     tree: &KdTree,
-    tris: &[TriAccel],
+    tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts,
 ) -> PacketHits {
-    let fns = fns();
+    let fns = fns::<P>();
     // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that this
     // CPU has it.
     let p = unsafe { (fns.prepare)(tree, rays, lanes) };
@@ -233,7 +222,7 @@ pub fn intersect16(
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
         if let Some((t, u, v, id)) =
-            single::trace::<false>(tree, tris, &p.ray(i), opts.axis_aligned_path)
+            single::trace::<P, false>(tree, tris, &p.ray(i), opts.axis_aligned_path)
         {
             (out.t[i], out.u[i], out.v[i], out.id[i]) = (t, u, v, id);
         }
@@ -243,14 +232,14 @@ pub fn intersect16(
 
 /// Which of the lanes `lanes` of `rays` are blocked (bit i = lane i).
 #[inline]
-pub fn occluded16(
+pub fn occluded16<P: Primitive>(
     tree: &KdTree,
-    tris: &[TriAccel],
+    tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts,
 ) -> u32 {
-    let fns = fns();
+    let fns = fns::<P>();
     // SAFETY: as above.
     let p = unsafe { (fns.prepare)(tree, rays, lanes) };
     let mut out = PacketHits::default();
@@ -266,7 +255,7 @@ pub fn occluded16(
     while singles != 0 {
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
-        if single::trace::<true>(tree, tris, &p.ray(i), opts.axis_aligned_path).is_some() {
+        if single::trace::<P, true>(tree, tris, &p.ray(i), opts.axis_aligned_path).is_some() {
             blocked |= 1 << i;
         }
     }
@@ -277,16 +266,16 @@ pub fn occluded16(
 ///
 /// # Safety
 /// As [`PacketFn`]: `active` is a subset of `p.active` whose lanes share one octant.
-unsafe fn trace_scalar<const ANY: bool>(
+unsafe fn trace_scalar<P: Primitive, const ANY: bool>(
     tree: &KdTree,
-    tris: &[TriAccel],
+    tris: &[P],
     p: &Prepared,
     active: u32,
     out: &mut PacketHits,
     opts: Opts,
 ) -> u32 {
     // SAFETY: the scalar lanes need no particular CPU.
-    unsafe { trace::<f32, 16, ANY>(tree, tris, p, active, out, opts) }
+    unsafe { trace::<P, f32, 16, ANY>(tree, tris, p, active, out, opts) }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -309,16 +298,16 @@ mod x86 {
             /// # Safety
             #[doc = concat!("`", $feature, "` must be available; otherwise as [`PacketFn`].")]
             #[target_feature(enable = $feature)]
-            pub unsafe fn $trace<const ANY: bool>(
+            pub unsafe fn $trace<P: Primitive, const ANY: bool>(
                 tree: &KdTree,
-                tris: &[TriAccel],
+                tris: &[P],
                 p: &Prepared,
                 active: u32,
                 out: &mut PacketHits,
                 opts: Opts,
             ) -> u32 {
                 // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { trace::<$lanes, $g, ANY>(tree, tris, p, active, out, opts) }
+                unsafe { trace::<P, $lanes, $g, ANY>(tree, tris, p, active, out, opts) }
             }
         };
     }
@@ -426,9 +415,9 @@ struct Entry<L, const G: usize> {
 /// `L`'s instruction set must be available and `G * L::WIDTH == 16`; `active` is a subset of
 /// `p.active` whose lanes share one octant.
 #[inline(always)]
-unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
+unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     tree: &KdTree,
-    tris: &[TriAccel],
+    tris: &[P],
     p: &Prepared,
     mut active: u32,
     out: &mut PacketHits,
@@ -454,6 +443,7 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
             dir: [ld(&p.dir[0], g), ld(&p.dir[1], g), ld(&p.dir[2], g)],
             tnear: ld(&p.tnear, g),
         });
+        let pre: [P::RayPre<L>; G] = std::array::from_fn(|g| P::prepare(&rays[g]));
         let mut hit: [HitLanes<L>; G] = std::array::from_fn(|g| HitLanes {
             t: ld(&p.tfar, g),
             u: L::splat(0.0),
@@ -562,10 +552,10 @@ unsafe fn trace<L: Lanes, const G: usize, const ANY: bool>(
                     let tri = &tris[prim as usize];
                     let mut hits = 0u32;
                     for g in 0..G {
-                        let m = intersect::<L, ANY>(
-                            tri,
+                        let m = tri.intersect::<L, ANY>(
                             prim,
                             &rays[g],
+                            &pre[g],
                             &mut hit[g],
                             tm[g],
                             opts.axis_aligned_path,

@@ -1,19 +1,18 @@
 //! Single-ray traversal: front to back with a small stack, early exit at the first leaf whose
 //! interval ends beyond the closest hit.
 
-use crate::geometry::TriAccel;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
-use crate::kernels::triaccel::{HitLanes, NO_HIT, RayLanes, intersect};
+use crate::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
 use glam::Vec3;
 
-/// A single ray's closest hit: `(t, u, v, TriAccel index)`, or `None`.
+/// A single ray's closest hit: `(t, u, v, record index)`, or `None`.
 /// With `ANY`, stops at the first hit found (occlusion); `t`, `u`, `v` are then that hit's.
 /// The ray must be valid ([`Ray::is_valid`]).
 #[inline]
-pub fn trace<const ANY: bool>(
+pub fn trace<P: Primitive, const ANY: bool>(
     tree: &KdTree,
-    tris: &[TriAccel],
+    tris: &[P],
     ray: &Ray,
     axis_aligned_path: bool,
 ) -> Option<(f32, f32, f32, u32)> {
@@ -27,6 +26,8 @@ pub fn trace<const ANY: bool>(
         dir: ray.dir,
         tnear: ray.tnear,
     };
+    // SAFETY: the scalar lanes need no particular CPU.
+    let pre = unsafe { P::prepare(&lanes) };
     let mut hit = HitLanes::<f32> {
         t: ray.tfar,
         u: 0.0,
@@ -78,10 +79,10 @@ pub fn trace<const ANY: bool>(
         for &p in n.prims(&tree.refs) {
             // SAFETY: the scalar lanes need no particular CPU.
             let m = unsafe {
-                intersect::<f32, false>(
-                    &tris[p as usize],
+                tris[p as usize].intersect::<f32, false>(
                     p,
                     &lanes,
+                    &pre,
                     &mut hit,
                     true,
                     axis_aligned_path,

@@ -6,12 +6,11 @@
 
 use super::packet::{self, Opts};
 use super::single;
-use crate::geometry::TriAccel;
 use crate::kdtree::KdTree;
-use crate::kernels::triaccel::NO_HIT;
+use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::{Ray, RayPacket16};
 
-/// A kernel hit: `(t, u, v, TriAccel index)`.
+/// A kernel hit: `(t, u, v, record index)`.
 pub type KernelHit = (f32, f32, f32, u32);
 
 /// Shorter runs are traced as single rays: a packet's fixed costs outweigh its sharing below
@@ -89,10 +88,10 @@ fn gather(rays: &[Ray], mut f: impl FnMut(Run)) {
     }
 }
 
-/// Closest hits: `emit(i, hit)` once for every ray `i`, with `(t, u, v, TriAccel index)`.
-pub fn intersect(
+/// Closest hits: `emit(i, hit)` once for every ray `i`, with `(t, u, v, record index)`.
+pub fn intersect<P: Primitive>(
     tree: &KdTree,
-    tris: &[TriAccel],
+    tris: &[P],
     rays: &[Ray],
     opts: Opts,
     emit: &mut dyn FnMut(usize, Option<KernelHit>),
@@ -115,7 +114,7 @@ pub fn intersect(
         Run::Single(i) => {
             let r = &rays[i];
             let hit = if r.is_valid() {
-                single::trace::<false>(tree, tris, r, opts.axis_aligned_path)
+                single::trace::<P, false>(tree, tris, r, opts.axis_aligned_path)
             } else {
                 None
             };
@@ -125,9 +124,9 @@ pub fn intersect(
 }
 
 /// Occlusion: `emit(i, blocked)` once for every ray `i`.
-pub fn occluded(
+pub fn occluded<P: Primitive>(
     tree: &KdTree,
-    tris: &[TriAccel],
+    tris: &[P],
     rays: &[Ray],
     opts: Opts,
     emit: &mut dyn FnMut(usize, bool),
@@ -151,7 +150,7 @@ pub fn occluded(
             emit(
                 i,
                 r.is_valid()
-                    && single::trace::<true>(tree, tris, r, opts.axis_aligned_path).is_some(),
+                    && single::trace::<P, true>(tree, tris, r, opts.axis_aligned_path).is_some(),
             );
         }
     });

@@ -1,0 +1,121 @@
+//! What every intersector shares: the lanes of rays and hits a kernel works on, the
+//! [`Primitive`] trait (a per-triangle record and its hit test), and the distance test and hit
+//! record every test ends with. The traversals are generic over [`Primitive`] as well as over
+//! [`Lanes`], so each intersector exists in every width and every path from one kernel.
+
+use super::Lanes;
+use glam::Vec3;
+
+/// "No triangle yet" in a [`HitLanes::id`]; triangle indices stay below it, so the signed integer
+/// compares of every ISA order them correctly.
+pub const NO_HIT: u32 = i32::MAX as u32;
+
+/// The rays of one kernel call, `WIDTH` lanes in SoA form.
+#[derive(Clone, Copy)]
+pub struct RayLanes<L> {
+    pub org: [L; 3],
+    pub dir: [L; 3],
+    pub tnear: L,
+}
+
+/// The running closest hit of each lane; `t` starts at the ray's `tfar`, `id` at [`NO_HIT`].
+#[derive(Clone, Copy)]
+pub struct HitLanes<L: Lanes> {
+    pub t: L,
+    /// Barycentric weight of the triangle's second vertex (`v1`).
+    pub u: L,
+    /// Barycentric weight of the third vertex (`v2`).
+    pub v: L,
+    /// Index of the triangle in the scene's record array.
+    pub id: L::Ids,
+}
+
+/// A triangle precomputed for one intersector, and that intersector's hit test.
+///
+/// Each record stores only what its test reads, plus the user's ids. Records are built once per
+/// scene ([`Primitive::new`]); the test runs over any [`Lanes`] width.
+pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
+    /// What the test precomputes per ray, once for all the triangles the ray meets (the
+    /// watertight test's shear); `()` for the others.
+    type RayPre<L: Lanes>: Copy;
+
+    /// The record of triangle `p`, or `None` for a triangle this test cannot hit (zero area or
+    /// non-finite in single precision, or degenerate for the test's own precomputation).
+    fn new(p: [Vec3; 3], prim_id: u32, geom_id: u32) -> Option<Self>;
+    fn prim_id(&self) -> u32;
+    fn geom_id(&self) -> u32;
+    /// Geometric normal, in the direction of `cross(v1 - v0, v2 - v0)`; length unspecified.
+    fn normal(&self) -> [f32; 3];
+    /// The triangle lies in a plane `x`, `y` or `z` = const.
+    fn is_axis_aligned(&self) -> bool;
+
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>) -> Self::RayPre<L>;
+
+    /// Tests this triangle (index `id`) against the `active` lanes and records closer hits in
+    /// `hit`; returns the lanes that hit it within `[tnear, hit.t]`. Ties go to the lower index,
+    /// so the reported triangle does not depend on the order a traversal visits triangles in.
+    /// With `ANY` (occlusion) nothing is recorded: only the returned lanes matter.
+    /// `axis_aligned_path` enables a cheaper path for axis-aligned triangles where the test has
+    /// one.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn intersect<L: Lanes, const ANY: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &Self::RayPre<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        axis_aligned_path: bool,
+    ) -> L::Mask;
+}
+
+/// The end of every test: of the lanes `m` that passed the aperture test, those whose `t` lies in
+/// `[tnear, hit.t]` (ties to the lower triangle index) hit; without `ANY` their `t`, `u`, `v`
+/// and `id` are recorded. Returns the lanes that hit.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn accept<L: Lanes, const ANY: bool>(
+    m: L::Mask,
+    t: L,
+    u: L,
+    v: L,
+    id: u32,
+    ray: &RayLanes<L>,
+    hit: &mut HitLanes<L>,
+) -> L::Mask {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        if ANY {
+            // A lane leaves the packet at its first hit, so any hit at t <= hit.t blocks (the
+            // full test accepts it against the initial NO_HIT): the tie-break is moot.
+            return L::mask_and(m, L::mask_and(ray.tnear.le(t), t.le(hit.t)));
+        }
+        let ids = L::ids_splat(id);
+        let closer = L::mask_or(
+            t.lt(hit.t),
+            L::mask_and(t.eq(hit.t), L::ids_lt(ids, hit.id)),
+        );
+        let m = L::mask_and(m, L::mask_and(ray.tnear.le(t), closer));
+        hit.t = L::select(m, t, hit.t);
+        hit.u = L::select(m, u, hit.u);
+        hit.v = L::select(m, v, hit.v);
+        hit.id = L::ids_select(m, ids, hit.id);
+        m
+    }
+}
+
+/// Whether the triangle `p` lies in a plane `x`, `y` or `z` = const (two components of its
+/// normal exactly zero, computed exactly enough in double precision).
+pub fn corners_axis_aligned(p: &[Vec3; 3]) -> bool {
+    let d = |v: Vec3| v.as_dvec3();
+    let n = (d(p[1]) - d(p[0])).cross(d(p[2]) - d(p[0]));
+    (n.x == 0.0) as u8 + (n.y == 0.0) as u8 + (n.z == 0.0) as u8 >= 2
+}
