@@ -115,6 +115,13 @@ pub fn build(s: &Scene, b: &mut Bytes) -> KdrStatus {
     if mode & 16 != 0 {
         o.axis_aligned_path = (b.u8() % 3) as u32;
     }
+    // Bits 5-6: the intersector (each has its own records and kernel in every path).
+    o.intersector = match (mode >> 5) & 3 {
+        0 => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PLUECKER,
+        1 => KdrIntersector::KDR_INTERSECTOR_WATERTIGHT,
+        2 => KdrIntersector::KDR_INTERSECTOR_MOLLER_TRUMBORE,
+        _ => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PROJECTION,
+    };
     // SAFETY: live scene, initialised options, NULL progress.
     no_internal(unsafe { kdr_scene_build(s.0, &o) })
 }
