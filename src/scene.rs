@@ -392,12 +392,7 @@ impl Scene {
                 if options.threads == 0 {
                     build_accel(meshes, options, &cell)
                 } else {
-                    let pool = rayon::ThreadPoolBuilder::new()
-                        .num_threads(options.threads as usize)
-                        .build()
-                        .map_err(|e| {
-                            Error::new(ErrorKind::Internal, format!("thread pool: {e}"))
-                        })?;
+                    let pool = build_pool(options.threads as usize)?;
                     pool.install(|| build_accel(meshes, options, &cell))
                 }
             });
@@ -628,6 +623,28 @@ impl Scene {
         with_prims!(a, p => stream::occluded(&a.tree, p, rays, opts, emit));
         Ok(())
     }
+}
+
+/// The rayon pool for builds with `threads` threads. The last one made is kept for the next
+/// build: starting threads costs time on every rebuild, and Rust aborts the process when memory
+/// for a new thread's bookkeeping cannot be had, so a rebuild that reuses the pool stays
+/// able to answer `OutOfMemory` instead.
+fn build_pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>> {
+    use std::sync::{Arc, Mutex};
+    static LAST: Mutex<Option<(usize, Arc<rayon::ThreadPool>)>> = Mutex::new(None);
+    let mut last = LAST.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((n, pool)) = last.as_ref()
+        && *n == threads
+    {
+        return Ok(pool.clone());
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::new(ErrorKind::OutOfMemory, format!("thread pool: {e}")))?;
+    let pool = Arc::new(pool);
+    *last = Some((threads, pool.clone()));
+    Ok(pool)
 }
 
 /// Wakes the reporting thread when the build ends, panic or not.

@@ -359,8 +359,7 @@ fn sweep_child() {
 
 /// Refuses, in turn, each allocation of at least `SWEEP_MIN` bytes that a build makes: each build must end with `OutOfMemory` or success, never an abort.
 #[test]
-#[ignore = "the kd-tree build (src/kdtree/build.rs, being rewritten) still allocates with \
-            Vec::push/collect, which abort on failure; run with --ignored once it uses try_vec"]
+#[ignore = "slow (a child process per refused allocation): cargo test --test oom -- --ignored"]
 fn every_allocation_of_a_build_may_fail() {
     let count = {
         let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -372,7 +371,12 @@ fn every_allocation_of_a_build_may_fail() {
         usize::MAX - FAIL_SKIP.load(SeqCst)
     };
     println!("a build makes {count} allocations of at least {SWEEP_MIN} bytes");
-    let step = count.div_ceil(48).max(1);
+    // Every 16th or so by default; KDRAY_OOM_STEP=1 refuses each one in turn.
+    let step = std::env::var("KDRAY_OOM_STEP")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(count.div_ceil(48))
+        .max(1);
     let mut aborted = Vec::new();
     for n in (0..count).step_by(step) {
         let out = std::process::Command::new(std::env::current_exe().unwrap())

@@ -726,7 +726,13 @@ fn merge_back(v: &mut Vec<u64>, new: &[u64]) {
 fn check_work(w: &Work) {
     let n = w.prims.len();
     for a in 0..3 {
-        let mut seen = vec![(0u32, 0u32, 0u32, f32::NAN, f32::NAN); n];
+        // A check, not the build: it gives up rather than abort when memory is short (the
+        // out-of-memory tests refuse allocations in debug builds too).
+        let mut seen = Vec::new();
+        if seen.try_reserve_exact(n).is_err() {
+            return;
+        }
+        seen.resize(n, (0u32, 0u32, 0u32, f32::NAN, f32::NAN));
         assert!(w.ev[a].windows(2).all(|p| p[0] < p[1]), "unsorted");
         for &e in &w.ev[a] {
             let p = event::key_pos(event::pos_key(e));
