@@ -32,7 +32,7 @@ fn brute_force_with<P: Primitive>(meshes: &[Mesh], ray: &Ray) -> Hit {
         id: NO_HIT,
     };
     // SAFETY: the scalar lanes need no particular CPU.
-    let pre = unsafe { P::prepare(&lanes) };
+    let pre = unsafe { P::prepare(&lanes, true) };
     let mut recs = Vec::new();
     for (g, m) in meshes.iter().enumerate() {
         for i in 0..m.triangle_count() {

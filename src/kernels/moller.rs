@@ -47,7 +47,7 @@ impl Primitive for TriEdges {
         corners_axis_aligned(&[Vec3::ZERO, Vec3::from(self.e1), Vec3::from(self.e2)])
     }
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>) {}
+    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>, _: L::Mask) {}
 
     #[inline(always)]
     unsafe fn intersect<L: Lanes, const ANY: bool>(

@@ -49,9 +49,11 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     /// The triangle lies in a plane `x`, `y` or `z` = const.
     fn is_axis_aligned(&self) -> bool;
 
+    /// The precomputation for the rays of `ray`; only the `active` lanes will be tested.
+    ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]).
-    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>) -> Self::RayPre<L>;
+    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, active: L::Mask) -> Self::RayPre<L>;
 
     /// Tests this triangle (index `id`) against the `active` lanes and records closer hits in
     /// `hit`; returns the lanes that hit it within `[tnear, hit.t]`. Ties go to the lower index,

@@ -28,7 +28,7 @@ impl Primitive for ProjAccel {
         self.n_u == 0.0 && self.n_v == 0.0
     }
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>) {}
+    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>, _: L::Mask) {}
 
     #[inline(always)]
     unsafe fn intersect<L: Lanes, const ANY: bool>(

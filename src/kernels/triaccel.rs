@@ -89,7 +89,7 @@ impl Primitive for TriAccel {
         TriAccel::is_axis_aligned(self)
     }
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>) {}
+    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>, _: L::Mask) {}
 
     #[inline(always)]
     unsafe fn intersect<L: Lanes, const ANY: bool>(

@@ -38,8 +38,27 @@ impl<L: Lanes> Axis<L> {
 #[derive(Clone, Copy)]
 pub struct Shear<L: Lanes> {
     k: [Axis<L>; 3],
+    /// The permutation when every active lane has the same one (a coherent packet, a single
+    /// ray): vertex components are then picked by index instead of by two selects each.
+    uniform: Option<[usize; 3]>,
     s: [L; 3],
     o: [L; 3],
+}
+
+/// The axis index every lane of `lanes` has in `a`, if they agree.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+unsafe fn common<L: Lanes>(a: &Axis<L>, lanes: u32) -> Option<usize> {
+    // SAFETY: lane operations under the caller's ISA contract.
+    let (b0, b1) = unsafe { (L::mask_bits(a.is0) & lanes, L::mask_bits(a.is1) & lanes) };
+    match (b0, b1) {
+        (b, 0) if b == lanes => Some(0),
+        (0, b) if b == lanes => Some(1),
+        (0, 0) => Some(2),
+        _ => None,
+    }
 }
 
 /// `(U, V, W)` of the lanes `lanes` again in double precision from the sheared 2-D vertices
@@ -106,7 +125,7 @@ impl Primitive for TriVerts {
     }
 
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>) -> Shear<L> {
+    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, active: L::Mask) -> Shear<L> {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
             let d = &ray.dir;
@@ -136,7 +155,13 @@ impl Primitive for TriVerts {
                 is1: sel(swap, kx.is1, ky.is1),
             };
             let k = [kx2, ky2, kz];
+            let lanes = L::mask_bits(active);
+            let uniform = match k.map(|k| common(&k, lanes)) {
+                [Some(x), Some(y), Some(z)] if lanes != 0 => Some([x, y, z]),
+                _ => None,
+            };
             Shear {
+                uniform,
                 s: [
                     kx2.pick(d).div(dz),
                     ky2.pick(d).div(dz),
@@ -161,9 +186,15 @@ impl Primitive for TriVerts {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
             // A vertex relative to the ray origin, in the permuted frame.
+            // Either way each lane gets the same floats.
             let rel = |p: &[f32; 3]| -> [L; 3] {
-                let s = p.map(|x| L::splat(x));
-                std::array::from_fn(|j| sh.k[j].pick(&s).sub(sh.o[j]))
+                match sh.uniform {
+                    Some(k) => std::array::from_fn(|j| L::splat(p[k[j]]).sub(sh.o[j])),
+                    None => {
+                        let s = p.map(|x| L::splat(x));
+                        std::array::from_fn(|j| sh.k[j].pick(&s).sub(sh.o[j]))
+                    }
+                }
             };
             let (a, b, c) = (rel(&self.v[0]), rel(&self.v[1]), rel(&self.v[2]));
             let (sx, sy) = (sh.s[0], sh.s[1]);

@@ -443,7 +443,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
             dir: [ld(&p.dir[0], g), ld(&p.dir[1], g), ld(&p.dir[2], g)],
             tnear: ld(&p.tnear, g),
         });
-        let pre: [P::RayPre<L>; G] = std::array::from_fn(|g| P::prepare(&rays[g]));
+
         let mut hit: [HitLanes<L>; G] = std::array::from_fn(|g| HitLanes {
             t: ld(&p.tfar, g),
             u: L::splat(0.0),
@@ -456,6 +456,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
             std::array::from_fn(|g| L::mask_from_bits(bits >> (g * w)))
         };
         let mut act = masks(active);
+        let pre: [P::RayPre<L>; G] = std::array::from_fn(|g| P::prepare(&rays[g], act[g]));
         let traced = active;
         // Active lanes whose current interval is not empty, kept up to date where the interval
         // changes (push, pop, a lane leaving the packet) instead of per node: descending into

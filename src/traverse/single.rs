@@ -27,7 +27,7 @@ pub fn trace<P: Primitive, const ANY: bool>(
         tnear: ray.tnear,
     };
     // SAFETY: the scalar lanes need no particular CPU.
-    let pre = unsafe { P::prepare(&lanes) };
+    let pre = unsafe { P::prepare(&lanes, true) };
     let mut hit = HitLanes::<f32> {
         t: ray.tfar,
         u: 0.0,
