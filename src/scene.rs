@@ -519,10 +519,11 @@ impl Scene {
         check_flags(trace_flags)?;
         let lanes = lane_bits(valid);
         let opts = a.opts(trace_flags);
-        let h = with_prims!(a, p => packet::intersect16(&a.tree, p, rays, lanes, opts));
-        for i in (0..16).filter(|&i| valid[i]) {
-            hits.set(i, &a.hit_or_miss(h.t[i], h.u[i], h.v[i], h.id[i]));
-        }
+        // One match for the whole packet: the write-back then knows the record type.
+        with_prims!(a, p => {
+            let h = packet::intersect16(&a.tree, p, rays, lanes, opts);
+            write_back(p, &h, lanes, hits);
+        });
         Ok(())
     }
 
@@ -708,30 +709,9 @@ impl Accel {
         }
     }
 
-    /// [`Accel::hit_record`], or a miss for [`NO_HIT`].
-    #[inline]
-    pub(crate) fn hit_or_miss(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
-        if id == NO_HIT {
-            Hit::MISS
-        } else {
-            self.hit_record(t, u, v, id)
-        }
-    }
-
     /// The user-facing hit from the kernel's `(t, u, v, record index)`.
     #[inline]
     pub(crate) fn hit_record(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
-        fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
-            let tri = &p[id as usize];
-            Hit {
-                t,
-                u,
-                v,
-                ng: tri.normal(),
-                prim_id: tri.prim_id(),
-                geom_id: tri.geom_id(),
-            }
-        }
         with_prims!(self, p => record(p, t, u, v, id))
     }
 }
@@ -810,6 +790,36 @@ fn records<P: Primitive>(
         }
     }
     Ok((recs, corners))
+}
+
+/// The user-facing hit from the kernel's `(t, u, v, record index)`.
+#[inline(always)]
+fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
+    let tri = &p[id as usize];
+    Hit {
+        t,
+        u,
+        v,
+        ng: tri.normal(),
+        prim_id: tri.prim_id(),
+        geom_id: tri.geom_id(),
+    }
+}
+
+/// The lanes `lanes` of a packet's kernel hits into `out`.
+#[inline]
+fn write_back(p: &[impl Primitive], h: &packet::PacketHits, lanes: u32, out: &mut HitPacket16) {
+    let mut b = lanes;
+    while b != 0 {
+        let i = b.trailing_zeros() as usize;
+        b &= b - 1;
+        let hit = if h.id[i] == NO_HIT {
+            Hit::MISS
+        } else {
+            record(p, h.t[i], h.u[i], h.v[i], h.id[i])
+        };
+        out.set(i, &hit);
+    }
 }
 
 /// What a vector holds on the heap.
