@@ -7,30 +7,31 @@ use super::Lanes;
 /// Slots that never match a triangle: indices stay below `2^31 - 1`.
 const EMPTY: u32 = u32::MAX;
 
-/// The ring, padded to 16 slots so that every width can load whole vectors from it; only the
-/// first 8 are ever filled.
+/// The ring as id vectors of the kernel's width (`ceil(8 / WIDTH)` of them: one for AVX2 and
+/// AVX-512, two for SSE, eight scalars), so that recording an id is a blend into a register and
+/// the next check reads no memory just written by a narrower store (a store-forwarding stall on
+/// every triangle, with the ring in an array).
 #[derive(Clone, Copy)]
-#[repr(C, align(64))]
-pub struct Mailbox {
-    ring: [u32; 16],
+pub struct Mailbox<L: Lanes> {
+    ring: [L::Ids; 8],
     /// Lanes (bit i = lane i) each slot's triangle has been tested against.
     lanes: [u32; 8],
     next: usize,
 }
 
-impl Default for Mailbox {
-    fn default() -> Self {
-        Mailbox::new()
-    }
-}
-
-impl Mailbox {
+impl<L: Lanes> Mailbox<L> {
     pub const SLOTS: usize = 8;
+    const VECTORS: usize = Self::SLOTS.div_ceil(L::WIDTH);
 
+    /// An empty ring.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
     #[inline(always)]
-    pub fn new() -> Mailbox {
+    pub unsafe fn new() -> Mailbox<L> {
         Mailbox {
-            ring: [EMPTY; 16],
+            // SAFETY: under the caller's ISA contract.
+            ring: [unsafe { L::ids_splat(EMPTY) }; 8],
             lanes: [0; 8],
             next: 0,
         }
@@ -44,36 +45,24 @@ impl Mailbox {
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]).
     #[inline(always)]
-    pub unsafe fn untested<L: Lanes>(&mut self, id: u32, live: u32) -> u32 {
-        // SAFETY: lane operations under the caller's ISA contract; each load reads
-        // `L::WIDTH <= 16` slots starting at `k * L::WIDTH < 8`, inside the 16-slot ring.
-        let slot = unsafe {
+    pub unsafe fn untested(&mut self, id: u32, live: u32) -> u32 {
+        // SAFETY: lane operations under the caller's ISA contract.
+        unsafe {
             let key = L::ids_splat(id);
-            let mut found = None;
-            let mut k = 0;
-            while k < Self::SLOTS {
-                let slots = L::ids_load(self.ring.as_ptr().add(k));
-                let bits = L::mask_bits(L::ids_eq(slots, key));
+            for k in 0..Self::VECTORS {
+                let bits = L::mask_bits(L::ids_eq(self.ring[k], key));
                 if bits != 0 {
-                    found = Some(k + bits.trailing_zeros() as usize);
-                    break;
+                    let s = k * L::WIDTH + bits.trailing_zeros() as usize;
+                    let new = live & !self.lanes[s];
+                    self.lanes[s] |= live;
+                    return new;
                 }
-                k += L::WIDTH;
             }
-            found
-        };
-        match slot {
-            Some(s) => {
-                let new = live & !self.lanes[s];
-                self.lanes[s] |= live;
-                new
-            }
-            None => {
-                self.ring[self.next] = id;
-                self.lanes[self.next] = live;
-                self.next = (self.next + 1) % Self::SLOTS;
-                live
-            }
+            let (k, lane) = (self.next / L::WIDTH, self.next % L::WIDTH);
+            self.ring[k] = L::ids_select(L::mask_from_bits(1 << lane), key, self.ring[k]);
+            self.lanes[self.next] = live;
+            self.next = (self.next + 1) % Self::SLOTS;
+            live
         }
     }
 }

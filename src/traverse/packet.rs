@@ -465,7 +465,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
             std::array::from_fn(|g| L::mask_and(tmin[g].le(tmax[g]), act[g]));
         let mut blocked = 0u32;
         let mut unordered = 0u32;
-        let mut mailbox = Mailbox::new();
+        let mut mailbox = Mailbox::<L>::new();
         let mut stack: [MaybeUninit<Entry<L, G>>; MAX_DEPTH_LIMIT as usize + 1] =
             [const { MaybeUninit::uninit() }; MAX_DEPTH_LIMIT as usize + 1];
         let mut sp = 0usize;
@@ -540,7 +540,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                 }
                 for &prim in n.prims(&tree.refs) {
                     let test = if opts.mailbox {
-                        mailbox.untested::<L>(prim, leaf)
+                        mailbox.untested(prim, leaf)
                     } else {
                         leaf
                     };
