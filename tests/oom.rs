@@ -289,24 +289,31 @@ fn bytes_total_is_what_the_allocator_saw() {
             vec![uv_sphere(60, [0.0; 3], 1.0), grid(50, 0, 0.5, 2.0)]
         }),
     ];
+    // Each intersector stores its own records.
     for (name, make) in scenes {
-        // The meshes move into the scene: their memory is the scene's.
-        let before = LIVE.load(SeqCst);
-        let meshes = make();
-        let mut s = Scene::new();
-        for m in meshes {
-            s.add_mesh(m).unwrap();
+        for k in kdray::Intersector::ALL {
+            // The meshes move into the scene: their memory is the scene's.
+            let before = LIVE.load(SeqCst);
+            let meshes = make();
+            let mut s = Scene::new();
+            for m in meshes {
+                s.add_mesh(m).unwrap();
+            }
+            let o = BuildOptions {
+                intersector: k,
+                ..BuildOptions::default()
+            };
+            s.build(&o).unwrap();
+            let held = (LIVE.load(SeqCst) - before) as f64;
+            let reported = s.info().unwrap().bytes_total as f64;
+            let err = (reported - held).abs() / held;
+            println!("{name} {k:?}: allocator {held} bytes, bytes_total {reported} ({err:.4})");
+            assert!(
+                err <= 0.05,
+                "{name} {k:?}: bytes_total {reported} but the scene holds {held} bytes"
+            );
+            drop(s);
         }
-        s.build(&BuildOptions::default()).unwrap();
-        let held = (LIVE.load(SeqCst) - before) as f64;
-        let reported = s.info().unwrap().bytes_total as f64;
-        let err = (reported - held).abs() / held;
-        println!("{name}: allocator {held} bytes, bytes_total {reported} ({err:.4})");
-        assert!(
-            err <= 0.05,
-            "{name}: bytes_total {reported} but the scene holds {held} bytes"
-        );
-        drop(s);
     }
 }
 
