@@ -645,6 +645,7 @@ struct Options {
   bool only_embree_build = false;
   bool smoke = false;
   bool medium = true;  // also trace the MEDIUM-quality Embree scene
+  bool single = true;  // also trace single rays (off: packets only, for the growth bench)
   bool obj_check = true;
   bool kdray_variants = false;  // also trace kdray without mailboxing and without the axis-aligned path
   std::string embree_config;
@@ -664,6 +665,7 @@ void usage() {
       "  --only-embree-build  build Embree scenes only (high and medium) and report time and\n"
       "                       memory; --rounds builds each (for the build-scaling bench)\n"
       "  --no-medium          do not trace Embree's MEDIUM-quality scene\n"
+      "  --no-single          trace packets only (no single-ray contestants)\n"
       "  --kdray-variants     also trace kdray with KDR_TRACE_NO_MAILBOX and with a scene\n"
       "                       built with axis_aligned_path = 0 (fps and ratios)\n"
       "  --no-obj-check       skip checking the loader against kdr_scene_add_obj\n"
@@ -710,6 +712,8 @@ Options parse_args(int argc, char **argv) {
       o.build_threads = to_int(val(), "--build-threads");
     } else if (a == "--only-embree-build") {
       o.only_embree_build = true;
+    } else if (a == "--no-single") {
+      o.single = false;
     } else if (a == "--no-medium") {
       o.medium = false;
     } else if (a == "--kdray-variants") {
@@ -944,6 +948,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   // Contestants, in the order they take turns within a round.
   std::vector<Contestant> cs;
   for (bool packet : {true, false}) {
+    if (!packet && !o.single) continue;
     cs.push_back({"kdray", packet, &kf, nullptr, Image(npx), {}, {}, {}});
     cs.push_back({"embree-high", packet, nullptr, &eh, Image(npx), {}, {}, {}});
     if (o.medium) cs.push_back({"embree-medium", packet, nullptr, &em, Image(npx), {}, {}, {}});
@@ -1010,6 +1015,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   for (bool packet : {true, false}) {
     const char *mode = packet ? "packet" : "single";
     Contestant *k = find("kdray", packet), *e = find("embree-high", packet);
+    if (!k) continue;
     std::printf("  %s%s\n", mode, packet ? " (kdr_intersect16/kdr_occluded16, rtcIntersect16/rtcOccluded16)"
                                          : " (kdr_intersect1/kdr_occluded1, rtcIntersect1/rtcOccluded1)");
     for (auto &c : cs) {
@@ -1042,7 +1048,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
                   spread_of(k->fps).med, per_round_ratio(*c, *k, false).med, dv.primary);
     }
   }
-  {
+  if (o.single) {
     // The contract says packets and single rays give the same hits: a free check on real rays.
     Diff kd = compare(find("kdray", true)->img, find("kdray", false)->img);
     Diff ed = compare(find("embree-high", true)->img, find("embree-high", false)->img);

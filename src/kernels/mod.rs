@@ -6,6 +6,7 @@
 pub mod avx2;
 #[cfg(target_arch = "x86_64")]
 pub mod avx512;
+pub mod cost;
 pub mod dispatch;
 pub mod mailbox;
 pub mod scalar;

@@ -1,0 +1,205 @@
+//! The growth charts (plotters, SVG and PNG): build time and trace speed against triangle
+//! count, log-log, kdray beside Embree 3. Text needs a font: DejaVu Sans from Debian's
+//! `fonts-dejavu-core` (or `$KDRAY_CHART_FONT`); without one the charts are skipped, saying so.
+
+use plotters::prelude::*;
+use std::path::Path;
+
+/// Series of (triangles, value).
+pub struct Data {
+    pub kd_build: Vec<(f64, f64)>,
+    pub em_build: Vec<(f64, f64)>,
+    pub kd_mrays: Vec<(f64, f64)>,
+    pub em_mrays: Vec<(f64, f64)>,
+    pub kd_bytes: Vec<(f64, f64)>,
+    pub em_bytes: Vec<(f64, f64)>,
+}
+
+const FONTS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+];
+
+fn load_font() -> bool {
+    let paths: Vec<String> = std::env::var("KDRAY_CHART_FONT")
+        .into_iter()
+        .chain(FONTS.iter().map(|s| s.to_string()))
+        .collect();
+    for p in &paths {
+        if let Ok(bytes) = std::fs::read(p) {
+            // plotters keeps fonts for the life of the process.
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                return true;
+            }
+        }
+    }
+    println!(
+        "  charts skipped: no font (apt-get install fonts-dejavu-core, or set KDRAY_CHART_FONT to a .ttf)"
+    );
+    false
+}
+
+pub fn draw(d: &Data, dir: &Path) {
+    if d.kd_build.len() < 2 || !load_font() {
+        return;
+    }
+    std::fs::create_dir_all(dir).unwrap();
+    let build = dir.join("build_growth");
+    let trace = dir.join("trace_growth");
+    let n_log_n = |p: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        // N log N through the first kdray point, for the eye.
+        let (x0, y0) = p[0];
+        p.iter()
+            .map(|&(x, _)| (x, y0 * x * x.ln() / (x0 * x0.ln())))
+            .collect()
+    };
+    let build_series = vec![
+        ("kdray build (SAH kd-tree)", RED, d.kd_build.clone()),
+        ("Embree 3 build (BVH, HIGH)", BLUE, d.em_build.clone()),
+        (
+            "N log N (through kdray's first point)",
+            RGBColor(150, 150, 150),
+            n_log_n(&d.kd_build),
+        ),
+    ];
+    let trace_series = vec![
+        (
+            "kdray packets (kdr_intersect16/occluded16)",
+            RED,
+            d.kd_mrays.clone(),
+        ),
+        (
+            "Embree 3 rtcIntersect16/Occluded16",
+            BLUE,
+            d.em_mrays.clone(),
+        ),
+    ];
+    let bytes_note = match (d.kd_bytes.last(), d.em_bytes.last()) {
+        (Some(k), Some(e)) => format!(
+            "memory at {:.0}k triangles: kdray {:.1} B/tri, Embree {:.1} B/tri",
+            k.0 / 1e3,
+            k.1,
+            e.1
+        ),
+        (Some(k), None) => format!(
+            "memory at {:.0}k triangles: kdray {:.1} B/tri",
+            k.0 / 1e3,
+            k.1
+        ),
+        _ => String::new(),
+    };
+    for (path, title, ylabel, series, note) in [
+        (
+            &build,
+            "Build time vs triangles (bumpy tori, all cores)",
+            "build time, ms",
+            &build_series,
+            bytes_note.as_str(),
+        ),
+        (
+            &trace,
+            "Trace speed vs triangles (1024x1024 packets + shadow rays, 2 threads)",
+            "Mrays/s",
+            &trace_series,
+            "",
+        ),
+    ] {
+        let svg = path.with_extension("svg");
+        let png = path.with_extension("png");
+        let r1 = chart(
+            SVGBackend::new(&svg, (900, 560)).into_drawing_area(),
+            title,
+            ylabel,
+            series,
+            note,
+        );
+        let r2 = chart(
+            BitMapBackend::new(&png, (900, 560)).into_drawing_area(),
+            title,
+            ylabel,
+            series,
+            note,
+        );
+        match (r1, r2) {
+            (Ok(()), Ok(())) => println!("  chart: {} and .png", svg.display()),
+            (a, b) => println!("  chart {} failed: {a:?} {b:?}", path.display()),
+        }
+    }
+}
+
+type Series = Vec<(&'static str, RGBColor, Vec<(f64, f64)>)>;
+
+fn chart<DB: DrawingBackend>(
+    area: DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    ylabel: &str,
+    series: &Series,
+    note: &str,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    area.fill(&WHITE).map_err(e)?;
+    let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.2.iter().copied()).collect();
+    let (x0, x1) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+        (a.min(p.0), b.max(p.0))
+    });
+    let (y0, y1) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+        (a.min(p.1), b.max(p.1))
+    });
+    let mut c = ChartBuilder::on(&area)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(
+            (x0 * 0.8..x1 * 1.25).log_scale(),
+            (y0 * 0.7..y1 * 1.4).log_scale(),
+        )
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("triangles")
+        .y_desc(ylabel)
+        .x_label_formatter(&|x| {
+            if *x >= 1e6 {
+                format!("{:.0}M", x / 1e6)
+            } else {
+                format!("{:.0}k", x / 1e3)
+            }
+        })
+        .y_label_formatter(&|y| format!("{y}"))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    for (name, color, s) in series {
+        if s.is_empty() {
+            continue;
+        }
+        let col = *color;
+        c.draw_series(LineSeries::new(s.iter().copied(), col.stroke_width(2)))
+            .map_err(e)?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+        c.draw_series(s.iter().map(|&p| Circle::new(p, 4, col.filled())))
+            .map_err(e)?;
+    }
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    if !note.is_empty() {
+        area.draw_text(
+            note,
+            &("sans-serif", 14).into_font().color(&BLACK),
+            (80, 530),
+        )
+        .map_err(e)?;
+    }
+    area.present().map_err(e)?;
+    Ok(())
+}

@@ -1,0 +1,201 @@
+//! The cost of one kernel call, for the paper's Table 1 (`benches/paper.rs table1`): one 16-ray
+//! packet against many hot triangles, through the same kernel the traversal inlines
+//! ([`triaccel::intersect`]), with the traversal's split of a packet into register groups (SSE
+//! four 4-wide calls per triangle, AVX2 two, AVX-512 one; scalar sixteen). Not an API: it
+//! exists because only kernel code may hold the `unsafe` of the lane types.
+//!
+//! Each intersector measured is one arm of [`CostTriangles::new`] and of the dispatch in
+//! [`run`]; the others answer `None`.
+#![doc(hidden)]
+
+use super::Lanes;
+use super::dispatch::{CpuFeatures, Isa};
+use super::triaccel::{self, HitLanes, NO_HIT, RayLanes};
+use crate::geometry::TriAccel;
+use crate::ray::RayPacket16;
+use crate::scene::Intersector;
+use glam::Vec3;
+use std::time::Instant;
+
+/// Triangles precomputed into one intersector's records.
+#[doc(hidden)]
+pub struct CostTriangles {
+    intersector: Intersector,
+    triaccel: Vec<TriAccel>,
+}
+
+impl CostTriangles {
+    /// `None` for an intersector this module does not measure (yet), or if a triangle is
+    /// degenerate (the measurement must test every triangle it is given).
+    pub fn new(intersector: Intersector, tris: &[[Vec3; 3]]) -> Option<CostTriangles> {
+        let triaccel = match intersector {
+            Intersector::TriaccelPluecker => tris
+                .iter()
+                .enumerate()
+                .map(|(i, &p)| TriAccel::new(p, i as u32, 0))
+                .collect::<Option<Vec<_>>>()?,
+            _ => return None,
+        };
+        Some(CostTriangles {
+            intersector,
+            triaccel,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.triaccel.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.triaccel.is_empty()
+    }
+
+    /// How many of the records take the kernel's axis-aligned path (`ci` bit).
+    pub fn axis_aligned(&self) -> usize {
+        self.triaccel.iter().filter(|t| t.is_axis_aligned()).count()
+    }
+}
+
+/// One timed run: `passes` times every triangle against the packet.
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug)]
+pub struct CostRun {
+    /// Packet-triangle tests (each = all register groups of the 16 rays).
+    pub tests: u64,
+    /// Lane hits reported by the kernel, summed (16 per test for an all-hit packet).
+    pub lane_hits: u64,
+    pub seconds: f64,
+    /// Time-stamp-counter ticks (`rdtsc`); `None` off x86-64. On current CPUs the TSC runs at a
+    /// constant nominal rate, not at the core's actual clock.
+    pub tsc: Option<u64>,
+}
+
+fn tsc() -> Option<u64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: rdtsc exists on every x86-64 CPU and has no preconditions.
+        Some(unsafe { std::arch::x86_64::_rdtsc() })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    None
+}
+
+/// Runs `passes` passes of the whole triangle slice against the packet `rays` (all 16 lanes
+/// active; each pass starts from every lane's `tfar`), with closest-hit semantics. `None` if
+/// this CPU lacks `isa` or the records are of an intersector not measured here.
+#[doc(hidden)]
+pub fn run(
+    isa: Isa,
+    tris: &CostTriangles,
+    rays: &RayPacket16,
+    passes: u32,
+    axis_aligned_path: bool,
+) -> Option<CostRun> {
+    if !CpuFeatures::detect().has(isa) || tris.intersector != Intersector::TriaccelPluecker {
+        return None;
+    }
+    let t = &tris.triaccel;
+    let start = Instant::now();
+    let c0 = tsc();
+    let lane_hits = match isa {
+        Isa::Scalar => {
+            // SAFETY: the scalar lanes need no instruction set.
+            unsafe { passes_of::<f32, 16>(t, rays, passes, axis_aligned_path) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY (all three): the CPU has the feature, checked above.
+        Isa::Sse41 => unsafe { x86::sse(t, rays, passes, axis_aligned_path) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { x86::avx2(t, rays, passes, axis_aligned_path) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { x86::avx512(t, rays, passes, axis_aligned_path) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => return None,
+    };
+    let c1 = tsc();
+    Some(CostRun {
+        tests: passes as u64 * t.len() as u64,
+        lane_hits,
+        seconds: start.elapsed().as_secs_f64(),
+        tsc: c0.zip(c1).map(|(a, b)| b.wrapping_sub(a)),
+    })
+}
+
+/// # Safety
+/// `L`'s instruction set must be available, and this inlined into code compiled with it.
+#[inline(always)]
+unsafe fn passes_of<L: Lanes, const G: usize>(
+    tris: &[TriAccel],
+    rays: &RayPacket16,
+    passes: u32,
+    axis_aligned_path: bool,
+) -> u64 {
+    // SAFETY: lane operations under the caller's contract; every load reads `L::WIDTH` floats
+    // at `g * WIDTH` of a 16-float array, `G * WIDTH == 16`.
+    unsafe {
+        let w = L::WIDTH;
+        debug_assert_eq!(G * w, 16);
+        let lanes: [RayLanes<L>; G] = std::array::from_fn(|g| {
+            let at = |a: &[f32; 16]| L::load(a.as_ptr().add(g * w));
+            RayLanes {
+                org: [at(&rays.org_x), at(&rays.org_y), at(&rays.org_z)],
+                dir: [at(&rays.dir_x), at(&rays.dir_y), at(&rays.dir_z)],
+                tnear: at(&rays.tnear),
+            }
+        });
+        let tfar: [L; G] = std::array::from_fn(|g| L::load(rays.tfar.as_ptr().add(g * w)));
+        let all = L::mask_from_bits((1u32 << w) - 1);
+        let mut lane_hits = 0u64;
+        for _ in 0..passes {
+            let mut hit: [HitLanes<L>; G] = std::array::from_fn(|g| HitLanes {
+                t: tfar[g],
+                u: L::splat(0.0),
+                v: L::splat(0.0),
+                id: L::ids_splat(NO_HIT),
+            });
+            for (i, tri) in tris.iter().enumerate() {
+                for g in 0..G {
+                    let m = triaccel::intersect::<L, false>(
+                        tri,
+                        i as u32,
+                        &lanes[g],
+                        &mut hit[g],
+                        all,
+                        axis_aligned_path,
+                    );
+                    lane_hits += L::mask_bits(m).count_ones() as u64;
+                }
+            }
+            // The hits must look used, or the blends could be dropped.
+            std::hint::black_box(&hit);
+        }
+        lane_hits
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::*;
+    use std::arch::x86_64::{__m128, __m256, __m512};
+
+    macro_rules! entry {
+        ($name:ident, $feature:literal, $lanes:ty, $g:literal) => {
+            /// # Safety
+            #[doc = concat!("`", $feature, "` must be available.")]
+            #[target_feature(enable = $feature)]
+            pub unsafe fn $name(
+                tris: &[TriAccel],
+                rays: &RayPacket16,
+                passes: u32,
+                axis_aligned_path: bool,
+            ) -> u64 {
+                // SAFETY: compiled with the feature, which the caller guarantees.
+                unsafe { passes_of::<$lanes, $g>(tris, rays, passes, axis_aligned_path) }
+            }
+        };
+    }
+
+    entry!(sse, "sse4.1", __m128, 4);
+    entry!(avx2, "avx2", __m256, 2);
+    entry!(avx512, "avx512f", __m512, 1);
+}
