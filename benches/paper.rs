@@ -75,6 +75,7 @@ fn main() {
             "table3" => table3(cfg),
             "growth" => growth(cfg),
             "scenes" => scene_counts(cfg),
+            "charts" => redraw(cfg),
             other => panic!("unknown section {other:?}: table1, table2, table3, growth"),
         }
         println!("({s}: {:.1} s)\n", t.elapsed().as_secs_f64());
@@ -109,23 +110,36 @@ struct Variant<'a> {
     view: View,
     flags: u32,
     secs: Vec<f64>,
+    cpu: Vec<f64>,
     rays: u64,
 }
 
 /// Warm-up frame, then `runs` rounds over every variant in turn.
 fn measure(variants: &mut [Variant], runs: usize) {
     for v in variants.iter_mut() {
-        v.rays = common::render(v.scene, &v.view, v.flags).1;
+        v.rays = common::render(v.scene, &v.view, v.flags).rays;
     }
     for _ in 0..runs {
         for v in variants.iter_mut() {
-            v.secs.push(common::render(v.scene, &v.view, v.flags).0);
+            let f = common::render(v.scene, &v.view, v.flags);
+            v.secs.push(f.secs);
+            v.cpu.push(f.cpu_secs);
         }
     }
 }
 
 fn fps(v: &Variant) -> Spread {
     Spread::of(&v.secs).map(|s| 1.0 / s)
+}
+
+/// Frames per CPU-second of the tracing threads, times the threads (see `common::Frame`).
+fn cpu_fps(v: &Variant) -> String {
+    let s = Spread::of(&v.cpu);
+    if s.median > 0.0 {
+        format!("{:.2}", 1.0 / s.median)
+    } else {
+        "-".into()
+    }
 }
 
 /// Median and range of `b / a` per round, in frames per second (so of `a.secs / b.secs`).
@@ -228,6 +242,7 @@ fn table2(cfg: Cfg) {
                 view: *view,
                 flags: f,
                 secs: Vec::new(),
+                cpu: Vec::new(),
                 rays: 0,
             });
         }
@@ -235,18 +250,20 @@ fn table2(cfg: Cfg) {
     measure(&mut variants, cfg.runs);
     println!("\n(triangle tests saved: `cargo bench --bench paper --features stats -- table2`)\n");
     println!(
-        "| scene | triangles | fps, mailbox off | fps, mailbox on | on / off (per round) | Mrays/s on | paper: tris, fps off / on (4 threads, Core 2, 2007) |"
+        "| scene | triangles | fps, mailbox off | fps, mailbox on | on / off (per round) | Mrays/s on | cpu fps off / on | paper: tris, fps off / on (4 threads, Core 2, 2007) |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for (k, (label, ptris, pfps, scene, _)) in built.iter().enumerate() {
         let (off, on) = (&variants[2 * k], &variants[2 * k + 1]);
         println!(
-            "| {label} | {} | {} | {} | {} | {:.1} | {ptris}, {pfps} |",
+            "| {label} | {} | {} | {} | {} | {:.1} | {} / {} | {ptris}, {pfps} |",
             scene.info().unwrap().triangles,
             fps(off).fmt(2),
             fps(on).fmt(2),
             gain(off, on).fmt(3),
-            on.rays as f64 * Spread::of(&on.secs).map(|s| 1.0 / s).median / 1e6,
+            on.rays as f64 * fps(on).median / 1e6,
+            cpu_fps(off),
+            cpu_fps(on),
         );
     }
 }
@@ -367,6 +384,7 @@ fn table3(cfg: Cfg) {
                 view: *view,
                 flags: flags::DEFAULT,
                 secs: Vec::new(),
+                cpu: Vec::new(),
                 rays: 0,
             });
         }
@@ -374,9 +392,9 @@ fn table3(cfg: Cfg) {
     measure(&mut variants, cfg.runs);
     println!();
     println!(
-        "| scene | triangles | axis-aligned triangles | primary rays hitting one (of hits) | fps, path off | fps, path on | on / off (per round) | paper: tris, fps off / on |"
+        "| scene | triangles | axis-aligned triangles | primary rays hitting one (of hits) | fps, path off | fps, path on | on / off (per round) | cpu fps off / on | paper: tris, fps off / on |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for (k, (label, paper, pair, view)) in built.iter().enumerate() {
         let (off, on) = (&variants[2 * k], &variants[2 * k + 1]);
         let scene = &pair[1];
@@ -397,7 +415,7 @@ fn table3(cfg: Cfg) {
         }
         let rays = view.tiles() as f64 * 16.0;
         println!(
-            "| {label} | {} | {:.1}% | {:.1}% ({:.1}%) | {} | {} | {} | {paper} |",
+            "| {label} | {} | {:.1}% | {:.1}% ({:.1}%) | {} | {} | {} | {} / {} | {paper} |",
             info.triangles,
             100.0 * info.axis_aligned_triangles as f64 / info.triangles as f64,
             100.0 * aa as f64 / rays,
@@ -405,6 +423,8 @@ fn table3(cfg: Cfg) {
             fps(off).fmt(2),
             fps(on).fmt(2),
             gain(off, on).fmt(3),
+            cpu_fps(off),
+            cpu_fps(on),
         );
     }
 }
@@ -615,6 +635,7 @@ fn growth(cfg: Cfg) {
             view,
             flags: flags::DEFAULT,
             secs: Vec::new(),
+            cpu: Vec::new(),
             rays: 0,
         }];
         measure(&mut v, cfg.runs);
@@ -690,12 +711,88 @@ fn growth(cfg: Cfg) {
         show(fit(&|p| p.kd_mrays.map(|s| 1.0 / s.median))),
         show(fit(&|p| p.em_mrays.map(|s| 1.0 / s.median))),
     );
-    let dir = if cfg.smoke {
-        out.clone()
+    save(&points, &out.join(growth_file(cfg)));
+    charts::draw(&points_for_charts(&points), &chart_dir(cfg));
+}
+
+fn growth_file(cfg: Cfg) -> &'static str {
+    if cfg.smoke {
+        "growth-smoke.tsv"
+    } else {
+        "growth.tsv"
+    }
+}
+
+fn chart_dir(cfg: Cfg) -> PathBuf {
+    if cfg.smoke {
+        common::out_dir()
     } else {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs")
+    }
+}
+
+/// The medians of a growth run, so that `charts` can redraw without re-measuring.
+fn save(points: &[Point], path: &std::path::Path) {
+    let m = |s: Option<Spread>| s.map_or(f64::NAN, |s| s.median);
+    let mut t = String::from(
+        "tris\tkd_build_s\tkd_bytes\tem_build_s\tem_bytes\tkd_mrays_c\tem_mrays\tkd_mrays\n",
+    );
+    for p in points {
+        t += &format!(
+            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\n",
+            p.tris,
+            m(p.kd_build),
+            p.kd_bytes,
+            m(p.em_build),
+            p.em_bytes,
+            m(p.kd_mrays_c),
+            m(p.em_mrays),
+            m(p.kd_mrays)
+        );
+    }
+    std::fs::write(path, t).unwrap();
+    println!("  medians saved to {}", path.display());
+}
+
+/// `charts`: redraws the growth charts from the last growth run's saved medians.
+fn redraw(cfg: Cfg) {
+    let path = common::out_dir().join(growth_file(cfg));
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        println!(
+            "skipped: {} not found (run the growth section first)",
+            path.display()
+        );
+        return;
     };
-    charts::draw(&points_for_charts(&points), &dir);
+    let one = |x: f64| {
+        (!x.is_nan()).then_some(Spread {
+            median: x,
+            min: x,
+            max: x,
+        })
+    };
+    let points: Vec<Point> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<f64> = l
+                .split('\t')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect();
+            Point {
+                tris: f[0] as u64,
+                kd_build: one(f[1]),
+                kd_bytes: f[2],
+                em_build: one(f[3]),
+                em_bytes: if f[4].is_nan() { 0.0 } else { f[4] },
+                kd_mrays_c: one(f[5]),
+                em_mrays: one(f[6]),
+                kd_mrays: one(f[7]),
+                kd_build_c: None,
+            }
+        })
+        .collect();
+    charts::draw(&points_for_charts(&points), &chart_dir(cfg));
 }
 
 /// Runs `benches/embree.sh` on the same meshes (OBJ) and merges its `RESULT` lines.

@@ -49,7 +49,7 @@ pub fn draw(d: &Data, dir: &Path) {
     let trace = dir.join("trace_growth");
     let n_log_n = |p: &[(f64, f64)]| -> Vec<(f64, f64)> {
         // N log N through the first kdray point, for the eye.
-        let (x0, y0) = p[0];
+        let (x0, y0) = p[p.len() - 1];
         p.iter()
             .map(|&(x, _)| (x, y0 * x * x.ln() / (x0 * x0.ln())))
             .collect()
@@ -58,7 +58,7 @@ pub fn draw(d: &Data, dir: &Path) {
         ("kdray build (SAH kd-tree)", RED, d.kd_build.clone()),
         ("Embree 3 build (BVH, HIGH)", BLUE, d.em_build.clone()),
         (
-            "N log N (through kdray's first point)",
+            "N log N (through kdray's largest)",
             RGBColor(150, 150, 150),
             n_log_n(&d.kd_build),
         ),
@@ -89,37 +89,41 @@ pub fn draw(d: &Data, dir: &Path) {
         ),
         _ => String::new(),
     };
-    for (path, title, ylabel, series, note) in [
+    for (path, title, ylabel, series, note, log_y) in [
         (
             &build,
             "Build time vs triangles (bumpy tori, all cores)",
             "build time, ms",
             &build_series,
             bytes_note.as_str(),
+            true,
         ),
         (
             &trace,
-            "Trace speed vs triangles (1024x1024 packets + shadow rays, 2 threads)",
-            "Mrays/s",
+            "Trace speed vs triangles (bumpy tori, 1024x1024 packets + shadows, 2 threads)",
+            "Mrays/s (primary + shadow)",
             &trace_series,
-            "",
+            "same rays for both libraries, one process, alternating (benches/embree.sh)",
+            false,
         ),
     ] {
         let svg = path.with_extension("svg");
         let png = path.with_extension("png");
         let r1 = chart(
-            SVGBackend::new(&svg, (900, 560)).into_drawing_area(),
+            SVGBackend::new(&svg, (900, 590)).into_drawing_area(),
             title,
             ylabel,
             series,
             note,
+            log_y,
         );
         let r2 = chart(
-            BitMapBackend::new(&png, (900, 560)).into_drawing_area(),
+            BitMapBackend::new(&png, (900, 590)).into_drawing_area(),
             title,
             ylabel,
             series,
             note,
+            log_y,
         );
         match (r1, r2) {
             (Ok(()), Ok(())) => println!("  chart: {} and .png", svg.display()),
@@ -130,12 +134,14 @@ pub fn draw(d: &Data, dir: &Path) {
 
 type Series = Vec<(&'static str, RGBColor, Vec<(f64, f64)>)>;
 
+/// Draws one chart; `log_y` for a log-scale value axis (build time), else linear from 0.
 fn chart<DB: DrawingBackend>(
     area: DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     ylabel: &str,
     series: &Series,
     note: &str,
+    log_y: bool,
 ) -> Result<(), String>
 where
     DB::ErrorType: 'static,
@@ -149,54 +155,70 @@ where
     let (y0, y1) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
         (a.min(p.1), b.max(p.1))
     });
-    let mut c = ChartBuilder::on(&area)
-        .caption(title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
-        .build_cartesian_2d(
-            (x0 * 0.8..x1 * 1.25).log_scale(),
-            (y0 * 0.7..y1 * 1.4).log_scale(),
-        )
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("triangles")
-        .y_desc(ylabel)
-        .x_label_formatter(&|x| {
-            if *x >= 1e6 {
-                format!("{:.0}M", x / 1e6)
-            } else {
-                format!("{:.0}k", x / 1e3)
-            }
-        })
-        .y_label_formatter(&|y| format!("{y}"))
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(e)?;
-    for (name, color, s) in series {
-        if s.is_empty() {
-            continue;
+    let xfmt = |x: &f64| {
+        if *x >= 1e6 {
+            format!("{:.0}M", x / 1e6)
+        } else {
+            format!("{:.0}k", x / 1e3)
         }
-        let col = *color;
-        c.draw_series(LineSeries::new(s.iter().copied(), col.stroke_width(2)))
-            .map_err(e)?
-            .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-        c.draw_series(s.iter().map(|&p| Circle::new(p, 4, col.filled())))
-            .map_err(e)?;
+    };
+    // The two axis kinds are different types: one body, instantiated twice.
+    macro_rules! body {
+        ($yrange:expr) => {{
+            let mut c = ChartBuilder::on(&area)
+                .caption(title, ("sans-serif", 20))
+                .margin(12)
+                .margin_bottom(34)
+                .x_label_area_size(45)
+                .y_label_area_size(65)
+                .build_cartesian_2d((x0 * 0.8..x1 * 1.25).log_scale(), $yrange)
+                .map_err(e)?;
+            c.configure_mesh()
+                .x_desc("triangles")
+                .y_desc(ylabel)
+                .x_label_formatter(&xfmt)
+                .y_labels(12)
+                .y_label_formatter(&|y| format!("{y}"))
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(e)?;
+            for (name, color, s) in series {
+                if s.is_empty() {
+                    continue;
+                }
+                let col = *color;
+                c.draw_series(LineSeries::new(s.iter().copied(), col.stroke_width(2)))
+                    .map_err(e)?
+                    .label(*name)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                    });
+                c.draw_series(s.iter().map(|&p| Circle::new(p, 4, col.filled())))
+                    .map_err(e)?;
+            }
+            c.configure_series_labels()
+                .position(if log_y {
+                    SeriesLabelPosition::UpperLeft
+                } else {
+                    SeriesLabelPosition::UpperRight
+                })
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw()
+                .map_err(e)?;
+        }};
     }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(e)?;
+    if log_y {
+        body!((y0 * 0.7..y1 * 1.4).log_scale());
+    } else {
+        body!(0.0..y1 * 1.15);
+    }
     if !note.is_empty() {
         area.draw_text(
             note,
             &("sans-serif", 14).into_font().color(&BLACK),
-            (80, 530),
+            (90, 572),
         )
         .map_err(e)?;
     }

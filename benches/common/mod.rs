@@ -198,10 +198,29 @@ pub fn trace_tile(
     16 + valid.iter().filter(|&&v| v).count() as u64
 }
 
-/// One frame with packets on `THREADS` threads: (seconds, rays traced).
-pub fn render(scene: &Scene, view: &View, flags: u32) -> (f64, u64) {
+/// This thread's CPU time so far, in seconds (Linux: `/proc/thread-self/schedstat`, whose first
+/// field is nanoseconds on the CPU); `None` elsewhere.
+pub fn thread_cpu() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(s.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+}
+
+/// One traced frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame {
+    /// Wall clock.
+    pub secs: f64,
+    /// CPU seconds of the tracing threads over `THREADS`: the wall time the frame would take
+    /// if other load on the machine only stole time slices (0 where unknown).
+    pub cpu_secs: f64,
+    pub rays: u64,
+}
+
+/// One frame with packets on `THREADS` threads.
+pub fn render(scene: &Scene, view: &View, flags: u32) -> Frame {
     let next = AtomicUsize::new(0);
     let rays = AtomicU64::new(0);
+    let cpu_ns = AtomicU64::new(0);
     let n = view.tiles();
     const CHUNK: usize = 64; // tiles a thread takes at once
     let t0 = Instant::now();
@@ -209,6 +228,7 @@ pub fn render(scene: &Scene, view: &View, flags: u32) -> (f64, u64) {
         for _ in 0..THREADS {
             s.spawn(|| {
                 let mut count = 0;
+                let c0 = thread_cpu();
                 loop {
                     let start = next.fetch_add(CHUNK, Ordering::Relaxed);
                     if start >= n {
@@ -219,10 +239,17 @@ pub fn render(scene: &Scene, view: &View, flags: u32) -> (f64, u64) {
                     }
                 }
                 rays.fetch_add(count, Ordering::Relaxed);
+                if let (Some(a), Some(b)) = (c0, thread_cpu()) {
+                    cpu_ns.fetch_add(((b - a) * 1e9) as u64, Ordering::Relaxed);
+                }
             });
         }
     });
-    (t0.elapsed().as_secs_f64(), rays.into_inner())
+    Frame {
+        secs: t0.elapsed().as_secs_f64(),
+        cpu_secs: cpu_ns.into_inner() as f64 * 1e-9 / THREADS as f64,
+        rays: rays.into_inner(),
+    }
 }
 
 /// Axis-aligned in the TriAccel sense: the normal, computed as `TriAccel::new` does (double
