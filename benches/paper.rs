@@ -104,6 +104,43 @@ fn bunny() -> Option<Mesh> {
     Some(s.meshes()[0].clone())
 }
 
+/// With `KDRAY_PAPER_IMAGES` set: a 256x256 picture of what `view` sees (shadowed pixels
+/// darker), as `target/paper/<name>.png`.
+fn picture(scene: &Scene, view: &View, name: &str) {
+    if std::env::var_os("KDRAY_PAPER_IMAGES").is_none() {
+        return;
+    }
+    let mut v = *view;
+    v.size = 256;
+    let mut shade = vec![0.1f32; 256 * 256];
+    for t in 0..v.tiles() {
+        let rays = v.tile(t);
+        let mut hits = Vec::new();
+        common::trace_tile(scene, &v, t, flags::DEFAULT, |i, h| hits.push((i, *h)));
+        for (i, h) in hits {
+            if !h.is_hit() {
+                continue;
+            }
+            let d = common::normalize(rays[i].dir);
+            let n = common::normalize(h.ng);
+            let k = (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs();
+            let lit = !scene.occluded1(&v.shadow(&rays[i], &h), 0).unwrap();
+            let (tx, ty) = ((t % 64) * 4 + i % 4, (t / 64) * 4 + i / 4);
+            shade[ty * 256 + tx] = 0.15 + k * if lit { 0.8 } else { 0.25 };
+        }
+    }
+    let safe: String = name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    charts::snapshot(
+        &common::out_dir().join(format!("{safe}.png")),
+        256,
+        256,
+        &shade,
+    );
+}
+
 /// A figure measured over rounds: one frame per variant per round.
 struct Variant<'a> {
     scene: &'a Scene,
@@ -210,6 +247,7 @@ fn table2(cfg: Cfg) {
             info.references as f64 / info.triangles as f64
         );
         let view = View::framing(&scene, cfg.size);
+        picture(&scene, &view, &label);
         built.push((label, ptris, pfps, scene, view));
     }
     if stats::ENABLED {
@@ -374,6 +412,7 @@ fn table3(cfg: Cfg) {
             Some((eye, at, light)) => View::look_at(eye, at, light, 10.0, cfg.size),
             None => View::framing(&pair[0], cfg.size),
         };
+        picture(&pair[1], &view, &label);
         built.push((label, paper, pair, view));
     }
     let mut variants: Vec<Variant> = Vec::new();
@@ -480,8 +519,9 @@ fn table1(cfg: Cfg) {
     println!(
         "== Table 1: one 16-ray packet against one triangle (closest hit), data hot in L1 ({n} \
          triangles x {passes} passes per measurement, median of {reps} [min..max]); ns from the \
-         wall clock, ticks from the time-stamp counter (rdtsc: constant nominal rate on this CPU, \
-         not core cycles)"
+         wall clock and from the thread's CPU time (/proc/thread-self/schedstat: leaves out time \
+         the thread was preempted), ticks from the time-stamp counter (rdtsc: a constant nominal \
+         rate on this CPU, not core cycles; wall time, so preemption included)"
     );
     println!("paper (Pentium 4, core clocks): {PAPER_P4}");
     let rays = table1_packet();
@@ -504,15 +544,15 @@ fn table1(cfg: Cfg) {
     };
     println!();
     println!(
-        "| intersector | ISA (calls per packet) | case | ns per packet-triangle test | TSC ticks per test | paper P4 clocks |"
+        "| intersector | ISA (calls per packet) | case | ns per packet-triangle test (wall) | ns per test (thread CPU time) | TSC ticks per test (wall) | paper P4 clocks |"
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     let mut ghz = Vec::new();
     for &ix in INTERSECTORS {
         for isa in Isa::ALL {
             if !cpu.has(isa) {
                 println!(
-                    "| {} | {} | - | (not on this CPU) | | |",
+                    "| {} | {} | - | (not on this CPU) | | | |",
                     ix.name(),
                     isa.name()
                 );
@@ -529,9 +569,13 @@ fn table1(cfg: Cfg) {
                 assert_eq!(tris.axis_aligned() == n, !general);
                 // Warm-up: caches, and the core's clock up.
                 cost::run(isa, &tris, &rays, passes, aap).unwrap();
-                let (mut ns, mut ticks) = (Vec::new(), Vec::new());
+                let (mut ns, mut ticks, mut cpu_ns) = (Vec::new(), Vec::new(), Vec::new());
                 for _ in 0..reps {
+                    let c0 = common::thread_cpu();
                     let r = cost::run(isa, &tris, &rays, passes, aap).unwrap();
+                    if let (Some(a), Some(b)) = (c0, common::thread_cpu()) {
+                        cpu_ns.push(1e9 * (b - a) / r.tests as f64);
+                    }
                     let expect = if miss { 0 } else { 16 * r.tests };
                     assert_eq!(
                         r.lane_hits, expect,
@@ -548,8 +592,13 @@ fn table1(cfg: Cfg) {
                 } else {
                     Spread::of(&ticks).fmt(0)
                 };
+                let cpu_ns = if cpu_ns.is_empty() {
+                    "-".into()
+                } else {
+                    Spread::of(&cpu_ns).fmt(2)
+                };
                 println!(
-                    "| {} | {} ({calls}) | {label} | {} | {ticks} | {} |",
+                    "| {} | {} ({calls}) | {label} | {} | {cpu_ns} | {ticks} | {} |",
                     ix.name(),
                     isa.name(),
                     Spread::of(&ns).fmt(2),

@@ -225,3 +225,18 @@ where
     area.present().map_err(e)?;
     Ok(())
 }
+
+/// Writes a grey image (`shade` per pixel, 0..1, row-major, `w` x `h`) as PNG: to look at what
+/// a bench's camera sees.
+pub fn snapshot(path: &Path, w: u32, h: u32, shade: &[f32]) {
+    let area = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    for y in 0..h {
+        for x in 0..w {
+            let g = (255.0 * shade[(y * w + x) as usize].clamp(0.0, 1.0)) as u8;
+            area.draw_pixel((x as i32, y as i32), &RGBColor(g, g, g))
+                .unwrap();
+        }
+    }
+    area.present().unwrap();
+    println!("  image: {}", path.display());
+}
