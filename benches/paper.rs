@@ -169,6 +169,16 @@ fn fps(v: &Variant) -> Spread {
     Spread::of(&v.secs).map(|s| 1.0 / s)
 }
 
+/// `gain` on the CPU-time frame rates.
+fn cpu_gain(a: &Variant, b: &Variant) -> String {
+    let r: Vec<f64> = a.cpu.iter().zip(&b.cpu).map(|(x, y)| x / y).collect();
+    if r.iter().all(|x| x.is_finite()) {
+        Spread::of(&r).fmt(3)
+    } else {
+        "-".into()
+    }
+}
+
 /// Frames per CPU-second of the tracing threads, times the threads (see `common::Frame`).
 fn cpu_fps(v: &Variant) -> String {
     let s = Spread::of(&v.cpu);
@@ -288,13 +298,13 @@ fn table2(cfg: Cfg) {
     measure(&mut variants, cfg.runs);
     println!("\n(triangle tests saved: `cargo bench --bench paper --features stats -- table2`)\n");
     println!(
-        "| scene | triangles | fps, mailbox off | fps, mailbox on | on / off (per round) | Mrays/s on | cpu fps off / on | paper: tris, fps off / on (4 threads, Core 2, 2007) |"
+        "| scene | triangles | fps, mailbox off | fps, mailbox on | on / off (per round) | Mrays/s on | cpu fps off / on | cpu on / off (per round) | paper: tris, fps off / on (4 threads, Core 2, 2007) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for (k, (label, ptris, pfps, scene, _)) in built.iter().enumerate() {
         let (off, on) = (&variants[2 * k], &variants[2 * k + 1]);
         println!(
-            "| {label} | {} | {} | {} | {} | {:.1} | {} / {} | {ptris}, {pfps} |",
+            "| {label} | {} | {} | {} | {} | {:.1} | {} / {} | {} | {ptris}, {pfps} |",
             scene.info().unwrap().triangles,
             fps(off).fmt(2),
             fps(on).fmt(2),
@@ -302,6 +312,7 @@ fn table2(cfg: Cfg) {
             on.rays as f64 * fps(on).median / 1e6,
             cpu_fps(off),
             cpu_fps(on),
+            cpu_gain(off, on),
         );
     }
 }
@@ -431,9 +442,9 @@ fn table3(cfg: Cfg) {
     measure(&mut variants, cfg.runs);
     println!();
     println!(
-        "| scene | triangles | axis-aligned triangles | primary rays hitting one (of hits) | fps, path off | fps, path on | on / off (per round) | cpu fps off / on | paper: tris, fps off / on |"
+        "| scene | triangles | axis-aligned triangles | primary rays hitting one (of hits) | fps, path off | fps, path on | on / off (per round) | cpu fps off / on | cpu on / off (per round) | paper: tris, fps off / on |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for (k, (label, paper, pair, view)) in built.iter().enumerate() {
         let (off, on) = (&variants[2 * k], &variants[2 * k + 1]);
         let scene = &pair[1];
@@ -454,7 +465,7 @@ fn table3(cfg: Cfg) {
         }
         let rays = view.tiles() as f64 * 16.0;
         println!(
-            "| {label} | {} | {:.1}% | {:.1}% ({:.1}%) | {} | {} | {} | {} / {} | {paper} |",
+            "| {label} | {} | {:.1}% | {:.1}% ({:.1}%) | {} | {} | {} | {} / {} | {} | {paper} |",
             info.triangles,
             100.0 * info.axis_aligned_triangles as f64 / info.triangles as f64,
             100.0 * aa as f64 / rays,
@@ -464,6 +475,7 @@ fn table3(cfg: Cfg) {
             gain(off, on).fmt(3),
             cpu_fps(off),
             cpu_fps(on),
+            cpu_gain(off, on),
         );
     }
 }
@@ -733,26 +745,36 @@ fn growth(cfg: Cfg) {
         );
     }
     // Growth exponents: time ~ N^k; N log N over this range fits k a little above 1.
-    let fit = |f: &dyn Fn(&Point) -> Option<f64>| {
+    let fit_from = |from: u64, f: &dyn Fn(&Point) -> Option<f64>| {
         let pts: Vec<(f64, f64)> = points
             .iter()
+            .filter(|p| p.tris >= from)
             .filter_map(|p| f(p).map(|y| (p.tris as f64, y)))
             .collect();
         (pts.len() >= 2).then(|| common::growth_exponent(&pts))
     };
-    let nlogn: Vec<(f64, f64)> = points
-        .iter()
-        .map(|p| (p.tris as f64, p.tris as f64 * (p.tris as f64).ln()))
-        .collect();
+    let fit = |f: &dyn Fn(&Point) -> Option<f64>| fit_from(0, f);
+    let nlogn = |from: u64| {
+        let pts: Vec<(f64, f64)> = points
+            .iter()
+            .filter(|p| p.tris >= from)
+            .map(|p| (p.tris as f64, p.tris as f64 * (p.tris as f64).ln()))
+            .collect();
+        (pts.len() >= 2).then(|| common::growth_exponent(&pts))
+    };
     let show = |k: Option<f64>| k.map_or("-".into(), |k| format!("{k:.3}"));
     println!();
-    println!(
-        "growth exponent k of build time ~ N^k (least squares on log-log): kdray {}, Embree HIGH {}; \
-         a pure N log N over these sizes gives {:.3}",
-        show(fit(&|p| p.kd_build.map(|s| s.median))),
-        show(fit(&|p| p.em_build.map(|s| s.median))),
-        common::growth_exponent(&nlogn)
-    );
+    // Small scenes carry fixed costs (threads, allocation): also fit the large end alone.
+    let big = if cfg.smoke { 0 } else { 100_000 };
+    for from in [0, big] {
+        println!(
+            "growth exponent k of build time ~ N^k (least squares on log-log, sizes >= {from}): \
+             kdray {}, Embree HIGH {}; a pure N log N over these sizes gives {}",
+            show(fit_from(from, &|p| p.kd_build.map(|s| s.median))),
+            show(fit_from(from, &|p| p.em_build.map(|s| s.median))),
+            show(nlogn(from))
+        );
+    }
     println!(
         "trace cost (seconds per ray ~ N^k): kdray {} (C API, same rays as Embree) / {} (this \
          bench's camera), Embree {}",
