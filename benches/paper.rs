@@ -643,6 +643,9 @@ struct Point {
     em_mrays: Option<Spread>,
     kd_mrays_c: Option<Spread>, // kdray in the Embree bench (C API)
     kd_build_c: Option<f64>,
+    // Mrays per thread-CPU-second x threads (Embree bench): less sensitive to other load.
+    kd_cpu_c: Option<f64>,
+    em_cpu: Option<f64>,
 }
 
 fn growth(cfg: Cfg) {
@@ -722,14 +725,14 @@ fn growth(cfg: Cfg) {
     }
     println!();
     println!(
-        "| triangles | kdray build ms | kdray B/tri | Embree 3 HIGH build ms (rtcCommitScene) | Embree B/tri | kdray Mrays/s (C API, Embree bench) | Embree Mrays/s (rtcIntersect16) | kdray Mrays/s (this bench's camera) |"
+        "| triangles | kdray build ms | kdray B/tri | Embree 3 HIGH build ms (rtcCommitScene) | Embree B/tri | kdray Mrays/s (C API, Embree bench) | Embree Mrays/s (rtcIntersect16) | cpu Mrays/s: kdray / Embree | kdray Mrays/s (this bench's camera) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let ms = |s: Option<Spread>| s.map_or("-".into(), |s| s.map(|x| 1e3 * x).fmt(1));
     let mr = |s: Option<Spread>| s.map_or("-".into(), |s| s.fmt(2));
     for p in &points {
         println!(
-            "| {} | {} | {:.1} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {:.1} | {} | {} | {} | {} | {} / {} | {} |",
             p.tris,
             ms(p.kd_build),
             p.kd_bytes,
@@ -741,6 +744,8 @@ fn growth(cfg: Cfg) {
             },
             mr(p.kd_mrays_c),
             mr(p.em_mrays),
+            p.kd_cpu_c.map_or("-".into(), |x| format!("{x:.2}")),
+            p.em_cpu.map_or("-".into(), |x| format!("{x:.2}")),
             mr(p.kd_mrays),
         );
     }
@@ -782,6 +787,11 @@ fn growth(cfg: Cfg) {
         show(fit(&|p| p.kd_mrays.map(|s| 1.0 / s.median))),
         show(fit(&|p| p.em_mrays.map(|s| 1.0 / s.median))),
     );
+    println!(
+        "trace cost in CPU time (seconds per ray ~ N^k): kdray {}, Embree {}",
+        show(fit(&|p| p.kd_cpu_c.map(|x| 1.0 / x))),
+        show(fit(&|p| p.em_cpu.map(|x| 1.0 / x))),
+    );
     save(&points, &out.join(growth_file(cfg)));
     charts::draw(&points_for_charts(&points), &chart_dir(cfg));
 }
@@ -806,11 +816,11 @@ fn chart_dir(cfg: Cfg) -> PathBuf {
 fn save(points: &[Point], path: &std::path::Path) {
     let m = |s: Option<Spread>| s.map_or(f64::NAN, |s| s.median);
     let mut t = String::from(
-        "tris\tkd_build_s\tkd_bytes\tem_build_s\tem_bytes\tkd_mrays_c\tem_mrays\tkd_mrays\n",
+        "tris\tkd_build_s\tkd_bytes\tem_build_s\tem_bytes\tkd_mrays_c\tem_mrays\tkd_mrays\tkd_cpu_c\tem_cpu\n",
     );
     for p in points {
         t += &format!(
-            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\n",
+            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\n",
             p.tris,
             m(p.kd_build),
             p.kd_bytes,
@@ -818,7 +828,9 @@ fn save(points: &[Point], path: &std::path::Path) {
             p.em_bytes,
             m(p.kd_mrays_c),
             m(p.em_mrays),
-            m(p.kd_mrays)
+            m(p.kd_mrays),
+            p.kd_cpu_c.unwrap_or(f64::NAN),
+            p.em_cpu.unwrap_or(f64::NAN)
         );
     }
     std::fs::write(path, t).unwrap();
@@ -846,10 +858,11 @@ fn redraw(cfg: Cfg) {
         .lines()
         .skip(1)
         .map(|l| {
-            let f: Vec<f64> = l
+            let mut f: Vec<f64> = l
                 .split('\t')
                 .map(|x| x.parse().unwrap_or(f64::NAN))
                 .collect();
+            f.resize(10, f64::NAN);
             Point {
                 tris: f[0] as u64,
                 kd_build: one(f[1]),
@@ -860,6 +873,8 @@ fn redraw(cfg: Cfg) {
                 em_mrays: one(f[6]),
                 kd_mrays: one(f[7]),
                 kd_build_c: None,
+                kd_cpu_c: (!f[8].is_nan()).then_some(f[8]),
+                em_cpu: (!f[9].is_nan()).then_some(f[9]),
             }
         })
         .collect();
@@ -928,6 +943,8 @@ fn embree_side(cfg: Cfg, objs: &[PathBuf], points: &mut [Point]) {
                 "embree_high_max",
                 1.0,
             );
+            p.kd_cpu_c = num("kdray_cpu_mrays");
+            p.em_cpu = num("embree_high_cpu_mrays");
         }
     }
     for p in points.iter() {
@@ -953,6 +970,8 @@ fn points_for_charts(points: &[Point]) -> charts::Data {
         em_build: col(&|p| p.em_build.map(|s| 1e3 * s.median)),
         kd_mrays: col(&|p| p.kd_mrays_c.or(p.kd_mrays).map(|s| s.median)),
         em_mrays: col(&|p| p.em_mrays.map(|s| s.median)),
+        kd_cpu: col(&|p| p.kd_cpu_c),
+        em_cpu: col(&|p| p.em_cpu),
         kd_bytes: col(&|p| Some(p.kd_bytes)),
         em_bytes: col(&|p| (p.em_bytes > 0.0).then_some(p.em_bytes)),
     }

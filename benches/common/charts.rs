@@ -11,6 +11,9 @@ pub struct Data {
     pub em_build: Vec<(f64, f64)>,
     pub kd_mrays: Vec<(f64, f64)>,
     pub em_mrays: Vec<(f64, f64)>,
+    /// Mrays per thread-CPU-second x threads.
+    pub kd_cpu: Vec<(f64, f64)>,
+    pub em_cpu: Vec<(f64, f64)>,
     pub kd_bytes: Vec<(f64, f64)>,
     pub em_bytes: Vec<(f64, f64)>,
 }
@@ -73,6 +76,16 @@ pub fn draw(d: &Data, dir: &Path) {
             "Embree 3 rtcIntersect16/Occluded16",
             BLUE,
             d.em_mrays.clone(),
+        ),
+        (
+            "kdray, per CPU-second x 2 (load-robust)",
+            RGBColor(240, 150, 150),
+            d.kd_cpu.clone(),
+        ),
+        (
+            "Embree, per CPU-second x 2 (load-robust)",
+            RGBColor(140, 160, 240),
+            d.em_cpu.clone(),
         ),
     ];
     let bytes_note = match (d.kd_bytes.last(), d.em_bytes.last()) {
