@@ -102,11 +102,13 @@ pub fn run(
             // SAFETY: the scalar lanes need no instruction set.
             unsafe { passes_of::<f32, 16>(t, rays, passes, axis_aligned_path) }
         }
+        // SAFETY: the CPU has SSE4.1, checked above.
         #[cfg(target_arch = "x86_64")]
-        // SAFETY (all three): the CPU has the feature, checked above.
         Isa::Sse41 => unsafe { x86::sse(t, rays, passes, axis_aligned_path) },
+        // SAFETY: the CPU has AVX2, checked above.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => unsafe { x86::avx2(t, rays, passes, axis_aligned_path) },
+        // SAFETY: the CPU has AVX-512F, checked above.
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => unsafe { x86::avx512(t, rays, passes, axis_aligned_path) },
         #[cfg(not(target_arch = "x86_64"))]
