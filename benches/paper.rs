@@ -483,9 +483,8 @@ fn table3(cfg: Cfg) {
 // ------------------------------------------------------------------------------------------
 // Table 1: kernel cost
 
-/// The intersectors Table 1 measures: adding one is one more entry (and its arm in
-/// `kdray::kernels::cost`).
-const INTERSECTORS: &[Intersector] = &[Intersector::TriaccelPluecker];
+/// The intersectors Table 1 measures: all of them.
+const INTERSECTORS: &[Intersector] = &Intersector::ALL;
 
 /// The paper's Pentium 4 clocks per triangle for 16 rays: (hit, miss) for axis-aligned and
 /// general triangles with its method, and the older Plücker and projection tests of its ref. [5].

@@ -1,17 +1,15 @@
 //! The cost of one kernel call, for the paper's Table 1 (`benches/paper.rs table1`): one 16-ray
 //! packet against many hot triangles, through the same kernel the traversal inlines
-//! ([`triaccel::intersect`]), with the traversal's split of a packet into register groups (SSE
-//! four 4-wide calls per triangle, AVX2 two, AVX-512 one; scalar sixteen). Not an API: it
-//! exists because only kernel code may hold the `unsafe` of the lane types.
-//!
-//! Each intersector measured is one arm of [`CostTriangles::new`] and of the dispatch in
-//! [`run`]; the others answer `None`.
+//! ([`Primitive::intersect`], each intersector's), with the traversal's split of a packet into
+//! register groups (SSE four 4-wide calls per triangle, AVX2 two, AVX-512 one; scalar sixteen),
+//! and its per-ray precomputation ([`Primitive::prepare`]) once per packet, outside the timed
+//! triangle loop's inner part as in a traversal. Not an API: it exists because only kernel code
+//! may hold the `unsafe` of the lane types.
 #![doc(hidden)]
 
-use super::Lanes;
 use super::dispatch::{CpuFeatures, Isa};
-use super::triaccel::{self, HitLanes, NO_HIT, RayLanes};
-use crate::geometry::TriAccel;
+use super::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use crate::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
 use crate::ray::RayPacket16;
 use crate::scene::Intersector;
 use glam::Vec3;
@@ -19,40 +17,56 @@ use std::time::Instant;
 
 /// Triangles precomputed into one intersector's records.
 #[doc(hidden)]
-pub struct CostTriangles {
-    intersector: Intersector,
-    triaccel: Vec<TriAccel>,
+pub enum CostTriangles {
+    TriaccelPluecker(Vec<TriAccel>),
+    Watertight(Vec<TriVerts>),
+    MollerTrumbore(Vec<TriEdges>),
+    TriaccelProjection(Vec<ProjAccel>),
+}
+
+/// `$body` with `$p` bound to the records, for each record type.
+macro_rules! with_records {
+    ($x:expr, $p:ident => $body:expr) => {
+        match $x {
+            CostTriangles::TriaccelPluecker($p) => $body,
+            CostTriangles::Watertight($p) => $body,
+            CostTriangles::MollerTrumbore($p) => $body,
+            CostTriangles::TriaccelProjection($p) => $body,
+        }
+    };
+}
+
+fn records<P: Primitive>(tris: &[[Vec3; 3]]) -> Option<Vec<P>> {
+    tris.iter()
+        .enumerate()
+        .map(|(i, &p)| P::new(p, i as u32, 0))
+        .collect()
 }
 
 impl CostTriangles {
-    /// `None` for an intersector this module does not measure (yet), or if a triangle is
-    /// degenerate (the measurement must test every triangle it is given).
+    /// `None` if a triangle is degenerate for the intersector (the measurement must test every
+    /// triangle it is given).
     pub fn new(intersector: Intersector, tris: &[[Vec3; 3]]) -> Option<CostTriangles> {
-        let triaccel = match intersector {
-            Intersector::TriaccelPluecker => tris
-                .iter()
-                .enumerate()
-                .map(|(i, &p)| TriAccel::new(p, i as u32, 0))
-                .collect::<Option<Vec<_>>>()?,
-            _ => return None,
-        };
-        Some(CostTriangles {
-            intersector,
-            triaccel,
+        Some(match intersector {
+            Intersector::TriaccelPluecker => CostTriangles::TriaccelPluecker(records(tris)?),
+            Intersector::Watertight => CostTriangles::Watertight(records(tris)?),
+            Intersector::MollerTrumbore => CostTriangles::MollerTrumbore(records(tris)?),
+            Intersector::TriaccelProjection => CostTriangles::TriaccelProjection(records(tris)?),
         })
     }
 
     pub fn len(&self) -> usize {
-        self.triaccel.len()
+        with_records!(self, p => p.len())
     }
 
     pub fn is_empty(&self) -> bool {
-        self.triaccel.is_empty()
+        self.len() == 0
     }
 
-    /// How many of the records take the kernel's axis-aligned path (`ci` bit).
+    /// How many of the triangles are axis-aligned (those TRIACCEL_PLUECKER's axis-aligned path
+    /// takes; the other tests have no such path).
     pub fn axis_aligned(&self) -> usize {
-        self.triaccel.iter().filter(|t| t.is_axis_aligned()).count()
+        with_records!(self, p => p.iter().filter(|t| t.is_axis_aligned()).count())
     }
 }
 
@@ -82,7 +96,7 @@ fn tsc() -> Option<u64> {
 
 /// Runs `passes` passes of the whole triangle slice against the packet `rays` (all 16 lanes
 /// active; each pass starts from every lane's `tfar`), with closest-hit semantics. `None` if
-/// this CPU lacks `isa` or the records are of an intersector not measured here.
+/// this CPU lacks `isa`.
 #[doc(hidden)]
 pub fn run(
     isa: Isa,
@@ -91,16 +105,25 @@ pub fn run(
     passes: u32,
     axis_aligned_path: bool,
 ) -> Option<CostRun> {
-    if !CpuFeatures::detect().has(isa) || tris.intersector != Intersector::TriaccelPluecker {
+    with_records!(tris, t => run_with(isa, t, rays, passes, axis_aligned_path))
+}
+
+fn run_with<P: Primitive>(
+    isa: Isa,
+    t: &[P],
+    rays: &RayPacket16,
+    passes: u32,
+    axis_aligned_path: bool,
+) -> Option<CostRun> {
+    if !CpuFeatures::detect().has(isa) {
         return None;
     }
-    let t = &tris.triaccel;
     let start = Instant::now();
     let c0 = tsc();
     let lane_hits = match isa {
         Isa::Scalar => {
             // SAFETY: the scalar lanes need no instruction set.
-            unsafe { passes_of::<f32, 16>(t, rays, passes, axis_aligned_path) }
+            unsafe { passes_of::<P, f32, 16>(t, rays, passes, axis_aligned_path) }
         }
         // SAFETY: the CPU has SSE4.1, checked above.
         #[cfg(target_arch = "x86_64")]
@@ -126,8 +149,8 @@ pub fn run(
 /// # Safety
 /// `L`'s instruction set must be available, and this inlined into code compiled with it.
 #[inline(always)]
-unsafe fn passes_of<L: Lanes, const G: usize>(
-    tris: &[TriAccel],
+unsafe fn passes_of<P: Primitive, L: Lanes, const G: usize>(
+    tris: &[P],
     rays: &RayPacket16,
     passes: u32,
     axis_aligned_path: bool,
@@ -149,6 +172,8 @@ unsafe fn passes_of<L: Lanes, const G: usize>(
         let all = L::mask_from_bits((1u32 << w) - 1);
         let mut lane_hits = 0u64;
         for _ in 0..passes {
+            // Once per packet, as a traversal does.
+            let pre: [P::RayPre<L>; G] = std::array::from_fn(|g| P::prepare(&lanes[g], all));
             let mut hit: [HitLanes<L>; G] = std::array::from_fn(|g| HitLanes {
                 t: tfar[g],
                 u: L::splat(0.0),
@@ -157,10 +182,10 @@ unsafe fn passes_of<L: Lanes, const G: usize>(
             });
             for (i, tri) in tris.iter().enumerate() {
                 for g in 0..G {
-                    let m = triaccel::intersect::<L, false>(
-                        tri,
+                    let m = tri.intersect::<L, false>(
                         i as u32,
                         &lanes[g],
+                        &pre[g],
                         &mut hit[g],
                         all,
                         axis_aligned_path,
@@ -185,14 +210,14 @@ mod x86 {
             /// # Safety
             #[doc = concat!("`", $feature, "` must be available.")]
             #[target_feature(enable = $feature)]
-            pub unsafe fn $name(
-                tris: &[TriAccel],
+            pub unsafe fn $name<P: Primitive>(
+                tris: &[P],
                 rays: &RayPacket16,
                 passes: u32,
                 axis_aligned_path: bool,
             ) -> u64 {
                 // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { passes_of::<$lanes, $g>(tris, rays, passes, axis_aligned_path) }
+                unsafe { passes_of::<P, $lanes, $g>(tris, rays, passes, axis_aligned_path) }
             }
         };
     }
