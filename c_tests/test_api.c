@@ -468,6 +468,68 @@ static void test_packets_and_streams(void) {
   kdr_scene_destroy(s);
 }
 
+/* Secondary-ray origins: on the normal's side, by a few hundred ulps of the point's magnitude;
+ * a shadow ray from there does not hit its own surface; bad inputs are refused and change
+ * nothing. */
+static void test_offset(void) {
+  const float p[3] = {1000.0f, 0.0f, 0.0f};
+  const float ng[3] = {0.0f, 0.0f, 0.0f};
+  const float up[3] = {2.0f, 0.0f, 0.0f};
+  const float bad[3] = {0.0f, NAN, 1.0f};
+  const float inf[3] = {INFINITY, 0.0f, 1.0f};
+  float out[3] = {7.0f, 7.0f, 7.0f};
+  float q[3] = {0.0f, 0.0f, 0.02f};
+  float step;
+  KdrScene *s = NULL;
+  uint32_t id = 0;
+  KdrRay r;
+  int32_t occ = 7;
+
+  CHECK_ERR(kdr_offset_ray_origin(NULL, up, out), KDR_ERROR_NULL_POINTER, "p");
+  CHECK_ERR(kdr_offset_ray_origin(p, NULL, out), KDR_ERROR_NULL_POINTER, "ng");
+  CHECK_ERR(kdr_offset_ray_origin(p, up, NULL), KDR_ERROR_NULL_POINTER, "out");
+  CHECK_ERR(kdr_offset_ray_origin(p, ng, out), KDR_ERROR_INVALID_ARGUMENT, "zero");
+  CHECK_ERR(kdr_offset_ray_origin(bad, up, out), KDR_ERROR_INVALID_ARGUMENT, "p[1]");
+  CHECK_ERR(kdr_offset_ray_origin(p, inf, out), KDR_ERROR_INVALID_ARGUMENT, "ng[0]");
+  CHECK(out[0] == 7.0f && out[1] == 7.0f && out[2] == 7.0f);
+
+  /* 256 ulps of 1000 (ulp 2^-14) along +x; the other coordinates stay. */
+  CHECK_OK(kdr_offset_ray_origin(p, up, out));
+  step = out[0] - p[0];
+  CHECK(step == 256.0f / 16384.0f);
+  CHECK(out[1] == 0.0f && out[2] == 0.0f);
+  /* Near the origin: a fixed 2^-16 along the unit normal; out may alias p. */
+  CHECK_OK(kdr_offset_ray_origin(q, up, q));
+  CHECK(q[0] == 1.0f / 65536.0f && q[1] == 0.0f && q[2] == 0.02f);
+
+  /* The unit quad moved far from the origin (z = 3e4, ulp 2^-9): a hit point on it, offset
+   * towards the viewer, casts a grazing shadow ray that does not hit the quad again. */
+  {
+    float far_v[12];
+    float hit_p[3], n[3], o[3];
+    KdrHit hit;
+    int k;
+    for (k = 0; k < 12; k++) far_v[k] = quad_v[k] * 100.0f + (k % 3 == 2 ? 3.0e4f : 0.0f);
+    CHECK_OK(kdr_scene_create(&s));
+    CHECK_OK(kdr_scene_add_triangles(s, far_v, 4, 12, quad_i, 2, &id));
+    CHECK_OK(kdr_scene_build(s, NULL));
+    r = ray(37.3f, 61.7f, 3.0e4f - 10.0f, 0.01f, 0.02f, 1.0f);
+    CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+    CHECK(hit.geom_id == id);
+    for (k = 0; k < 3; k++) {
+      hit_p[k] = r.org[k] + hit.t * r.dir[k];
+      n[k] = -hit.ng[k]; /* the viewer is on the -z side */
+    }
+    CHECK_OK(kdr_offset_ray_origin(hit_p, n, o));
+    CHECK(o[2] < hit_p[2]);
+    r = ray(o[0], o[1], o[2], 1.0f, 0.3f, -1e-4f);
+    r.tfar = 50.0f;
+    CHECK_OK(kdr_occluded1(s, &r, &occ, 0));
+    CHECK(occ == 0);
+    kdr_scene_destroy(s);
+  }
+}
+
 int main(int argc, char **argv) {
   const char *dir = argc > 1 ? argv[1] : ".";
   test_misc();
@@ -476,6 +538,7 @@ int main(int argc, char **argv) {
   test_obj(dir);
   test_hits();
   test_packets_and_streams();
+  test_offset();
   printf("%d passed, %d failed\n", passed, failed);
   return failed == 0 ? 0 : 1;
 }

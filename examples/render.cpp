@@ -48,7 +48,6 @@ inline float dot(V3 a, V3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline V3 cross(V3 a, V3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
 inline float length(V3 a) { return std::sqrt(dot(a, a)); }
 inline V3 normalize(V3 a) { return a * (1.0f / length(a)); }
-inline float max_abs(V3 a) { return std::max(std::fabs(a.x), std::max(std::fabs(a.y), std::fabs(a.z))); }
 
 struct Bounds {
     V3 lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
@@ -357,11 +356,6 @@ struct Rng {
     float uniform() { return float(next() >> 40) * (1.0f / 16777216.0f); }
 };
 
-// Offset of a secondary ray's origin along the normal. Float spacing grows with the coordinates'
-// magnitude, so a fixed epsilon is too small far from the origin and too large near it; the floor
-// relative to the scene size covers points at the origin itself.
-inline float origin_offset(V3 p, float scene_radius) { return 1e-4f * std::max(max_abs(p), 1e-3f * scene_radius); }
-
 // Traces the primary rays of `rays` (16 per 4x4 tile; `active` marks pixels inside the image)
 // through the entry point of the chosen mode.
 void trace_primary(const Frame &f, const std::vector<KdrRay> &rays, const std::vector<int32_t> &active,
@@ -503,7 +497,13 @@ void render_thread(const Frame &f, std::atomic<int> &next_block, Counters &total
             V3 p = V3{r.org[0], r.org[1], r.org[2]} + dir * hits[k].t;
             V3 ng = normalize({hits[k].ng[0], hits[k].ng[1], hits[k].ng[2]});
             if (dot(ng, dir) > 0.0f) ng = ng * -1.0f;  // two-sided: face the viewer
-            p = p + ng * origin_offset(p, f.scene_radius);
+            // Float spacing grows with the coordinates' magnitude, so a fixed epsilon is too small
+            // far from the origin and too large near it: the library moves the origin by a few
+            // hundred ulps of the point's magnitude along the normal instead.
+            const float hit_p[3] = {p.x, p.y, p.z}, hit_n[3] = {ng.x, ng.y, ng.z};
+            float o[3];
+            trace_check(kdr_offset_ray_origin(hit_p, hit_n, o), "kdr_offset_ray_origin");
+            p = {o[0], o[1], o[2]};
             point[k] = p;
             normal[k] = ng;
             V3 to_light = f.light - p;

@@ -515,6 +515,22 @@ enum KdrStatus kdr_occluded_stream(const struct KdrScene *scene,
                                    size_t count,
                                    uint32_t flags);
 
+/**
+ * The origin for a secondary (shadow, bounce, ambient-occlusion) ray leaving the surface at hit
+ * point `p` on the side `ng` points to, into `out`: `p` moved along the geometric normal by
+ * 255 to 257 ulps of its largest coordinate (a fixed 2^-16 where every coordinate is below
+ * 1/32), after Wächter and Binder (Ray Tracing Gems, 2019, ch. 6). Far enough that the new ray
+ * does not hit the surface it starts on at any distance from the origin, near enough that it
+ * does not skip geometry a few hundred ulps away; start it at `tnear = 0`. `ng` need not be
+ * normalised: pass `hit.ng`, flipped to face the side the ray leaves. A NaN or infinite
+ * coordinate in `p` or `ng`, or a zero `ng`, is `KDR_ERROR_INVALID_ARGUMENT` naming it. `out`
+ * may be `p` itself.
+ *
+ * # Safety
+ * `p` and `ng` are NULL or readable for 3 floats; `out` is NULL or writable for 3 floats.
+ */
+enum KdrStatus kdr_offset_ray_origin(const float *p, const float *ng, float *out);
+
 #ifdef __cplusplus
 }  // extern "C"
 #endif  // __cplusplus

@@ -26,6 +26,7 @@ pub mod ffi;
 pub mod geometry;
 pub mod kdtree;
 pub mod kernels;
+pub mod offset;
 pub mod ray;
 pub mod reference;
 pub mod scene;
@@ -33,5 +34,6 @@ pub mod traverse;
 
 pub use error::{Error, ErrorKind, Result};
 pub use geometry::Mesh;
+pub use offset::offset_ray_origin;
 pub use ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
 pub use scene::{BuildOptions, Intersector, Scene, SceneInfo};

@@ -673,3 +673,52 @@ pub unsafe extern "C" fn kdr_occluded_stream(
         Ok(())
     })
 }
+
+/// The origin for a secondary (shadow, bounce, ambient-occlusion) ray leaving the surface at hit
+/// point `p` on the side `ng` points to, into `out`: `p` moved along the geometric normal by
+/// 255 to 257 ulps of its largest coordinate (a fixed 2^-16 where every coordinate is below
+/// 1/32), after Wächter and Binder (Ray Tracing Gems, 2019, ch. 6). Far enough that the new ray
+/// does not hit the surface it starts on at any distance from the origin, near enough that it
+/// does not skip geometry a few hundred ulps away; start it at `tnear = 0`. `ng` need not be
+/// normalised: pass `hit.ng`, flipped to face the side the ray leaves. A NaN or infinite
+/// coordinate in `p` or `ng`, or a zero `ng`, is `KDR_ERROR_INVALID_ARGUMENT` naming it. `out`
+/// may be `p` itself.
+///
+/// # Safety
+/// `p` and `ng` are NULL or readable for 3 floats; `out` is NULL or writable for 3 floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_offset_ray_origin(
+    p: *const f32,
+    ng: *const f32,
+    out: *mut f32,
+) -> KdrStatus {
+    entry("kdr_offset_ray_origin", || {
+        non_null(p, "p")?;
+        non_null(ng, "ng")?;
+        non_null(out, "out")?;
+        // SAFETY: non-null and readable for 3 floats by the caller's contract; C does not
+        // promise Rust's array alignment, hence unaligned. Read before `out` is written, so
+        // `out` may alias them.
+        let (pv, nv) = unsafe {
+            (
+                p.cast::<[f32; 3]>().read_unaligned(),
+                ng.cast::<[f32; 3]>().read_unaligned(),
+            )
+        };
+        for (name, v) in [("p", pv), ("ng", nv)] {
+            if let Some(i) = v.iter().position(|c| !c.is_finite()) {
+                return Err(Error::invalid_argument(format!(
+                    "{name}[{i}] is {} (must be finite)",
+                    v[i]
+                )));
+            }
+        }
+        if nv == [0.0; 3] {
+            return Err(Error::invalid_argument("ng is the zero vector"));
+        }
+        let o = crate::offset::offset_ray_origin(pv, nv);
+        // SAFETY: non-null, writable for 3 floats by the caller's contract.
+        unsafe { out.cast::<[f32; 3]>().write_unaligned(o) };
+        Ok(())
+    })
+}
