@@ -23,6 +23,14 @@ pub fn intersect_triangle(
     tnear: f64,
     tfar: f64,
 ) -> Option<(f64, f64, f64)> {
+    let (t, u, v) = plane_hit(org, dir, p)?;
+    (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t >= tnear && t <= tfar).then_some((t, u, v))
+}
+
+/// Where the ray's line meets the triangle's plane, in double precision: `(t, u, v)` with the
+/// barycentrics not clipped to the triangle (a miss by a margin has `min(u, v, 1 - u - v)`
+/// clearly negative), `None` if the ray is parallel to the plane (or the triangle degenerate).
+pub fn plane_hit(org: [f32; 3], dir: [f32; 3], p: [[f32; 3]; 3]) -> Option<(f64, f64, f64)> {
     let o = DVec3::from(org.map(f64::from));
     let d = DVec3::from(dir.map(f64::from));
     let v0 = DVec3::from(p[0].map(f64::from));
@@ -38,7 +46,7 @@ pub fn intersect_triangle(
     let q = s.cross(e0);
     let v = d.dot(q) / det;
     let t = e1.dot(q) / det;
-    (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t >= tnear && t <= tfar).then_some((t, u, v))
+    Some((t, u, v))
 }
 
 /// Closest hit over all meshes (ties to the lower mesh, then triangle index), skipping

@@ -1,6 +1,8 @@
 //! Shared test fixtures: procedural meshes, a tiny deterministic RNG, the real scenes.
 #![allow(dead_code)]
 
+pub mod closed;
+
 use kdray::reference::all_hits;
 use kdray::{BuildOptions, Mesh, Ray, Scene};
 use std::path::PathBuf;
