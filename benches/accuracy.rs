@@ -1,0 +1,772 @@
+//! The accuracy lab's chart: speed against accuracy, per intersector and kernel ISA, in one run.
+//!
+//! Per method and ISA (one child process per `KDRAY_ISA` value, since the choice is per
+//! process):
+//! - seam leak rate: rays from inside closed welded meshes through every vertex, edge midpoint
+//!   and a random point per edge that get out (an 82k-triangle icosphere at the origin through
+//!   single rays and packets; and the stability suite's 30 placements, 0..1e5 from the origin,
+//!   scales 1e-3..1e4, single rays);
+//! - false hits: rays aimed outside a triangle by 0.02 in barycentrics (well-conditioned, far,
+//!   grazing, sliver, tiny, huge cases) that are reported; false misses likewise inside;
+//! - t error in ulps against the f64 reference (median, 99th percentile, max) of hits on rays
+//!   aimed inside, on well-conditioned random rays, rays 1e3..1e5 from the origin and grazing
+//!   rays (1e-6..1e-1 rad);
+//! - speed: Mrays/s on the Bunny primary + shadow workload (1024x1024 primary rays in 4x4
+//!   packets, one shadow ray per hit to a point light, 2 threads, as benches/packet.rs), through
+//!   packets and through single rays; median of `KDRAY_BENCH_RUNS` (default 5) frames.
+//!
+//! Prints a markdown table of every figure and writes `docs/accuracy.svg` and
+//! `docs/accuracy.png`: speed (packets) on x, seam leak rate (log, zero drawn at a floor) in
+//! one panel, far-from-origin t error p99 (log) in the other, a labelled point per method/ISA.
+//!
+//! `cargo bench --bench accuracy`. Environment: `KDRAY_ISA` (only that ISA), `KDRAY_SCENES`
+//! (scene folder), `KDRAY_BENCH_RUNS`, `KDRAY_BENCH_SMOKE=1` (tiny image, few probes, one
+//! round: seconds; charts go to the target directory, not docs/), `KDRAY_FONT` (a TTF file for
+//! the chart text; default DejaVu Sans, Debian package fonts-dejavu-core).
+
+#[path = "../tests/common/closed.rs"]
+mod closed;
+
+use closed::{CaseRng, Kind};
+use kdray::kernels::dispatch::{CpuFeatures, Isa};
+use kdray::reference::plane_hit;
+use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+const THREADS: usize = 2;
+/// Every intersector; those this version refuses are skipped with a note.
+const METHODS: [Intersector; 4] = [
+    Intersector::TriaccelPluecker,
+    Intersector::Watertight,
+    Intersector::MollerTrumbore,
+    Intersector::TriaccelProjection,
+];
+/// Where a zero leak rate is drawn on the log axis.
+const LEAK_FLOOR: f64 = 1e-6;
+/// Where a zero t error is drawn.
+const ERR_FLOOR: f64 = 0.1;
+
+fn smoke() -> bool {
+    std::env::var_os("KDRAY_BENCH_SMOKE").is_some_and(|v| v != "0" && !v.is_empty())
+}
+
+fn env_usize(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn scenes_dir() -> PathBuf {
+    std::env::var_os("KDRAY_SCENES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"))
+}
+
+fn short(m: Intersector) -> &'static str {
+    match m {
+        Intersector::TriaccelPluecker => "pluecker",
+        Intersector::Watertight => "watertight",
+        Intersector::MollerTrumbore => "moller",
+        Intersector::TriaccelProjection => "projection",
+    }
+}
+
+fn build(meshes: &[Mesh], method: Intersector) -> Option<Scene> {
+    let mut s = Scene::new();
+    for m in meshes {
+        s.add_mesh(m.clone()).unwrap();
+    }
+    let opts = BuildOptions {
+        intersector: method,
+        ..BuildOptions::default()
+    };
+    match s.build(&opts) {
+        Ok(()) => Some(s),
+        Err(e) if e.message().contains("not implemented") => None,
+        Err(e) => panic!("build with {}: {e:?}", method.name()),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Measurements (child process, one ISA)
+
+/// Every figure of one method on one ISA.
+#[derive(Clone, Debug, Default)]
+struct Figures {
+    isa: String,
+    method: String,
+    /// Icosphere (82k triangles at full size) at the origin: probes, leaks single, packets.
+    seam_probes: u64,
+    seam_leaks_single: u64,
+    seam_leaks_packet: u64,
+    /// All 30 placements of the stability suite, single rays.
+    seam_all_probes: u64,
+    seam_all_leaks: u64,
+    outside_rays: u64,
+    false_hits: u64,
+    inside_rays: u64,
+    false_misses: u64,
+    /// median, p99, max t error in ulps.
+    t_random: [f64; 3],
+    t_far: [f64; 3],
+    t_grazing: [f64; 3],
+    mrays_packet: f64,
+    mrays_single: f64,
+}
+
+impl Figures {
+    fn to_line(&self) -> String {
+        let s = |a: [f64; 3]| format!("{},{},{}", a[0], a[1], a[2]);
+        format!(
+            "ACCURACY\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
+            self.isa,
+            self.method,
+            self.seam_probes,
+            self.seam_leaks_single,
+            self.seam_leaks_packet,
+            self.seam_all_probes,
+            self.seam_all_leaks,
+            self.outside_rays,
+            self.false_hits,
+            self.inside_rays,
+            self.false_misses,
+            s(self.t_random),
+            s(self.t_far),
+            s(self.t_grazing),
+            self.mrays_packet,
+            self.mrays_single
+        )
+    }
+
+    fn from_line(line: &str) -> Option<Figures> {
+        let f: Vec<&str> = line.strip_prefix("ACCURACY\t")?.split('\t').collect();
+        let n = |i: usize| f[i].parse::<u64>().ok();
+        let x = |i: usize| f[i].parse::<f64>().ok();
+        let s = |i: usize| -> Option<[f64; 3]> {
+            let v: Vec<f64> = f[i].split(',').filter_map(|c| c.parse().ok()).collect();
+            (v.len() == 3).then(|| [v[0], v[1], v[2]])
+        };
+        (f.len() == 16).then_some(())?;
+        Some(Figures {
+            isa: f[0].into(),
+            method: f[1].into(),
+            seam_probes: n(2)?,
+            seam_leaks_single: n(3)?,
+            seam_leaks_packet: n(4)?,
+            seam_all_probes: n(5)?,
+            seam_all_leaks: n(6)?,
+            outside_rays: n(7)?,
+            false_hits: n(8)?,
+            inside_rays: n(9)?,
+            false_misses: n(10)?,
+            t_random: s(11)?,
+            t_far: s(12)?,
+            t_grazing: s(13)?,
+            mrays_packet: x(14)?,
+            mrays_single: x(15)?,
+        })
+    }
+
+    fn leak_rate(&self) -> f64 {
+        self.seam_leaks_single as f64 / self.seam_probes.max(1) as f64
+    }
+}
+
+fn intersect16_all(scene: &Scene, rays: &[Ray]) -> Vec<Hit> {
+    let mut out = Vec::with_capacity(rays.len());
+    for chunk in rays.chunks(16) {
+        let mut rp = RayPacket16::default();
+        let mut valid = [false; 16];
+        for (i, r) in chunk.iter().enumerate() {
+            rp.set(i, r);
+            valid[i] = true;
+        }
+        let mut hp = HitPacket16::default();
+        scene.intersect16(&valid, &rp, &mut hp, 0).unwrap();
+        out.extend((0..chunk.len()).map(|i| hp.get(i)));
+    }
+    out
+}
+
+fn stats(mut v: Vec<f64>) -> [f64; 3] {
+    if v.is_empty() {
+        return [f64::NAN; 3];
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    [at(0.5), at(0.99), v[v.len() - 1]]
+}
+
+fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Figures) {
+    let mut rng = CaseRng::new(2026);
+    // Seams: the headline icosphere (6 levels: 81,920 triangles) at the origin.
+    let ico = closed::icosphere(if smoke { 3 } else { 6 }, [0.0; 3], 1.0);
+    let probes = ico.probes(1, &mut rng);
+    let scene = build(&[ico.mesh()], method).unwrap();
+    fig.seam_probes = probes.len() as u64;
+    fig.seam_leaks_single = probes
+        .iter()
+        .filter(|r| !scene.intersect1(r, 0).unwrap().is_hit())
+        .count() as u64;
+    fig.seam_leaks_packet = intersect16_all(&scene, &probes)
+        .iter()
+        .filter(|h| !h.is_hit())
+        .count() as u64;
+    // The suite's placements.
+    let placements = if smoke {
+        vec![(1e5, 1e4)]
+    } else {
+        closed::placements()
+    };
+    for (offset, scale) in placements {
+        let c = closed::center_at(offset);
+        for m in [
+            closed::icosphere(4, c, scale),
+            closed::subdivided_cube(20, c, scale),
+            closed::uv_sphere(36, c, scale),
+        ] {
+            let probes = m.probes(1, &mut rng);
+            let scene = build(&[m.mesh()], method).unwrap();
+            fig.seam_all_probes += probes.len() as u64;
+            fig.seam_all_leaks += probes
+                .iter()
+                .filter(|r| !scene.intersect1(r, 0).unwrap().is_hit())
+                .count() as u64;
+        }
+    }
+    // Single triangles.
+    let per_kind = if smoke { 20 } else { 1500 };
+    let mut errors: std::collections::HashMap<Kind, Vec<f64>> = Default::default();
+    for kind in [
+        Kind::WellConditioned,
+        Kind::Far,
+        Kind::Grazing,
+        Kind::Sliver,
+        Kind::Tiny,
+        Kind::Huge,
+    ] {
+        for _ in 0..per_kind {
+            let case = closed::case(kind, &mut rng);
+            let scene = build(&[Mesh::new(&case.tri, &[[0, 1, 2]]).unwrap()], method).unwrap();
+            for r in &case.rays {
+                let h = scene.intersect1(r, 0).unwrap();
+                let Some((t, u, v)) = plane_hit(r.org, r.dir, case.tri) else {
+                    continue;
+                };
+                let m = u.min(v).min(1.0 - u - v);
+                if t < 0.0 {
+                    continue;
+                }
+                if m <= -0.5 * closed::AIM_MARGIN {
+                    fig.outside_rays += 1;
+                    fig.false_hits += h.is_hit() as u64;
+                } else if m >= 0.5 * closed::AIM_MARGIN {
+                    fig.inside_rays += 1;
+                    fig.false_misses += !h.is_hit() as u64;
+                    if h.is_hit() {
+                        let e = (f64::from(h.t) - t).abs() / closed::ulp32(t);
+                        errors.entry(kind).or_default().push(e);
+                    }
+                }
+            }
+        }
+    }
+    let mut take = |k: Kind| stats(errors.remove(&k).unwrap_or_default());
+    fig.t_random = take(Kind::WellConditioned);
+    fig.t_far = take(Kind::Far);
+    fig.t_grazing = take(Kind::Grazing);
+    // Speed.
+    if let Some(bunny) = bunny {
+        let mut scene = Scene::new();
+        for m in bunny.meshes() {
+            scene.add_mesh(m.clone()).unwrap();
+        }
+        scene
+            .build(&BuildOptions {
+                intersector: method,
+                ..BuildOptions::default()
+            })
+            .unwrap();
+        let size = if smoke {
+            64
+        } else {
+            env_usize("KDRAY_BENCH_SIZE", 1024) as u32
+        };
+        let runs = if smoke {
+            1
+        } else {
+            env_usize("KDRAY_BENCH_RUNS", 5)
+        };
+        let view = View::new(&scene, size);
+        let mut secs = [Vec::new(), Vec::new()];
+        let mut rays = [0u64; 2];
+        // Warm-up, then rounds alternating packets and single rays so that drift hits both.
+        for packets in [true, false] {
+            render(&scene, &view, packets);
+        }
+        for _ in 0..runs {
+            for (k, packets) in [true, false].into_iter().enumerate() {
+                let t = Instant::now();
+                rays[k] = render(&scene, &view, packets);
+                secs[k].push(t.elapsed().as_secs_f64());
+            }
+        }
+        let med = |v: &Vec<f64>| stats(v.clone())[0];
+        fig.mrays_packet = rays[0] as f64 / med(&secs[0]) / 1e6;
+        fig.mrays_single = rays[1] as f64 / med(&secs[1]) / 1e6;
+    } else {
+        fig.mrays_packet = f64::NAN;
+        fig.mrays_single = f64::NAN;
+    }
+}
+
+/// Pinhole camera and light framing a scene's box, as benches/packet.rs.
+struct View {
+    eye: [f32; 3],
+    fwd: [f32; 3],
+    right: [f32; 3],
+    up: [f32; 3],
+    light: [f32; 3],
+    eps: f32,
+    size: u32,
+}
+
+fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+fn normalize(v: [f32; 3]) -> [f32; 3] {
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    v.map(|c| c / l)
+}
+
+impl View {
+    fn new(scene: &Scene, size: u32) -> View {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for m in scene.meshes() {
+            for v in m.vertices() {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(v[k]);
+                    hi[k] = hi[k].max(v[k]);
+                }
+            }
+        }
+        let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
+        let r = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f32::max);
+        let eye = [c[0] + 0.1 * r, c[1] + 0.2 * r, c[2] + 1.5 * r];
+        let fwd = normalize(sub(c, eye));
+        let right = normalize(cross(fwd, [0.0, 1.0, 0.0]));
+        let up = cross(right, fwd);
+        let s = (20.0f32).to_radians().tan();
+        View {
+            eye,
+            fwd,
+            right: right.map(|x| x * s),
+            up: up.map(|x| x * s),
+            light: [c[0] + r, c[1] + 2.0 * r, c[2] + 1.5 * r],
+            eps: 1e-4 * r,
+            size,
+        }
+    }
+
+    fn primary(&self, x: u32, y: u32) -> Ray {
+        let px = 2.0 * (x as f32 + 0.5) / self.size as f32 - 1.0;
+        let py = 1.0 - 2.0 * (y as f32 + 0.5) / self.size as f32;
+        let d = [0, 1, 2].map(|k| self.fwd[k] + px * self.right[k] + py * self.up[k]);
+        Ray::new(self.eye, d)
+    }
+
+    fn shadow(&self, r: &Ray, h: &Hit) -> Ray {
+        let p = [0, 1, 2].map(|k| r.org[k] + h.t * r.dir[k]);
+        let d = sub(self.light, p);
+        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        Ray {
+            org: p,
+            tnear: self.eps / len,
+            dir: d,
+            tfar: 1.0 - self.eps / len,
+        }
+    }
+
+    fn tile(&self, t: usize) -> [Ray; 16] {
+        let per_row = self.size as usize / 4;
+        let (tx, ty) = ((t % per_row) as u32 * 4, (t / per_row) as u32 * 4);
+        std::array::from_fn(|i| self.primary(tx + i as u32 % 4, ty + i as u32 / 4))
+    }
+}
+
+/// One frame with `THREADS` threads; returns the rays traced.
+fn render(scene: &Scene, view: &View, packets: bool) -> u64 {
+    let next = AtomicUsize::new(0);
+    let rays = AtomicUsize::new(0);
+    let n = (view.size as usize / 4).pow(2);
+    const CHUNK: usize = 64;
+    std::thread::scope(|s| {
+        for _ in 0..THREADS {
+            s.spawn(|| {
+                let mut count = 0;
+                loop {
+                    let start = next.fetch_add(CHUNK, Ordering::Relaxed);
+                    if start >= n {
+                        break;
+                    }
+                    for t in start..(start + CHUNK).min(n) {
+                        let tile = view.tile(t);
+                        if packets {
+                            let mut rp = RayPacket16::default();
+                            for (i, r) in tile.iter().enumerate() {
+                                rp.set(i, r);
+                            }
+                            let mut hp = HitPacket16::default();
+                            scene.intersect16(&[true; 16], &rp, &mut hp, 0).unwrap();
+                            let mut valid = [false; 16];
+                            let mut sp = RayPacket16::default();
+                            for i in 0..16 {
+                                let h = hp.get(i);
+                                if h.is_hit() {
+                                    valid[i] = true;
+                                    sp.set(i, &view.shadow(&tile[i], &h));
+                                }
+                            }
+                            let mut o = [false; 16];
+                            scene.occluded16(&valid, &sp, &mut o, 0).unwrap();
+                            count += 16 + valid.iter().filter(|&&v| v).count();
+                        } else {
+                            for r in &tile {
+                                let h = scene.intersect1(r, 0).unwrap();
+                                count += 1;
+                                if h.is_hit() {
+                                    scene.occluded1(&view.shadow(r, &h), 0).unwrap();
+                                    count += 1;
+                                }
+                            }
+                        }
+                    }
+                }
+                rays.fetch_add(count, Ordering::Relaxed);
+            });
+        }
+    });
+    rays.load(Ordering::Relaxed) as u64
+}
+
+fn child() {
+    let smoke = smoke();
+    let isa = kdray::kernels::isa_name();
+    let path = scenes_dir().join("bunny.obj");
+    let bunny = if path.is_file() {
+        let mut s = Scene::new();
+        s.add_obj(&path).unwrap();
+        Some(s)
+    } else {
+        println!(
+            "skipped: speed, scene {} not found (set KDRAY_SCENES)",
+            path.display()
+        );
+        None
+    };
+    let tri = Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]]).unwrap();
+    for method in METHODS {
+        if build(std::slice::from_ref(&tri), method).is_none() {
+            println!(
+                "{isa:7} {:19} skipped: not implemented in this version",
+                method.name()
+            );
+            continue;
+        }
+        let t = Instant::now();
+        let mut fig = Figures {
+            isa: isa.into(),
+            method: short(method).into(),
+            ..Figures::default()
+        };
+        measure(method, smoke, bunny.as_ref(), &mut fig);
+        println!(
+            "{isa:7} {:19} measured in {:.1} s",
+            method.name(),
+            t.elapsed().as_secs_f64()
+        );
+        println!("{}", fig.to_line());
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Table and chart (parent process)
+
+fn pct(n: u64, d: u64) -> String {
+    if d == 0 {
+        "-".into()
+    } else {
+        format!("{:.3}% ({n}/{d})", 100.0 * n as f64 / d as f64)
+    }
+}
+
+fn err3(a: [f64; 3]) -> String {
+    let f = |x: f64| {
+        if x.is_nan() {
+            "-".into()
+        } else if x < 100.0 {
+            format!("{x:.1}")
+        } else {
+            format!("{x:.2e}")
+        }
+    };
+    format!("{} / {} / {}", f(a[0]), f(a[1]), f(a[2]))
+}
+
+fn table(figs: &[Figures]) -> String {
+    let mut s = String::new();
+    s += "| method | ISA | Mrays/s packets | Mrays/s single | seam leaks, icosphere at origin, single | packets | seam leaks, 30 placements | false hits | false misses | t error ulps random (median / p99 / max) | far from origin | grazing |\n";
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    for f in figs {
+        s += &format!(
+            "| {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            f.method,
+            f.isa,
+            f.mrays_packet,
+            f.mrays_single,
+            pct(f.seam_leaks_single, f.seam_probes),
+            pct(f.seam_leaks_packet, f.seam_probes),
+            pct(f.seam_all_leaks, f.seam_all_probes),
+            pct(f.false_hits, f.outside_rays),
+            pct(f.false_misses, f.inside_rays),
+            err3(f.t_random),
+            err3(f.t_far),
+            err3(f.t_grazing)
+        );
+    }
+    s
+}
+
+fn method_color(m: &str) -> RGBColor {
+    match m {
+        "pluecker" => RGBColor(214, 39, 40),
+        "watertight" => RGBColor(31, 119, 180),
+        "moller" => RGBColor(44, 160, 44),
+        _ => RGBColor(148, 103, 189),
+    }
+}
+
+/// A chart panel: its area, title, y axis name, the y drawn for zero, and the figure it plots.
+type Panel<'a, DB> = (
+    &'a DrawingArea<DB, Shift>,
+    &'static str,
+    &'static str,
+    f64,
+    fn(&Figures) -> f64,
+);
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let root = root
+        .titled(
+            "kdray intersectors: speed (Bunny primary + shadow, 4x4 packets, 2 threads) against accuracy",
+            ("sans-serif", 20),
+        )
+        .map_err(e)?;
+    let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
+    let speed = |f: &Figures| {
+        if f.mrays_packet.is_finite() {
+            f.mrays_packet
+        } else {
+            0.0
+        }
+    };
+    let xmax = figs.iter().map(speed).fold(1.0, f64::max) * 1.15;
+    let panels: [Panel<'_, DB>; 2] = [
+        (
+            &left,
+            "seam leak rate (icosphere at the origin, vertex + edge probes)",
+            "leaked probes / probes",
+            LEAK_FLOOR,
+            Figures::leak_rate,
+        ),
+        (
+            &right,
+            "t error p99, rays 1e3..1e5 from the origin",
+            "ulps of t vs f64 reference",
+            ERR_FLOOR,
+            |f: &Figures| f.t_far[1],
+        ),
+    ];
+    for (area, title, ydesc, floor, value) in panels {
+        let ys: Vec<f64> = figs.iter().map(|f| value(f).max(floor)).collect();
+        let ymax = ys.iter().copied().fold(floor * 10.0, f64::max) * 10.0;
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 16))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..xmax, (floor / 2.0..ymax).log_scale())
+            .map_err(e)?;
+        let zero_label = move |y: &f64| {
+            if *y <= floor * 1.001 && *y >= floor * 0.999 {
+                "0".to_string()
+            } else {
+                format!("{y:.0e}")
+            }
+        };
+        chart
+            .configure_mesh()
+            .x_desc("Mrays/s (packets)")
+            .y_desc(ydesc)
+            .y_label_formatter(&zero_label)
+            .draw()
+            .map_err(e)?;
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, floor), (xmax, floor)],
+                BLACK.mix(0.3),
+            ))
+            .map_err(e)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!("zero (drawn at {floor:e})"),
+                (xmax * 0.6, floor * 1.3),
+                ("sans-serif", 12),
+            )))
+            .map_err(e)?;
+        for (i, (f, &y)) in figs.iter().zip(&ys).enumerate() {
+            let c = method_color(&f.method);
+            let x = speed(f);
+            chart
+                .draw_series(std::iter::once(Circle::new((x, y), 5, c.filled())))
+                .map_err(e)?;
+            // Alternate label heights: points of one method often share a y.
+            let dy = if i % 2 == 0 { 1.6 } else { 0.55 };
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{}/{}", f.method, f.isa),
+                    (x, y * dy),
+                    ("sans-serif", 12).into_font().color(&c),
+                )))
+                .map_err(e)?;
+        }
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+fn font() -> Option<&'static [u8]> {
+    let mut candidates: Vec<PathBuf> = std::env::var_os("KDRAY_FONT")
+        .map(PathBuf::from)
+        .into_iter()
+        .collect();
+    for p in [
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/TTF/DejaVuSans.ttf",
+        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/dejavu-sans-fonts/DejaVuSans.ttf",
+    ] {
+        candidates.push(p.into());
+    }
+    candidates
+        .iter()
+        .find_map(|p| std::fs::read(p).ok())
+        .map(|b| &*Box::leak(b.into_boxed_slice()))
+}
+
+fn charts(figs: &[Figures], smoke: bool) {
+    let dir = if smoke {
+        PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("docs")
+    };
+    let Some(bytes) = font() else {
+        let msg = "no TTF font for the chart text: install DejaVu Sans (Debian: apt-get install fonts-dejavu-core) or set KDRAY_FONT";
+        if smoke {
+            println!("skipped: charts, {msg}");
+            return;
+        }
+        panic!("{msg}");
+    };
+    if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_err() {
+        panic!("the chart font is not a readable TTF");
+    }
+    let (w, h) = (1400, 620);
+    let svg = dir.join(if smoke {
+        "accuracy-smoke.svg"
+    } else {
+        "accuracy.svg"
+    });
+    let png = dir.join(if smoke {
+        "accuracy-smoke.png"
+    } else {
+        "accuracy.png"
+    });
+    draw(SVGBackend::new(&svg, (w, h)).into_drawing_area(), figs).unwrap();
+    draw(BitMapBackend::new(&png, (w, h)).into_drawing_area(), figs).unwrap();
+    println!("wrote {} and {}", svg.display(), png.display());
+}
+
+fn main() {
+    if std::env::var_os("KDRAY_ACCURACY_CHILD").is_some() {
+        child();
+        return;
+    }
+    // `cargo bench` passes `--bench`; nothing else is taken from the command line.
+    let smoke = smoke();
+    let cpu = CpuFeatures::detect();
+    let forced = std::env::var("KDRAY_ISA").ok().filter(|v| !v.is_empty());
+    let isas: Vec<&str> = match &forced {
+        Some(v) => vec![v.as_str()],
+        None => Isa::ALL
+            .iter()
+            .rev()
+            .filter(|&&i| cpu.has(i))
+            .map(|i| match i {
+                Isa::Sse41 => "sse",
+                other => other.name(),
+            })
+            .collect(),
+    };
+    println!(
+        "kdray accuracy bench{}: ISAs {isas:?}",
+        if smoke { " (smoke)" } else { "" }
+    );
+    let mut figs = Vec::new();
+    for isa in isas {
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .env("KDRAY_ISA", isa)
+            .env("KDRAY_ACCURACY_CHILD", "1")
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        for line in text.lines() {
+            match Figures::from_line(line) {
+                Some(f) => figs.push(f),
+                None => println!("{line}"),
+            }
+        }
+        assert!(
+            out.status.success(),
+            "accuracy child for KDRAY_ISA={isa} failed"
+        );
+    }
+    // Method-major, so that the table reads one method at a time.
+    let isa_order = ["avx512", "avx2", "sse4.1", "scalar"];
+    figs.sort_by_key(|f| {
+        (
+            METHODS.iter().position(|&m| short(m) == f.method),
+            isa_order.iter().position(|&i| i == f.isa),
+        )
+    });
+    println!();
+    print!("{}", table(&figs));
+    println!();
+    charts(&figs, smoke);
+}
