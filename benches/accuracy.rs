@@ -38,13 +38,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 const THREADS: usize = 2;
-/// Every intersector; those this version refuses are skipped with a note.
-const METHODS: [Intersector; 4] = [
-    Intersector::TriaccelPluecker,
-    Intersector::Watertight,
-    Intersector::MollerTrumbore,
-    Intersector::TriaccelProjection,
-];
+const METHODS: [Intersector; 4] = Intersector::ALL;
 /// Where a zero leak rate is drawn on the log axis.
 const LEAK_FLOOR: f64 = 1e-6;
 /// Where a zero t error is drawn.
@@ -76,7 +70,7 @@ fn short(m: Intersector) -> &'static str {
     }
 }
 
-fn build(meshes: &[Mesh], method: Intersector) -> Option<Scene> {
+fn build(meshes: &[Mesh], method: Intersector) -> Scene {
     let mut s = Scene::new();
     for m in meshes {
         s.add_mesh(m.clone()).unwrap();
@@ -85,11 +79,9 @@ fn build(meshes: &[Mesh], method: Intersector) -> Option<Scene> {
         intersector: method,
         ..BuildOptions::default()
     };
-    match s.build(&opts) {
-        Ok(()) => Some(s),
-        Err(e) if e.message().contains("not implemented") => None,
-        Err(e) => panic!("build with {}: {e:?}", method.name()),
-    }
+    s.build(&opts)
+        .unwrap_or_else(|e| panic!("build with {}: {e:?}", method.name()));
+    s
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -207,7 +199,7 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
     // Seams: the headline icosphere (6 levels: 81,920 triangles) at the origin.
     let ico = closed::icosphere(if smoke { 3 } else { 6 }, [0.0; 3], 1.0);
     let probes = ico.probes(1, &mut rng);
-    let scene = build(&[ico.mesh()], method).unwrap();
+    let scene = build(&[ico.mesh()], method);
     fig.seam_probes = probes.len() as u64;
     fig.seam_leaks_single = probes
         .iter()
@@ -231,7 +223,7 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
             closed::uv_sphere(36, c, scale),
         ] {
             let probes = m.probes(1, &mut rng);
-            let scene = build(&[m.mesh()], method).unwrap();
+            let scene = build(&[m.mesh()], method);
             fig.seam_all_probes += probes.len() as u64;
             fig.seam_all_leaks += probes
                 .iter()
@@ -252,7 +244,7 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
     ] {
         for _ in 0..per_kind {
             let case = closed::case(kind, &mut rng);
-            let scene = build(&[Mesh::new(&case.tri, &[[0, 1, 2]]).unwrap()], method).unwrap();
+            let scene = build(&[Mesh::new(&case.tri, &[[0, 1, 2]]).unwrap()], method);
             for r in &case.rays {
                 let h = scene.intersect1(r, 0).unwrap();
                 let Some((t, u, v)) = plane_hit(r.org, r.dir, case.tri) else {
@@ -477,15 +469,7 @@ fn child() {
         );
         None
     };
-    let tri = Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]]).unwrap();
     for method in METHODS {
-        if build(std::slice::from_ref(&tri), method).is_none() {
-            println!(
-                "{isa:7} {:19} skipped: not implemented in this version",
-                method.name()
-            );
-            continue;
-        }
         let t = Instant::now();
         let mut fig = Figures {
             isa: isa.into(),

@@ -20,14 +20,6 @@ use kdray::{
     BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene, offset_ray_origin,
 };
 
-/// Every intersector; those this version refuses are skipped with a note.
-const METHODS: [Intersector; 4] = [
-    Intersector::TriaccelPluecker,
-    Intersector::Watertight,
-    Intersector::MollerTrumbore,
-    Intersector::TriaccelProjection,
-];
-
 /// How far outside [0, 1] u, v and 1-u-v may be: a few ulps of 1.
 const BARY_SLACK: f32 = 4.0 * f32::EPSILON;
 /// Embree's verify bound on t and u/v against the reference.
@@ -37,8 +29,8 @@ fn isa() -> &'static str {
     kdray::kernels::isa_name()
 }
 
-/// The scene for `method`, or `None` (with a note) if this version does not implement it.
-fn build(meshes: Vec<Mesh>, method: Intersector) -> Option<Scene> {
+/// The scene of `meshes` built for `method`.
+fn build(meshes: Vec<Mesh>, method: Intersector) -> Scene {
     let mut s = Scene::new();
     for m in meshes {
         s.add_mesh(m).unwrap();
@@ -48,29 +40,9 @@ fn build(meshes: Vec<Mesh>, method: Intersector) -> Option<Scene> {
         threads: 1,
         ..BuildOptions::default()
     };
-    match s.build(&opts) {
-        Ok(()) => Some(s),
-        Err(e) if e.message().contains("not implemented") => None,
-        Err(e) => panic!("build with {}: {e:?}", method.name()),
-    }
-}
-
-/// The methods this version builds, noting the others once.
-fn methods(test: &str) -> Vec<Intersector> {
-    let tri = Mesh::new(&[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]]).unwrap();
-    METHODS
-        .into_iter()
-        .filter(|&m| {
-            let ok = build(vec![tri.clone()], m).is_some();
-            if !ok {
-                println!(
-                    "{test}: skipped {}: not implemented in this version",
-                    m.name()
-                );
-            }
-            ok
-        })
-        .collect()
+    s.build(&opts)
+        .unwrap_or_else(|e| panic!("build with {}: {e:?}", method.name()));
+    s
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -203,7 +175,7 @@ fn seam_leaks(scene: &Scene, probes: &[Ray], what: &dyn Fn() -> String) -> [[usi
 
 #[test]
 fn seams_of_closed_meshes_leak_only_where_allowed() {
-    let methods = methods("seams");
+    let methods = Intersector::ALL;
     let mut rng = CaseRng::new(5);
     let mut totals = vec![([[0usize; 2]; 3], 0usize); methods.len()];
     for (offset, scale) in closed::placements() {
@@ -216,7 +188,7 @@ fn seams_of_closed_meshes_leak_only_where_allowed() {
         for m in &meshes {
             let probes = m.probes(1, &mut rng);
             for (mi, &method) in methods.iter().enumerate() {
-                let scene = build(vec![m.mesh()], method).unwrap();
+                let scene = build(vec![m.mesh()], method);
                 let what = || {
                     format!(
                         "{} {} offset {offset:e} scale {scale:e}",
@@ -324,7 +296,7 @@ fn run_case(scene: &Scene, case: &Case, tally: &mut Tally, method: Intersector) 
 
 #[test]
 fn single_triangle_cases_give_sane_hits_and_match_the_reference_where_well_conditioned() {
-    let methods = methods("single triangles");
+    let methods = Intersector::ALL;
     let mut rng = CaseRng::new(7);
     let per_kind = 60;
     let cases: Vec<Case> = Kind::ALL
@@ -339,7 +311,7 @@ fn single_triangle_cases_give_sane_hits_and_match_the_reference_where_well_condi
         let mut tallies = std::collections::HashMap::<Kind, Tally>::new();
         for case in &cases {
             let mesh = Mesh::new(&case.tri, &[[0, 1, 2]]).unwrap();
-            let scene = build(vec![mesh], method).unwrap();
+            let scene = build(vec![mesh], method);
             run_case(&scene, case, tallies.entry(case.kind).or_default(), method);
         }
         for kind in Kind::ALL {
@@ -390,7 +362,7 @@ fn ulps_of(p: [f32; 3]) -> f64 {
 
 #[test]
 fn offset_origins_neither_hit_their_own_triangle_nor_skip_a_parallel_one() {
-    let methods = methods("offset origins");
+    let methods = Intersector::ALL;
     let mut rng = CaseRng::new(11);
     // (distance from the origin, triangle size): unit, far, very far, tiny triangles in a unit
     // and a far scene, huge triangles, and a small scene within 1/32 of the origin.
@@ -419,9 +391,7 @@ fn offset_origins_neither_hit_their_own_triangle_nor_skip_a_parallel_one() {
                     continue;
                 }
                 let mesh = Mesh::new(&tri, &[[0, 1, 2]]).unwrap();
-                let Some(scene) = build(vec![mesh.clone()], method) else {
-                    continue;
-                };
+                let scene = build(vec![mesh.clone()], method);
                 // The viewer, on a random side; the hit point as a renderer computes it.
                 let target = closed::point_at(&tri, rng.range(0.2, 0.5), rng.range(0.2, 0.4));
                 let side = if rng.f64() < 0.5 { 1.0 } else { -1.0 };
