@@ -109,13 +109,16 @@ struct Figures {
     t_grazing: [f64; 3],
     mrays_packet: f64,
     mrays_single: f64,
+    /// Mrays per thread-CPU-second times the threads.
+    cpu_packet: f64,
+    cpu_single: f64,
 }
 
 impl Figures {
     fn to_line(&self) -> String {
         let s = |a: [f64; 3]| format!("{},{},{}", a[0], a[1], a[2]);
         format!(
-            "ACCURACY\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
+            "ACCURACY\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
             self.isa,
             self.method,
             self.seam_probes,
@@ -131,7 +134,9 @@ impl Figures {
             s(self.t_far),
             s(self.t_grazing),
             self.mrays_packet,
-            self.mrays_single
+            self.mrays_single,
+            self.cpu_packet,
+            self.cpu_single
         )
     }
 
@@ -143,7 +148,7 @@ impl Figures {
             let v: Vec<f64> = f[i].split(',').filter_map(|c| c.parse().ok()).collect();
             (v.len() == 3).then(|| [v[0], v[1], v[2]])
         };
-        (f.len() == 16).then_some(())?;
+        (f.len() == 18).then_some(())?;
         Some(Figures {
             isa: f[0].into(),
             method: f[1].into(),
@@ -161,6 +166,8 @@ impl Figures {
             t_grazing: s(13)?,
             mrays_packet: x(14)?,
             mrays_single: x(15)?,
+            cpu_packet: x(16)?,
+            cpu_single: x(17)?,
         })
     }
 
@@ -296,6 +303,7 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
         };
         let view = View::new(&scene, size);
         let mut secs = [Vec::new(), Vec::new()];
+        let mut cpu = [Vec::new(), Vec::new()];
         let mut rays = [0u64; 2];
         // Warm-up, then rounds alternating packets and single rays so that drift hits both.
         for packets in [true, false] {
@@ -304,16 +312,23 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
         for _ in 0..runs {
             for (k, packets) in [true, false].into_iter().enumerate() {
                 let t = Instant::now();
-                rays[k] = render(&scene, &view, packets);
+                let (n, c) = render(&scene, &view, packets);
                 secs[k].push(t.elapsed().as_secs_f64());
+                cpu[k].push(c);
+                rays[k] = n;
             }
         }
         let med = |v: &Vec<f64>| stats(v.clone())[0];
         fig.mrays_packet = rays[0] as f64 / med(&secs[0]) / 1e6;
         fig.mrays_single = rays[1] as f64 / med(&secs[1]) / 1e6;
+        // Mrays per thread-CPU-second times the threads, as the README's `cpu` column.
+        fig.cpu_packet = rays[0] as f64 / (med(&cpu[0]) / THREADS as f64) / 1e6;
+        fig.cpu_single = rays[1] as f64 / (med(&cpu[1]) / THREADS as f64) / 1e6;
     } else {
         fig.mrays_packet = f64::NAN;
         fig.mrays_single = f64::NAN;
+        fig.cpu_packet = f64::NAN;
+        fig.cpu_single = f64::NAN;
     }
 }
 
@@ -399,15 +414,25 @@ impl View {
     }
 }
 
-/// One frame with `THREADS` threads; returns the rays traced.
-fn render(scene: &Scene, view: &View, packets: bool) -> u64 {
+/// CPU time this thread has run, in ns (Linux schedstat), or `None` where there is none.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// One frame with `THREADS` threads; returns the rays traced and the CPU seconds the threads
+/// ran (NaN if unknown): on a shared machine rays per CPU-second are steadier than wall time.
+fn render(scene: &Scene, view: &View, packets: bool) -> (u64, f64) {
     let next = AtomicUsize::new(0);
     let rays = AtomicUsize::new(0);
+    let cpu_ns = std::sync::atomic::AtomicU64::new(0);
+    let cpu_known = std::sync::atomic::AtomicBool::new(true);
     let n = (view.size as usize / 4).pow(2);
     const CHUNK: usize = 64;
     std::thread::scope(|s| {
         for _ in 0..THREADS {
             s.spawn(|| {
+                let cpu0 = thread_cpu_ns();
                 let mut count = 0;
                 loop {
                     let start = next.fetch_add(CHUNK, Ordering::Relaxed);
@@ -448,10 +473,21 @@ fn render(scene: &Scene, view: &View, packets: bool) -> u64 {
                     }
                 }
                 rays.fetch_add(count, Ordering::Relaxed);
+                match (cpu0, thread_cpu_ns()) {
+                    (Some(a), Some(b)) => {
+                        cpu_ns.fetch_add(b.saturating_sub(a), Ordering::Relaxed);
+                    }
+                    _ => cpu_known.store(false, Ordering::Relaxed),
+                }
             });
         }
     });
-    rays.load(Ordering::Relaxed) as u64
+    let cpu = if cpu_known.load(Ordering::Relaxed) {
+        cpu_ns.load(Ordering::Relaxed) as f64 * 1e-9
+    } else {
+        f64::NAN
+    };
+    (rays.load(Ordering::Relaxed) as u64, cpu)
 }
 
 fn child() {
@@ -512,15 +548,17 @@ fn err3(a: [f64; 3]) -> String {
 
 fn table(figs: &[Figures]) -> String {
     let mut s = String::new();
-    s += "| method | ISA | Mrays/s packets | Mrays/s single | seam leaks, icosphere at origin, single | packets | seam leaks, 30 placements | false hits | false misses | t error ulps random (median / p99 / max) | far from origin | grazing |\n";
+    s += "| method | ISA | Mrays/s packets (cpu) | Mrays/s single (cpu) | seam leaks, icosphere at origin, single | packets | seam leaks, 30 placements | false hits | false misses | t error ulps random (median / p99 / max) | far from origin | grazing |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for f in figs {
         s += &format!(
-            "| {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {:.2} ({:.2}) | {:.2} ({:.2}) | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             f.method,
             f.isa,
             f.mrays_packet,
+            f.cpu_packet,
             f.mrays_single,
+            f.cpu_single,
             pct(f.seam_leaks_single, f.seam_probes),
             pct(f.seam_leaks_packet, f.seam_probes),
             pct(f.seam_all_leaks, f.seam_all_probes),
@@ -562,12 +600,20 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
         )
         .map_err(e)?;
     let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
-    let speed = |f: &Figures| {
-        if f.mrays_packet.is_finite() {
-            f.mrays_packet
+    // CPU-time speed where known: steadier than wall time on a shared machine.
+    let cpu_known = figs.iter().all(|f| f.cpu_packet.is_finite());
+    let speed = move |f: &Figures| {
+        let x = if cpu_known {
+            f.cpu_packet
         } else {
-            0.0
-        }
+            f.mrays_packet
+        };
+        if x.is_finite() { x } else { 0.0 }
+    };
+    let xdesc = if cpu_known {
+        "Mrays/s, packets (rays per thread-CPU-second x 2 threads)"
+    } else {
+        "Mrays/s, packets (wall clock, 2 threads)"
     };
     let xmax = figs.iter().map(speed).fold(1.0, f64::max) * 1.15;
     let panels: [Panel<'_, DB>; 2] = [
@@ -605,7 +651,7 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
         };
         chart
             .configure_mesh()
-            .x_desc("Mrays/s (packets)")
+            .x_desc(xdesc)
             .y_desc(ydesc)
             .y_label_formatter(&zero_label)
             .draw()
@@ -623,21 +669,23 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
                 ("sans-serif", 12),
             )))
             .map_err(e)?;
-        for (i, (f, &y)) in figs.iter().zip(&ys).enumerate() {
+        for (f, &y) in figs.iter().zip(&ys) {
             let c = method_color(&f.method);
-            let x = speed(f);
-            chart
-                .draw_series(std::iter::once(Circle::new((x, y), 5, c.filled())))
-                .map_err(e)?;
-            // Alternate label heights: points of one method often share a y.
-            let dy = if i % 2 == 0 { 1.6 } else { 0.55 };
-            chart
-                .draw_series(std::iter::once(Text::new(
+            // Label offsets in pixels by ISA: the points of one method share a y.
+            let dy = match f.isa.as_str() {
+                "avx512" => -16,
+                "avx2" => 4,
+                "sse4.1" => -28,
+                _ => 16,
+            };
+            let point = EmptyElement::at((speed(f), y))
+                + Circle::new((0, 0), 5, c.filled())
+                + Text::new(
                     format!("{}/{}", f.method, f.isa),
-                    (x, y * dy),
+                    (6, dy),
                     ("sans-serif", 12).into_font().color(&c),
-                )))
-                .map_err(e)?;
+                );
+            chart.draw_series(std::iter::once(point)).map_err(e)?;
         }
     }
     root.present().map_err(e)?;
