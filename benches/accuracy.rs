@@ -665,7 +665,7 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
         chart
             .draw_series(std::iter::once(Text::new(
                 format!("zero (drawn at {floor:e})"),
-                (xmax * 0.6, floor * 1.3),
+                (xmax * 0.72, floor * 0.7),
                 ("sans-serif", 12),
             )))
             .map_err(e)?;

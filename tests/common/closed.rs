@@ -503,9 +503,14 @@ pub fn case(kind: Kind, rng: &mut CaseRng) -> Case {
                     _ => size * rng.range(1.0, 3.0),
                 };
                 let org = to32(sub(target, mul(d, dist)));
-                // Unnormalised: t is near 1 at the target.
+                // Unnormalised: t is near 1 at the target; every fourth ray has an interval
+                // around it, [0.5, 1.5], rather than [0, inf].
                 let dir = to32(sub(target, to64(org)));
-                Ray::new(org, dir)
+                let mut r = Ray::new(org, dir);
+                if i % 4 == 3 {
+                    (r.tnear, r.tfar) = (0.5, 1.5);
+                }
+                r
             }
         }
     });
