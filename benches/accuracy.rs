@@ -241,6 +241,8 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
     // Single triangles.
     let per_kind = if smoke { 20 } else { 1500 };
     let mut errors: std::collections::HashMap<Kind, Vec<f64>> = Default::default();
+    // Per kind: rays aimed outside, false hits, rays aimed inside, false misses.
+    let mut by_kind: Vec<(Kind, [u64; 4])> = Vec::new();
     for kind in [
         Kind::WellConditioned,
         Kind::Far,
@@ -249,6 +251,12 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
         Kind::Tiny,
         Kind::Huge,
     ] {
+        let before = [
+            fig.outside_rays,
+            fig.false_hits,
+            fig.inside_rays,
+            fig.false_misses,
+        ];
         for _ in 0..per_kind {
             let case = closed::case(kind, &mut rng);
             let scene = build(&[Mesh::new(&case.tri, &[[0, 1, 2]]).unwrap()], method);
@@ -274,7 +282,24 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
                 }
             }
         }
+        let after = [
+            fig.outside_rays,
+            fig.false_hits,
+            fig.inside_rays,
+            fig.false_misses,
+        ];
+        by_kind.push((kind, std::array::from_fn(|i| after[i] - before[i])));
     }
+    let detail: Vec<String> = by_kind
+        .iter()
+        .map(|(k, c)| format!("{k:?} {}/{} hits, {}/{} misses", c[1], c[0], c[3], c[2]))
+        .collect();
+    println!(
+        "{:7} {:10} false hits / misses by kind: {}",
+        fig.isa,
+        fig.method,
+        detail.join("; ")
+    );
     let mut take = |k: Kind| stats(errors.remove(&k).unwrap_or_default());
     fig.t_random = take(Kind::WellConditioned);
     fig.t_far = take(Kind::Far);
