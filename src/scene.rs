@@ -392,12 +392,7 @@ impl Scene {
                 if options.threads == 0 {
                     build_accel(meshes, options, &cell)
                 } else {
-                    let pool = rayon::ThreadPoolBuilder::new()
-                        .num_threads(options.threads as usize)
-                        .build()
-                        .map_err(|e| {
-                            Error::new(ErrorKind::Internal, format!("thread pool: {e}"))
-                        })?;
+                    let pool = build_pool(options.threads as usize)?;
                     pool.install(|| build_accel(meshes, options, &cell))
                 }
             });
@@ -524,10 +519,11 @@ impl Scene {
         check_flags(trace_flags)?;
         let lanes = lane_bits(valid);
         let opts = a.opts(trace_flags);
-        let h = with_prims!(a, p => packet::intersect16(&a.tree, p, rays, lanes, opts));
-        for i in (0..16).filter(|&i| valid[i]) {
-            hits.set(i, &a.hit_or_miss(h.t[i], h.u[i], h.v[i], h.id[i]));
-        }
+        // One match for the whole packet: the write-back then knows the record type.
+        with_prims!(a, p => {
+            let h = packet::intersect16(&a.tree, p, rays, lanes, opts);
+            write_back(p, &h, lanes, hits);
+        });
         Ok(())
     }
 
@@ -630,6 +626,28 @@ impl Scene {
     }
 }
 
+/// The rayon pool for builds with `threads` threads. The last one made is kept for the next
+/// build: starting threads costs time on every rebuild, and Rust aborts the process when memory
+/// for a new thread's bookkeeping cannot be had, so a rebuild that reuses the pool stays
+/// able to answer `OutOfMemory` instead.
+fn build_pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>> {
+    use std::sync::{Arc, Mutex};
+    static LAST: Mutex<Option<(usize, Arc<rayon::ThreadPool>)>> = Mutex::new(None);
+    let mut last = LAST.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((n, pool)) = last.as_ref()
+        && *n == threads
+    {
+        return Ok(pool.clone());
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::new(ErrorKind::OutOfMemory, format!("thread pool: {e}")))?;
+    let pool = Arc::new(pool);
+    *last = Some((threads, pool.clone()));
+    Ok(pool)
+}
+
 /// Wakes the reporting thread when the build ends, panic or not.
 struct WakeOnDrop(std::thread::Thread);
 
@@ -691,30 +709,9 @@ impl Accel {
         }
     }
 
-    /// [`Accel::hit_record`], or a miss for [`NO_HIT`].
-    #[inline]
-    pub(crate) fn hit_or_miss(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
-        if id == NO_HIT {
-            Hit::MISS
-        } else {
-            self.hit_record(t, u, v, id)
-        }
-    }
-
     /// The user-facing hit from the kernel's `(t, u, v, record index)`.
     #[inline]
     pub(crate) fn hit_record(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
-        fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
-            let tri = &p[id as usize];
-            Hit {
-                t,
-                u,
-                v,
-                ng: tri.normal(),
-                prim_id: tri.prim_id(),
-                geom_id: tri.geom_id(),
-            }
-        }
         with_prims!(self, p => record(p, t, u, v, id))
     }
 }
@@ -793,6 +790,36 @@ fn records<P: Primitive>(
         }
     }
     Ok((recs, corners))
+}
+
+/// The user-facing hit from the kernel's `(t, u, v, record index)`.
+#[inline(always)]
+fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
+    let tri = &p[id as usize];
+    Hit {
+        t,
+        u,
+        v,
+        ng: tri.normal(),
+        prim_id: tri.prim_id(),
+        geom_id: tri.geom_id(),
+    }
+}
+
+/// The lanes `lanes` of a packet's kernel hits into `out`.
+#[inline]
+fn write_back(p: &[impl Primitive], h: &packet::PacketHits, lanes: u32, out: &mut HitPacket16) {
+    let mut b = lanes;
+    while b != 0 {
+        let i = b.trailing_zeros() as usize;
+        b &= b - 1;
+        let hit = if h.id[i] == NO_HIT {
+            Hit::MISS
+        } else {
+            record(p, h.t[i], h.u[i], h.v[i], h.id[i])
+        };
+        out.set(i, &hit);
+    }
 }
 
 /// What a vector holds on the heap.

@@ -289,24 +289,31 @@ fn bytes_total_is_what_the_allocator_saw() {
             vec![uv_sphere(60, [0.0; 3], 1.0), grid(50, 0, 0.5, 2.0)]
         }),
     ];
+    // Each intersector stores its own records.
     for (name, make) in scenes {
-        // The meshes move into the scene: their memory is the scene's.
-        let before = LIVE.load(SeqCst);
-        let meshes = make();
-        let mut s = Scene::new();
-        for m in meshes {
-            s.add_mesh(m).unwrap();
+        for k in kdray::Intersector::ALL {
+            // The meshes move into the scene: their memory is the scene's.
+            let before = LIVE.load(SeqCst);
+            let meshes = make();
+            let mut s = Scene::new();
+            for m in meshes {
+                s.add_mesh(m).unwrap();
+            }
+            let o = BuildOptions {
+                intersector: k,
+                ..BuildOptions::default()
+            };
+            s.build(&o).unwrap();
+            let held = (LIVE.load(SeqCst) - before) as f64;
+            let reported = s.info().unwrap().bytes_total as f64;
+            let err = (reported - held).abs() / held;
+            println!("{name} {k:?}: allocator {held} bytes, bytes_total {reported} ({err:.4})");
+            assert!(
+                err <= 0.05,
+                "{name} {k:?}: bytes_total {reported} but the scene holds {held} bytes"
+            );
+            drop(s);
         }
-        s.build(&BuildOptions::default()).unwrap();
-        let held = (LIVE.load(SeqCst) - before) as f64;
-        let reported = s.info().unwrap().bytes_total as f64;
-        let err = (reported - held).abs() / held;
-        println!("{name}: allocator {held} bytes, bytes_total {reported} ({err:.4})");
-        assert!(
-            err <= 0.05,
-            "{name}: bytes_total {reported} but the scene holds {held} bytes"
-        );
-        drop(s);
     }
 }
 
@@ -359,8 +366,7 @@ fn sweep_child() {
 
 /// Refuses, in turn, each allocation of at least `SWEEP_MIN` bytes that a build makes: each build must end with `OutOfMemory` or success, never an abort.
 #[test]
-#[ignore = "the kd-tree build (src/kdtree/build.rs, being rewritten) still allocates with \
-            Vec::push/collect, which abort on failure; run with --ignored once it uses try_vec"]
+#[ignore = "slow (a child process per refused allocation): cargo test --test oom -- --ignored"]
 fn every_allocation_of_a_build_may_fail() {
     let count = {
         let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -372,7 +378,12 @@ fn every_allocation_of_a_build_may_fail() {
         usize::MAX - FAIL_SKIP.load(SeqCst)
     };
     println!("a build makes {count} allocations of at least {SWEEP_MIN} bytes");
-    let step = count.div_ceil(48).max(1);
+    // Every 16th or so by default; KDRAY_OOM_STEP=1 refuses each one in turn.
+    let step = std::env::var("KDRAY_OOM_STEP")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(count.div_ceil(48))
+        .max(1);
     let mut aborted = Vec::new();
     for n in (0..count).step_by(step) {
         let out = std::process::Command::new(std::env::current_exe().unwrap())
