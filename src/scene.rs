@@ -12,18 +12,28 @@ use glam::Vec3;
 use std::path::Path;
 use std::time::Instant;
 
-/// The ray/triangle test a scene is built for.
+/// The ray/triangle test a scene is built for. Every one runs in every path (single, packet,
+/// stream) and width; they differ in speed, memory and where they fail, which the accuracy lab
+/// measures (`cargo bench --bench accuracy`, README "Accuracy"): choose [`Watertight`] when a ray
+/// lost through a shared edge would show (closed meshes seen from inside, refraction, path
+/// tracing, geometry far from the origin); the others are faster for primary rays and hard
+/// shadows, where such a pixel is rare and isolated.
+///
+/// [`Watertight`]: Intersector::Watertight
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum Intersector {
-    /// The paper's TriAccel test (Plücker/barycentric hybrid). Default.
+    /// The paper's TriAccel test (Plücker/barycentric hybrid, aperture test before the
+    /// division), 48 bytes per triangle, with the axis-aligned path. Default.
     #[default]
     TriaccelPluecker = 0,
-    /// Woop, Benthin and Wald 2013: watertight.
+    /// Woop, Benthin and Wald 2013: no ray passes through a shared edge or vertex of a closed
+    /// mesh; t accurate to a few ulps far from the origin. 44 bytes per triangle (the vertices)
+    /// and a per-ray shear.
     Watertight = 1,
-    /// Möller and Trumbore 1997.
+    /// Möller and Trumbore 1997, no epsilon; 44 bytes per triangle (a vertex and two edges).
     MollerTrumbore = 2,
-    /// Wald 2004's projection test.
+    /// Wald 2004's projection test (distance test first) on its own 48-byte TriAccel.
     TriaccelProjection = 3,
 }
 
@@ -82,7 +92,7 @@ impl Intersector {
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BuildOptions {
-    /// The ray/triangle test; only [`Intersector::TriaccelPluecker`] in this version.
+    /// The ray/triangle test (default [`Intersector::TriaccelPluecker`], the paper's).
     pub intersector: Intersector,
     /// Special-case axis-aligned triangles in the kernel (default on).
     pub axis_aligned_path: bool,
