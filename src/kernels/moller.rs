@@ -8,6 +8,14 @@ use crate::geometry::TriEdges;
 use crate::geometry::triverts::normal_of;
 use glam::Vec3;
 
+/// Each component in all lanes. A function, not a closure or `array::map` in the kernel: those
+/// are compiled on their own when not inlined, without the caller's instruction set.
+#[inline(always)]
+unsafe fn splat3<L: Lanes>(v: &[f32; 3]) -> [L; 3] {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe { [L::splat(v[0]), L::splat(v[1]), L::splat(v[2])] }
+}
+
 /// `a x b` per lane.
 #[inline(always)]
 unsafe fn cross<L: Lanes>(a: &[L; 3], b: &[L; 3]) -> [L; 3] {
@@ -61,12 +69,12 @@ impl Primitive for TriEdges {
     ) -> L::Mask {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
-            let e1 = self.e1.map(|x| L::splat(x));
-            let e2 = self.e2.map(|x| L::splat(x));
+            let (e1, e2, v0) = (splat3(&self.e1), splat3(&self.e2), splat3(&self.v0));
             let d = &ray.dir;
             let p = cross(d, &e2);
             let det = dot(&e1, &p);
-            let s: [L; 3] = std::array::from_fn(|a| ray.org[a].sub(L::splat(self.v0[a])));
+            let o = &ray.org;
+            let s = [o[0].sub(v0[0]), o[1].sub(v0[1]), o[2].sub(v0[2])];
             let q = cross(&s, &e1);
             // The original's order: one reciprocal, then u and v as products with it.
             let inv = L::splat(1.0).div(det);

@@ -67,8 +67,9 @@ unsafe fn common<L: Lanes>(a: &Axis<L>, lanes: u32) -> Option<usize> {
 ///
 /// # Safety
 /// `L`'s instruction set must be available (see [`Lanes`]).
-#[cold]
-#[inline(never)]
+// Inlined like the kernel, though rarely run: out of line it would be compiled without the
+// caller's instruction set, and every lane operation in it would become a call.
+#[inline(always)]
 unsafe fn refine<L: Lanes>(lanes: u32, xy: [L; 6], uvw: &mut [L; 3]) {
     // SAFETY: stores and loads of `WIDTH <= 16` floats into 16-float arrays, under the caller's
     // ISA contract.
@@ -104,6 +105,40 @@ unsafe fn refine<L: Lanes>(lanes: u32, xy: [L; 6], uvw: &mut [L; 3]) {
     }
 }
 
+/// Vertex `p` relative to the ray origin, in the ray's permuted frame. Picked by index or by
+/// selects, each lane gets the same floats.
+///
+/// A function, not a closure in the kernel, and no `array::from_fn` or `map`: those are
+/// compiled on their own when not inlined, without the caller's instruction set, and every lane
+/// operation in them becomes a call.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+unsafe fn rel<L: Lanes>(p: &[f32; 3], sh: &Shear<L>) -> [L; 3] {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        let s = match sh.uniform {
+            Some(k) => [L::splat(p[k[0]]), L::splat(p[k[1]]), L::splat(p[k[2]])],
+            None => {
+                let s = [L::splat(p[0]), L::splat(p[1]), L::splat(p[2])];
+                [sh.k[0].pick(&s), sh.k[1].pick(&s), sh.k[2].pick(&s)]
+            }
+        };
+        [s[0].sub(sh.o[0]), s[1].sub(sh.o[1]), s[2].sub(sh.o[2])]
+    }
+}
+
+/// `m ? a : b` for masks.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+unsafe fn mask_select<L: Lanes>(m: L::Mask, a: L::Mask, b: L::Mask) -> L::Mask {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe { L::mask_or(L::mask_and(m, a), L::mask_andnot(b, m)) }
+}
+
 impl Primitive for TriVerts {
     type RayPre<L: Lanes> = Shear<L>;
 
@@ -129,7 +164,7 @@ impl Primitive for TriVerts {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
             let d = &ray.dir;
-            let a = d.map(|x| x.abs());
+            let a = [d[0].abs(), d[1].abs(), d[2].abs()];
             let all = L::mask_from_bits(u32::MAX);
             // kz: the dominant axis, ties to the lower one.
             let z0 = L::mask_and(a[1].le(a[0]), a[2].le(a[0]));
@@ -143,16 +178,13 @@ impl Primitive for TriVerts {
             );
             let dz = kz.pick(d);
             let swap = dz.lt(L::splat(0.0));
-            let sel = |m: L::Mask, a: L::Mask, b: L::Mask| {
-                L::mask_or(L::mask_and(m, a), L::mask_andnot(b, m))
-            };
             let kx2 = Axis {
-                is0: sel(swap, ky.is0, kx.is0),
-                is1: sel(swap, ky.is1, kx.is1),
+                is0: mask_select::<L>(swap, ky.is0, kx.is0),
+                is1: mask_select::<L>(swap, ky.is1, kx.is1),
             };
             let ky2 = Axis {
-                is0: sel(swap, kx.is0, ky.is0),
-                is1: sel(swap, kx.is1, ky.is1),
+                is0: mask_select::<L>(swap, kx.is0, ky.is0),
+                is1: mask_select::<L>(swap, kx.is1, ky.is1),
             };
             let k = [kx2, ky2, kz];
             let lanes = L::mask_bits(active);
@@ -167,7 +199,11 @@ impl Primitive for TriVerts {
                     ky2.pick(d).div(dz),
                     L::splat(1.0).div(dz),
                 ],
-                o: k.map(|k| k.pick(&ray.org)),
+                o: [
+                    k[0].pick(&ray.org),
+                    k[1].pick(&ray.org),
+                    k[2].pick(&ray.org),
+                ],
                 k,
             }
         }
@@ -186,17 +222,11 @@ impl Primitive for TriVerts {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
             // A vertex relative to the ray origin, in the permuted frame.
-            // Either way each lane gets the same floats.
-            let rel = |p: &[f32; 3]| -> [L; 3] {
-                match sh.uniform {
-                    Some(k) => std::array::from_fn(|j| L::splat(p[k[j]]).sub(sh.o[j])),
-                    None => {
-                        let s = p.map(|x| L::splat(x));
-                        std::array::from_fn(|j| sh.k[j].pick(&s).sub(sh.o[j]))
-                    }
-                }
-            };
-            let (a, b, c) = (rel(&self.v[0]), rel(&self.v[1]), rel(&self.v[2]));
+            let (a, b, c) = (
+                rel(&self.v[0], sh),
+                rel(&self.v[1], sh),
+                rel(&self.v[2], sh),
+            );
             let (sx, sy) = (sh.s[0], sh.s[1]);
             let ax = a[0].sub(sx.mul(a[2]));
             let ay = a[1].sub(sy.mul(a[2]));

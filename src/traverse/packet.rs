@@ -361,8 +361,9 @@ unsafe fn prepare<L: Lanes, const G: usize>(
         let finite = |x: L| x.sub(x).eq(zero);
         for g in 0..G {
             let at = g * w;
-            let o: [L; 3] = std::array::from_fn(|a| L::load(org[a].as_ptr().add(at)));
-            let d: [L; 3] = std::array::from_fn(|a| L::load(dir[a].as_ptr().add(at)));
+            let ld = |a: &[f32; 16]| L::load(a.as_ptr().add(at));
+            let o = [ld(&org[0]), ld(&org[1]), ld(&org[2])];
+            let d = [ld(&dir[0]), ld(&dir[1]), ld(&dir[2])];
             let tnear = L::load(rays.tnear.as_ptr().add(at));
             let tfar = L::load(rays.tfar.as_ptr().add(at));
             let nonzero = L::mask_or(d[0].nonzero(), L::mask_or(d[1].nonzero(), d[2].nonzero()));
@@ -434,35 +435,42 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     // SAFETY: lane operations under the caller's ISA contract; loads read `w` floats at
     // `g * w < 16` from 16-float arrays.
     unsafe {
-        let ld = |a: &[f32; 16], g: usize| L::load(a.as_ptr().add(g * w));
-        let groups = |f: &dyn Fn(usize) -> L| -> [L; G] { std::array::from_fn(f) };
-        let org: [[L; G]; 3] = std::array::from_fn(|a| groups(&|g| ld(&p.org[a], g)));
-        let inv: [[L; G]; 3] = std::array::from_fn(|a| groups(&|g| ld(&p.inv[a], g)));
-        let rays: [RayLanes<L>; G] = std::array::from_fn(|g| RayLanes {
+        // Register groups loaded with functions, not closures or `array::from_fn`: those are
+        // compiled on their own when not inlined, without this function's instruction set.
+        let org: [[L; G]; 3] = [groups(&p.org[0]), groups(&p.org[1]), groups(&p.org[2])];
+        let inv: [[L; G]; 3] = [groups(&p.inv[0]), groups(&p.inv[1]), groups(&p.inv[2])];
+        let dir: [[L; G]; 3] = [groups(&p.dir[0]), groups(&p.dir[1]), groups(&p.dir[2])];
+        let (tnear, tfar): ([L; G], [L; G]) = (groups(&p.tnear), groups(&p.tfar));
+        let ray = |g: usize| RayLanes {
             org: [org[0][g], org[1][g], org[2][g]],
-            dir: [ld(&p.dir[0], g), ld(&p.dir[1], g), ld(&p.dir[2], g)],
-            tnear: ld(&p.tnear, g),
-        });
-
-        let mut hit: [HitLanes<L>; G] = std::array::from_fn(|g| HitLanes {
-            t: ld(&p.tfar, g),
-            u: L::splat(0.0),
-            v: L::splat(0.0),
-            id: L::ids_splat(NO_HIT),
-        });
-        let mut tmin: [L; G] = groups(&|g| ld(&p.tmin, g));
-        let mut tmax: [L; G] = groups(&|g| ld(&p.tmax, g));
-        let masks = |bits: u32| -> [L::Mask; G] {
-            std::array::from_fn(|g| L::mask_from_bits(bits >> (g * w)))
+            dir: [dir[0][g], dir[1][g], dir[2][g]],
+            tnear: tnear[g],
         };
-        let mut act = masks(active);
-        let pre: [P::RayPre<L>; G] = std::array::from_fn(|g| P::prepare(&rays[g], act[g]));
-        let traced = active;
+        let mut rays = [ray(0); G];
+        let zero = L::splat(0.0);
+        let mut hit = [HitLanes {
+            t: zero,
+            u: zero,
+            v: zero,
+            id: L::ids_splat(NO_HIT),
+        }; G];
+        for g in 0..G {
+            rays[g] = ray(g);
+            hit[g].t = tfar[g];
+        }
+        let mut tmin: [L; G] = groups(&p.tmin);
+        let mut tmax: [L; G] = groups(&p.tmax);
+        let mut act = masks::<L, G>(active);
+        let mut pre = [P::prepare(&rays[0], act[0]); G];
         // Active lanes whose current interval is not empty, kept up to date where the interval
         // changes (push, pop, a lane leaving the packet) instead of per node: descending into
         // one child keeps every interval.
-        let mut live: [L::Mask; G] =
-            std::array::from_fn(|g| L::mask_and(tmin[g].le(tmax[g]), act[g]));
+        let mut live = act;
+        for g in 0..G {
+            pre[g] = P::prepare(&rays[g], act[g]);
+            live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
+        }
+        let traced = active;
         let mut blocked = 0u32;
         let mut unordered = 0u32;
         let mut mailbox = Mailbox::<L>::new();
@@ -549,7 +557,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                         continue;
                     }
                     stats::bump(|s| s.packet_tests += 1);
-                    let tm = masks(test);
+                    let tm = masks::<L, G>(test);
                     let tri = &tris[prim as usize];
                     let mut hits = 0u32;
                     for g in 0..G {
@@ -572,7 +580,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                         if active == 0 {
                             break 'traverse;
                         }
-                        act = masks(active);
+                        act = masks::<L, G>(active);
                         for g in 0..G {
                             live[g] = L::mask_and(live[g], act[g]);
                         }
@@ -615,7 +623,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
 
         if !ANY {
             // Blend into `out` under the traced lanes: other octants' lanes are theirs.
-            let keep = masks(traced);
+            let keep = masks::<L, G>(traced);
             for (g, h) in hit.iter().enumerate() {
                 let at = g * w;
                 let t = out.t.as_mut_ptr().add(at);
@@ -629,6 +637,38 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
             }
         }
         blocked
+    }
+}
+
+/// The 16 floats of `a` as `G` register groups.
+///
+/// # Safety
+/// `L`'s instruction set must be available and `G * L::WIDTH == 16`.
+#[inline(always)]
+unsafe fn groups<L: Lanes, const G: usize>(a: &[f32; 16]) -> [L; G] {
+    // SAFETY: `G` loads of `WIDTH` floats inside the 16, under the caller's ISA contract.
+    unsafe {
+        let mut out = [L::splat(0.0); G];
+        for (g, o) in out.iter_mut().enumerate() {
+            *o = L::load(a.as_ptr().add(g * L::WIDTH));
+        }
+        out
+    }
+}
+
+/// Lane bits (bit i = lane i) as `G` register-group masks.
+///
+/// # Safety
+/// `L`'s instruction set must be available and `G * L::WIDTH == 16`.
+#[inline(always)]
+unsafe fn masks<L: Lanes, const G: usize>(bits: u32) -> [L::Mask; G] {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        let mut out = [L::mask_from_bits(0); G];
+        for (g, o) in out.iter_mut().enumerate() {
+            *o = L::mask_from_bits(bits >> (g * L::WIDTH));
+        }
+        out
     }
 }
 
