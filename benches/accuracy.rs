@@ -24,6 +24,9 @@
 //! round: seconds; charts go to the target directory, not docs/), `KDRAY_FONT` (a TTF file for
 //! the chart text; default DejaVu Sans, Debian package fonts-dejavu-core).
 
+#[path = "common/mod.rs"]
+mod common;
+use common::View;
 #[path = "../tests/common/closed.rs"]
 mod closed;
 
@@ -326,7 +329,7 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
         } else {
             env_usize("KDRAY_BENCH_RUNS", 5)
         };
-        let view = View::new(&scene, size);
+        let view = View::framing(&scene, size);
         let mut secs = [Vec::new(), Vec::new()];
         let mut cpu = [Vec::new(), Vec::new()];
         let mut rays = [0u64; 2];
@@ -354,88 +357,6 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
         fig.mrays_single = f64::NAN;
         fig.cpu_packet = f64::NAN;
         fig.cpu_single = f64::NAN;
-    }
-}
-
-/// Pinhole camera and light framing a scene's box, as benches/packet.rs.
-struct View {
-    eye: [f32; 3],
-    fwd: [f32; 3],
-    right: [f32; 3],
-    up: [f32; 3],
-    light: [f32; 3],
-    eps: f32,
-    size: u32,
-}
-
-fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn normalize(v: [f32; 3]) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    v.map(|c| c / l)
-}
-
-impl View {
-    fn new(scene: &Scene, size: u32) -> View {
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for m in scene.meshes() {
-            for v in m.vertices() {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(v[k]);
-                    hi[k] = hi[k].max(v[k]);
-                }
-            }
-        }
-        let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
-        let r = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f32::max);
-        let eye = [c[0] + 0.1 * r, c[1] + 0.2 * r, c[2] + 1.5 * r];
-        let fwd = normalize(sub(c, eye));
-        let right = normalize(cross(fwd, [0.0, 1.0, 0.0]));
-        let up = cross(right, fwd);
-        let s = (20.0f32).to_radians().tan();
-        View {
-            eye,
-            fwd,
-            right: right.map(|x| x * s),
-            up: up.map(|x| x * s),
-            light: [c[0] + r, c[1] + 2.0 * r, c[2] + 1.5 * r],
-            eps: 1e-4 * r,
-            size,
-        }
-    }
-
-    fn primary(&self, x: u32, y: u32) -> Ray {
-        let px = 2.0 * (x as f32 + 0.5) / self.size as f32 - 1.0;
-        let py = 1.0 - 2.0 * (y as f32 + 0.5) / self.size as f32;
-        let d = [0, 1, 2].map(|k| self.fwd[k] + px * self.right[k] + py * self.up[k]);
-        Ray::new(self.eye, d)
-    }
-
-    fn shadow(&self, r: &Ray, h: &Hit) -> Ray {
-        let p = [0, 1, 2].map(|k| r.org[k] + h.t * r.dir[k]);
-        let d = sub(self.light, p);
-        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        Ray {
-            org: p,
-            tnear: self.eps / len,
-            dir: d,
-            tfar: 1.0 - self.eps / len,
-        }
-    }
-
-    fn tile(&self, t: usize) -> [Ray; 16] {
-        let per_row = self.size as usize / 4;
-        let (tx, ty) = ((t % per_row) as u32 * 4, (t / per_row) as u32 * 4);
-        std::array::from_fn(|i| self.primary(tx + i as u32 % 4, ty + i as u32 / 4))
     }
 }
 

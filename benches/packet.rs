@@ -11,10 +11,12 @@
 //! `KDRAY_BENCH_SIZE` (image side, default 1024), `KDRAY_BENCH_ONLY` (words the figure's label,
 //! e.g. "bunny.obj aap=true Packet mailbox=true", must contain).
 
+#[path = "common/mod.rs"]
+mod common;
+use common::{View, scenes_dir};
 use kdray::kernels::dispatch::{CpuFeatures, Isa};
 use kdray::traverse::{packet, stats};
 use kdray::{BuildOptions, Hit, HitPacket16, Ray, RayPacket16, Scene, flags};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
@@ -25,101 +27,6 @@ fn env_usize(name: &str, default: usize) -> usize {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
-}
-
-fn scenes_dir() -> PathBuf {
-    std::env::var_os("KDRAY_SCENES")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"))
-}
-
-/// Pinhole camera and light framing a scene's box.
-#[derive(Clone, Copy)]
-struct View {
-    eye: [f32; 3],
-    fwd: [f32; 3],
-    right: [f32; 3],
-    up: [f32; 3],
-    light: [f32; 3],
-    eps: f32,
-    size: u32,
-}
-
-fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn normalize(v: [f32; 3]) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    v.map(|c| c / l)
-}
-
-impl View {
-    fn new(scene: &Scene, size: u32) -> View {
-        let mut lo = [f32::INFINITY; 3];
-        let mut hi = [f32::NEG_INFINITY; 3];
-        for m in scene.meshes() {
-            for v in m.vertices() {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(v[k]);
-                    hi[k] = hi[k].max(v[k]);
-                }
-            }
-        }
-        let c = [0, 1, 2].map(|k| 0.5 * (lo[k] + hi[k]));
-        let r = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f32::max);
-        // Front view (+z), slightly from above; a 40-degree field of view fills the image.
-        let eye = [c[0] + 0.1 * r, c[1] + 0.2 * r, c[2] + 1.5 * r];
-        let fwd = normalize(sub(c, eye));
-        let right = normalize(cross(fwd, [0.0, 1.0, 0.0]));
-        let up = cross(right, fwd);
-        let s = (20.0f32).to_radians().tan();
-        View {
-            eye,
-            fwd,
-            right: right.map(|x| x * s),
-            up: up.map(|x| x * s),
-            light: [c[0] + r, c[1] + 2.0 * r, c[2] + 1.5 * r],
-            eps: 1e-4 * r,
-            size,
-        }
-    }
-
-    fn primary(&self, x: u32, y: u32) -> Ray {
-        let px = 2.0 * (x as f32 + 0.5) / self.size as f32 - 1.0;
-        let py = 1.0 - 2.0 * (y as f32 + 0.5) / self.size as f32;
-        let d = [0, 1, 2].map(|k| self.fwd[k] + px * self.right[k] + py * self.up[k]);
-        Ray::new(self.eye, d)
-    }
-
-    /// Shadow ray from the hit of `r` toward the light (not normalised: t in (0, 1)).
-    fn shadow(&self, r: &Ray, h: &Hit) -> Ray {
-        let p = [0, 1, 2].map(|k| r.org[k] + h.t * r.dir[k]);
-        let d = sub(self.light, p);
-        let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        Ray {
-            org: p,
-            tnear: self.eps / len,
-            dir: d,
-            tfar: 1.0 - self.eps / len,
-        }
-    }
-
-    fn tiles(&self) -> usize {
-        (self.size as usize / 4).pow(2)
-    }
-
-    fn tile(&self, t: usize) -> [Ray; 16] {
-        let per_row = self.size as usize / 4;
-        let (tx, ty) = ((t % per_row) as u32 * 4, (t / per_row) as u32 * 4);
-        std::array::from_fn(|i| self.primary(tx + i as u32 % 4, ty + i as u32 / 4))
-    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
@@ -341,7 +248,7 @@ fn child() {
     }
     let mut configs = Vec::new();
     for (name, aap, scene) in &scenes {
-        let view = View::new(scene, size);
+        let view = View::framing(scene, size);
         let reference = render(scene, &view, Mode::Single, 0, true);
         for (mode, f) in [
             (Mode::Packet, flags::DEFAULT),
@@ -439,7 +346,7 @@ fn child() {
     if let Some((name, _, scene)) = scenes.first()
         && only.iter().all(|w| "bunny mixed".contains(w.as_str()))
     {
-        let view = View::new(scene, size);
+        let view = View::framing(scene, size);
         let ao = ao_packets(scene, &view);
         let lanes: usize = ao
             .iter()

@@ -103,7 +103,8 @@ pub struct View {
     right: [f32; 3],
     up: [f32; 3],
     pub light: [f32; 3],
-    eps: f32,
+    /// Shadow rays start this far from the hit (1e-4 of the scene's size).
+    pub eps: f32,
     pub size: u32,
 }
 
