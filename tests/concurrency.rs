@@ -7,7 +7,7 @@
 mod common;
 use common::*;
 use kdray::ffi::*;
-use kdray::{BuildOptions, Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene};
+use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
 use std::ptr::null_mut;
 use std::sync::Barrier;
 
@@ -142,12 +142,14 @@ fn trace_all(s: &Scene, rays: &[Ray]) -> Results {
     }
 }
 
-/// Options for the scenes the builder threads make: another build-thread count and the other
-/// kernel path, so that scenes of different configurations are live at once.
+/// Options for the scenes the builder threads make: another build-thread count, the other
+/// kernel path and another intersector than the shared scene's, so that scenes of different
+/// configurations (and record types) are live at once.
 fn builder_options(k: usize) -> BuildOptions {
     BuildOptions {
         threads: 1 + k as u32,
         axis_aligned_path: k % 2 == 1,
+        intersector: Intersector::ALL[(k + 1) % Intersector::ALL.len()],
         ..BuildOptions::default()
     }
 }
@@ -253,6 +255,12 @@ fn the_c_abi_is_bit_identical_across_threads() {
         };
         o.threads = options.threads;
         o.axis_aligned_path = options.axis_aligned_path as u32;
+        o.intersector = match options.intersector {
+            Intersector::TriaccelPluecker => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PLUECKER,
+            Intersector::Watertight => KdrIntersector::KDR_INTERSECTOR_WATERTIGHT,
+            Intersector::MollerTrumbore => KdrIntersector::KDR_INTERSECTOR_MOLLER_TRUMBORE,
+            Intersector::TriaccelProjection => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PROJECTION,
+        };
         // SAFETY: live scene, initialised options.
         assert_eq!(unsafe { kdr_scene_build(s.0, &o) }, KdrStatus::KDR_OK);
         s
