@@ -18,6 +18,9 @@ if ! command -v cargo-fuzz >/dev/null; then
   echo ".ci/fuzz.sh: installed cargo-fuzz in $(( $(date +%s) - t0 )) s"
 fi
 export RUSTC_BOOTSTRAP=1
+# rayon's global pool is never joined; fuzz/lsan.supp says which start-up allocations of its
+# threads LeakSanitizer may report at exit, and why. Everything else is still a finding.
+export LSAN_OPTIONS="suppressions=$PWD/fuzz/lsan.supp${LSAN_OPTIONS:+:$LSAN_OPTIONS}"
 for t in "${targets[@]}"; do
   mkdir -p "fuzz/corpus/$t" "fuzz/regressions/$t"
   echo "=== .ci/fuzz.sh: $t for ${secs} s ==="
