@@ -7,6 +7,9 @@
 //! all cores), `KDRAY_BENCH_ONLY` = `bunny` or `large`, `KDRAY_BENCH_NO_TRACE`; `KDRAY_KI`,
 //! `KDRAY_EMPTY_BONUS`, `KDRAY_MAX_LEAF` override the cost model (for tuning).
 
+#[path = "common/mod.rs"]
+mod common;
+use common::scenes::bumpy_torus;
 use kdray::{BuildOptions, Mesh, Ray, Scene};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -21,33 +24,6 @@ fn env_u32(name: &str, default: u32) -> u32 {
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
-}
-
-/// A torus of `n_major * n_minor * 2` triangles with a bumpy surface.
-fn bumpy_torus(n_major: u32, n_minor: u32) -> Mesh {
-    use std::f32::consts::TAU;
-    let mut v = Vec::with_capacity((n_major * n_minor) as usize);
-    for i in 0..n_major {
-        let a = TAU * i as f32 / n_major as f32;
-        for j in 0..n_minor {
-            let b = TAU * j as f32 / n_minor as f32;
-            let r = 0.35
-                + 0.03 * (7.0 * a).sin() * (11.0 * b).cos()
-                + 0.01 * (53.0 * a + 29.0 * b).sin();
-            let rr = 1.0 + r * b.cos();
-            v.push([rr * a.cos(), rr * a.sin(), r * b.sin()]);
-        }
-    }
-    let mut idx = Vec::with_capacity(2 * v.len());
-    let at = |i: u32, j: u32| (i % n_major) * n_minor + (j % n_minor);
-    for i in 0..n_major {
-        for j in 0..n_minor {
-            let (p, q, r, s) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
-            idx.push([p, q, s]);
-            idx.push([p, s, r]);
-        }
-    }
-    Mesh::new(&v, &idx).unwrap()
 }
 
 fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {

@@ -122,8 +122,8 @@ impl Rng {
     }
 }
 
-/// A torus of `n_major * n_minor * 2` triangles with a bumpy surface (as `benches/build.rs`):
-/// the family of the growth curves.
+/// A torus of `n_major * n_minor * 2` triangles with a bumpy surface: the family of the growth
+/// curves, and the 1M-triangle scene of `benches/build.rs`.
 pub fn bumpy_torus(n_major: u32, n_minor: u32) -> Mesh {
     let mut v = Vec::with_capacity((n_major * n_minor) as usize);
     for i in 0..n_major {
