@@ -31,7 +31,6 @@ use common::View;
 mod closed;
 
 use closed::{CaseRng, Kind};
-use kdray::kernels::dispatch::{CpuFeatures, Isa};
 use kdray::reference::plane_hit;
 use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
 use plotters::coord::Shift;
@@ -182,12 +181,7 @@ impl Figures {
 fn intersect16_all(scene: &Scene, rays: &[Ray]) -> Vec<Hit> {
     let mut out = Vec::with_capacity(rays.len());
     for chunk in rays.chunks(16) {
-        let mut rp = RayPacket16::default();
-        let mut valid = [false; 16];
-        for (i, r) in chunk.iter().enumerate() {
-            rp.set(i, r);
-            valid[i] = true;
-        }
+        let (rp, valid) = RayPacket16::from_rays(chunk);
         let mut hp = HitPacket16::default();
         scene.intersect16(&valid, &rp, &mut hp, 0).unwrap();
         out.extend((0..chunk.len()).map(|i| hp.get(i)));
@@ -697,26 +691,13 @@ fn main() {
     }
     // `cargo bench` passes `--bench`; nothing else is taken from the command line.
     let smoke = smoke();
-    let cpu = CpuFeatures::detect();
-    let forced = std::env::var("KDRAY_ISA").ok().filter(|v| !v.is_empty());
-    let isas: Vec<&str> = match &forced {
-        Some(v) => vec![v.as_str()],
-        None => Isa::ALL
-            .iter()
-            .rev()
-            .filter(|&&i| cpu.has(i))
-            .map(|i| match i {
-                Isa::Sse41 => "sse",
-                other => other.name(),
-            })
-            .collect(),
-    };
+    let isas = common::child_isas();
     println!(
         "kdray accuracy bench{}: ISAs {isas:?}",
         if smoke { " (smoke)" } else { "" }
     );
     let mut figs = Vec::new();
-    for isa in isas {
+    for isa in &isas {
         let out = std::process::Command::new(std::env::current_exe().unwrap())
             .env("KDRAY_ISA", isa)
             .env("KDRAY_ACCURACY_CHILD", "1")

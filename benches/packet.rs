@@ -14,7 +14,6 @@
 #[path = "common/mod.rs"]
 mod common;
 use common::{View, scenes_dir};
-use kdray::kernels::dispatch::{CpuFeatures, Isa};
 use kdray::traverse::{packet, stats};
 use kdray::{BuildOptions, Hit, HitPacket16, Ray, RayPacket16, Scene, flags};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -393,27 +392,14 @@ fn main() {
         child();
         return;
     }
-    let cpu = CpuFeatures::detect();
-    let forced = std::env::var("KDRAY_ISA").ok().filter(|v| !v.is_empty());
-    let isas: Vec<&str> = match &forced {
-        Some(v) => vec![v.as_str()],
-        None => Isa::ALL
-            .iter()
-            .rev()
-            .filter(|&&i| cpu.has(i))
-            .map(|i| match i {
-                Isa::Sse41 => "sse",
-                other => other.name(),
-            })
-            .collect(),
-    };
+    let isas = common::child_isas();
     println!(
         "kdray packet bench: {}x{} primary rays in 4x4 tiles + shadow rays, {THREADS} threads, median of {} runs",
         env_usize("KDRAY_BENCH_SIZE", 1024),
         env_usize("KDRAY_BENCH_SIZE", 1024),
         env_usize("KDRAY_BENCH_RUNS", 5)
     );
-    for isa in isas {
+    for isa in &isas {
         let status = std::process::Command::new(std::env::current_exe().unwrap())
             .env("KDRAY_ISA", isa)
             .env("KDRAY_BENCH_CHILD", "1")

@@ -148,6 +148,32 @@ pub struct RayPacket16 {
 }
 
 impl RayPacket16 {
+    /// Up to 16 rays in lanes `0..rays.len()`, with the `valid` mask that marks just those
+    /// lanes active: how a renderer's list of rays goes into [`Scene::intersect16`] in chunks.
+    ///
+    /// [`Scene::intersect16`]: crate::Scene::intersect16
+    ///
+    /// ```
+    /// use kdray::{Ray, RayPacket16};
+    /// let rays = [Ray::new([0.0; 3], [0.0, 0.0, 1.0]); 3];
+    /// let (p, valid) = RayPacket16::from_rays(&rays);
+    /// assert_eq!(p.get(2), rays[2]);
+    /// assert_eq!(valid.iter().filter(|&&v| v).count(), 3);
+    /// ```
+    ///
+    /// # Panics
+    /// If `rays` holds more than 16 rays.
+    pub fn from_rays(rays: &[Ray]) -> (RayPacket16, [bool; 16]) {
+        assert!(rays.len() <= 16, "{} rays for a 16-ray packet", rays.len());
+        let mut p = RayPacket16::default();
+        let mut valid = [false; 16];
+        for (i, r) in rays.iter().enumerate() {
+            p.set(i, r);
+            valid[i] = true;
+        }
+        (p, valid)
+    }
+
     /// Lane `i` as a ray (`i < 16`).
     ///
     /// ```

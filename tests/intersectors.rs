@@ -147,12 +147,7 @@ fn watertight_does_not_leak_at_vertices_and_edges() {
                 .count();
             let mut packet = 0;
             for chunk in rays.chunks(16) {
-                let mut p = RayPacket16::default();
-                let mut valid = [false; 16];
-                for (i, r) in chunk.iter().enumerate() {
-                    p.set(i, r);
-                    valid[i] = true;
-                }
+                let (p, valid) = RayPacket16::from_rays(chunk);
                 let mut occ = [false; 16];
                 s.occluded16(&valid, &p, &mut occ, 0).unwrap();
                 packet += (0..chunk.len()).filter(|&i| !occ[i]).count();

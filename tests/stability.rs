@@ -63,12 +63,7 @@ fn intersect(scene: &Scene, rays: &[Ray], path: Path) -> Vec<Hit> {
         Path::Packet => {
             let mut out = Vec::with_capacity(rays.len());
             for chunk in rays.chunks(16) {
-                let mut rp = RayPacket16::default();
-                let mut valid = [false; 16];
-                for (i, r) in chunk.iter().enumerate() {
-                    rp.set(i, r);
-                    valid[i] = true;
-                }
+                let (rp, valid) = RayPacket16::from_rays(chunk);
                 let mut hp = HitPacket16::default();
                 scene.intersect16(&valid, &rp, &mut hp, 0).unwrap();
                 out.extend((0..chunk.len()).map(|i| hp.get(i)));
@@ -92,12 +87,7 @@ fn occluded(scene: &Scene, rays: &[Ray], path: Path) -> Vec<bool> {
         Path::Packet => {
             let mut out = Vec::with_capacity(rays.len());
             for chunk in rays.chunks(16) {
-                let mut rp = RayPacket16::default();
-                let mut valid = [false; 16];
-                for (i, r) in chunk.iter().enumerate() {
-                    rp.set(i, r);
-                    valid[i] = true;
-                }
+                let (rp, valid) = RayPacket16::from_rays(chunk);
                 let mut o = [false; 16];
                 scene.occluded16(&valid, &rp, &mut o, 0).unwrap();
                 out.extend_from_slice(&o[..chunk.len()]);

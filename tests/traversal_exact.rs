@@ -115,12 +115,7 @@ fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
 fn check_all(scene: &Scene, rays: &[Ray]) -> usize {
     let mut hits = 0;
     for chunk in rays.chunks(16) {
-        let mut packet = RayPacket16::default();
-        let mut valid = [false; 16];
-        for (i, r) in chunk.iter().enumerate() {
-            packet.set(i, r);
-            valid[i] = true;
-        }
+        let (packet, valid) = RayPacket16::from_rays(chunk);
         let mut ph = HitPacket16::default();
         scene.intersect16(&valid, &packet, &mut ph, 0).unwrap();
         let mut sh = vec![Hit::MISS; chunk.len()];

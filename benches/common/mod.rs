@@ -296,3 +296,22 @@ pub fn machine() -> String {
         load.join(" ")
     )
 }
+
+/// The `KDRAY_ISA` values a bench runs its child processes with (the kernel width is chosen once
+/// per process): the one `KDRAY_ISA` forces, else every width this CPU has, widest first.
+pub fn child_isas() -> Vec<String> {
+    use kdray::kernels::dispatch::{CpuFeatures, Isa};
+    if let Some(v) = std::env::var("KDRAY_ISA").ok().filter(|v| !v.is_empty()) {
+        return vec![v];
+    }
+    let cpu = CpuFeatures::detect();
+    Isa::ALL
+        .iter()
+        .rev()
+        .filter(|&&i| cpu.has(i))
+        .map(|i| match i {
+            Isa::Sse41 => "sse".to_string(),
+            other => other.name().to_string(),
+        })
+        .collect()
+}
