@@ -441,6 +441,16 @@ impl Scene {
         Ok(self.accel()?.info)
     }
 
+    /// `(geom_id, prim_id)` of every valid triangle in the order ties are broken in: at equal
+    /// `t` the triangle listed first wins. The build fixes this order (the kd-tree's walk order,
+    /// so that neighbouring triangles share cache lines); it is the same for every path, ISA
+    /// and build thread count. For tests that check the traversal against a brute force.
+    #[doc(hidden)]
+    pub fn tie_order(&self) -> Result<Vec<(u32, u32)>> {
+        let a = self.accel()?;
+        Ok(with_prims!(a, p => p.iter().map(|r| (r.geom_id(), r.prim_id())).collect()))
+    }
+
     pub(crate) fn accel(&self) -> Result<&Accel> {
         self.accel.as_ref().ok_or_else(|| {
             Error::new(
@@ -745,8 +755,18 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
             .map(|(r, c)| (Prims::TriaccelProjection(r), c))?,
     };
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
-    let tree = kdtree::build(&corners, &options.kd, progress)?;
+    let mut tree = kdtree::build(&corners, &options.kd, progress)?;
     drop(corners);
+    // Records in the tree's walk order (see `KdTree::renumber`).
+    let order = tree.renumber(with_prims!(prims, p => p.len()))?;
+    let mut prims = prims;
+    match &mut prims {
+        Prims::TriaccelPluecker(p) => permute(p, &order)?,
+        Prims::Watertight(p) => permute(p, &order)?,
+        Prims::MollerTrumbore(p) => permute(p, &order)?,
+        Prims::TriaccelProjection(p) => permute(p, &order)?,
+    }
+    drop(order);
     info.nodes = tree.nodes.len() as u64;
     info.leaves = tree.leaves;
     info.references = tree.references;
@@ -800,6 +820,15 @@ fn records<P: Primitive>(
         }
     }
     Ok((recs, corners))
+}
+
+/// Puts `recs` in the order `order` (`order[new] = old`, a permutation).
+fn permute<P: Copy>(recs: &mut Vec<P>, order: &[u32]) -> Result<()> {
+    debug_assert_eq!(recs.len(), order.len());
+    let mut out = try_vec::<P>(recs.len(), "triangle records")?;
+    out.extend(order.iter().map(|&old| recs[old as usize]));
+    *recs = out;
+    Ok(())
 }
 
 /// The user-facing hit from the kernel's `(t, u, v, record index)`.

@@ -15,8 +15,9 @@ use kdray::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
 use kdray::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
 use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
 
-/// Closest hit by testing every triangle with `P`'s kernel, in the scene's record order.
-fn brute_force_with<P: Primitive>(meshes: &[Mesh], ray: &Ray) -> Hit {
+/// Closest hit by testing every triangle with `P`'s kernel, in `order` (the scene's tie order,
+/// [`Scene::tie_order`]).
+fn brute_force_with<P: Primitive>(meshes: &[Mesh], order: &[(u32, u32)], ray: &Ray) -> Hit {
     if !ray.is_valid() {
         return Hit::MISS;
     }
@@ -34,15 +35,13 @@ fn brute_force_with<P: Primitive>(meshes: &[Mesh], ray: &Ray) -> Hit {
     // SAFETY: the scalar lanes need no particular CPU.
     let pre = unsafe { P::prepare(&lanes, true) };
     let mut recs = Vec::new();
-    for (g, m) in meshes.iter().enumerate() {
-        for i in 0..m.triangle_count() {
-            if let Some(rec) = P::new(m.triangle(i), i as u32, g as u32) {
-                let k = recs.len() as u32;
-                // SAFETY: the scalar lanes need no particular CPU.
-                unsafe { rec.intersect::<f32, false>(k, &lanes, &pre, &mut hit, true, true) };
-                recs.push(rec);
-            }
-        }
+    for &(g, i) in order {
+        let rec = P::new(meshes[g as usize].triangle(i as usize), i, g)
+            .expect("the scene's order lists valid triangles only");
+        let k = recs.len() as u32;
+        // SAFETY: the scalar lanes need no particular CPU.
+        unsafe { rec.intersect::<f32, false>(k, &lanes, &pre, &mut hit, true, true) };
+        recs.push(rec);
     }
     if hit.id == NO_HIT {
         return Hit::MISS;
@@ -60,11 +59,13 @@ fn brute_force_with<P: Primitive>(meshes: &[Mesh], ray: &Ray) -> Hit {
 
 fn brute_force(scene: &Scene, ray: &Ray) -> Hit {
     let m = scene.meshes();
+    let order = scene.tie_order().unwrap();
+    let o = &order[..];
     match scene.info().unwrap().intersector {
-        Intersector::TriaccelPluecker => brute_force_with::<TriAccel>(m, ray),
-        Intersector::Watertight => brute_force_with::<TriVerts>(m, ray),
-        Intersector::MollerTrumbore => brute_force_with::<TriEdges>(m, ray),
-        Intersector::TriaccelProjection => brute_force_with::<ProjAccel>(m, ray),
+        Intersector::TriaccelPluecker => brute_force_with::<TriAccel>(m, o, ray),
+        Intersector::Watertight => brute_force_with::<TriVerts>(m, o, ray),
+        Intersector::MollerTrumbore => brute_force_with::<TriEdges>(m, o, ray),
+        Intersector::TriaccelProjection => brute_force_with::<ProjAccel>(m, o, ray),
     }
 }
 

@@ -825,6 +825,8 @@ KdrScene *kdray_build(const Mesh &m, const Options &o, std::vector<double> &add_
     KdrBuildOptions bo;
     kdr_build_options_init(&bo);
     bo.threads = (uint32_t)o.build_threads;
+    if (getenv("XC")) bo.intersection_cost = atof(getenv("XC"));
+    if (getenv("XL")) bo.max_leaf_size = atoi(getenv("XL"));
     double t1 = now_seconds();
     check_kdr(kdr_scene_build(scene, &bo), "kdr_scene_build");
     double t2 = now_seconds();

@@ -75,3 +75,55 @@ impl Progress {
         f32::from_bits(self.0.load(std::sync::atomic::Ordering::Relaxed))
     }
 }
+
+impl KdTree {
+    /// Renumbers the triangles of a tree over `n` of them in the order a depth-first walk
+    /// (below child first) first meets them, and returns that order: `order[new] = old`, for
+    /// the caller to put its records in. Triangles no leaf holds (none, in a tree from
+    /// [`build`]) go last, in their old order.
+    ///
+    /// Why: the build takes triangles in scene order, which for a scanned mesh like Bunny is
+    /// far from spatial. A packet's leaves then read records scattered over megabytes, and the
+    /// first load of each record was the most expensive instruction of the packet traversal.
+    /// In walk order the triangles of a leaf, and of neighbouring leaves, share cache lines.
+    pub fn renumber(&mut self, n: usize) -> crate::error::Result<Vec<u32>> {
+        const UNSEEN: u32 = u32::MAX;
+        let mut new_of = crate::error::try_vec::<u32>(n, "triangle order")?;
+        new_of.resize(n, UNSEEN);
+        let mut order = crate::error::try_vec::<u32>(n, "triangle order")?;
+        let mut number = |old: u32, order: &mut Vec<u32>| -> u32 {
+            let slot = &mut new_of[old as usize];
+            if *slot == UNSEEN {
+                *slot = order.len() as u32;
+                order.push(old);
+            }
+            *slot
+        };
+        // The depth bound of the build keeps this stack small and fixed.
+        let mut stack = [0u32; 2 * MAX_DEPTH_LIMIT as usize + 2];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let i = stack[sp] as usize;
+            let nd = self.nodes[i];
+            if !nd.is_leaf() {
+                // Above child pushed first: the below child's subtree is numbered first.
+                stack[sp] = nd.first_child() as u32 + 1;
+                stack[sp + 1] = nd.first_child() as u32;
+                sp += 2;
+            } else if nd.count() == 1 {
+                let new = number(nd.first_ref() as u32, &mut order);
+                self.nodes[i] = KdNode::leaf(1, new);
+            } else if nd.count() >= 2 {
+                let at = nd.first_ref();
+                for r in &mut self.refs[at..at + nd.count()] {
+                    *r = number(*r, &mut order);
+                }
+            }
+        }
+        for old in 0..n as u32 {
+            number(old, &mut order);
+        }
+        Ok(order)
+    }
+}

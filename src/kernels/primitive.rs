@@ -77,7 +77,7 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
 }
 
 /// The end of every test: of the lanes `m` that passed the aperture test, those whose `t` lies in
-/// `[tnear, hit.t]` (ties to the lower triangle index) hit; without `ANY` their `t`, `u`, `v`
+/// `[tnear, hit.t]` (ties to the lower record index) hit; without `ANY` their `t`, `u`, `v`
 /// and `id` are recorded. Returns the lanes that hit.
 ///
 /// # Safety

@@ -13,8 +13,9 @@ pub use super::primitive::{HitLanes, NO_HIT, RayLanes};
 /// Tests triangle `tri` (index `id`) against the `active` lanes and records closer hits in `hit`.
 /// Returns the lanes that hit it within `[tnear, hit.t]`.
 ///
-/// Ties are broken toward the lower triangle index, so the reported triangle does not depend on
-/// the order in which a traversal happens to visit the triangles (single ray vs packet).
+/// Ties are broken toward the lower record index (the build's order), so the reported triangle
+/// does not depend on the order in which a traversal happens to visit the triangles (single ray
+/// vs packet).
 ///
 /// With `ANY` (occlusion) only the returned lanes matter: a lane leaves the packet at its first
 /// hit, so nothing is recorded in `hit`, and the index tie-break is moot (any hit at

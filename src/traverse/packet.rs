@@ -10,7 +10,7 @@
 //! every active lane is blocked.
 //!
 //! Each lane reports what the single-ray traversal reports: the kernel arithmetic per lane is the
-//! same, ties go to the lower triangle index, and a lane only ever tests triangles the packet
+//! same, ties go to the lower record index, and a lane only ever tests triangles the packet
 //! visits, a superset of those its own traversal would test, all within its `[tnear, tfar]`.
 //!
 //! `unsafe` here is only the calls into the `Lanes` kernels and the `#[target_feature]` entry
