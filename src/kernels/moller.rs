@@ -3,7 +3,7 @@
 //! epsilon), branch-free over the lanes like the other tests.
 
 use super::primitive::{Primitive, accept, corners_axis_aligned};
-use super::{HitLanes, Lanes, RayLanes};
+use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::TriEdges;
 use crate::geometry::triverts::normal_of;
 use glam::Vec3;
@@ -88,7 +88,7 @@ impl Primitive for TriEdges {
             // det = 0 gives u = v = NaN or ±inf, which the compares above already refuse; the
             // explicit test keeps that independent of the sign of an infinite u.
             let m = L::mask_and(active, L::mask_and(inside, det.nonzero()));
-            if !L::any(m) {
+            if none_left::<L>(m) {
                 return m;
             }
             let t = dot(&e2, &q).mul(inv);

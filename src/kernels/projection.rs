@@ -4,7 +4,7 @@
 //! reorders this, aperture before distance, so that rays missing the triangle skip the division.
 
 use super::primitive::{Primitive, accept};
-use super::{HitLanes, Lanes, RayLanes};
+use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::ProjAccel;
 use crate::geometry::projaccel::UV_OF_K;
 use glam::Vec3;
@@ -58,7 +58,7 @@ impl Primitive for ProjAccel {
                 L::mask_and(active, nd.nonzero()),
                 L::mask_and(ray.tnear.le(t), t.le(hit.t)),
             );
-            if !L::any(m) {
+            if none_left::<L>(m) {
                 return m;
             }
             let hu = o[u].add(t.mul(d[u]));

@@ -1,8 +1,8 @@
 //! The paper's hit test (section 2 of `NOTES.md`): Plücker/barycentric hybrid, aperture test
 //! before distance test, branch-free over the lanes of a packet. Written once for every width.
 
-use super::Lanes;
 use super::primitive::{Primitive, accept, corners_axis_aligned};
+use super::{Lanes, none_left};
 use crate::geometry::TriAccel;
 use crate::geometry::triaccel::UV_OF_W;
 use glam::Vec3;
@@ -58,10 +58,10 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
         // triangle's plane) would pass on signed zeros alone, so it is excluded explicitly.
         let inside = L::mask_and(L::same_sign3(detu, detv, det_w), det.nonzero());
         let m = L::mask_and(inside, active);
-        if !L::any(m) {
+        if none_left::<L>(m) {
             return m;
         }
-        // Distance test, only for rays through the aperture: the one division.
+        // Distance test for the rays through the aperture: the one division.
         let rdet = L::splat(1.0).div(det);
         let t = dett.mul(rdet);
         accept::<L, ANY>(m, t, detu.mul(rdet), detv.mul(rdet), id, ray, hit)

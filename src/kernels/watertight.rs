@@ -12,7 +12,7 @@
 //! ray's arithmetic, selected per lane, so packets and single rays agree bit for bit.
 
 use super::primitive::{Primitive, accept, corners_axis_aligned};
-use super::{HitLanes, Lanes, RayLanes};
+use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::TriVerts;
 use crate::geometry::triverts::normal_of;
 use glam::Vec3;
@@ -253,7 +253,7 @@ impl Primitive for TriVerts {
             let pos = L::mask_or(zero.lt(u), L::mask_or(zero.lt(v), zero.lt(w)));
             let det = u.add(v).add(w);
             let m = L::mask_and(L::mask_andnot(active, L::mask_and(neg, pos)), det.nonzero());
-            if !L::any(m) {
+            if none_left::<L>(m) {
                 return m;
             }
             let sz = sh.s[2];
