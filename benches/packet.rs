@@ -277,26 +277,56 @@ fn child() {
             };
             let mut counters = String::new();
             if stats::ENABLED && mode == Mode::Packet {
-                // Counters are per thread: count a single-threaded pass over the primary rays.
+                // Counters are per thread: count a single-threaded pass, primary and shadow
+                // packets apart.
+                let fmt = |what: &str, s: stats::TraceStats, rays: usize| {
+                    format!(
+                        "\n    {what}: {} rays, {} packets, {:.1} nodes and {:.1} packet-triangle tests per packet, {} skipped by mailbox ({:.1}%)",
+                        rays,
+                        s.packets,
+                        s.packet_nodes as f64 / s.packets.max(1) as f64,
+                        s.packet_tests as f64 / s.packets.max(1) as f64,
+                        s.mailbox_skips,
+                        100.0 * s.mailbox_skips as f64
+                            / (s.packet_tests + s.mailbox_skips).max(1) as f64,
+                    )
+                };
+                let (mut primary, mut shadow) =
+                    (stats::TraceStats::default(), stats::TraceStats::default());
+                let mut shadow_rays = 0;
                 stats::take();
                 for t in 0..view.tiles() {
+                    let tile = view.tile(t);
                     let mut rp = RayPacket16::default();
-                    for (i, r) in view.tile(t).iter().enumerate() {
+                    for (i, r) in tile.iter().enumerate() {
                         rp.set(i, r);
                     }
                     let mut hp = HitPacket16::default();
                     scene.intersect16(&[true; 16], &rp, &mut hp, f).unwrap();
+                    let s = stats::take();
+                    let mut valid = [false; 16];
+                    let mut sp = RayPacket16::default();
+                    for i in 0..16 {
+                        let h = hp.get(i);
+                        if h.is_hit() {
+                            valid[i] = true;
+                            sp.set(i, &view.shadow(&tile[i], &h));
+                            shadow_rays += 1;
+                        }
+                    }
+                    let mut o = [false; 16];
+                    scene.occluded16(&valid, &sp, &mut o, f).unwrap();
+                    let z = stats::take();
+                    for (a, b) in [(&mut primary, s), (&mut shadow, z)] {
+                        a.packets += b.packets;
+                        a.packet_tests += b.packet_tests;
+                        a.mailbox_skips += b.mailbox_skips;
+                        a.packet_nodes += b.packet_nodes;
+                        a.packet_rays_single += b.packet_rays_single;
+                    }
                 }
-                let s = stats::take();
-                counters = format!(
-                    "  primary: {} packets, {} packet-triangle tests, {} skipped by mailbox ({:.1}%), {} nodes",
-                    s.packets,
-                    s.packet_tests,
-                    s.mailbox_skips,
-                    100.0 * s.mailbox_skips as f64
-                        / (s.packet_tests + s.mailbox_skips).max(1) as f64,
-                    s.packet_nodes
-                );
+                counters = fmt("primary", primary, view.tiles() * 16)
+                    + &fmt("shadow", shadow, shadow_rays);
             }
             configs.push(Config {
                 name,

@@ -845,17 +845,28 @@ fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
     }
 }
 
-/// The lanes `lanes` of a packet's kernel hits into `out`.
+/// The lanes `lanes` of a packet's kernel hits into `out`. A whole packet (the usual call) starts
+/// from 16 misses, written as whole arrays, and then visits only its hits.
 #[inline]
 fn write_back(p: &[impl Primitive], h: &packet::PacketHits, lanes: u32, out: &mut HitPacket16) {
-    let mut b = lanes;
+    let mut hits = 0u32;
+    for i in 0..16 {
+        hits |= ((h.id[i] != NO_HIT) as u32) << i;
+    }
+    hits &= lanes;
+    let mut b = if lanes == 0xFFFF {
+        *out = HitPacket16::default();
+        hits
+    } else {
+        lanes
+    };
     while b != 0 {
         let i = b.trailing_zeros() as usize;
         b &= b - 1;
-        let hit = if h.id[i] == NO_HIT {
-            Hit::MISS
-        } else {
+        let hit = if hits >> i & 1 != 0 {
             record(p, h.t[i], h.u[i], h.v[i], h.id[i])
+        } else {
+            Hit::MISS
         };
         out.set(i, &hit);
     }

@@ -20,8 +20,8 @@
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::dispatch::{Isa, isa_or_scalar};
 use crate::kernels::mailbox::Mailbox;
-use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
-use crate::ray::{Ray, RayPacket16};
+use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes, prefetch};
+use crate::ray::RayPacket16;
 use crate::traverse::{single, stats};
 use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -35,16 +35,13 @@ pub struct Opts {
     pub mailbox: bool,
 }
 
-/// A packet ready for traversal, SoA: lanes checked for validity and clipped to the scene box
-/// with the same operations as single rays, so both start from the same intervals.
+/// What traversal needs of a packet beyond its rays, SoA: lanes checked for validity and clipped
+/// to the scene box with the same operations as single rays, so both start from the same
+/// intervals. The rays themselves are read where they are (no copy per call).
 #[derive(Clone, Copy)]
 #[repr(C, align(64))]
 pub struct Prepared {
-    pub org: [[f32; 16]; 3],
-    pub dir: [[f32; 16]; 3],
     pub inv: [[f32; 16]; 3],
-    pub tnear: [f32; 16],
-    pub tfar: [f32; 16],
     pub tmin: [f32; 16],
     pub tmax: [f32; 16],
     /// Lanes to trace: requested, valid, and meeting the scene box.
@@ -75,11 +72,22 @@ impl Default for PacketHits {
 }
 
 impl Prepared {
+    /// Nothing prepared yet: the start of `prepare`'s output.
+    const EMPTY: Prepared = Prepared {
+        inv: [[0.0; 16]; 3],
+        tmin: [0.0; 16],
+        tmax: [0.0; 16],
+        active: 0,
+        signs: [0; 3],
+    };
+
     /// Lanes `lanes` (bit i = lane i) of `rays`, prepared with the scalar kernels (see
     /// `prepare`); packet calls use the ISA's own instantiation.
     pub fn new(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
+        let mut p = Prepared::EMPTY;
         // SAFETY: the scalar lanes need no particular CPU.
-        unsafe { prepare::<f32, 16>(tree, rays, lanes) }
+        unsafe { prepare::<f32, 16>(tree, rays, lanes, &mut p) };
+        p
     }
 
     /// The active lanes of octant `o` (sign bits x, y, z in bits 0, 1, 2).
@@ -93,15 +101,6 @@ impl Prepared {
             }
         };
         self.active & pick(0) & pick(1) & pick(2)
-    }
-
-    fn ray(&self, i: usize) -> Ray {
-        Ray {
-            org: [self.org[0][i], self.org[1][i], self.org[2][i]],
-            tnear: self.tnear[i],
-            dir: [self.dir[0][i], self.dir[1][i], self.dir[2][i]],
-            tfar: self.tfar[i],
-        }
     }
 }
 
@@ -120,10 +119,11 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
 
 /// One packet traversal of the lanes `active` (sharing one octant) of `p`: returns the lanes
 /// blocked (with `ANY`), writes the hits of the `active` lanes (without).
-type PacketFn<P> = unsafe fn(&KdTree, &[P], &Prepared, u32, &mut PacketHits, Opts) -> u32;
+type PacketFn<P> =
+    unsafe fn(&KdTree, &[P], &RayPacket16, &Prepared, u32, &mut PacketHits, Opts) -> u32;
 
 /// [`prepare`] for one ISA.
-type PrepareFn = unsafe fn(&KdTree, &RayPacket16, u32) -> Prepared;
+type PrepareFn = unsafe fn(&KdTree, &RayPacket16, u32, &mut Prepared);
 
 struct PacketFns<P> {
     prepare: PrepareFn,
@@ -194,7 +194,8 @@ fn by_octant(p: &Prepared, mut packet: impl FnMut(u32), mut single: impl FnMut(u
 }
 
 /// Closest hits of the lanes `lanes` of `rays`; other lanes of the result are misses.
-#[inline]
+/// Inlined into its caller: the result is then built where the caller keeps it (no copy).
+#[inline(always)]
 pub fn intersect16<P: Primitive>(
     tree: &KdTree,
     tris: &[P],
@@ -203,9 +204,10 @@ pub fn intersect16<P: Primitive>(
     opts: Opts,
 ) -> PacketHits {
     let fns = fns::<P>();
+    let mut p = Prepared::EMPTY;
     // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that this
     // CPU has it.
-    let p = unsafe { (fns.prepare)(tree, rays, lanes) };
+    unsafe { (fns.prepare)(tree, rays, lanes, &mut p) };
     let mut out = PacketHits::default();
     let f = fns.intersect;
     let mut singles = 0u32;
@@ -214,7 +216,7 @@ pub fn intersect16<P: Primitive>(
         // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that
         // this CPU has it; `lanes` is a subset of `p.active` sharing one octant.
         |lanes| unsafe {
-            f(tree, tris, &p, lanes, &mut out, opts);
+            f(tree, tris, rays, &p, lanes, &mut out, opts);
         },
         |i| singles |= 1 << i,
     );
@@ -222,7 +224,7 @@ pub fn intersect16<P: Primitive>(
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
         if let Some((t, u, v, id)) =
-            single::trace::<P, false>(tree, tris, &p.ray(i), opts.axis_aligned_path)
+            single::trace::<P, false>(tree, tris, &rays.get(i), opts.axis_aligned_path)
         {
             (out.t[i], out.u[i], out.v[i], out.id[i]) = (t, u, v, id);
         }
@@ -231,7 +233,7 @@ pub fn intersect16<P: Primitive>(
 }
 
 /// Which of the lanes `lanes` of `rays` are blocked (bit i = lane i).
-#[inline]
+#[inline(always)]
 pub fn occluded16<P: Primitive>(
     tree: &KdTree,
     tris: &[P],
@@ -240,8 +242,9 @@ pub fn occluded16<P: Primitive>(
     opts: Opts,
 ) -> u32 {
     let fns = fns::<P>();
+    let mut p = Prepared::EMPTY;
     // SAFETY: as above.
-    let p = unsafe { (fns.prepare)(tree, rays, lanes) };
+    unsafe { (fns.prepare)(tree, rays, lanes, &mut p) };
     let mut out = PacketHits::default();
     let f = fns.occluded;
     let mut blocked = 0u32;
@@ -249,13 +252,13 @@ pub fn occluded16<P: Primitive>(
     by_octant(
         &p,
         // SAFETY: as in `intersect16`.
-        |lanes| blocked |= unsafe { f(tree, tris, &p, lanes, &mut out, opts) },
+        |lanes| blocked |= unsafe { f(tree, tris, rays, &p, lanes, &mut out, opts) },
         |i| singles |= 1 << i,
     );
     while singles != 0 {
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
-        if single::trace::<P, true>(tree, tris, &p.ray(i), opts.axis_aligned_path).is_some() {
+        if single::trace::<P, true>(tree, tris, &rays.get(i), opts.axis_aligned_path).is_some() {
             blocked |= 1 << i;
         }
     }
@@ -269,13 +272,14 @@ pub fn occluded16<P: Primitive>(
 unsafe fn trace_scalar<P: Primitive, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
+    rays: &RayPacket16,
     p: &Prepared,
     active: u32,
     out: &mut PacketHits,
     opts: Opts,
 ) -> u32 {
     // SAFETY: the scalar lanes need no particular CPU.
-    unsafe { trace::<P, f32, 16, ANY>(tree, tris, p, active, out, opts) }
+    unsafe { trace::<P, f32, 16, ANY>(tree, tris, rays, p, active, out, opts) }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -290,9 +294,14 @@ mod x86 {
             /// # Safety
             #[doc = concat!("`", $feature, "` must be available.")]
             #[target_feature(enable = $feature)]
-            pub unsafe fn $prepare(tree: &KdTree, rays: &RayPacket16, lanes: u32) -> Prepared {
+            pub unsafe fn $prepare(
+                tree: &KdTree,
+                rays: &RayPacket16,
+                lanes: u32,
+                out: &mut Prepared,
+            ) {
                 // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { prepare::<$lanes, $g>(tree, rays, lanes) }
+                unsafe { prepare::<$lanes, $g>(tree, rays, lanes, out) }
             }
 
             /// # Safety
@@ -301,13 +310,14 @@ mod x86 {
             pub unsafe fn $trace<P: Primitive, const ANY: bool>(
                 tree: &KdTree,
                 tris: &[P],
+                rays: &RayPacket16,
                 p: &Prepared,
                 active: u32,
                 out: &mut PacketHits,
                 opts: Opts,
             ) -> u32 {
                 // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { trace::<P, $lanes, $g, ANY>(tree, tris, p, active, out, opts) }
+                unsafe { trace::<P, $lanes, $g, ANY>(tree, tris, rays, p, active, out, opts) }
             }
         };
     }
@@ -342,13 +352,18 @@ unsafe fn prepare<L: Lanes, const G: usize>(
     tree: &KdTree,
     rays: &RayPacket16,
     lanes: u32,
-) -> Prepared {
+    out: &mut Prepared,
+) {
     let w = L::WIDTH;
-    let org = [rays.org_x, rays.org_y, rays.org_z];
-    let dir = [rays.dir_x, rays.dir_y, rays.dir_z];
-    let mut inv = [[0f32; 16]; 3];
-    let mut tmin = [0f32; 16];
-    let mut tmax = [0f32; 16];
+    let org = [&rays.org_x, &rays.org_y, &rays.org_z];
+    let dir = [&rays.dir_x, &rays.dir_y, &rays.dir_z];
+    let Prepared {
+        inv,
+        tmin,
+        tmax,
+        active: out_active,
+        signs: out_signs,
+    } = out;
     let mut active = 0u32;
     let mut signs = [0u32; 3];
     let b = &tree.bounds;
@@ -362,8 +377,8 @@ unsafe fn prepare<L: Lanes, const G: usize>(
         for g in 0..G {
             let at = g * w;
             let ld = |a: &[f32; 16]| L::load(a.as_ptr().add(at));
-            let o = [ld(&org[0]), ld(&org[1]), ld(&org[2])];
-            let d = [ld(&dir[0]), ld(&dir[1]), ld(&dir[2])];
+            let o = [ld(org[0]), ld(org[1]), ld(org[2])];
+            let d = [ld(dir[0]), ld(dir[1]), ld(dir[2])];
             let tnear = L::load(rays.tnear.as_ptr().add(at));
             let tfar = L::load(rays.tfar.as_ptr().add(at));
             let nonzero = L::mask_or(d[0].nonzero(), L::mask_or(d[1].nonzero(), d[2].nonzero()));
@@ -389,17 +404,8 @@ unsafe fn prepare<L: Lanes, const G: usize>(
             active |= L::mask_bits(ok) << at;
         }
     }
-    Prepared {
-        org,
-        dir,
-        inv,
-        tnear: rays.tnear,
-        tfar: rays.tfar,
-        tmin,
-        tmax,
-        active: active & lanes,
-        signs,
-    }
+    *out_active = active & lanes;
+    *out_signs = signs;
 }
 
 /// A stack entry: the far child and each lane's interval in it.
@@ -419,6 +425,7 @@ struct Entry<L, const G: usize> {
 unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
+    rays_in: &RayPacket16,
     p: &Prepared,
     mut active: u32,
     out: &mut PacketHits,
@@ -437,10 +444,11 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     unsafe {
         // Register groups loaded with functions, not closures or `array::from_fn`: those are
         // compiled on their own when not inlined, without this function's instruction set.
-        let org: [[L; G]; 3] = [groups(&p.org[0]), groups(&p.org[1]), groups(&p.org[2])];
+        let r = rays_in;
+        let org: [[L; G]; 3] = [groups(&r.org_x), groups(&r.org_y), groups(&r.org_z)];
         let inv: [[L; G]; 3] = [groups(&p.inv[0]), groups(&p.inv[1]), groups(&p.inv[2])];
-        let dir: [[L; G]; 3] = [groups(&p.dir[0]), groups(&p.dir[1]), groups(&p.dir[2])];
-        let (tnear, tfar): ([L; G], [L; G]) = (groups(&p.tnear), groups(&p.tfar));
+        let dir: [[L; G]; 3] = [groups(&r.dir_x), groups(&r.dir_y), groups(&r.dir_z)];
+        let (tnear, tfar): ([L; G], [L; G]) = (groups(&r.tnear), groups(&r.tfar));
         let ray = |g: usize| RayLanes {
             org: [org[0][g], org[1][g], org[2][g]],
             dir: [dir[0][g], dir[1][g], dir[2][g]],
@@ -466,9 +474,13 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
         // changes (push, pop, a lane leaving the packet) instead of per node: descending into
         // one child keeps every interval.
         let mut live = act;
+        let mut tmin_lo = tmin;
+        let mut tmax_hi = tmax;
         for g in 0..G {
             pre[g] = P::prepare(&rays[g], act[g]);
             live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
+            tmin_lo[g] = widen(tmin[g], -single::SLACK);
+            tmax_hi[g] = widen(tmax[g], single::SLACK);
         }
         let traced = active;
         let mut blocked = 0u32;
@@ -482,7 +494,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
 
         'traverse: loop {
             stats::bump(|s| s.packet_nodes += 1);
-            let n = tree.nodes[node];
+            let n = &tree.nodes[node];
             if !n.is_leaf() {
                 let a = n.axis();
                 let split = L::splat(n.split());
@@ -494,11 +506,13 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                     let t = split.sub(org[a][g]).mul(inv[a][g]);
                     tsplit[g] = t;
                     // The rounded crossing widened by a few ulps each way, as in single.rs.
-                    let (t_lo, t_hi) = (widen(t, -single::SLACK), widen(t, single::SLACK));
-                    // NaN (origin on the plane, parallel ray) needs both children, as in
-                    // single.rs: both compares are false on NaN.
-                    near_bits |= L::mask_bits(L::mask_andnot(live[g], t_hi.lt(tmin[g]))) << (g * w);
-                    far_bits |= L::mask_bits(L::mask_andnot(live[g], tmax[g].lt(t_lo))) << (g * w);
+                    // The crossing is compared with the interval widened by a few ulps each
+                    // way (kept up to date where the interval changes), as in single.rs: the
+                    // widening stays off this chain of dependent operations, which a packet
+                    // runs once per node. NaN (origin on the plane, parallel ray) needs both
+                    // children, as in single.rs: both compares are false on NaN.
+                    near_bits |= L::mask_bits(L::mask_andnot(live[g], t.lt(tmin_lo[g]))) << (g * w);
+                    far_bits |= L::mask_bits(L::mask_andnot(live[g], tmax_hi[g].lt(t))) << (g * w);
                 }
                 let (near, far) = if neg[a] {
                     (n.first_child() + 1, n.first_child())
@@ -530,6 +544,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                         let (t_lo, t_hi) = (widen(t, -single::SLACK), widen(t, single::SLACK));
                         e.tmin[g] = L::select(tmin[g].lt(t_lo), t_lo, tmin[g]);
                         tmax[g] = L::select(t_hi.lt(tmax[g]), t_hi, tmax[g]);
+                        tmax_hi[g] = widen(tmax[g], single::SLACK);
                         live[g] = L::mask_and(live[g], tmin[g].le(tmax[g]));
                     }
                     stack[sp].write(e);
@@ -546,7 +561,13 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                 for (g, l) in live.iter().enumerate() {
                     leaf |= L::mask_bits(*l) << (g * w);
                 }
-                for &prim in n.prims(&tree.refs) {
+                let prims = n.prims(&tree.refs);
+                // Every record of the leaf asked for at once: the first load of a record,
+                // waiting on its cache line, was the costliest instruction of the traversal.
+                for &prim in prims {
+                    prefetch(&tris[prim as usize]);
+                }
+                for &prim in prims {
                     let test = if opts.mailbox {
                         mailbox.untested(prim, leaf)
                     } else {
@@ -611,6 +632,8 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                     tmin[g] = e.tmin[g];
                     // min(tmax, hit.t): nothing beyond the closest hit matters.
                     tmax[g] = L::select(hit[g].t.lt(e.tmax[g]), hit[g].t, e.tmax[g]);
+                    tmin_lo[g] = widen(tmin[g], -single::SLACK);
+                    tmax_hi[g] = widen(tmax[g], single::SLACK);
                     live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
                     live_bits |= L::mask_bits(live[g]);
                 }

@@ -21,6 +21,8 @@ pub fn trace<P: Primitive, const ANY: bool>(
     let inv = dir.recip();
     let (mut tmin, mut tmax) = tree.bounds.clip(org, inv, ray.tnear, ray.tfar)?;
     (tmin, tmax) = (widen_down(tmin), widen_up(tmax));
+    // The interval widened once more, for the split decisions (see below).
+    let (mut tmin_lo, mut tmax_hi) = (widen_down(tmin), widen_up(tmax));
     let lanes = RayLanes {
         org: ray.org,
         dir: ray.dir,
@@ -54,10 +56,12 @@ pub fn trace<P: Primitive, const ANY: bool>(
             };
             // The rounded distance may be a few ulps off the true crossing: a cell is skipped
             // only when it is out of reach by more than that, so no cell holding a hit is lost.
-            let (t_lo, t_hi) = (widen_down(t), widen_up(t));
-            if t_lo > tmax {
+            // The slack is applied to the interval (updated where it changes), not to `t`, so
+            // that the packet traversal keeps it off its per-node chain of operations; this
+            // code makes the same decisions bit for bit.
+            if t > tmax_hi {
                 node = first;
-            } else if t_hi < tmin {
+            } else if t < tmin_lo {
                 node = second;
             } else if t.is_nan() {
                 // Origin on the plane and the ray parallel to it: it lies in the plane, and
@@ -69,10 +73,12 @@ pub fn trace<P: Primitive, const ANY: bool>(
                 node = first;
             } else {
                 // Clamped to the current interval, exactly as the packet traversal does.
+                let (t_lo, t_hi) = (widen_down(t), widen_up(t));
                 stack[sp] = (second as u32, t_lo.max(tmin), tmax);
                 sp += 1;
                 node = first;
                 tmax = t_hi.min(tmax);
+                tmax_hi = widen_up(tmax);
             }
             continue;
         }
@@ -110,6 +116,7 @@ pub fn trace<P: Primitive, const ANY: bool>(
         node = nd as usize;
         tmin = lo;
         tmax = hi.min(hit.t);
+        (tmin_lo, tmax_hi) = (widen_down(tmin), widen_up(tmax));
     }
     (hit.id != NO_HIT).then_some((hit.t, hit.u, hit.v, hit.id))
 }
