@@ -251,14 +251,14 @@ fn child() {
         let reference = render(scene, &view, Mode::Single, 0, true);
         for (mode, f) in [
             (Mode::Packet, flags::DEFAULT),
-            (Mode::Packet, flags::NO_MAILBOX),
+            (Mode::Packet, flags::MAILBOX),
             (Mode::Stream, flags::DEFAULT),
-            (Mode::Stream, flags::NO_MAILBOX),
+            (Mode::Stream, flags::MAILBOX),
             (Mode::Single, flags::DEFAULT),
         ] {
             let label = format!(
                 "{name} aap={aap} {mode:?} mailbox={}",
-                f & flags::NO_MAILBOX == 0
+                f & flags::MAILBOX != 0
             );
             if !only.iter().all(|w| label.contains(w.as_str())) {
                 continue;
@@ -270,10 +270,10 @@ fn child() {
                 .zip(&reference.prims)
                 .filter(|(a, b)| a != b)
                 .count();
-            let mb = if f & flags::NO_MAILBOX != 0 {
-                "off"
-            } else {
+            let mb = if f & flags::MAILBOX != 0 {
                 "on "
+            } else {
+                "off"
             };
             let mut counters = String::new();
             if stats::ENABLED && mode == Mode::Packet {

@@ -202,7 +202,7 @@ fn mailbox_counts(scene: &Scene, view: &View) -> Option<stats::TraceStats> {
     }
     stats::take();
     for t in 0..view.tiles() {
-        common::trace_tile(scene, view, t, flags::DEFAULT, |_, _| {});
+        common::trace_tile(scene, view, t, flags::MAILBOX, |_, _| {});
     }
     Some(stats::take())
 }
@@ -284,7 +284,7 @@ fn table2(cfg: Cfg) {
     }
     let mut variants: Vec<Variant> = Vec::new();
     for (_, _, _, scene, view) in &built {
-        for f in [flags::NO_MAILBOX, flags::DEFAULT] {
+        for f in [flags::DEFAULT, flags::MAILBOX] {
             variants.push(Variant {
                 scene,
                 view: *view,

@@ -141,7 +141,7 @@ static void test_errors(void) {
   CHECK_ERR(kdr_intersect1(s, &r, NULL, 0), KDR_ERROR_NULL_POINTER, "hit");
   CHECK_ERR(kdr_intersect1(s, NULL, &hit, 0), KDR_ERROR_NULL_POINTER, "ray");
   CHECK_ERR(kdr_intersect1(s, &r, &hit, 0x80u), KDR_ERROR_INVALID_ARGUMENT, "flags");
-  CHECK_ERR(kdr_occluded1(s, &r, &occ, 0x2u), KDR_ERROR_INVALID_ARGUMENT, "flags");
+  CHECK_ERR(kdr_occluded1(s, &r, &occ, 0x4u), KDR_ERROR_INVALID_ARGUMENT, "flags");
   CHECK_ERR(kdr_scene_get_info(s, NULL), KDR_ERROR_NULL_POINTER, "out_info");
 
   /* The empty scene never hits. */
@@ -428,7 +428,7 @@ static void test_packets_and_streams(void) {
   CHECK(untouched);
   CHECK(hits.geom_id[0] == 1 && hits.geom_id[2] == 0 && hits.geom_id[7] == KDR_INVALID_ID);
 
-  CHECK_OK(kdr_occluded16(s, valid, &rays, occ, KDR_TRACE_NO_MAILBOX));
+  CHECK_OK(kdr_occluded16(s, valid, &rays, occ, KDR_TRACE_MAILBOX));
   ok_active = 1;
   untouched = 1;
   for (i = 0; i < 16; i++) {

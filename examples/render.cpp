@@ -69,7 +69,7 @@ struct Options {
     int frames = 3;
     int threads = 0;
     Mode mode = Mode::Packet;
-    bool mailbox = true;
+    bool mailbox = false;
     bool axis_aligned_path = true;
     KdrIntersector intersector = KDR_INTERSECTOR_TRIACCEL_PLUECKER;
     int ao = 0;
@@ -78,7 +78,7 @@ struct Options {
 
 const char *kUsage =
     "usage: render [--obj FILE] [--size N] [--frames N] [--threads N] [--mode packet|single|stream]\n"
-    "              [--no-mailbox] [--no-aa] [--intersector triaccel|watertight|moller|projection]\n"
+    "              [--mailbox] [--no-aa] [--intersector triaccel|watertight|moller|projection]\n"
     "              [--ao K] [--out FILE.png]\n"
     "  --obj FILE     Wavefront OBJ model (default: built-in procedural room, ~100k triangles)\n"
     "  --size N       image is N x N pixels (default 1024)\n"
@@ -86,7 +86,7 @@ const char *kUsage =
     "  --threads N    render threads (default: all cores)\n"
     "  --mode M       packet: kdr_intersect16/kdr_occluded16 on 4x4 tiles (default);\n"
     "                 single: kdr_intersect1/kdr_occluded1; stream: kdr_*_stream; same rays, same image\n"
-    "  --no-mailbox   trace with KDR_TRACE_NO_MAILBOX\n"
+    "  --mailbox      trace with KDR_TRACE_MAILBOX (inverse mailboxing, off by default)\n"
     "  --no-aa        build without the axis-aligned triangle path (axis_aligned_path = 0)\n"
     "  --intersector  ray/triangle test the scene is built for (default triaccel)\n"
     "  --ao K         K ambient-occlusion rays per hit, through kdr_occluded_stream (default 0)\n"
@@ -130,7 +130,9 @@ Options parse_args(int argc, char **argv) {
             o.ao = parse_int(a, value(), 0, 4096);
         } else if (a == "--out") {
             o.out = value();
-        } else if (a == "--no-mailbox") {
+        } else if (a == "--mailbox") {
+            o.mailbox = true;
+        } else if (a == "--no-mailbox") {  // the default; accepted as before
             o.mailbox = false;
         } else if (a == "--no-aa") {
             o.axis_aligned_path = false;
@@ -614,7 +616,7 @@ int main(int argc, char **argv) {
     f.cam.up = cross(f.cam.right, f.cam.forward);
     f.light = center + V3{0.35f, 0.55f, 0.6f} * (1.6f * f.scene_radius);
     f.ao_distance = 0.3f * f.scene_radius;
-    f.flags = opt.mailbox ? KDR_TRACE_DEFAULT : KDR_TRACE_NO_MAILBOX;
+    f.flags = opt.mailbox ? KDR_TRACE_MAILBOX : KDR_TRACE_DEFAULT;
     std::vector<uint8_t> rgb(size_t(opt.size) * size_t(opt.size) * 3);
     f.rgb = &rgb;
 

@@ -54,9 +54,17 @@
 #define KDR_TRACE_DEFAULT 0u
 
 /**
- * Trace flag: disable inverse mailboxing (for measurement).
+ * Trace flag: inverse mailboxing off. It is off by default (see `KDR_TRACE_MAILBOX`); the flag
+ * keeps its contract meaning and wins over `KDR_TRACE_MAILBOX`.
  */
 #define KDR_TRACE_NO_MAILBOX 1u
+
+/**
+ * Trace flag: inverse mailboxing on (an addition to the contract). Off by default: on this
+ * library's trees it saves 2-4% of the packet-triangle tests and costs 4-10% of the time.
+ * Results are the same bit for bit either way.
+ */
+#define KDR_TRACE_MAILBOX 2u
 
 /**
  * The ray/triangle test a scene is built for (`KdrBuildOptions.intersector`). A value outside

@@ -8,10 +8,16 @@ pub const INVALID_ID: u32 = u32::MAX;
 pub mod flags {
     /// Default behaviour.
     pub const DEFAULT: u32 = 0;
-    /// Disable inverse mailboxing in the packet traversal (for measurement).
+    /// Inverse mailboxing off in the packet traversal. It is off by default: the flag is kept
+    /// so that code written to the C contract (which names it) keeps its meaning, and it wins
+    /// over [`MAILBOX`].
     pub const NO_MAILBOX: u32 = 1;
+    /// Inverse mailboxing on (the paper's section 4): a packet skips triangles it tested in an
+    /// earlier leaf. Off by default because on this library's trees it saves 2-4% of the
+    /// tests and costs 4-10% of the time (README, "Figures"); results are the same bit for bit.
+    pub const MAILBOX: u32 = 2;
     /// Every flag this version knows; other bits are rejected.
-    pub const ALL: u32 = NO_MAILBOX;
+    pub const ALL: u32 = NO_MAILBOX | MAILBOX;
 }
 
 /// A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).

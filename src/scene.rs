@@ -725,7 +725,7 @@ impl Accel {
     pub(crate) fn opts(&self, trace_flags: u32) -> packet::Opts {
         packet::Opts {
             axis_aligned_path: self.options.axis_aligned_path,
-            mailbox: trace_flags & flags::NO_MAILBOX == 0,
+            mailbox: trace_flags & flags::MAILBOX != 0 && trace_flags & flags::NO_MAILBOX == 0,
         }
     }
 

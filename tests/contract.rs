@@ -236,6 +236,7 @@ fn status_and_enum_values_are_the_contracts() {
     );
     assert_eq!(KDR_INVALID_ID, 0xFFFF_FFFF);
     assert_eq!((KDR_TRACE_DEFAULT, KDR_TRACE_NO_MAILBOX), (0, 1));
+    assert_eq!(KDR_TRACE_MAILBOX, 2);
 }
 
 #[test]
@@ -644,7 +645,7 @@ fn unknown_flags_are_rejected_everywhere() {
     let s = quad_scene();
     let r = r_good();
     let p = RayPacket16::default();
-    for f in [2u32, 0x10, 0x8000_0000, u32::MAX] {
+    for f in [4u32, 0x10, 0x8000_0000, u32::MAX] {
         assert_err(
             s.hit(&r, f).0,
             KDR_ERROR_INVALID_ARGUMENT,
@@ -687,6 +688,11 @@ fn unknown_flags_are_rejected_everywhere() {
     }
     assert_ok(s.hit(&r, KDR_TRACE_NO_MAILBOX).0);
     assert_ok(s.hits16(&[1; 16], &p, KDR_TRACE_NO_MAILBOX).0);
+    assert_ok(s.hits16(&[1; 16], &p, KDR_TRACE_MAILBOX).0);
+    assert_ok(
+        s.hits16(&[1; 16], &p, KDR_TRACE_MAILBOX | KDR_TRACE_NO_MAILBOX)
+            .0,
+    );
 }
 
 #[test]
@@ -1005,7 +1011,7 @@ fn single_packet_and_stream_agree() {
     assert!(single.iter().filter(|h| h.geom_id != INVALID_ID).count() > rays.len() / 3);
     let (st, stream) = s.stream(&rays, 0);
     assert_ok(st);
-    let (_, occ_s) = s.occ_stream(&rays, KDR_TRACE_NO_MAILBOX);
+    let (_, occ_s) = s.occ_stream(&rays, KDR_TRACE_MAILBOX);
     for k in 0..rays.len() {
         assert!(
             same(&stream[k], &single[k]),

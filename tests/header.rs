@@ -104,6 +104,7 @@ fn header_has_the_contract_names() {
     assert_eq!(define(&h, "KDR_INVALID_ID"), "4294967295u");
     assert_eq!(define(&h, "KDR_TRACE_DEFAULT"), "0u");
     assert_eq!(define(&h, "KDR_TRACE_NO_MAILBOX"), "1u");
+    assert_eq!(define(&h, "KDR_TRACE_MAILBOX"), "2u");
     for name in [
         "typedef enum KdrStatus {",
         "KDR_OK = 0,",

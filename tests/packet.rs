@@ -74,7 +74,7 @@ fn check_packet(scene: &Scene, rays: &[Ray; 16], valid: &[bool; 16]) {
         .iter()
         .map(|r| scene.occluded1(r, 0).unwrap())
         .collect();
-    for f in [flags::DEFAULT, flags::NO_MAILBOX] {
+    for f in [flags::DEFAULT, flags::MAILBOX, flags::NO_MAILBOX] {
         let mut hits = HitPacket16::default();
         for i in 0..16 {
             hits.set(i, &SENTINEL);
@@ -107,7 +107,7 @@ fn check_stream(scene: &Scene, rays: &[Ray]) {
         .iter()
         .map(|r| scene.intersect1(r, 0).unwrap())
         .collect();
-    for f in [flags::DEFAULT, flags::NO_MAILBOX] {
+    for f in [flags::DEFAULT, flags::MAILBOX, flags::NO_MAILBOX] {
         let mut hits = vec![SENTINEL; rays.len()];
         scene.intersect_stream(rays, &mut hits, f).unwrap();
         let mut occ = vec![false; rays.len()];

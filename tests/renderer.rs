@@ -432,11 +432,11 @@ fn packet_single_and_stream_give_identical_images() {
         "mode-stream.png",
         &[&args[..], &["--mode", "stream"]].concat(),
     );
-    let (no_mailbox, _) = render("mode-nomb.png", &[&args[..], &["--no-mailbox"]].concat());
+    let (mailbox, _) = render("mode-mb.png", &[&args[..], &["--mailbox"]].concat());
     assert_eq!(decode_png(&packet).width, 62);
     assert!(packet == single, "packet and single images differ");
     assert!(packet == stream, "packet and stream images differ");
-    assert!(packet == no_mailbox, "mailboxing changes the image");
+    assert!(packet == mailbox, "mailboxing changes the image");
 }
 
 #[test]

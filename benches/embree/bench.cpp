@@ -36,6 +36,7 @@
 #if defined(__SSE__) || defined(__x86_64__) || defined(_M_X64)
 #include <pmmintrin.h>
 #include <xmmintrin.h>
+#include <x86intrin.h>
 #define HAVE_FTZ_DAZ 1
 #endif
 
@@ -379,6 +380,23 @@ void check_kdr(KdrStatus s, const char *what) {
 }
 
 // ------------------------------------------------------------------------------------------------
+// --lib-cycles: time-stamp-counter cycles spent inside the library's trace calls, per kind of
+// packet. The harness around the calls (ray set-up, shadow rays, writing pixels) is the same for
+// both libraries and about half of a frame: these figures compare the libraries alone.
+
+struct LibCycles {
+  enum Kind { PRIMARY_HIT, PRIMARY_MISS, SHADOW };  // primary packets with a hit / with none
+  std::atomic<uint64_t> cycles[3]{}, calls[3]{};
+  void add(Kind k, uint64_t c) {
+    cycles[k].fetch_add(c, std::memory_order_relaxed);
+    calls[k].fetch_add(1, std::memory_order_relaxed);
+  }
+  double per_call(Kind k) const { return calls[k] ? (double)cycles[k] / calls[k] : 0.0; }
+};
+
+uint64_t tsc(const LibCycles *c) { return c ? __rdtsc() : 0; }
+
+// ------------------------------------------------------------------------------------------------
 // kdray frames
 
 struct KdrayFrames {
@@ -386,6 +404,7 @@ struct KdrayFrames {
   const Mesh *mesh;
   const View *view;
   uint32_t flags = KDR_TRACE_DEFAULT;
+  LibCycles *cyc = nullptr;
 
   void packet_tile(int tile, Image &img, Failure &fail) const {
     const View &v = *view;
@@ -404,7 +423,14 @@ struct KdrayFrames {
       rp.tnear[i] = 0.0f, rp.tfar[i] = INFINITY;
       valid[i] = -1;
     }
+    uint64_t c0 = tsc(cyc);
     KdrStatus s = kdr_intersect16(scene, valid, &rp, &hp, flags);
+    if (cyc) {
+      uint64_t c = __rdtsc() - c0;
+      bool any = false;
+      for (int i = 0; i < 16; ++i) any |= hp.geom_id[i] != KDR_INVALID_ID;
+      cyc->add(any ? LibCycles::PRIMARY_HIT : LibCycles::PRIMARY_MISS, c);
+    }
     if (s != KDR_OK) return fail.set(std::string("kdr_intersect16: ") + kdr_last_error_message());
     int nshadow = 0;
     for (int i = 0; i < 16; ++i) {
@@ -422,7 +448,9 @@ struct KdrayFrames {
       occ[i] = 0;
     }
     if (nshadow) {
+      uint64_t c1 = tsc(cyc);
       s = kdr_occluded16(scene, svalid, &sp, occ, flags);
+      if (cyc) cyc->add(LibCycles::SHADOW, __rdtsc() - c1);
       if (s != KDR_OK) return fail.set(std::string("kdr_occluded16: ") + kdr_last_error_message());
     }
     for (int i = 0; i < 16; ++i) {
@@ -472,6 +500,7 @@ struct EmbreeFrames {
   RTCScene scene;
   const Mesh *mesh;
   const View *view;
+  LibCycles *cyc = nullptr;
 
   void packet_tile(int tile, Image &img) const {
     const View &v = *view;
@@ -494,7 +523,14 @@ struct EmbreeFrames {
     RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;  // primary rays of a 4x4 tile are
+    uint64_t c0 = tsc(cyc);
     rtcIntersect16(valid, scene, &ctx, &rh);
+    if (cyc) {
+      uint64_t c = __rdtsc() - c0;
+      bool any = false;
+      for (int i = 0; i < 16; ++i) any |= rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
+      cyc->add(any ? LibCycles::PRIMARY_HIT : LibCycles::PRIMARY_MISS, c);
+    }
     int nshadow = 0;
     for (int i = 0; i < 16; ++i) {
       V3 so{0, 0, 0}, sd{0, 0, 1};
@@ -514,7 +550,9 @@ struct EmbreeFrames {
     if (nshadow) {
       RTCIntersectContext sctx;
       rtcInitIntersectContext(&sctx);
+      uint64_t c1 = tsc(cyc);
       rtcOccluded16(svalid, scene, &sctx, &sr);
+      if (cyc) cyc->add(LibCycles::SHADOW, __rdtsc() - c1);
     }
     for (int i = 0; i < 16; ++i) {
       size_t px = (size_t)(ty + i / 4) * v.size + tx + i % 4;
@@ -647,7 +685,8 @@ struct Options {
   bool medium = true;  // also trace the MEDIUM-quality Embree scene
   bool single = true;  // also trace single rays (off: packets only, for the growth bench)
   bool obj_check = true;
-  bool kdray_variants = false;  // also trace kdray without mailboxing and without the axis-aligned path
+  bool kdray_variants = false;  // also trace kdray with mailboxing and without the axis-aligned path
+  bool lib_cycles = false;      // time each library call with the TSC
   std::string embree_config;
   std::string ppm;  // write images with this prefix
 };
@@ -666,12 +705,15 @@ void usage() {
       "                       memory; --rounds builds each (for the build-scaling bench)\n"
       "  --no-medium          do not trace Embree's MEDIUM-quality scene\n"
       "  --no-single          trace packets only (no single-ray contestants)\n"
-      "  --kdray-variants     also trace kdray with KDR_TRACE_NO_MAILBOX and with a scene\n"
+      "  --kdray-variants     also trace kdray with KDR_TRACE_MAILBOX and with a scene\n"
       "                       built with axis_aligned_path = 0 (fps and ratios)\n"
       "  --no-obj-check       skip checking the loader against kdr_scene_add_obj\n"
       "  --embree-config STR  extra rtcNewDevice config, e.g. verbose=1\n"
       "  --ppm PREFIX         write PREFIX-<scene>-<contestant>.ppm images\n"
       "  --smoke              64x64, 1 round, 1 build: a seconds-long run for CI\n"
+      "  --lib-cycles         also report TSC cycles per library call (primary packets with and\n"
+      "                       without a hit, shadow packets): the libraries without the harness\n"
+      "                       (adds a little harness time to both)\n"
       "Machine-readable lines start with 'RESULT '.");
 }
 
@@ -718,6 +760,8 @@ Options parse_args(int argc, char **argv) {
       o.medium = false;
     } else if (a == "--kdray-variants") {
       o.kdray_variants = true;
+    } else if (a == "--lib-cycles") {
+      o.lib_cycles = true;
     } else if (a == "--no-obj-check") {
       o.obj_check = false;
     } else if (a == "--embree-config") {
@@ -825,8 +869,6 @@ KdrScene *kdray_build(const Mesh &m, const Options &o, std::vector<double> &add_
     KdrBuildOptions bo;
     kdr_build_options_init(&bo);
     bo.threads = (uint32_t)o.build_threads;
-    if (getenv("XC")) bo.intersection_cost = atof(getenv("XC"));
-    if (getenv("XL")) bo.max_leaf_size = atoi(getenv("XL"));
     double t1 = now_seconds();
     check_kdr(kdr_scene_build(scene, &bo), "kdr_scene_build");
     double t2 = now_seconds();
@@ -944,8 +986,14 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   const int ntiles = (o.size / 4) * (o.size / 4);
   const size_t npx = (size_t)o.size * o.size;
   KdrayFrames kf{ks, &m, &view};
-  KdrayFrames kf_nomb{ks, &m, &view, KDR_TRACE_NO_MAILBOX}, kf_noaa{ks_noaa, &m, &view};
+  KdrayFrames kf_mb{ks, &m, &view, KDR_TRACE_MAILBOX}, kf_noaa{ks_noaa, &m, &view};
   EmbreeFrames eh{high.scene, &m, &view}, em{med.scene, &m, &view};
+  LibCycles cyc[5];
+  if (o.lib_cycles) {
+    KdrayFrames *kfs[] = {&kf, &kf_mb, &kf_noaa};
+    for (int i = 0; i < 3; ++i) kfs[i]->cyc = &cyc[i];
+    eh.cyc = &cyc[3], em.cyc = &cyc[4];
+  }
 
   // Contestants, in the order they take turns within a round.
   std::vector<Contestant> cs;
@@ -955,7 +1003,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     cs.push_back({"embree-high", packet, nullptr, &eh, Image(npx), {}, {}, {}});
     if (o.medium) cs.push_back({"embree-medium", packet, nullptr, &em, Image(npx), {}, {}, {}});
     if (o.kdray_variants) {
-      cs.push_back({"kdray-no-mailbox", packet, &kf_nomb, nullptr, Image(npx), {}, {}, {}});
+      cs.push_back({"kdray-mailbox", packet, &kf_mb, nullptr, Image(npx), {}, {}, {}});
       cs.push_back({"kdray-no-axis-path", packet, &kf_noaa, nullptr, Image(npx), {}, {}, {}});
     }
   }
@@ -1027,6 +1075,20 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
       if (&c != e) std::printf("   ratio %s", fmt_spread(per_round_ratio(c, *e, false), 3).c_str());
       std::printf("\n");
     }
+    if (packet && o.lib_cycles) {
+      std::printf("    library cycles per call (TSC, all rounds): primary with a hit / primary all miss / shadow\n");
+      for (auto &c : cs) {
+        if (!c.packet) continue;
+        const LibCycles *lc = c.kf ? c.kf->cyc : c.ef->cyc;
+        std::printf("      %-19s %8.0f / %6.0f / %8.0f   (%llu / %llu / %llu calls)\n", c.name.c_str(),
+                    lc->per_call(LibCycles::PRIMARY_HIT), lc->per_call(LibCycles::PRIMARY_MISS),
+                    lc->per_call(LibCycles::SHADOW), (unsigned long long)lc->calls[0].load(),
+                    (unsigned long long)lc->calls[1].load(), (unsigned long long)lc->calls[2].load());
+        std::printf("RESULT cycles mode=packet scene=%s name=%s primary_hit=%.0f primary_miss=%.0f shadow=%.0f\n",
+                    name.c_str(), c.name.c_str(), lc->per_call(LibCycles::PRIMARY_HIT),
+                    lc->per_call(LibCycles::PRIMARY_MISS), lc->per_call(LibCycles::SHADOW));
+      }
+    }
     Diff d = compare(k->img, e->img);
     std::printf("    pixels where kdray differs from embree-high: primary hit %s, shadow %s\n",
                 pct(d.primary, npx).c_str(), pct(d.shadow, npx).c_str());
@@ -1041,7 +1103,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     std::printf(" kdray_fps=%.3f embree_high_fps=%.3f kdray_cpu_mrays=%.3f embree_high_cpu_mrays=%.3f cpu_ratio=%.4f",
                 spread_of(k->fps).med, spread_of(e->fps).med, ck.med, ce.med, cr.med);
     std::printf(" primary_diff=%zu shadow_diff=%zu pixels=%zu kdray_isa=%s\n", d.primary, d.shadow, npx, kdr_isa_name());
-    for (const char *v : {"kdray-no-mailbox", "kdray-no-axis-path"}) {
+    for (const char *v : {"kdray-mailbox", "kdray-no-axis-path"}) {
       Contestant *c = find(v, packet);
       if (!c) continue;
       Diff dv = compare(c->img, k->img);

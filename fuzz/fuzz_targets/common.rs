@@ -145,11 +145,8 @@ pub fn trace(s: &Scene, b: &mut Bytes, built: bool) {
             break;
         }
     }
-    let flags = if b.u8() & 1 != 0 {
-        KDR_TRACE_NO_MAILBOX
-    } else {
-        0
-    };
+    // Bit 0: mailbox off, bit 1: on (off wins): every combination the contract allows.
+    let flags = b.u8() as u32 & (KDR_TRACE_NO_MAILBOX | KDR_TRACE_MAILBOX);
     let want = if built {
         KdrStatus::KDR_OK
     } else {

@@ -26,14 +26,20 @@ pub const KDR_INVALID_ID: u32 = 0xFFFF_FFFFu32;
 
 /// Trace flag: default behaviour.
 pub const KDR_TRACE_DEFAULT: u32 = 0u32;
-/// Trace flag: disable inverse mailboxing (for measurement).
+/// Trace flag: inverse mailboxing off. It is off by default (see `KDR_TRACE_MAILBOX`); the flag
+/// keeps its contract meaning and wins over `KDR_TRACE_MAILBOX`.
 pub const KDR_TRACE_NO_MAILBOX: u32 = 1u32;
+/// Trace flag: inverse mailboxing on (an addition to the contract). Off by default: on this
+/// library's trees it saves 2-4% of the packet-triangle tests and costs 4-10% of the time.
+/// Results are the same bit for bit either way.
+pub const KDR_TRACE_MAILBOX: u32 = 2u32;
 
 // cbindgen cannot evaluate paths, so the constants above are literals; these keep them equal to
 // the safe API's.
 const _: () = assert!(KDR_INVALID_ID == crate::ray::INVALID_ID);
 const _: () = assert!(KDR_TRACE_DEFAULT == crate::ray::flags::DEFAULT);
 const _: () = assert!(KDR_TRACE_NO_MAILBOX == crate::ray::flags::NO_MAILBOX);
+const _: () = assert!(KDR_TRACE_MAILBOX == crate::ray::flags::MAILBOX);
 // The limit documented on `KdrBuildOptions.threads`.
 const _: () = assert!(crate::scene::MAX_BUILD_THREADS == 1024);
 

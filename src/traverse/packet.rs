@@ -31,7 +31,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 pub struct Opts {
     /// The kernel's axis-aligned path (`BuildOptions::axis_aligned_path`).
     pub axis_aligned_path: bool,
-    /// Inverse mailboxing (off with `flags::NO_MAILBOX`).
+    /// Inverse mailboxing (on with `flags::MAILBOX`, unless `flags::NO_MAILBOX`).
     pub mailbox: bool,
 }
 
