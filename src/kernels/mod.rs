@@ -107,24 +107,6 @@ pub unsafe fn none_left<L: Lanes>(m: L::Mask) -> bool {
     L::WIDTH == 1 && unsafe { !L::any(m) }
 }
 
-/// Asks for the cache lines of `x` ahead of use (a hint: never faults, changes no result).
-#[inline(always)]
-pub fn prefetch<T>(x: &T) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        let first = (x as *const T).cast::<i8>();
-        // SAFETY: SSE is part of x86-64; a prefetch reads nothing and cannot fault, and both
-        // addresses lie within `x` (its first and last byte).
-        unsafe {
-            _mm_prefetch::<_MM_HINT_T0>(first);
-            _mm_prefetch::<_MM_HINT_T0>(first.add(std::mem::size_of::<T>().max(1) - 1));
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = x;
-}
-
 pub fn isa_name() -> &'static str {
     dispatch::isa_or_scalar().name()
 }

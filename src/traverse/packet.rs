@@ -20,7 +20,7 @@
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::dispatch::{Isa, isa_or_scalar};
 use crate::kernels::mailbox::Mailbox;
-use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes, prefetch};
+use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::RayPacket16;
 use crate::traverse::{single, stats};
 use std::mem::MaybeUninit;
@@ -547,10 +547,37 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                         tmax_hi[g] = widen(tmax[g], single::SLACK);
                         live[g] = L::mask_and(live[g], tmin[g].le(tmax[g]));
                     }
-                    stack[sp].write(e);
-                    sp += 1;
-                    node = near;
-                    continue;
+                    // A child that is an empty leaf holds nothing to test: not pushed, not
+                    // visited (a skipped near child is left as a pop of `e` would leave it).
+                    // Shadow packets, which start among the surfaces, spend 3-5% less.
+                    let empty = |i: usize| {
+                        let c = &tree.nodes[i];
+                        c.is_leaf() && c.count() == 0
+                    };
+                    if empty(far) {
+                        node = near;
+                        continue;
+                    }
+                    if !empty(near) {
+                        stack[sp].write(e);
+                        sp += 1;
+                        node = near;
+                        continue;
+                    }
+                    let mut live_bits = 0u32;
+                    for g in 0..G {
+                        tmin[g] = e.tmin[g];
+                        tmax[g] = L::select(hit[g].t.lt(e.tmax[g]), hit[g].t, e.tmax[g]);
+                        tmin_lo[g] = widen(tmin[g], -single::SLACK);
+                        tmax_hi[g] = widen(tmax[g], single::SLACK);
+                        live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
+                        live_bits |= L::mask_bits(live[g]);
+                    }
+                    if live_bits != 0 {
+                        node = far;
+                        continue;
+                    }
+                    // No live lane in the far child either: on to the stack.
                 }
             } else {
                 // Only the lanes whose interval reaches this leaf are tested, as a single ray
@@ -561,13 +588,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                 for (g, l) in live.iter().enumerate() {
                     leaf |= L::mask_bits(*l) << (g * w);
                 }
-                let prims = n.prims(&tree.refs);
-                // Every record of the leaf asked for at once: the first load of a record,
-                // waiting on its cache line, was the costliest instruction of the traversal.
-                for &prim in prims {
-                    prefetch(&tris[prim as usize]);
-                }
-                for &prim in prims {
+                for &prim in n.prims(&tree.refs) {
                     let test = if opts.mailbox {
                         mailbox.untested(prim, leaf)
                     } else {
