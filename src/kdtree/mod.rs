@@ -80,7 +80,7 @@ impl KdTree {
     /// Renumbers the triangles of a tree over `n` of them in the order a depth-first walk
     /// (below child first) first meets them, and returns that order: `order[new] = old`, for
     /// the caller to put its records in. Triangles no leaf holds (none, in a tree from
-    /// [`build`]) go last, in their old order.
+    /// [`build()`]) go last, in their old order.
     ///
     /// Why: the build takes triangles in scene order, which for a scanned mesh like Bunny is
     /// far from spatial. A packet's leaves then read records scattered over megabytes, and the
