@@ -127,3 +127,72 @@ impl KdTree {
         Ok(order)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+
+    /// Leaves' triangle lists, depth first (below child first), as `(node, prims)`.
+    fn leaves(t: &KdTree) -> Vec<(usize, Vec<u32>)> {
+        let mut out = Vec::new();
+        let mut stack = vec![0usize];
+        while let Some(i) = stack.pop() {
+            let n = t.nodes[i];
+            if n.is_leaf() {
+                out.push((i, n.prims(&t.refs).to_vec()));
+            } else {
+                stack.push(n.first_child() + 1);
+                stack.push(n.first_child());
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn renumber_is_a_permutation_in_walk_order_and_keeps_every_leaf() {
+        // Triangles in a scrambled order, so that walk order differs from scene order.
+        let mut tris = Vec::new();
+        let mut s = 12345u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 8) as f32 / (1 << 24) as f32
+        };
+        for _ in 0..2000 {
+            let c = Vec3::new(rnd(), rnd(), rnd()) * 10.0;
+            let a = Vec3::new(rnd(), rnd(), rnd()) * 0.3;
+            let b = Vec3::new(rnd(), rnd(), rnd()) * 0.3;
+            tris.push([c, c + a, c + b]);
+        }
+        let old = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
+        let mut new = old.clone();
+        let order = new.renumber(tris.len()).unwrap();
+        // A permutation of the triangle indices...
+        let mut seen = vec![false; tris.len()];
+        for &o in &order {
+            assert!(!std::mem::replace(&mut seen[o as usize], true));
+        }
+        assert_eq!(order.len(), tris.len());
+        // ...that maps every leaf's list onto the new one, in the same nodes...
+        let (lo, ln) = (leaves(&old), leaves(&new));
+        assert_eq!(lo.len(), ln.len());
+        let mut next = 0u32;
+        for ((io, po), (in_, pn)) in lo.iter().zip(&ln) {
+            assert_eq!(io, in_);
+            let back: Vec<u32> = pn.iter().map(|&p| order[p as usize]).collect();
+            assert_eq!(&back, po);
+            // ...numbered in the order the walk first meets them.
+            for &p in pn {
+                assert!(p <= next, "triangle {p} numbered before it was met");
+                next = next.max(p + 1);
+            }
+        }
+        // The rest of the tree is untouched.
+        for (a, b) in old.nodes.iter().zip(&new.nodes) {
+            assert_eq!(a.is_leaf(), b.is_leaf());
+            if !a.is_leaf() {
+                assert_eq!(a, b);
+            }
+        }
+    }
+}
