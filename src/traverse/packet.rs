@@ -425,7 +425,7 @@ struct Entry<L, const G: usize> {
 unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
-    rays_in: &RayPacket16,
+    packet: &RayPacket16,
     p: &Prepared,
     mut active: u32,
     out: &mut PacketHits,
@@ -444,7 +444,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     unsafe {
         // Register groups loaded with functions, not closures or `array::from_fn`: those are
         // compiled on their own when not inlined, without this function's instruction set.
-        let r = rays_in;
+        let r = packet;
         let org: [[L; G]; 3] = [groups(&r.org_x), groups(&r.org_y), groups(&r.org_z)];
         let inv: [[L; G]; 3] = [groups(&p.inv[0]), groups(&p.inv[1]), groups(&p.inv[2])];
         let dir: [[L; G]; 3] = [groups(&r.dir_x), groups(&r.dir_y), groups(&r.dir_z)];
