@@ -564,16 +564,8 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                         node = near;
                         continue;
                     }
-                    let mut live_bits = 0u32;
-                    for g in 0..G {
-                        tmin[g] = e.tmin[g];
-                        tmax[g] = L::select(hit[g].t.lt(e.tmax[g]), hit[g].t, e.tmax[g]);
-                        tmin_lo[g] = widen(tmin[g], -single::SLACK);
-                        tmax_hi[g] = widen(tmax[g], single::SLACK);
-                        live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
-                        live_bits |= L::mask_bits(live[g]);
-                    }
-                    if live_bits != 0 {
+                    let iv = (&mut tmin, &mut tmax, &mut tmin_lo, &mut tmax_hi);
+                    if resume(&e, &hit, &act, iv, &mut live) != 0 {
                         node = far;
                         continue;
                     }
@@ -648,17 +640,8 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                 }
                 sp -= 1;
                 let e = stack[sp].assume_init_read();
-                let mut live_bits = 0u32;
-                for g in 0..G {
-                    tmin[g] = e.tmin[g];
-                    // min(tmax, hit.t): nothing beyond the closest hit matters.
-                    tmax[g] = L::select(hit[g].t.lt(e.tmax[g]), hit[g].t, e.tmax[g]);
-                    tmin_lo[g] = widen(tmin[g], -single::SLACK);
-                    tmax_hi[g] = widen(tmax[g], single::SLACK);
-                    live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
-                    live_bits |= L::mask_bits(live[g]);
-                }
-                if live_bits != 0 {
+                let iv = (&mut tmin, &mut tmax, &mut tmin_lo, &mut tmax_hi);
+                if resume(&e, &hit, &act, iv, &mut live) != 0 {
                     node = e.node as usize;
                     break;
                 }
@@ -681,6 +664,44 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
             }
         }
         blocked
+    }
+}
+
+/// The interval bounds a traversal keeps per lane: `tmin`, `tmax`, and both widened for the
+/// split decisions.
+type Bounds<'a, L, const G: usize> = (
+    &'a mut [L; G],
+    &'a mut [L; G],
+    &'a mut [L; G],
+    &'a mut [L; G],
+);
+
+/// Takes up the cell of entry `e` (popped, or a far child entered directly): its interval,
+/// clipped to each lane's closest hit so far (nothing beyond it matters). Returns the lanes of
+/// `act` live in it.
+///
+/// # Safety
+/// `L`'s instruction set must be available.
+#[inline(always)]
+unsafe fn resume<L: Lanes, const G: usize>(
+    e: &Entry<L, G>,
+    hit: &[HitLanes<L>; G],
+    act: &[L::Mask; G],
+    (tmin, tmax, tmin_lo, tmax_hi): Bounds<'_, L, G>,
+    live: &mut [L::Mask; G],
+) -> u32 {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        let mut live_bits = 0u32;
+        for g in 0..G {
+            tmin[g] = e.tmin[g];
+            tmax[g] = L::select(hit[g].t.lt(e.tmax[g]), hit[g].t, e.tmax[g]);
+            tmin_lo[g] = widen(tmin[g], -single::SLACK);
+            tmax_hi[g] = widen(tmax[g], single::SLACK);
+            live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
+            live_bits |= L::mask_bits(live[g]);
+        }
+        live_bits
     }
 }
 
