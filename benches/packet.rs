@@ -296,27 +296,15 @@ fn child() {
                 let mut shadow_rays = 0;
                 stats::take();
                 for t in 0..view.tiles() {
-                    let tile = view.tile(t);
-                    let mut rp = RayPacket16::default();
-                    for (i, r) in tile.iter().enumerate() {
-                        rp.set(i, r);
-                    }
-                    let mut hp = HitPacket16::default();
-                    scene.intersect16(&[true; 16], &rp, &mut hp, f).unwrap();
-                    let s = stats::take();
-                    let mut valid = [false; 16];
-                    let mut sp = RayPacket16::default();
-                    for i in 0..16 {
-                        let h = hp.get(i);
-                        if h.is_hit() {
-                            valid[i] = true;
-                            sp.set(i, &view.shadow(&tile[i], &h));
-                            shadow_rays += 1;
+                    // The primary packet's counters are complete when its hits are seen.
+                    let mut s = stats::TraceStats::default();
+                    let rays = common::trace_tile(scene, &view, t, f, |i, _| {
+                        if i == 0 {
+                            s = stats::take();
                         }
-                    }
-                    let mut o = [false; 16];
-                    scene.occluded16(&valid, &sp, &mut o, f).unwrap();
+                    });
                     let z = stats::take();
+                    shadow_rays += rays as usize - 16;
                     for (a, b) in [(&mut primary, s), (&mut shadow, z)] {
                         a.packets += b.packets;
                         a.packet_tests += b.packet_tests;
