@@ -581,6 +581,10 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                     leaf |= L::mask_bits(*l) << (g * w);
                 }
                 for &prim in n.prims(&tree.refs) {
+                    // No lane left to test here (every live one blocked, with `ANY`).
+                    if leaf == 0 {
+                        break;
+                    }
                     let test = if opts.mailbox {
                         mailbox.untested(prim, leaf)
                     } else {
