@@ -5,6 +5,7 @@ use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
 use glam::Vec3;
+use std::mem::MaybeUninit;
 
 /// A single ray's closest hit: `(t, u, v, record index)`, or `None`.
 /// With `ANY`, stops at the first hit found (occlusion); `t`, `u`, `v` are then that hit's.
@@ -36,7 +37,8 @@ pub fn trace<P: Primitive, const ANY: bool>(
         v: 0.0,
         id: NO_HIT,
     };
-    let mut stack = [(0u32, 0f32, 0f32); MAX_DEPTH_LIMIT as usize + 1];
+    // Not zeroed: a ray that meets the scene box would otherwise start with a 780-byte memset.
+    let mut stack = [MaybeUninit::<(u32, f32, f32)>::uninit(); MAX_DEPTH_LIMIT as usize + 1];
     let mut sp = 0usize;
     let mut node = 0usize;
     let mut ordered = true;
@@ -68,13 +70,13 @@ pub fn trace<P: Primitive, const ANY: bool>(
                 // triangles touching the plane may sit on either side. Both children see the
                 // same interval, so the stack is no longer front to back.
                 ordered = false;
-                stack[sp] = (second as u32, tmin, tmax);
+                stack[sp].write((second as u32, tmin, tmax));
                 sp += 1;
                 node = first;
             } else {
                 // Clamped to the current interval, exactly as the packet traversal does.
                 let (t_lo, t_hi) = (widen_down(t), widen_up(t));
-                stack[sp] = (second as u32, t_lo.max(tmin), tmax);
+                stack[sp].write((second as u32, t_lo.max(tmin), tmax));
                 sp += 1;
                 node = first;
                 tmax = t_hi.min(tmax);
@@ -106,7 +108,8 @@ pub fn trace<P: Primitive, const ANY: bool>(
             break;
         }
         sp -= 1;
-        let (nd, lo, hi) = stack[sp];
+        // SAFETY: every entry below `sp` was written by a push.
+        let (nd, lo, hi) = unsafe { stack[sp].assume_init() };
         if hit.id != NO_HIT && lo > hit.t {
             if ordered {
                 break;
