@@ -541,7 +541,8 @@ impl Scene {
         let opts = a.opts(trace_flags);
         // One match for the whole packet: the write-back then knows the record type.
         with_prims!(a, p => {
-            let h = packet::intersect16(&a.tree, p, rays, lanes, opts);
+            let mut h = packet::PacketHits::default();
+            packet::intersect16(&a.tree, p, rays, lanes, opts, &mut h);
             write_back(p, &h, lanes, hits);
         });
         Ok(())

@@ -117,18 +117,13 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
     MIXED_MIN_LANES.store(n, Ordering::Relaxed);
 }
 
-/// One packet traversal of the lanes `active` (sharing one octant) of `p`: returns the lanes
-/// blocked (with `ANY`), writes the hits of the `active` lanes (without).
-type PacketFn<P> =
-    unsafe fn(&KdTree, &[P], &RayPacket16, &Prepared, u32, &mut PacketHits, Opts) -> u32;
-
-/// [`prepare`] for one ISA.
-type PrepareFn = unsafe fn(&KdTree, &RayPacket16, u32, &mut Prepared);
+/// A whole packet call under one ISA ([`packet16`]): the hits of the lanes `lanes` into the
+/// `PacketHits`, or (with `ANY`) the lanes blocked.
+type Packet16Fn<P> = unsafe fn(&KdTree, &[P], &RayPacket16, u32, Opts, &mut PacketHits) -> u32;
 
 struct PacketFns<P> {
-    prepare: PrepareFn,
-    intersect: PacketFn<P>,
-    occluded: PacketFn<P>,
+    intersect: Packet16Fn<P>,
+    occluded: Packet16Fn<P>,
 }
 
 /// The entry points of the ISA in force for records `P` (constant fn pointers: the match is all
@@ -138,63 +133,74 @@ fn fns<P: Primitive>() -> PacketFns<P> {
     match isa_or_scalar() {
         #[cfg(target_arch = "x86_64")]
         Isa::Sse41 => PacketFns {
-            prepare: x86::prepare_sse,
-            intersect: x86::trace_sse::<P, false>,
-            occluded: x86::trace_sse::<P, true>,
+            intersect: x86::packet16_sse::<P, false>,
+            occluded: x86::packet16_sse::<P, true>,
         },
         #[cfg(target_arch = "x86_64")]
         Isa::Avx2 => PacketFns {
-            prepare: x86::prepare_avx2,
-            intersect: x86::trace_avx2::<P, false>,
-            occluded: x86::trace_avx2::<P, true>,
+            intersect: x86::packet16_avx2::<P, false>,
+            occluded: x86::packet16_avx2::<P, true>,
         },
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512 => PacketFns {
-            prepare: x86::prepare_avx512,
-            intersect: x86::trace_avx512::<P, false>,
-            occluded: x86::trace_avx512::<P, true>,
+            intersect: x86::packet16_avx512::<P, false>,
+            occluded: x86::packet16_avx512::<P, true>,
         },
         _ => PacketFns {
-            prepare: prepare::<f32, 16>,
-            intersect: trace_scalar::<P, false>,
-            occluded: trace_scalar::<P, true>,
+            intersect: packet16_scalar::<P, false>,
+            occluded: packet16_scalar::<P, true>,
         },
     }
 }
 
-/// Runs `packet` on sub-packets of one octant each, and `single` on lanes better traced alone.
-#[inline]
-fn by_octant(p: &Prepared, mut packet: impl FnMut(u32), mut single: impl FnMut(usize)) {
+/// How the active lanes of a packet are traced: as sub-packets of one octant each, and as
+/// single rays.
+struct Octants {
+    /// Lane masks (bit i = lane i) of the sub-packets, the first `count` of them.
+    packets: [u32; 8],
+    count: usize,
+    /// Lanes of octants too small for a sub-packet.
+    singles: u32,
+}
+
+/// The [`Octants`] of the active lanes of `p`.
+#[inline(always)]
+fn by_octant(p: &Prepared) -> Octants {
+    let mut packets = [0u32; 8];
     let a = p.active;
-    if a == 0 {
-        return;
-    }
     // One octant: every sign mask is all-or-nothing over the active lanes.
-    if p.signs.iter().all(|&s| s & a == 0 || s & a == a) {
-        packet(a);
-        return;
+    if a == 0 || p.signs.iter().all(|&s| s & a == 0 || s & a == a) {
+        packets[0] = a;
+        return Octants {
+            packets,
+            count: (a != 0) as usize,
+            singles: 0,
+        };
     }
     let min = MIXED_MIN_LANES.load(Ordering::Relaxed);
+    let (mut n, mut singles) = (0, 0u32);
     for o in 0..8 {
         let lanes = p.octant_lanes(o);
         if lanes == 0 {
             continue;
         }
         if lanes.count_ones() >= min {
-            packet(lanes);
+            packets[n] = lanes;
+            n += 1;
         } else {
             stats::bump(|s| s.packet_rays_single += lanes.count_ones() as u64);
-            let mut b = lanes;
-            while b != 0 {
-                single(b.trailing_zeros() as usize);
-                b &= b - 1;
-            }
+            singles |= lanes;
         }
+    }
+    Octants {
+        packets,
+        count: n,
+        singles,
     }
 }
 
-/// Closest hits of the lanes `lanes` of `rays`; other lanes of the result are misses.
-/// Inlined into its caller: the result is then built where the caller keeps it (no copy).
+/// Closest hits of the lanes `lanes` of `rays` into `out`, whose other lanes are left as they
+/// are (misses, from `PacketHits::default`).
 #[inline(always)]
 pub fn intersect16<P: Primitive>(
     tree: &KdTree,
@@ -202,34 +208,11 @@ pub fn intersect16<P: Primitive>(
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts,
-) -> PacketHits {
-    let fns = fns::<P>();
-    let mut p = Prepared::EMPTY;
+    out: &mut PacketHits,
+) {
     // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that this
     // CPU has it.
-    unsafe { (fns.prepare)(tree, rays, lanes, &mut p) };
-    let mut out = PacketHits::default();
-    let f = fns.intersect;
-    let mut singles = 0u32;
-    by_octant(
-        &p,
-        // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that
-        // this CPU has it; `lanes` is a subset of `p.active` sharing one octant.
-        |lanes| unsafe {
-            f(tree, tris, rays, &p, lanes, &mut out, opts);
-        },
-        |i| singles |= 1 << i,
-    );
-    while singles != 0 {
-        let i = singles.trailing_zeros() as usize;
-        singles &= singles - 1;
-        if let Some((t, u, v, id)) =
-            single::trace::<P, false>(tree, tris, &rays.get(i), opts.axis_aligned_path)
-        {
-            (out.t[i], out.u[i], out.v[i], out.id[i]) = (t, u, v, id);
-        }
-    }
-    out
+    unsafe { (fns::<P>().intersect)(tree, tris, rays, lanes, opts, out) };
 }
 
 /// Which of the lanes `lanes` of `rays` are blocked (bit i = lane i).
@@ -241,45 +224,70 @@ pub fn occluded16<P: Primitive>(
     lanes: u32,
     opts: Opts,
 ) -> u32 {
-    let fns = fns::<P>();
-    let mut p = Prepared::EMPTY;
-    // SAFETY: as above.
-    unsafe { (fns.prepare)(tree, rays, lanes, &mut p) };
     let mut out = PacketHits::default();
-    let f = fns.occluded;
+    // SAFETY: as in `intersect16`.
+    unsafe { (fns::<P>().occluded)(tree, tris, rays, lanes, opts, &mut out) }
+}
+
+/// A whole packet call, generic over the lanes: the rays prepared, traced by octant, and the
+/// lanes of small octants traced as single rays. Compiled into each ISA's entry point, so that
+/// the per-call state (`Prepared`) is built with that ISA's stores, in one call.
+///
+/// # Safety
+/// `L`'s instruction set must be available and `G * L::WIDTH == 16`.
+#[inline(always)]
+unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
+    tree: &KdTree,
+    tris: &[P],
+    rays: &RayPacket16,
+    lanes: u32,
+    opts: Opts,
+    out: &mut PacketHits,
+) -> u32 {
+    let mut p = Prepared::EMPTY;
+    // SAFETY: under the caller's ISA contract.
+    unsafe { prepare::<L, G>(tree, rays, lanes, &mut p) };
+    // No closures here: one not inlined would be compiled without this ISA's features.
+    let Octants {
+        packets,
+        count,
+        mut singles,
+    } = by_octant(&p);
     let mut blocked = 0u32;
-    let mut singles = 0u32;
-    by_octant(
-        &p,
-        // SAFETY: as in `intersect16`.
-        |lanes| blocked |= unsafe { f(tree, tris, rays, &p, lanes, &mut out, opts) },
-        |i| singles |= 1 << i,
-    );
+    for &lanes in &packets[..count] {
+        // SAFETY: under the caller's ISA contract; `lanes` is a subset of `p.active` sharing
+        // one octant.
+        blocked |= unsafe { trace::<P, L, G, ANY>(tree, tris, rays, &p, lanes, out, opts) };
+    }
     while singles != 0 {
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
-        if single::trace::<P, true>(tree, tris, &rays.get(i), opts.axis_aligned_path).is_some() {
-            blocked |= 1 << i;
+        let h = single::trace::<P, ANY>(tree, tris, &rays.get(i), opts.axis_aligned_path);
+        if let Some((t, u, v, id)) = h {
+            if ANY {
+                blocked |= 1 << i;
+            } else {
+                (out.t[i], out.u[i], out.v[i], out.id[i]) = (t, u, v, id);
+            }
         }
     }
     blocked
 }
 
-/// The scalar width: 16 groups of one `f32` lane, the same generic code.
+/// [`packet16`] at the scalar width.
 ///
 /// # Safety
-/// As [`PacketFn`]: `active` is a subset of `p.active` whose lanes share one octant.
-unsafe fn trace_scalar<P: Primitive, const ANY: bool>(
+/// None beyond the arguments' (the scalar lanes need no particular CPU).
+unsafe fn packet16_scalar<P: Primitive, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
     rays: &RayPacket16,
-    p: &Prepared,
-    active: u32,
-    out: &mut PacketHits,
+    lanes: u32,
     opts: Opts,
+    out: &mut PacketHits,
 ) -> u32 {
     // SAFETY: the scalar lanes need no particular CPU.
-    unsafe { trace::<P, f32, 16, ANY>(tree, tris, rays, p, active, out, opts) }
+    unsafe { packet16::<P, f32, 16, ANY>(tree, tris, rays, lanes, opts, out) }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -287,44 +295,30 @@ mod x86 {
     use super::*;
     use std::arch::x86_64::{__m128, __m256, __m512};
 
-    /// The entry points of one ISA: the generic `prepare` and `trace` compiled with its
-    /// features, `$lanes` its register type, `$g` the register groups of a 16-ray packet.
+    /// The entry point of one ISA: the generic [`packet16`] compiled with its features,
+    /// `$lanes` its register type, `$g` the register groups of a 16-ray packet.
     macro_rules! instantiate {
-        ($prepare:ident, $trace:ident, $feature:literal, $lanes:ty, $g:literal) => {
+        ($packet16:ident, $feature:literal, $lanes:ty, $g:literal) => {
             /// # Safety
             #[doc = concat!("`", $feature, "` must be available.")]
             #[target_feature(enable = $feature)]
-            pub unsafe fn $prepare(
-                tree: &KdTree,
-                rays: &RayPacket16,
-                lanes: u32,
-                out: &mut Prepared,
-            ) {
-                // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { prepare::<$lanes, $g>(tree, rays, lanes, out) }
-            }
-
-            /// # Safety
-            #[doc = concat!("`", $feature, "` must be available; otherwise as [`PacketFn`].")]
-            #[target_feature(enable = $feature)]
-            pub unsafe fn $trace<P: Primitive, const ANY: bool>(
+            pub unsafe fn $packet16<P: Primitive, const ANY: bool>(
                 tree: &KdTree,
                 tris: &[P],
                 rays: &RayPacket16,
-                p: &Prepared,
-                active: u32,
-                out: &mut PacketHits,
+                lanes: u32,
                 opts: Opts,
+                out: &mut PacketHits,
             ) -> u32 {
                 // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { trace::<P, $lanes, $g, ANY>(tree, tris, rays, p, active, out, opts) }
+                unsafe { packet16::<P, $lanes, $g, ANY>(tree, tris, rays, lanes, opts, out) }
             }
         };
     }
 
-    instantiate!(prepare_sse, trace_sse, "sse4.1", __m128, 4);
-    instantiate!(prepare_avx2, trace_avx2, "avx2", __m256, 2);
-    instantiate!(prepare_avx512, trace_avx512, "avx512f", __m512, 1);
+    instantiate!(packet16_sse, "sse4.1", __m128, 4);
+    instantiate!(packet16_avx2, "avx2", __m256, 2);
+    instantiate!(packet16_avx512, "avx512f", __m512, 1);
 }
 
 /// `f32::min`: the other operand where one is NaN.

@@ -102,7 +102,8 @@ pub fn intersect<P: Primitive>(
             lanes,
             packet,
         } => {
-            let h = packet::intersect16(tree, tris, packet, lanes, opts);
+            let mut h = packet::PacketHits::default();
+            packet::intersect16(tree, tris, packet, lanes, opts, &mut h);
             let mut b = lanes;
             while b != 0 {
                 let k = b.trailing_zeros() as usize;
