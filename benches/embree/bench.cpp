@@ -385,8 +385,10 @@ void check_kdr(KdrStatus s, const char *what) {
 // both libraries and about half of a frame: these figures compare the libraries alone.
 
 struct LibCycles {
-  enum Kind { PRIMARY_HIT, PRIMARY_MISS, SHADOW };  // primary packets with a hit / with none
-  std::atomic<uint64_t> cycles[3]{}, calls[3]{};
+  // Primary packets with a hit / with none (of which some miss the scene's box: BOX_MISS counts
+  // those again on their own) / shadow packets.
+  enum Kind { PRIMARY_HIT, PRIMARY_MISS, SHADOW, BOX_MISS };
+  std::atomic<uint64_t> cycles[4]{}, calls[4]{};
   void add(Kind k, uint64_t c) {
     cycles[k].fetch_add(c, std::memory_order_relaxed);
     calls[k].fetch_add(1, std::memory_order_relaxed);
@@ -395,6 +397,29 @@ struct LibCycles {
 };
 
 uint64_t tsc(const LibCycles *c) { return c ? __rdtsc() : 0; }
+
+// Whether every ray of a tile from `eye` along `dirs` misses the box [lo, hi] (slab test).
+bool tile_misses_box(V3 eye, const V3 *dirs, V3 lo, V3 hi) {
+  for (int i = 0; i < 16; ++i) {
+    float t0 = 0, t1 = INFINITY;
+    const float o[3] = {eye.x, eye.y, eye.z}, d[3] = {dirs[i].x, dirs[i].y, dirs[i].z};
+    const float a[3] = {lo.x, lo.y, lo.z}, b[3] = {hi.x, hi.y, hi.z};
+    for (int k = 0; k < 3; ++k) {
+      float n = (a[k] - o[k]) / d[k], f = (b[k] - o[k]) / d[k];
+      if (n > f) std::swap(n, f);
+      t0 = std::max(t0, n), t1 = std::min(t1, f);
+    }
+    if (t0 <= t1) return false;
+  }
+  return true;
+}
+
+// Adds one primary packet's cycles under its kind.
+void add_primary(LibCycles *cyc, uint64_t c, bool any_hit, const Mesh &m, const View &v,
+                 const V3 *dirs) {
+  cyc->add(any_hit ? LibCycles::PRIMARY_HIT : LibCycles::PRIMARY_MISS, c);
+  if (!any_hit && tile_misses_box(v.eye, dirs, m.lo, m.hi)) cyc->add(LibCycles::BOX_MISS, c);
+}
 
 // ------------------------------------------------------------------------------------------------
 // kdray frames
@@ -429,7 +454,7 @@ struct KdrayFrames {
       uint64_t c = __rdtsc() - c0;
       bool any = false;
       for (int i = 0; i < 16; ++i) any |= hp.geom_id[i] != KDR_INVALID_ID;
-      cyc->add(any ? LibCycles::PRIMARY_HIT : LibCycles::PRIMARY_MISS, c);
+      add_primary(cyc, c, any, *mesh, v, dirs);
     }
     if (s != KDR_OK) return fail.set(std::string("kdr_intersect16: ") + kdr_last_error_message());
     int nshadow = 0;
@@ -529,7 +554,7 @@ struct EmbreeFrames {
       uint64_t c = __rdtsc() - c0;
       bool any = false;
       for (int i = 0; i < 16; ++i) any |= rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID;
-      cyc->add(any ? LibCycles::PRIMARY_HIT : LibCycles::PRIMARY_MISS, c);
+      add_primary(cyc, c, any, *mesh, v, dirs);
     }
     int nshadow = 0;
     for (int i = 0; i < 16; ++i) {
@@ -1076,17 +1101,21 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
       std::printf("\n");
     }
     if (packet && o.lib_cycles) {
-      std::printf("    library cycles per call (TSC, all rounds): primary with a hit / primary all miss / shadow\n");
+      std::printf("    library cycles per call (TSC, all rounds): primary with a hit / primary all miss / shadow;\n"
+                  "    of the all-miss packets, those whose rays all miss the scene's box\n");
       for (auto &c : cs) {
         if (!c.packet) continue;
         const LibCycles *lc = c.kf ? c.kf->cyc : c.ef->cyc;
-        std::printf("      %-19s %8.0f / %6.0f / %8.0f   (%llu / %llu / %llu calls)\n", c.name.c_str(),
-                    lc->per_call(LibCycles::PRIMARY_HIT), lc->per_call(LibCycles::PRIMARY_MISS),
-                    lc->per_call(LibCycles::SHADOW), (unsigned long long)lc->calls[0].load(),
-                    (unsigned long long)lc->calls[1].load(), (unsigned long long)lc->calls[2].load());
-        std::printf("RESULT cycles mode=packet scene=%s name=%s primary_hit=%.0f primary_miss=%.0f shadow=%.0f\n",
+        std::printf("      %-19s %8.0f / %6.0f / %8.0f   (%llu / %llu / %llu calls); box miss %.0f (%llu calls)\n",
+                    c.name.c_str(), lc->per_call(LibCycles::PRIMARY_HIT),
+                    lc->per_call(LibCycles::PRIMARY_MISS), lc->per_call(LibCycles::SHADOW),
+                    (unsigned long long)lc->calls[0].load(), (unsigned long long)lc->calls[1].load(),
+                    (unsigned long long)lc->calls[2].load(), lc->per_call(LibCycles::BOX_MISS),
+                    (unsigned long long)lc->calls[3].load());
+        std::printf("RESULT cycles mode=packet scene=%s name=%s primary_hit=%.0f primary_miss=%.0f shadow=%.0f box_miss=%.0f\n",
                     name.c_str(), c.name.c_str(), lc->per_call(LibCycles::PRIMARY_HIT),
-                    lc->per_call(LibCycles::PRIMARY_MISS), lc->per_call(LibCycles::SHADOW));
+                    lc->per_call(LibCycles::PRIMARY_MISS), lc->per_call(LibCycles::SHADOW),
+                    lc->per_call(LibCycles::BOX_MISS));
       }
     }
     Diff d = compare(k->img, e->img);
