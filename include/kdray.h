@@ -267,7 +267,8 @@ typedef struct KdrRay {
    */
   float dir[3];
   /**
-   * End of the interval (inclusive); +infinity for no limit.
+   * End of the interval (inclusive); +infinity for no limit. Hits beyond about 3.4e38
+   * (`f32::MAX` less 16 ulps) are not reached.
    */
   float tfar;
 } KdrRay;

@@ -31,7 +31,8 @@ pub struct Ray {
     pub tnear: f32,
     /// Direction; any non-zero finite length.
     pub dir: [f32; 3],
-    /// End of the interval (inclusive); +infinity for no limit.
+    /// End of the interval (inclusive); +infinity for no limit. Hits beyond about 3.4e38
+    /// (`f32::MAX` less 16 ulps) are not reached.
     pub tfar: f32,
 }
 

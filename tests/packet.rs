@@ -597,6 +597,73 @@ fn rounding_hit_outside_a_lanes_cells_is_not_reported_by_packets_alone() {
     }
 }
 
+/// Fuzz finding (mesh_trace): a ray whose direction components are denormals (their
+/// reciprocals overflow to infinity, so every split crossing is infinite) and whose `tfar` is
+/// `f32::MAX`. Widening that end by the slack made it infinite, the infinite crossings then
+/// counted as inside the interval, and the packet walk (which ends a lane once its `tfar` lies
+/// in the current cell) and the single-ray walk (which visited the cells "at infinity") reported
+/// different hits. Distances now end at `single::T_LIMIT`, a little below `f32::MAX`.
+#[test]
+fn denormal_direction_with_tfar_max_matches_single_rays() {
+    let v: Vec<[f32; 3]> = [
+        0.0,
+        0.0,
+        8.0,
+        1.0,
+        42.0,
+        0.0,
+        1.0,
+        1.1939514e-38,
+        0.0,
+        1.0,
+        -63.0,
+        0.0,
+        0.0,
+        2.3509886e-38,
+        -60.5,
+        -60.5,
+        0.0,
+        0.0,
+    ]
+    .chunks(3)
+    .map(|c| [c[0], c[1], c[2]])
+    .collect();
+    let idx = [
+        1, 3, 0, 0, 0, 4, 2, 4, 3, 2, 0, 1, 4, 0, 2, 3, 3, 4, 3, 1, 4, 5, 0, 0, 3, 2, 4, 0, 2, 5,
+        4, 0, 2, 4, 3, 0,
+    ];
+    let tris: Vec<[u32; 3]> = idx.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let d = 1e-45f32;
+    let r = |org: [f32; 3], tfar: f32| Ray {
+        org,
+        tnear: d,
+        dir: [d; 3],
+        tfar,
+    };
+    let found = [
+        r([0.0, 0.0, d], d),
+        r([d; 3], d),
+        r([d; 3], f32::MAX),
+        r([d; 3], d),
+    ];
+    let mut tile = [Ray::default(); 16];
+    tile[..4].copy_from_slice(&found);
+    let valid: [bool; 16] = std::array::from_fn(|i| i < 4);
+    for k in Intersector::ALL {
+        let mut scene = Scene::new();
+        scene.add_mesh(Mesh::new(&v, &tris).unwrap()).unwrap();
+        let mut opts = BuildOptions::default();
+        opts.kd.traversal_cost = 0.03125095;
+        opts.kd.intersection_cost = 3.4028235e38;
+        opts.kd.max_depth = 61;
+        opts.kd.max_leaf_size = 99;
+        opts.intersector = k;
+        scene.build(&opts).unwrap();
+        check_packet(&scene, &tile, &valid);
+        check_stream(&scene, &found);
+    }
+}
+
 fn fuzz_packet(scene: &Scene) {
     let ray = Ray {
         org: [1.0, 4.2322335e-37, 1e-45],

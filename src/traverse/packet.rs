@@ -391,6 +391,9 @@ unsafe fn prepare<L: Lanes, const G: usize>(
                 hi = L::select(slab, fmin(hi, fmax(t0, t1)), hi);
                 signs[a] |= L::sign_bits(d[a]) << at;
             }
+            // Distances end at T_LIMIT, as in single.rs.
+            let limit = L::splat(single::T_LIMIT);
+            hi = L::select(limit.lt(hi), limit, hi);
             ok = L::mask_and(ok, lo.le(hi));
             // Conservative by a few ulps, as single.rs: no cell holding a hit is skipped.
             widen(lo, -single::SLACK).store(tmin.as_mut_ptr().add(at));

@@ -21,6 +21,12 @@ pub fn trace<P: Primitive, const ANY: bool>(
     let dir = Vec3::from(ray.dir);
     let inv = dir.recip();
     let (mut tmin, mut tmax) = tree.bounds.clip(org, inv, ray.tnear, ray.tfar)?;
+    if tmax > T_LIMIT {
+        tmax = T_LIMIT;
+        if tmin > tmax {
+            return None;
+        }
+    }
     (tmin, tmax) = (widen_down(tmin), widen_up(tmax));
     // The interval widened once more, for the split decisions (see below).
     let (mut tmin_lo, mut tmax_hi) = (widen_down(tmin), widen_up(tmax));
@@ -123,6 +129,12 @@ pub fn trace<P: Primitive, const ANY: bool>(
     }
     (hit.id != NO_HIT).then_some((hit.t, hit.u, hit.v, hit.id))
 }
+
+/// Farthest distance a traversal reaches: a little below `f32::MAX`, so that the interval's
+/// end stays finite when widened (twice) by [`SLACK`]. An end widened to infinity let crossings
+/// that overflow to infinity (a direction component whose reciprocal overflows) count as inside
+/// the interval, and the packet and single-ray walks then disagreed about such cells.
+pub const T_LIMIT: f32 = f32::MAX * (1.0 - 16.0 * f32::EPSILON);
 
 /// Relative slack of the traversal's interval bounds: 4 ulps, more than the rounding of a split
 /// distance `(split - org) * (1 / dir)` (three roundings of half an ulp each).
