@@ -1200,17 +1200,54 @@ fn obj_files_report_io_and_parse_errors_with_the_path() {
     let oob = dir.join("oob.obj");
     std::fs::write(&oob, "v 0 0 0\nv 1 0 0\nf 1 2 9\n").unwrap();
     assert_ne!(add(&oob).0, KDR_OK);
+    // Indices tobj would turn into huge offsets (fuzz finding: a relative texture index before
+    // the first one overflowed inside tobj): refused as parse errors that name the index.
+    for (name, text, what) in [
+        (
+            "vt-before-first.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 8 0\nf 1/-3 2/1 3/1\n",
+            "texture coordinate index -3",
+        ),
+        (
+            "zero.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n",
+            "position index 0",
+        ),
+        (
+            "vn-past-last.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//2\n",
+            "normal index 2",
+        ),
+        (
+            "huge.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9223372036854775807\n",
+            "position index 9223372036854775807",
+        ),
+    ] {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        let (st, id) = add(&p);
+        assert_err(st, KDR_ERROR_PARSE, "kdr_scene_add_obj", what);
+        assert_eq!(id, 777);
+    }
+    // Relative indices and indices of vertices that come later in the file are fine (this mesh
+    // lies above the quad below, which the test ray meets first).
+    let fine = dir.join("relative-and-ahead.obj");
+    std::fs::write(&fine, "f 1 2 3\nv 0 0 5\nv 1 0 5\nv 0 1 5\nf -3 -2 -1\n").unwrap();
+    let (st, id) = add(&fine);
+    assert_ok(st);
+    assert_eq!(id, 0, "failed loads took no id");
     let good = dir.join("quad.obj");
     std::fs::write(&good, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n").unwrap();
     let (st, id) = add(&good);
     assert_ok(st);
-    assert_eq!(id, 0, "failed loads took no id");
+    assert_eq!(id, 1, "failed loads took no id");
     // SAFETY: a non-UTF-8 NUL-terminated path.
     let st = unsafe { kdr_scene_add_obj(s.0, c"\xff\xfe.obj".as_ptr(), &mut 0) };
     assert_err(st, KDR_ERROR_INVALID_ARGUMENT, "kdr_scene_add_obj", "UTF-8");
     assert_ok(s.build());
-    assert_eq!(s.info().1.triangles, 2);
-    assert_eq!(s.hit(&r_good(), 0).1.geom_id, 0);
+    assert_eq!(s.info().1.triangles, 4);
+    assert_eq!(s.hit(&r_good(), 0).1.geom_id, 1);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
