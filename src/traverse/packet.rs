@@ -146,9 +146,10 @@ fn fns<P: Primitive>() -> PacketFns<P> {
             intersect: x86::packet16_avx512::<P, false>,
             occluded: x86::packet16_avx512::<P, true>,
         },
+        // The scalar lanes need no particular CPU: the generic entry point itself.
         _ => PacketFns {
-            intersect: packet16_scalar::<P, false>,
-            occluded: packet16_scalar::<P, true>,
+            intersect: packet16::<P, f32, 16, false>,
+            occluded: packet16::<P, f32, 16, true>,
         },
     }
 }
@@ -274,22 +275,6 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     blocked
 }
 
-/// [`packet16`] at the scalar width.
-///
-/// # Safety
-/// None beyond the arguments' (the scalar lanes need no particular CPU).
-unsafe fn packet16_scalar<P: Primitive, const ANY: bool>(
-    tree: &KdTree,
-    tris: &[P],
-    rays: &RayPacket16,
-    lanes: u32,
-    opts: Opts,
-    out: &mut PacketHits,
-) -> u32 {
-    // SAFETY: the scalar lanes need no particular CPU.
-    unsafe { packet16::<P, f32, 16, ANY>(tree, tris, rays, lanes, opts, out) }
-}
-
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::*;
@@ -377,7 +362,10 @@ unsafe fn prepare<L: Lanes, const G: usize>(
             let tfar = L::load(rays.tfar.as_ptr().add(at));
             let nonzero = L::mask_or(d[0].nonzero(), L::mask_or(d[1].nonzero(), d[2].nonzero()));
             let mut ok = L::mask_and(tnear.le(tfar), nonzero);
-            let (mut lo, mut hi) = (tnear, tfar);
+            // Distances end at T_LIMIT, as in single.rs (invalid lanes, NaN included, are
+            // dropped by `ok`).
+            let limit = L::splat(single::T_LIMIT);
+            let (mut lo, mut hi) = (tnear, L::select(limit.lt(tfar), limit, tfar));
             for a in 0..3 {
                 ok = L::mask_and(ok, L::mask_and(finite(o[a]), finite(d[a])));
                 let ia = one.div(d[a]);
@@ -391,9 +379,6 @@ unsafe fn prepare<L: Lanes, const G: usize>(
                 hi = L::select(slab, fmin(hi, fmax(t0, t1)), hi);
                 signs[a] |= L::sign_bits(d[a]) << at;
             }
-            // Distances end at T_LIMIT, as in single.rs.
-            let limit = L::splat(single::T_LIMIT);
-            hi = L::select(limit.lt(hi), limit, hi);
             ok = L::mask_and(ok, lo.le(hi));
             // Conservative by a few ulps, as single.rs: no cell holding a hit is skipped.
             widen(lo, -single::SLACK).store(tmin.as_mut_ptr().add(at));

@@ -20,13 +20,10 @@ pub fn trace<P: Primitive, const ANY: bool>(
     let org = Vec3::from(ray.org);
     let dir = Vec3::from(ray.dir);
     let inv = dir.recip();
-    let (mut tmin, mut tmax) = tree.bounds.clip(org, inv, ray.tnear, ray.tfar)?;
-    if tmax > T_LIMIT {
-        tmax = T_LIMIT;
-        if tmin > tmax {
-            return None;
-        }
-    }
+    // Distances end at T_LIMIT (the ray is valid: tfar is not NaN).
+    let (mut tmin, mut tmax) = tree
+        .bounds
+        .clip(org, inv, ray.tnear, ray.tfar.min(T_LIMIT))?;
     (tmin, tmax) = (widen_down(tmin), widen_up(tmax));
     // The interval widened once more, for the split decisions (see below).
     let (mut tmin_lo, mut tmax_hi) = (widen_down(tmin), widen_up(tmax));
