@@ -381,7 +381,7 @@ void check_kdr(KdrStatus s, const char *what) {
 
 // ------------------------------------------------------------------------------------------------
 // --lib-cycles: time-stamp-counter cycles spent inside the library's trace calls, per kind of
-// packet. The harness around the calls (ray set-up, shadow rays, writing pixels) is the same for
+// packet or single ray. The harness around the calls (ray set-up, shadow rays, writing pixels) is the same for
 // both libraries and about half of a frame: these figures compare the libraries alone.
 
 struct LibCycles {
@@ -394,6 +394,21 @@ struct LibCycles {
     calls[k].fetch_add(1, std::memory_order_relaxed);
   }
   double per_call(Kind k) const { return calls[k] ? (double)cycles[k] / calls[k] : 0.0; }
+};
+
+// One tile's single-ray calls, added to the shared counters once per tile: an atomic add per
+// call, on counters both threads share, would cost more than some of the calls it times.
+struct TileCycles {
+  LibCycles *into;
+  uint64_t cycles[4]{}, calls[4]{};
+  void add(LibCycles::Kind k, uint64_t c) { cycles[k] += c, ++calls[k]; }
+  ~TileCycles() {
+    if (!into) return;
+    for (int k = 0; k < 4; ++k) {
+      into->cycles[k].fetch_add(cycles[k], std::memory_order_relaxed);
+      into->calls[k].fetch_add(calls[k], std::memory_order_relaxed);
+    }
+  }
 };
 
 uint64_t tsc(const LibCycles *c) { return c ? __rdtsc() : 0; }
@@ -429,7 +444,7 @@ struct KdrayFrames {
   const Mesh *mesh;
   const View *view;
   uint32_t flags = KDR_TRACE_DEFAULT;
-  LibCycles *cyc = nullptr;
+  LibCycles *cyc = nullptr, *cyc1 = nullptr;  // packet calls, single-ray calls
 
   void packet_tile(int tile, Image &img, Failure &fail) const {
     const View &v = *view;
@@ -491,12 +506,18 @@ struct KdrayFrames {
   void single_tile(int tile, Image &img, Failure &fail) const {
     const View &v = *view;
     int tw = v.size / 4, tx = tile % tw * 4, ty = tile / tw * 4;
+    TileCycles tc{cyc1};
     for (int i = 0; i < 16; ++i) {
       V3 o, d;
       primary_ray(v, tx + i % 4, ty + i / 4, o, d);
       KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
       KdrHit h;
+      uint64_t c0 = tsc(cyc1);
       KdrStatus s = kdr_intersect1(scene, &r, &h, flags);
+      if (cyc1) {
+        uint64_t c = __rdtsc() - c0;
+        tc.add(h.geom_id != KDR_INVALID_ID ? LibCycles::PRIMARY_HIT : LibCycles::PRIMARY_MISS, c);
+      }
       if (s != KDR_OK) return fail.set(std::string("kdr_intersect1: ") + kdr_last_error_message());
       size_t px = (size_t)(ty + i / 4) * v.size + tx + i % 4;
       int8_t oc = -1;
@@ -506,7 +527,9 @@ struct KdrayFrames {
       if (hit && shadow_ray(*mesh, v, o, d, h.t, h.prim_id, so, sd, tf)) {
         KdrRay sr{{so.x, so.y, so.z}, 0.0f, {sd.x, sd.y, sd.z}, tf};
         int32_t occluded = 0;
+        uint64_t c1 = tsc(cyc1);
         s = kdr_occluded1(scene, &sr, &occluded, flags);
+        if (cyc1) tc.add(LibCycles::SHADOW, __rdtsc() - c1);
         if (s != KDR_OK) return fail.set(std::string("kdr_occluded1: ") + kdr_last_error_message());
         oc = occluded != 0;
       }
@@ -525,7 +548,7 @@ struct EmbreeFrames {
   RTCScene scene;
   const Mesh *mesh;
   const View *view;
-  LibCycles *cyc = nullptr;
+  LibCycles *cyc = nullptr, *cyc1 = nullptr;  // packet calls, single-ray calls
 
   void packet_tile(int tile, Image &img) const {
     const View &v = *view;
@@ -592,6 +615,7 @@ struct EmbreeFrames {
   void single_tile(int tile, Image &img) const {
     const View &v = *view;
     int tw = v.size / 4, tx = tile % tw * 4, ty = tile / tw * 4;
+    TileCycles tc{cyc1};
     RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
     for (int i = 0; i < 16; ++i) {
@@ -603,7 +627,12 @@ struct EmbreeFrames {
       rh.ray.tnear = 0.0f, rh.ray.tfar = INFINITY;
       rh.ray.time = 0.0f, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
       rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+      uint64_t c0 = tsc(cyc1);
       rtcIntersect1(scene, &ctx, &rh);
+      if (cyc1) {
+        uint64_t c = __rdtsc() - c0;
+        tc.add(rh.hit.geomID != RTC_INVALID_GEOMETRY_ID ? LibCycles::PRIMARY_HIT : LibCycles::PRIMARY_MISS, c);
+      }
       size_t px = (size_t)(ty + i / 4) * v.size + tx + i % 4;
       bool hit = rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
       int8_t oc = -1;
@@ -615,7 +644,9 @@ struct EmbreeFrames {
         sr.dir_x = sd.x, sr.dir_y = sd.y, sr.dir_z = sd.z;
         sr.tnear = 0.0f, sr.tfar = tf;
         sr.time = 0.0f, sr.mask = 0xFFFFFFFFu, sr.id = 0, sr.flags = 0;
+        uint64_t c1 = tsc(cyc1);
         rtcOccluded1(scene, &ctx, &sr);
+        if (cyc1) tc.add(LibCycles::SHADOW, __rdtsc() - c1);
         oc = sr.tfar < 0.0f;
       }
       img.geom[px] = hit ? rh.hit.geomID : NONE;
@@ -712,6 +743,7 @@ struct Options {
   bool obj_check = true;
   bool kdray_variants = false;  // also trace kdray with mailboxing and without the axis-aligned path
   bool lib_cycles = false;      // time each library call with the TSC
+  bool call_cost = false;       // per-call cycles of single-ray calls, one thread
   std::string embree_config;
   std::string ppm;  // write images with this prefix
 };
@@ -737,8 +769,11 @@ void usage() {
       "  --ppm PREFIX         write PREFIX-<scene>-<contestant>.ppm images\n"
       "  --smoke              64x64, 1 round, 1 build: a seconds-long run for CI\n"
       "  --lib-cycles         also report TSC cycles per library call (primary packets with and\n"
-      "                       without a hit, shadow packets): the libraries without the harness\n"
-      "                       (adds a little harness time to both)\n"
+      "                       without a hit, shadow packets; the same for single rays): the\n"
+      "                       libraries without the harness (adds a little harness time to both)\n"
+      "  --call-cost          also report cycles per single-ray call on one thread, rays written\n"
+      "                       just before each call: rays that miss the scene's box (the cost of\n"
+      "                       a call itself) and rays into the image centre\n"
       "Machine-readable lines start with 'RESULT '.");
 }
 
@@ -787,6 +822,8 @@ Options parse_args(int argc, char **argv) {
       o.kdray_variants = true;
     } else if (a == "--lib-cycles") {
       o.lib_cycles = true;
+    } else if (a == "--call-cost") {
+      o.call_cost = true;
     } else if (a == "--no-obj-check") {
       o.obj_check = false;
     } else if (a == "--embree-config") {
@@ -953,6 +990,63 @@ struct Contestant {
   double rays = 0;
 };
 
+// --call-cost: TSC cycles per kdr_intersect1 / rtcIntersect1 on one thread, each ray written
+// field by field just before its call, as a renderer does: rays that miss the scene's box (the
+// primary rays turned around: the eye is outside the box), where a call is all overhead, and the
+// primary rays of the 64 x 64 pixels at the image centre. Minimum over batches of 4096 calls, the
+// libraries alternating batch by batch.
+void call_cost(const std::string &name, const Mesh &m, const View &v, const KdrScene *ks,
+               RTCScene es) {
+  const int batches = 40, n = 4096;
+  const char *kinds[2] = {"box_miss", "centre"};
+  double best[2][2] = {{1e300, 1e300}, {1e300, 1e300}};  // [kind][kdray, embree]
+  float sink = 0;
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  auto ray_of = [&](int kind, int i, V3 &o, V3 &d) {
+    primary_ray(v, v.size / 2 - 32 + i % 64, v.size / 2 - 32 + i / 64 % 64, o, d);
+    if (kind == 0) d = d * -1.0f;
+  };
+  for (int b = 0; b < batches; ++b) {
+    for (int kind = 0; kind < 2; ++kind) {
+      uint64_t c0 = __rdtsc();
+      for (int i = 0; i < n; ++i) {
+        V3 o, d;
+        ray_of(kind, i, o, d);
+        KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+        KdrHit h;
+        check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+        sink += h.u;
+      }
+      uint64_t c1 = __rdtsc();
+      for (int i = 0; i < n; ++i) {
+        V3 o, d;
+        ray_of(kind, i, o, d);
+        alignas(16) RTCRayHit rh;
+        rh.ray.org_x = o.x, rh.ray.org_y = o.y, rh.ray.org_z = o.z;
+        rh.ray.dir_x = d.x, rh.ray.dir_y = d.y, rh.ray.dir_z = d.z;
+        rh.ray.tnear = 0.0f, rh.ray.tfar = INFINITY;
+        rh.ray.time = 0.0f, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
+        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        rtcIntersect1(es, &ctx, &rh);
+        sink += rh.hit.u;
+      }
+      uint64_t c2 = __rdtsc();
+      best[kind][0] = std::min(best[kind][0], (double)(c1 - c0) / n);
+      best[kind][1] = std::min(best[kind][1], (double)(c2 - c1) / n);
+    }
+  }
+  std::printf("call cost (1 thread, TSC cycles per call, harness included, min of %d batches of %d):\n",
+              batches, n);
+  for (int kind = 0; kind < 2; ++kind) {
+    std::printf("  %-9s kdr_intersect1 %6.0f   rtcIntersect1 %6.0f\n", kinds[kind], best[kind][0],
+                best[kind][1]);
+    std::printf("RESULT call_cost scene=%s rays=%s kdray=%.1f embree_high=%.1f\n", name.c_str(),
+                kinds[kind], best[kind][0], best[kind][1]);
+  }
+  if (sink == 12345.0f) std::printf(" \n");  // keeps the results live
+}
+
 void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem) {
   std::string name = basename_of(m.path);
   size_t nt = m.triangles();
@@ -993,6 +1087,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
                 (unsigned long long)info.references, info.max_depth, build_ms.size());
   }
   if (o.obj_check) check_against_add_obj(m, ks, info, view);
+  if (o.call_cost) call_cost(name, m, make_view(m, 1024), ks, high.scene);
 
   KdrScene *ks_noaa = nullptr;
   if (o.kdray_variants) {
@@ -1013,11 +1108,12 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   KdrayFrames kf{ks, &m, &view};
   KdrayFrames kf_mb{ks, &m, &view, KDR_TRACE_MAILBOX}, kf_noaa{ks_noaa, &m, &view};
   EmbreeFrames eh{high.scene, &m, &view}, em{med.scene, &m, &view};
-  LibCycles cyc[5];
+  LibCycles cyc[5], cyc1[5];
   if (o.lib_cycles) {
     KdrayFrames *kfs[] = {&kf, &kf_mb, &kf_noaa};
-    for (int i = 0; i < 3; ++i) kfs[i]->cyc = &cyc[i];
+    for (int i = 0; i < 3; ++i) kfs[i]->cyc = &cyc[i], kfs[i]->cyc1 = &cyc1[i];
     eh.cyc = &cyc[3], em.cyc = &cyc[4];
+    eh.cyc1 = &cyc1[3], em.cyc1 = &cyc1[4];
   }
 
   // Contestants, in the order they take turns within a round.
@@ -1099,6 +1195,20 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
       std::printf("    %-19s %-24s %6.2f fps  cpu %7.2f", c.name.c_str(), fmt_spread(sm, 2).c_str(), sf.med, sc.med);
       if (&c != e) std::printf("   ratio %s", fmt_spread(per_round_ratio(c, *e, false), 3).c_str());
       std::printf("\n");
+    }
+    if (!packet && o.lib_cycles) {
+      std::printf("    library cycles per call (TSC, all rounds): primary with a hit / primary miss / shadow\n");
+      for (auto &c : cs) {
+        if (c.packet) continue;
+        const LibCycles *lc = c.kf ? c.kf->cyc1 : c.ef->cyc1;
+        std::printf("      %-19s %8.0f / %6.0f / %8.0f   (%llu / %llu / %llu calls)\n", c.name.c_str(),
+                    lc->per_call(LibCycles::PRIMARY_HIT), lc->per_call(LibCycles::PRIMARY_MISS),
+                    lc->per_call(LibCycles::SHADOW), (unsigned long long)lc->calls[0].load(),
+                    (unsigned long long)lc->calls[1].load(), (unsigned long long)lc->calls[2].load());
+        std::printf("RESULT cycles mode=single scene=%s name=%s primary_hit=%.0f primary_miss=%.0f shadow=%.0f\n",
+                    name.c_str(), c.name.c_str(), lc->per_call(LibCycles::PRIMARY_HIT),
+                    lc->per_call(LibCycles::PRIMARY_MISS), lc->per_call(LibCycles::SHADOW));
+      }
     }
     if (packet && o.lib_cycles) {
       std::printf("    library cycles per call (TSC, all rounds): primary with a hit / primary all miss / shadow;\n"
