@@ -3,13 +3,17 @@
 
 use super::KdrStatus;
 use crate::error::{Error, ErrorKind, Result};
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::ffi::{CString, c_char};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
 thread_local! {
     /// `None` after a successful call: success then costs no allocation.
     static LAST_ERROR: RefCell<Option<CString>> = const { RefCell::new(None) };
+    /// Whether `LAST_ERROR` holds a message. A success checks this one flag (a plain load)
+    /// instead of taking the `RefCell` mutably (two stores and a load on its borrow count),
+    /// which cost 5% of single-ray frames that mostly miss.
+    static HAS_ERROR: Cell<bool> = const { Cell::new(false) };
 }
 
 /// The message of the last failed call on this thread, or "".
@@ -22,11 +26,21 @@ pub(super) fn last_error_ptr() -> *const c_char {
         .unwrap_or(c"".as_ptr())
 }
 
+/// After a success: "" from now on. Inline, so that a success after a success costs the one
+/// flag load.
+#[inline]
+fn clear_last_error() {
+    if HAS_ERROR.get() {
+        set_last_error(None);
+    }
+}
+
 fn set_last_error(message: Option<String>) {
     let message = message.map(|m| {
         // A message cannot carry a NUL into C; a path with one is reported with it replaced.
         CString::new(m.replace('\0', "\\0")).unwrap_or_default()
     });
+    HAS_ERROR.set(message.is_some());
     // During thread teardown the slot may be gone: then there is nobody left to read it.
     let _ = LAST_ERROR.try_with(|e| *e.borrow_mut() = message);
 }
@@ -62,7 +76,7 @@ pub(super) fn entry(function: &str, body: impl FnOnce() -> Result<()>) -> KdrSta
     // which leaves the scene unchanged on error), so state seen after a panic is consistent.
     match catch_unwind(AssertUnwindSafe(body)) {
         Ok(Ok(())) => {
-            set_last_error(None);
+            clear_last_error();
             KdrStatus::KDR_OK
         }
         Ok(Err(e)) => {
@@ -171,6 +185,23 @@ mod tests {
         // A NUL in a message (e.g. from a path) cannot end the C string early.
         entry("kdr_f", || Err(Error::new(ErrorKind::Io, "a\0b")));
         assert_eq!(message(), "kdr_f: a\\0b");
+    }
+
+    #[test]
+    fn a_success_clears_the_message_and_calls_without_status_leave_it() {
+        entry("kdr_f", || Err(Error::new(ErrorKind::Parse, "bad")));
+        // No status to return: the message stays the last failed call's.
+        entry_void("kdr_v", || Ok(()));
+        assert_eq!(message(), "kdr_f: bad");
+        assert_eq!(entry("kdr_g", || Ok(())), KdrStatus::KDR_OK);
+        assert_eq!(message(), "");
+        // A success after a success only checks the flag; the message stays "".
+        assert_eq!(entry("kdr_g", || Ok(())), KdrStatus::KDR_OK);
+        assert_eq!(message(), "");
+        entry("kdr_h", || panic!("boom"));
+        assert!(message().starts_with("kdr_h: internal error (panic): boom"));
+        assert_eq!(entry("kdr_g", || Ok(())), KdrStatus::KDR_OK);
+        assert_eq!(message(), "");
     }
 
     #[test]
