@@ -55,6 +55,25 @@ impl Ray {
         }
     }
 
+    /// A copy read a field at a time, one 4-byte load each: how every single-ray call reads
+    /// its ray. Callers write a ray just before tracing it, often field by field (a C renderer
+    /// filling a `KdrRay`). A load that spans several such stores cannot take its data from the
+    /// store buffer and waits until they reach the cache; a load within one store of any width
+    /// is forwarded. Block copies (`read_unaligned`, `Vec3::from`) load 8 or 16 bytes at once:
+    /// a ray that misses the scene cost 20 more cycles per `kdr_intersect1` that way (90 instead
+    /// of 70, this machine).
+    #[inline(always)]
+    pub(crate) fn load(&self) -> Ray {
+        // `black_box` hides where each reference points, so the loads are not merged.
+        let f = |x: &f32| *std::hint::black_box(x);
+        Ray {
+            org: [f(&self.org[0]), f(&self.org[1]), f(&self.org[2])],
+            tnear: f(&self.tnear),
+            dir: [f(&self.dir[0]), f(&self.dir[1]), f(&self.dir[2])],
+            tfar: f(&self.tfar),
+        }
+    }
+
     /// The contract's validity rule: finite origin and direction, non-zero direction,
     /// `tnear <= tfar` (neither NaN). Invalid rays miss (no error).
     ///
@@ -108,6 +127,23 @@ impl Hit {
         prim_id: INVALID_ID,
         geom_id: INVALID_ID,
     };
+
+    /// A copy read a field at a time, for handing a hit just computed on to the caller: its
+    /// fields were written one by one, and a block copy's wider loads would wait for them to
+    /// reach the cache (see [`Ray::load`]).
+    #[inline(always)]
+    pub(crate) fn load(&self) -> Hit {
+        let f = |x: &f32| *std::hint::black_box(x);
+        let n = |x: &u32| *std::hint::black_box(x);
+        Hit {
+            t: f(&self.t),
+            u: f(&self.u),
+            v: f(&self.v),
+            ng: [f(&self.ng[0]), f(&self.ng[1]), f(&self.ng[2])],
+            prim_id: n(&self.prim_id),
+            geom_id: n(&self.geom_id),
+        }
+    }
 
     /// Whether a triangle was hit (`geom_id != INVALID_ID`).
     ///

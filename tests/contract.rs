@@ -1105,6 +1105,38 @@ fn misaligned_packets_are_accepted_lane_by_lane() {
 }
 
 #[test]
+fn misaligned_single_rays_are_accepted() {
+    let s = sphere_scene();
+    let mut rng = Rng::new(12);
+    let mut hits = 0;
+    for r in test_rays(&mut rng, 64) {
+        let (mut want, mut want_o) = (sentinel_hit(), 9);
+        // SAFETY: valid pointers to locals.
+        unsafe {
+            assert_ok(kdr_intersect1(s.0, &r, &mut want, 0));
+            assert_ok(kdr_occluded1(s.0, &r, &mut want_o, 0));
+        }
+        hits += want.is_hit() as usize;
+        for offset in [1usize, 2, 7] {
+            let mut rb = Buf([0; 1088]);
+            let mut hb = Buf([0; 1088]);
+            let rp = rb.0.as_mut_ptr().wrapping_add(offset).cast::<Ray>();
+            let hp = hb.0.as_mut_ptr().wrapping_add(offset).cast::<Hit>();
+            let op = hb.0.as_mut_ptr().wrapping_add(offset + 64).cast::<i32>();
+            // SAFETY: in-bounds raw writes and reads at the given offsets; unaligned on purpose.
+            unsafe {
+                rp.write_unaligned(r);
+                assert_ok(kdr_intersect1(s.0, rp, hp, 0));
+                assert_ok(kdr_occluded1(s.0, rp, op, 0));
+                assert_eq!(hp.read_unaligned(), want, "offset {offset}");
+                assert_eq!(op.read_unaligned(), want_o, "offset {offset}");
+            }
+        }
+    }
+    assert!(hits > 8, "{hits} of 64 rays hit");
+}
+
+#[test]
 fn overlapping_or_misaligned_arrays_are_refused() {
     let s = quad_scene();
     let mut buf = Buf([0; 1088]);

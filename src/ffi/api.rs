@@ -418,9 +418,15 @@ pub unsafe extern "C" fn kdr_intersect1(
         let s = unsafe { scene_ref(scene) }?;
         non_null(ray, "ray")?;
         non_null(hit, "hit")?;
-        // SAFETY: non-null, readable by the caller's contract; every bit pattern is a Ray.
-        let r = unsafe { ray.read_unaligned() };
-        let h = s.intersect1(&r, flags)?;
+        // SAFETY: non-null, readable by the caller's contract.
+        let mut copy = Ray::default();
+        let r = unsafe { ray_in(ray, &mut copy) };
+        // Read where it was returned, a field at a time (`Hit::load`): moving it out of the
+        // `Result` is a block copy, which would wait for the stores that just wrote it.
+        let h = match s.intersect1(r, flags) {
+            Ok(ref h) => h.load(),
+            Err(e) => return Err(e),
+        };
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { hit.write_unaligned(h) };
         Ok(())
@@ -444,13 +450,31 @@ pub unsafe extern "C" fn kdr_occluded1(
         let s = unsafe { scene_ref(scene) }?;
         non_null(ray, "ray")?;
         non_null(occluded, "occluded")?;
-        // SAFETY: non-null, readable by the caller's contract; every bit pattern is a Ray.
-        let r = unsafe { ray.read_unaligned() };
-        let o = s.occluded1(&r, flags)?;
+        // SAFETY: non-null, readable by the caller's contract.
+        let mut copy = Ray::default();
+        let r = unsafe { ray_in(ray, &mut copy) };
+        let o = s.occluded1(r, flags)?;
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { occluded.write_unaligned(o as i32) };
         Ok(())
     })
+}
+
+/// The caller's ray where it is, when aligned: the traversal reads it a field at a time
+/// (`Ray::load`), which a block copy here would undo. A misaligned one is copied into `copy`.
+///
+/// # Safety
+/// `ray` is non-null and readable for one `Ray`.
+unsafe fn ray_in(ray: *const Ray, copy: &mut Ray) -> &Ray {
+    if ray.is_aligned() {
+        // SAFETY: aligned, readable by the caller's contract; every bit pattern is a Ray, and
+        // the caller does not write it during the call.
+        unsafe { &*ray }
+    } else {
+        // SAFETY: readable by the caller's contract; every bit pattern is a Ray.
+        *copy = unsafe { ray.read_unaligned() };
+        copy
+    }
 }
 
 /// Both packet types are 8 rows of 16 four-byte lanes, without padding; lane-wise copies treat

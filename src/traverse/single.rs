@@ -17,6 +17,8 @@ pub fn trace<P: Primitive, const ANY: bool>(
     ray: &Ray,
     axis_aligned_path: bool,
 ) -> Option<(f32, f32, f32, u32)> {
+    // A field at a time (`Ray::load`), also where the caller's copy was just made.
+    let ray = &ray.load();
     let org = Vec3::from(ray.org);
     let dir = Vec3::from(ray.dir);
     let inv = dir.recip();
