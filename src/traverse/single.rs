@@ -4,6 +4,7 @@
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
+use crate::traverse::stats;
 use glam::Vec3;
 use std::mem::MaybeUninit;
 
@@ -47,7 +48,9 @@ pub fn trace<P: Primitive, const ANY: bool>(
     let mut sp = 0usize;
     let mut node = 0usize;
     let mut ordered = true;
+    stats::bump(|s| s.single_rays += 1);
     loop {
+        stats::bump(|s| s.single_nodes += 1);
         let n = tree.nodes[node];
         if !n.is_leaf() {
             let a = n.axis();
@@ -89,7 +92,9 @@ pub fn trace<P: Primitive, const ANY: bool>(
             }
             continue;
         }
+        stats::bump(|s| s.single_leaves += 1);
         for &p in n.prims(&tree.refs) {
+            stats::bump(|s| s.single_tests += 1);
             // SAFETY: the scalar lanes need no particular CPU.
             let m = unsafe {
                 tris[p as usize].intersect::<f32, false>(

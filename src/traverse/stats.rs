@@ -1,5 +1,5 @@
 //! Trace statistics for measurement (cargo feature `stats`): per-thread counters of packets,
-//! packet-triangle tests and the tests inverse mailboxing saved. Without the feature every
+//! packet-triangle tests and the tests inverse mailboxing saved, and of single-ray walks. Without the feature every
 //! counter is a no-op the optimiser removes, and [`take`] returns zeros.
 
 /// Counts since the last [`take`] on this thread.
@@ -15,6 +15,14 @@ pub struct TraceStats {
     pub mailbox_skips: u64,
     /// Inner nodes and leaves visited by packets.
     pub packet_nodes: u64,
+    /// Single-ray walks (single-ray calls that meet the scene's box, and the lanes above).
+    pub single_rays: u64,
+    /// Inner nodes and leaves visited by single rays.
+    pub single_nodes: u64,
+    /// Leaves visited by single rays.
+    pub single_leaves: u64,
+    /// Ray-triangle tests of single rays.
+    pub single_tests: u64,
 }
 
 /// Whether the counters are compiled in.
@@ -28,6 +36,7 @@ mod imp {
     thread_local! {
         pub static STATS: Cell<TraceStats> = const { Cell::new(TraceStats {
             packets: 0, packet_rays_single: 0, packet_tests: 0, mailbox_skips: 0, packet_nodes: 0,
+            single_rays: 0, single_nodes: 0, single_leaves: 0, single_tests: 0,
         }) };
     }
 
