@@ -60,8 +60,8 @@ impl Ray {
     /// filling a `KdrRay`). A load that spans several such stores cannot take its data from the
     /// store buffer and waits until they reach the cache; a load within one store of any width
     /// is forwarded. Block copies (`read_unaligned`, `Vec3::from`) load 8 or 16 bytes at once:
-    /// a ray that misses the scene cost 20 more cycles per `kdr_intersect1` that way (90 instead
-    /// of 70, this machine).
+    /// that cost about 20 more cycles per `kdr_intersect1` of a ray that misses the scene, a
+    /// quarter of such a call (`benches/embree.sh --call-cost`).
     #[inline(always)]
     pub(crate) fn load(&self) -> Ray {
         // `black_box` hides where each reference points, so the loads are not merged.

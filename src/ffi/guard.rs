@@ -11,8 +11,8 @@ thread_local! {
     /// `None` after a successful call: success then costs no allocation.
     static LAST_ERROR: RefCell<Option<CString>> = const { RefCell::new(None) };
     /// Whether `LAST_ERROR` holds a message. A success checks this one flag (a plain load)
-    /// instead of taking the `RefCell` mutably (two stores and a load on its borrow count),
-    /// which cost 5% of single-ray frames that mostly miss.
+    /// instead of taking the `RefCell` mutably (two stores and a load on its borrow count) and
+    /// storing `None` again: every traced ray or packet is a call.
     static HAS_ERROR: Cell<bool> = const { Cell::new(false) };
 }
 

@@ -15,7 +15,8 @@ pub struct TraceStats {
     pub mailbox_skips: u64,
     /// Inner nodes and leaves visited by packets.
     pub packet_nodes: u64,
-    /// Single-ray walks (single-ray calls that meet the scene's box, and the lanes above).
+    /// Single-ray walks: single-ray calls whose ray meets the scene's box, and the rays of
+    /// packets and streams traced one by one.
     pub single_rays: u64,
     /// Inner nodes and leaves visited by single rays.
     pub single_nodes: u64,
