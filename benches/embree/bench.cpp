@@ -544,6 +544,15 @@ struct KdrayFrames {
 // ------------------------------------------------------------------------------------------------
 // Embree frames
 
+// An Embree ray over [0, inf) with no hit yet, written field by field (as a renderer does).
+void set_ray_hit(RTCRayHit &rh, V3 o, V3 d) {
+  rh.ray.org_x = o.x, rh.ray.org_y = o.y, rh.ray.org_z = o.z;
+  rh.ray.dir_x = d.x, rh.ray.dir_y = d.y, rh.ray.dir_z = d.z;
+  rh.ray.tnear = 0.0f, rh.ray.tfar = INFINITY;
+  rh.ray.time = 0.0f, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+}
+
 struct EmbreeFrames {
   RTCScene scene;
   const Mesh *mesh;
@@ -622,11 +631,7 @@ struct EmbreeFrames {
       V3 o, d;
       primary_ray(v, tx + i % 4, ty + i / 4, o, d);
       alignas(16) RTCRayHit rh;
-      rh.ray.org_x = o.x, rh.ray.org_y = o.y, rh.ray.org_z = o.z;
-      rh.ray.dir_x = d.x, rh.ray.dir_y = d.y, rh.ray.dir_z = d.z;
-      rh.ray.tnear = 0.0f, rh.ray.tfar = INFINITY;
-      rh.ray.time = 0.0f, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
-      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+      set_ray_hit(rh, o, d);
       uint64_t c0 = tsc(cyc1);
       rtcIntersect1(scene, &ctx, &rh);
       if (cyc1) {
@@ -995,8 +1000,7 @@ struct Contestant {
 // primary rays turned around: the eye is outside the box), where a call is all overhead, and the
 // primary rays of the 64 x 64 pixels at the image centre. Minimum over batches of 4096 calls, the
 // libraries alternating batch by batch.
-void call_cost(const std::string &name, const Mesh &m, const View &v, const KdrScene *ks,
-               RTCScene es) {
+void call_cost(const std::string &name, const View &v, const KdrScene *ks, RTCScene es) {
   const int batches = 40, n = 4096;
   const char *kinds[2] = {"box_miss", "centre"};
   double best[2][2] = {{1e300, 1e300}, {1e300, 1e300}};  // [kind][kdray, embree]
@@ -1023,11 +1027,7 @@ void call_cost(const std::string &name, const Mesh &m, const View &v, const KdrS
         V3 o, d;
         ray_of(kind, i, o, d);
         alignas(16) RTCRayHit rh;
-        rh.ray.org_x = o.x, rh.ray.org_y = o.y, rh.ray.org_z = o.z;
-        rh.ray.dir_x = d.x, rh.ray.dir_y = d.y, rh.ray.dir_z = d.z;
-        rh.ray.tnear = 0.0f, rh.ray.tfar = INFINITY;
-        rh.ray.time = 0.0f, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
-        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        set_ray_hit(rh, o, d);
         rtcIntersect1(es, &ctx, &rh);
         sink += rh.hit.u;
       }
@@ -1087,7 +1087,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
                 (unsigned long long)info.references, info.max_depth, build_ms.size());
   }
   if (o.obj_check) check_against_add_obj(m, ks, info, view);
-  if (o.call_cost) call_cost(name, m, make_view(m, 1024), ks, high.scene);
+  if (o.call_cost) call_cost(name, make_view(m, 1024), ks, high.scene);
 
   KdrScene *ks_noaa = nullptr;
   if (o.kdray_variants) {
