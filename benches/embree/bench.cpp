@@ -381,8 +381,8 @@ void check_kdr(KdrStatus s, const char *what) {
 
 // ------------------------------------------------------------------------------------------------
 // --lib-cycles: time-stamp-counter cycles spent inside the library's trace calls, per kind of
-// packet or single ray. The harness around the calls (ray set-up, shadow rays, writing pixels) is the same for
-// both libraries and about half of a frame: these figures compare the libraries alone.
+// packet or single ray. The harness around the calls (ray set-up, shadow rays, writing pixels) is
+// the same for both libraries and about half of a frame: these figures compare the libraries alone.
 
 struct LibCycles {
   // Primary packets with a hit / with none (of which some miss the scene's box: BOX_MISS counts
