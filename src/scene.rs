@@ -704,11 +704,6 @@ fn check_lengths(rays: usize, out: usize) -> Result<()> {
 impl Accel {
     #[inline]
     pub(crate) fn intersect1(&self, ray: &Ray) -> Hit {
-        // A field at a time (`Ray::load`): the caller has likely just written it.
-        let ray = &ray.load();
-        if !ray.is_valid() {
-            return Hit::MISS;
-        }
         let aa = self.options.axis_aligned_path;
         match with_prims!(self, p => single::trace::<_, false>(&self.tree, p, ray, aa)) {
             Some((t, u, v, id)) => self.hit_record(t, u, v, id),
@@ -718,11 +713,8 @@ impl Accel {
 
     #[inline]
     pub(crate) fn occluded1(&self, ray: &Ray) -> bool {
-        // As in `intersect1`.
-        let ray = &ray.load();
         let aa = self.options.axis_aligned_path;
-        ray.is_valid()
-            && with_prims!(self, p => single::trace::<_, true>(&self.tree, p, ray, aa)).is_some()
+        with_prims!(self, p => single::trace::<_, true>(&self.tree, p, ray, aa)).is_some()
     }
 
     /// The traversal switches for a call with `trace_flags` (already checked).

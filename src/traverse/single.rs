@@ -10,7 +10,7 @@ use std::mem::MaybeUninit;
 
 /// A single ray's closest hit: `(t, u, v, record index)`, or `None`.
 /// With `ANY`, stops at the first hit found (occlusion); `t`, `u`, `v` are then that hit's.
-/// The ray must be valid ([`Ray::is_valid`]).
+/// An invalid ray ([`Ray::is_valid`]) misses.
 #[inline]
 pub fn trace<P: Primitive, const ANY: bool>(
     tree: &KdTree,
@@ -18,8 +18,11 @@ pub fn trace<P: Primitive, const ANY: bool>(
     ray: &Ray,
     axis_aligned_path: bool,
 ) -> Option<(f32, f32, f32, u32)> {
-    // A field at a time (`Ray::load`), also where the caller's copy was just made.
+    // Read once, a field at a time (`Ray::load`): the caller has likely just written it.
     let ray = &ray.load();
+    if !ray.is_valid() {
+        return None;
+    }
     let org = Vec3::from(ray.org);
     let dir = Vec3::from(ray.dir);
     let inv = dir.recip();

@@ -113,12 +113,7 @@ pub fn intersect<P: Primitive>(
             }
         }
         Run::Single(i) => {
-            let r = &rays[i];
-            let hit = if r.is_valid() {
-                single::trace::<P, false>(tree, tris, r, opts.axis_aligned_path)
-            } else {
-                None
-            };
+            let hit = single::trace::<P, false>(tree, tris, &rays[i], opts.axis_aligned_path);
             emit(i, hit);
         }
     });
@@ -147,12 +142,8 @@ pub fn occluded<P: Primitive>(
             }
         }
         Run::Single(i) => {
-            let r = &rays[i];
-            emit(
-                i,
-                r.is_valid()
-                    && single::trace::<P, true>(tree, tris, r, opts.axis_aligned_path).is_some(),
-            );
+            let blocked = single::trace::<P, true>(tree, tris, &rays[i], opts.axis_aligned_path);
+            emit(i, blocked.is_some());
         }
     });
 }
