@@ -832,6 +832,7 @@ fn permute<P: Copy>(recs: &mut Vec<P>, order: &[u32]) -> Result<()> {
 #[inline(always)]
 fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
     let tri = &p[id as usize];
+    let (u, v) = crate::kernels::primitive::onto_triangle(u, v);
     Hit {
         t,
         u,

@@ -47,10 +47,11 @@ fn brute_force_with<P: Primitive>(meshes: &[Mesh], order: &[(u32, u32)], ray: &R
         return Hit::MISS;
     }
     let r = &recs[hit.id as usize];
+    let (u, v) = kdray::kernels::primitive::onto_triangle(hit.u, hit.v);
     Hit {
         t: hit.t,
-        u: hit.u,
-        v: hit.v,
+        u,
+        v,
         ng: r.normal(),
         prim_id: r.prim_id(),
         geom_id: r.geom_id(),

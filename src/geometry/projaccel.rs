@@ -2,6 +2,11 @@
 //! the plane scaled so that its dominant component `k` is 1, and the two barycentric edge
 //! equations in the plane (u, v) perpendicular to `k`, so that a hit point's barycentrics are
 //! two dot products.
+//!
+//! As in [`TriAccel`](super::TriAccel), the record keeps the vertex `a = v0` where Wald stores
+//! the plane's and the edge equations' absolute offsets (`dot(n, a)/n[k]`, `b_d`, `c_d`), and
+//! the kernel works relative to it: the offsets cancel large coordinates far from the origin,
+//! the differences to the vertex do not.
 
 use glam::{DVec3, Vec3};
 
@@ -17,21 +22,24 @@ pub const UV_OF_K: [(usize, usize); 3] = [(1, 2), (2, 0), (0, 1)];
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProjAccel {
-    /// Plane: `n[u]/n[k]`, `n[v]/n[k]`, `dot(n, v0)/n[k]`.
+    /// Plane: `n[u]/n[k]`, `n[v]/n[k]` (`n[k]` scaled to 1).
     pub n_u: f32,
     pub n_v: f32,
-    pub n_d: f32,
+    /// The vertex `a = v0`'s `k` coordinate (the plane passes through it).
+    pub a_k: f32,
     /// The projection axis and [`K_NEG_NK`].
     pub k: u32,
-    /// Edge equation giving the weight of `v1`: `beta = b_nu * h_u + b_nv * h_v + b_d`.
+    /// Edge equation giving the weight of `v1`: `beta = b_nu * (h_u - a_u) + b_nv * (h_v - a_v)`.
     pub b_nu: f32,
     pub b_nv: f32,
-    pub b_d: f32,
+    /// The vertex's `u` coordinate.
+    pub a_u: f32,
     pub prim_id: u32,
     /// Edge equation giving the weight of `v2`.
     pub c_nu: f32,
     pub c_nv: f32,
-    pub c_d: f32,
+    /// The vertex's `v` coordinate.
+    pub a_v: f32,
     pub geom_id: u32,
 }
 
@@ -66,20 +74,18 @@ impl ProjAccel {
         let rec = ProjAccel {
             n_u: (n[u] / nk) as f32,
             n_v: (n[v] / nk) as f32,
-            n_d: (n.dot(a) / nk) as f32,
+            a_k: a[k] as f32,
             k: k as u32 | if nk < 0.0 { K_NEG_NK } else { 0 },
             b_nu: b_nu as f32,
             b_nv: b_nv as f32,
-            b_d: (-(b_nu * a[u] + b_nv * a[v])) as f32,
+            a_u: a[u] as f32,
             prim_id,
             c_nu: c_nu as f32,
             c_nv: c_nv as f32,
-            c_d: (-(c_nu * a[u] + c_nv * a[v])) as f32,
+            a_v: a[v] as f32,
             geom_id,
         };
-        let f = [
-            rec.n_u, rec.n_v, rec.n_d, rec.b_nu, rec.b_nv, rec.b_d, rec.c_nu, rec.c_nv, rec.c_d,
-        ];
+        let f = [rec.n_u, rec.n_v, rec.b_nu, rec.b_nv, rec.c_nu, rec.c_nv];
         let edges_ok =
             rec.b_nu.abs().max(rec.b_nv.abs()) > 0.0 && rec.c_nu.abs().max(rec.c_nv.abs()) > 0.0;
         (f.iter().all(|x| x.is_finite()) && edges_ok).then_some(rec)

@@ -2,6 +2,14 @@
 //! `NOTES.md`). The plane is stored scaled so that its dominant component `w` is 1, the edges
 //! pre-divided by `n[w]`; the hit test then needs no division until a ray has passed the aperture
 //! test.
+//!
+//! One departure from the paper: where it stores the plane's offset `np = nu*pu + nv*pv + pw`,
+//! the record stores the vertex's own `pw`, and the kernel measures the ray origin's distance to
+//! the plane from the vertex, `(pw - ow) + nu*(pu - ou) + nv*(pv - ov)`. The paper's
+//! `np - (ow + nu*ou + nv*ov)` subtracts two numbers as large as the coordinates, so far from
+//! the origin t loses as many bits as the coordinates have above the triangle's size; the
+//! differences to the vertex are exact or nearly so, and the edge terms need `pu - ou` and
+//! `pv - ov` anyway. Same size, one subtraction more.
 
 use glam::Vec3;
 
@@ -19,11 +27,12 @@ pub const UV_OF_W: [(usize, usize); 3] = [(1, 2), (0, 2), (0, 1)];
 #[repr(C, align(16))]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TriAccel {
-    /// Plane: `n[u]/n[w]`, `n[v]/n[w]`, and the offset `np = nu*pu + nv*pv + p[w]`.
+    /// Plane: `n[u]/n[w]`, `n[v]/n[w]` (`n[w]` scaled to 1).
     pub nu: f32,
     pub nv: f32,
-    pub np: f32,
-    /// Vertex `p = v0` projected onto the (u, v) plane.
+    /// Vertex `p = v0`: its `w` coordinate, in place of the paper's plane offset `np` (which is
+    /// `nu*pu + nv*pv + pw`; see the module's doc), then its `u` and `v`.
+    pub pw: f32,
     pub pu: f32,
     pub pv: f32,
     /// Edges `e0 = v1 - v0`, `e1 = v2 - v0` in the (u, v) plane, times `s / n[w]`.
@@ -67,7 +76,7 @@ impl TriAccel {
         let rec = TriAccel {
             nu: nu as f32,
             nv: nv as f32,
-            np: (nu * p0[u] + nv * p0[v] + p0[w]) as f32,
+            pw: p0[w] as f32,
             pu: p0[u] as f32,
             pv: p0[v] as f32,
             e0u: (s * e0[u] / nw) as f32,
@@ -84,7 +93,7 @@ impl TriAccel {
             prim_id,
             geom_id,
         };
-        let all_finite = [rec.nu, rec.nv, rec.np, rec.e0u, rec.e0v, rec.e1u, rec.e1v]
+        let all_finite = [rec.nu, rec.nv, rec.e0u, rec.e0v, rec.e1u, rec.e1v]
             .iter()
             .all(|x| x.is_finite());
         // A triangle so thin that its pre-divided edges overflow or vanish in f32 is degenerate

@@ -49,9 +49,10 @@ pub unsafe trait Lanes: Copy {
     unsafe fn eq(self, o: Self) -> Self::Mask;
     /// `self != 0`, false where NaN.
     unsafe fn nonzero(self) -> Self::Mask;
-    /// The paper's branch-free aperture test: lanes where `a`, `b` and `c` have equal sign bits,
-    /// `NOT ((a XOR c) OR (b XOR c))` on the sign.
-    unsafe fn same_sign3(a: Self, b: Self, c: Self) -> Self::Mask;
+    /// `self` with its sign flipped in the lanes where `s`'s sign bit is set (`self XOR (s AND
+    /// -0.0)`): turns the aperture test's terms to the side of `det`, as the paper's sign-bit
+    /// test does, without a branch or a compare.
+    unsafe fn flip_sign(self, s: Self) -> Self;
     /// `m ? a : b` per lane.
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self;
 

@@ -2,7 +2,7 @@
 //! `o + t d = v0 + u e1 + v e2`, with the determinant's only guard its being exactly zero (no
 //! epsilon), branch-free over the lanes like the other tests.
 
-use super::primitive::{Primitive, accept, corners_axis_aligned};
+use super::primitive::{EDGE_TOLERANCE, Primitive, accept, corners_axis_aligned};
 use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::TriEdges;
 use crate::geometry::triverts::normal_of;
@@ -80,10 +80,11 @@ impl Primitive for TriEdges {
             let inv = L::splat(1.0).div(det);
             let u = dot(&s, &p).mul(inv);
             let v = dot(d, &q).mul(inv);
-            let (zero, one) = (L::splat(0.0), L::splat(1.0));
+            // The edge tolerance, for the cracks every test without a shear has.
+            let (lo, hi) = (L::splat(-EDGE_TOLERANCE), L::splat(1.0 + EDGE_TOLERANCE));
             let inside = L::mask_and(
-                L::mask_and(zero.le(u), u.le(one)),
-                L::mask_and(zero.le(v), u.add(v).le(one)),
+                L::mask_and(lo.le(u), u.le(hi)),
+                L::mask_and(lo.le(v), u.add(v).le(hi)),
             );
             // det = 0 gives u = v = NaN or ±inf, which the compares above already refuse; the
             // explicit test keeps that independent of the sign of an infinite u.

@@ -76,6 +76,14 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     ) -> L::Mask;
 }
 
+/// How far, in barycentric units, a ray may pass outside an edge and still hit, in the tests
+/// that do not shear the ray onto vertex-exact edge functions (all but the watertight one): the two
+/// triangles of a shared edge round their edge functions independently, and without a margin both
+/// may reject a ray through the edge (a crack). Larger than the rounding error of the edge terms
+/// of any well-shaped triangle at any distance from the origin, small enough that a ray aimed
+/// that far outside an open edge is as good as on it.
+pub const EDGE_TOLERANCE: f32 = 1e-5;
+
 /// The end of every test: of the lanes `m` that passed the aperture test, those whose `t` lies in
 /// `[tnear, hit.t]` (ties to the lower record index) hit; without `ANY` their `t`, `u`, `v`
 /// and `id` are recorded. Returns the lanes that hit.
@@ -112,6 +120,16 @@ pub unsafe fn accept<L: Lanes, const ANY: bool>(
         hit.id = L::ids_select(m, ids, hit.id);
         m
     }
+}
+
+/// The barycentrics a hit reports: the kernel's `(u, v)` moved onto the triangle where an edge
+/// tolerance or rounding left them a little outside, so that `u >= 0`, `v >= 0` and `u + v <= 1`
+/// (up to an ulp). Applied once per reported hit, in every path alike.
+#[inline]
+pub fn onto_triangle(u: f32, v: f32) -> (f32, f32) {
+    let (u, v) = (u.max(0.0), v.max(0.0));
+    let s = u + v;
+    if s > 1.0 { (u / s, v / s) } else { (u, v) }
 }
 
 /// Whether the triangle `p` lies in a plane `x`, `y` or `z` = const (two components of its

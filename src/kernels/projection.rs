@@ -3,7 +3,7 @@
 //! dominant axis and its barycentrics from two precomputed edge equations. The paper's test
 //! reorders this, aperture before distance, so that rays missing the triangle skip the division.
 
-use super::primitive::{Primitive, accept};
+use super::primitive::{EDGE_TOLERANCE, Primitive, accept};
 use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::ProjAccel;
 use crate::geometry::projaccel::UV_OF_K;
@@ -46,12 +46,12 @@ impl Primitive for ProjAccel {
             let (u, v) = UV_OF_K[k];
             let (o, d) = (&ray.org, &ray.dir);
             let (n_u, n_v) = (L::splat(self.n_u), L::splat(self.n_v));
+            // The vertex seen from the origin: exact or nearly so at any distance from the origin.
+            let ak = L::splat(self.a_k).sub(o[k]);
+            let au = L::splat(self.a_u).sub(o[u]);
+            let av = L::splat(self.a_v).sub(o[v]);
             let nd = d[k].add(n_u.mul(d[u])).add(n_v.mul(d[v]));
-            let t = L::splat(self.n_d)
-                .sub(o[k])
-                .sub(n_u.mul(o[u]))
-                .sub(n_v.mul(o[v]))
-                .div(nd);
+            let t = ak.add(n_u.mul(au)).add(n_v.mul(av)).div(nd);
             // Distance test first (Wald's early exit); a ray parallel to the plane (nd = 0)
             // has no distance.
             let m = L::mask_and(
@@ -61,20 +61,16 @@ impl Primitive for ProjAccel {
             if none_left::<L>(m) {
                 return m;
             }
-            let hu = o[u].add(t.mul(d[u]));
-            let hv = o[v].add(t.mul(d[v]));
-            let beta = L::splat(self.b_nu)
-                .mul(hu)
-                .add(L::splat(self.b_nv).mul(hv))
-                .add(L::splat(self.b_d));
-            let gamma = L::splat(self.c_nu)
-                .mul(hu)
-                .add(L::splat(self.c_nv).mul(hv))
-                .add(L::splat(self.c_d));
-            let zero = L::splat(0.0);
+            // The hit point relative to the vertex.
+            let hu = t.mul(d[u]).sub(au);
+            let hv = t.mul(d[v]).sub(av);
+            let beta = L::splat(self.b_nu).mul(hu).add(L::splat(self.b_nv).mul(hv));
+            let gamma = L::splat(self.c_nu).mul(hu).add(L::splat(self.c_nv).mul(hv));
+            // The edge tolerance, for the cracks every test without a shear has.
+            let lo = L::splat(-EDGE_TOLERANCE);
             let inside = L::mask_and(
-                L::mask_and(zero.le(beta), zero.le(gamma)),
-                beta.add(gamma).le(L::splat(1.0)),
+                L::mask_and(lo.le(beta), lo.le(gamma)),
+                beta.add(gamma).le(L::splat(1.0 + EDGE_TOLERANCE)),
             );
             accept::<L, ANY>(L::mask_and(m, inside), t, beta, gamma, id, ray, hit)
         }

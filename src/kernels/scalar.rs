@@ -57,9 +57,8 @@ unsafe impl Lanes for f32 {
         self.abs() > 0.0
     }
     #[inline(always)]
-    unsafe fn same_sign3(a: f32, b: f32, c: f32) -> bool {
-        let (a, b, c) = (a.to_bits(), b.to_bits(), c.to_bits());
-        ((a ^ c) | (b ^ c)) >> 31 == 0
+    unsafe fn flip_sign(self, s: f32) -> f32 {
+        f32::from_bits(self.to_bits() ^ (s.to_bits() & 0x8000_0000))
     }
     #[inline(always)]
     unsafe fn select(m: bool, a: f32, b: f32) -> f32 {

@@ -1,7 +1,7 @@
 //! The paper's hit test (section 2 of `NOTES.md`): Plücker/barycentric hybrid, aperture test
 //! before distance test, branch-free over the lanes of a packet. Written once for every width.
 
-use super::primitive::{Primitive, accept, corners_axis_aligned};
+use super::primitive::{EDGE_TOLERANCE, Primitive, accept, corners_axis_aligned};
 use super::{Lanes, none_left};
 use crate::geometry::TriAccel;
 use crate::geometry::triaccel::UV_OF_W;
@@ -37,26 +37,36 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
         let w = tri.w();
         let (u, v) = UV_OF_W[w];
         let (o, d) = (&ray.org, &ray.dir);
-        let np = L::splat(tri.np);
+        // The origin seen from the vertex: exact or nearly so at any distance from the origin.
+        let pu = L::splat(tri.pu).sub(o[u]);
+        let pv = L::splat(tri.pv).sub(o[v]);
+        let pw = L::splat(tri.pw).sub(o[w]);
         let (det, dett) = if axis_aligned_path && tri.is_axis_aligned() {
             // nu = nv = 0: four multiplies fewer.
-            (d[w], np.sub(o[w]))
+            (d[w], pw)
         } else {
             let nu = L::splat(tri.nu);
             let nv = L::splat(tri.nv);
             let det = d[u].mul(nu).add(d[v].mul(nv)).add(d[w]);
-            let dett = np.sub(o[u].mul(nu).add(o[v].mul(nv)).add(o[w]));
+            let dett = pw.add(pu.mul(nu)).add(pv.mul(nv));
             (det, dett)
         };
         // det * (hit - p) in the (u, v) plane, without dividing by det.
-        let du = d[u].mul(dett).sub(L::splat(tri.pu).sub(o[u]).mul(det));
-        let dv = d[v].mul(dett).sub(L::splat(tri.pv).sub(o[v]).mul(det));
+        let du = d[u].mul(dett).sub(pu.mul(det));
+        let dv = d[v].mul(dett).sub(pv.mul(det));
         let detu = L::splat(tri.e1v).mul(du).sub(L::splat(tri.e1u).mul(dv));
         let detv = L::splat(tri.e0u).mul(dv).sub(L::splat(tri.e0v).mul(du));
         let det_w = det.sub(detu).sub(detv);
-        // Aperture test: det*u, det*v and det*(1-u-v) share det's sign. det = 0 (a ray in the
-        // triangle's plane) would pass on signed zeros alone, so it is excluded explicitly.
-        let inside = L::mask_and(L::same_sign3(detu, detv, det_w), det.nonzero());
+        // Aperture test: det*u, det*v and det*(1-u-v) share det's sign, each allowed
+        // EDGE_TOLERANCE of |det| to the wrong side (zero counts as inside). Branch-free: the
+        // three terms are turned to det's side by its sign bit. det = 0 (a ray in the
+        // triangle's plane) would pass on zeros alone, so it is excluded explicitly; NaN fails
+        // every compare.
+        let lim = det.flip_sign(det).mul(L::splat(-EDGE_TOLERANCE));
+        let inside = L::mask_and(
+            L::mask_and(lim.le(detu.flip_sign(det)), lim.le(detv.flip_sign(det))),
+            L::mask_and(lim.le(det_w.flip_sign(det)), det.nonzero()),
+        );
         let m = L::mask_and(inside, active);
         if none_left::<L>(m) {
             return m;
