@@ -2,8 +2,11 @@
 //!
 //! - Seams: closed welded meshes (icosphere, subdivided cube, UV sphere) at distances 0..1e5
 //!   from the origin and scales 1e-3..1e4, rays from inside through every vertex, every edge
-//!   midpoint and random points on edges; a miss is a leak. WATERTIGHT must not leak; the others'
-//!   leaks are counted and printed (`-- --nocapture`).
+//!   midpoint and random points on edges; a miss is a leak. No intersector may leak.
+//! - Exact shared edges and vertices from both sides: the diagonal of flat and tilted quads,
+//!   the hub of triangle fans, the edges and corners of axis-aligned boxes; every ray must hit.
+//! - Open edges: rays 1e-4 of a triangle's size outside an edge miss, inside hit, at any
+//!   distance from the origin; t within a few ulps of the reference at distances up to 1e5.
 //! - Single triangles: well-conditioned, far from the origin, grazing (to 1e-6 rad), slivers and
 //!   needles (aspect to 1e6), tiny (1e-6) and huge (1e6), rays starting on the surface. Every
 //!   reported hit, of every method and path, has finite t/u/v, t in [tnear, tfar], and u, v,
@@ -206,9 +209,9 @@ fn seams_of_closed_meshes_leak_only_where_allowed() {
                     t[1] += l[1];
                 }
                 totals[mi].1 += probes.len();
-                if method == Intersector::Watertight {
-                    assert_eq!(n, 0, "WATERTIGHT leaked: {leaks:?} ({})", what());
-                }
+                // Every intersector is crack-free on these probes: WATERTIGHT by construction,
+                // the others through their edge tolerance (and vertex-relative planes far away).
+                assert_eq!(n, 0, "leaked: {leaks:?} ({})", what());
             }
         }
     }
@@ -469,6 +472,361 @@ fn offset_origins_neither_hit_their_own_triangle_nor_skip_a_parallel_one() {
                 );
                 assert!(two.occluded1(&up, 0).unwrap(), "{}", what());
             }
+        }
+    }
+}
+
+// ----------------------------------------------------------------------------------------------
+// Exact shared edges and vertices, from both sides
+
+/// Every ray of `rays` must hit (and be occluded) in every path; each hit sane.
+fn assert_all_hit(scene: &Scene, rays: &[Ray], what: &dyn Fn() -> String) {
+    for path in PATHS {
+        let hits = intersect(scene, rays, path);
+        let occ = occluded(scene, rays, path);
+        for (h, r) in hits.iter().zip(rays) {
+            assert_sane(h, r, &|| format!("{path:?} {}", what()));
+        }
+        let missed: Vec<&Ray> = rays
+            .iter()
+            .zip(&hits)
+            .filter(|(_, h)| !h.is_hit())
+            .map(|(r, _)| r)
+            .collect();
+        let unblocked = occ.iter().filter(|&&o| !o).count();
+        assert!(
+            missed.is_empty() && unblocked == 0,
+            "{path:?} {}: {} of {} rays missed (first {:?}), {unblocked} not occluded",
+            what(),
+            missed.len(),
+            rays.len(),
+            missed.first()
+        );
+    }
+}
+
+/// A ray from `org` through the point `at` (exactly where `at - org` rounds exactly).
+fn ray_through(org: [f64; 3], at: [f64; 3]) -> Ray {
+    let o = org.map(|x| x as f32);
+    Ray::new(o, std::array::from_fn(|k| (at[k] - o[k] as f64) as f32))
+}
+
+/// Directions sorted by octant, so that the packet path gets whole same-signed packets.
+fn by_octant(mut rays: Vec<Ray>) -> Vec<Ray> {
+    rays.sort_by_key(|r| {
+        (r.dir[0] < 0.0) as u32 | ((r.dir[1] < 0.0) as u32) << 1 | ((r.dir[2] < 0.0) as u32) << 2
+    });
+    rays
+}
+
+/// A quad of side `s` at `(c, c, z)` as two triangles sharing the diagonal `x = y`, flat
+/// (`z` constant: the axis-aligned path) or tilted by dyadic slopes (exact corners).
+fn diagonal_quad(c: f32, s: f32, tilted: bool) -> Mesh {
+    let z = |x: f32, y: f32| {
+        if tilted {
+            c + 0.5 * (x - c) + 0.25 * (y - c)
+        } else {
+            c
+        }
+    };
+    let p = |x: f32, y: f32| [x, y, z(x, y)];
+    Mesh::new(
+        &[p(c, c), p(c + s, c), p(c + s, c + s), p(c, c + s)],
+        &[[0, 1, 2], [0, 2, 3]],
+    )
+    .unwrap()
+}
+
+#[test]
+fn rays_along_the_shared_diagonal_of_a_quad_never_crack() {
+    for &method in &Intersector::ALL {
+        for (c, s) in [
+            (0.0f32, 1.0f32),
+            (100.0, 1.0),
+            (1e4, 1.0),
+            (1e5, 64.0),
+            (0.0, 1e-3),
+        ] {
+            for tilted in [false, true] {
+                let scene = build(vec![diagonal_quad(c, s, tilted)], method);
+                let mut rays = Vec::new();
+                let (c64, s64) = (c as f64, s as f64);
+                for i in 0..=1000 {
+                    // Rays in the plane x = y (origin and direction rounded alike): they cross
+                    // the quad exactly on its diagonal, vertical ones through the corners too.
+                    let x = c64 + s64 * i as f64 / 1000.0;
+                    let z = if tilted { c64 + 0.75 * (x - c64) } else { c64 };
+                    for (k, side) in [
+                        (0.0, 1.0),
+                        (0.0, -1.0),
+                        (0.3, -1.0),
+                        (-0.45, 1.0),
+                        (0.2, 1.0),
+                    ] {
+                        if k != 0.0 && (i == 0 || i == 1000) {
+                            continue;
+                        }
+                        let d = [k * s64, k * s64, -side * s64];
+                        let at = [x, x, z];
+                        rays.push(ray_through(closed::sub(at, closed::mul(d, 2.0)), at));
+                    }
+                }
+                let what = || format!("{} quad at {c:e} side {s:e} tilted {tilted}", method.name());
+                assert_all_hit(&scene, &by_octant(rays), &what);
+            }
+        }
+    }
+}
+
+/// A flat fan of `n` triangles around `hub` in the plane spanned by `a` and `b` (unit, normal to
+/// each other), radius `r`.
+fn fan(n: usize, hub: [f64; 3], a: [f64; 3], b: [f64; 3], r: f64) -> Mesh {
+    let mut v = vec![hub.map(|x| x as f32)];
+    for i in 0..n {
+        let th = std::f64::consts::TAU * (i as f64 + 0.37) / n as f64;
+        v.push(std::array::from_fn(|k| {
+            (hub[k] + r * (th.cos() * a[k] + th.sin() * b[k])) as f32
+        }));
+    }
+    let tris: Vec<[u32; 3]> = (0..n as u32)
+        .map(|i| [0, 1 + i, 1 + (i + 1) % n as u32])
+        .collect();
+    Mesh::new(&v, &tris).unwrap()
+}
+
+#[test]
+fn rays_through_the_hub_of_a_fan_hit_from_both_sides() {
+    let mut rng = CaseRng::new(21);
+    let flat = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
+    let tilted = {
+        let a = closed::normalize([0.8, 0.1, -0.3]);
+        let b = closed::normalize(closed::cross(a, [0.2, 0.9, 0.4]));
+        (a, b)
+    };
+    for &method in &Intersector::ALL {
+        for (hub, (a, b)) in [
+            ([0.0; 3], flat),
+            ([0.0; 3], tilted),
+            ([3.0, -2.0, 5.0], tilted),
+            ([1e4, 2e3, -3e3], tilted),
+        ] {
+            for n in [3, 4, 7, 16, 48] {
+                let scene = build(vec![fan(n, hub, a, b, 1.0)], method);
+                let hub32 = hub.map(|x| x as f32 as f64);
+                let normal = closed::cross(a, b);
+                // 128 rays from each side, at least 0.2 rad off the plane.
+                let rays: Vec<Ray> = (0..256)
+                    .map(|i| {
+                        let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+                        let mut d = rng.unit();
+                        let h = closed::dot(d, normal);
+                        if h.abs() < 0.2 {
+                            d = closed::add(d, closed::mul(normal, 0.5));
+                        }
+                        let s = side * closed::dot(d, normal).signum();
+                        let org = std::array::from_fn(|k| hub32[k] + 2.0 * s * d[k]);
+                        ray_through(org, hub32)
+                    })
+                    .collect();
+                let what = || format!("{} fan of {n} at {hub:?}", method.name());
+                assert_all_hit(&scene, &by_octant(rays), &what);
+            }
+        }
+    }
+}
+
+/// An axis-aligned box `[c, c + s]^3`, each face two triangles.
+fn aabox(c: f32, s: f32) -> Mesh {
+    let v: Vec<[f32; 3]> = (0..8)
+        .map(|i| [0, 1, 2].map(|k| if i >> k & 1 == 1 { c + s } else { c }))
+        .collect();
+    let quads = [
+        [0, 2, 3, 1],
+        [4, 5, 7, 6],
+        [0, 1, 5, 4],
+        [2, 6, 7, 3],
+        [0, 4, 6, 2],
+        [1, 3, 7, 5],
+    ];
+    let tris: Vec<[u32; 3]> = quads
+        .iter()
+        .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+        .collect();
+    Mesh::new(&v, &tris).unwrap()
+}
+
+#[test]
+fn rays_at_the_edges_and_corners_of_a_box_hit_from_inside_and_outside() {
+    let mut rng = CaseRng::new(22);
+    for &method in &Intersector::ALL {
+        for (c, s) in [
+            (0.0f32, 1.0f32),
+            (-0.5, 1.0),
+            (1e2, 2.0),
+            (1e4, 16.0),
+            (1e5, 128.0),
+        ] {
+            let mesh = aabox(c, s);
+            let scene = build(vec![mesh.clone()], method);
+            let (c64, s64) = (c as f64, s as f64);
+            let center = [c64 + 0.5 * s64; 3];
+            let mut rays = Vec::new();
+            for t in 0..mesh.triangle_count() {
+                let p = mesh.triangle(t).map(|q| q.to_array().map(f64::from));
+                for e in 0..3 {
+                    let (pa, pb) = (p[e], p[(e + 1) % 3]);
+                    for f in [0.0, 0.5, rng.f64(), rng.f64()] {
+                        let at: [f64; 3] = std::array::from_fn(|k| pa[k] + f * (pb[k] - pa[k]));
+                        // From inside, near the center; from outside, in front of the point.
+                        let inside = closed::mul(rng.unit(), 0.2 * s64);
+                        rays.push(ray_through(closed::add(center, inside), at));
+                        let out = closed::add(
+                            closed::sub(at, center),
+                            closed::mul(rng.unit(), 0.3 * s64),
+                        );
+                        rays.push(ray_through(closed::add(at, closed::mul(out, 2.0)), at));
+                    }
+                }
+            }
+            let what = || format!("{} box at {c:e} side {s:e}", method.name());
+            assert_all_hit(&scene, &by_octant(rays), &what);
+        }
+    }
+}
+
+// ----------------------------------------------------------------------------------------------
+// Open edges and t far from the origin
+
+/// A random well-shaped triangle of size about 1 around `c`.
+fn unit_triangle(c: [f64; 3], rng: &mut CaseRng) -> [[f32; 3]; 3] {
+    loop {
+        let tri: [[f32; 3]; 3] =
+            std::array::from_fn(|_| closed::add(c, closed::mul(rng.unit(), 0.6)).map(|x| x as f32));
+        let (n, size) = closed::normal_and_size(&tri);
+        let [a, b, cc] = tri.map(|p| p.map(f64::from));
+        let area2 = closed::dot(closed::cross(closed::sub(b, a), closed::sub(cc, a)), n);
+        if size > 0.3 && area2.abs() >= 0.3 * size * size {
+            return tri;
+        }
+    }
+}
+
+#[test]
+fn rays_just_outside_an_open_edge_miss_and_just_inside_hit_at_any_distance() {
+    let mut rng = CaseRng::new(23);
+    // (ray aimed inside, hit) counts per method: false misses and false hits.
+    for &method in &Intersector::ALL {
+        for offset in [0.0, 1e2, 1e4] {
+            let (mut false_hits, mut false_misses, mut rays_n) = (0, 0, 0);
+            for _ in 0..250 {
+                let c = closed::mul(rng.unit(), offset);
+                let tri = unit_triangle(c, &mut rng);
+                let (n, size) = closed::normal_and_size(&tri);
+                let scene = build(vec![Mesh::new(&tri, &[[0, 1, 2]]).unwrap()], method);
+                let p = tri.map(|q| q.map(f64::from));
+                let mut rays = Vec::new();
+                let mut inside = Vec::new();
+                for e in 0..3 {
+                    let (a, b) = (p[e], p[(e + 1) % 3]);
+                    // In the plane, perpendicular to the edge, pointing out of the triangle.
+                    let along = closed::normalize(closed::sub(b, a));
+                    let mut out = closed::normalize(closed::cross(along, n));
+                    let third = p[(e + 2) % 3];
+                    if closed::dot(out, closed::sub(third, a)) > 0.0 {
+                        out = closed::mul(out, -1.0);
+                    }
+                    for sign in [1.0, -1.0] {
+                        let f = rng.range(0.1, 0.9);
+                        let on = closed::add(a, closed::mul(closed::sub(b, a), f));
+                        let at = closed::add(on, closed::mul(out, sign * 1e-4 * size));
+                        // At least 0.9 rad off the plane: no grazing rays here.
+                        let d = closed::add(n, closed::mul(closed::cross(n, rng.unit()), 0.8));
+                        let side = if rng.f64() < 0.5 { 1.0 } else { -1.0 };
+                        let org = closed::sub(at, closed::mul(closed::normalize(d), side * 2.0));
+                        let r = ray_through(org, at);
+                        // The f64 reference on the f32 ray decides which side it passes.
+                        let Some((_, u, v)) = plane_hit(r.org, r.dir, tri) else {
+                            continue;
+                        };
+                        let m = u.min(v).min(1.0 - u - v);
+                        if m.abs() < 0.5e-4 * 0.3 {
+                            continue;
+                        }
+                        inside.push(m > 0.0);
+                        rays.push(r);
+                    }
+                }
+                for path in PATHS {
+                    let hits = intersect(&scene, &rays, path);
+                    for (h, &ins) in hits.iter().zip(&inside) {
+                        false_hits += (!ins && h.is_hit()) as usize;
+                        false_misses += (ins && !h.is_hit()) as usize;
+                        rays_n += 1;
+                    }
+                }
+            }
+            println!(
+                "open edges {} {:18} offset {offset:5.0e}: {rays_n} rays, false hits {false_hits}, \
+                 false misses {false_misses}",
+                isa(),
+                method.name()
+            );
+            assert_eq!(
+                (false_hits, false_misses),
+                (0, 0),
+                "{} at offset {offset:e}: false hits, false misses of {rays_n} rays aimed 1e-4 of \
+                 the size outside / inside an edge",
+                method.name()
+            );
+        }
+    }
+}
+
+/// p-th quantile of `v` (sorted in place).
+fn quantile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+#[test]
+fn t_stays_within_a_few_ulps_of_the_reference_at_any_distance_from_the_origin() {
+    let mut rng = CaseRng::new(24);
+    for &method in &Intersector::ALL {
+        for offset in [0.0, 1e2, 1e3, 1e4, 1e5] {
+            let sphere = closed::icosphere(3, closed::center_at(offset), 1.0);
+            let scene = build(vec![sphere.mesh()], method);
+            let c = sphere.center;
+            let rays: Vec<Ray> = (0..2000)
+                .map(|_| {
+                    let org = closed::add(c, closed::mul(rng.unit(), 3.0));
+                    let at = closed::add(c, closed::mul(rng.unit(), 0.7));
+                    ray_through(org, at)
+                })
+                .collect();
+            let mut ulps = Vec::new();
+            for path in PATHS {
+                for (h, r) in intersect(&scene, &rays, path).iter().zip(&rays) {
+                    assert!(h.is_hit(), "{} missed the sphere: {r:?}", method.name());
+                    let tri =
+                        sphere.triangles[h.prim_id as usize].map(|i| sphere.vertices[i as usize]);
+                    let (t, _, _) = plane_hit(r.org, r.dir, tri).unwrap();
+                    ulps.push((f64::from(h.t) - t).abs() / closed::ulp32(t));
+                }
+            }
+            let (p50, p99) = (quantile(&mut ulps, 0.5), quantile(&mut ulps, 0.99));
+            let max = ulps.last().copied().unwrap_or(0.0);
+            println!(
+                "t error {} {:18} offset {offset:5.0e}: ulps p50 {p50:.2} p99 {p99:.2} max {max:.2}",
+                isa(),
+                method.name()
+            );
+            // Embree 3's default test: p99 1.2-1.6 ulps, max 2.0-2.5, at every one of these
+            // offsets on the same rays (the accuracy bench); within twice that.
+            assert!(
+                p99 <= 3.2 && max <= 8.0,
+                "{} offset {offset:e}: t error p99 {p99} max {max} ulps",
+                method.name()
+            );
         }
     }
 }

@@ -59,16 +59,16 @@ pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
         a[0] * b[1] - a[1] * b[0],
     ]
 }
-fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+pub fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+pub fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
-fn mul(a: [f64; 3], s: f64) -> [f64; 3] {
+pub fn mul(a: [f64; 3], s: f64) -> [f64; 3] {
     a.map(|c| c * s)
 }
-fn normalize(a: [f64; 3]) -> [f64; 3] {
+pub fn normalize(a: [f64; 3]) -> [f64; 3] {
     mul(a, 1.0 / dot(a, a).sqrt())
 }
 fn to64(a: [f32; 3]) -> [f64; 3] {
