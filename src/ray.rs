@@ -12,7 +12,7 @@ pub mod flags {
     /// so that code written to the C contract (which names it) keeps its meaning, and it wins
     /// over [`MAILBOX`].
     pub const NO_MAILBOX: u32 = 1;
-    /// Inverse mailboxing on (the paper's section 4): a packet skips triangles it tested in an
+    /// Inverse mailboxing on (`docs/math.md`, section 6): a packet skips triangles it tested in an
     /// earlier leaf. Off by default because on this library's trees it saves 2-4% of the
     /// tests and costs 4-10% of the time (README, "Figures"); results are the same bit for bit.
     pub const MAILBOX: u32 = 2;

@@ -1,4 +1,4 @@
-//! The C contract (`../shared/design/c-api.md`), rule by rule, through the `extern "C"` functions
+//! The C contract (`docs/c-api.md`), rule by rule, through the `extern "C"` functions
 //! themselves. Pointers here are valid unless a test says otherwise: each unsafe call passes live
 //! scenes, in-bounds buffers, or NULL on purpose.
 

@@ -1,4 +1,4 @@
-//! The C ABI, contract v1 (`../shared/design/c-api.md`): a thin shell over the safe API in
+//! The C ABI, contract v1 (`docs/c-api.md`): a thin shell over the safe API in
 //! [`crate::scene`]. `include/kdray.h` is generated from this module (and the ray/hit types of
 //! [`crate::ray`], which are shared with the safe API as they are) by cbindgen; `tests/header.rs`
 //! keeps the committed header in step with it.

@@ -1,5 +1,5 @@
 //! TriAccel: each triangle precomputed into 48 bytes (the paper's section 1, restated in
-//! `NOTES.md`). The plane is stored scaled so that its dominant component `w` is 1, the edges
+//! `docs/math.md`). The plane is stored scaled so that its dominant component `w` is 1, the edges
 //! pre-divided by `n[w]`; the hit test then needs no division until a ray has passed the aperture
 //! test.
 

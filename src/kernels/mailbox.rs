@@ -1,4 +1,4 @@
-//! Inverse mailboxing (section 4 of `NOTES.md`): per packet, the ids of the last 8 triangles
+//! Inverse mailboxing (section 6 of `docs/math.md`): per packet, the ids of the last 8 triangles
 //! tested, in a ring that lives in the traversal's stack frame. Thread-safe by construction and
 //! no memory per triangle; the check is one 8-wide (two 4-wide, half a 16-wide) integer compare.
 

@@ -1,4 +1,4 @@
-//! The paper's hit test (section 2 of `NOTES.md`): Plücker/barycentric hybrid, aperture test
+//! The paper's hit test (section 2 of `docs/math.md`): Plücker/barycentric hybrid, aperture test
 //! before distance test, branch-free over the lanes of a packet. Written once for every width.
 
 use super::primitive::{Primitive, accept, corners_axis_aligned};
