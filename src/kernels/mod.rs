@@ -91,9 +91,6 @@ pub unsafe trait Lanes: Copy {
     }
 }
 
-/// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar". When `KDRAY_ISA`
-/// forces a width this CPU lacks (or an unknown one), scenes refuse to build and this says
-/// "scalar".
 /// Whether a kernel leaves early because no lane of `m` is left. Only for one lane (a single
 /// ray), where the branch is well predicted and saves the rest of the test. Wider lanes run the
 /// test to its end branch-free, as the paper's kernel does: whether any of 16 lanes is left
@@ -108,6 +105,9 @@ pub unsafe fn none_left<L: Lanes>(m: L::Mask) -> bool {
     L::WIDTH == 1 && unsafe { !L::any(m) }
 }
 
+/// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar". When `KDRAY_ISA`
+/// forces a width this CPU lacks (or an unknown one), scenes refuse to build and this says
+/// "scalar".
 pub fn isa_name() -> &'static str {
     dispatch::isa_or_scalar().name()
 }
