@@ -476,3 +476,35 @@ fn bad_arguments_exit_2_with_one_line() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
 }
+
+#[test]
+fn the_default_scene_renders_the_same_with_the_default_and_the_watertight_test() {
+    // At the main job's size: a ray leaking through a shared edge of the floor, a wall or the
+    // knot shows as one wrong pixel (the background's blue, or a dark one), and the default test
+    // had nine of them here.
+    let args = ["--size", "1024"];
+    let (default, _) = render("default-triaccel.png", &args);
+    let (watertight, _) = render(
+        "default-watertight.png",
+        &[&args[..], &["--intersector", "watertight"]].concat(),
+    );
+    let (a, b) = (decode_png(&default), decode_png(&watertight));
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    let mut differing = Vec::new();
+    for y in 0..a.height {
+        for x in 0..a.width {
+            let (p, q) = (a.pixel(x, y), b.pixel(x, y));
+            // The two tests round t and u, v differently by an ulp or so: shading may move by a
+            // level, never by what a leak does.
+            if p.iter().zip(&q).any(|(&c, &d)| c.abs_diff(d) > 2) {
+                differing.push(((x, y), p, q));
+            }
+        }
+    }
+    assert!(
+        differing.is_empty(),
+        "{} pixels differ between the default and the watertight test, e.g. {:?}",
+        differing.len(),
+        &differing[..differing.len().min(10)]
+    );
+}
