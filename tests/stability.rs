@@ -234,13 +234,15 @@ fn seams_of_closed_meshes_leak_only_where_allowed() {
 
 /// Per kind and method: rays aimed inside that missed, aimed outside that hit, and the largest t
 /// and u/v errors (ulps) of hits aimed inside.
-#[derive(Default, Clone, Copy)]
+#[derive(Default, Clone)]
 struct Tally {
     rays: usize,
     missed_inside: usize,
     hit_outside: usize,
     max_t_ulps: f64,
     max_uv_ulps: f64,
+    /// The t error (ulps) of every hit aimed inside.
+    t_ulps: Vec<f64>,
 }
 
 /// Traces `case` through every path; checks sanity; compares with the reference.
@@ -280,6 +282,7 @@ fn run_case(scene: &Scene, case: &Case, tally: &mut Tally, method: Intersector) 
                         / f64::from(f32::EPSILON);
                     tally.max_t_ulps = tally.max_t_ulps.max(et);
                     tally.max_uv_ulps = tally.max_uv_ulps.max(eu);
+                    tally.t_ulps.push(et);
                 }
                 (false, false) => {}
             }
@@ -308,10 +311,15 @@ fn single_triangle_cases_give_sane_hits_and_match_the_reference_where_well_condi
             run_case(&scene, case, tallies.entry(case.kind).or_default(), method);
         }
         for kind in Kind::ALL {
-            let t = tallies[&kind];
+            let t = tallies.get_mut(&kind).unwrap();
+            let (p50, p99) = if t.t_ulps.is_empty() {
+                (0.0, 0.0)
+            } else {
+                (quantile(&mut t.t_ulps, 0.5), quantile(&mut t.t_ulps, 0.99))
+            };
             println!(
                 "triangles {} {:18} {:15}: {:5} rays, aimed inside but missed {:3}, aimed outside but hit {:3}, \
-                 max error t {:10.1} ulps, u/v {:8.1} ulps",
+                 error t p50 {p50:8.1} p99 {p99:10.1} max {:10.1} ulps, u/v max {:8.1} ulps",
                 isa(),
                 method.name(),
                 format!("{kind:?}"),
@@ -321,27 +329,101 @@ fn single_triangle_cases_give_sane_hits_and_match_the_reference_where_well_condi
                 t.max_t_ulps,
                 t.max_uv_ulps
             );
-            if matches!(kind, Kind::WellConditioned | Kind::Tiny | Kind::Huge) {
-                assert_eq!(
-                    t.missed_inside,
-                    0,
-                    "{} {kind:?}: missed rays aimed inside",
-                    method.name()
-                );
-                assert_eq!(
-                    t.hit_outside,
-                    0,
-                    "{} {kind:?}: hit rays aimed outside",
-                    method.name()
-                );
-                assert!(
-                    t.max_t_ulps <= MAX_ULPS && t.max_uv_ulps <= MAX_ULPS,
-                    "{} {kind:?}: error t {} ulps, u/v {} ulps (at most {MAX_ULPS})",
-                    method.name(),
-                    t.max_t_ulps,
-                    t.max_uv_ulps
-                );
+            let what = format!("{} {kind:?}", method.name());
+            if kind == Kind::OnSurface {
+                continue;
             }
+            // No ray aimed outside by the case's margin may hit, whatever the conditioning.
+            assert_eq!(t.hit_outside, 0, "{what}: hit rays aimed outside");
+            let bound = TriangleBound::of(method, kind);
+            assert!(
+                t.missed_inside <= bound.missed,
+                "{what}: {} rays aimed inside missed (at most {})",
+                t.missed_inside,
+                bound.missed
+            );
+            assert!(
+                p50 <= bound.t_p50 && p99 <= bound.t_p99 && t.max_t_ulps <= bound.t_max,
+                "{what}: t error p50 {p50} p99 {p99} max {} ulps (at most {bound:?})",
+                t.max_t_ulps
+            );
+            assert!(
+                t.max_uv_ulps <= bound.uv_max,
+                "{what}: u/v error {} ulps (at most {})",
+                t.max_uv_ulps,
+                bound.uv_max
+            );
+        }
+    }
+}
+
+/// What a kind of single-triangle case may show per intersector, over its 60 cases x 12 rays
+/// aimed inside x 3 paths: rays that miss, and t error quantiles and u/v error (ulps). The
+/// well-conditioned kinds (also far from the origin, tiny and huge) are held to Embree's verify
+/// bound of 16 ulps; grazing rays and slivers to about four times what was measured, their
+/// error being the problem's conditioning more than the test's.
+#[derive(Debug)]
+struct TriangleBound {
+    missed: usize,
+    t_p50: f64,
+    t_p99: f64,
+    t_max: f64,
+    uv_max: f64,
+}
+
+impl TriangleBound {
+    fn of(method: Intersector, kind: Kind) -> TriangleBound {
+        use Intersector::*;
+        let exact = TriangleBound {
+            missed: 0,
+            t_p50: MAX_ULPS,
+            t_p99: MAX_ULPS,
+            t_max: MAX_ULPS,
+            uv_max: MAX_ULPS,
+        };
+        match kind {
+            Kind::WellConditioned | Kind::Tiny | Kind::Huge => exact,
+            // u/v far away: the hit point's offset from the vertex carries the rounding of
+            // coordinates 1e5 times the triangle's size.
+            Kind::Far => TriangleBound {
+                uv_max: 4.0 * MAX_ULPS,
+                ..exact
+            },
+            // Measured (avx2 = every ISA): grazing misses 9 / 12 / 21 / 6 of 2160 rays, t p50
+            // 241 / 203 / 386 / 242, p99 2.1e5 / 1.3e5 / 4.2e5 / 2.3e5 ulps.
+            Kind::Grazing => {
+                let (missed, t_p50, t_p99) = match method {
+                    TriaccelPluecker => (20, 1000.0, 1e6),
+                    Watertight => (24, 1000.0, 5e5),
+                    MollerTrumbore => (42, 1500.0, 2e6),
+                    TriaccelProjection => (15, 1000.0, 1e6),
+                };
+                TriangleBound {
+                    missed,
+                    t_p50,
+                    t_p99,
+                    t_max: f64::INFINITY,
+                    uv_max: f64::INFINITY,
+                }
+            }
+            // Slivers: misses 15 / 0 / 3 / 6, t p50 0.3 / 3.1 / 202 / 0.3, p99 1.5 / 3683 /
+            // 2.1e5 / 1.7 ulps.
+            Kind::Sliver => {
+                let (missed, t_p50, t_p99) = match method {
+                    TriaccelPluecker => (30, 2.0, 8.0),
+                    Watertight => (3, 16.0, 15000.0),
+                    MollerTrumbore => (8, 800.0, 1e6),
+                    TriaccelProjection => (15, 2.0, 8.0),
+                };
+                TriangleBound {
+                    missed,
+                    t_p50,
+                    t_p99,
+                    t_max: f64::INFINITY,
+                    uv_max: f64::INFINITY,
+                }
+            }
+            Kind::OnSurface => unreachable!("on-surface rays have no reference"),
         }
     }
 }
