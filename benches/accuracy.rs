@@ -1,7 +1,11 @@
-//! The accuracy lab's chart: speed against accuracy, per intersector and kernel ISA, in one run.
+//! The accuracy lab's chart: speed against accuracy, per intersector and kernel ISA, in one run,
+//! beside Intel Embree 3's default and robust modes measured in the same run on the same probes
+//! and rays against the same reference.
 //!
-//! Per method and ISA (one child process per `KDRAY_ISA` value, since the choice is per
-//! process):
+//! Per contestant: each kdray method on each ISA (one child process per `KDRAY_ISA` value, since
+//! the choice is per process), and Embree 3 in one more child, with its default scene flags
+//! (`embree3`) and `RTC_SCENE_FLAG_ROBUST` (`embree3-robust`), both `RTC_BUILD_QUALITY_HIGH`, on
+//! the ISA Embree picks for this CPU (`rtcNewDevice(NULL)`):
 //! - seam leak rate: rays from inside closed welded meshes through every vertex, edge midpoint
 //!   and a random point per edge that get out (an 82k-triangle icosphere at the origin through
 //!   single rays and packets; and the stability suite's 30 placements, 0..1e5 from the origin,
@@ -15,20 +19,39 @@
 //!   packets, one shadow ray per hit to a point light, 2 threads, as benches/packet.rs), through
 //!   packets and through single rays; median of `KDRAY_BENCH_RUNS` (default 5) frames.
 //!
+//! Every contestant goes through the same code (the `Tracer` trait): the probes and cases come
+//! from the same seeds, each scene holds the same triangles (one scene per single-triangle
+//! case), and the frames use the same camera, shadow rays and threads. Embree is traced with
+//! `rtcIntersect1`/`rtcOccluded1` and `rtcIntersect16`/`rtcOccluded16` (primary packets with
+//! `RTC_INTERSECT_CONTEXT_FLAG_COHERENT`, as benches/embree.sh), through the hand-written
+//! binding in `benches/common/embree.rs`. Differences left in: Embree counts a hit for
+//! `tnear < t <= tfar`, kdray for `tnear <= t <= tfar` (no ray here has a hit at its tnear);
+//! neither library runs with flush-to-zero / denormals-are-zero here (benches/embree.sh sets
+//! both for both; Embree recommends it for speed), so each speed is as a default thread gets it.
+//!
+//! Embree is not linked: it is loaded at run time (`libembree3.so.3`, then `libembree3.so`, or
+//! the file `KDRAY_EMBREE_LIB` names). Where it is not installed the bench says
+//! `accuracy: Embree 3 not found (apt-get install libembree-dev); its points are left out` and
+//! measures kdray alone; `KDRAY_NO_EMBREE=1` leaves Embree out on purpose.
+//!
 //! Prints a markdown table of every figure and writes `docs/accuracy.svg` and
 //! `docs/accuracy.png`: speed (packets) on x, seam leak rate (log, zero drawn at a floor) in
-//! one panel, far-from-origin t error p99 (log) in the other, a labelled point per method/ISA.
+//! one panel, far-from-origin t error p99 (log) in the other, a labelled point per method/ISA
+//! (kdray's circles, Embree's triangles).
 //!
-//! `cargo bench --bench accuracy`. Environment: `KDRAY_ISA` (only that ISA), `KDRAY_SCENES`
-//! (scene folder), `KDRAY_BENCH_RUNS`, `KDRAY_BENCH_SMOKE=1` (tiny image, few probes, one
-//! round: seconds; charts go to the target directory, not docs/), `KDRAY_FONT` (a TTF file for
-//! the chart text; default DejaVu Sans, Debian package fonts-dejavu-core).
+//! `cargo bench --bench accuracy`. Environment: `KDRAY_ISA` (only that ISA of kdray's),
+//! `KDRAY_SCENES` (scene folder), `KDRAY_BENCH_RUNS`, `KDRAY_BENCH_SMOKE=1` (tiny image, few
+//! probes, one round: seconds; charts go to the target directory, not docs/), `KDRAY_FONT` (a
+//! TTF file for the chart text; default DejaVu Sans, Debian package fonts-dejavu-core),
+//! `KDRAY_NO_EMBREE=1`, `KDRAY_EMBREE_LIB`.
 
 #[path = "common/mod.rs"]
 mod common;
 use common::View;
 #[path = "../tests/common/closed.rs"]
 mod closed;
+#[path = "common/embree.rs"]
+mod embree;
 
 use closed::{CaseRng, Kind};
 use kdray::reference::plane_hit;
@@ -85,6 +108,78 @@ fn build(meshes: &[Mesh], method: Intersector) -> Scene {
         .unwrap_or_else(|e| panic!("build with {}: {e:?}", method.name()));
     s
 }
+
+/// What the measurements trace: a contestant's built scene (kdray's, or Embree's through
+/// `benches/common/embree.rs`), so that every contestant gets the same probes, rays, reference
+/// and harness.
+trait Tracer: Sync {
+    fn intersect1(&self, r: &Ray) -> Hit;
+    fn occluded1(&self, r: &Ray) -> bool;
+    /// The lanes `valid` of `rays` as one packet; `coherent` for a tile's primary rays.
+    fn intersect16(&self, valid: &[bool; 16], rays: &[Ray; 16], coherent: bool) -> [Hit; 16];
+    fn occluded16(&self, valid: &[bool; 16], rays: &[Ray; 16]) -> [bool; 16];
+}
+
+impl Tracer for Scene {
+    #[inline]
+    fn intersect1(&self, r: &Ray) -> Hit {
+        Scene::intersect1(self, r, 0).unwrap()
+    }
+    #[inline]
+    fn occluded1(&self, r: &Ray) -> bool {
+        Scene::occluded1(self, r, 0).unwrap()
+    }
+    #[inline]
+    fn intersect16(&self, valid: &[bool; 16], rays: &[Ray; 16], _coherent: bool) -> [Hit; 16] {
+        let mut rp = RayPacket16::default();
+        for i in 0..16 {
+            if valid[i] {
+                rp.set(i, &rays[i]);
+            }
+        }
+        let mut hp = HitPacket16::default();
+        Scene::intersect16(self, valid, &rp, &mut hp, 0).unwrap();
+        std::array::from_fn(|i| hp.get(i))
+    }
+    #[inline]
+    fn occluded16(&self, valid: &[bool; 16], rays: &[Ray; 16]) -> [bool; 16] {
+        let mut rp = RayPacket16::default();
+        for i in 0..16 {
+            if valid[i] {
+                rp.set(i, &rays[i]);
+            }
+        }
+        let mut o = [false; 16];
+        Scene::occluded16(self, valid, &rp, &mut o, 0).unwrap();
+        o
+    }
+}
+
+impl Tracer for embree::EmbreeScene<'_> {
+    #[inline]
+    fn intersect1(&self, r: &Ray) -> Hit {
+        embree::EmbreeScene::intersect1(self, r)
+    }
+    #[inline]
+    fn occluded1(&self, r: &Ray) -> bool {
+        embree::EmbreeScene::occluded1(self, r)
+    }
+    #[inline]
+    fn intersect16(&self, valid: &[bool; 16], rays: &[Ray; 16], coherent: bool) -> [Hit; 16] {
+        embree::EmbreeScene::intersect16(self, valid, rays, coherent)
+    }
+    #[inline]
+    fn occluded16(&self, valid: &[bool; 16], rays: &[Ray; 16]) -> [bool; 16] {
+        embree::EmbreeScene::occluded16(self, valid, rays)
+    }
+}
+
+/// Embree's contestants: its default scene flags and `RTC_SCENE_FLAG_ROBUST`, both built with
+/// `RTC_BUILD_QUALITY_HIGH` (what benches/embree.sh compares kdray's SAH tree with).
+const EMBREE_MODES: [(&str, u32); 2] = [
+    ("embree3", 0),
+    ("embree3-robust", embree::SCENE_FLAG_ROBUST),
+];
 
 // ---------------------------------------------------------------------------------------------
 // Measurements (child process, one ISA)
@@ -178,13 +273,16 @@ impl Figures {
     }
 }
 
-fn intersect16_all(scene: &Scene, rays: &[Ray]) -> Vec<Hit> {
+fn intersect16_all(scene: &impl Tracer, rays: &[Ray]) -> Vec<Hit> {
     let mut out = Vec::with_capacity(rays.len());
     for chunk in rays.chunks(16) {
-        let (rp, valid) = RayPacket16::from_rays(chunk);
-        let mut hp = HitPacket16::default();
-        scene.intersect16(&valid, &rp, &mut hp, 0).unwrap();
-        out.extend((0..chunk.len()).map(|i| hp.get(i)));
+        let mut valid = [false; 16];
+        let mut packet = [Ray::default(); 16];
+        for (i, r) in chunk.iter().enumerate() {
+            (valid[i], packet[i]) = (true, *r);
+        }
+        let hits = scene.intersect16(&valid, &packet, false);
+        out.extend_from_slice(&hits[..chunk.len()]);
     }
     out
 }
@@ -198,16 +296,23 @@ fn stats(mut v: Vec<f64>) -> [f64; 3] {
     [at(0.5), at(0.99), v[v.len() - 1]]
 }
 
-fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Figures) {
+/// Every figure of the contestant whose scenes `build` makes; `bunny` (its meshes, not built)
+/// for the speed.
+fn measure<T: Tracer>(
+    build: impl Fn(&[Mesh]) -> T,
+    smoke: bool,
+    bunny: Option<&Scene>,
+    fig: &mut Figures,
+) {
     let mut rng = CaseRng::new(2026);
     // Seams: the headline icosphere (6 levels: 81,920 triangles) at the origin.
     let ico = closed::icosphere(if smoke { 3 } else { 6 }, [0.0; 3], 1.0);
     let probes = ico.probes(1, &mut rng);
-    let scene = build(&[ico.mesh()], method);
+    let scene = build(&[ico.mesh()]);
     fig.seam_probes = probes.len() as u64;
     fig.seam_leaks_single = probes
         .iter()
-        .filter(|r| !scene.intersect1(r, 0).unwrap().is_hit())
+        .filter(|r| !scene.intersect1(r).is_hit())
         .count() as u64;
     fig.seam_leaks_packet = intersect16_all(&scene, &probes)
         .iter()
@@ -227,11 +332,11 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
             closed::uv_sphere(36, c, scale),
         ] {
             let probes = m.probes(1, &mut rng);
-            let scene = build(&[m.mesh()], method);
+            let scene = build(&[m.mesh()]);
             fig.seam_all_probes += probes.len() as u64;
             fig.seam_all_leaks += probes
                 .iter()
-                .filter(|r| !scene.intersect1(r, 0).unwrap().is_hit())
+                .filter(|r| !scene.intersect1(r).is_hit())
                 .count() as u64;
         }
     }
@@ -256,9 +361,9 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
         ];
         for _ in 0..per_kind {
             let case = closed::case(kind, &mut rng);
-            let scene = build(&[Mesh::new(&case.tri, &[[0, 1, 2]]).unwrap()], method);
+            let scene = build(&[Mesh::new(&case.tri, &[[0, 1, 2]]).unwrap()]);
             for r in &case.rays {
-                let h = scene.intersect1(r, 0).unwrap();
+                let h = scene.intersect1(r);
                 let Some((t, u, v)) = plane_hit(r.org, r.dir, case.tri) else {
                     continue;
                 };
@@ -303,16 +408,7 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
     fig.t_grazing = take(Kind::Grazing);
     // Speed.
     if let Some(bunny) = bunny {
-        let mut scene = Scene::new();
-        for m in bunny.meshes() {
-            scene.add_mesh(m.clone()).unwrap();
-        }
-        scene
-            .build(&BuildOptions {
-                intersector: method,
-                ..BuildOptions::default()
-            })
-            .unwrap();
+        let scene = build(bunny.meshes());
         let size = if smoke {
             64
         } else {
@@ -323,7 +419,7 @@ fn measure(method: Intersector, smoke: bool, bunny: Option<&Scene>, fig: &mut Fi
         } else {
             env_usize("KDRAY_BENCH_RUNS", 5)
         };
-        let view = View::framing(&scene, size);
+        let view = View::framing(bunny, size);
         let mut secs = [Vec::new(), Vec::new()];
         let mut cpu = [Vec::new(), Vec::new()];
         let mut rays = [0u64; 2];
@@ -362,7 +458,7 @@ fn thread_cpu_ns() -> Option<u64> {
 
 /// One frame with `THREADS` threads; returns the rays traced and the CPU seconds the threads
 /// ran (NaN if unknown): on a shared machine rays per CPU-second are steadier than wall time.
-fn render(scene: &Scene, view: &View, packets: bool) -> (u64, f64) {
+fn render(scene: &impl Tracer, view: &View, packets: bool) -> (u64, f64) {
     let next = AtomicUsize::new(0);
     let rays = AtomicUsize::new(0);
     let cpu_ns = std::sync::atomic::AtomicU64::new(0);
@@ -382,30 +478,23 @@ fn render(scene: &Scene, view: &View, packets: bool) -> (u64, f64) {
                     for t in start..(start + CHUNK).min(n) {
                         let tile = view.tile(t);
                         if packets {
-                            let mut rp = RayPacket16::default();
-                            for (i, r) in tile.iter().enumerate() {
-                                rp.set(i, r);
-                            }
-                            let mut hp = HitPacket16::default();
-                            scene.intersect16(&[true; 16], &rp, &mut hp, 0).unwrap();
+                            let hits = scene.intersect16(&[true; 16], &tile, true);
                             let mut valid = [false; 16];
-                            let mut sp = RayPacket16::default();
+                            let mut shadow = [Ray::default(); 16];
                             for i in 0..16 {
-                                let h = hp.get(i);
-                                if h.is_hit() {
+                                if hits[i].is_hit() {
                                     valid[i] = true;
-                                    sp.set(i, &view.shadow(&tile[i], &h));
+                                    shadow[i] = view.shadow(&tile[i], &hits[i]);
                                 }
                             }
-                            let mut o = [false; 16];
-                            scene.occluded16(&valid, &sp, &mut o, 0).unwrap();
+                            std::hint::black_box(scene.occluded16(&valid, &shadow));
                             count += 16 + valid.iter().filter(|&&v| v).count();
                         } else {
                             for r in &tile {
-                                let h = scene.intersect1(r, 0).unwrap();
+                                let h = scene.intersect1(r);
                                 count += 1;
                                 if h.is_hit() {
-                                    scene.occluded1(&view.shadow(r, &h), 0).unwrap();
+                                    std::hint::black_box(scene.occluded1(&view.shadow(r, &h)));
                                     count += 1;
                                 }
                             }
@@ -430,11 +519,10 @@ fn render(scene: &Scene, view: &View, packets: bool) -> (u64, f64) {
     (rays.load(Ordering::Relaxed) as u64, cpu)
 }
 
-fn child() {
-    let smoke = smoke();
-    let isa = kdray::kernels::isa_name();
+/// The Bunny scene (its meshes, not built) for the speed, or `None` if it is not there.
+fn bunny() -> Option<Scene> {
     let path = scenes_dir().join("bunny.obj");
-    let bunny = if path.is_file() {
+    if path.is_file() {
         let mut s = Scene::new();
         s.add_obj(&path).unwrap();
         Some(s)
@@ -444,7 +532,14 @@ fn child() {
             path.display()
         );
         None
-    };
+    }
+}
+
+/// kdray's contestants on the ISA `KDRAY_ISA` chose.
+fn child() {
+    let smoke = smoke();
+    let isa = kdray::kernels::isa_name();
+    let bunny = bunny();
     for method in METHODS {
         let t = Instant::now();
         let mut fig = Figures {
@@ -452,10 +547,60 @@ fn child() {
             method: short(method).into(),
             ..Figures::default()
         };
-        measure(method, smoke, bunny.as_ref(), &mut fig);
+        measure(|m| build(m, method), smoke, bunny.as_ref(), &mut fig);
         println!(
             "{isa:7} {:19} measured in {:.1} s",
             method.name(),
+            t.elapsed().as_secs_f64()
+        );
+        println!("{}", fig.to_line());
+    }
+}
+
+/// Embree's contestants, if it loads (its own ISA choice).
+fn embree_child() {
+    let api = match embree::Embree::load() {
+        Ok(api) => api,
+        Err(embree::LoadError::Disabled) => {
+            println!(
+                "accuracy: Embree 3 skipped (KDRAY_NO_EMBREE is set); its points are left out"
+            );
+            return;
+        }
+        Err(embree::LoadError::NotFound(why)) => {
+            println!(
+                "accuracy: Embree 3 not found (apt-get install libembree-dev); its points are left out"
+            );
+            println!("  ({why})");
+            return;
+        }
+        Err(embree::LoadError::Unusable(why)) => {
+            println!("accuracy: Embree 3 found but not usable ({why}); its points are left out");
+            return;
+        }
+    };
+    let smoke = smoke();
+    let isa = api.isa();
+    println!(
+        "Embree {} loaded at run time, ISA {isa} (its own choice)",
+        api.version()
+    );
+    let bunny = bunny();
+    for (name, flags) in EMBREE_MODES {
+        let t = Instant::now();
+        let mut fig = Figures {
+            isa: isa.into(),
+            method: name.into(),
+            ..Figures::default()
+        };
+        measure(
+            |m| api.scene(m, flags, embree::BUILD_QUALITY_HIGH),
+            smoke,
+            bunny.as_ref(),
+            &mut fig,
+        );
+        println!(
+            "{isa:7} {name:19} measured in {:.1} s",
             t.elapsed().as_secs_f64()
         );
         println!("{}", fig.to_line());
@@ -512,11 +657,27 @@ fn table(figs: &[Figures]) -> String {
     s
 }
 
+/// Table and chart order: kdray's methods, then Embree's modes.
+fn method_rank(m: &str) -> usize {
+    METHODS
+        .iter()
+        .map(|&k| short(k))
+        .chain(EMBREE_MODES.iter().map(|e| e.0))
+        .position(|n| n == m)
+        .unwrap_or(usize::MAX)
+}
+
+fn is_embree(m: &str) -> bool {
+    EMBREE_MODES.iter().any(|e| e.0 == m)
+}
+
 fn method_color(m: &str) -> RGBColor {
     match m {
         "pluecker" => RGBColor(214, 39, 40),
         "watertight" => RGBColor(31, 119, 180),
         "moller" => RGBColor(44, 160, 44),
+        "embree3" => RGBColor(255, 127, 14),
+        "embree3-robust" => RGBColor(110, 70, 30),
         _ => RGBColor(148, 103, 189),
     }
 }
@@ -535,7 +696,7 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
     root.fill(&WHITE).map_err(e)?;
     let root = root
         .titled(
-            "kdray intersectors: speed (Bunny primary + shadow, 4x4 packets, 2 threads) against accuracy",
+            "kdray intersectors and Embree 3 (default, robust): speed (Bunny primary + shadow, 4x4 packets, 2 threads) against accuracy",
             ("sans-serif", 20),
         )
         .map_err(e)?;
@@ -555,7 +716,8 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
     } else {
         "Mrays/s, packets (wall clock, 2 threads)"
     };
-    let xmax = figs.iter().map(speed).fold(1.0, f64::max) * 1.15;
+    // Room on the right for the labels of the fastest points.
+    let xmax = figs.iter().map(speed).fold(1.0, f64::max) * 1.3;
     let panels: [Panel<'_, DB>; 2] = [
         (
             &left,
@@ -618,14 +780,22 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
                 "sse4.1" => -28,
                 _ => 16,
             };
-            let point = EmptyElement::at((speed(f), y))
-                + Circle::new((0, 0), 5, c.filled())
-                + Text::new(
-                    format!("{}/{}", f.method, f.isa),
-                    (6, dy),
-                    ("sans-serif", 12).into_font().color(&c),
-                );
-            chart.draw_series(std::iter::once(point)).map_err(e)?;
+            let label = Text::new(
+                format!("{}/{}", f.method, f.isa),
+                (8, dy),
+                ("sans-serif", 12).into_font().color(&c),
+            );
+            // Embree's points are triangles, kdray's circles.
+            if is_embree(&f.method) {
+                let point = EmptyElement::at((speed(f), y))
+                    + TriangleMarker::new((0, 0), 7, c.filled())
+                    + label;
+                chart.draw_series(std::iter::once(point)).map_err(e)?;
+            } else {
+                let point =
+                    EmptyElement::at((speed(f), y)) + Circle::new((0, 0), 5, c.filled()) + label;
+                chart.draw_series(std::iter::once(point)).map_err(e)?;
+            }
         }
     }
     root.present().map_err(e)?;
@@ -685,9 +855,10 @@ fn charts(figs: &[Figures], smoke: bool) {
 }
 
 fn main() {
-    if std::env::var_os("KDRAY_ACCURACY_CHILD").is_some() {
-        child();
-        return;
+    match std::env::var("KDRAY_ACCURACY_CHILD").as_deref() {
+        Ok("embree") => return embree_child(),
+        Ok(_) => return child(),
+        Err(_) => {}
     }
     // `cargo bench` passes `--bench`; nothing else is taken from the command line.
     let smoke = smoke();
@@ -697,10 +868,18 @@ fn main() {
         if smoke { " (smoke)" } else { "" }
     );
     let mut figs = Vec::new();
-    for isa in &isas {
-        let out = std::process::Command::new(std::env::current_exe().unwrap())
-            .env("KDRAY_ISA", isa)
-            .env("KDRAY_ACCURACY_CHILD", "1")
+    // One child per kdray ISA, then one for Embree (which picks its own ISA).
+    let children = isas
+        .iter()
+        .map(|isa| (Some(isa.as_str()), "1"))
+        .chain([(None, "embree")]);
+    for (isa, kind) in children {
+        let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
+        if let Some(isa) = isa {
+            cmd.env("KDRAY_ISA", isa);
+        }
+        let out = cmd
+            .env("KDRAY_ACCURACY_CHILD", kind)
             .stderr(std::process::Stdio::inherit())
             .output()
             .unwrap();
@@ -713,14 +892,15 @@ fn main() {
         }
         assert!(
             out.status.success(),
-            "accuracy child for KDRAY_ISA={isa} failed"
+            "accuracy child {} failed",
+            isa.map_or("for Embree".to_string(), |i| format!("for KDRAY_ISA={i}"))
         );
     }
     // Method-major, so that the table reads one method at a time.
     let isa_order = ["avx512", "avx2", "sse4.1", "scalar"];
     figs.sort_by_key(|f| {
         (
-            METHODS.iter().position(|&m| short(m) == f.method),
+            method_rank(&f.method),
             isa_order.iter().position(|&i| i == f.isa),
         )
     });
