@@ -43,7 +43,10 @@
 //! `KDRAY_SCENES` (scene folder), `KDRAY_BENCH_RUNS`, `KDRAY_BENCH_SMOKE=1` (tiny image, few
 //! probes, one round: seconds; charts go to the target directory, not docs/), `KDRAY_FONT` (a
 //! TTF file for the chart text; default DejaVu Sans, Debian package fonts-dejavu-core),
-//! `KDRAY_NO_EMBREE=1`, `KDRAY_EMBREE_LIB`.
+//! `KDRAY_NO_EMBREE=1`, `KDRAY_EMBREE_LIB`. Every run saves its figures at full precision to
+//! `target/tmp/accuracy-figures.txt` (`-smoke.txt` in smoke mode); `KDRAY_ACCURACY_REPLOT=<that
+//! file>` prints the table and draws the charts from it again without measuring (in smoke
+//! mode, to the target directory).
 
 #[path = "common/mod.rs"]
 mod common;
@@ -773,11 +776,14 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, figs: &[Figures]) -> R
             .map_err(e)?;
         for (f, &y) in figs.iter().zip(&ys) {
             let c = method_color(&f.method);
-            // Label offsets in pixels by ISA: the points of one method share a y.
-            let dy = match f.isa.as_str() {
-                "avx512" => -16,
-                "avx2" => 4,
-                "sse4.1" => -28,
+            // Label offsets in pixels by ISA: the points of one method share a y. Embree's two
+            // modes share an ISA and often a y (t error), so one is labelled above, one below.
+            let dy = match (f.method.as_str(), f.isa.as_str()) {
+                ("embree3", _) => -24,
+                ("embree3-robust", _) => 20,
+                (_, "avx512") => -16,
+                (_, "avx2") => 4,
+                (_, "sse4.1") => -28,
                 _ => 16,
             };
             let label = Text::new(
@@ -868,12 +874,21 @@ fn main() {
         if smoke { " (smoke)" } else { "" }
     );
     let mut figs = Vec::new();
+    // Figures of an earlier run (the file below): the table and chart again, without measuring.
+    if let Some(path) = std::env::var_os("KDRAY_ACCURACY_REPLOT") {
+        let text = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("KDRAY_ACCURACY_REPLOT {}: {e}", path.to_string_lossy()));
+        figs.extend(text.lines().filter_map(Figures::from_line));
+        assert!(!figs.is_empty(), "no figures in {}", path.to_string_lossy());
+        println!("figures read from {}", path.to_string_lossy());
+    }
+    let run_children = figs.is_empty();
     // One child per kdray ISA, then one for Embree (which picks its own ISA).
     let children = isas
         .iter()
         .map(|isa| (Some(isa.as_str()), "1"))
         .chain([(None, "embree")]);
-    for (isa, kind) in children {
+    for (isa, kind) in children.filter(|_| run_children) {
         let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
         if let Some(isa) = isa {
             cmd.env("KDRAY_ISA", isa);
@@ -904,8 +919,17 @@ fn main() {
             isa_order.iter().position(|&i| i == f.isa),
         )
     });
+    // Every figure at full precision, for KDRAY_ACCURACY_REPLOT.
+    let saved = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(if smoke {
+        "accuracy-figures-smoke.txt"
+    } else {
+        "accuracy-figures.txt"
+    });
+    let lines: Vec<String> = figs.iter().map(Figures::to_line).collect();
+    std::fs::write(&saved, lines.join("\n") + "\n").unwrap();
     println!();
     print!("{}", table(&figs));
     println!();
+    println!("figures saved to {}", saved.display());
     charts(&figs, smoke);
 }
