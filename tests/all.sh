@@ -15,6 +15,10 @@ if [ "$(uname -m)" = "x86_64" ] && [ -r /proc/cpuinfo ]; then
 fi
 
 echo "tests/all.sh: kernel ISAs to test: $isas"
+# Scene-dependent tests that find no scene pass as "ok" (or fail under KDRAY_REQUIRE_SCENES=1, as
+# .ci/run sets); tests/common/mod.rs's scene_file logs each skip here for the summary below.
+skipped="${CARGO_TARGET_DIR:-target}/tmp/kdray-skipped-scenes.txt"
+rm -f "$skipped"
 first=1
 for isa in $isas; do
   echo "=== KDRAY_ISA=$isa ==="
@@ -27,3 +31,7 @@ for isa in $isas; do
   fi
 done
 echo "tests/all.sh: all suites passed for: $isas"
+if [ -s "$skipped" ]; then
+  echo "tests/all.sh: $(wc -l < "$skipped") scene-dependent test runs SKIPPED (not counted above as tested):"
+  sort "$skipped" | uniq -c
+fi

@@ -139,18 +139,42 @@ pub fn scenes_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"))
 }
 
-/// A real scene file, or `None` after printing a clear skip notice.
+/// The file that collects skipped scene-dependent tests, one line each, for `tests/all.sh`'s
+/// summary (libtest has no "skipped" outcome: a test that returns early is reported "ok").
+pub fn skipped_scenes_log() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("kdray-skipped-scenes.txt")
+}
+
+/// A real scene file. When it is missing: with `KDRAY_REQUIRE_SCENES=1` (as `.ci/run` sets) the
+/// test fails; otherwise this returns `None` after writing a `skipped:` line to stderr (past
+/// libtest's capture, so it shows in a normal run) and to [`skipped_scenes_log`].
 pub fn scene_file(name: &str) -> Option<PathBuf> {
     let p = scenes_dir().join(name);
     if p.is_file() {
-        Some(p)
-    } else {
-        eprintln!(
-            "skipped: scene {} not found (set KDRAY_SCENES to the folder holding it)",
-            p.display()
-        );
-        None
+        return Some(p);
     }
+    assert!(
+        std::env::var_os("KDRAY_REQUIRE_SCENES").is_none_or(|v| v != "1"),
+        "scene {} not found and KDRAY_REQUIRE_SCENES=1 (set KDRAY_SCENES to the folder holding it)",
+        p.display()
+    );
+    let thread = std::thread::current();
+    let test = thread.name().unwrap_or("?");
+    let line = format!(
+        "skipped: scene {} not found (set KDRAY_SCENES): {test}\n",
+        p.display()
+    );
+    use std::io::Write;
+    // `eprintln!` would be captured and shown only if the test failed.
+    let _ = std::io::stderr().write_all(line.as_bytes());
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(skipped_scenes_log())
+    {
+        let _ = f.write_all(line.as_bytes());
+    }
+    None
 }
 
 /// Checks `scene`'s hit for `ray` against the reference: same triangle unless the reference has
