@@ -1309,24 +1309,52 @@ fn a_real_scene_loads_and_hits_through_the_c_api() {
             )
         });
     let c: [f32; 3] = std::array::from_fn(|k| 0.5 * (lo[k] + hi[k]));
-    let mut hits = 0;
+    let (mut hits, mut ties) = (0, 0);
     for _ in 0..200 {
         let d = rng.unit_vector();
         let o: [f32; 3] =
             std::array::from_fn(|k| c[k] - d[k] * 2.0 * (hi[k] - lo[k]).abs().max(0.1));
         let r = Ray::new(o, d);
-        let (_, h) = s.hit(&r, 0);
+        let (st, h) = s.hit(&r, 0);
+        assert_eq!(st, KdrStatus::KDR_OK);
         let want =
             kdray::reference::all_hits(std::slice::from_ref(&mesh), r.org, r.dir, r.tnear, r.tfar);
-        if let Some(w) = want.first() {
-            if h.geom_id != INVALID_ID {
-                hits += 1;
-                assert!((h.t as f64 - w.t).abs() <= 1e-4 * w.t.abs().max(1e-3));
-            }
-        } else {
-            assert_eq!(h.geom_id, INVALID_ID);
+        let Some(w) = want.first() else {
+            assert_eq!(
+                h.geom_id, INVALID_ID,
+                "a hit the reference does not have: {r:?}"
+            );
+            continue;
+        };
+        // Every reference hit is found, on the same triangle, at its t.
+        assert_ne!(h.geom_id, INVALID_ID, "missed {w:?} for {r:?}");
+        hits += 1;
+        assert!(
+            (h.t as f64 - w.t).abs() <= 1e-5 * w.t.abs(),
+            "t {} but reference {w:?} for {r:?}",
+            h.t
+        );
+        if (h.geom_id, h.prim_id) != (w.geom_id, w.prim_id) {
+            // A tie: the ray meets two triangles at the same point (a shared edge or vertex,
+            // which the closed-interval reference hits in both). Allowed only if the reference
+            // also hits the reported triangle, at the closest t to within f64 rounding of the
+            // two planes' arithmetic (1e-12 relative; an f32 ulp is 6e-8).
+            let tie = want.iter().any(|x| {
+                (x.geom_id, x.prim_id) == (h.geom_id, h.prim_id)
+                    && (x.t - w.t).abs() <= 1e-12 * w.t.abs()
+            });
+            assert!(
+                tie,
+                "hit {h:?} but reference {:?} for {r:?}",
+                &want[..want.len().min(3)]
+            );
+            ties += 1;
         }
     }
+    println!("{hits} hits, {ties} ties at shared edges or vertices");
+    // Measured: 183 hits, 0 ties (seed 5). A tie needs a ray exactly through an edge, which
+    // random rays almost never meet: more than a couple means ids are compared loosely.
+    assert!(ties <= 2, "{ties} ties of {hits} hits");
     assert!(hits > 50, "{hits} hits of 200 rays at the bunny's centre");
 }
 
