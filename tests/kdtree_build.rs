@@ -65,8 +65,10 @@ fn build_in_pool(tris: &[[Vec3; 3]], p: &KdBuildParams, threads: usize) -> KdTre
     pool.install(|| kdtree::build(tris, p, &Progress::new()).unwrap())
 }
 
-/// Checks a scene's hit against the reference (as tests/single_ray.rs does).
-fn check_ray(scene: &Scene, ray: &Ray) {
+/// Checks a scene's hit against the reference (as tests/single_ray.rs does), counting in
+/// `tally` what it excuses near edges.
+fn check_ray(tally: &mut Tally, scene: &Scene, ray: &Ray) {
+    tally.rays += 1;
     let hit = scene.intersect1(ray, 0).unwrap();
     let refs = all_hits(scene.meshes(), ray.org, ray.dir, ray.tnear, ray.tfar);
     let scale = ray
@@ -79,14 +81,18 @@ fn check_ray(scene: &Scene, ray: &Ray) {
     let tol = |t: f64| 1e-4 * t.abs().max(1e-3 * scale) + 1e-6 * scale.min(1.0);
     match refs.first() {
         None => {
-            // The f32 test may catch a ray the f64 reference lets through an edge or vertex.
-            let at_edge = hit.u.min(hit.v).min(1.0 - hit.u - hit.v) < 1e-5;
-            assert!(!hit.is_hit() || at_edge, "false hit {hit:?} for {ray:?}");
+            if hit.is_hit() {
+                // The f32 test may catch a ray the f64 reference lets through an edge or vertex.
+                let at_edge = (hit.u.min(hit.v).min(1.0 - hit.u - hit.v) as f64) < EDGE;
+                assert!(at_edge, "false hit {hit:?} for {ray:?}");
+                tally.edge_false_hits += 1;
+            }
         }
         Some(r0) => {
             if !hit.is_hit() {
-                let near_edge = r0.u.min(r0.v).min(1.0 - r0.u - r0.v) < 1e-5;
+                let near_edge = r0.u.min(r0.v).min(1.0 - r0.u - r0.v) < EDGE;
                 assert!(near_edge, "missed {r0:?} for {ray:?}");
+                tally.edge_misses += 1;
                 return;
             }
             let ok = refs.iter().any(|r| {
@@ -101,9 +107,15 @@ fn check_ray(scene: &Scene, ray: &Ray) {
                 &refs[..refs.len().min(3)]
             );
             assert!(scene.occluded1(ray, 0).unwrap());
+            tally.hits += 1;
         }
     }
 }
+
+/// Rays per 1000 that [`check_ray`] may excuse (edge misses and edge false hits) in one
+/// [`build_and_trace`]. Measured at 6f28c2b: none in any of the runs below (300 to 1500 rays
+/// each); the ceiling leaves 1 of 500 rays, 3 of 1500.
+const EXCUSED_PER_1000: f64 = 2.0;
 
 /// Builds `meshes` with `opts`, checks the tree's invariants on the same input, then traces
 /// `rays` random rays (origins in the box scaled by 2, some axis-parallel) against the reference.
@@ -126,6 +138,7 @@ fn build_and_trace(meshes: Vec<Mesh>, opts: &BuildOptions, rays: usize, seed: u6
     let c = 0.5 * (lo + hi);
     let ext = (hi - lo).max_element();
     let mut rng = Rng::new(seed);
+    let mut tally = Tally::default();
     for i in 0..rays {
         let o = c + Vec3::new(
             rng.range(-1.0, 1.0),
@@ -146,8 +159,9 @@ fn build_and_trace(meshes: Vec<Mesh>, opts: &BuildOptions, rays: usize, seed: u6
                 dir = (d / d.length()).to_array();
             }
         }
-        check_ray(&scene, &Ray::new(o.to_array(), dir));
+        check_ray(&mut tally, &scene, &Ray::new(o.to_array(), dir));
     }
+    tally.assert_excused_at_most(&format!("seed {seed}"), EXCUSED_PER_1000);
 }
 
 #[test]

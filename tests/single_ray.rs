@@ -1,33 +1,60 @@
-//! Single-ray hits against the brute-force double-precision reference.
+//! Single-ray hits against the brute-force double-precision reference, for every intersector.
+//! The misses excused near edges are counted and bounded per test and intersector.
 
 mod common;
 use common::*;
-use kdray::Ray;
+use kdray::{Intersector, Mesh, Ray};
+
+/// Rays per 1000 whose miss may be excused near an edge (see `Tally`), in `Intersector::ALL`
+/// order (TRIACCEL_PLUECKER, WATERTIGHT, MOLLER_TRUMBORE, TRIACCEL_PROJECTION). Measured at
+/// 6f28c2b, the same on every ISA: none in the soup and the sphere-and-grids rays, for every
+/// intersector; the ceilings leave 3 of their 3000 rays.
+const SOUP_EXCUSED: [f64; 4] = [1.0; 4];
+const SPHERE_GRID_EXCUSED: [f64; 4] = [1.0; 4];
+/// Axis-parallel rays along grid lines run exactly through shared edges. Measured: the default
+/// misses 94 of the 601 (156 per 1000: its crack along shared edges, the accuracy issue's; lower
+/// its ceiling as the kernel gets fixed), the other three none (ceiling: 1 of 601).
+const SPLIT_PLANE_EXCUSED: [f64; 4] = [160.0, 2.0, 2.0, 2.0];
 
 #[test]
 fn random_soup_matches_reference() {
-    let mut rng = Rng::new(1);
-    let scene = build(vec![soup(2000, 0.3, &mut rng), soup(500, 0.1, &mut rng)]);
-    for _ in 0..3000 {
-        let org = [
-            rng.range(-2.0, 2.0),
-            rng.range(-2.0, 2.0),
-            rng.range(-2.0, 2.0),
-        ];
-        let ray = Ray::new(org, rng.unit_vector());
-        check(&scene, scene.meshes(), &ray);
+    for (k, bound) in Intersector::ALL.into_iter().zip(SOUP_EXCUSED) {
+        let mut rng = Rng::new(1);
+        let scene = build_for(vec![soup(2000, 0.3, &mut rng), soup(500, 0.1, &mut rng)], k);
+        let mut tally = Tally::default();
+        for _ in 0..3000 {
+            let org = [
+                rng.range(-2.0, 2.0),
+                rng.range(-2.0, 2.0),
+                rng.range(-2.0, 2.0),
+            ];
+            let ray = Ray::new(org, rng.unit_vector());
+            tally.check(&scene, scene.meshes(), &ray);
+        }
+        tally.assert_excused_at_most(&format!("soup {k:?}"), bound);
     }
 }
 
 #[test]
 fn spheres_and_axis_aligned_grids_match_reference() {
-    let mut rng = Rng::new(2);
-    let scene = build(vec![
+    for (k, bound) in Intersector::ALL.into_iter().zip(SPHERE_GRID_EXCUSED) {
+        spheres_and_grids(k, bound);
+    }
+}
+
+fn sphere_and_grids() -> Vec<Mesh> {
+    vec![
         uv_sphere(24, [0.0, 0.0, 0.0], 1.0),
         grid(16, 0, -2.0, 5.0),
         grid(16, 1, 2.0, 5.0),
         grid(16, 2, -2.0, 5.0),
-    ]);
+    ]
+}
+
+fn spheres_and_grids(k: Intersector, bound: f64) {
+    let mut rng = Rng::new(2);
+    let scene = build_for(sphere_and_grids(), k);
+    let mut tally = Tally::default();
     for i in 0..3000 {
         let org = if i % 2 == 0 {
             [
@@ -44,8 +71,9 @@ fn spheres_and_axis_aligned_grids_match_reference() {
             dir = [0.0, 0.0, 0.0];
             dir[i % 3] = if i % 2 == 0 { 1.0 } else { -1.0 };
         }
-        check(&scene, scene.meshes(), &Ray::new(org, dir));
+        tally.check(&scene, scene.meshes(), &Ray::new(org, dir));
     }
+    tally.assert_excused_at_most(&format!("sphere and grids {k:?}"), bound);
 }
 
 /// Rays lying in split planes: axis-parallel, their origin on a grid line (where the SAH puts
@@ -53,13 +81,15 @@ fn spheres_and_axis_aligned_grids_match_reference() {
 /// first hit as if the stack were front to back loses the closer hit in the other child.
 #[test]
 fn rays_in_split_planes_match_reference() {
+    for (k, bound) in Intersector::ALL.into_iter().zip(SPLIT_PLANE_EXCUSED) {
+        rays_in_split_planes(k, bound);
+    }
+}
+
+fn rays_in_split_planes(k: Intersector, bound: f64) {
     let mut rng = Rng::new(3);
-    let scene = build(vec![
-        uv_sphere(24, [0.0, 0.0, 0.0], 1.0),
-        grid(16, 0, -2.0, 5.0),
-        grid(16, 1, 2.0, 5.0),
-        grid(16, 2, -2.0, 5.0),
-    ]);
+    let scene = build_for(sphere_and_grids(), k);
+    let mut tally = Tally::default();
     // The regression case first: x = 0 is a grid line and a split plane, dir.x = -0.
     let ray = Ray {
         org: [0.0, -0.79551935, -2.402494],
@@ -67,18 +97,19 @@ fn rays_in_split_planes_match_reference() {
         dir: [-0.0, -0.0, 1.0],
         tfar: f32::INFINITY,
     };
-    check(&scene, scene.meshes(), &ray);
+    tally.check(&scene, scene.meshes(), &ray);
     assert_eq!(scene.intersect1(&ray, 0).unwrap().geom_id, 3);
-    for k in 0..600 {
-        let axis = k % 3;
+    for j in 0..600 {
+        let axis = j % 3;
         let mut o = [0; 3].map(|_| rng.range(-2.5, 2.5));
-        o[(axis + 1) % 3] = -2.5 + 0.3125 * (k % 17) as f32;
-        if k % 2 == 0 {
+        o[(axis + 1) % 3] = -2.5 + 0.3125 * (j % 17) as f32;
+        if j % 2 == 0 {
             o[(axis + 2) % 3] = 0.0;
         }
-        let zero = if k % 4 < 2 { 0.0 } else { -0.0 };
+        let zero = if j % 4 < 2 { 0.0 } else { -0.0 };
         let mut d = [zero; 3];
-        d[axis] = if k % 5 < 2 { 1.0 } else { -1.0 };
-        check(&scene, scene.meshes(), &Ray::new(o, d));
+        d[axis] = if j % 5 < 2 { 1.0 } else { -1.0 };
+        tally.check(&scene, scene.meshes(), &Ray::new(o, d));
     }
+    tally.assert_excused_at_most(&format!("rays in split planes {k:?}"), bound);
 }

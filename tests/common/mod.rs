@@ -3,8 +3,8 @@
 
 pub mod closed;
 
-use kdray::reference::all_hits;
-use kdray::{BuildOptions, Mesh, Ray, Scene};
+use kdray::reference::{RefHit, all_hits};
+use kdray::{BuildOptions, Intersector, Mesh, Ray, Scene};
 use std::path::PathBuf;
 
 /// xorshift64*: deterministic per seed, fresh inputs per seed.
@@ -177,54 +177,114 @@ pub fn scene_file(name: &str) -> Option<PathBuf> {
     None
 }
 
-/// Checks `scene`'s hit for `ray` against the reference: same triangle unless the reference has
-/// another hit within rounding of the first, t within 1e-5 relative.
-pub fn check(scene: &Scene, meshes: &[Mesh], ray: &Ray) -> bool {
-    let hit = scene.intersect1(ray, 0).unwrap();
-    let refs = all_hits(meshes, ray.org, ray.dir, ray.tnear, ray.tfar);
-    let scale = ray
-        .org
-        .iter()
-        .chain(ray.dir.iter())
-        .fold(1.0f64, |m, c| m.max(c.abs() as f64));
-    let tol = |t: f64| 1e-5 * t.abs().max(1e-3 * scale) + 1e-6;
-    match refs.first() {
-        None => {
-            // A hit the reference misses must be a grazing / edge case: allowed only if the
-            // reference, slightly widened, would see it. Count it as a failure here.
-            assert!(!hit.is_hit(), "false hit {hit:?} for {ray:?}");
-            assert!(!scene.occluded1(ray, 0).unwrap());
-        }
-        Some(r0) => {
-            if !hit.is_hit() {
-                // Misses are only excusable at edges: reference barycentrics at the boundary.
-                let near_edge = r0.u.min(r0.v).min(1.0 - r0.u - r0.v) < 1e-5;
-                assert!(near_edge, "missed {r0:?} for {ray:?}");
-                return false;
-            }
-            let ok = refs.iter().any(|r| {
-                r.geom_id == hit.geom_id
-                    && r.prim_id == hit.prim_id
-                    && (r.t - r0.t).abs() <= tol(r0.t)
-                    && (hit.t as f64 - r.t).abs() <= tol(r.t)
-            });
-            assert!(
-                ok,
-                "hit {hit:?} but reference {:?} for {ray:?}",
-                &refs[..refs.len().min(3)]
-            );
-            assert!(scene.occluded1(ray, 0).unwrap());
-        }
+/// What [`Tally::check`] saw and what it excused, over a run of rays.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Tally {
+    pub rays: usize,
+    /// Reference hits found (same triangle or a tie within rounding).
+    pub hits: usize,
+    /// Reference hits missed, excused because the reference's barycentrics put the hit within
+    /// `EDGE` of an edge: an edge leak of the f32 test, or its rounding the other way.
+    pub edge_misses: usize,
+    /// Hits the reference does not have, excused because the reported barycentrics are within
+    /// `EDGE` of an edge (only `kdtree_build.rs`'s looser check excuses these).
+    pub edge_false_hits: usize,
+}
+
+/// Barycentric distance from an edge within which a disagreement with the reference is excused
+/// (and counted).
+pub const EDGE: f64 = 1e-5;
+
+impl Tally {
+    /// Rays excused per 1000.
+    pub fn excused_per_1000(&self) -> f64 {
+        1000.0 * (self.edge_misses + self.edge_false_hits) as f64 / self.rays.max(1) as f64
     }
-    true
+
+    /// Asserts that at most `per_1000` rays in 1000 needed an excuse: edge leaks past that fail.
+    pub fn assert_excused_at_most(&self, what: &str, per_1000: f64) {
+        println!(
+            "{what}: {self:?}, {:.2} excused per 1000",
+            self.excused_per_1000()
+        );
+        assert!(
+            self.excused_per_1000() <= per_1000,
+            "{what}: {} edge misses and {} edge false hits in {} rays ({:.2} per 1000, at most \
+             {per_1000} allowed)",
+            self.edge_misses,
+            self.edge_false_hits,
+            self.rays,
+            self.excused_per_1000()
+        );
+    }
+
+    /// Checks `scene`'s hit for `ray` against the reference: same triangle unless the reference
+    /// has another hit within rounding of the first, t within 1e-5 relative. A miss is excused
+    /// (and counted) only near an edge; a hit the reference lacks fails. Returns whether the
+    /// scene's answer was checked (not excused).
+    pub fn check(&mut self, scene: &Scene, meshes: &[Mesh], ray: &Ray) -> bool {
+        let refs = all_hits(meshes, ray.org, ray.dir, ray.tnear, ray.tfar);
+        self.check_against(scene, &refs, ray)
+    }
+
+    /// [`Tally::check`] given the reference's hits (`all_hits`), for several scenes of the
+    /// same meshes.
+    pub fn check_against(&mut self, scene: &Scene, refs: &[RefHit], ray: &Ray) -> bool {
+        self.rays += 1;
+        let hit = scene.intersect1(ray, 0).unwrap();
+        let scale = ray
+            .org
+            .iter()
+            .chain(ray.dir.iter())
+            .fold(1.0f64, |m, c| m.max(c.abs() as f64));
+        let tol = |t: f64| 1e-5 * t.abs().max(1e-3 * scale) + 1e-6;
+        match refs.first() {
+            None => {
+                assert!(!hit.is_hit(), "false hit {hit:?} for {ray:?}");
+                assert!(!scene.occluded1(ray, 0).unwrap());
+            }
+            Some(r0) => {
+                if !hit.is_hit() {
+                    // Misses are only excusable at edges: reference barycentrics at the boundary.
+                    let near_edge = r0.u.min(r0.v).min(1.0 - r0.u - r0.v) < EDGE;
+                    assert!(near_edge, "missed {r0:?} for {ray:?}");
+                    self.edge_misses += 1;
+                    return false;
+                }
+                let ok = refs.iter().any(|r| {
+                    r.geom_id == hit.geom_id
+                        && r.prim_id == hit.prim_id
+                        && (r.t - r0.t).abs() <= tol(r0.t)
+                        && (hit.t as f64 - r.t).abs() <= tol(r.t)
+                });
+                assert!(
+                    ok,
+                    "hit {hit:?} but reference {:?} for {ray:?}",
+                    &refs[..refs.len().min(3)]
+                );
+                assert!(scene.occluded1(ray, 0).unwrap());
+                self.hits += 1;
+            }
+        }
+        true
+    }
 }
 
 pub fn build(meshes: Vec<Mesh>) -> Scene {
+    build_for(meshes, Intersector::default())
+}
+
+/// A scene of `meshes` built with `intersector`, the other options default.
+pub fn build_for(meshes: Vec<Mesh>, intersector: Intersector) -> Scene {
     let mut s = Scene::new();
     for m in meshes {
         s.add_mesh(m).unwrap();
     }
-    s.build(&BuildOptions::default()).unwrap();
+    s.build(&BuildOptions {
+        intersector,
+        ..BuildOptions::default()
+    })
+    .unwrap();
     s
 }
 
