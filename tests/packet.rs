@@ -4,6 +4,7 @@
 mod common;
 use common::*;
 use kdray::kernels::dispatch::{CpuFeatures, Isa, choose};
+use kdray::traverse::stats;
 use kdray::{
     BuildOptions, ErrorKind, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene, flags,
 };
@@ -209,13 +210,156 @@ fn shadow_tile(scene: &Scene, tile: &[Ray; 16], light: [f32; 3]) -> ([Ray; 16], 
     (rays, valid)
 }
 
-fn random_rays(rng: &mut Rng, n: usize, extent: f32) -> Vec<Ray> {
+/// `n` packets of random rays, origins in the cube of half-side `extent` about the origin, each
+/// packet's lanes in `groups` octants (1, 2 or 4) of `16 / groups` lanes each, in runs: at least
+/// `DEFAULT_MIXED_MIN_LANES` (4) lanes per octant, so every lane that meets the scene's box
+/// goes through the packet walk (in a mixed packet, as long as all of an octant's lanes do).
+fn octant_packets(rng: &mut Rng, n: usize, extent: f32, groups: usize) -> Vec<[Ray; 16]> {
+    assert!(matches!(groups, 1 | 2 | 4));
     (0..n)
         .map(|_| {
-            let o = [0; 3].map(|_| rng.range(-extent, extent));
-            Ray::new(o, rng.unit_vector())
+            // `groups` distinct octants.
+            let mut octants = Vec::new();
+            while octants.len() < groups {
+                let o = (rng.next_u64() >> 40) as usize % 8;
+                if !octants.contains(&o) {
+                    octants.push(o);
+                }
+            }
+            std::array::from_fn(|i| {
+                let o = octants[i / (16 / groups)];
+                let org = [0; 3].map(|_| rng.range(-extent, extent));
+                let d = rng.unit_vector();
+                let dir = std::array::from_fn(|a| {
+                    let sign = if o >> a & 1 != 0 { -1.0 } else { 1.0 };
+                    sign * d[a].abs()
+                });
+                Ray::new(org, dir)
+            })
         })
         .collect()
+}
+
+/// `n` bundles of 16 rays for streams: random origins in the cube of half-side `extent`,
+/// directions in one octant within the cone a stream run accepts (cosine at least
+/// `stream::MIN_COS` = 0.8 to the bundle's first ray).
+fn bundles(rng: &mut Rng, n: usize, extent: f32) -> Vec<[Ray; 16]> {
+    let octant = |d: &[f32; 3]| d.map(|c| c.is_sign_negative());
+    (0..n)
+        .map(|_| {
+            let lead = rng.unit_vector();
+            std::array::from_fn(|i| {
+                let org = [0; 3].map(|_| rng.range(-extent, extent));
+                if i == 0 {
+                    return Ray::new(org, lead);
+                }
+                loop {
+                    let w = rng.unit_vector();
+                    let d = normalize([0, 1, 2].map(|a| lead[a] + 0.5 * w[a]));
+                    let cos = (0..3).map(|a| d[a] * lead[a]).sum::<f32>();
+                    if octant(&d) == octant(&lead) && cos >= 0.85 {
+                        return Ray::new(org, d);
+                    }
+                }
+            })
+        })
+        .collect()
+}
+
+/// What the stats counters (feature `stats`) say the packet and stream calls traced: lanes
+/// that met the scene's box (counted by single rays, which walk only those), and how many of
+/// them the calls traced as single rays instead of in a packet walk.
+#[derive(Default)]
+struct Walked {
+    streams: usize,
+    packet_lanes: u64,
+    packet_single: u64,
+    stream_rays: u64,
+    stream_single: u64,
+}
+
+impl Walked {
+    /// Counts one `intersect16` of `rays` (every lane valid).
+    fn packet(&mut self, scene: &Scene, rays: &[Ray; 16]) {
+        if !stats::ENABLED {
+            return;
+        }
+        stats::take();
+        for r in rays {
+            scene.intersect1(r, 0).unwrap();
+        }
+        self.packet_lanes += stats::take().single_rays;
+        let mut packet = RayPacket16::default();
+        for (i, r) in rays.iter().enumerate() {
+            packet.set(i, r);
+        }
+        let mut hits = HitPacket16::default();
+        scene
+            .intersect16(&[true; 16], &packet, &mut hits, flags::DEFAULT)
+            .unwrap();
+        let s = stats::take();
+        assert_eq!(s.packet_rays_single, s.single_rays, "{s:?}");
+        self.packet_single += s.single_rays;
+    }
+
+    /// Counts one `intersect_stream` of `rays`.
+    fn stream(&mut self, scene: &Scene, rays: &[Ray]) {
+        if !stats::ENABLED {
+            return;
+        }
+        self.streams += 1;
+        stats::take();
+        for r in rays {
+            scene.intersect1(r, 0).unwrap();
+        }
+        self.stream_rays += stats::take().single_rays;
+        let mut hits = vec![Hit::default(); rays.len()];
+        scene
+            .intersect_stream(rays, &mut hits, flags::DEFAULT)
+            .unwrap();
+        self.stream_single += stats::take().single_rays;
+    }
+
+    /// Every lane and stream ray that met the box went through a packet walk. Without the
+    /// feature there is nothing to assert: `.ci/run` runs this suite with `--features stats`
+    /// and `KDRAY_REQUIRE_STATS=1`, which fails here if the counters are missing.
+    fn assert_all(&self, what: &str) {
+        if !stats::ENABLED {
+            assert!(
+                std::env::var_os("KDRAY_REQUIRE_STATS").is_none_or(|v| v != "1"),
+                "KDRAY_REQUIRE_STATS=1 but the stats counters are compiled out (--features stats)"
+            );
+            eprintln!("{what}: lanes traced by packet walks not counted (feature `stats` off)");
+            return;
+        }
+        println!(
+            "{what}: the packet walk traced {} of the {} packet lanes that met the scene box",
+            self.packet_lanes - self.packet_single,
+            self.packet_lanes
+        );
+        if self.streams > 0 {
+            println!(
+                "{what}: and {} of the {} stream rays",
+                self.stream_rays - self.stream_single,
+                self.stream_rays
+            );
+        }
+        assert!(self.packet_lanes > 0, "{what}: no packet lane met the box");
+        assert!(
+            self.streams == 0 || self.stream_rays > 0,
+            "{what}: no stream ray met the box"
+        );
+        assert_eq!(
+            self.packet_single, 0,
+            "{what}: {} of {} packet lanes traced as single rays",
+            self.packet_single, self.packet_lanes
+        );
+        assert_eq!(
+            self.stream_single, 0,
+            "{what}: {} of {} stream rays traced as single rays",
+            self.stream_single, self.stream_rays
+        );
+    }
 }
 
 /// Lanes that must miss whatever the scene: NaN, infinities, zero direction, tnear > tfar.
@@ -396,19 +540,30 @@ fn procedural_coherent_and_mixed_packets_match_single_rays() {
 
 #[test]
 fn random_rays_match_single_rays() {
+    let mut walked = Walked::default();
     for k in Intersector::ALL {
         let mut rng = Rng::new(12);
         let scene = build(vec![soup(3000, 0.3, &mut rng), soup(500, 0.1, &mut rng)], k);
-        let rays = random_rays(&mut rng, 16 * 120, 2.0);
-        for chunk in rays.chunks(16) {
-            let tile: [Ray; 16] = chunk.try_into().unwrap();
-            check_packet(&scene, &tile, &[true; 16]);
+        // Random rays packed by octant: lanes of a mixed-sign packet whose octant holds fewer
+        // than 4 of them would go through single::trace, the code they are compared with.
+        // Whole packets in one octant, origins also outside the box; packets of 2 and 4 octants
+        // (8 and 4 lanes each), origins inside the box so that every lane is active.
+        let mut packets = octant_packets(&mut rng, 40, 2.0, 1);
+        packets.extend(octant_packets(&mut rng, 40, 1.0, 2));
+        packets.extend(octant_packets(&mut rng, 40, 1.0, 4));
+        for tile in &packets {
+            check_packet(&scene, tile, &[true; 16]);
+            walked.packet(&scene, tile);
         }
-        check_stream(&scene, &rays);
+        // Streams pack runs of rays within a cone: coherent bundles with random origins.
+        let bundles: Vec<Ray> = bundles(&mut rng, 40, 1.5).into_iter().flatten().collect();
+        check_stream(&scene, &bundles);
+        walked.stream(&scene, &bundles);
         // Coherent rays through the soup too.
         let tiles = camera_tiles([0.0, 0.0, 0.0], 3.0, 32, 2);
         check_tiles(&scene, &tiles, &mut rng);
     }
+    walked.assert_all("random rays");
 }
 
 /// Axis-parallel rays (zero and negative-zero components), rays in a grid's plane, and origins
@@ -539,17 +694,18 @@ fn check_real(name: &str, aap: bool, intersector: Intersector, seed: u64) {
         let (rays, valid) = shadow_tile(&scene, tile, light);
         check_packet(&scene, &rays, &valid);
     }
-    // Random rays from inside the box.
-    let rays: Vec<Ray> = random_rays(&mut rng, 16 * 40, 0.5 * r)
-        .into_iter()
-        .map(|ray| Ray {
+    // Random rays about the box's centre, each packet in one octant (so that the packet walk
+    // traces every lane that meets the box).
+    let mut walked = Walked::default();
+    for tile in octant_packets(&mut rng, 40, 0.5 * r, 1) {
+        let tile = tile.map(|ray| Ray {
             org: [0, 1, 2].map(|k| ray.org[k] + c[k]),
             ..ray
-        })
-        .collect();
-    for chunk in rays.chunks(16) {
-        check_packet(&scene, &chunk.try_into().unwrap(), &[true; 16]);
+        });
+        check_packet(&scene, &tile, &[true; 16]);
+        walked.packet(&scene, &tile);
     }
+    walked.assert_all(name);
 }
 
 #[test]
