@@ -336,37 +336,68 @@ fn sweep_options() -> BuildOptions {
     }
 }
 
-/// Run by `every_allocation_of_a_build_may_fail` in a child process (this test binary again),
-/// with `KDRAY_OOM_SWEEP=n`: refuses the n-th allocation of a rebuild. An abort
-/// there kills only the child.
+/// A sweep's refusals, `KDRAY_OOM_SWEEP="first step count"`: allocation n of a rebuild for n =
+/// first, first + step, ... below count.
+fn sweep_spec(spec: &str) -> (usize, usize, usize) {
+    let v: Vec<usize> = spec.split(' ').map(|x| x.parse().unwrap()).collect();
+    assert!(v.len() == 3 && v[1] > 0, "KDRAY_OOM_SWEEP={spec:?}");
+    (v[0], v[1], v[2])
+}
+
+/// Run by `every_allocation_of_a_build_may_fail` in a child process (this test binary again,
+/// with `--ignored`; ignored in a normal run, where it would have nothing to do): rebuilds the
+/// scene once per allocation named by `KDRAY_OOM_SWEEP` ([`sweep_spec`]), refusing that one,
+/// and prints a `SWEEP n:` line per refusal. An abort there kills only the child; the parent
+/// starts another child after the allocation that aborted.
 #[test]
+#[ignore = "the child of every_allocation_of_a_build_may_fail, which runs it with KDRAY_OOM_SWEEP"]
 fn sweep_child() {
-    let Some(n) = std::env::var("KDRAY_OOM_SWEEP").ok() else {
-        return;
-    };
-    let n: usize = n.parse().unwrap();
+    let spec = std::env::var("KDRAY_OOM_SWEEP").expect(
+        "sweep_child is every_allocation_of_a_build_may_fail's child: KDRAY_OOM_SWEEP unset",
+    );
+    let (first, step, count) = sweep_spec(&spec);
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut s = sweep_scene();
     s.build(&sweep_options()).unwrap();
     let before = hits(&s);
     BACKTRACE.store(true, SeqCst);
-    let armed = arm(SWEEP_MIN, n);
-    let r = s.build(&sweep_options());
-    drop(armed);
-    match r {
-        Ok(()) => println!("SWEEP {n}: built"),
-        Err(e) => {
-            assert_eq!(e.kind(), ErrorKind::OutOfMemory, "{e}");
-            assert!(s.is_built());
-            assert_eq!(hits(&s), before, "a failed build changed the scene");
-            println!("SWEEP {n}: out of memory ({e})");
+    for n in (first..count).step_by(step) {
+        let armed = arm(SWEEP_MIN, n);
+        let r = s.build(&sweep_options());
+        drop(armed);
+        // The n-th allocation was there to refuse: the rebuild makes the allocations the parent
+        // counted, in the same order.
+        assert_eq!(
+            FAILED.load(SeqCst),
+            1,
+            "SWEEP {n}: nothing refused (a rebuild made fewer than the {count} allocations counted)"
+        );
+        match r {
+            Ok(()) => {
+                assert_eq!(hits(&s), before, "a rebuild changed the hits");
+                println!("SWEEP {n}: built");
+            }
+            Err(e) => {
+                assert_eq!(e.kind(), ErrorKind::OutOfMemory, "{e}");
+                assert!(s.is_built());
+                assert_eq!(hits(&s), before, "a failed build changed the scene");
+                println!("SWEEP {n}: out of memory ({e})");
+            }
         }
     }
 }
 
-/// Refuses, in turn, each allocation of at least `SWEEP_MIN` bytes that a build makes: each build must end with `OutOfMemory` or success, never an abort.
+/// Refusals of a sweep by default: every `SAMPLE_STEP`-th allocation (0, 8, 16, ...: 97 of the
+/// 769 at 6f28c2b, about 4 s). `KDRAY_OOM_STEP=1` refuses each one in turn, which `.ci/run` runs
+/// as a step of its own (about 30 s on 2 cores).
+const SAMPLE_STEP: usize = 8;
+
+/// Refuses, in turn, each allocation of at least `SWEEP_MIN` bytes that a build makes (every
+/// `KDRAY_OOM_STEP`-th, default [`SAMPLE_STEP`]), each in a rebuild of its own: each must end
+/// with `OutOfMemory` and the scene as it was, never an abort. Debug builds also allocate for
+/// their consistency checks (`kdtree::build::check_work`), which give up when refused: there the
+/// build may succeed, with the same tree.
 #[test]
-#[ignore = "slow (a child process per refused allocation): cargo test --test oom -- --ignored"]
 fn every_allocation_of_a_build_may_fail() {
     let count = {
         let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -378,33 +409,89 @@ fn every_allocation_of_a_build_may_fail() {
         usize::MAX - FAIL_SKIP.load(SeqCst)
     };
     println!("a build makes {count} allocations of at least {SWEEP_MIN} bytes");
-    // Every 16th or so by default; KDRAY_OOM_STEP=1 refuses each one in turn.
-    let step = std::env::var("KDRAY_OOM_STEP")
+    // The scene's build makes 769 at 6f28c2b: far fewer would mean the sweep tests little.
+    assert!(count > 300, "only {count} allocations to refuse");
+    let step: usize = std::env::var("KDRAY_OOM_STEP")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(count.div_ceil(48))
+        .unwrap_or(SAMPLE_STEP)
         .max(1);
+    let want: Vec<usize> = (0..count).step_by(step).collect();
+    let mut seen = vec![None::<bool>; count];
     let mut aborted = Vec::new();
-    for n in (0..count).step_by(step) {
+    let mut next = 0;
+    while next < want.len() {
         let out = std::process::Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "sweep_child", "--nocapture", "--test-threads=1"])
-            .env("KDRAY_OOM_SWEEP", n.to_string())
+            .args([
+                "--ignored",
+                "--exact",
+                "sweep_child",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env("KDRAY_OOM_SWEEP", format!("{} {step} {count}", want[next]))
             .env("RUST_BACKTRACE", "1")
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
-        // libtest prints "test sweep_child ... " before the child's own line.
-        if let Some(at) = stdout.find("SWEEP ") {
-            println!("{}", stdout[at..].lines().next().unwrap_or(""));
+        for line in stdout.lines() {
+            // libtest prints "test sweep_child ... " before the child's first line.
+            let Some(at) = line.find("SWEEP ") else {
+                continue;
+            };
+            let rest = &line[at + 6..];
+            let (n, what) = rest.split_once(": ").unwrap();
+            seen[n.parse::<usize>().unwrap()] = Some(what.starts_with("out of memory"));
         }
-        if !out.status.success() {
-            let stderr = String::from_utf8_lossy(&out.stderr);
-            println!("SWEEP {n}: {} \n{stderr}", out.status);
-            aborted.push(n);
+        let done = want[next..]
+            .iter()
+            .take_while(|&&n| seen[n].is_some())
+            .count();
+        if out.status.success() {
+            assert!(stdout.contains("1 passed"), "child: {stdout}");
+            assert_eq!(
+                next + done,
+                want.len(),
+                "the child skipped refusals: {stdout}"
+            );
+            break;
         }
+        // The child died at the first refusal it did not report: its last backtrace is that
+        // refusal's (or its panic message follows it).
+        let n = want[next + done];
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let last = stderr.rfind("refused ").unwrap_or(0);
+        println!("SWEEP {n}: {}\n{}", out.status, &stderr[last..]);
+        aborted.push(n);
+        next += done + 1;
     }
+    let built: Vec<usize> = want
+        .iter()
+        .copied()
+        .filter(|&n| seen[n] == Some(false))
+        .collect();
+    println!(
+        "refused {} of {count} allocations in turn: {} answered out of memory, {} built anyway \
+         (debug checks), {} aborted",
+        want.len(),
+        want.iter().filter(|&&n| seen[n] == Some(true)).count(),
+        built.len(),
+        aborted.len()
+    );
     assert!(
         aborted.is_empty(),
         "builds aborted or failed when allocation {aborted:?} was refused (see above)"
+    );
+    // Measured at 6f28c2b with debug assertions (the test profile): 397 of the 769 answer out
+    // of memory, the other 372 are the debug checks'. Without them every refusal must.
+    if !cfg!(debug_assertions) {
+        assert!(
+            built.is_empty(),
+            "refusing allocations {built:?} did not fail the build"
+        );
+    }
+    assert!(
+        built.len() < want.len(),
+        "no refusal failed the build: the sweep refused nothing the build needs"
     );
 }
