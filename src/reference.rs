@@ -49,8 +49,25 @@ pub fn plane_hit(org: [f32; 3], dir: [f32; 3], p: [[f32; 3]; 3]) -> Option<(f64,
     Some((t, u, v))
 }
 
+/// Whether the reference can hit a triangle, decided in double precision on its own (not with
+/// the scene's `is_valid_triangle`, so that a valid triangle the scene wrongly drops shows as a
+/// miss): finite corners and a non-zero normal in f64 (which cannot overflow for f32 corners,
+/// and is zero for collinear corners up to f64 rounding).
+///
+/// The scene decides in f32 and also drops triangles whose f32 normal overflows (edges beyond
+/// about 1e19) or underflows to zero (products of edge components below about 1e-45, e.g. edges
+/// below about 1e-23): tests keep their triangles inside that range, where both agree.
+pub fn is_valid(p: [[f32; 3]; 3]) -> bool {
+    if !p.iter().flatten().all(|c| c.is_finite()) {
+        return false;
+    }
+    let v = p.map(|c| DVec3::from(c.map(f64::from)));
+    let n = (v[1] - v[0]).cross(v[2] - v[0]);
+    n != DVec3::ZERO
+}
+
 /// Closest hit over all meshes (ties to the lower mesh, then triangle index), skipping
-/// triangles that are degenerate in single precision, as the scene does.
+/// triangles that are degenerate in double precision ([`is_valid`]).
 pub fn closest_hit(
     meshes: &[Mesh],
     org: [f32; 3],
@@ -61,11 +78,10 @@ pub fn closest_hit(
     let mut best: Option<RefHit> = None;
     for (g, m) in meshes.iter().enumerate() {
         for i in 0..m.triangle_count() {
-            let c = m.triangle(i);
-            if !crate::geometry::mesh::is_valid_triangle(&c) {
+            let p = m.triangle(i).map(|v| v.to_array());
+            if !is_valid(p) {
                 continue;
             }
-            let p = c.map(|v| v.to_array());
             if let Some((t, u, v)) = intersect_triangle(org, dir, p, tnear as f64, tfar as f64)
                 && best.is_none_or(|b| t < b.t)
             {
@@ -83,6 +99,7 @@ pub fn closest_hit(
 }
 
 /// All hits of a ray, sorted by t: lets a test accept either of two hits within rounding.
+/// Skips the triangles [`is_valid`] refuses.
 pub fn all_hits(
     meshes: &[Mesh],
     org: [f32; 3],
@@ -93,13 +110,11 @@ pub fn all_hits(
     let mut v = Vec::new();
     for (g, m) in meshes.iter().enumerate() {
         for i in 0..m.triangle_count() {
-            let c = m.triangle(i);
-            if !crate::geometry::mesh::is_valid_triangle(&c) {
+            let p = m.triangle(i).map(|v| v.to_array());
+            if !is_valid(p) {
                 continue;
             }
-            if let Some((t, u, vv)) =
-                intersect_triangle(org, dir, c.map(|v| v.to_array()), tnear as f64, tfar as f64)
-            {
+            if let Some((t, u, vv)) = intersect_triangle(org, dir, p, tnear as f64, tfar as f64) {
                 v.push(RefHit {
                     t,
                     u,

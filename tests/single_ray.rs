@@ -113,3 +113,82 @@ fn rays_in_split_planes(k: Intersector, bound: f64) {
     }
     tally.assert_excused_at_most(&format!("rays in split planes {k:?}"), bound);
 }
+
+/// Thin but valid triangles, slivers with the apex near the long edge and needles with a short
+/// base, valid in f64 and in f32, with widths down to 1e-4 of their length: every intersector
+/// hits them where the reference hits them well inside (barycentrics at least 0.1, so at least
+/// 1e-5 of the length, 80 f32 ulps, from an edge), on the same triangle. The reference decides
+/// validity in f64 on its own (`reference::is_valid`), so a valid triangle the scene wrongly
+/// drops shows here as a miss.
+#[test]
+fn thin_valid_triangles_are_hit_where_the_reference_hits_well_inside() {
+    use glam::Vec3;
+    use kdray::reference;
+    let mut rng = Rng::new(4);
+    let tris: Vec<[[f32; 3]; 3]> = (0..400)
+        .map(|i| {
+            let a = Vec3::from([0; 3].map(|_| rng.range(-1.0, 1.0)));
+            let axis = Vec3::from(rng.unit_vector());
+            let len = rng.range(0.2, 1.0);
+            let b = a + len * axis;
+            let perp = axis.cross(Vec3::from(rng.unit_vector())).normalize();
+            // Width 1e-2 to 1e-4 of the length, log-uniform.
+            let w = len * 10f32.powf(-rng.range(2.0, 4.0));
+            let c = if i % 2 == 0 {
+                a + rng.range(0.2, 0.8) * (b - a) + w * perp
+            } else {
+                a + w * perp
+            };
+            [a, b, c].map(|x| x.to_array())
+        })
+        .collect();
+    for t in &tris {
+        let v = t.map(Vec3::from);
+        assert!(kdray::geometry::mesh::is_valid_triangle(&v), "{t:?}");
+        assert!(reference::is_valid(*t), "{t:?}");
+    }
+    let meshes = vec![triangle_list(&tris)];
+    let scenes = Intersector::ALL.map(|k| build_for(meshes.clone(), k));
+    let mut compared = 0;
+    let mut worst = [0f64; 4];
+    for n in 0..4000 {
+        let p = tris[n % tris.len()].map(Vec3::from);
+        let (u, v) = (rng.range(0.15, 0.7), rng.range(0.15, 0.7));
+        let (u, v) = if u + v > 0.85 {
+            (0.85 - v, 0.85 - u)
+        } else {
+            (u, v)
+        };
+        let target = p[0] + u * (p[1] - p[0]) + v * (p[2] - p[0]);
+        let org = target + 2.0 * Vec3::from(rng.unit_vector());
+        let ray = Ray::new(org.to_array(), (target - org).to_array());
+        let Some(want) = reference::closest_hit(&meshes, ray.org, ray.dir, ray.tnear, ray.tfar)
+        else {
+            continue;
+        };
+        let q = meshes[0].triangle(want.prim_id as usize);
+        let normal = (q[1] - q[0]).cross(q[2] - q[0]).normalize();
+        let cos = normal.dot(Vec3::from(ray.dir).normalize()).abs();
+        // Well inside, and not grazing.
+        if want.u.min(want.v).min(1.0 - want.u - want.v) < 0.1 || cos < 0.2 {
+            continue;
+        }
+        compared += 1;
+        for (k, s) in Intersector::ALL.iter().zip(&scenes) {
+            let h = s.intersect1(&ray, 0).unwrap();
+            assert!(
+                h.is_hit() && h.prim_id == want.prim_id,
+                "{k:?}: {h:?} but reference {want:?} on {:?} for {ray:?}",
+                tris[want.prim_id as usize]
+            );
+            // The right triangle, at about its t: t's accuracy on slivers is stability.rs's
+            // (measured worst here: 4.5e-7 for the default, 4.4e-5 WATERTIGHT, 1.0e-3
+            // MOLLER_TRUMBORE, 3.5e-7 TRIACCEL_PROJECTION).
+            let rel = (h.t as f64 - want.t).abs() / want.t;
+            assert!(rel < 1e-2, "{k:?}: t {} but reference {want:?}", h.t);
+            worst[*k as usize] = worst[*k as usize].max(rel);
+        }
+    }
+    println!("{compared} rays well inside thin triangles; worst relative t error {worst:?}");
+    assert!(compared > 1000, "only {compared} rays compared");
+}
