@@ -11,10 +11,12 @@ use kdray::{Intersector, Mesh, Ray};
 /// intersector; the ceilings leave 3 of their 3000 rays.
 const SOUP_EXCUSED: [f64; 4] = [1.0; 4];
 const SPHERE_GRID_EXCUSED: [f64; 4] = [1.0; 4];
-/// Axis-parallel rays along grid lines run exactly through shared edges. Measured: the default
-/// misses 94 of the 601 (156 per 1000: its crack along shared edges, the accuracy issue's; lower
-/// its ceiling as the kernel gets fixed), the other three none (ceiling: 1 of 601).
-const SPLIT_PLANE_EXCUSED: [f64; 4] = [160.0, 2.0, 2.0, 2.0];
+/// Axis-parallel rays along grid lines run exactly through shared edges. Measured: no intersector
+/// misses any of the 601 (the default missed 94 before its edge tolerance); MOLLER_TRUMBORE
+/// reports the neighbour across the edge for 13 (its two triangles' t differ by a rounding, and
+/// both pass the tolerant edge test), the others none. Ceilings: 1 of 601, and 18 for
+/// MOLLER_TRUMBORE.
+const SPLIT_PLANE_EXCUSED: [f64; 4] = [2.0, 2.0, 30.0, 2.0];
 
 #[test]
 fn random_soup_matches_reference() {

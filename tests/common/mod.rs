@@ -257,6 +257,15 @@ impl Tally {
                         && (r.t - r0.t).abs() <= tol(r0.t)
                         && (hit.t as f64 - r.t).abs() <= tol(r.t)
                 });
+                // A ray through an edge may report the neighbour across it, which the reference
+                // misses by a rounding (within the kernels' edge tolerance): excused, counted.
+                let at_edge = r0.u.min(r0.v).min(1.0 - r0.u - r0.v) < EDGE
+                    && (hit.t as f64 - r0.t).abs() <= tol(r0.t);
+                if !ok && at_edge {
+                    assert!(scene.occluded1(ray, 0).unwrap());
+                    self.edge_false_hits += 1;
+                    return true;
+                }
                 assert!(
                     ok,
                     "hit {hit:?} but reference {:?} for {ray:?}",
