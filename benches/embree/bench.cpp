@@ -7,6 +7,11 @@
 // rtcIntersect1 / rtcOccluded1. Contestants alternate within every round so machine drift hits all
 // of them alike; figures are medians over the rounds with their min..max.
 //
+// Incoherent workloads (issue 14), on one thread and on T: random rays (origins in the scene's box,
+// random directions) and one diffuse bounce per primary hit of the model inside a closed room,
+// each traced with kdr_intersect1 / rtcIntersect1, kdr_intersect_stream / rtcIntersect1M and
+// kdr_occluded1 / rtcOccluded1 over ray arrays made beforehand, the same rays for both.
+//
 // Both libraries get the very same triangles, in the same order, from one OBJ loader below that
 // triangulates exactly as tobj does inside kdr_scene_add_obj (checked at run time), so prim ids
 // can be compared pixel by pixel.
@@ -749,6 +754,9 @@ struct Options {
   bool kdray_variants = false;  // also trace kdray with mailboxing and without the axis-aligned path
   bool lib_cycles = false;      // time each library call with the TSC
   bool call_cost = false;       // per-call cycles of single-ray calls, one thread
+  bool frames = true;           // trace the frames (off: --only-incoherent)
+  bool incoherent = true;       // the incoherent workloads (random rays, diffuse bounces)
+  int rays = 300000;            // rays per incoherent workload
   std::string embree_config;
   std::string ppm;  // write images with this prefix
 };
@@ -772,7 +780,12 @@ void usage() {
       "  --no-obj-check       skip checking the loader against kdr_scene_add_obj\n"
       "  --embree-config STR  extra rtcNewDevice config, e.g. verbose=1\n"
       "  --ppm PREFIX         write PREFIX-<scene>-<contestant>.ppm images\n"
-      "  --smoke              64x64, 1 round, 1 build: a seconds-long run for CI\n"
+      "  --no-incoherent      skip the incoherent workloads (random rays, diffuse bounces)\n"
+      "  --only-incoherent    the incoherent workloads only (no frames)\n"
+      "  --incoherent         run the incoherent workloads (the default)\n"
+      "  --rays N             rays per incoherent workload (default 300000; bounce: a\n"
+      "                       round(sqrt(N)) squared image)\n"
+      "  --smoke              64x64, 1 round, 1 build, 4096 incoherent rays: seconds, for CI\n"
       "  --lib-cycles         also report TSC cycles per library call (primary packets with and\n"
       "                       without a hit, shadow packets; the same for single rays): the\n"
       "                       libraries without the harness (adds a little harness time to both)\n"
@@ -791,7 +804,7 @@ int to_int(const char *s, const char *opt) {
 
 Options parse_args(int argc, char **argv) {
   Options o;
-  bool rounds_set = false, build_rounds_set = false, size_set = false;
+  bool rounds_set = false, build_rounds_set = false, size_set = false, rays_set = false;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     auto val = [&]() -> const char * {
@@ -837,6 +850,14 @@ Options parse_args(int argc, char **argv) {
       o.ppm = val();
     } else if (a == "--smoke") {
       o.smoke = true;
+    } else if (a == "--incoherent") {
+      o.incoherent = true;
+    } else if (a == "--no-incoherent") {
+      o.incoherent = false;
+    } else if (a == "--only-incoherent") {
+      o.incoherent = true, o.frames = false;
+    } else if (a == "--rays") {
+      o.rays = to_int(val(), "--rays"), rays_set = true;
     } else if (a == "-h" || a == "--help") {
       usage();
       std::exit(0);
@@ -849,10 +870,12 @@ Options parse_args(int argc, char **argv) {
     if (!size_set) o.size = 64;
     if (!rounds_set) o.rounds = 1;
     if (!build_rounds_set) o.build_rounds = 1;
+    if (!rays_set) o.rays = 4096;
   }
   if (o.only_embree_build && !build_rounds_set) o.build_rounds = rounds_set ? o.rounds : 7;
   if (o.size < 4 || o.size % 4) die("--size must be a positive multiple of 4");
   if (o.rounds < 1 || o.build_rounds < 1 || o.threads < 1) die("--rounds, --build-rounds, --threads must be >= 1");
+  if (o.rays < 1) die("--rays must be >= 1");
   return o;
 }
 
@@ -1047,6 +1070,451 @@ void call_cost(const std::string &name, const View &v, const KdrScene *ks, RTCSc
   if (sink == 12345.0f) std::printf(" \n");  // keeps the results live
 }
 
+// ------------------------------------------------------------------------------------------------
+// Incoherent rays (issue 14): what a path tracer traces after its first hit. Every ray is made
+// before the timing starts, in both libraries' layouts, so both trace the very same rays; the
+// calls run over those arrays in chunks of kChunk rays that the threads take from an atomic
+// counter. Only the library calls are timed (Embree writes into its rays, so its arrays are
+// refreshed from a pristine copy before each run, untimed).
+
+constexpr int kChunk = 256;
+
+// splitmix64 with fixed seeds: every run, thread count and library gets the same rays.
+struct Rng {
+  uint64_t s;
+  explicit Rng(uint64_t seed) : s(seed) {}
+  uint64_t next() {
+    uint64_t z = (s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+  }
+  float uniform() { return (float)(next() >> 40) * (1.0f / 16777216.0f); }  // [0, 1)
+};
+
+V3 uniform_direction(Rng &r) {
+  float z = 1.0f - 2.0f * r.uniform(), phi = 2.0f * 3.14159265f * r.uniform();
+  float s = std::sqrt(std::max(0.0f, 1.0f - z * z));
+  return {s * std::cos(phi), s * std::sin(phi), z};
+}
+
+// Cosine-weighted about unit n: uniform on the disc, projected up onto the hemisphere (with an
+// orthonormal basis after Duff et al. 2017).
+V3 cosine_direction(V3 n, Rng &r) {
+  float sign = std::copysign(1.0f, n.z), a = -1.0f / (sign + n.z), c = n.x * n.y * a;
+  V3 t{1.0f + sign * n.x * n.x * a, sign * c, -sign * n.x}, b{c, sign + n.y * n.y * a, -n.y};
+  float r1 = r.uniform(), r2 = r.uniform();
+  float phi = 2.0f * 3.14159265f * r1, rad = std::sqrt(r2);
+  return normalize(t * (rad * std::cos(phi)) + b * (rad * std::sin(phi)) +
+                   n * std::sqrt(std::max(0.0f, 1.0f - r2)));
+}
+
+enum class Call { SINGLE, STREAM, OCCLUDED };
+const char *call_name(Call c) { return c == Call::SINGLE ? "single" : c == Call::STREAM ? "stream" : "occluded"; }
+const char *call_calls(Call c) {
+  return c == Call::SINGLE   ? "kdr_intersect1 / rtcIntersect1"
+         : c == Call::STREAM ? "kdr_intersect_stream / rtcIntersect1M, 256 rays per call"
+                             : "kdr_occluded1 / rtcOccluded1";
+}
+
+// One workload's rays for both libraries: closest-hit queries and occlusion queries.
+struct RaySet {
+  std::string workload;  // "random" or "bounce"
+  const KdrScene *ks = nullptr;
+  RTCScene es = nullptr;
+  std::vector<KdrRay> rays, occ_rays;
+  std::vector<RTCRayHit> e_rays;  // pristine copies in Embree's layout
+  std::vector<RTCRay> e_occ_rays;
+  size_t count(Call c) const { return c == Call::OCCLUDED ? occ_rays.size() : rays.size(); }
+};
+
+RTCRay to_embree(const KdrRay &k) {
+  RTCRay r;
+  r.org_x = k.org[0], r.org_y = k.org[1], r.org_z = k.org[2];
+  r.dir_x = k.dir[0], r.dir_y = k.dir[1], r.dir_z = k.dir[2];
+  r.tnear = k.tnear, r.tfar = k.tfar;
+  r.time = 0.0f, r.mask = 0xFFFFFFFFu, r.id = 0, r.flags = 0;
+  return r;
+}
+
+void fill_embree(RaySet &s) {
+  s.e_rays.resize(s.rays.size());
+  for (size_t i = 0; i < s.rays.size(); ++i) {
+    RTCRayHit &rh = s.e_rays[i];
+    rh.ray = to_embree(s.rays[i]);
+    rh.ray.id = (unsigned)i;
+    rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.u = rh.hit.v = rh.hit.Ng_x = rh.hit.Ng_y = rh.hit.Ng_z = 0.0f;
+  }
+  s.e_occ_rays.resize(s.occ_rays.size());
+  for (size_t i = 0; i < s.occ_rays.size(); ++i) s.e_occ_rays[i] = to_embree(s.occ_rays[i]);
+}
+
+// Results in a common form: (geom_id, prim_id) per ray for closest hits, 0/1 for occlusion.
+struct RayResults {
+  std::vector<uint32_t> geom, prim;
+  std::vector<int8_t> occ;
+};
+
+template <class F>
+Timing run_chunks(int threads, size_t n, F chunk) {
+  int chunks = (int)((n + kChunk - 1) / kChunk);
+  return run_tiles(threads, chunks, [&](int k) {
+    size_t b = (size_t)k * kChunk;
+    chunk(b, std::min(n, b + kChunk));
+  });
+}
+
+struct KdrayRays {
+  const RaySet *s;
+  std::vector<KdrHit> hits;
+  std::vector<int32_t> occ;
+  Timing run(Call c, int threads) {
+    const RaySet &r = *s;
+    const size_t n = r.count(c);
+    if (c == Call::OCCLUDED) occ.resize(n); else hits.resize(n);
+    Failure fail;
+    Timing t = run_chunks(threads, n, [&](size_t b, size_t e) {
+      if (fail.failed) return;
+      switch (c) {
+      case Call::SINGLE:
+        for (size_t i = b; i < e; ++i)
+          if (kdr_intersect1(r.ks, &r.rays[i], &hits[i], KDR_TRACE_DEFAULT) != KDR_OK)
+            return fail.set(std::string("kdr_intersect1: ") + kdr_last_error_message());
+        break;
+      case Call::STREAM:
+        if (kdr_intersect_stream(r.ks, &r.rays[b], &hits[b], e - b, KDR_TRACE_DEFAULT) != KDR_OK)
+          return fail.set(std::string("kdr_intersect_stream: ") + kdr_last_error_message());
+        break;
+      case Call::OCCLUDED:
+        for (size_t i = b; i < e; ++i)
+          if (kdr_occluded1(r.ks, &r.occ_rays[i], &occ[i], KDR_TRACE_DEFAULT) != KDR_OK)
+            return fail.set(std::string("kdr_occluded1: ") + kdr_last_error_message());
+        break;
+      }
+    });
+    if (fail.failed) die("kdray " + r.workload + " rays: " + fail.msg);
+    return t;
+  }
+  RayResults results(Call c) const {
+    RayResults o;
+    if (c == Call::OCCLUDED) {
+      for (int32_t x : occ) o.occ.push_back(x != 0);
+      return o;
+    }
+    for (const KdrHit &h : hits) {
+      bool hit = h.geom_id != KDR_INVALID_ID;
+      o.geom.push_back(hit ? h.geom_id : NONE);
+      o.prim.push_back(hit ? h.prim_id : NONE);
+    }
+    return o;
+  }
+};
+
+struct EmbreeRays {
+  const RaySet *s;
+  std::vector<RTCRayHit> rh;
+  std::vector<RTCRay> r;
+  Timing run(Call c, int threads) {
+    const RaySet &set = *s;
+    if (c == Call::OCCLUDED) r = set.e_occ_rays; else rh = set.e_rays;  // untimed: fresh rays
+    return run_chunks(threads, set.count(c), [&](size_t b, size_t e) {
+      RTCIntersectContext ctx;
+      rtcInitIntersectContext(&ctx);  // RTC_INTERSECT_CONTEXT_FLAG_INCOHERENT
+      switch (c) {
+      case Call::SINGLE:
+        for (size_t i = b; i < e; ++i) rtcIntersect1(set.es, &ctx, &rh[i]);
+        break;
+      case Call::STREAM:
+        rtcIntersect1M(set.es, &ctx, &rh[b], (unsigned)(e - b), sizeof(RTCRayHit));
+        break;
+      case Call::OCCLUDED:
+        for (size_t i = b; i < e; ++i) rtcOccluded1(set.es, &ctx, &r[i]);
+        break;
+      }
+    });
+  }
+  RayResults results(Call c) const {
+    RayResults o;
+    if (c == Call::OCCLUDED) {
+      for (const RTCRay &x : r) o.occ.push_back(x.tfar < 0.0f);  // occluded: tfar set to -inf
+      return o;
+    }
+    for (const RTCRayHit &h : rh) {
+      bool hit = h.hit.geomID != RTC_INVALID_GEOMETRY_ID;
+      o.geom.push_back(hit ? h.hit.geomID : NONE);
+      o.prim.push_back(hit ? h.hit.primID : NONE);
+    }
+    return o;
+  }
+};
+
+// Rays whose (geom_id, prim_id) differ (misses included), or whose occlusion differs.
+size_t differing(const RayResults &a, const RayResults &b) {
+  size_t d = 0;
+  for (size_t i = 0; i < a.geom.size(); ++i) d += a.geom[i] != b.geom[i] || a.prim[i] != b.prim[i];
+  for (size_t i = 0; i < a.occ.size(); ++i) d += a.occ[i] != b.occ[i];
+  return d;
+}
+
+size_t positives(const RayResults &a) {
+  size_t p = 0;
+  for (uint32_t g : a.geom) p += g != NONE;
+  for (int8_t x : a.occ) p += x != 0;
+  return p;
+}
+
+// Times the three calls on one ray set, one thread and `threads`, the libraries alternating
+// round by round; prints the figures and a RESULT line per call and thread count.
+void measure_rays(const Options &o, const std::string &name, size_t nt, const RaySet &s);
+
+// The random-rays workload: origins uniform inside the scene's box, directions uniform on the
+// sphere, [0, inf); the occlusion queries are the same rays.
+RaySet random_rays(const Mesh &m, const KdrScene *ks, RTCScene es, size_t n) {
+  RaySet s;
+  s.workload = "random";
+  s.ks = ks, s.es = es;
+  Rng rng(14);
+  V3 e = m.hi - m.lo;
+  for (size_t i = 0; i < n; ++i) {
+    V3 org{m.lo.x + e.x * rng.uniform(), m.lo.y + e.y * rng.uniform(), m.lo.z + e.z * rng.uniform()};
+    V3 d = uniform_direction(rng);
+    s.rays.push_back({{org.x, org.y, org.z}, 0.0f, {d.x, d.y, d.z}, INFINITY});
+  }
+  s.occ_rays = s.rays;
+  fill_embree(s);
+  return s;
+}
+
+// The closed room of the bounce workload: an axis-aligned box around the model, 1.5 times its
+// extent in x and z (each extent at least a quarter of the largest), floor at the model's bottom,
+// ceiling 1.5 times its height above; each face two triangles, facing in.
+Mesh room_around(const Mesh &m) {
+  V3 e = m.hi - m.lo, c = (m.lo + m.hi) * 0.5f;
+  float s = std::max({e.x, e.y, e.z, 1e-6f});
+  V3 ee{std::max(e.x, 0.25f * s), std::max(e.y, 0.25f * s), std::max(e.z, 0.25f * s)};
+  Mesh r;
+  r.path = "room";
+  r.lo = {c.x - 0.75f * ee.x, m.lo.y, c.z - 0.75f * ee.z};
+  r.hi = {c.x + 0.75f * ee.x, m.lo.y + 1.5f * ee.y, c.z + 0.75f * ee.z};
+  for (int k = 0; k < 8; ++k) {
+    V3 p{k & 1 ? r.hi.x : r.lo.x, k & 2 ? r.hi.y : r.lo.y, k & 4 ? r.hi.z : r.lo.z};
+    r.vertices.insert(r.vertices.end(), {p.x, p.y, p.z});
+  }
+  // Faces as corner quads (a, b, c, d) wound to face the inside.
+  const uint32_t quads[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4},
+                                {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
+  for (auto &q : quads) r.indices.insert(r.indices.end(), {q[0], q[1], q[2], q[0], q[2], q[3]});
+  for (size_t t = 0; t < r.triangles(); ++t) {
+    V3 v0 = r.vertex(r.indices[3 * t]), v1 = r.vertex(r.indices[3 * t + 1]), v2 = r.vertex(r.indices[3 * t + 2]);
+    r.normals.push_back(normalize(cross(v1 - v0, v2 - v0)));
+  }
+  return r;
+}
+
+// The camera of the bounce workload: inside the room, 8% of the room's size in from its upper
+// front-right corner (the side the frame camera looks from), aimed at the model's centre, with
+// the narrowest field of view (at most 100 degrees) that holds the model's box.
+View room_view(const Mesh &m, const Mesh &room, int size) {
+  View v;
+  v.size = size;
+  V3 c = (m.lo + m.hi) * 0.5f;
+  v.eye = room.lo + V3{0.92f * (room.hi.x - room.lo.x), 0.92f * (room.hi.y - room.lo.y),
+                       0.92f * (room.hi.z - room.lo.z)};
+  V3 fwd = normalize(c - v.eye);
+  V3 rgt = normalize(cross(fwd, {0, 1, 0}));
+  V3 up = cross(rgt, fwd);
+  float th = 0;
+  for (int k = 0; k < 8; ++k) {
+    V3 q = V3{k & 1 ? m.hi.x : m.lo.x, k & 2 ? m.hi.y : m.lo.y, k & 4 ? m.hi.z : m.lo.z} - v.eye;
+    float z = std::max(dot(q, fwd), 1e-6f);
+    th = std::max({th, std::fabs(dot(q, rgt)) / z, std::fabs(dot(q, up)) / z});
+  }
+  th = std::min(th * 1.05f, std::tan(50.0f * 3.14159265f / 180.0f));
+  v.fwd = fwd, v.right = rgt * th, v.up = up * th;
+  // The point light for the occlusion queries: below the ceiling, off the model's axis.
+  V3 rs = room.hi - room.lo;
+  v.light = {c.x - 0.3f * rs.x, room.hi.y - 0.1f * rs.y, c.z + 0.3f * rs.z};
+  float r = std::sqrt(dot(m.hi - m.lo, m.hi - m.lo)) * 0.5f;
+  v.eps = 1e-4f * (r > 0 ? r : 1.0f);
+  return v;
+}
+
+// The bounce workload's rays. Primary rays of a side x side image from the room camera, traced
+// by both libraries (untimed; their disagreement is reported); from each of kdray's primary hits
+// one cosine-weighted diffuse bounce ray, its origin pushed off the surface along the triangle's
+// normal (from the shared meshes) toward the side the primary ray came from, as shadow_ray does,
+// [0, inf). Both libraries trace these same bounce rays. The occlusion queries are a path
+// tracer's next-event rays: from each of kdray's bounce hits toward the room's point light, where
+// the light is on the side the bounce ray arrived from (origin offset as shadow_ray does).
+struct BounceInfo {
+  size_t pixels = 0, primary_hits = 0, primary_diff = 0, bounce_hits = 0;
+};
+
+RaySet bounce_rays(const Mesh &m, const Mesh &room, const View &v, const KdrScene *ks, RTCScene es,
+                   BounceInfo &info) {
+  RaySet s;
+  s.workload = "bounce";
+  s.ks = ks, s.es = es;
+  auto mesh_of = [&](uint32_t g) -> const Mesh & { return g == 1 ? room : m; };
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  info.pixels = (size_t)v.size * v.size;
+  for (int py = 0; py < v.size; ++py) {
+    for (int px = 0; px < v.size; ++px) {
+      V3 o, d;
+      primary_ray(v, px, py, o, d);
+      KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+      KdrHit h;
+      check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+      alignas(16) RTCRayHit rh;
+      set_ray_hit(rh, o, d);
+      rtcIntersect1(es, &ctx, &rh);
+      bool hit = h.geom_id != KDR_INVALID_ID;
+      bool ehit = rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
+      info.primary_diff += hit != ehit || (hit && (h.geom_id != rh.hit.geomID || h.prim_id != rh.hit.primID));
+      if (!hit || h.geom_id > 1 || h.prim_id >= mesh_of(h.geom_id).normals.size()) continue;
+      ++info.primary_hits;
+      V3 n = mesh_of(h.geom_id).normals[h.prim_id];
+      if (dot(n, d) > 0) n = n * -1.0f;
+      V3 so = o + d * h.t + n * v.eps;
+      Rng rng(((uint64_t)py << 32 | (uint32_t)px) * 0x2545F4914F6CDD1Dull + 14);
+      V3 bd = cosine_direction(n, rng);
+      if (!finite3(so) || !finite3(bd)) continue;
+      s.rays.push_back({{so.x, so.y, so.z}, 0.0f, {bd.x, bd.y, bd.z}, INFINITY});
+    }
+  }
+  for (const KdrRay &r : s.rays) {
+    KdrHit h;
+    check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+    if (h.geom_id == KDR_INVALID_ID || h.geom_id > 1 || h.prim_id >= mesh_of(h.geom_id).normals.size()) continue;
+    ++info.bounce_hits;
+    V3 o{r.org[0], r.org[1], r.org[2]}, d{r.dir[0], r.dir[1], r.dir[2]};
+    V3 n = mesh_of(h.geom_id).normals[h.prim_id];
+    if (dot(n, d) > 0) n = n * -1.0f;
+    if (dot(n, v.light - (o + d * h.t)) <= 0) continue;  // the light is behind this surface
+    V3 so, sd;
+    float tf;
+    if (shadow_ray(mesh_of(h.geom_id), v, o, d, h.t, h.prim_id, so, sd, tf))
+      s.occ_rays.push_back({{so.x, so.y, so.z}, 0.0f, {sd.x, sd.y, sd.z}, tf});
+  }
+  fill_embree(s);
+  return s;
+}
+
+void measure_rays(const Options &o, const std::string &name, size_t nt, const RaySet &s) {
+  KdrayRays k{&s, {}, {}};
+  EmbreeRays e{&s, {}, {}};
+  std::vector<int> tcs{1};
+  if (o.threads != 1) tcs.push_back(o.threads);
+  RayResults k_single, e_single;
+  for (Call c : {Call::SINGLE, Call::STREAM, Call::OCCLUDED}) {
+    const size_t n = s.count(c);
+    for (int th : tcs) {
+      std::printf("    %s (%s), %d thread%s, %zu rays\n", call_name(c), call_calls(c), th, th > 1 ? "s" : "", n);
+      if (!n) continue;
+      // One untimed run each: warms caches and page-faults the arrays, and gives the results compared.
+      k.run(c, th);
+      e.run(c, th);
+      std::vector<double> mk, me, ck, ce, ratio, cratio;
+      for (int r = 0; r < o.rounds; ++r) {
+        Timing a = k.run(c, th), b = e.run(c, th);
+        mk.push_back(n / a.wall / 1e6), me.push_back(n / b.wall / 1e6);
+        ck.push_back(n / (a.cpu / th) / 1e6), ce.push_back(n / (b.cpu / th) / 1e6);
+        ratio.push_back(mk.back() / me.back()), cratio.push_back(ck.back() / ce.back());
+      }
+      RayResults rk = k.results(c), re = e.results(c);
+      size_t diff = differing(rk, re), pk = positives(rk), pe = positives(re);
+      Spread sk = spread_of(mk), se = spread_of(me), sr = spread_of(ratio);
+      Spread sck = spread_of(ck), sce = spread_of(ce), scr = spread_of(cratio);
+      std::printf("      kdray        %-26s Mrays/s  cpu %7.2f\n", fmt_spread(sk, 2).c_str(), sck.med);
+      std::printf("      embree-high  %-26s Mrays/s  cpu %7.2f   ratio %s (cpu %.3f)\n", fmt_spread(se, 2).c_str(),
+                  sce.med, fmt_spread(sr, 3).c_str(), scr.med);
+      bool occ = c == Call::OCCLUDED;
+      std::printf("      %s: %s; %s: kdray %.1f%%, embree-high %.1f%%\n",
+                  occ ? "occlusion results that differ" : "rays whose (geom_id, prim_id) differ",
+                  pct(diff, n).c_str(), occ ? "occluded" : "hit", 100.0 * pk / n, 100.0 * pe / n);
+      std::printf("RESULT incoherent workload=%s call=%s threads=%d scene=%s tris=%zu rays=%zu rounds=%d kdray_mrays=%.3f kdray_min=%.3f kdray_max=%.3f embree_high_mrays=%.3f embree_high_min=%.3f embree_high_max=%.3f ratio=%.4f ratio_min=%.4f ratio_max=%.4f kdray_cpu_mrays=%.3f embree_high_cpu_mrays=%.3f cpu_ratio=%.4f diff=%zu kdray_%s=%zu embree_%s=%zu kdray_isa=%s\n",
+                  s.workload.c_str(), call_name(c), th, name.c_str(), nt, n, o.rounds, sk.med, sk.lo, sk.hi, se.med,
+                  se.lo, se.hi, sr.med, sr.lo, sr.hi, sck.med, sce.med, scr.med, diff, occ ? "occluded" : "hits", pk,
+                  occ ? "occluded" : "hits", pe, kdr_isa_name());
+      if (c == Call::SINGLE && th == tcs[0]) k_single = rk, e_single = re;
+      if (c == Call::STREAM && th == tcs[0])
+        std::printf("      single vs stream within a library, rays that differ: kdray %zu, embree-high %zu\n",
+                    differing(k_single, rk), differing(e_single, re));
+    }
+  }
+}
+
+// An Embree triangle geometry with its own copy of the mesh, attached to `s`.
+unsigned attach_mesh(RTCDevice dev, RTCScene s, const Mesh &m) {
+  RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
+  size_t nv = m.vertices.size() / 3, nt = m.triangles();
+  void *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv);
+  std::memcpy(vb, m.vertices.data(), nv * 3 * sizeof(float));
+  void *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nt);
+  std::memcpy(ib, m.indices.data(), nt * 3 * sizeof(uint32_t));
+  rtcCommitGeometry(g);
+  unsigned gid = rtcAttachGeometry(s, g);
+  rtcReleaseGeometry(g);
+  return gid;
+}
+
+void run_incoherent(const Options &o, const Mesh &m, const std::string &name, const KdrScene *ks, RTCScene es,
+                    RTCDevice dev) {
+  std::printf("incoherent rays (issue 14): kdray vs embree-high, %d round%s, the two alternating; Mrays/s = rays /\n"
+              "  wall time of the calls alone, median [min..max]; ratio = kdray / embree-high in the same round;\n"
+              "  cpu = Mrays per thread-CPU-second x threads; threads take chunks of %d rays\n",
+              o.rounds, o.rounds > 1 ? "s" : "", kChunk);
+  {
+    RaySet s = random_rays(m, ks, es, (size_t)o.rays);
+    std::printf("  random: %zu rays from uniform points in the model's box in uniform directions, [0, inf), seed 14;\n"
+                "  occluded: the same rays (frame scene: the model alone, %zu triangles)\n",
+                s.rays.size(), m.triangles());
+    measure_rays(o, name, m.triangles(), s);
+  }
+  Mesh room = room_around(m);
+  KdrScene *rk = nullptr;
+  check_kdr(kdr_scene_create(&rk), "kdr_scene_create");
+  uint32_t g0 = 0, g1 = 0;
+  check_kdr(kdr_scene_add_triangles(rk, m.vertices.data(), m.vertices.size() / 3, 12, m.indices.data(),
+                                    m.triangles(), &g0), "kdr_scene_add_triangles");
+  check_kdr(kdr_scene_add_triangles(rk, room.vertices.data(), room.vertices.size() / 3, 12, room.indices.data(),
+                                    room.triangles(), &g1), "kdr_scene_add_triangles (room)");
+  KdrBuildOptions bo;
+  kdr_build_options_init(&bo);
+  bo.threads = (uint32_t)o.build_threads;
+  double t0 = now_seconds();
+  check_kdr(kdr_scene_build(rk, &bo), "kdr_scene_build (room)");
+  double t1 = now_seconds();
+  RTCScene re = rtcNewScene(dev);
+  rtcSetSceneFlags(re, RTC_SCENE_FLAG_NONE);
+  rtcSetSceneBuildQuality(re, RTC_BUILD_QUALITY_HIGH);
+  unsigned e0 = attach_mesh(dev, re, m), e1 = attach_mesh(dev, re, room);
+  double t2 = now_seconds();
+  rtcCommitScene(re);
+  double t3 = now_seconds();
+  if (g0 != 0 || g1 != 1 || e0 != 0 || e1 != 1) die("room scene: unexpected geometry ids");
+  int side = std::max(4, (int)std::lround(std::sqrt((double)o.rays)));
+  View v = room_view(m, room, side);
+  BounceInfo bi;
+  RaySet s = bounce_rays(m, room, v, rk, re, bi);
+  std::printf("  bounce: the model (geometry 0) in a closed room (geometry 1, %zu triangles, box [%.3g %.3g %.3g]..[%.3g %.3g %.3g]);\n"
+              "  builds: kdray %.1f ms, embree-high %.1f ms; camera inside the room, eye [%.3g %.3g %.3g], %.0f degrees;\n"
+              "  %dx%d primary rays (untimed): %zu hit in kdray, %s differ from embree-high;\n"
+              "  single, stream: one cosine-weighted bounce ray per kdray primary hit, [0, inf), %.1f%% of them hit in kdray;\n"
+              "  occluded: from each kdray bounce hit that faces the light, toward the point light [%.3g %.3g %.3g]\n",
+              room.triangles(), room.lo.x, room.lo.y, room.lo.z, room.hi.x, room.hi.y, room.hi.z, (t1 - t0) * 1e3,
+              (t3 - t2) * 1e3, v.eye.x, v.eye.y, v.eye.z,
+              2.0 * std::atan(std::sqrt(dot(v.up, v.up))) * 180.0 / 3.14159265, side, side, bi.primary_hits,
+              pct(bi.primary_diff, bi.pixels).c_str(), s.rays.empty() ? 0.0 : 100.0 * bi.bounce_hits / s.rays.size(),
+              v.light.x, v.light.y, v.light.z);
+  measure_rays(o, name, m.triangles() + room.triangles(), s);
+  kdr_scene_destroy(rk);
+  rtcReleaseScene(re);
+}
+
 void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem) {
   std::string name = basename_of(m.path);
   size_t nt = m.triangles();
@@ -1088,6 +1556,13 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   }
   if (o.obj_check) check_against_add_obj(m, ks, info, view);
   if (o.call_cost) call_cost(name, make_view(m, 1024), ks, high.scene);
+  if (!o.frames) {
+    run_incoherent(o, m, name, ks, high.scene, dev);
+    kdr_scene_destroy(ks);
+    rtcReleaseScene(high.scene);
+    rtcReleaseScene(med.scene);
+    return;
+  }
 
   KdrScene *ks_noaa = nullptr;
   if (o.kdray_variants) {
@@ -1266,6 +1741,8 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     }
     std::printf("  images written to %s-%s-*.ppm\n", o.ppm.c_str(), stem.c_str());
   }
+
+  if (o.incoherent) run_incoherent(o, m, name, ks, high.scene, dev);
 
   kdr_scene_destroy(ks_noaa);
   kdr_scene_destroy(ks);
