@@ -1,6 +1,8 @@
 // kdray sample renderer: the paper's measurement workload (Shevtsov et al. 2007). A pinhole
 // camera framing the scene, one point light, Lambert shading with hard shadows; primary rays in
 // 4x4 tiles, one shadow ray per lit-facing hit, optionally K ambient-occlusion rays per hit.
+// With --pt, a path tracer instead: diffuse bounces, next-event rays toward the light, frames
+// accumulating (the incoherent case).
 //
 // Uses only include/kdray.h, the kdray library and the C++ standard library:
 //   c++ -O3 -march=native -std=c++17 examples/render.cpp -Iinclude target/release/libkdray.a -lpthread -ldl -lm
@@ -73,13 +75,17 @@ struct Options {
     bool axis_aligned_path = true;
     KdrIntersector intersector = KDR_INTERSECTOR_TRIACCEL_PLUECKER;
     int ao = 0;
+    bool pt = false;  // path tracing
+    int bounces = 2;
+    int spp = 1;
+    bool nee = true;
     std::string out = "render.png";
 };
 
 const char *kUsage =
     "usage: render [--obj FILE] [--size N] [--frames N] [--threads N] [--mode packet|single|stream]\n"
     "              [--mailbox] [--no-aa] [--intersector triaccel|watertight|moller|projection]\n"
-    "              [--ao K] [--out FILE.png]\n"
+    "              [--ao K] [--pt [--bounces N] [--spp N] [--no-nee]] [--out FILE.png]\n"
     "  --obj FILE     Wavefront OBJ model (default: built-in procedural room, ~100k triangles)\n"
     "  --size N       image is N x N pixels (default 1024)\n"
     "  --frames N     frames to render and time (default 3)\n"
@@ -90,6 +96,13 @@ const char *kUsage =
     "  --no-aa        build without the axis-aligned triangle path (axis_aligned_path = 0)\n"
     "  --intersector  ray/triangle test the scene is built for (default triaccel)\n"
     "  --ao K         K ambient-occlusion rays per hit, through kdr_occluded_stream (default 0)\n"
+    "  --pt           path tracing: Lambert surfaces, the sky (the background colour) and the\n"
+    "                 point light; every ray, primary, bounce and next-event, through the --mode\n"
+    "                 calls, one wave per bounce (default mode with --pt: single); the frames\n"
+    "                 accumulate into one image\n"
+    "  --bounces N    with --pt: cosine-weighted diffuse bounces after the primary hit (default 2)\n"
+    "  --spp N        with --pt: paths per pixel per frame (default 1)\n"
+    "  --no-nee       with --pt: no next-event rays toward the light (the sky lights alone)\n"
     "  --out FILE     PNG to write (default render.png)\n";
 
 [[noreturn]] void fail(const std::string &message, int code = 2) {
@@ -109,6 +122,7 @@ int parse_int(const std::string &flag, const char *text, int lo, int hi) {
 
 Options parse_args(int argc, char **argv) {
     Options o;
+    bool mode_set = false, bounces_set = false, spp_set = false, nee_set = false;
     for (int i = 1; i < argc; i++) {
         std::string a = argv[i];
         auto value = [&]() -> const char * {
@@ -128,6 +142,17 @@ Options parse_args(int argc, char **argv) {
             o.threads = parse_int(a, value(), 1, 4096);
         } else if (a == "--ao") {
             o.ao = parse_int(a, value(), 0, 4096);
+        } else if (a == "--pt") {
+            o.pt = true;
+        } else if (a == "--bounces") {
+            o.bounces = parse_int(a, value(), 0, 64);
+            bounces_set = true;
+        } else if (a == "--spp") {
+            o.spp = parse_int(a, value(), 1, 4096);
+            spp_set = true;
+        } else if (a == "--no-nee") {
+            o.nee = false;
+            nee_set = true;
         } else if (a == "--out") {
             o.out = value();
         } else if (a == "--mailbox") {
@@ -142,6 +167,7 @@ Options parse_args(int argc, char **argv) {
             else if (m == "single") o.mode = Mode::Single;
             else if (m == "stream") o.mode = Mode::Stream;
             else fail("--mode expects packet, single or stream, got '" + m + "'");
+            mode_set = true;
         } else if (a == "--intersector") {
             std::string m = value();
             if (m == "triaccel") o.intersector = KDR_INTERSECTOR_TRIACCEL_PLUECKER;
@@ -154,6 +180,9 @@ Options parse_args(int argc, char **argv) {
         }
     }
     if (o.threads == 0) o.threads = int(std::max(1u, std::thread::hardware_concurrency()));
+    if (o.pt && o.ao > 0) fail("--ao does not apply to --pt (its bounces are the ambient light)");
+    if (!o.pt && (bounces_set || spp_set || nee_set)) fail("--bounces, --spp and --no-nee apply to --pt only");
+    if (o.pt && !mode_set) o.mode = Mode::Single;  // a path tracer's rays: one at a time
     return o;
 }
 
@@ -306,10 +335,16 @@ struct Frame {
     float ao_distance;
     uint32_t flags;
     std::vector<uint8_t> *rgb;
+    // --pt
+    int frame = 0;                    // the frame being traced (seeds the paths)
+    float light_power = 0;            // point light: radiance albedo * cos * light_power / d^2
+    V3 sky;                           // radiance of the sky (the background colour, linear)
+    std::vector<float> *accum;        // per pixel: sum of the path radiances of all frames so far
+    std::vector<uint8_t> *background; // per pixel: 1 where the primary ray misses
 };
 
 struct Counters {
-    uint64_t shadow_rays = 0, ao_rays = 0, hit_pixels = 0;
+    uint64_t shadow_rays = 0, ao_rays = 0, hit_pixels = 0, bounce_rays = 0;
 };
 
 const uint8_t kBackground[3] = {97, 135, 174};  // sRGB, written as is where a ray misses
@@ -573,6 +608,134 @@ void render_thread(const Frame &f, std::atomic<int> &next_block, Counters &total
     total.hit_pixels += c.hit_pixels;
 }
 
+// --pt: one frame of a path tracer over the blocks a thread takes. Each path starts with the
+// pixel-centre primary ray (the same rays as the other modes) and makes `bounces` cosine-weighted
+// diffuse bounces; at every hit, a next-event ray toward the point light (unless --no-nee), and a
+// ray that leaves the scene picks up the sky. The paths of a block (kBlock x kBlock pixels times
+// spp, sample after sample, each sample's pixels in 4x4 tiles) advance together one wave per
+// bounce, and each wave goes through the --mode entry point: single-ray calls, packets of 16
+// (coherent only at the first wave) or one stream call. Every path has its own random stream
+// seeded by pixel, frame and sample, and the radiances are summed in sample order, so the image
+// is the same for every mode and thread count.
+void path_thread(const Frame &f, std::atomic<int> &next_block, Counters &total, std::mutex &total_mutex) {
+#ifdef KDR_RENDER_X86
+    _mm_setcsr(_mm_getcsr() | 0x8040);  // FTZ and DAZ, as in render_thread
+#endif
+    const int n = f.opt->size, spp = f.opt->spp;
+    const int blocks_x = (n + kBlock - 1) / kBlock, blocks = blocks_x * blocks_x;
+    const size_t per_sample = size_t(kBlock) * kBlock, slots = per_sample * size_t(spp);
+    std::vector<KdrRay> rays(slots), shadow(slots), scratch_rays;
+    std::vector<KdrHit> hits(slots), scratch_hits;
+    std::vector<int32_t> active(slots), want(slots), occluded(slots), scratch_occ;
+    std::vector<int> px(slots), py(slots);
+    std::vector<V3> normal(slots), point(slots), albedo(slots), throughput(slots), radiance(slots);
+    std::vector<uint8_t> primary_miss(slots);
+    std::vector<Rng> rng(slots, Rng(0));
+    const std::vector<V3> &alb = f.setup->albedo;
+    Counters c;
+    for (int block; (block = next_block.fetch_add(1)) < blocks;) {
+        const int bx = (block % blocks_x) * kBlock, by = (block / blocks_x) * kBlock;
+        size_t s = 0;
+        for (int sample = 0; sample < spp; sample++)
+            for (int ty = 0; ty < kBlock; ty += 4)
+                for (int tx = 0; tx < kBlock; tx += 4)
+                    for (int j = 0; j < 4; j++)
+                        for (int i = 0; i < 4; i++, s++) {
+                            int x = bx + tx + i, y = by + ty + j;
+                            px[s] = x, py[s] = y;
+                            active[s] = x < n && y < n;
+                            float sx = (2.0f * (float(x) + 0.5f) / float(n) - 1.0f) * f.cam.tan_half_fov;
+                            float sy = (1.0f - 2.0f * (float(y) + 0.5f) / float(n)) * f.cam.tan_half_fov;
+                            V3 d = normalize(f.cam.forward + f.cam.right * sx + f.cam.up * sy);
+                            rays[s] = {{f.cam.eye.x, f.cam.eye.y, f.cam.eye.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+                            hits[s].geom_id = KDR_INVALID_ID;
+                            uint64_t pixel = uint64_t(uint32_t(y)) << 32 | uint32_t(x);
+                            uint64_t path = uint64_t(f.frame) * uint64_t(spp) + uint64_t(sample);
+                            rng[s] = Rng(pixel * 0x2545F4914F6CDD1Dull ^ (path + 1) * 0x9E3779B97F4A7C15ull);
+                            throughput[s] = {1, 1, 1};
+                            radiance[s] = {0, 0, 0};
+                            primary_miss[s] = 0;
+                        }
+        for (int depth = 0; depth <= f.opt->bounces; depth++) {
+            uint64_t live = 0;
+            for (size_t k = 0; k < slots; k++) live += active[k] != 0;
+            if (live == 0) break;
+            if (depth > 0) c.bounce_rays += live;
+            trace_primary(f, rays, active, hits, scratch_rays, scratch_hits);
+
+            for (size_t k = 0; k < slots; k++) {
+                want[k] = 0;
+                occluded[k] = 0;
+                if (!active[k]) continue;
+                if (hits[k].geom_id == KDR_INVALID_ID) {
+                    if (depth == 0) primary_miss[k] = 1;
+                    else radiance[k] = radiance[k] + V3{throughput[k].x * f.sky.x, throughput[k].y * f.sky.y,
+                                                        throughput[k].z * f.sky.z};
+                    active[k] = 0;
+                    continue;
+                }
+                if (depth == 0 && k < per_sample) c.hit_pixels++;
+                const KdrRay &r = rays[k];
+                V3 dir = {r.dir[0], r.dir[1], r.dir[2]};
+                V3 p = V3{r.org[0], r.org[1], r.org[2]} + dir * hits[k].t;
+                V3 ng = normalize({hits[k].ng[0], hits[k].ng[1], hits[k].ng[2]});
+                if (dot(ng, dir) > 0.0f) ng = ng * -1.0f;  // two-sided: face the incoming ray
+                const float hit_p[3] = {p.x, p.y, p.z}, hit_n[3] = {ng.x, ng.y, ng.z};
+                float o[3];
+                trace_check(kdr_offset_ray_origin(hit_p, hit_n, o), "kdr_offset_ray_origin");
+                point[k] = {o[0], o[1], o[2]};
+                normal[k] = ng;
+                albedo[k] = hits[k].geom_id < alb.size() ? alb[hits[k].geom_id] : V3{0.8f, 0.8f, 0.8f};
+                V3 to_light = f.light - point[k];
+                if (!f.opt->nee || dot(ng, to_light) <= 0.0f) continue;
+                shadow[k] = {{o[0], o[1], o[2]}, 0.0f, {to_light.x, to_light.y, to_light.z}, 1.0f};
+                want[k] = 1;
+                c.shadow_rays++;
+            }
+            trace_shadow(f, shadow, want, occluded, scratch_rays, scratch_occ);
+
+            for (size_t k = 0; k < slots; k++) {
+                if (!active[k]) continue;
+                V3 a = albedo[k], &tp = throughput[k];
+                if (want[k] && !occluded[k]) {
+                    V3 l = f.light - point[k];
+                    float d2 = dot(l, l);
+                    float e = f.light_power * dot(normal[k], l) / (d2 * std::sqrt(d2));
+                    radiance[k] = radiance[k] + V3{tp.x * a.x * e, tp.y * a.y * e, tp.z * a.z * e};
+                }
+                if (depth == f.opt->bounces) {
+                    active[k] = 0;
+                    continue;
+                }
+                // Cosine-weighted bounce: the Lambert BRDF's cosine over the pdf leaves the albedo.
+                V3 t, b;
+                basis(normal[k], t, b);
+                float r1 = rng[k].uniform(), r2 = rng[k].uniform();
+                float phi = 2.0f * kPi * r1, r = std::sqrt(r2);
+                V3 d = t * (r * std::cos(phi)) + b * (r * std::sin(phi)) + normal[k] * std::sqrt(std::max(0.0f, 1.0f - r2));
+                rays[k] = {{point[k].x, point[k].y, point[k].z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+                tp = {tp.x * a.x, tp.y * a.y, tp.z * a.z};
+            }
+        }
+
+        // Accumulate, sample after sample (the slots' order), into the frames' sum.
+        for (size_t k = 0; k < slots; k++) {
+            if (px[k] >= n || py[k] >= n) continue;
+            size_t pix = size_t(py[k]) * size_t(n) + size_t(px[k]);
+            if (primary_miss[k]) {
+                (*f.background)[pix] = 1;
+                continue;
+            }
+            float *acc = f.accum->data() + pix * 3;
+            acc[0] += radiance[k].x, acc[1] += radiance[k].y, acc[2] += radiance[k].z;
+        }
+    }
+    std::lock_guard<std::mutex> lock(total_mutex);
+    total.shadow_rays += c.shadow_rays;
+    total.bounce_rays += c.bounce_rays;
+    total.hit_pixels += c.hit_pixels;
+}
+
 double seconds_since(std::chrono::steady_clock::time_point t0) {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -619,14 +782,30 @@ int main(int argc, char **argv) {
     f.flags = opt.mailbox ? KDR_TRACE_MAILBOX : KDR_TRACE_DEFAULT;
     std::vector<uint8_t> rgb(size_t(opt.size) * size_t(opt.size) * 3);
     f.rgb = &rgb;
+    // --pt: the light as bright as the direct mode's diffuse term at the scene's centre, the sky
+    // the background colour (sRGB decoded).
+    f.light_power = (1.0f - kAmbient) * dot(f.light - center, f.light - center);
+    auto linear = [](uint8_t c) {
+        float x = float(c) / 255.0f;
+        return x <= 0.04045f ? x / 12.92f : std::pow((x + 0.055f) / 1.055f, 2.4f);
+    };
+    f.sky = {linear(kBackground[0]), linear(kBackground[1]), linear(kBackground[2])};
+    std::vector<float> accum(opt.pt ? rgb.size() : 0, 0.0f);
+    std::vector<uint8_t> background(opt.pt ? size_t(opt.size) * size_t(opt.size) : 0, 0);
+    f.accum = &accum;
+    f.background = &background;
 
-    std::printf("kdray %s, isa %s: %s, %llu triangles, %dx%d, mode %s, %d threads\n", kdr_version_string(),
+    std::printf("kdray %s, isa %s: %s, %llu triangles, %dx%d, mode %s, %d threads", kdr_version_string(),
                 kdr_isa_name(), setup.name.c_str(), (unsigned long long)info.triangles, opt.size, opt.size,
                 mode_name(opt.mode), opt.threads);
+    if (opt.pt)
+        std::printf(", path tracing: %d bounce(s), %d spp per frame, next-event rays %s", opt.bounces, opt.spp,
+                    opt.nee ? "on" : "off");
+    std::printf("\n");
     std::fflush(stdout);
 
-    const uint64_t primary = uint64_t(opt.size) * uint64_t(opt.size);
-    std::vector<double> frame_seconds;
+    const uint64_t primary = uint64_t(opt.size) * uint64_t(opt.size) * uint64_t(opt.pt ? opt.spp : 1);
+    std::vector<double> frame_seconds, frame_mrays;
     Counters last;
     double total_seconds = 0;
     for (int frame = 0; frame < opt.frames; frame++) {
@@ -635,17 +814,33 @@ int main(int argc, char **argv) {
         std::atomic<int> next_block{0};
         auto start = std::chrono::steady_clock::now();
         std::vector<std::thread> pool;
+        f.frame = frame;
         for (int i = 0; i < opt.threads; i++)
-            pool.emplace_back([&] { render_thread(f, next_block, c, m); });
+            pool.emplace_back([&] {
+                if (opt.pt) path_thread(f, next_block, c, m);
+                else render_thread(f, next_block, c, m);
+            });
         for (auto &t : pool) t.join();
         double dt = seconds_since(start);
         if (g_trace_failed) fail("tracing failed: " + g_trace_error, 1);
         frame_seconds.push_back(dt);
         total_seconds += dt;
         last = c;
-        uint64_t rays = primary + c.shadow_rays + c.ao_rays;
+        uint64_t rays = primary + c.bounce_rays + c.shadow_rays + c.ao_rays;
+        frame_mrays.push_back(double(rays) / dt * 1e-6);
         std::printf("frame %d/%d: %.1f ms, %.2f Mrays/s\n", frame + 1, opt.frames, dt * 1e3, double(rays) / dt * 1e-6);
         std::fflush(stdout);
+    }
+
+    if (opt.pt) {
+        // The frames' average: every frame traced spp paths per pixel.
+        const float scale = 1.0f / (float(opt.frames) * float(opt.spp));
+        for (size_t p = 0; p < background.size(); p++) {
+            uint8_t *o = rgb.data() + p * 3;
+            if (background[p]) std::memcpy(o, kBackground, 3);
+            else
+                for (int k = 0; k < 3; k++) o[k] = to_srgb8(accum[p * 3 + size_t(k)] * scale);
+        }
     }
 
     std::string error;
@@ -667,6 +862,27 @@ int main(int argc, char **argv) {
     std::printf("memory: %.1f bytes/triangle (%.1f MB: triangles %.1f, nodes %.1f, references %.1f bytes/triangle)\n",
                 double(info.bytes_total) / tri, double(info.bytes_total) / 1e6, double(info.bytes_triangles) / tri,
                 double(info.bytes_nodes) / tri, double(info.bytes_references) / tri);
+    if (opt.pt) {
+        std::vector<double> mr = frame_mrays;
+        std::sort(mr.begin(), mr.end());
+        double mrays = mr[mr.size() / 2];
+        if (mr.size() % 2 == 0) mrays = 0.5 * (mrays + mr[mr.size() / 2 - 1]);
+        const uint64_t total = primary + last.bounce_rays + last.shadow_rays;
+        std::printf("image: %dx%d, mode %s, path tracing: %d bounce(s), %d spp x %d frame(s) accumulated, "
+                    "next-event rays %s, mailbox %s, %d threads\n",
+                    opt.size, opt.size, mode_name(opt.mode), opt.bounces, opt.spp, opt.frames, opt.nee ? "on" : "off",
+                    opt.mailbox ? "on" : "off", opt.threads);
+        std::printf("fps: %.2f (median frame %.1f ms over %d frame(s))\n", 1.0 / median, median * 1e3, opt.frames);
+        std::printf("rays per frame: %llu primary, %llu bounce, %llu shadow, %llu total (last frame)\n",
+                    (unsigned long long)primary, (unsigned long long)last.bounce_rays,
+                    (unsigned long long)last.shadow_rays, (unsigned long long)total);
+        std::printf("Mrays/s: %.2f (primary + bounce + shadow counted, median over frames)\n", mrays);
+        std::printf("hit pixels: %llu (%.1f%%)\n", (unsigned long long)last.hit_pixels,
+                    100.0 * double(last.hit_pixels) / double(uint64_t(opt.size) * uint64_t(opt.size)));
+        std::printf("wrote %s\n", opt.out.c_str());
+        kdr_scene_destroy(scene);
+        return 0;
+    }
     std::printf("image: %dx%d, mode %s, mailbox %s, ao %d, %d threads\n", opt.size, opt.size, mode_name(opt.mode),
                 opt.mailbox ? "on" : "off", opt.ao, opt.threads);
     std::printf("fps: %.2f (median frame %.1f ms over %d frame(s))\n", 1.0 / median, median * 1e3, opt.frames);

@@ -439,6 +439,94 @@ fn packet_single_and_stream_give_identical_images() {
     assert!(packet == mailbox, "mailboxing changes the image");
 }
 
+/// The first number on the `key` line of the renderer's summary, as a float.
+fn summary_float(stdout: &str, key: &str) -> f64 {
+    let line = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix(key))
+        .unwrap_or_else(|| panic!("no '{key}' line in:\n{stdout}"));
+    line.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn path_tracing_renders_accumulates_and_is_the_same_in_every_mode() {
+    // 62 is not a multiple of the 4x4 tile (edge packets have inactive lanes); two paths per
+    // pixel over two frames, two bounces each (the default).
+    let args = ["--size", "62", "--pt", "--spp", "2", "--frames", "2"];
+    let (single, stdout) = render(
+        "pt-single.png",
+        &[&args[..], &["--mode", "single"]].concat(),
+    );
+    let img = decode_png(&single);
+    assert_eq!((img.width, img.height), (62, 62));
+    assert!(stdout.contains("path tracing"), "{stdout}");
+    assert!(stdout.contains("frame 2/2"), "progress line:\n{stdout}");
+    assert!(summary_float(&stdout, "Mrays/s: ") > 0.0, "{stdout}");
+    assert!(summary_float(&stdout, "fps: ") > 0.0, "{stdout}");
+    let rays = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("rays per frame: "))
+        .unwrap_or_else(|| panic!("no rays line in:\n{stdout}"));
+    let counts: Vec<u64> = rays
+        .split(", ")
+        .map(|part| part.split_whitespace().next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(counts[0], 2 * 62 * 62, "primary rays: {rays}");
+    assert!(
+        counts[1] > 0 && counts[2] > 0,
+        "bounce and shadow rays: {rays}"
+    );
+    assert_eq!(counts[3], counts[0] + counts[1] + counts[2], "{rays}");
+
+    // The primary rays are the direct mode's: the background is where it is there.
+    let (direct, _) = render("pt-direct.png", &["--size", "62"]);
+    let direct = decode_png(&direct);
+    let hit_pixels = summary_value(&stdout, "hit pixels: ") as usize;
+    let mut misses = 0;
+    for y in 0..62 {
+        for x in 0..62 {
+            let bg = img.pixel(x, y) == BACKGROUND;
+            misses += bg as usize;
+            assert_eq!(bg, direct.pixel(x, y) == BACKGROUND, "pixel ({x}, {y})");
+        }
+    }
+    assert_eq!(
+        misses,
+        62 * 62 - hit_pixels,
+        "background exactly where rays miss"
+    );
+    // Lit, not black: the sky and the light reach the surfaces.
+    let bright = (0..62 * 62)
+        .map(|i| img.pixel(i % 62, i / 62))
+        .filter(|p| *p != BACKGROUND && p.iter().any(|&c| c >= 120))
+        .count();
+    assert!(
+        bright > hit_pixels / 4,
+        "{bright} of {hit_pixels} hit pixels bright"
+    );
+
+    // Every mode and thread count gives the same image (one random stream per path); the
+    // frames accumulate, so one frame alone differs.
+    for (name, extra) in [
+        ("pt-stream.png", &["--mode", "stream"][..]),
+        ("pt-packet.png", &["--mode", "packet"][..]),
+        ("pt-default.png", &[][..]),
+        ("pt-1-thread.png", &["--threads", "1"][..]),
+        ("pt-mailbox.png", &["--mailbox"][..]),
+    ] {
+        let (other, _) = render(name, &[&args[..], extra].concat());
+        assert!(
+            other == single,
+            "{extra:?} gives another image than --mode single"
+        );
+    }
+    let (one, _) = render(
+        "pt-one-frame.png",
+        &[&args[..], &["--frames", "1"]].concat(),
+    );
+    assert!(one != single, "two frames give the image of one");
+}
+
 #[test]
 fn bad_arguments_exit_2_with_one_line() {
     let cases: &[(&[&str], &str)] = &[
@@ -447,6 +535,10 @@ fn bad_arguments_exit_2_with_one_line() {
         (&["--frames"], "--frames"),
         (&["--mode", "warp"], "--mode"),
         (&["--intersector", "magic"], "--intersector"),
+        (&["--pt", "--spp", "0"], "--spp"),
+        (&["--pt", "--bounces", "x"], "--bounces"),
+        (&["--pt", "--ao", "2"], "--ao"),
+        (&["--spp", "4"], "--spp"),
         (&["--bogus"], "--bogus"),
         (
             &["--obj", "/nonexistent/kdray/model.obj"],
