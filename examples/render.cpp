@@ -96,7 +96,7 @@ const char *kUsage =
     "  --no-aa        build without the axis-aligned triangle path (axis_aligned_path = 0)\n"
     "  --intersector  ray/triangle test the scene is built for (default triaccel)\n"
     "  --ao K         K ambient-occlusion rays per hit, through kdr_occluded_stream (default 0)\n"
-    "  --pt           path tracing: Lambert surfaces, the sky (the background colour) and the\n"
+    "  --pt           path tracing: Lambert surfaces, a sky of the background's hue and the\n"
     "                 point light; every ray, primary, bounce and next-event, through the --mode\n"
     "                 calls, one wave per bounce (default mode with --pt: single); the frames\n"
     "                 accumulate into one image\n"
@@ -338,7 +338,7 @@ struct Frame {
     // --pt
     int frame = 0;                    // the frame being traced (seeds the paths)
     float light_power = 0;            // point light: radiance albedo * cos * light_power / d^2
-    V3 sky;                           // radiance of the sky (the background colour, linear)
+    V3 sky;                           // radiance of the sky (half the background colour's, linear)
     std::vector<float> *accum;        // per pixel: sum of the path radiances of all frames so far
     std::vector<uint8_t> *background; // per pixel: 1 where the primary ray misses
 };
@@ -782,14 +782,15 @@ int main(int argc, char **argv) {
     f.flags = opt.mailbox ? KDR_TRACE_MAILBOX : KDR_TRACE_DEFAULT;
     std::vector<uint8_t> rgb(size_t(opt.size) * size_t(opt.size) * 3);
     f.rgb = &rgb;
-    // --pt: the light as bright as the direct mode's diffuse term at the scene's centre, the sky
-    // the background colour (sRGB decoded).
+    // --pt: the light as bright as the direct mode's diffuse term at the scene's centre; the sky
+    // half as bright as the background colour (sRGB decoded), about the direct mode's ambient term,
+    // so that lit surfaces do not clip.
     f.light_power = (1.0f - kAmbient) * dot(f.light - center, f.light - center);
     auto linear = [](uint8_t c) {
         float x = float(c) / 255.0f;
         return x <= 0.04045f ? x / 12.92f : std::pow((x + 0.055f) / 1.055f, 2.4f);
     };
-    f.sky = {linear(kBackground[0]), linear(kBackground[1]), linear(kBackground[2])};
+    f.sky = V3{linear(kBackground[0]), linear(kBackground[1]), linear(kBackground[2])} * 0.5f;
     std::vector<float> accum(opt.pt ? rgb.size() : 0, 0.0f);
     std::vector<uint8_t> background(opt.pt ? size_t(opt.size) * size_t(opt.size) : 0, 0);
     f.accum = &accum;
