@@ -81,10 +81,10 @@ impl Primitive for TriEdges {
             let u = dot(&s, &p).mul(inv);
             let v = dot(d, &q).mul(inv);
             // The edge tolerance, for the cracks every test without a shear has.
-            let (lo, hi) = (L::splat(-EDGE_TOLERANCE), L::splat(1.0 + EDGE_TOLERANCE));
+            let lo = L::splat(-EDGE_TOLERANCE);
             let inside = L::mask_and(
-                L::mask_and(lo.le(u), u.le(hi)),
-                L::mask_and(lo.le(v), u.add(v).le(hi)),
+                L::mask_and(lo.le(u), lo.le(v)),
+                lo.le(L::splat(1.0).sub(u).sub(v)),
             );
             // det = 0 gives u = v = NaN or ±inf, which the compares above already refuse; the
             // explicit test keeps that independent of the sign of an infinite u.

@@ -101,7 +101,51 @@ pub unsafe fn accept<L: Lanes, const ANY: bool>(
     ray: &RayLanes<L>,
     hit: &mut HitLanes<L>,
 ) -> L::Mask {
-    // SAFETY: lane operations under the caller's ISA contract.
+    // SAFETY: forwarded under the caller's ISA contract.
+    unsafe { accept_with::<L, ANY, false>(m, t, u, v, id, ray, hit) }
+}
+
+/// [`accept`] for a test that keeps too many values live for the running hit to stay in
+/// registers (the watertight one): the old `t`, `u`, `v` are then read from memory, and a blend
+/// of a value with a load from the same place, stored back there, is what LLVM 22 turns into a
+/// masked store (`vmaskmovps`), which AMD's Zen 1-3 run as microcode (the watertight AVX2 kernel
+/// took 2.5 times as long). A volatile read of the old values keeps the blend a blend. Tests
+/// whose hit stays in registers use [`accept`]: a volatile read would force it into memory.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn accept_in_memory<L: Lanes, const ANY: bool>(
+    m: L::Mask,
+    t: L,
+    u: L,
+    v: L,
+    id: u32,
+    ray: &RayLanes<L>,
+    hit: &mut HitLanes<L>,
+) -> L::Mask {
+    // SAFETY: forwarded under the caller's ISA contract.
+    unsafe { accept_with::<L, ANY, true>(m, t, u, v, id, ray, hit) }
+}
+
+/// [`accept`] and [`accept_in_memory`]: `VOLATILE` reads the old values volatile.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn accept_with<L: Lanes, const ANY: bool, const VOLATILE: bool>(
+    m: L::Mask,
+    t: L,
+    u: L,
+    v: L,
+    id: u32,
+    ray: &RayLanes<L>,
+    hit: &mut HitLanes<L>,
+) -> L::Mask {
+    // SAFETY: lane operations under the caller's ISA contract; the volatile reads are of the
+    // fields of a live `&mut`, aligned for their type.
     unsafe {
         if ANY {
             // A lane leaves the packet at its first hit, so any hit at t <= hit.t blocks (the
@@ -114,9 +158,16 @@ pub unsafe fn accept<L: Lanes, const ANY: bool>(
             L::mask_and(t.eq(hit.t), L::ids_lt(ids, hit.id)),
         );
         let m = L::mask_and(m, L::mask_and(ray.tnear.le(t), closer));
-        hit.t = L::select(m, t, hit.t);
-        hit.u = L::select(m, u, hit.u);
-        hit.v = L::select(m, v, hit.v);
+        let old = |x: &L| {
+            if VOLATILE {
+                std::ptr::read_volatile(x)
+            } else {
+                *x
+            }
+        };
+        hit.t = L::select(m, t, old(&hit.t));
+        hit.u = L::select(m, u, old(&hit.u));
+        hit.v = L::select(m, v, old(&hit.v));
         hit.id = L::ids_select(m, ids, hit.id);
         m
     }

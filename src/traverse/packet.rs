@@ -422,7 +422,8 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     // sign of 1/dir, as in single.rs, so -0 counts as negative like its -inf).
     let neg = p.signs.map(|s| s >> first & 1 != 0);
     // SAFETY: lane operations under the caller's ISA contract; loads read `w` floats at
-    // `g * w < 16` from 16-float arrays.
+    // `g * w < 16` from 16-float arrays (the volatile ones from `PacketHits`, 64-byte aligned,
+    // so at a multiple of `L`'s size and alignment).
     unsafe {
         // Register groups loaded with functions, not closures or `array::from_fn`: those are
         // compiled on their own when not inlined, without this function's instruction set.
@@ -635,16 +636,17 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
         }
 
         if !ANY {
-            // Blend into `out` under the traced lanes: other octants' lanes are theirs.
+            // Blend into `out` under the traced lanes: other octants' lanes are theirs. The
+            // old values are read volatile: see `accept_in_memory` for why (a masked store).
             let keep = masks::<L, G>(traced);
             for (g, h) in hit.iter().enumerate() {
                 let at = g * w;
                 let t = out.t.as_mut_ptr().add(at);
-                L::select(keep[g], h.t, L::load(t)).store(t);
+                L::select(keep[g], h.t, std::ptr::read_volatile(t as *const L)).store(t);
                 let u = out.u.as_mut_ptr().add(at);
-                L::select(keep[g], h.u, L::load(u)).store(u);
+                L::select(keep[g], h.u, std::ptr::read_volatile(u as *const L)).store(u);
                 let v = out.v.as_mut_ptr().add(at);
-                L::select(keep[g], h.v, L::load(v)).store(v);
+                L::select(keep[g], h.v, std::ptr::read_volatile(v as *const L)).store(v);
                 let id = out.id.as_mut_ptr().add(at);
                 L::ids_store(L::ids_select(keep[g], h.id, L::ids_load(id)), id);
             }
