@@ -455,7 +455,7 @@ impl Scene {
         self.accel.as_ref().ok_or_else(|| {
             Error::new(
                 ErrorKind::InvalidState,
-                "the scene is not built (call build first)",
+                "the scene is not built: call kdr_scene_build (Scene::build) first",
             )
         })
     }

@@ -455,10 +455,9 @@ fn build_options_fields_the_c_struct_lacks() {
 fn safe_api_streams_and_states() {
     let rays = [Ray::new([0.1, 0.1, -1.0], [0.0, 0.0, 1.0]); 3];
     let mut s = Scene::new();
-    assert_eq!(
-        s.intersect1(&rays[0], 0).unwrap_err().kind(),
-        ErrorKind::InvalidState
-    );
+    let e = s.intersect1(&rays[0], 0).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidState);
+    assert!(e.message().contains("call kdr_scene_build"), "{e}");
     assert_eq!(s.info().unwrap_err().kind(), ErrorKind::InvalidState);
     s.add_mesh(grid(2, 2, 0.0, 1.0)).unwrap();
     s.build(&BuildOptions::default()).unwrap();
