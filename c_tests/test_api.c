@@ -226,7 +226,7 @@ static void test_options(void) {
 }
 
 static void test_obj(const char *dir) {
-  char good[1024], bad[1024], missing[1024];
+  char good[1024], bad[1024], missing[1024], short_v[1024], no_faces[1024];
   KdrScene *s = NULL;
   uint32_t id = 777;
   KdrSceneInfo info;
@@ -236,12 +236,21 @@ static void test_obj(const char *dir) {
   sprintf(good, "%s/kdray_c_quad.obj", dir);
   sprintf(bad, "%s/kdray_c_bad.obj", dir);
   sprintf(missing, "%s/kdray_c_no_such_file.obj", dir);
+  sprintf(short_v, "%s/kdray_c_short_v.obj", dir);
+  sprintf(no_faces, "%s/kdray_c_no_faces.obj", dir);
   CHECK(write_file(good, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n"));
   CHECK(write_file(bad, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n"));
+  CHECK(write_file(short_v, "v 0 0 0\nv 1 0\n"));
+  CHECK(write_file(no_faces, "v 0 0 0\nv 1 0 0\nv 0 1 0\n"));
 
   CHECK_OK(kdr_scene_create(&s));
   CHECK_ERR(kdr_scene_add_obj(s, missing, &id), KDR_ERROR_IO, missing);
   CHECK_ERR(kdr_scene_add_obj(s, bad, &id), KDR_ERROR_PARSE, bad);
+  /* Parse errors name the line and what was expected there. */
+  CHECK_ERR(kdr_scene_add_obj(s, bad, &id), KDR_ERROR_PARSE, "line 4: 'x'");
+  CHECK_ERR(kdr_scene_add_obj(s, short_v, &id), KDR_ERROR_PARSE, "line 2: expected 3 numbers");
+  /* A file without faces is refused like an empty one. */
+  CHECK_ERR(kdr_scene_add_obj(s, no_faces, &id), KDR_ERROR_PARSE, "holds no triangle");
   CHECK(id == 777);
   CHECK_ERR(kdr_scene_add_obj(s, "\xff\xfe.obj", &id), KDR_ERROR_INVALID_ARGUMENT, "UTF-8");
   CHECK_OK(kdr_scene_add_obj(s, good, &id));
@@ -254,6 +263,8 @@ static void test_obj(const char *dir) {
   kdr_scene_destroy(s);
   remove(good);
   remove(bad);
+  remove(short_v);
+  remove(no_faces);
 }
 
 /* Two quads (z = 0 packed, z = 2 strided) plus a mesh of invalid triangles. */

@@ -127,7 +127,8 @@ typedef enum KdrStatus {
    */
   KDR_ERROR_IO = 6,
   /**
-   * A file is not valid Wavefront OBJ.
+   * A file is not valid Wavefront OBJ (the message names the line and what was expected),
+   * or holds no triangle that can be hit.
    */
   KDR_ERROR_PARSE = 7,
   /**
@@ -409,8 +410,10 @@ enum KdrStatus kdr_scene_add_triangles(struct KdrScene *scene,
 /**
  * Loads every shape of a Wavefront OBJ file (polygons triangulated) as one mesh, as
  * `kdr_scene_add_triangles` would add it. `path` is a NUL-terminated UTF-8 file name. A file
- * that cannot be opened or read is `KDR_ERROR_IO`, a malformed one `KDR_ERROR_PARSE`; the
- * message names the path.
+ * that cannot be opened or read is `KDR_ERROR_IO`. Malformed content is `KDR_ERROR_PARSE`,
+ * with the line (and for bytes that are not UTF-8 text their byte offset) and what was
+ * expected; so is a file without a triangle that can be hit (empty, vertices without faces,
+ * only degenerate faces). The message names the path.
  *
  * # Safety
  * `scene` is NULL or live; `path` is NULL or a NUL-terminated string; `out_geom_id` is NULL or

@@ -17,7 +17,8 @@ pub enum ErrorKind {
     OutOfMemory,
     /// A file could not be opened or read.
     Io,
-    /// A file was read but is not valid Wavefront OBJ.
+    /// A file was read but is not valid Wavefront OBJ (the message names the line), or holds no
+    /// triangle that can be hit.
     Parse,
     /// A bug in kdray (a caught panic).
     Internal,

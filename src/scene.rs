@@ -320,8 +320,11 @@ impl Scene {
     }
 
     /// Loads every shape of a Wavefront OBJ file (polygons triangulated) as one mesh; returns its
-    /// id. A file that cannot be read is [`ErrorKind::Io`], a malformed one [`ErrorKind::Parse`];
-    /// the message names the path.
+    /// id. A file that cannot be opened or read is [`ErrorKind::Io`]; one whose content is wrong
+    /// is [`ErrorKind::Parse`], with the line (and the byte offset of bytes that are not UTF-8
+    /// text) and what was expected there. A file without a triangle that can be hit (empty,
+    /// vertices without faces, only degenerate faces) is [`ErrorKind::Parse`] as well. The
+    /// message names the path.
     ///
     /// ```
     /// let path = std::env::temp_dir().join("kdray-doc-add-obj.obj");

@@ -478,3 +478,216 @@ fn safe_api_streams_and_states() {
     assert!(s.is_built(), "a failed add leaves the scene built");
     assert_eq!(s.meshes().len(), 1);
 }
+
+/// Every way an OBJ file can be wrong, through the C ABI: a readable file with bad content is
+/// `KDR_ERROR_PARSE` whose message names the path, the line (and for bytes that are not UTF-8
+/// text, the byte offset) and what was expected; a file without a triangle that can be hit is
+/// refused the same way whether it is empty or not. Nothing is added on failure.
+#[test]
+fn obj_content_errors_name_the_line_and_what_was_expected() {
+    let dir = std::env::temp_dir().join(format!("kdray-bad-obj-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let q = Quad::new();
+    let f = "kdr_scene_add_obj";
+    let tri = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
+    // Pseudo-random bytes (a fixed xorshift sequence): binary data, not text.
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    let noise: Vec<u8> = (0..4096)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 56) as u8
+        })
+        .collect();
+    let first_bad = std::str::from_utf8(&noise).unwrap_err().valid_up_to();
+    let noise_line = 1 + noise[..first_bad].iter().filter(|&&b| b == b'\n').count();
+    let noise_offset = format!("byte offset {first_bad} ");
+    let noise_line = format!("line {noise_line}:");
+    let cases: Vec<(&str, Vec<u8>, Vec<&str>)> = vec![
+        (
+            "latin1.obj",
+            b"v 0 0 0\nv 1 0 0\n# caf\xe9\nv 0 1 0\nf 1 2 3\n".to_vec(),
+            vec!["line 3:", "byte offset 21 ", "0xe9", "UTF-8"],
+        ),
+        (
+            "noise.obj",
+            noise,
+            vec![&noise_line, &noise_offset, "UTF-8"],
+        ),
+        (
+            "two-coordinates.obj",
+            b"v 1 0\n".to_vec(),
+            vec!["line 1:", "expected 3 numbers (v x y z), got 2", "'v 1 0'"],
+        ),
+        (
+            "not-a-number.obj",
+            format!("{tri}v abc 0 0\n").into_bytes(),
+            vec!["line 4:", "'abc' is not a number", "v x y z"],
+        ),
+        (
+            "weight-zero.obj",
+            b"v 0 0 0 0\n".to_vec(),
+            vec!["line 1:", "weight w is 0"],
+        ),
+        (
+            "five-numbers.obj",
+            b"v 0 0 0\nv 0 0 0 1 1\n".to_vec(),
+            vec!["line 2:", "2 numbers after x y z", "colour r g b"],
+        ),
+        (
+            "bad-colour.obj",
+            b"v 0 0 0 1 red 1\n".to_vec(),
+            vec!["line 1:", "'red' is not a number"],
+        ),
+        (
+            "texcoord.obj",
+            format!("{tri}vt 0.5\nf 1 2 3\n").into_bytes(),
+            vec!["line 4:", "expected 2 numbers (vt u v), got 1"],
+        ),
+        (
+            "normal.obj",
+            format!("{tri}vn 0 0 z\nf 1 2 3\n").into_bytes(),
+            vec!["line 4:", "'z' is not a number (vn x y z expected)"],
+        ),
+        (
+            "face-word.obj",
+            format!("{tri}f 1 2 x\n").into_bytes(),
+            vec![
+                "line 4:",
+                "'x' in vertex 'x' of a face is not an index",
+                "v/vt/vn",
+            ],
+        ),
+        (
+            "face-empty.obj",
+            format!("{tri}\n\nf\n").into_bytes(),
+            vec!["line 6:", "a face ('f') lists no vertices"],
+        ),
+        (
+            "face-four-indices.obj",
+            format!("{tri}f 1/1/1/1 2 3\n").into_bytes(),
+            vec!["line 4:", "'1/1/1/1'", "more than 3 indices"],
+        ),
+        (
+            "face-no-position.obj",
+            format!("{tri}vn 0 0 1\nf //1 2 3\n").into_bytes(),
+            vec!["line 5:", "'//1'", "no position index"],
+        ),
+        (
+            "face-past-last.obj",
+            format!("{tri}f 1 2 3\nf 1 2 4\n").into_bytes(),
+            vec![
+                "line 5:",
+                "position index 4 is out of range",
+                "has 3 positions",
+            ],
+        ),
+        (
+            "usemtl.obj",
+            format!("{tri}usemtl\nf 1 2 3\n").into_bytes(),
+            vec!["line 4:", "'usemtl' names no material"],
+        ),
+        (
+            "colours.obj",
+            b"v 0 0 0 1 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n".to_vec(),
+            vec![
+                "line 4:",
+                "vertex 3",
+                "only 1 vertices have a colour",
+                "line 1",
+            ],
+        ),
+    ];
+    for (name, bytes, words) in &cases {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        let path = p.to_str().unwrap();
+        let c = CString::new(path).unwrap();
+        let mut id = 777;
+        // SAFETY: live scene, NUL-terminated path, valid out-pointer.
+        let st = unsafe { kdr_scene_add_obj(q.0, c.as_ptr(), &mut id) };
+        let mut want = vec![path, "is not valid OBJ"];
+        want.extend(words);
+        assert_err(st, KDR_ERROR_PARSE, f, &want);
+        assert_eq!(id, 777, "{name}");
+        // The safe API says the same.
+        let e = Scene::new().add_obj(&p).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Parse, "{name}: {e}");
+        assert_eq!(format!("{f}: {e}"), message_of(&p), "{name}");
+    }
+
+    // No triangle to trace: refused alike, empty or not.
+    let none: [(&str, &str, &[&str]); 6] = [
+        ("empty.obj", "", &["no vertex ('v') or face ('f') records"]),
+        (
+            "comments.obj",
+            "# nothing\n\no name\n",
+            &["no vertex ('v') or face ('f') records"],
+        ),
+        (
+            "vertices-only.obj",
+            "# three vertices\nv 0 0 0\nv 1 0 0\nv 0 1 0\n",
+            &["3 vertices (the first on line 2)", "no face ('f') records"],
+        ),
+        (
+            "collinear.obj",
+            "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\nf 3 2 1\n",
+            &["its 2 triangles (from 2 face records, the first on line 4) are all degenerate"],
+        ),
+        (
+            "points-and-lines.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nl 1 2\nf 3\nf 1 1 1\n",
+            &["its 3 triangles (from 3 face records", "degenerate"],
+        ),
+        (
+            "non-finite.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 inf 0\nf 1 2 3\n",
+            &["its 1 triangle (from 1 face record, the first on line 4) is degenerate"],
+        ),
+    ];
+    for (name, text, words) in none {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        let path = p.to_str().unwrap();
+        let c = CString::new(path).unwrap();
+        let mut id = 777;
+        // SAFETY: as above.
+        let st = unsafe { kdr_scene_add_obj(q.0, c.as_ptr(), &mut id) };
+        let mut want = vec![path, "holds no triangle to trace"];
+        want.extend(words);
+        assert_err(st, KDR_ERROR_PARSE, f, &want);
+        assert_eq!(id, 777, "{name}");
+    }
+    q.assert_unchanged();
+
+    // One degenerate triangle among good ones is kept (in the id space, never hit), as in
+    // kdr_scene_add_triangles; so are line records.
+    let p = dir.join("mixed.obj");
+    std::fs::write(
+        &p,
+        "v 0 0 5\nv 1 0 5\nv 0 1 5\nv 2 0 5\nf 1 2 4\nl 1 2\nf 1 2 3\n",
+    )
+    .unwrap();
+    let mut s = Scene::new();
+    let id = s.add_obj(&p).unwrap();
+    assert_eq!(s.meshes()[id as usize].triangle_count(), 3);
+    s.build(&BuildOptions::default()).unwrap();
+    assert_eq!(s.info().unwrap().invalid_triangles, 2);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The message `kdr_scene_add_obj` leaves for `p` (on a scratch scene).
+fn message_of(p: &std::path::Path) -> String {
+    let mut s = null_mut();
+    // SAFETY: a valid out-pointer.
+    assert_eq!(unsafe { kdr_scene_create(&mut s) }, KDR_OK);
+    let c = CString::new(p.to_str().unwrap()).unwrap();
+    let mut id = 0;
+    // SAFETY: live scene, NUL-terminated path, valid out-pointer.
+    assert_ne!(unsafe { kdr_scene_add_obj(s, c.as_ptr(), &mut id) }, KDR_OK);
+    let m = message();
+    // SAFETY: created above, destroyed once.
+    unsafe { kdr_scene_destroy(s) };
+    m
+}

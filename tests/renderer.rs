@@ -469,10 +469,32 @@ fn bad_arguments_exit_2_with_one_line() {
     }
 
     // A malformed model: the library's parse error, passed on.
-    let bad = out_path("malformed.obj");
-    std::fs::write(&bad, "v 1 2\nf 1 2 3\n").unwrap();
-    let out = run(&["--obj", bad.to_str().unwrap()]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    // Models without a triangle to trace, empty or not, the same way (no blank image).
+    for (name, text, says) in [
+        (
+            "malformed.obj",
+            "v 1 2\nf 1 2 3\n",
+            "line 1: expected 3 numbers",
+        ),
+        ("empty.obj", "", "holds no triangle"),
+        (
+            "vertices-only.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\n",
+            "no face",
+        ),
+        (
+            "degenerate.obj",
+            "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n",
+            "degenerate",
+        ),
+    ] {
+        let bad = out_path(name);
+        std::fs::write(&bad, text).unwrap();
+        let out = run(&["--obj", bad.to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{name}: {stderr}");
+        assert!(stderr.contains(says), "{name}: {stderr}");
+        let _ = std::fs::remove_file(&bad);
+    }
 }

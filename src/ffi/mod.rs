@@ -63,7 +63,8 @@ pub enum KdrStatus {
     KDR_ERROR_OUT_OF_MEMORY = 5,
     /// A file cannot be opened or read.
     KDR_ERROR_IO = 6,
-    /// A file is not valid Wavefront OBJ.
+    /// A file is not valid Wavefront OBJ (the message names the line and what was expected),
+    /// or holds no triangle that can be hit.
     KDR_ERROR_PARSE = 7,
     /// A bug in kdray: a panic was caught at the boundary. The message carries the panic's.
     KDR_ERROR_INTERNAL = 8,
