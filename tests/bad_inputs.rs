@@ -691,3 +691,72 @@ fn message_of(p: &std::path::Path) -> String {
     unsafe { kdr_scene_destroy(s) };
     m
 }
+
+/// The fuzz target's OBJ inputs (fuzz/seeds and fuzz/regressions, split as
+/// fuzz/fuzz_targets/obj_loader.rs splits them), and a thousand byte-level mutations of
+/// them: a file that was just written is never `KDR_ERROR_IO`, and every `KDR_ERROR_PARSE`
+/// names a line (or says the file holds no triangle).
+#[test]
+fn obj_mutations_are_parse_errors_that_name_a_line() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
+    let mut inputs = Vec::new();
+    for d in ["seeds/obj_loader", "regressions/obj_loader"] {
+        for e in std::fs::read_dir(root.join(d)).unwrap() {
+            let data = std::fs::read(e.unwrap().path()).unwrap();
+            inputs.push(data[..data.len().saturating_sub(64)].to_vec());
+        }
+    }
+    assert!(
+        inputs.len() >= 4,
+        "fuzz inputs not found under {}",
+        root.display()
+    );
+    let p = std::env::temp_dir().join(format!("kdray-obj-mutant-{}.obj", std::process::id()));
+    let c = CString::new(p.to_str().unwrap()).unwrap();
+    let q = Quad::new();
+    let mut x = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let mut tally = [0usize; 2];
+    for round in 0..1000 {
+        let mut data = inputs[round % inputs.len()].clone();
+        for _ in 0..1 + next() % 4 {
+            let r = next();
+            let at = (r >> 8) as usize % (data.len() + 1);
+            let byte = b"0123456789 -./\nvftl#\xff\xc3e+"[(r % 24) as usize];
+            match r % 3 {
+                0 if at < data.len() => data[at] = byte,
+                1 => data.insert(at, byte),
+                _ if at < data.len() => {
+                    data.remove(at);
+                }
+                _ => {}
+            }
+        }
+        std::fs::write(&p, &data).unwrap();
+        let mut id = 777;
+        // SAFETY: live scene, NUL-terminated path, valid out-pointer.
+        let st = unsafe { kdr_scene_add_obj(q.0, c.as_ptr(), &mut id) };
+        let m = message();
+        let text = String::from_utf8_lossy(&data);
+        match st {
+            KDR_OK => tally[0] += 1,
+            KDR_ERROR_PARSE => {
+                tally[1] += 1;
+                assert!(
+                    m.contains(": line ") || m.contains("holds no triangle"),
+                    "names no line: {m}\n--- input:\n{text}"
+                );
+                assert_eq!(id, 777);
+            }
+            other => panic!("{other:?}: {m}\n--- input:\n{text}"),
+        }
+    }
+    let _ = std::fs::remove_file(&p);
+    println!("{} loaded, {} parse errors", tally[0], tally[1]);
+    assert!(tally[0] > 20 && tally[1] > 100, "{tally:?}");
+}

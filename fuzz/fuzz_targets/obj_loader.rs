@@ -21,15 +21,25 @@ fuzz_target!(|data: &[u8]| {
     // SAFETY: live scene, NUL-terminated path, valid out-pointer.
     let st = no_internal(unsafe { kdr_scene_add_obj(s.0, cpath.as_ptr(), &mut id) });
     let mut b = Bytes(tail);
+    // SAFETY: never NULL, NUL-terminated, valid until the next call on this thread.
+    let message = unsafe { std::ffi::CStr::from_ptr(kdr_last_error_message()) }
+        .to_string_lossy()
+        .into_owned();
     match st {
         KdrStatus::KDR_OK => assert_eq!(id, 0),
-        KdrStatus::KDR_ERROR_PARSE
-        | KdrStatus::KDR_ERROR_INVALID_GEOMETRY
-        | KdrStatus::KDR_ERROR_IO
-        | KdrStatus::KDR_ERROR_OUT_OF_MEMORY => {
+        // The file was just written: it can be read, so whatever is wrong is its content, and
+        // the message says where (or that it holds no triangle at all).
+        KdrStatus::KDR_ERROR_PARSE => {
+            assert_eq!(id, 77, "failed call wrote its out-pointer");
+            assert!(
+                message.contains(": line ") || message.contains("holds no triangle"),
+                "a parse error that names no line: {message}"
+            );
+        }
+        KdrStatus::KDR_ERROR_INVALID_GEOMETRY | KdrStatus::KDR_ERROR_OUT_OF_MEMORY => {
             assert_eq!(id, 77, "failed call wrote its out-pointer")
         }
-        other => panic!("unexpected status {other:?} from kdr_scene_add_obj"),
+        other => panic!("unexpected status {other:?} from kdr_scene_add_obj: {message}"),
     }
     let built = build(&s, &mut b) == KdrStatus::KDR_OK;
     trace(&s, &mut b, built);
