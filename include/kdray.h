@@ -7,6 +7,8 @@
  * immutable and may be traced from any number of threads at once; calls that change a scene
  * must not run concurrently with any other call on it. Adding a mesh makes a scene unbuilt:
  * tracing it returns KDR_ERROR_INVALID_STATE until the next kdr_scene_build.
+ *
+ * Needs C99 or later (<stdint.h>, enums ending in a comma), or C++11 or later; not C89.
  */
 
 #ifndef KDRAY_H
