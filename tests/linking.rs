@@ -1,0 +1,138 @@
+//! The shared library as a C program's linker and loader see it: its SONAME, and the symbols it
+//! exports (only the `kdr_*` functions of include/kdray.h, all of them).
+//!
+//! Which library: the `libkdray.so` cargo built beside this test's executable, in
+//! `target/<profile>/deps/` (see tests/c_api.rs for why that one); `KDRAY_CDYLIB` overrides the
+//! path (e.g. `target/release/libkdray.so`). The SONAME and the export list come from the build
+//! script's and rustc's link arguments, the same in every profile. Needs binutils (`nm`,
+//! `readelf`); without them the checks say they are skipped.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn cdylib() -> PathBuf {
+    if let Some(p) = std::env::var_os("KDRAY_CDYLIB") {
+        return PathBuf::from(p);
+    }
+    let exe = std::env::current_exe().unwrap();
+    let lib = exe.parent().unwrap().join("libkdray.so");
+    assert!(
+        lib.is_file(),
+        "{} not found: the cdylib crate type should be built with the library \
+         (or set KDRAY_CDYLIB)",
+        lib.display()
+    );
+    lib
+}
+
+/// The output of `tool args...`, or `None` (after saying so) if the tool is not installed.
+fn tool(tool: &str, args: &[&str], lib: &Path) -> Option<String> {
+    match Command::new(tool).args(args).arg(lib).output() {
+        Ok(out) => {
+            assert!(
+                out.status.success(),
+                "{tool} {args:?} {} failed: {}",
+                lib.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            Some(String::from_utf8(out.stdout).unwrap())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            eprintln!("skipped: {tool} not found (install binutils)");
+            None
+        }
+        Err(e) => panic!("cannot run {tool}: {e}"),
+    }
+}
+
+/// The SONAME cargo-c gives a library of this version, which src/build_script.rs copies:
+/// `libkdray.so.MAJOR`, before 1.0 `libkdray.so.0.MINOR`.
+fn expected_soname() -> String {
+    match (
+        env!("CARGO_PKG_VERSION_MAJOR"),
+        env!("CARGO_PKG_VERSION_MINOR"),
+    ) {
+        ("0", minor) => format!("libkdray.so.0.{minor}"),
+        (major, _) => format!("libkdray.so.{major}"),
+    }
+}
+
+#[test]
+#[cfg(target_os = "linux")]
+fn shared_library_has_the_soname() {
+    let lib = cdylib();
+    let Some(dynamic) = tool("readelf", &["-d"], &lib) else {
+        return;
+    };
+    let soname: Vec<&str> = dynamic
+        .lines()
+        .filter(|l| l.contains("(SONAME)"))
+        .filter_map(|l| l.split('[').nth(1)?.strip_suffix(']'))
+        .collect();
+    assert_eq!(
+        soname,
+        [expected_soname().as_str()],
+        "{}:\n{dynamic}",
+        lib.display()
+    );
+}
+
+/// The functions include/kdray.h declares.
+fn declared_functions() -> BTreeSet<String> {
+    let header = std::fs::read_to_string(root().join("include/kdray.h")).unwrap();
+    let mut names = BTreeSet::new();
+    for line in header.lines() {
+        // Declarations are `<type> kdr_name(` at the start of a line (cbindgen's style);
+        // comments and macros do not start that way.
+        let t = line.trim_start();
+        if t.starts_with('*') || t.starts_with("/*") || t.starts_with('#') {
+            continue;
+        }
+        if let Some(i) = t.find("kdr_")
+            && let Some(len) = t[i..].find('(')
+        {
+            let name = &t[i..i + len];
+            if name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+                names.insert(name.to_string());
+            }
+        }
+    }
+    names
+}
+
+#[test]
+#[cfg(target_os = "linux")]
+fn shared_library_exports_only_the_kdr_functions() {
+    let lib = cdylib();
+    let Some(symbols) = tool("nm", &["-D", "--defined-only"], &lib) else {
+        return;
+    };
+    // `ADDRESS TYPE NAME`; versioned names (`name@VERSION`) are not expected either.
+    let exported: BTreeSet<String> = symbols
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(2))
+        .map(str::to_string)
+        .collect();
+    let foreign: Vec<&String> = exported.iter().filter(|s| !s.starts_with("kdr_")).collect();
+    assert!(
+        foreign.is_empty(),
+        "{} exports symbols other than kdr_*: {foreign:?}",
+        lib.display()
+    );
+    let declared = declared_functions();
+    assert!(
+        declared.len() >= 10,
+        "too few functions found in kdray.h: {declared:?}"
+    );
+    assert_eq!(
+        exported,
+        declared,
+        "{}: exported (left) and declared in include/kdray.h (right) differ",
+        lib.display()
+    );
+}
