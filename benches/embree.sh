@@ -21,16 +21,20 @@ if [ ! -f /usr/include/embree3/rtcore.h ]; then
 fi
 command -v c++ >/dev/null || { echo "embree.sh: needs a C++17 compiler (apt-get install g++)" >&2; exit 1; }
 
-cargo build --release --quiet
+# KDRAY_PROFILE=profiling: the same optimised code with line tables, for perf and cachegrind
+# (the release profile has no debug info).
+profile=${KDRAY_PROFILE:-release}
+cargo build --profile "$profile" --quiet
+lib="target/$profile/libkdray.a"
 
-out="$root/target/release/embree-bench"
+out="$root/target/$profile/embree-bench"
 # Rebuild only when the source, the header or the library changed.
 if [ ! -x "$out" ] || [ benches/embree/bench.cpp -nt "$out" ] || [ include/kdray.h -nt "$out" ] \
-   || [ target/release/libkdray.a -nt "$out" ]; then
+   || [ "$lib" -nt "$out" ]; then
   # Plain -O2 without -march: the harness code (ray set-up, shadow rays) is the same for both
   # libraries, each of which picks its own ISA at run time.
   c++ -std=c++17 -O2 -g -Wall -Wextra -pthread -I include \
-    benches/embree/bench.cpp target/release/libkdray.a -lembree3 -lpthread -ldl -lm \
+    benches/embree/bench.cpp "$lib" -lembree3 -lpthread -ldl -lm \
     -o "$out"
 fi
 exec "$out" "$@"
