@@ -186,6 +186,27 @@ fn linked_library_is_this_version() {
     assert_eq!(v.to_str().unwrap(), env!("CARGO_PKG_VERSION"));
 }
 
+/// The README shows `examples/minimal.c` as it is: the first C block after the line that names
+/// the file is the file, byte for byte, so the listing a reader copies is the one compiled below.
+#[test]
+fn readme_shows_examples_minimal_c_verbatim() {
+    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let file = std::fs::read_to_string(root().join("examples/minimal.c")).unwrap();
+    let after = readme
+        .find("(`examples/minimal.c`")
+        .expect("README.md no longer introduces examples/minimal.c as (`examples/minimal.c`...");
+    let block = readme[after..]
+        .split_once("```c\n")
+        .and_then(|(_, rest)| rest.split_once("```\n"))
+        .map(|(block, _)| block)
+        .expect("no ```c block after the mention of examples/minimal.c in README.md");
+    assert!(
+        block == file,
+        "README.md's listing of examples/minimal.c differs from the file; paste the file \
+         into the README:\n--- README.md\n{block}--- examples/minimal.c\n{file}"
+    );
+}
+
 /// The README's minimal C program builds with the strict flags and finds its hit.
 #[test]
 fn readme_minimal_example_runs() {
@@ -205,4 +226,5 @@ fn readme_minimal_example_runs() {
     run(cmd, "compiling examples/minimal.c");
     let text = run(Command::new(&exe), "running examples/minimal.c");
     assert!(text.starts_with("hit mesh 0 triangle 0 at t=1 "), "{text}");
+    let _ = std::fs::remove_dir_all(&out);
 }
