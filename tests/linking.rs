@@ -82,6 +82,19 @@ fn shared_library_has_the_soname() {
     );
 }
 
+/// A program linked against the build tree's `libkdray.so` asks for its SONAME, so the build
+/// script makes that name a link to it in `target/<profile>/`.
+#[test]
+#[cfg(target_os = "linux")]
+fn build_tree_has_the_soname_link() {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().and_then(Path::parent).unwrap();
+    let link = profile_dir.join(expected_soname());
+    let target = std::fs::read_link(&link)
+        .unwrap_or_else(|e| panic!("{} is not a link: {e}", link.display()));
+    assert_eq!(target, Path::new("libkdray.so"), "{}", link.display());
+}
+
 /// The functions include/kdray.h declares.
 fn declared_functions() -> BTreeSet<String> {
     let header = std::fs::read_to_string(root().join("include/kdray.h")).unwrap();
