@@ -5,7 +5,7 @@
 //! the byte offset) and what was expected there. A file that yields no triangle that can be hit
 //! (empty, comments only, vertices without faces, only degenerate faces) is a parse error too,
 //! the same for all of these. `tobj` says what is wrong but not where, so a light pass over
-//! the lines ([`scan`]) checks the encoding, the records' shapes and the indices before `tobj`
+//! the lines (`scan`) checks the encoding, the records' shapes and the indices before `tobj`
 //! reads the file; if `tobj` then fails on a number, the same pass run again with the numbers
 //! read finds the line.
 
