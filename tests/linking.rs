@@ -1,5 +1,6 @@
 //! The shared library as a C program's linker and loader see it: its SONAME, and the symbols it
-//! exports (only the `kdr_*` functions of include/kdray.h, all of them).
+//! exports (only the `kdr_*` functions of include/kdray.h, all of them); and the CMake package's
+//! version file agreeing with Cargo.toml.
 //!
 //! Which library: the `libkdray.so` cargo built beside this test's executable, in
 //! `target/<profile>/deps/` (see tests/c_api.rs for why that one); `KDRAY_CDYLIB` overrides the
@@ -147,5 +148,25 @@ fn shared_library_exports_only_the_kdr_functions() {
         declared,
         "{}: exported (left) and declared in include/kdray.h (right) differ",
         lib.display()
+    );
+}
+
+#[test]
+fn cmake_package_version_is_cargo_version() {
+    let path = root().join("examples/install/kdrayConfigVersion.cmake");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let version = text
+        .lines()
+        .find_map(|l| {
+            l.trim()
+                .strip_prefix("set(PACKAGE_VERSION \"")?
+                .strip_suffix("\")")
+        })
+        .unwrap_or_else(|| panic!("no set(PACKAGE_VERSION \"...\") in {}", path.display()));
+    assert_eq!(
+        version,
+        env!("CARGO_PKG_VERSION"),
+        "{} names another version than Cargo.toml",
+        path.display()
     );
 }
