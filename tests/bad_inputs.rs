@@ -521,6 +521,12 @@ fn obj_content_errors_name_the_line_and_what_was_expected() {
             vec!["line 1:", "expected 3 numbers (v x y z), got 2", "'v 1 0'"],
         ),
         (
+            // The first bad line is named, not the face after it that uses the vertex.
+            "first-line-first.obj",
+            b"v 1 2\nf 1 2 3\n".to_vec(),
+            vec!["line 1:", "expected 3 numbers (v x y z), got 2"],
+        ),
+        (
             "not-a-number.obj",
             format!("{tri}v abc 0 0\n").into_bytes(),
             vec!["line 4:", "'abc' is not a number", "v x y z"],

@@ -38,7 +38,18 @@ pub fn load_obj(path: impl AsRef<Path>) -> Result<Mesh> {
             )
         })
     };
-    let summary = scan(&mut reader, path, false)?;
+    let summary = match scan(&mut reader, path, false) {
+        Ok(s) => s,
+        // The full scan reads the lines in the same order and checks more on each, so it stops
+        // at the first bad line, which may come before the one the light pass found (a vertex
+        // without its numbers before a face that uses it).
+        Err(e) if e.kind() == ErrorKind::Parse => {
+            rewind(&mut reader)?;
+            scan(&mut reader, path, true)?;
+            return Err(e);
+        }
+        Err(e) => return Err(e),
+    };
     rewind(&mut reader)?;
     let loaded = tobj::load_obj_buf(&mut reader, &opts, |_| Err(tobj::LoadError::OpenFileFailed));
     let (models, _) = match loaded {
