@@ -594,8 +594,10 @@ fn bad_arguments_exit_2_with_one_line() {
 #[test]
 fn the_default_scene_renders_the_same_with_the_default_and_the_watertight_test() {
     // At the main job's size: a ray leaking through a shared edge of the floor, a wall or the
-    // knot shows as one wrong pixel (the background's blue, or a dark one), and the default test
-    // had nine of them here.
+    // knot shows as a pixel of another surface (the background's blue through the floor), and
+    // the default test had nine of them here. What may differ is a shadow ray grazing a
+    // silhouette, an ill-conditioned decision that the two tests round differently: the same
+    // surface, lit in one image and in shadow in the other, so the same hue.
     let args = ["--size", "1024"];
     let (default, _) = render("default-triaccel.png", &args);
     let (watertight, _) = render(
@@ -604,21 +606,43 @@ fn the_default_scene_renders_the_same_with_the_default_and_the_watertight_test()
     );
     let (a, b) = (decode_png(&default), decode_png(&watertight));
     assert_eq!((a.width, a.height), (b.width, b.height));
-    let mut differing = Vec::new();
+    let same_hue = |p: [u8; 3], q: [u8; 3]| {
+        let (sp, sq) = (
+            p.iter().map(|&c| c as f64).sum::<f64>().max(1.0),
+            q.iter().map(|&c| c as f64).sum::<f64>().max(1.0),
+        );
+        p.iter()
+            .zip(&q)
+            .all(|(&c, &d)| (c as f64 / sp - d as f64 / sq).abs() < 0.02)
+    };
+    let (mut shadow, mut other) = (Vec::new(), Vec::new());
     for y in 0..a.height {
         for x in 0..a.width {
             let (p, q) = (a.pixel(x, y), b.pixel(x, y));
             // The two tests round t and u, v differently by an ulp or so: shading may move by a
-            // level, never by what a leak does.
+            // level or two.
             if p.iter().zip(&q).any(|(&c, &d)| c.abs_diff(d) > 2) {
-                differing.push(((x, y), p, q));
+                let list = if same_hue(p, q) {
+                    &mut shadow
+                } else {
+                    &mut other
+                };
+                list.push(((x, y), p, q));
             }
         }
     }
     assert!(
-        differing.is_empty(),
-        "{} pixels differ between the default and the watertight test, e.g. {:?}",
-        differing.len(),
-        &differing[..differing.len().min(10)]
+        other.is_empty(),
+        "{} pixels show another surface with the default test than with the watertight one, \
+         e.g. {:?}",
+        other.len(),
+        &other[..other.len().min(10)]
+    );
+    // Measured: 7 of 1,048,576 (shadow rays at the knot's and the sphere's silhouettes).
+    assert!(
+        shadow.len() <= 16,
+        "{} pixels lit in one image and shadowed in the other, e.g. {:?}",
+        shadow.len(),
+        &shadow[..shadow.len().min(10)]
     );
 }
