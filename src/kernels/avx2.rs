@@ -68,9 +68,19 @@ unsafe impl Lanes for __m256 {
         unsafe { _mm256_cmp_ps::<_CMP_NEQ_OQ>(self, _mm256_setzero_ps()) }
     }
     #[inline(always)]
-    unsafe fn flip_sign(self, s: Self) -> Self {
-        // SAFETY: AVX under the trait's contract.
-        unsafe { _mm256_xor_ps(self, _mm256_and_ps(s, _mm256_set1_ps(-0.0))) }
+    unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
+        // SAFETY: AVX2 under the trait's contract.
+        unsafe {
+            let x = _mm256_or_ps(
+                _mm256_or_ps(_mm256_xor_ps(a, s), _mm256_xor_ps(b, s)),
+                _mm256_xor_ps(c, s),
+            );
+            // Sign bit clear <=> the integer is > -1.
+            _mm256_castsi256_ps(_mm256_cmpgt_epi32(
+                _mm256_castps_si256(x),
+                _mm256_set1_epi32(-1),
+            ))
+        }
     }
     #[inline(always)]
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {

@@ -68,12 +68,22 @@ unsafe impl Lanes for __m512 {
         unsafe { _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(self, _mm512_setzero_ps()) }
     }
     #[inline(always)]
-    unsafe fn flip_sign(self, s: Self) -> Self {
-        // SAFETY: AVX-512F under the trait's contract (integer logic: `_mm512_xor_ps` is
+    unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
+        // SAFETY: AVX-512F under the trait's contract (integer logic: the float forms are
         // AVX-512DQ).
         unsafe {
-            let sign = _mm512_and_si512(_mm512_castps_si512(s), _mm512_set1_epi32(i32::MIN));
-            _mm512_castsi512_ps(_mm512_xor_si512(_mm512_castps_si512(self), sign))
+            let (a, b, c, s) = (
+                _mm512_castps_si512(a),
+                _mm512_castps_si512(b),
+                _mm512_castps_si512(c),
+                _mm512_castps_si512(s),
+            );
+            let x = _mm512_or_si512(
+                _mm512_or_si512(_mm512_xor_si512(a, s), _mm512_xor_si512(b, s)),
+                _mm512_xor_si512(c, s),
+            );
+            // Sign bit clear <=> the integer is > -1.
+            _mm512_cmpgt_epi32_mask(x, _mm512_set1_epi32(-1))
         }
     }
     #[inline(always)]

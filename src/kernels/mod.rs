@@ -49,10 +49,9 @@ pub unsafe trait Lanes: Copy {
     unsafe fn eq(self, o: Self) -> Self::Mask;
     /// `self != 0`, false where NaN.
     unsafe fn nonzero(self) -> Self::Mask;
-    /// `self` with its sign flipped in the lanes where `s`'s sign bit is set (`self XOR (s AND
-    /// -0.0)`): turns the aperture test's terms to the side of `det`, as the paper's sign-bit
-    /// test does, without a branch or a compare.
-    unsafe fn flip_sign(self, s: Self) -> Self;
+    /// The paper's branch-free aperture test, on four values: lanes where `a`, `b` and `c` have
+    /// the sign bit of `s`, `NOT ((a XOR s) OR (b XOR s) OR (c XOR s))` on the sign.
+    unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask;
     /// `m ? a : b` per lane.
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self;
 

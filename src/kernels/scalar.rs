@@ -57,8 +57,9 @@ unsafe impl Lanes for f32 {
         self.abs() > 0.0
     }
     #[inline(always)]
-    unsafe fn flip_sign(self, s: f32) -> f32 {
-        f32::from_bits(self.to_bits() ^ (s.to_bits() & 0x8000_0000))
+    unsafe fn signs_agree(a: f32, b: f32, c: f32, s: f32) -> bool {
+        let (a, b, c, s) = (a.to_bits(), b.to_bits(), c.to_bits(), s.to_bits());
+        ((a ^ s) | (b ^ s) | (c ^ s)) >> 31 == 0
     }
     #[inline(always)]
     unsafe fn select(m: bool, a: f32, b: f32) -> f32 {

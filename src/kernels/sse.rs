@@ -71,9 +71,16 @@ unsafe impl Lanes for __m128 {
         }
     }
     #[inline(always)]
-    unsafe fn flip_sign(self, s: Self) -> Self {
-        // SAFETY: SSE under the trait's contract.
-        unsafe { _mm_xor_ps(self, _mm_and_ps(s, _mm_set1_ps(-0.0))) }
+    unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
+        // SAFETY: SSE2 under the trait's contract.
+        unsafe {
+            let x = _mm_or_ps(
+                _mm_or_ps(_mm_xor_ps(a, s), _mm_xor_ps(b, s)),
+                _mm_xor_ps(c, s),
+            );
+            // Sign bit clear <=> the integer is > -1.
+            _mm_castsi128_ps(_mm_cmpgt_epi32(_mm_castps_si128(x), _mm_set1_epi32(-1)))
+        }
     }
     #[inline(always)]
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {

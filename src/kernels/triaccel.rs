@@ -56,16 +56,19 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
         let dv = d[v].mul(dett).sub(pv.mul(det));
         let detu = L::splat(tri.e1v).mul(du).sub(L::splat(tri.e1u).mul(dv));
         let detv = L::splat(tri.e0u).mul(dv).sub(L::splat(tri.e0v).mul(du));
-        // Aperture test: det*u, det*v and det*(1-u-v) share det's sign, each allowed
-        // EDGE_TOLERANCE of |det| to the wrong side (so zero counts as inside). Branch-free: the
-        // terms are turned to det's side by its sign bit, where the third is |det| - u' - v'
-        // (the flip is exact). The compares are strict: for det = 0 (a ray in the triangle's
-        // plane) the limit is 0 and the three terms cannot all exceed it; NaN fails them all.
-        let abs_det = det.flip_sign(det);
-        let (u_side, v_side) = (detu.flip_sign(det), detv.flip_sign(det));
-        let w_side = abs_det.sub(u_side).sub(v_side);
-        let lim = abs_det.mul(L::splat(-EDGE_TOLERANCE));
-        let inside = L::mask_and(L::mask_and(lim.lt(u_side), lim.lt(v_side)), lim.lt(w_side));
+        // Aperture test, the paper's sign-bit test with an edge tolerance: det*u, det*v and
+        // det*(1-u-v), each moved EDGE_TOLERANCE*det toward det's side, share det's sign. A
+        // ray exactly on an edge then passes (its term is zero, moved to det's side). det = 0 (a
+        // ray in the triangle's plane) would pass on signed zeros alone, so it is excluded
+        // explicitly.
+        // (The third term is taken from det + e, computed while detu and detv are: the same
+        // latency as the paper's det - detu - detv.)
+        let e = det.mul(L::splat(EDGE_TOLERANCE));
+        let det_w = det.add(e).sub(detu).sub(detv);
+        let inside = L::mask_and(
+            L::signs_agree(detu.add(e), detv.add(e), det_w, det),
+            det.nonzero(),
+        );
         let m = L::mask_and(inside, active);
         if none_left::<L>(m) {
             return m;
