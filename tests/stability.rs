@@ -372,6 +372,17 @@ struct TriangleBound {
 }
 
 impl TriangleBound {
+    /// An ill-conditioned kind: misses and t quantiles bounded, the largest errors not.
+    fn conditioned((missed, t_p50, t_p99): (usize, f64, f64)) -> TriangleBound {
+        TriangleBound {
+            missed,
+            t_p50,
+            t_p99,
+            t_max: f64::INFINITY,
+            uv_max: f64::INFINITY,
+        }
+    }
+
     fn of(method: Intersector, kind: Kind) -> TriangleBound {
         use Intersector::*;
         let exact = TriangleBound {
@@ -391,38 +402,20 @@ impl TriangleBound {
             },
             // Measured (avx2 = every ISA): grazing misses 9 / 12 / 21 / 6 of 2160 rays, t p50
             // 241 / 203 / 386 / 242, p99 2.1e5 / 1.3e5 / 4.2e5 / 2.3e5 ulps.
-            Kind::Grazing => {
-                let (missed, t_p50, t_p99) = match method {
-                    TriaccelPluecker => (20, 1000.0, 1e6),
-                    Watertight => (24, 1000.0, 5e5),
-                    MollerTrumbore => (42, 1500.0, 2e6),
-                    TriaccelProjection => (15, 1000.0, 1e6),
-                };
-                TriangleBound {
-                    missed,
-                    t_p50,
-                    t_p99,
-                    t_max: f64::INFINITY,
-                    uv_max: f64::INFINITY,
-                }
-            }
+            Kind::Grazing => TriangleBound::conditioned(match method {
+                TriaccelPluecker => (20, 1000.0, 1e6),
+                Watertight => (24, 1000.0, 5e5),
+                MollerTrumbore => (42, 1500.0, 2e6),
+                TriaccelProjection => (15, 1000.0, 1e6),
+            }),
             // Slivers: misses 15 / 0 / 3 / 6, t p50 0.3 / 3.1 / 202 / 0.3, p99 1.5 / 3683 /
             // 2.1e5 / 1.7 ulps.
-            Kind::Sliver => {
-                let (missed, t_p50, t_p99) = match method {
-                    TriaccelPluecker => (30, 2.0, 8.0),
-                    Watertight => (3, 16.0, 15000.0),
-                    MollerTrumbore => (8, 800.0, 1e6),
-                    TriaccelProjection => (15, 2.0, 8.0),
-                };
-                TriangleBound {
-                    missed,
-                    t_p50,
-                    t_p99,
-                    t_max: f64::INFINITY,
-                    uv_max: f64::INFINITY,
-                }
-            }
+            Kind::Sliver => TriangleBound::conditioned(match method {
+                TriaccelPluecker => (30, 2.0, 8.0),
+                Watertight => (3, 16.0, 15000.0),
+                MollerTrumbore => (8, 800.0, 1e6),
+                TriaccelProjection => (15, 2.0, 8.0),
+            }),
             Kind::OnSurface => unreachable!("on-surface rays have no reference"),
         }
     }

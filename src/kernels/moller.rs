@@ -93,7 +93,7 @@ impl Primitive for TriEdges {
                 return m;
             }
             let t = dot(&e2, &q).mul(inv);
-            accept::<L, ANY>(m, t, u, v, id, ray, hit)
+            accept::<L, ANY, false>(m, t, u, v, id, ray, hit)
         }
     }
 }

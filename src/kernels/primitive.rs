@@ -88,54 +88,18 @@ pub const EDGE_TOLERANCE: f32 = 1e-5;
 /// `[tnear, hit.t]` (ties to the lower record index) hit; without `ANY` their `t`, `u`, `v`
 /// and `id` are recorded. Returns the lanes that hit.
 ///
-/// # Safety
-/// `L`'s instruction set must be available (see [`Lanes`]).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub unsafe fn accept<L: Lanes, const ANY: bool>(
-    m: L::Mask,
-    t: L,
-    u: L,
-    v: L,
-    id: u32,
-    ray: &RayLanes<L>,
-    hit: &mut HitLanes<L>,
-) -> L::Mask {
-    // SAFETY: forwarded under the caller's ISA contract.
-    unsafe { accept_with::<L, ANY, false>(m, t, u, v, id, ray, hit) }
-}
-
-/// [`accept`] for a test that keeps too many values live for the running hit to stay in
+/// `HIT_IN_MEMORY` is for a test that keeps too many values live for the running hit to stay in
 /// registers (the watertight one): the old `t`, `u`, `v` are then read from memory, and a blend
 /// of a value with a load from the same place, stored back there, is what LLVM 22 turns into a
 /// masked store (`vmaskmovps`), which AMD's Zen 1-3 run as microcode (the watertight AVX2 kernel
 /// took 2.5 times as long). A volatile read of the old values keeps the blend a blend. Tests
-/// whose hit stays in registers use [`accept`]: a volatile read would force it into memory.
+/// whose hit stays in registers pass `false`: a volatile read would force it into memory.
 ///
 /// # Safety
 /// `L`'s instruction set must be available (see [`Lanes`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn accept_in_memory<L: Lanes, const ANY: bool>(
-    m: L::Mask,
-    t: L,
-    u: L,
-    v: L,
-    id: u32,
-    ray: &RayLanes<L>,
-    hit: &mut HitLanes<L>,
-) -> L::Mask {
-    // SAFETY: forwarded under the caller's ISA contract.
-    unsafe { accept_with::<L, ANY, true>(m, t, u, v, id, ray, hit) }
-}
-
-/// [`accept`] and [`accept_in_memory`]: `VOLATILE` reads the old values volatile.
-///
-/// # Safety
-/// `L`'s instruction set must be available (see [`Lanes`]).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn accept_with<L: Lanes, const ANY: bool, const VOLATILE: bool>(
+pub unsafe fn accept<L: Lanes, const ANY: bool, const HIT_IN_MEMORY: bool>(
     m: L::Mask,
     t: L,
     u: L,
@@ -158,18 +122,26 @@ unsafe fn accept_with<L: Lanes, const ANY: bool, const VOLATILE: bool>(
             L::mask_and(t.eq(hit.t), L::ids_lt(ids, hit.id)),
         );
         let m = L::mask_and(m, L::mask_and(ray.tnear.le(t), closer));
-        let old = |x: &L| {
-            if VOLATILE {
-                std::ptr::read_volatile(x)
-            } else {
-                *x
-            }
-        };
-        hit.t = L::select(m, t, old(&hit.t));
-        hit.u = L::select(m, u, old(&hit.u));
-        hit.v = L::select(m, v, old(&hit.v));
+        hit.t = L::select(m, t, old::<L, HIT_IN_MEMORY>(&hit.t));
+        hit.u = L::select(m, u, old::<L, HIT_IN_MEMORY>(&hit.u));
+        hit.v = L::select(m, v, old::<L, HIT_IN_MEMORY>(&hit.v));
         hit.id = L::ids_select(m, ids, hit.id);
         m
+    }
+}
+
+/// The running hit's old value, read volatile for [`accept`]'s `HIT_IN_MEMORY`. A function, not a
+/// closure: a closure not inlined would be compiled without the kernel's instruction set.
+///
+/// # Safety
+/// `x` is a live reference (always, here); for `L`'s contract see [`Lanes`].
+#[inline(always)]
+unsafe fn old<L: Copy, const VOLATILE: bool>(x: &L) -> L {
+    // SAFETY: a read through a reference, aligned and valid.
+    if VOLATILE {
+        unsafe { std::ptr::read_volatile(x) }
+    } else {
+        *x
     }
 }
 

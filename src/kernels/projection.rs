@@ -72,7 +72,7 @@ impl Primitive for ProjAccel {
                 L::mask_and(lo.le(beta), lo.le(gamma)),
                 beta.add(gamma).le(L::splat(1.0 + EDGE_TOLERANCE)),
             );
-            accept::<L, ANY>(L::mask_and(m, inside), t, beta, gamma, id, ray, hit)
+            accept::<L, ANY, false>(L::mask_and(m, inside), t, beta, gamma, id, ray, hit)
         }
     }
 }

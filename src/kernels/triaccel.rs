@@ -76,7 +76,7 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
         // Distance test for the rays through the aperture: the one division.
         let rdet = L::splat(1.0).div(det);
         let t = dett.mul(rdet);
-        accept::<L, ANY>(m, t, detu.mul(rdet), detv.mul(rdet), id, ray, hit)
+        accept::<L, ANY, false>(m, t, detu.mul(rdet), detv.mul(rdet), id, ray, hit)
     }
 }
 

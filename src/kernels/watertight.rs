@@ -11,7 +11,7 @@
 //! Each lane has its own permutation, from its own direction: the packet's lanes run the single
 //! ray's arithmetic, selected per lane, so packets and single rays agree bit for bit.
 
-use super::primitive::{Primitive, accept_in_memory, corners_axis_aligned};
+use super::primitive::{Primitive, accept, corners_axis_aligned};
 use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::TriVerts;
 use crate::geometry::triverts::normal_of;
@@ -262,7 +262,7 @@ impl Primitive for TriVerts {
                 .add(v.mul(sz.mul(b[2])))
                 .add(w.mul(sz.mul(c[2])));
             let rdet = L::splat(1.0).div(det);
-            accept_in_memory::<L, ANY>(m, t.mul(rdet), v.mul(rdet), w.mul(rdet), id, ray, hit)
+            accept::<L, ANY, true>(m, t.mul(rdet), v.mul(rdet), w.mul(rdet), id, ray, hit)
         }
     }
 }

@@ -637,7 +637,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
 
         if !ANY {
             // Blend into `out` under the traced lanes: other octants' lanes are theirs. The
-            // old values are read volatile: see `accept_in_memory` for why (a masked store).
+            // old values are read volatile: see `kernels::primitive::accept` for why (a masked store).
             let keep = masks::<L, G>(traced);
             for (g, h) in hit.iter().enumerate() {
                 let at = g * w;
