@@ -92,7 +92,11 @@ pub fn build(s: &Scene, b: &mut Bytes) -> KdrStatus {
     let mode = b.u8();
     if mode % 4 == 0 {
         // SAFETY: live scene; NULL options = defaults.
-        return no_internal(unsafe { kdr_scene_build(s.0, std::ptr::null()) });
+        let st = no_internal(unsafe { kdr_scene_build(s.0, std::ptr::null()) });
+        if st == KdrStatus::KDR_OK {
+            check_budget(s);
+        }
+        return st;
     }
     let mut o = std::mem::MaybeUninit::<KdrBuildOptions>::uninit();
     // SAFETY: init fills every field.
@@ -123,7 +127,28 @@ pub fn build(s: &Scene, b: &mut Bytes) -> KdrStatus {
         _ => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PROJECTION,
     };
     // SAFETY: live scene, initialised options, NULL progress.
-    no_internal(unsafe { kdr_scene_build(s.0, &o) })
+    let st = no_internal(unsafe { kdr_scene_build(s.0, &o) });
+    if st == KdrStatus::KDR_OK {
+        check_budget(s);
+    }
+    st
+}
+
+/// Whatever the input, a built tree holds at most 12 references per valid triangle (the build's
+/// reference budget, `kdray::kdtree::DEFAULT_REFERENCE_BUDGET`).
+pub fn check_budget(s: &Scene) {
+    let mut info = KdrSceneInfo::default();
+    // SAFETY: live, built scene; a valid out-pointer.
+    assert_eq!(
+        unsafe { kdr_scene_get_info(s.0, &mut info) },
+        KdrStatus::KDR_OK
+    );
+    let valid = info.triangles - info.invalid_triangles;
+    assert!(
+        info.references <= 12 * valid,
+        "{} references for {valid} triangles",
+        info.references
+    );
 }
 
 fn ray(b: &mut Bytes) -> Ray {

@@ -1,7 +1,9 @@
 //! Mesh input through `kdr_scene_add_triangles` with arbitrary vertices, indices, strides and
 //! counts (including counts whose byte size overflows, which must be refused before anything is
 //! read), several meshes per scene, then a build with arbitrary options and rays of arbitrary
-//! values (NaN, infinities, denormals, 1e38).
+//! values (NaN, infinities, denormals, 1e38). Some meshes are hostile shapes made from a few bytes
+//! (fans, needles through one point, coincident triangles: issue 16), whose build must stay
+//! within the reference budget.
 #![no_main]
 
 #[path = "common.rs"]
@@ -10,8 +12,80 @@ use common::*;
 use kdray::ffi::*;
 use libfuzzer_sys::fuzz_target;
 
+/// A hostile shape of up to 4,000 triangles from a few bytes: a polygon fan (one n-gon as an
+/// OBJ loader triangulates it), a disc fan around a hub, needles crossing near one point, or
+/// copies of one triangle; scaled and moved by fuzzed floats (which may make it invalid).
+fn hostile(b: &mut Bytes) -> (Vec<f32>, Vec<u32>) {
+    let kind = b.u8() % 4;
+    let n = 3 + (u16::from_le_bytes([b.u8(), b.u8()]) % 4000) as usize;
+    let (scale, shift) = (b.f32(), b.f32());
+    let mut seed = b.u32() as u64 | 1;
+    let mut rnd = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+    };
+    let mut v: Vec<[f32; 3]> = Vec::new();
+    let mut idx: Vec<u32> = Vec::new();
+    let ring = |i: usize, n: usize| {
+        let a = std::f32::consts::TAU * i as f32 / n as f32;
+        [a.cos(), a.sin(), 0.0]
+    };
+    match kind {
+        0 => {
+            v.extend((0..n).map(|i| ring(i, n)));
+            idx.extend((1..n as u32 - 1).flat_map(|i| [0, i, i + 1]));
+        }
+        1 => {
+            v.push([0.0; 3]);
+            v.extend((0..n).map(|i| ring(i, n)));
+            idx.extend((0..n as u32).flat_map(|i| [0, 1 + i, 1 + (i + 1) % n as u32]));
+        }
+        2 => {
+            for i in 0..n as u32 {
+                let c = [rnd() * 1e-3, rnd() * 1e-3, rnd() * 1e-3];
+                let d = [rnd(), rnd(), rnd()];
+                let w = [rnd(), rnd(), rnd()];
+                v.push([0, 1, 2].map(|a| c[a] - d[a]));
+                v.push([0, 1, 2].map(|a| c[a] + d[a]));
+                v.push([0, 1, 2].map(|a| c[a] + d[a] + 0.01 * w[a]));
+                idx.extend([3 * i, 3 * i + 1, 3 * i + 2]);
+            }
+        }
+        _ => {
+            v.extend([[0.1, 0.2, 0.3], [1.0, 0.1, 0.2], [0.3, 0.9, 0.5]]);
+            idx.extend((0..n).flat_map(|_| [0, 1, 2]));
+        }
+    }
+    let flat = v.iter().flatten().map(|c| c * scale + shift).collect();
+    (flat, idx)
+}
+
 /// Whether the mesh was added.
 fn add_mesh(s: &Scene, b: &mut Bytes, next_id: &mut u32) -> bool {
+    if b.0.first().is_some_and(|&m| m >= 240) {
+        b.u8();
+        let (vertices, indices) = hostile(b);
+        let mut id = 777;
+        // SAFETY: live scene; the buffers hold the counts at 12 bytes per vertex.
+        let st = no_internal(unsafe {
+            kdr_scene_add_triangles(
+                s.0,
+                vertices.as_ptr(),
+                vertices.len() / 3,
+                12,
+                indices.as_ptr(),
+                indices.len() / 3,
+                &mut id,
+            )
+        });
+        if st == KdrStatus::KDR_OK {
+            assert_eq!(id, *next_id, "mesh ids are 0, 1, 2, ... in call order");
+            *next_id += 1;
+        }
+        return st == KdrStatus::KDR_OK;
+    }
     let vertex_count = (b.u8() % 24) as usize;
     let stride = (b.u8() % 40) as usize;
     let triangle_count = (b.u8() % 24) as usize;

@@ -51,7 +51,23 @@ pub struct KdBuildParams {
     /// fewer triangles than the node (e.g. many triangles through one point). Below it, the cost
     /// model alone decides.
     pub max_leaf_size: u32,
+    /// Most triangle references the tree may hold, per triangle (default
+    /// [`DEFAULT_REFERENCE_BUDGET`]); 0 = unbounded (the unbounded SAH build, whose size grows
+    /// with the square of the triangle count on fans and on slivers meeting in one point).
+    ///
+    /// The budget is handed down the tree as Embree hands down its spatial-split room: a node
+    /// holding `n` triangles with a budget of `b` references only considers splits whose two
+    /// children hold `n_l + n_r <= b` triangles between them, and gives each child the share
+    /// `b n_l / (n_l + n_r)` or `b n_r / (n_l + n_r)`. The tree's references are therefore at
+    /// most `reference_budget` times the triangles, whatever the input. A node's budget is at
+    /// least twice its triangles (so the budget does not bind) until the product of the
+    /// duplication factors `(n_l + n_r) / n` above it reaches half the budget; ordinary meshes
+    /// rarely get there.
+    pub reference_budget: u32,
 }
+
+/// Default of [`KdBuildParams::reference_budget`].
+pub const DEFAULT_REFERENCE_BUDGET: u32 = 12;
 
 impl KdBuildParams {
     /// Default depth limit for `n` triangles: `8 + 1.3 log2 n`, the usual rule of thumb.
@@ -69,6 +85,7 @@ impl Default for KdBuildParams {
             empty_bonus: 0.1,
             max_depth: 0,
             max_leaf_size: 32,
+            reference_budget: DEFAULT_REFERENCE_BUDGET,
         }
     }
 }
@@ -113,6 +130,9 @@ struct Work {
     ev: [Vec<u64>; 3],
     /// This node's part of [`SHARE_TOTAL`], reported when its leaves are made.
     share: u64,
+    /// References this subtree may hold (see [`KdBuildParams::reference_budget`]); at least
+    /// `prims.len()`.
+    budget: u64,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -250,6 +270,10 @@ pub fn build(tris: &[[Vec3; 3]], params: &KdBuildParams, progress: &Progress) ->
         flat,
         ev,
         share: SHARE_TOTAL,
+        budget: match params.reference_budget {
+            0 => u64::MAX,
+            k => (k as u64 * n as u64).max(n as u64),
+        },
     };
     let mut out = Out::default();
     out.nodes
@@ -331,8 +355,19 @@ fn node(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
     let par = events > PAR_EVENTS;
     let inv_area = 1.0 / area;
     let want_reducing = n > ctx.max_leaf_size;
+    // Children may hold this many references between them (n_l + n_r <= 2n always).
+    let max_refs = w.budget.min(2 * n as u64) as usize;
     let [c0, c1, c2] = par3(par, |a| {
-        sweep(&w.ev[a], a, n, &w.vox, &ctx.costs, inv_area, want_reducing)
+        sweep(
+            &w.ev[a],
+            a,
+            n,
+            max_refs,
+            &w.vox,
+            &ctx.costs,
+            inv_area,
+            want_reducing,
+        )
     });
     let c = c0.merge(c1).merge(c2);
     let split = match c.best {
@@ -422,12 +457,15 @@ fn leaf(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
     Ok((nd, ctx.costs.ki * n as f64 * area64(&w.vox)))
 }
 
-/// The SAH sweep over one axis' sorted events (Wald and Havran's Algorithm 4). Tracks the
-/// best count-reducing split too when `want_reducing`.
+/// The SAH sweep over one axis' sorted events (Wald and Havran's Algorithm 4), over the
+/// planes whose children hold at most `max_refs` triangles between them. Tracks the best
+/// count-reducing split too when `want_reducing`.
+#[allow(clippy::too_many_arguments)]
 fn sweep(
     ev: &[u64],
     axis: usize,
     n: usize,
+    max_refs: usize,
     vox: &Aabb,
     c: &Costs,
     inv_area: f64,
@@ -464,7 +502,10 @@ fn sweep(
         let mut eval = |planar_left: bool, l: usize, r: usize| {
             let mut cost = c.kt + scale * (al * l as f64 + ar * r as f64);
             // One rarely taken branch for the special cases.
-            if l == 0 || r == 0 || wl <= 0.0 || wr <= 0.0 {
+            if l == 0 || r == 0 || wl <= 0.0 || wr <= 0.0 || l + r > max_refs {
+                if l + r > max_refs {
+                    return;
+                }
                 // A flat child beside a child that keeps every triangle and the whole voxel
                 // would repeat the node forever.
                 if (wl <= 0.0 && r == n) || (wr <= 0.0 && l == n) {
@@ -615,6 +656,18 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
     let (nl, nr) = (prims_l.len() as u128, prims_r.len() as u128);
     let share_l = (w.share as u128 * nl / (nl + nr)) as u64;
     let share_r = w.share - share_l;
+    // The sweep kept nl + nr <= budget, so each child's share is at least its triangles.
+    debug_assert!(nl + nr <= w.budget as u128);
+    let budget_l = if w.budget == u64::MAX {
+        u64::MAX
+    } else {
+        (w.budget as u128 * nl / (nl + nr)) as u64
+    };
+    let budget_r = if w.budget == u64::MAX {
+        u64::MAX
+    } else {
+        w.budget - budget_l
+    };
     drop(w);
     Ok((
         Work {
@@ -623,6 +676,7 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
             flat: flat_l,
             ev: [l0, l1, l2],
             share: share_l,
+            budget: budget_l,
         },
         Work {
             vox: vr,
@@ -630,6 +684,7 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
             flat: flat_r,
             ev: [r0, r1, r2],
             share: share_r,
+            budget: budget_r,
         },
     ))
 }

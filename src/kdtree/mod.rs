@@ -5,7 +5,7 @@ mod clip;
 mod event;
 pub mod node;
 
-pub use build::{KdBuildParams, build};
+pub use build::{DEFAULT_REFERENCE_BUDGET, KdBuildParams, build};
 pub use node::KdNode;
 
 use crate::geometry::Aabb;
