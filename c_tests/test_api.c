@@ -169,6 +169,12 @@ static void test_options(void) {
   CHECK(o.axis_aligned_path == 1 && o.threads == 0);
   CHECK(o.traversal_cost > 0 && o.intersection_cost > 0);
   CHECK(o.progress == NULL && o.progress_user == NULL);
+  {
+    /* HIGH unless the environment asks for the other build (the suite's FAST run). */
+    const char *q = getenv("KDRAY_BUILD_QUALITY");
+    int fast = q != NULL && (strcmp(q, "fast") == 0 || strcmp(q, "FAST") == 0);
+    CHECK(o.quality == (fast ? KDR_BUILD_QUALITY_FAST : KDR_BUILD_QUALITY_HIGH));
+  }
 
   o.traversal_cost = NAN;
   CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "traversal_cost");
@@ -184,6 +190,9 @@ static void test_options(void) {
   kdr_build_options_init(&o);
   o.axis_aligned_path = 2;
   CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "axis_aligned_path");
+  kdr_build_options_init(&o);
+  o.quality = (KdrBuildQuality)2;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "quality");
   kdr_build_options_init(&o);
   o.max_depth = 1000;
   CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "max_depth");
@@ -220,6 +229,24 @@ static void test_options(void) {
       CHECK(info.bytes_triangles == 2 * bytes[k]);
       CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
       CHECK(hit.geom_id == id && hit.t == 1.0f && hit.ng[2] > 0.0f);
+    }
+  }
+
+  /* Both builds, reported by kdr_scene_get_info, trace the same hit. */
+  {
+    const KdrBuildQuality q[2] = {KDR_BUILD_QUALITY_HIGH, KDR_BUILD_QUALITY_FAST};
+    KdrRay r = ray(0.75f, 0.25f, 1, 0, 0, -1);
+    KdrHit hit;
+    int k;
+    for (k = 0; k < 2; k++) {
+      kdr_build_options_init(&o);
+      o.quality = q[k];
+      CHECK_OK(kdr_scene_build(s, &o));
+      CHECK_OK(kdr_scene_get_info(s, &info));
+      CHECK(info.quality == (uint32_t)q[k]);
+      CHECK(info.references <= 12 * (info.triangles - info.invalid_triangles));
+      CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+      CHECK(hit.geom_id == id && hit.t == 1.0f && hit.prim_id == 0);
     }
   }
   kdr_scene_destroy(s);

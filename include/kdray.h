@@ -94,6 +94,26 @@ typedef enum KdrIntersector {
 } KdrIntersector;
 
 /**
+ * Which kd-tree build (`KdrBuildOptions.quality`, an addition to the contract). Both make the
+ * same kind of tree, which every path and intersector traces, and both are bounded on any input
+ * (at most 12 references per triangle). A value outside this list is rejected with
+ * `KDR_ERROR_INVALID_ARGUMENT`. The environment variable `KDRAY_BUILD_QUALITY=high|fast`
+ * changes the default that `kdr_build_options_init` (and NULL options) give.
+ */
+typedef enum KdrBuildQuality {
+  /**
+   * The exact SAH build (sorted events, every candidate plane, perfect splits): the best
+   * trees. The default.
+   */
+  KDR_BUILD_QUALITY_HIGH = 0,
+  /**
+   * A binned SAH build, parallel from the root, for scenes rebuilt every frame: several
+   * times faster to build, its trees trace a little slower.
+   */
+  KDR_BUILD_QUALITY_FAST = 1,
+} KdrBuildQuality;
+
+/**
  * Result of every fallible call. On anything but `KDR_OK`, `kdr_last_error_message()` says
  * what went wrong and names the argument or element at fault; the call changed nothing.
  */
@@ -177,6 +197,10 @@ typedef struct KdrBuildOptions {
    */
   uint32_t max_leaf_size;
   /**
+   * Which build (an addition; default `KDR_BUILD_QUALITY_HIGH`, see `KdrBuildQuality`).
+   */
+  enum KdrBuildQuality quality;
+  /**
    * May be NULL. Called during `kdr_scene_build` from the thread that called it, with a
    * fraction that only grows and ends at exactly 1.
    */
@@ -247,6 +271,10 @@ typedef struct KdrSceneInfo {
    * SAH cost of the tree.
    */
   float sah_cost;
+  /**
+   * The `KdrBuildQuality` the tree was built with (an addition).
+   */
+  uint32_t quality;
 } KdrSceneInfo;
 
 /**

@@ -36,4 +36,4 @@ pub use error::{Error, ErrorKind, Result};
 pub use geometry::Mesh;
 pub use offset::offset_ray_origin;
 pub use ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
-pub use scene::{BuildOptions, Intersector, Scene, SceneInfo};
+pub use scene::{BuildOptions, BuildQuality, Intersector, Scene, SceneInfo};

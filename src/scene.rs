@@ -78,6 +78,67 @@ impl Intersector {
     }
 }
 
+/// Which kd-tree build a scene gets (`KdrBuildQuality` in C). Both make the same kind of tree
+/// (same nodes, every path and intersector traces it), bounded on any input by the reference
+/// budget ([`KdBuildParams::reference_budget`]).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum BuildQuality {
+    /// The exact SAH build (Wald and Havran 2006: sorted events, every candidate plane,
+    /// straddlers clipped to the child voxels): the best trees. Default.
+    #[default]
+    High = 0,
+    /// A binned SAH build (Shevtsov et al. 2007; 32 bins per axis above 24 triangles, the exact
+    /// sweep below, clipping only in nodes of 256 triangles or fewer), parallel from the root:
+    /// for scenes rebuilt every frame.
+    Fast = 1,
+}
+
+impl BuildQuality {
+    /// The quality with this `KdrBuildQuality` value, `None` for any other number.
+    ///
+    /// ```
+    /// use kdray::BuildQuality;
+    /// assert_eq!(BuildQuality::from_u32(1), Some(BuildQuality::Fast));
+    /// assert_eq!(BuildQuality::from_u32(2), None);
+    /// ```
+    pub fn from_u32(x: u32) -> Option<BuildQuality> {
+        match x {
+            0 => Some(BuildQuality::High),
+            1 => Some(BuildQuality::Fast),
+            _ => None,
+        }
+    }
+
+    /// The name of the C enum value without its `KDR_BUILD_QUALITY_` prefix.
+    pub fn name(self) -> &'static str {
+        match self {
+            BuildQuality::High => "HIGH",
+            BuildQuality::Fast => "FAST",
+        }
+    }
+
+    /// The default quality of this process: [`BuildQuality::High`], unless the environment
+    /// variable `KDRAY_BUILD_QUALITY` says `high` or `fast` (read once; empty counts as unset;
+    /// for running a whole test suite or program with the other build). Another value is an
+    /// error, which [`Scene::build`] reports.
+    pub fn from_env() -> Result<BuildQuality> {
+        static CHOICE: std::sync::OnceLock<Result<BuildQuality>> = std::sync::OnceLock::new();
+        CHOICE
+            .get_or_init(|| {
+                let var = std::env::var("KDRAY_BUILD_QUALITY").unwrap_or_default();
+                match var.trim().to_ascii_lowercase().as_str() {
+                    "" | "high" => Ok(BuildQuality::High),
+                    "fast" => Ok(BuildQuality::Fast),
+                    _ => Err(Error::invalid_argument(format!(
+                        "KDRAY_BUILD_QUALITY={var} is not one of high, fast"
+                    ))),
+                }
+            })
+            .clone()
+    }
+}
+
 /// How to build a scene. `Default` gives the library's defaults; [`Scene::build`] checks every
 /// field first (see [`BuildOptions::validate`]).
 ///
@@ -100,6 +161,9 @@ pub struct BuildOptions {
     pub threads: u32,
     /// kd-tree cost model and limits; 0 for `max_depth` means the default for the scene's size.
     pub kd: KdBuildParams,
+    /// Which build (default [`BuildQuality::High`], or what `KDRAY_BUILD_QUALITY` says: see
+    /// [`BuildQuality::from_env`]).
+    pub quality: BuildQuality,
 }
 
 impl Default for BuildOptions {
@@ -109,6 +173,7 @@ impl Default for BuildOptions {
             axis_aligned_path: true,
             threads: 0,
             kd: KdBuildParams::default(),
+            quality: BuildQuality::from_env().unwrap_or_default(),
         }
     }
 }
@@ -209,6 +274,8 @@ pub struct SceneInfo {
     pub build_seconds: f64,
     /// SAH cost of the tree, in the build's cost units.
     pub sah_cost: f32,
+    /// The build the tree was made with.
+    pub quality: BuildQuality,
 }
 
 /// What a build produces; immutable, shared by all tracing threads.
@@ -388,6 +455,8 @@ impl Scene {
         options.validate()?;
         // A KDRAY_ISA this CPU cannot run refuses here, before anything is traced with it.
         crate::kernels::dispatch::isa()?;
+        // So does a KDRAY_BUILD_QUALITY that names no build.
+        BuildQuality::from_env()?;
         let start = Instant::now();
         let cell = Progress::new();
         let meshes = &self.meshes;
@@ -738,6 +807,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
     let mut info = SceneInfo {
         triangles: total as u64,
         intersector: options.intersector,
+        quality: options.quality,
         ..Default::default()
     };
     let (prims, corners) = match options.intersector {
@@ -752,7 +822,10 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
             .map(|(r, c)| (Prims::TriaccelProjection(r), c))?,
     };
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
-    let mut tree = kdtree::build(&corners, &options.kd, progress)?;
+    let mut tree = match options.quality {
+        BuildQuality::High => kdtree::build(&corners, &options.kd, progress)?,
+        BuildQuality::Fast => kdtree::build_fast(&corners, &options.kd, progress)?,
+    };
     drop(corners);
     // Records in the tree's walk order (see `KdTree::renumber`).
     let order = tree.renumber(with_prims!(prims, p => p.len()))?;

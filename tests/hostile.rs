@@ -13,7 +13,9 @@ use kdray::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
 use kdray::kdtree::DEFAULT_REFERENCE_BUDGET;
 use kdray::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
 use kdray::reference::{all_hits, plane_hit};
-use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
+use kdray::{
+    BuildOptions, BuildQuality, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene,
+};
 
 /// One convex `n`-gon in the plane z = 0, triangulated as an OBJ loader does: a fan from its
 /// first vertex, `n - 2` slivers sharing that vertex and crossing the whole disc.
@@ -213,7 +215,8 @@ fn rays(meshes: &[Mesh], focus: [f32; 3], n: usize, rng: &mut Rng) -> Vec<Ray> {
         .collect()
 }
 
-/// Builds `meshes`, asserts the ceilings, and checks `n_rays` rays in every path.
+/// Builds `meshes` with both builds, asserts the ceilings, and checks `n_rays` rays in every
+/// path.
 fn run(name: &str, meshes: Vec<Mesh>, focus: [f32; 3], n_rays: usize, seed: u64) {
     let mut rng = Rng::new(seed);
     let rays = rays(&meshes, focus, n_rays, &mut rng);
@@ -221,8 +224,17 @@ fn run(name: &str, meshes: Vec<Mesh>, focus: [f32; 3], n_rays: usize, seed: u64)
     for m in meshes {
         scene.add_mesh(m).unwrap();
     }
-    let opts = BuildOptions::default();
-    scene.build(&opts).unwrap();
+    for quality in [BuildQuality::High, BuildQuality::Fast] {
+        let opts = BuildOptions {
+            quality,
+            ..Default::default()
+        };
+        scene.build(&opts).unwrap();
+        check_scene(&format!("{name}, {}", quality.name()), &scene, &rays);
+    }
+}
+
+fn check_scene(name: &str, scene: &Scene, rays: &[Ray]) {
     let info = scene.info().unwrap();
     let n = (info.triangles - info.invalid_triangles) as f64;
     let refs = info.references as f64 / n;
@@ -255,7 +267,7 @@ fn run(name: &str, meshes: Vec<Mesh>, focus: [f32; 3], n_rays: usize, seed: u64)
         let mut sh = vec![Hit::MISS; chunk.len()];
         scene.intersect_stream(chunk, &mut sh, 0).unwrap();
         for (i, r) in chunk.iter().enumerate() {
-            let want = brute_force(&scene, &order, r);
+            let want = brute_force(scene, &order, r);
             let single = scene.intersect1(r, 0).unwrap();
             assert_eq!(key(&single), key(&want), "{name}: single {r:?}");
             assert_eq!(key(&ph.get(i)), key(&want), "{name}: packet lane {i} {r:?}");
@@ -266,7 +278,7 @@ fn run(name: &str, meshes: Vec<Mesh>, focus: [f32; 3], n_rays: usize, seed: u64)
                 want.is_hit(),
                 "{name}: occluded1"
             );
-            hits += check_reference(&scene, r) as usize;
+            hits += check_reference(scene, r) as usize;
         }
     }
     // The rays are aimed: most must find something, or the test tests little.
@@ -349,15 +361,21 @@ fn several_fans_meeting_at_one_point() {
 #[test]
 fn without_the_budget_the_fan_grows() {
     // What the budget prevents, on a size the unbounded build still does quickly.
-    let mut per_tri = Vec::new();
-    for budget in [0, DEFAULT_REFERENCE_BUDGET] {
-        let mut s = Scene::new();
-        s.add_mesh(polygon_fan(1_000)).unwrap();
-        let mut o = BuildOptions::default();
-        o.kd.reference_budget = budget;
-        s.build(&o).unwrap();
-        let i = s.info().unwrap();
-        per_tri.push(i.references as f64 / i.triangles as f64);
+    for quality in [BuildQuality::High, BuildQuality::Fast] {
+        let mut per_tri = Vec::new();
+        for budget in [0, DEFAULT_REFERENCE_BUDGET] {
+            let mut s = Scene::new();
+            s.add_mesh(polygon_fan(1_000)).unwrap();
+            let mut o = BuildOptions {
+                quality,
+                ..Default::default()
+            };
+            o.kd.reference_budget = budget;
+            s.build(&o).unwrap();
+            let i = s.info().unwrap();
+            assert_eq!(i.quality, quality);
+            per_tri.push(i.references as f64 / i.triangles as f64);
+        }
+        assert!(per_tri[0] > 4.0 * per_tri[1], "{quality:?}: {per_tri:?}");
     }
-    assert!(per_tri[0] > 4.0 * per_tri[1], "{per_tri:?}");
 }

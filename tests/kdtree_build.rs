@@ -1,12 +1,13 @@
 //! kd-tree build: structural invariants, determinism across thread counts, progress, options,
-//! and hits against the double-precision reference on inputs that stress the build.
+//! and hits against the double-precision reference on inputs that stress the build. Every test
+//! runs for both builds (`high` and `fast` in each test's module).
 
 mod common;
 use common::*;
 use glam::Vec3;
 use kdray::kdtree::{self, KdBuildParams, KdTree, MAX_DEPTH_LIMIT, Progress};
 use kdray::reference::all_hits;
-use kdray::{BuildOptions, Mesh, Ray, Scene};
+use kdray::{BuildOptions, BuildQuality, Mesh, Ray, Scene};
 
 /// Walks the tree from the root; checks indices and figures; returns per-triangle reference
 /// counts and the leaves as (depth, count).
@@ -57,12 +58,44 @@ fn check_tree(t: &KdTree, n: usize, max_depth: u32) -> (Vec<u32>, Vec<(u32, usiz
     (seen, leaves)
 }
 
-fn build_in_pool(tris: &[[Vec3; 3]], p: &KdBuildParams, threads: usize) -> KdTree {
+/// The tree of build `q`.
+fn build_q(q: BuildQuality, tris: &[[Vec3; 3]], p: &KdBuildParams, progress: &Progress) -> KdTree {
+    match q {
+        BuildQuality::High => kdtree::build(tris, p, progress).unwrap(),
+        BuildQuality::Fast => kdtree::build_fast(tris, p, progress).unwrap(),
+    }
+}
+
+/// The default options with build `q`.
+fn opts(q: BuildQuality) -> BuildOptions {
+    BuildOptions {
+        quality: q,
+        ..Default::default()
+    }
+}
+
+/// `$name::high` and `$name::fast`: the test body `$name(quality)` for each build.
+macro_rules! both {
+    ($($name:ident),* $(,)?) => {$(
+        mod $name {
+            #[test]
+            fn high() {
+                super::$name(kdray::BuildQuality::High)
+            }
+            #[test]
+            fn fast() {
+                super::$name(kdray::BuildQuality::Fast)
+            }
+        }
+    )*};
+}
+
+fn build_in_pool(q: BuildQuality, tris: &[[Vec3; 3]], p: &KdBuildParams, threads: usize) -> KdTree {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| kdtree::build(tris, p, &Progress::new()).unwrap())
+    pool.install(|| build_q(q, tris, p, &Progress::new()))
 }
 
 /// Checks a scene's hit against the reference (as tests/single_ray.rs does).
@@ -109,7 +142,7 @@ fn check_ray(scene: &Scene, ray: &Ray) {
 /// `rays` random rays (origins in the box scaled by 2, some axis-parallel) against the reference.
 fn build_and_trace(meshes: Vec<Mesh>, opts: &BuildOptions, rays: usize, seed: u64) {
     let tris = valid_triangles(&meshes);
-    let t = kdtree::build(&tris, &opts.kd, &Progress::new()).unwrap();
+    let t = build_q(opts.quality, &tris, &opts.kd, &Progress::new());
     let md = match opts.kd.max_depth {
         0 => KdBuildParams::default_max_depth(tris.len()),
         d => d,
@@ -150,8 +183,7 @@ fn build_and_trace(meshes: Vec<Mesh>, opts: &BuildOptions, rays: usize, seed: u6
     }
 }
 
-#[test]
-fn every_triangle_is_referenced_and_indices_are_in_range() {
+fn every_triangle_is_referenced_and_indices_are_in_range(q: BuildQuality) {
     let mut rng = Rng::new(11);
     let meshes = vec![
         soup(1500, 0.2, &mut rng),
@@ -160,7 +192,7 @@ fn every_triangle_is_referenced_and_indices_are_in_range() {
     ];
     let tris = valid_triangles(&meshes);
     let p = KdBuildParams::default();
-    let t = kdtree::build(&tris, &p, &Progress::new()).unwrap();
+    let t = build_q(q, &tris, &p, &Progress::new());
     let (seen, leaves) = check_tree(&t, tris.len(), KdBuildParams::default_max_depth(tris.len()));
     assert!(seen.iter().all(|&c| c > 0), "a triangle is in no leaf");
     assert!(t.references >= tris.len() as u64);
@@ -177,8 +209,7 @@ fn every_triangle_is_referenced_and_indices_are_in_range() {
     assert_eq!((t.bounds.min, t.bounds.max), b);
 }
 
-#[test]
-fn tree_is_identical_whatever_the_thread_count() {
+fn tree_is_identical_whatever_the_thread_count(q: BuildQuality) {
     let mut rng = Rng::new(12);
     let meshes = vec![
         soup(20000, 0.05, &mut rng),
@@ -187,9 +218,9 @@ fn tree_is_identical_whatever_the_thread_count() {
     ];
     let tris = valid_triangles(&meshes);
     let p = KdBuildParams::default();
-    let a = build_in_pool(&tris, &p, 1);
-    let b = build_in_pool(&tris, &p, 2);
-    let c = build_in_pool(&tris, &p, 3);
+    let a = build_in_pool(q, &tris, &p, 1);
+    let b = build_in_pool(q, &tris, &p, 2);
+    let c = build_in_pool(q, &tris, &p, 3);
     for o in [&b, &c] {
         assert_eq!(a.nodes, o.nodes);
         assert_eq!(a.refs, o.refs);
@@ -201,19 +232,18 @@ fn tree_is_identical_whatever_the_thread_count() {
         );
     }
     // And from one run to the next.
-    let d = build_in_pool(&tris, &p, 2);
+    let d = build_in_pool(q, &tris, &p, 2);
     assert_eq!(b.nodes, d.nodes);
     assert_eq!(b.refs, d.refs);
 }
 
-#[test]
-fn progress_is_monotone_and_ends_at_one() {
+fn progress_is_monotone_and_ends_at_one(q: BuildQuality) {
     let mut rng = Rng::new(13);
     let mut scene = Scene::new();
     scene.add_mesh(soup(30000, 0.05, &mut rng)).unwrap();
     let mut seen = Vec::new();
     scene
-        .build_with_progress(&BuildOptions::default(), &mut |f| seen.push(f))
+        .build_with_progress(&opts(q), &mut |f| seen.push(f))
         .unwrap();
     assert!(!seen.is_empty());
     assert!(
@@ -226,15 +256,14 @@ fn progress_is_monotone_and_ends_at_one() {
     // The build's own figure ends at exactly 1 too.
     let tris = valid_triangles(scene.meshes());
     let p = Progress::new();
-    kdtree::build(&tris, &KdBuildParams::default(), &p).unwrap();
+    build_q(q, &tris, &KdBuildParams::default(), &p);
     assert_eq!(p.get(), 1.0);
     let p = Progress::new();
-    kdtree::build(&[], &KdBuildParams::default(), &p).unwrap();
+    build_q(q, &[], &KdBuildParams::default(), &p);
     assert_eq!(p.get(), 1.0);
 }
 
-#[test]
-fn max_depth_is_honoured() {
+fn max_depth_is_honoured(q: BuildQuality) {
     let mut rng = Rng::new(14);
     let meshes = vec![soup(3000, 0.1, &mut rng)];
     let tris = valid_triangles(&meshes);
@@ -243,7 +272,7 @@ fn max_depth_is_honoured() {
             max_depth: d,
             ..Default::default()
         };
-        let t = kdtree::build(&tris, &p, &Progress::new()).unwrap();
+        let t = build_q(q, &tris, &p, &Progress::new());
         let (seen, _) = check_tree(&t, tris.len(), d);
         assert!(seen.iter().all(|&c| c > 0));
         assert!(t.max_depth <= d);
@@ -254,7 +283,7 @@ fn max_depth_is_honoured() {
         max_depth: 1000,
         ..Default::default()
     };
-    let t = kdtree::build(&tris, &p, &Progress::new()).unwrap();
+    let t = build_q(q, &tris, &p, &Progress::new());
     assert!(t.max_depth <= MAX_DEPTH_LIMIT);
     // And a shallow tree still traces correctly.
     let opts = BuildOptions {
@@ -262,13 +291,12 @@ fn max_depth_is_honoured() {
             max_depth: 1,
             ..Default::default()
         },
-        ..Default::default()
+        ..opts(q)
     };
     build_and_trace(meshes, &opts, 300, 140);
 }
 
-#[test]
-fn max_leaf_size_forces_splits_the_cost_model_would_not_make() {
+fn max_leaf_size_forces_splits_the_cost_model_would_not_make(q: BuildQuality) {
     let mut rng = Rng::new(15);
     let meshes = vec![soup(4000, 0.02, &mut rng)];
     let tris = valid_triangles(&meshes);
@@ -278,26 +306,26 @@ fn max_leaf_size_forces_splits_the_cost_model_would_not_make() {
         max_depth: 64,
         ..Default::default()
     };
-    let t = kdtree::build(
+    let t = build_q(
+        q,
         &tris,
         &KdBuildParams {
             max_leaf_size: u32::MAX >> 2,
             ..lazy
         },
         &Progress::new(),
-    )
-    .unwrap();
+    );
     assert_eq!(t.nodes.len(), 1);
     for m in [1u32, 8, 100] {
-        let t = kdtree::build(
+        let t = build_q(
+            q,
             &tris,
             &KdBuildParams {
                 max_leaf_size: m,
                 ..lazy
             },
             &Progress::new(),
-        )
-        .unwrap();
+        );
         let (seen, leaves) = check_tree(&t, tris.len(), 64);
         assert!(seen.iter().all(|&c| c > 0));
         let over = leaves.iter().filter(|l| l.1 > m as usize).count();
@@ -315,48 +343,29 @@ fn max_leaf_size_forces_splits_the_cost_model_would_not_make() {
     }
 }
 
-#[test]
-fn one_triangle_scene() {
+fn one_triangle_scene(q: BuildQuality) {
     let m = triangle_list(&[[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]);
     let tris = valid_triangles(std::slice::from_ref(&m));
-    let t = kdtree::build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
+    let t = build_q(q, &tris, &KdBuildParams::default(), &Progress::new());
     check_tree(&t, 1, KdBuildParams::default_max_depth(1));
-    build_and_trace(vec![m], &BuildOptions::default(), 300, 16);
+    build_and_trace(vec![m], &opts(q), 300, 16);
 }
 
-#[test]
-fn duplicate_triangles() {
+fn duplicate_triangles(q: BuildQuality) {
     let t = [[0.0, 0.0, 0.0], [1.0, 0.2, 0.1], [0.3, 1.0, -0.2]];
     let u = [[2.0, 0.0, 0.0], [3.0, 0.2, 0.1], [2.3, 1.0, -0.2]];
     let mut list = vec![t; 100];
     list.extend(vec![u; 40]);
-    build_and_trace(
-        vec![triangle_list(&list)],
-        &BuildOptions::default(),
-        400,
-        17,
-    );
+    build_and_trace(vec![triangle_list(&list)], &opts(q), 400, 17);
 }
 
-#[test]
-fn everything_in_one_plane() {
+fn everything_in_one_plane(q: BuildQuality) {
     // A flat root voxel: every triangle is planar on z.
-    build_and_trace(
-        vec![grid(40, 2, 0.5, 3.0)],
-        &BuildOptions::default(),
-        600,
-        18,
-    );
-    build_and_trace(
-        vec![grid(25, 0, -1.0, 1.0)],
-        &BuildOptions::default(),
-        300,
-        19,
-    );
+    build_and_trace(vec![grid(40, 2, 0.5, 3.0)], &opts(q), 600, 18);
+    build_and_trace(vec![grid(25, 0, -1.0, 1.0)], &opts(q), 300, 19);
 }
 
-#[test]
-fn triangles_in_split_planes_and_on_voxel_faces() {
+fn triangles_in_split_planes_and_on_voxel_faces(q: BuildQuality) {
     // Axis-aligned grids on shared planes, crossing each other, plus a box whose faces are the
     // scene's bounds: planar events everywhere, many on the same positions.
     let mut meshes = Vec::new();
@@ -366,11 +375,10 @@ fn triangles_in_split_planes_and_on_voxel_faces() {
         }
     }
     meshes.push(uv_sphere(10, [0.0, 0.0, 0.0], 0.9));
-    build_and_trace(meshes, &BuildOptions::default(), 1500, 20);
+    build_and_trace(meshes, &opts(q), 1500, 20);
 }
 
-#[test]
-fn huge_and_tiny_coordinates() {
+fn huge_and_tiny_coordinates(q: BuildQuality) {
     let mut rng = Rng::new(21);
     let base = [
         uv_sphere(12, [0.2, -0.1, 0.0], 0.8),
@@ -379,7 +387,7 @@ fn huge_and_tiny_coordinates() {
     // As far as f32 triangles stay valid (their normal must not overflow or underflow).
     for s in [1e18f32, 1e-15] {
         let meshes: Vec<Mesh> = base.iter().map(|m| scaled(m, s)).collect();
-        build_and_trace(meshes, &BuildOptions::default(), 500, 22);
+        build_and_trace(meshes, &opts(q), 500, 22);
     }
     // Far from the origin: coordinates where f32 spacing is coarse.
     let mut rng = Rng::new(23);
@@ -393,11 +401,10 @@ fn huge_and_tiny_coordinates() {
             ]
         })
         .collect();
-    build_and_trace(vec![triangle_list(&far)], &BuildOptions::default(), 400, 24);
+    build_and_trace(vec![triangle_list(&far)], &opts(q), 400, 24);
 }
 
-#[test]
-fn slivers_and_long_thin_triangles() {
+fn slivers_and_long_thin_triangles(q: BuildQuality) {
     let mut rng = Rng::new(25);
     let tris: Vec<[[f32; 3]; 3]> = (0..600)
         .map(|_| {
@@ -415,16 +422,10 @@ fn slivers_and_long_thin_triangles() {
             [a, b, c]
         })
         .collect();
-    build_and_trace(
-        vec![triangle_list(&tris)],
-        &BuildOptions::default(),
-        800,
-        26,
-    );
+    build_and_trace(vec![triangle_list(&tris)], &opts(q), 800, 26);
 }
 
-#[test]
-fn cost_constants_change_the_tree_but_not_the_hits() {
+fn cost_constants_change_the_tree_but_not_the_hits(q: BuildQuality) {
     let mut rng = Rng::new(27);
     let meshes = vec![
         soup(2000, 0.1, &mut rng),
@@ -438,7 +439,7 @@ fn cost_constants_change_the_tree_but_not_the_hits() {
                 empty_bonus: eb,
                 ..Default::default()
             },
-            ..Default::default()
+            ..opts(q)
         };
         let mut s = Scene::new();
         for m in &meshes {
@@ -451,3 +452,18 @@ fn cost_constants_change_the_tree_but_not_the_hits() {
     // Dearer intersections buy more nodes (up to the depth limit).
     assert!(sizes[0] < sizes[1] && sizes[0] < sizes[2], "{sizes:?}");
 }
+
+both!(
+    every_triangle_is_referenced_and_indices_are_in_range,
+    tree_is_identical_whatever_the_thread_count,
+    progress_is_monotone_and_ends_at_one,
+    max_depth_is_honoured,
+    max_leaf_size_forces_splits_the_cost_model_would_not_make,
+    one_triangle_scene,
+    duplicate_triangles,
+    everything_in_one_plane,
+    triangles_in_split_planes_and_on_voxel_faces,
+    huge_and_tiny_coordinates,
+    slivers_and_long_thin_triangles,
+    cost_constants_change_the_tree_but_not_the_hits,
+);

@@ -2,7 +2,35 @@
 
 mod common;
 use common::*;
-use kdray::Ray;
+use kdray::reference::{all_hits, plane_hit};
+use kdray::{Mesh, Ray, Scene};
+
+/// [`check`], except where the closest reference hit is at a vertex or an edge (barycentric
+/// margin under 1e-5) and the scene's hit, at the same t, is on another triangle sharing that
+/// point, which the kernel's edge tolerance accepts and the f64 reference misses by rounding.
+/// Which of the triangles meeting there wins the tie depends on the build's walk order (a FAST
+/// tree has another one than a HIGH tree).
+fn check_allowing_vertex_ties(scene: &Scene, meshes: &[Mesh], ray: &Ray) {
+    let hit = scene.intersect1(ray, 0).unwrap();
+    let refs = all_hits(meshes, ray.org, ray.dir, ray.tnear, ray.tfar);
+    if let Some(r0) = refs.first()
+        && hit.is_hit()
+        && !refs
+            .iter()
+            .any(|r| (r.geom_id, r.prim_id) == (hit.geom_id, hit.prim_id))
+    {
+        let tri = meshes[hit.geom_id as usize].triangle(hit.prim_id as usize);
+        let (t, u, v) = plane_hit(ray.org, ray.dir, tri.map(|p| p.to_array())).unwrap();
+        let m = u.min(v).min(1.0 - u - v);
+        let r0m = r0.u.min(r0.v).min(1.0 - r0.u - r0.v);
+        let tol = 1e-5 * r0.t.abs().max(1e-3);
+        if r0m < 1e-5 && m > -1e-5 && (t - r0.t).abs() <= tol && (hit.t as f64 - r0.t).abs() <= tol
+        {
+            return;
+        }
+    }
+    check(scene, meshes, ray);
+}
 
 #[test]
 fn random_soup_matches_reference() {
@@ -79,6 +107,6 @@ fn rays_in_split_planes_match_reference() {
         let zero = if k % 4 < 2 { 0.0 } else { -0.0 };
         let mut d = [zero; 3];
         d[axis] = if k % 5 < 2 { 1.0 } else { -1.0 };
-        check(&scene, scene.meshes(), &Ray::new(o, d));
+        check_allowing_vertex_ties(&scene, scene.meshes(), &Ray::new(o, d));
     }
 }

@@ -1,11 +1,14 @@
 //! The entry points, in the contract's order.
 
 use super::guard::{array, entry, entry_void, last_error_ptr, non_null, overlap};
-use super::{KdrBuildOptions, KdrIntersector, KdrScene, KdrSceneInfo, KdrStatus, RawBuildOptions};
+use super::{
+    KdrBuildOptions, KdrBuildQuality, KdrIntersector, KdrScene, KdrSceneInfo, KdrStatus,
+    RawBuildOptions,
+};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Mesh;
 use crate::ray::{Hit, HitPacket16, Ray, RayPacket16};
-use crate::scene::{BuildOptions, Intersector, Scene};
+use crate::scene::{BuildOptions, BuildQuality, Intersector, Scene};
 use std::ffi::{CStr, CString, c_char};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -62,6 +65,10 @@ pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
             intersection_cost: d.kd.intersection_cost,
             max_depth: d.kd.max_depth,
             max_leaf_size: d.kd.max_leaf_size,
+            quality: match d.quality {
+                BuildQuality::High => KdrBuildQuality::KDR_BUILD_QUALITY_HIGH,
+                BuildQuality::Fast => KdrBuildQuality::KDR_BUILD_QUALITY_FAST,
+            },
             progress: None,
             progress_user: std::ptr::null_mut(),
         };
@@ -294,6 +301,12 @@ fn build_options(raw: &RawBuildOptions) -> Result<BuildOptions> {
             )));
         }
     };
+    let quality = BuildQuality::from_u32(raw.quality).ok_or_else(|| {
+        Error::invalid_argument(format!(
+            "options->quality {} is not a KdrBuildQuality value",
+            raw.quality
+        ))
+    })?;
     let defaults = BuildOptions::default();
     let mut kd = defaults.kd;
     kd.traversal_cost = raw.traversal_cost;
@@ -308,6 +321,7 @@ fn build_options(raw: &RawBuildOptions) -> Result<BuildOptions> {
         axis_aligned_path,
         threads: raw.threads,
         kd,
+        quality,
     };
     options
         .validate()
@@ -390,6 +404,7 @@ pub unsafe extern "C" fn kdr_scene_get_info(
             bytes_total: i.bytes_total,
             build_seconds: i.build_seconds,
             sah_cost: i.sah_cost,
+            quality: i.quality as u32,
         };
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { out_info.write_unaligned(info) };

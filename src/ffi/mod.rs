@@ -93,6 +93,25 @@ pub enum KdrIntersector {
 // bytes and validates them (see `RawBuildOptions`).
 const _: () = assert!(std::mem::size_of::<KdrIntersector>() == 4);
 
+/// Which kd-tree build (`KdrBuildOptions.quality`, an addition to the contract). Both make the
+/// same kind of tree, which every path and intersector traces, and both are bounded on any input
+/// (at most 12 references per triangle). A value outside this list is rejected with
+/// `KDR_ERROR_INVALID_ARGUMENT`. The environment variable `KDRAY_BUILD_QUALITY=high|fast`
+/// changes the default that `kdr_build_options_init` (and NULL options) give.
+#[repr(C)]
+#[allow(non_camel_case_types)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum KdrBuildQuality {
+    /// The exact SAH build (sorted events, every candidate plane, perfect splits): the best
+    /// trees. The default.
+    KDR_BUILD_QUALITY_HIGH = 0,
+    /// A binned SAH build, parallel from the root, for scenes rebuilt every frame: several
+    /// times faster to build, its trees trace a little slower.
+    KDR_BUILD_QUALITY_FAST = 1,
+}
+
+const _: () = assert!(std::mem::size_of::<KdrBuildQuality>() == 4);
+
 /// How to build a scene. Fill with `kdr_build_options_init`, then change what you need.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
@@ -113,6 +132,8 @@ pub struct KdrBuildOptions {
     /// A node with more triangles than this is split even where the cost model would stop;
     /// 0 = library default (which `kdr_build_options_init` fills in).
     pub max_leaf_size: u32,
+    /// Which build (an addition; default `KDR_BUILD_QUALITY_HIGH`, see `KdrBuildQuality`).
+    pub quality: KdrBuildQuality,
     /// May be NULL. Called during `kdr_scene_build` from the thread that called it, with a
     /// fraction that only grows and ends at exactly 1.
     pub progress: Option<unsafe extern "C" fn(user: *mut c_void, fraction: f32)>,
@@ -152,6 +173,8 @@ pub struct KdrSceneInfo {
     pub build_seconds: f64,
     /// SAH cost of the tree.
     pub sah_cost: f32,
+    /// The `KdrBuildQuality` the tree was built with (an addition).
+    pub quality: u32,
 }
 
 /// A scene: meshes, and once built, the acceleration structure over them. Opaque; create with
@@ -184,6 +207,7 @@ struct RawBuildOptions {
     intersection_cost: f32,
     max_depth: u32,
     max_leaf_size: u32,
+    quality: u32,
     progress: Option<unsafe extern "C" fn(user: *mut c_void, fraction: f32)>,
     progress_user: *mut c_void,
 }
@@ -195,6 +219,9 @@ const _: () = {
     assert!(
         offset_of!(RawBuildOptions, max_leaf_size) == offset_of!(KdrBuildOptions, max_leaf_size)
     );
+    assert!(offset_of!(RawBuildOptions, quality) == offset_of!(KdrBuildOptions, quality));
+    // `quality` took the padding before the pointers: the struct kept its size and offsets.
+    assert!(offset_of!(KdrBuildOptions, progress) == 32);
     assert!(offset_of!(RawBuildOptions, progress) == offset_of!(KdrBuildOptions, progress));
     assert!(
         offset_of!(RawBuildOptions, progress_user) == offset_of!(KdrBuildOptions, progress_user)

@@ -98,24 +98,25 @@ const PAR_EVENTS: usize = 4096;
 const PAR_CLIPS: usize = 1024;
 
 /// Fixed-point total of the progress shares handed down the tree.
-const SHARE_TOTAL: u64 = 1 << 48;
+pub(super) const SHARE_TOTAL: u64 = 1 << 48;
 
 /// Progress reported once the root's events are sorted.
-const SORTED_FRACTION: f32 = 0.05;
+pub(super) const SORTED_FRACTION: f32 = 0.05;
 
 #[derive(Clone, Copy)]
-struct Costs {
-    kt: f64,
-    ki: f64,
+pub(super) struct Costs {
+    pub(super) kt: f64,
+    pub(super) ki: f64,
     /// `1 - empty_bonus`.
-    empty_factor: f64,
+    pub(super) empty_factor: f64,
 }
 
-struct Ctx<'a> {
-    tris: &'a [[Vec3; 3]],
-    costs: Costs,
-    max_depth: u32,
-    max_leaf_size: usize,
+/// What every node of a build reads: the triangles, the cost model and limits, the progress.
+pub(super) struct Ctx<'a> {
+    pub(super) tris: &'a [[Vec3; 3]],
+    pub(super) costs: Costs,
+    pub(super) max_depth: u32,
+    pub(super) max_leaf_size: usize,
     progress: &'a Progress,
     done: AtomicU64,
 }
@@ -136,25 +137,35 @@ struct Work {
 }
 
 #[derive(Clone, Copy, Debug)]
-struct Split {
-    axis: usize,
-    pos: f32,
+pub(super) struct Split {
+    pub(super) axis: usize,
+    pub(super) pos: f32,
     /// Whether triangles lying in the plane go to the left child (Wald and Havran's p_side).
-    planar_left: bool,
-    cost: f64,
+    pub(super) planar_left: bool,
+    pub(super) cost: f64,
 }
 
 /// Best split overall, and best split that leaves both children with fewer triangles than the
 /// node (what `max_leaf_size` may force).
 #[derive(Clone, Copy, Default)]
-struct Candidates {
-    best: Option<Split>,
-    reducing: Option<Split>,
+pub(super) struct Candidates {
+    pub(super) best: Option<Split>,
+    pub(super) reducing: Option<Split>,
 }
 
 impl Candidates {
+    /// The split to make in a node of `n` triangles: the best one if it costs less than a leaf,
+    /// else, in a node over `max_leaf_size`, the best count-reducing one; `None` = a leaf.
+    pub(super) fn choose(self, ctx: &Ctx, n: usize) -> Option<Split> {
+        match self.best {
+            Some(s) if s.cost < ctx.costs.ki * n as f64 => Some(s),
+            _ if n > ctx.max_leaf_size => self.reducing,
+            _ => None,
+        }
+    }
+
     /// Keeps the cheaper of each; `self` wins ties (it was swept first).
-    fn merge(self, o: Candidates) -> Candidates {
+    pub(super) fn merge(self, o: Candidates) -> Candidates {
         let pick = |a: Option<Split>, b: Option<Split>| match (a, b) {
             (Some(x), Some(y)) => Some(if y.cost < x.cost { y } else { x }),
             (x, y) => x.or(y),
@@ -169,7 +180,7 @@ impl Candidates {
 /// Nodes and references of a built subtree, its root excluded (the caller places it beside
 /// its sibling). Child and reference indices are relative to the start of these arrays.
 #[derive(Default)]
-struct Out {
+pub(super) struct Out {
     nodes: Vec<KdNode>,
     refs: Vec<u32>,
     leaves: u64,
@@ -178,6 +189,24 @@ struct Out {
 }
 
 impl Out {
+    /// Places two children (filled in later with [`Out::set`]); returns the first one's index.
+    pub(super) fn push_pair(&mut self) -> Result<usize> {
+        let c = self.nodes.len();
+        if c + 2 > MAX_NODE_INDEX as usize {
+            return Err(too_large());
+        }
+        self.nodes
+            .try_reserve(2)
+            .map_err(|_| Error::out_of_memory("kd-tree nodes"))?;
+        self.nodes.push(KdNode::leaf(0, 0));
+        self.nodes.push(KdNode::leaf(0, 0));
+        Ok(c)
+    }
+
+    pub(super) fn set(&mut self, i: usize, n: KdNode) {
+        self.nodes[i] = n;
+    }
+
     /// Appends `sub` with its indices shifted to where it lands.
     fn append(&mut self, sub: &Out) {
         let nb = self.nodes.len() as u32;
@@ -202,12 +231,12 @@ fn relocate(n: KdNode, node_base: u32, ref_base: u32) -> KdNode {
 }
 
 /// Surface area in f64: no overflow for huge boxes, no underflow for tiny ones.
-fn area64(b: &Aabb) -> f64 {
+pub(super) fn area64(b: &Aabb) -> f64 {
     let e = b.max.as_dvec3() - b.min.as_dvec3();
     2.0 * (e.x * e.y + e.y * e.z + e.z * e.x)
 }
 
-fn too_large() -> Error {
+pub(super) fn too_large() -> Error {
     Error::new(
         ErrorKind::OutOfMemory,
         format!("kd-tree larger than the node format allows ({MAX_NODE_INDEX} nodes)"),
@@ -221,29 +250,8 @@ pub fn build(tris: &[[Vec3; 3]], params: &KdBuildParams, progress: &Progress) ->
         return Ok(KdTree::empty());
     }
     let n = tris.len();
-    if n >= MAX_TRIANGLES {
-        return Err(Error::invalid_geometry(format!(
-            "{n} triangles exceed the kd-tree's limit of {}",
-            MAX_TRIANGLES - 1
-        )));
-    }
-    let max_depth = if params.max_depth == 0 {
-        KdBuildParams::default_max_depth(n)
-    } else {
-        params.max_depth.min(MAX_DEPTH_LIMIT)
-    };
-    let ctx = Ctx {
-        tris,
-        costs: Costs {
-            kt: params.traversal_cost as f64,
-            ki: params.intersection_cost as f64,
-            empty_factor: 1.0 - params.empty_bonus as f64,
-        },
-        max_depth,
-        max_leaf_size: params.max_leaf_size.max(1) as usize,
-        progress,
-        done: AtomicU64::new(0),
-    };
+    check_count(n)?;
+    let ctx = Ctx::new(tris, params, progress);
 
     let [e0, e1, e2] = par3(true, |a| root_events(tris, a));
     let ev = [e0?, e1?, e2?];
@@ -270,17 +278,80 @@ pub fn build(tris: &[[Vec3; 3]], params: &KdBuildParams, progress: &Progress) ->
         flat,
         ev,
         share: SHARE_TOTAL,
-        budget: match params.reference_budget {
-            0 => u64::MAX,
-            k => (k as u64 * n as u64).max(n as u64),
-        },
+        budget: root_budget(params, n),
     };
+    finish(bounds, progress, |out| node(&ctx, root, 0, out))
+}
+
+/// The references a tree over `n` triangles may hold (see [`KdBuildParams::reference_budget`]).
+pub(super) fn root_budget(params: &KdBuildParams, n: usize) -> u64 {
+    match params.reference_budget {
+        0 => u64::MAX,
+        k => (k as u64 * n as u64).max(n as u64),
+    }
+}
+
+/// The budgets of two children holding `nl` and `nr` triangles, from their parent's `budget`
+/// (at least `nl + nr`): shares in proportion to their triangles, so each gets at least its own.
+pub(super) fn split_budget(budget: u64, nl: usize, nr: usize) -> (u64, u64) {
+    debug_assert!((nl + nr) as u64 <= budget);
+    if budget == u64::MAX {
+        return (u64::MAX, u64::MAX);
+    }
+    let l = (budget as u128 * nl as u128 / (nl + nr) as u128) as u64;
+    (l, budget - l)
+}
+
+/// Checks the triangle count: the limit of the events' local indices, kept by both builds.
+pub(super) fn check_count(n: usize) -> Result<()> {
+    if n >= MAX_TRIANGLES {
+        return Err(Error::invalid_geometry(format!(
+            "{n} triangles exceed the kd-tree's limit of {}",
+            MAX_TRIANGLES - 1
+        )));
+    }
+    Ok(())
+}
+
+impl<'a> Ctx<'a> {
+    pub(super) fn new(
+        tris: &'a [[Vec3; 3]],
+        params: &KdBuildParams,
+        progress: &'a Progress,
+    ) -> Ctx<'a> {
+        let max_depth = if params.max_depth == 0 {
+            KdBuildParams::default_max_depth(tris.len())
+        } else {
+            params.max_depth.min(MAX_DEPTH_LIMIT)
+        };
+        Ctx {
+            tris,
+            costs: Costs {
+                kt: params.traversal_cost as f64,
+                ki: params.intersection_cost as f64,
+                empty_factor: 1.0 - params.empty_bonus as f64,
+            },
+            max_depth,
+            max_leaf_size: params.max_leaf_size.max(1) as usize,
+            progress,
+            done: AtomicU64::new(0),
+        }
+    }
+}
+
+/// The tree whose root `root` builds (returning the root node and its unnormalised cost, and
+/// appending everything below it to the `Out` it is given) over `bounds`.
+pub(super) fn finish(
+    bounds: Aabb,
+    progress: &Progress,
+    root: impl FnOnce(&mut Out) -> Result<(KdNode, f64)>,
+) -> Result<KdTree> {
     let mut out = Out::default();
     out.nodes
         .try_reserve(1)
         .map_err(|_| Error::out_of_memory("kd-tree nodes"))?;
     out.nodes.push(KdNode::leaf(0, 0));
-    let (root_node, cost) = node(&ctx, root, 0, &mut out)?;
+    let (root_node, cost) = root(&mut out)?;
     out.nodes[0] = root_node;
 
     let tree = KdTree {
@@ -344,7 +415,6 @@ fn par3<T: Send>(par: bool, f: impl Fn(usize) -> T + Sync) -> [T; 3] {
 fn node(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> {
     let n = w.prims.len();
     let area = area64(&w.vox);
-    let leaf_cost = ctx.costs.ki * n as f64;
     // A voxel of zero area (flat on two axes) cannot be weighed by the SAH.
     if n == 0 || depth >= ctx.max_depth || area <= 0.0 || !area.is_finite() {
         return leaf(ctx, w, depth, out);
@@ -369,18 +439,35 @@ fn node(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
             want_reducing,
         )
     });
-    let c = c0.merge(c1).merge(c2);
-    let split = match c.best {
-        Some(s) if s.cost < leaf_cost => s,
-        _ if n > ctx.max_leaf_size && c.reducing.is_some() => c.reducing.unwrap(),
-        _ => return leaf(ctx, w, depth, out),
+    let Some(split) = c0.merge(c1).merge(c2).choose(ctx, n) else {
+        return leaf(ctx, w, depth, out);
     };
     let here = ctx.costs.kt * area;
     let (l, r) = split_work(ctx, w, &split, par)?;
-    let first_child = if par {
-        let run = |w: Work| -> Result<(KdNode, f64, Out)> {
+    let (c, sub) = children(ctx, l, r, depth, par, out, node)?;
+    Ok((KdNode::inner(split.axis, split.pos, c as u32), here + sub))
+}
+
+/// A function building the subtree of a `W` at a depth: its root node and cost, the rest
+/// appended to the `Out`.
+pub(super) type NodeFn<W> = fn(&Ctx, W, u32, &mut Out) -> Result<(KdNode, f64)>;
+
+/// Builds the two children `l` and `r` of a node at `depth` with `f` (in parallel when `par`,
+/// laid out exactly as the sequential build lays them out) and appends them, and everything
+/// below them, to `out`; returns the index of the first child and the children's cost.
+pub(super) fn children<W: Send>(
+    ctx: &Ctx,
+    l: W,
+    r: W,
+    depth: u32,
+    par: bool,
+    out: &mut Out,
+    f: NodeFn<W>,
+) -> Result<(usize, f64)> {
+    if par {
+        let run = |w: W| -> Result<(KdNode, f64, Out)> {
             let mut o = Out::default();
-            let (nd, cost) = node(ctx, w, depth + 1, &mut o)?;
+            let (nd, cost) = f(ctx, w, depth + 1, &mut o)?;
             Ok((nd, cost, o))
         };
         let (lres, rres) = rayon::join(|| run(l), || run(r));
@@ -405,39 +492,39 @@ fn node(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
             .push(relocate(rn, rbase, rb + lo.refs.len() as u32));
         out.append(&lo);
         out.append(&ro);
-        return Ok((
-            KdNode::inner(split.axis, split.pos, c as u32),
-            here + lc + rc,
-        ));
+        Ok((c, lc + rc))
     } else {
-        let c = out.nodes.len();
-        if c + 2 > MAX_NODE_INDEX as usize {
-            return Err(too_large());
-        }
-        out.nodes
-            .try_reserve(2)
-            .map_err(|_| Error::out_of_memory("kd-tree nodes"))?;
-        out.nodes.push(KdNode::leaf(0, 0));
-        out.nodes.push(KdNode::leaf(0, 0));
-        let (ln, lc) = node(ctx, l, depth + 1, out)?;
+        let c = out.push_pair()?;
+        let (ln, lc) = f(ctx, l, depth + 1, out)?;
         out.nodes[c] = ln;
-        let (rn, rc) = node(ctx, r, depth + 1, out)?;
+        let (rn, rc) = f(ctx, r, depth + 1, out)?;
         out.nodes[c + 1] = rn;
-        (c, lc + rc)
-    };
-    let (c, sub) = first_child;
-    Ok((KdNode::inner(split.axis, split.pos, c as u32), here + sub))
+        Ok((c, lc + rc))
+    }
 }
 
 fn leaf(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> {
-    let n = w.prims.len();
+    emit_leaf(ctx, &w.prims, &w.vox, w.share, depth, out)
+}
+
+/// A leaf of `prims` (global ids) over `vox` at `depth`, its references appended to `out`;
+/// reports `share` of the progress. Returns the node and its cost.
+pub(super) fn emit_leaf(
+    ctx: &Ctx,
+    prims: &[u32],
+    vox: &Aabb,
+    share: u64,
+    depth: u32,
+    out: &mut Out,
+) -> Result<(KdNode, f64)> {
+    let n = prims.len();
     out.leaves += 1;
     out.references += n as u64;
     out.max_depth = out.max_depth.max(depth);
     let nd = match n {
         0 => KdNode::leaf(0, 0),
         // One triangle is stored in the node itself: no reference slot.
-        1 => KdNode::leaf(1, w.prims[0]),
+        1 => KdNode::leaf(1, prims[0]),
         _ => {
             let first = out.refs.len();
             if first + n > u32::MAX as usize {
@@ -446,22 +533,22 @@ fn leaf(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
             out.refs
                 .try_reserve(n)
                 .map_err(|_| Error::out_of_memory("kd-tree references"))?;
-            out.refs.extend_from_slice(&w.prims);
+            out.refs.extend_from_slice(prims);
             KdNode::leaf(n as u32, first as u32)
         }
     };
-    let done = ctx.done.fetch_add(w.share, Ordering::Relaxed) + w.share;
+    let done = ctx.done.fetch_add(share, Ordering::Relaxed) + share;
     ctx.progress.report(
         SORTED_FRACTION + (1.0 - SORTED_FRACTION) * (done as f64 / SHARE_TOTAL as f64) as f32,
     );
-    Ok((nd, ctx.costs.ki * n as f64 * area64(&w.vox)))
+    Ok((nd, ctx.costs.ki * n as f64 * area64(vox)))
 }
 
 /// The SAH sweep over one axis' sorted events (Wald and Havran's Algorithm 4), over the
 /// planes whose children hold at most `max_refs` triangles between them. Tracks the best
 /// count-reducing split too when `want_reducing`.
 #[allow(clippy::too_many_arguments)]
-fn sweep(
+pub(super) fn sweep(
     ev: &[u64],
     axis: usize,
     n: usize,
@@ -656,18 +743,7 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
     let (nl, nr) = (prims_l.len() as u128, prims_r.len() as u128);
     let share_l = (w.share as u128 * nl / (nl + nr)) as u64;
     let share_r = w.share - share_l;
-    // The sweep kept nl + nr <= budget, so each child's share is at least its triangles.
-    debug_assert!(nl + nr <= w.budget as u128);
-    let budget_l = if w.budget == u64::MAX {
-        u64::MAX
-    } else {
-        (w.budget as u128 * nl / (nl + nr)) as u64
-    };
-    let budget_r = if w.budget == u64::MAX {
-        u64::MAX
-    } else {
-        w.budget - budget_l
-    };
+    let (budget_l, budget_r) = split_budget(w.budget, nl as usize, nr as usize);
     drop(w);
     Ok((
         Work {

@@ -1,10 +1,12 @@
 //! The kd-tree: compact nodes, the SAH build, and its figures.
 
+mod binned;
 pub mod build;
 mod clip;
 mod event;
 pub mod node;
 
+pub use binned::build_fast;
 pub use build::{DEFAULT_REFERENCE_BUDGET, KdBuildParams, build};
 pub use node::KdNode;
 
