@@ -13,7 +13,9 @@ mod common;
 use common::*;
 use kdray::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
 use kdray::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
-use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
+use kdray::{
+    BuildOptions, BuildQuality, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene,
+};
 
 /// Closest hit by testing every triangle with `P`'s kernel, in `order` (the scene's tie order,
 /// [`Scene::tie_order`]).
@@ -70,13 +72,17 @@ fn brute_force(scene: &Scene, ray: &Ray) -> Hit {
     }
 }
 
-fn build_k(meshes: Vec<Mesh>, intersector: Intersector) -> Scene {
+/// Both builds: every test runs on HIGH's and on FAST's trees.
+const QUALITIES: [BuildQuality; 2] = [BuildQuality::High, BuildQuality::Fast];
+
+fn build_k(meshes: Vec<Mesh>, intersector: Intersector, quality: BuildQuality) -> Scene {
     let mut s = Scene::new();
     for m in meshes {
         s.add_mesh(m).unwrap();
     }
     let o = BuildOptions {
         intersector,
+        quality,
         ..BuildOptions::default()
     };
     s.build(&o).unwrap();
@@ -198,13 +204,25 @@ fn rays_at_shared_edges_and_vertices_lose_nothing_in_the_tree() {
         }
         rays.push(Ray::new(org, d));
     }
-    for k in Intersector::ALL {
-        let hits = check_all(&build_k(room(), k), &rays);
-        assert!(
-            hits > rays.len() / 2,
-            "{k:?}: only {hits} of {} rays hit",
-            rays.len()
-        );
+    for q in QUALITIES {
+        for k in Intersector::ALL {
+            let hits = check_all(&build_k(room(), k, q), &rays);
+            assert!(
+                hits > rays.len() / 2,
+                "{k:?}: only {hits} of {} rays hit",
+                rays.len()
+            );
+        }
+    }
+    // A ray through a floor vertex where three split planes of the FAST tree meet: a cell pushed
+    // later started a few ulps after one pushed before it, and the single-ray walk, taking the
+    // first cell beyond its hit as the end, lost the tie of lower index in the other.
+    let ray = Ray::new(
+        [-0.016000986, 1.4209292, 0.7522645],
+        [-1.6506656, -2.4209292, -0.418931],
+    );
+    for q in QUALITIES {
+        check_all(&build_k(room(), Intersector::TriaccelPluecker, q), &[ray]);
     }
 }
 
@@ -223,8 +241,10 @@ fn random_and_axis_parallel_rays_lose_nothing_in_the_tree() {
         }
         rays.push(Ray::new(o, d));
     }
-    for k in Intersector::ALL {
-        check_all(&build_k(meshes.clone(), k), &rays);
+    for q in QUALITIES {
+        for k in Intersector::ALL {
+            check_all(&build_k(meshes.clone(), k, q), &rays);
+        }
     }
 }
 
@@ -251,12 +271,15 @@ fn bunny_vertices_and_edges_lose_nothing_in_the_tree() {
         let d = [0, 1, 2].map(|i| target[i] - eye[i]);
         rays.push(Ray::new(eye, d));
     }
-    for k in Intersector::ALL {
-        let o = BuildOptions {
-            intersector: k,
-            ..BuildOptions::default()
-        };
-        scene.build(&o).unwrap();
-        check_all(&scene, &rays);
+    for q in QUALITIES {
+        for k in Intersector::ALL {
+            let o = BuildOptions {
+                intersector: k,
+                quality: q,
+                ..BuildOptions::default()
+            };
+            scene.build(&o).unwrap();
+            check_all(&scene, &rays);
+        }
     }
 }

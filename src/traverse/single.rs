@@ -113,10 +113,16 @@ pub fn trace<P: Primitive, const ANY: bool>(
                 return Some((hit.t, hit.u, hit.v, hit.id));
             }
         }
-        // Stacked cells start no earlier than the ones above them (front to back), so the first
-        // one that starts beyond the closest hit ends the walk; one starting exactly at the hit
-        // is still visited, it may hold a tie of lower index. A ray lying in a split plane breaks
-        // the order and only skips cells.
+        // Stacked cells start no earlier than the current one ends, less the slack of the
+        // widened bounds (up to 2 slacks), so a hit before that ends the walk, as it ends a
+        // packet lane. Within the slack the stack is not front to back: where a ray crosses
+        // several planes at one point (a vertex in split planes) a cell pushed later may start
+        // a few ulps after one pushed before it. Cells starting beyond the hit are therefore
+        // skipped, not taken as the end; one starting exactly at the hit is still visited, it
+        // may hold a tie of lower index. A ray lying in a split plane breaks the order too.
+        if ordered && hit.id != NO_HIT && hit.t < widen_by(tmax, -3.0 * SLACK) {
+            break;
+        }
         if sp == 0 {
             break;
         }
@@ -124,9 +130,6 @@ pub fn trace<P: Primitive, const ANY: bool>(
         // SAFETY: every entry below `sp` was written by a push.
         let (nd, lo, hi) = unsafe { stack[sp].assume_init() };
         if hit.id != NO_HIT && lo > hit.t {
-            if ordered {
-                break;
-            }
             continue;
         }
         node = nd as usize;
@@ -155,6 +158,17 @@ pub fn widen_down(t: f32) -> f32 {
         t * (1.0 + SLACK)
     } else {
         t * (1.0 - SLACK)
+    }
+}
+
+/// `t + f |t|`: `t` moved by the relative slack `f` (toward -inf when `f` is negative), as the
+/// packet traversal's `widen`.
+#[inline(always)]
+fn widen_by(t: f32, f: f32) -> f32 {
+    if t < 0.0 {
+        t * (1.0 - f)
+    } else {
+        t * (1.0 + f)
     }
 }
 
