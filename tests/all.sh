@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs the whole test suite (Rust unit, integration and doc tests, the C test program, the sample
-# renderer's test) once per kernel ISA this CPU can run, forcing the dispatch with KDRAY_ISA.
+# renderer's test) once per kernel ISA this CPU can run, forcing the dispatch with KDRAY_ISA; then
+# the unit and integration tests once more on the FAST kd-tree build (KDRAY_BUILD_QUALITY=fast).
 # Usage: bash tests/all.sh [extra cargo test args]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,4 +27,8 @@ for isa in $isas; do
     KDRAY_ISA=$isa cargo test --lib --bins --tests "$@"
   fi
 done
-echo "tests/all.sh: all suites passed for: $isas"
+# Every test that builds a scene with the default options builds it with FAST here (the C test
+# program and the renderer too, through kdr_build_options_init): both builds must pass them all.
+echo "=== KDRAY_BUILD_QUALITY=fast ==="
+KDRAY_BUILD_QUALITY=fast cargo test --lib --bins --tests "$@"
+echo "tests/all.sh: all suites passed for: $isas, and on the FAST build"
