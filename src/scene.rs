@@ -88,9 +88,9 @@ pub enum BuildQuality {
     /// straddlers clipped to the child voxels): the best trees. Default.
     #[default]
     High = 0,
-    /// A binned SAH build (Shevtsov et al. 2007; 32 bins per axis above 24 triangles, the exact
-    /// sweep below, clipping only in nodes of 256 triangles or fewer), parallel from the root:
-    /// for scenes rebuilt every frame.
+    /// A binned SAH build (Shevtsov et al. 2007; 8 to 32 bins per axis above 8 triangles, the
+    /// exact sweep below, straddlers clipped against the new plane only), parallel from the
+    /// root: for scenes rebuilt every frame.
     Fast = 1,
 }
 

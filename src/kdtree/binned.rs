@@ -4,13 +4,17 @@
 //! ([`super::build`]), so every traversal path and intersector works on its trees unchanged.
 //!
 //! - A node of more than [`EXACT_BELOW`] triangles counts, per axis, where its triangles' boxes
-//!   start and end in [`BINS`] bins over the extent they occupy, and weighs the SAH at the bin
-//!   boundaries, plus the two planes that cut off the empty space on each side exactly.
+//!   start and end in [`BINS`] bins (fewer in smaller nodes) over the extent they occupy, and
+//!   weighs the SAH at the bin boundaries, plus the two planes that cut off the empty space on
+//!   each side exactly.
 //! - A smaller node sorts its boxes' bounds and sweeps every plane, as the exact build does.
-//! - Straddlers get their box cut at the plane; they are clipped to the child voxel ("perfect
-//!   splits", the exact build's rule everywhere) only where it pays: in nodes of at most
-//!   [`CLIP_BELOW`] triangles, where the boxes decide the leaves, and, above, when their box
-//!   is large beside the voxel ([`CLIP_FRACTION`]).
+//! - A straddler's box is cut at the plane and intersected with the box of the part of the
+//!   triangle on that side of it: clipping against the one new plane (f64, rounded outward)
+//!   where the exact build clips against the whole voxel. Over the splits above a node this
+//!   comes close to the exact build's "perfect splits" (Bunny's SAH cost 52.5 against 52.0 with
+//!   the whole voxel at every level; a sliver or a needle is nearly a segment, which one plane
+//!   at a time clips exactly) for less time; without clipping above the small nodes Bunny's
+//!   SAH cost was 6% higher and that of 20,000 needles crossing at a point four times.
 //! - Parallel from the root: a node of more than [`PAR_PRIMS`] triangles bins and partitions
 //!   them in chunks on all threads, and subtrees of more than [`PAR_SUBTREE`] are built in
 //!   parallel; below that a subtree runs on one thread over one stack of triangle slots,
@@ -25,7 +29,7 @@ use super::build::{
     Candidates, Ctx, Out, SHARE_TOTAL, Split, area64, check_count, children, emit_leaf, finish,
     root_budget, split_budget, sweep,
 };
-use super::clip::clipped_box;
+use super::clip::half_box;
 use super::event;
 use super::{KdBuildParams, KdNode, KdTree, Progress};
 use crate::error::{Error, Result, try_vec};
@@ -33,18 +37,12 @@ use crate::geometry::Aabb;
 use glam::Vec3;
 use rayon::prelude::*;
 
-/// Bins per axis.
+/// Bins per axis in nodes of more than 256 triangles (16 above 64, 8 above [`EXACT_BELOW`]:
+/// fewer candidates where there are fewer triangles to weigh).
 pub(super) const BINS: usize = 32;
 
 /// Nodes of at most this many triangles sweep every plane of their boxes instead of binning.
-pub(super) const EXACT_BELOW: usize = 24;
-
-/// Straddlers are clipped to the child voxels in nodes of at most this many triangles.
-pub(super) const CLIP_BELOW: usize = 256;
-
-/// Larger nodes clip a straddler whose box spans at least this fraction of the voxel on
-/// one of the two other axes (there clipping can shrink it by much: long slivers, needles).
-const CLIP_FRACTION: f32 = 0.25;
+pub(super) const EXACT_BELOW: usize = 8;
 
 /// Nodes of more triangles than this bin and partition in parallel chunks.
 const PAR_PRIMS: usize = 16 * 1024;
@@ -128,7 +126,12 @@ fn node(ctx: &Ctx, s: Set, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> {
         let mut stack = try_vec::<Prim>(3 * n + 64, "kd-tree triangle lists")?;
         stack.extend_from_slice(&s.prims);
         drop(s);
-        return small(ctx, &mut stack, 0, meta, depth, out);
+        // Progress once for the whole subtree: its leaves report nothing (a shared counter
+        // written by every leaf of two threads costs more than the rest of a small leaf).
+        let quiet = Meta { share: 0, ..meta };
+        let r = small(ctx, &mut stack, 0, quiet, depth, out);
+        ctx.report(meta.share);
+        return r;
     }
     let Some(split) = find_split(ctx, &s.prims, &meta, depth) else {
         return emit_leaf(ctx, &ids(&s.prims)?, &s.vox, s.share, depth, out);
@@ -207,8 +210,12 @@ fn find_split(ctx: &Ctx, prims: &[Prim], m: &Meta, depth: u32) -> Option<Split> 
     let want_reducing = n > ctx.max_leaf_size;
     let c = if n <= EXACT_BELOW {
         exact_candidates(ctx, prims, m, max_refs, area, want_reducing)
+    } else if n <= 64 {
+        binned_candidates::<8>(ctx, prims, m, max_refs, area, want_reducing)
+    } else if n <= 256 {
+        binned_candidates::<16>(ctx, prims, m, max_refs, area, want_reducing)
     } else {
-        binned_candidates(ctx, prims, m, max_refs, area, want_reducing)
+        binned_candidates::<BINS>(ctx, prims, m, max_refs, area, want_reducing)
     };
     c.choose(ctx, n)
 }
@@ -256,15 +263,20 @@ fn exact_candidates(
 
 /// Per axis, how many boxes start and end in each bin.
 #[derive(Clone, Copy)]
-struct Bins {
-    start: [[u32; BINS]; 3],
-    end: [[u32; BINS]; 3],
+struct Bins<const B: usize> {
+    start: [[u32; B]; 3],
+    end: [[u32; B]; 3],
 }
 
-impl Bins {
-    fn add(mut self, o: &Bins) -> Bins {
+impl<const B: usize> Bins<B> {
+    const NONE: Bins<B> = Bins {
+        start: [[0; B]; 3],
+        end: [[0; B]; 3],
+    };
+
+    fn add(mut self, o: &Bins<B>) -> Bins<B> {
         for a in 0..3 {
-            for k in 0..BINS {
+            for k in 0..B {
                 self.start[a][k] += o.start[a][k];
                 self.end[a][k] += o.end[a][k];
             }
@@ -273,13 +285,17 @@ impl Bins {
     }
 }
 
-const NO_BINS: Bins = Bins {
-    start: [[0; BINS]; 3],
-    end: [[0; BINS]; 3],
-};
+/// The bin of a scaled offset `x` (finite, or NaN), clamped to `0..B`.
+#[inline(always)]
+fn bin_index<const B: usize>(x: f32) -> usize {
+    // `max` turns NaN into 0; the clamped value is finite and in range for the conversion.
+    let c = x.max(0.0).min((B - 1) as f32);
+    // SAFETY: `c` is finite and in [0, B - 1], representable as u32.
+    (unsafe { c.to_int_unchecked::<u32>() }) as usize
+}
 
 /// The binned SAH: bin boundaries over the occupied extent, and the two empty-space cuts.
-fn binned_candidates(
+fn binned_candidates<const B: usize>(
     ctx: &Ctx,
     prims: &[Prim],
     m: &Meta,
@@ -292,7 +308,7 @@ fn binned_candidates(
     let ext = t.max - t.min;
     // Bins per unit length, 0 on an axis the boxes do not extend along (nothing to bin there).
     let scale = Vec3::from_array(std::array::from_fn(|a| {
-        let s = BINS as f32 / ext[a];
+        let s = B as f32 / ext[a];
         if ext[a] > 0.0 && s.is_finite() {
             s
         } else {
@@ -300,26 +316,25 @@ fn binned_candidates(
         }
     }));
     let lo = t.min;
-    let bin = |p: &Prim, bins: &mut Bins| {
+    let bin = |p: &Prim, bins: &mut Bins<B>| {
         let i = ((p.b.min - lo) * scale).to_array();
         let j = ((p.b.max - lo) * scale).to_array();
         for a in 0..3 {
-            // `as` saturates: below 0 (never, boxes are inside) and NaN give bin 0.
-            bins.start[a][(i[a] as usize).min(BINS - 1)] += 1;
-            bins.end[a][(j[a] as usize).min(BINS - 1)] += 1;
+            bins.start[a][bin_index::<B>(i[a])] += 1;
+            bins.end[a][bin_index::<B>(j[a])] += 1;
         }
     };
     let bins = if n > PAR_PRIMS {
         prims
             .par_chunks(CHUNK)
             .map(|c| {
-                let mut b = NO_BINS;
+                let mut b = Bins::NONE;
                 c.iter().for_each(|p| bin(p, &mut b));
                 b
             })
-            .reduce(|| NO_BINS, |x, y| x.add(&y))
+            .reduce(|| Bins::NONE, |x, y| x.add(&y))
     } else {
-        let mut b = NO_BINS;
+        let mut b = Bins::NONE;
         prims.iter().for_each(|p| bin(p, &mut b));
         b
     };
@@ -366,8 +381,8 @@ fn binned_candidates(
         eval(t.min[a], 0, n, false);
         if scale[a] > 0.0 {
             let (mut nl, mut nr) = (0usize, n);
-            let step = ext[a] / BINS as f32;
-            for k in 1..BINS {
+            let step = ext[a] / B as f32;
+            for k in 1..B {
                 nl += bins.start[a][k - 1] as usize;
                 nr -= bins.end[a][k - 1] as usize;
                 // A box flat at the boundary lands in the bin above it, and goes right.
@@ -386,19 +401,15 @@ const RIGHT: u8 = 2;
 /// Which children a box goes to (the exact build's classification, on boxes).
 #[inline(always)]
 fn side(b: &Aabb, s: &Split) -> u8 {
-    let (lo, hi) = (b.min[s.axis], b.max[s.axis]);
+    // Through the arrays: glam's `Index` on a runtime axis is a branch per access.
+    let (lo, hi) = (
+        AsRef::<[f32; 3]>::as_ref(&b.min)[s.axis],
+        AsRef::<[f32; 3]>::as_ref(&b.max)[s.axis],
+    );
     let flat_here = lo == s.pos && hi == s.pos;
     let l = lo < s.pos || (flat_here && s.planar_left);
     let r = hi > s.pos || (flat_here && !s.planar_left);
     (l as u8) | ((r as u8) << 1)
-}
-
-/// Box extents from which a straddler is clipped: a fraction of the voxel's on the two axes
-/// other than the split's, never on the split axis (there the plane cuts exactly).
-fn clip_size(v: &Aabb, axis: usize) -> Vec3 {
-    let mut e = (v.max - v.min) * CLIP_FRACTION;
-    e[axis] = f32::INFINITY;
-    e
 }
 
 /// The two children's voxels.
@@ -409,20 +420,17 @@ fn child_voxels(v: &Aabb, s: &Split) -> (Aabb, Aabb) {
     (l, r)
 }
 
-/// A straddler's boxes in the two children: cut at the plane, and clipped when `clip` or when
-/// the box is large beside the voxel (then clipping can shrink it by much on the other axes).
+/// A straddler's boxes in the two children: its box cut at the plane, and intersected with
+/// the box of the part of the triangle on each side of the plane.
 #[inline]
-fn cut(ctx: &Ctx, p: &Prim, vl: &Aabb, vr: &Aabb, clip: bool, big: Vec3) -> (Aabb, Aabb) {
+fn cut(ctx: &Ctx, p: &Prim, s: &Split, vl: &Aabb, vr: &Aabb) -> (Aabb, Aabb) {
     let bl = p.b.intersection(*vl);
     let br = p.b.intersection(*vr);
-    if !clip && !(p.b.max - p.b.min).cmpge(big).any() {
-        return (bl, br);
-    }
     let tri = &ctx.tris[p.id as usize];
+    let cl = half_box(tri, s.axis, s.pos, false).map_or(bl, |c| c.intersection(bl));
+    let cr = half_box(tri, s.axis, s.pos, true).map_or(br, |c| c.intersection(br));
     // In exact arithmetic a straddler always overlaps both children; if rounding loses it,
     // keep the cut box (never drop a triangle).
-    let cl = clipped_box(tri, vl).map_or(bl, |c| c.intersection(bl));
-    let cr = clipped_box(tri, vr).map_or(br, |c| c.intersection(br));
     (
         if cl.is_empty() { bl } else { cl },
         if cr.is_empty() { br } else { cr },
@@ -480,8 +488,6 @@ fn partition_owned(ctx: &Ctx, s: &Set, split: &Split) -> Result<Option<(Set, Set
         budget: s.budget,
     };
     let (vl, vr) = child_voxels(&s.vox, split);
-    let clip = n <= CLIP_BELOW;
-    let big = clip_size(&s.vox, split.axis);
     let mut left = try_vec::<Prim>(nl, "kd-tree triangle lists")?;
     let mut right = try_vec::<Prim>(nr, "kd-tree triangle lists")?;
     let fill = |c: &[Prim], left: &mut Vec<Prim>, right: &mut Vec<Prim>| {
@@ -497,7 +503,7 @@ fn partition_owned(ctx: &Ctx, s: &Set, split: &Split) -> Result<Option<(Set, Set
                     tr = tr.union(p.b);
                 }
                 _ => {
-                    let (bl, br) = cut(ctx, p, &vl, &vr, clip, big);
+                    let (bl, br) = cut(ctx, p, split, &vl, &vr);
                     left.push(Prim { b: bl, id: p.id });
                     right.push(Prim { b: br, id: p.id });
                     tl = tl.union(bl);
@@ -556,7 +562,6 @@ fn partition_onto(
     split: &Split,
 ) -> Result<Option<(Meta, Meta, usize)>> {
     let top = stack.len();
-    let n = top - at;
     let (mut nl, mut nr) = (0usize, 0usize);
     for p in &stack[at..top] {
         let sd = side(&p.b, split);
@@ -570,8 +575,6 @@ fn partition_onto(
         .try_reserve(nl + nr)
         .map_err(|_| Error::out_of_memory("kd-tree triangle lists"))?;
     let (vl, vr) = child_voxels(&m.vox, split);
-    let clip = n <= CLIP_BELOW;
-    let big = clip_size(&m.vox, split.axis);
     let (mut tl, mut tr) = (Aabb::EMPTY, Aabb::EMPTY);
     // Right child first, then left: the left one is built first and sits on top.
     stack.resize(
@@ -597,7 +600,7 @@ fn partition_onto(
                 tr = tr.union(p.b);
             }
             _ => {
-                let (bl, br) = cut(ctx, p, &vl, &vr, clip, big);
+                let (bl, br) = cut(ctx, p, split, &vl, &vr);
                 dl[il] = Prim { b: bl, id: p.id };
                 dr[ir] = Prim { b: br, id: p.id };
                 il += 1;

@@ -314,6 +314,17 @@ pub(super) fn check_count(n: usize) -> Result<()> {
 }
 
 impl<'a> Ctx<'a> {
+    /// Reports `share` of [`SHARE_TOTAL`] done (0: nothing, and no shared write).
+    pub(super) fn report(&self, share: u64) {
+        if share == 0 {
+            return;
+        }
+        let done = self.done.fetch_add(share, Ordering::Relaxed) + share;
+        self.progress.report(
+            SORTED_FRACTION + (1.0 - SORTED_FRACTION) * (done as f64 / SHARE_TOTAL as f64) as f32,
+        );
+    }
+
     pub(super) fn new(
         tris: &'a [[Vec3; 3]],
         params: &KdBuildParams,
@@ -537,10 +548,7 @@ pub(super) fn emit_leaf(
             KdNode::leaf(n as u32, first as u32)
         }
     };
-    let done = ctx.done.fetch_add(share, Ordering::Relaxed) + share;
-    ctx.progress.report(
-        SORTED_FRACTION + (1.0 - SORTED_FRACTION) * (done as f64 / SHARE_TOTAL as f64) as f32,
-    );
+    ctx.report(share);
     Ok((nd, ctx.costs.ki * n as f64 * area64(vox)))
 }
 

@@ -50,6 +50,31 @@ pub(super) fn clipped_box(tri: &[Vec3; 3], vox: &Aabb) -> Option<Aabb> {
     (!out.is_empty()).then_some(out)
 }
 
+/// The box of the part of `tri` on one side of the plane `p[axis] = c` (`keep_above`: the side
+/// `>= c`), rounded outward to f32, or `None` when (in f64) nothing of it lies there. One plane
+/// instead of a voxel's six: a cheap, conservative "perfect split" for a triangle whose box
+/// already bounds it in its node (the caller intersects the two boxes).
+pub(super) fn half_box(tri: &[Vec3; 3], axis: usize, c: f32, keep_above: bool) -> Option<Aabb> {
+    let mut src = [DVec3::ZERO; 3];
+    for (d, s) in src.iter_mut().zip(tri) {
+        *d = s.as_dvec3();
+    }
+    let mut dst = [DVec3::ZERO; MAX_VERTS];
+    let n = clip_plane(&src, &mut dst, axis, c as f64, keep_above);
+    if n == 0 {
+        return None;
+    }
+    let (mut lo, mut hi) = (dst[0], dst[0]);
+    for p in &dst[1..n] {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    Some(Aabb {
+        min: Vec3::new(down(lo.x), down(lo.y), down(lo.z)),
+        max: Vec3::new(up(hi.x), up(hi.y), up(hi.z)),
+    })
+}
+
 /// Keeps the part of the polygon `src` with `p[axis] >= c` (`keep_above`) or `<= c`.
 fn clip_plane(
     src: &[DVec3],
@@ -147,5 +172,34 @@ mod tests {
         };
         let hb = clipped_box(&huge, &hv).unwrap();
         assert!(hb.min.is_finite() && hb.max.is_finite());
+    }
+
+    #[test]
+    fn half_box_keeps_the_side_of_one_plane() {
+        let tri = [
+            Vec3::ZERO,
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(0.0, 2.0, 1.0),
+        ];
+        let below = half_box(&tri, 0, 1.0, false).unwrap();
+        assert_eq!(below.min, Vec3::ZERO);
+        assert_eq!(below.max, Vec3::new(1.0, 2.0, 1.0));
+        let above = half_box(&tri, 0, 1.0, true).unwrap();
+        assert_eq!(above.min, Vec3::new(1.0, 0.0, 0.0));
+        assert!(above.max.x == 2.0 && above.max.y >= 1.0 && above.max.z >= 0.5);
+        assert_eq!(half_box(&tri, 1, 3.0, true), None);
+        // Rounded outward: it holds what clipping to the whole half-space keeps.
+        let thin = [
+            Vec3::new(0.1, 0.2, 0.3),
+            Vec3::new(0.7, 0.9, 0.35),
+            Vec3::new(0.71, 0.91, 0.3),
+        ];
+        let half = half_box(&thin, 1, 0.5, true).unwrap();
+        let vox = Aabb {
+            min: Vec3::new(-1.0, 0.5, -1.0),
+            max: Vec3::splat(1.0),
+        };
+        let full = clipped_box(&thin, &vox).unwrap();
+        assert!(half.min.cmple(full.min).all() && full.max.cmple(half.max).all());
     }
 }
