@@ -29,7 +29,7 @@ use super::build::{
     Candidates, Ctx, Out, SHARE_TOTAL, Split, area64, check_count, children, emit_leaf, finish,
     root_budget, split_budget, sweep,
 };
-use super::clip::half_box;
+use super::clip::split_boxes;
 use super::event;
 use super::{KdBuildParams, KdNode, KdTree, Progress};
 use crate::error::{Error, Result, try_vec};
@@ -427,8 +427,9 @@ fn cut(ctx: &Ctx, p: &Prim, s: &Split, vl: &Aabb, vr: &Aabb) -> (Aabb, Aabb) {
     let bl = p.b.intersection(*vl);
     let br = p.b.intersection(*vr);
     let tri = &ctx.tris[p.id as usize];
-    let cl = half_box(tri, s.axis, s.pos, false).map_or(bl, |c| c.intersection(bl));
-    let cr = half_box(tri, s.axis, s.pos, true).map_or(br, |c| c.intersection(br));
+    let (hl, hr) = split_boxes(tri, s.axis, s.pos);
+    let cl = hl.map_or(bl, |c| c.intersection(bl));
+    let cr = hr.map_or(br, |c| c.intersection(br));
     // In exact arithmetic a straddler always overlaps both children; if rounding loses it,
     // keep the cut box (never drop a triangle).
     (

@@ -75,6 +75,56 @@ pub(super) fn half_box(tri: &[Vec3; 3], axis: usize, c: f32, keep_above: bool) -
     })
 }
 
+/// The boxes of the parts of `tri` below (`<= c`) and above (`>= c`) the plane `p[axis] = c`,
+/// each `None` when nothing of the triangle lies on that side: [`half_box`] for both sides in
+/// one pass. In f32, each crossing point widened on the other axes by 16 ulps of the
+/// triangle's largest coordinate there (more than the rounding of `p + (q - p) t`), so the
+/// boxes still hold the parts; a crossing that is not finite (huge coordinates) takes the f64
+/// path instead.
+pub(super) fn split_boxes(tri: &[Vec3; 3], axis: usize, c: f32) -> (Option<Aabb>, Option<Aabb>) {
+    let at = |v: &Vec3| AsRef::<[f32; 3]>::as_ref(v)[axis];
+    let d = [at(&tri[0]) - c, at(&tri[1]) - c, at(&tri[2]) - c];
+    let (mut below, mut above) = (Aabb::EMPTY, Aabb::EMPTY);
+    let (mut cross_lo, mut cross_hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+    let mut crossings = 0;
+    for i in 0..3 {
+        let j = (i + 1) % 3;
+        // The sign of a rounded difference is exact: these say which side each vertex is on.
+        if d[i] <= 0.0 {
+            below = below.grow(tri[i]);
+        }
+        if d[i] >= 0.0 {
+            above = above.grow(tri[i]);
+        }
+        if (d[i] < 0.0 && d[j] > 0.0) || (d[i] > 0.0 && d[j] < 0.0) {
+            let t = d[i] / (d[i] - d[j]);
+            let x = tri[i] + (tri[j] - tri[i]) * t;
+            if !x.is_finite() {
+                return (half_box(tri, axis, c, false), half_box(tri, axis, c, true));
+            }
+            cross_lo = cross_lo.min(x);
+            cross_hi = cross_hi.max(x);
+            crossings += 1;
+        }
+    }
+    if crossings > 0 {
+        let m = tri[0].abs().max(tri[1].abs()).max(tri[2].abs());
+        let mut e = m * (16.0 * f32::EPSILON) + Vec3::splat(f32::MIN_POSITIVE);
+        e[axis] = 0.0;
+        let mut x = Aabb {
+            min: cross_lo - e,
+            max: cross_hi + e,
+        };
+        // On the split axis a crossing is the plane itself.
+        x.min[axis] = c;
+        x.max[axis] = c;
+        below = below.union(x);
+        above = above.union(x);
+    }
+    let some = |b: Aabb| (!b.is_empty()).then_some(b);
+    (some(below), some(above))
+}
+
 /// Keeps the part of the polygon `src` with `p[axis] >= c` (`keep_above`) or `<= c`.
 fn clip_plane(
     src: &[DVec3],
@@ -201,5 +251,34 @@ mod tests {
         };
         let full = clipped_box(&thin, &vox).unwrap();
         assert!(half.min.cmple(full.min).all() && full.max.cmple(half.max).all());
+    }
+
+    #[test]
+    fn split_boxes_hold_both_parts() {
+        let mut s = 7u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 8) as f32 / (1 << 24) as f32 - 0.5
+        };
+        for k in 0..2000 {
+            let scale = [1.0f32, 1e-20, 1e20, 3e37][k % 4];
+            let tri = [0; 3].map(|_| Vec3::new(rnd(), rnd(), rnd()) * scale);
+            let axis = k % 3;
+            let c = rnd() * 0.5 * scale;
+            let (b, a) = split_boxes(&tri, axis, c);
+            for (got, above) in [(b, false), (a, true)] {
+                match (got, half_box(&tri, axis, c, above)) {
+                    (Some(g), Some(h)) => {
+                        assert!(
+                            g.min.cmple(h.min).all() && h.max.cmple(g.max).all(),
+                            "{tri:?}"
+                        )
+                    }
+                    (None, None) => {}
+                    // Only a vertex exactly in the plane can make the two disagree.
+                    (g, h) => assert!(tri.iter().any(|v| v[axis] == c), "{g:?} {h:?}"),
+                }
+            }
+        }
     }
 }
