@@ -50,6 +50,81 @@ pub(super) fn clipped_box(tri: &[Vec3; 3], vox: &Aabb) -> Option<Aabb> {
     (!out.is_empty()).then_some(out)
 }
 
+/// The box of the part of `tri` on one side of the plane `p[axis] = c` (`keep_above`: the side
+/// `>= c`), rounded outward to f32, or `None` when (in f64) nothing of it lies there. One plane
+/// instead of a voxel's six: a cheap, conservative "perfect split" for a triangle whose box
+/// already bounds it in its node (the caller intersects the two boxes).
+pub(super) fn half_box(tri: &[Vec3; 3], axis: usize, c: f32, keep_above: bool) -> Option<Aabb> {
+    let mut src = [DVec3::ZERO; 3];
+    for (d, s) in src.iter_mut().zip(tri) {
+        *d = s.as_dvec3();
+    }
+    let mut dst = [DVec3::ZERO; MAX_VERTS];
+    let n = clip_plane(&src, &mut dst, axis, c as f64, keep_above);
+    if n == 0 {
+        return None;
+    }
+    let (mut lo, mut hi) = (dst[0], dst[0]);
+    for p in &dst[1..n] {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    Some(Aabb {
+        min: Vec3::new(down(lo.x), down(lo.y), down(lo.z)),
+        max: Vec3::new(up(hi.x), up(hi.y), up(hi.z)),
+    })
+}
+
+/// The boxes of the parts of `tri` below (`<= c`) and above (`>= c`) the plane `p[axis] = c`,
+/// each `None` when nothing of the triangle lies on that side: [`half_box`] for both sides in
+/// one pass. In f32, each crossing point widened on the other axes by 16 ulps of the
+/// triangle's largest coordinate there (more than the rounding of `p + (q - p) t`), so the
+/// boxes still hold the parts; a crossing that is not finite (huge coordinates) takes the f64
+/// path instead.
+pub(super) fn split_boxes(tri: &[Vec3; 3], axis: usize, c: f32) -> (Option<Aabb>, Option<Aabb>) {
+    let at = |v: &Vec3| AsRef::<[f32; 3]>::as_ref(v)[axis];
+    let d = [at(&tri[0]) - c, at(&tri[1]) - c, at(&tri[2]) - c];
+    let (mut below, mut above) = (Aabb::EMPTY, Aabb::EMPTY);
+    let (mut cross_lo, mut cross_hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+    let mut crossings = 0;
+    for i in 0..3 {
+        let j = (i + 1) % 3;
+        // The sign of a rounded difference is exact: these say which side each vertex is on.
+        if d[i] <= 0.0 {
+            below = below.grow(tri[i]);
+        }
+        if d[i] >= 0.0 {
+            above = above.grow(tri[i]);
+        }
+        if (d[i] < 0.0 && d[j] > 0.0) || (d[i] > 0.0 && d[j] < 0.0) {
+            let t = d[i] / (d[i] - d[j]);
+            let x = tri[i] + (tri[j] - tri[i]) * t;
+            if !x.is_finite() {
+                return (half_box(tri, axis, c, false), half_box(tri, axis, c, true));
+            }
+            cross_lo = cross_lo.min(x);
+            cross_hi = cross_hi.max(x);
+            crossings += 1;
+        }
+    }
+    if crossings > 0 {
+        let m = tri[0].abs().max(tri[1].abs()).max(tri[2].abs());
+        let mut e = m * (16.0 * f32::EPSILON) + Vec3::splat(f32::MIN_POSITIVE);
+        e[axis] = 0.0;
+        let mut x = Aabb {
+            min: cross_lo - e,
+            max: cross_hi + e,
+        };
+        // On the split axis a crossing is the plane itself.
+        x.min[axis] = c;
+        x.max[axis] = c;
+        below = below.union(x);
+        above = above.union(x);
+    }
+    let some = |b: Aabb| (!b.is_empty()).then_some(b);
+    (some(below), some(above))
+}
+
 /// Keeps the part of the polygon `src` with `p[axis] >= c` (`keep_above`) or `<= c`.
 fn clip_plane(
     src: &[DVec3],
@@ -147,5 +222,63 @@ mod tests {
         };
         let hb = clipped_box(&huge, &hv).unwrap();
         assert!(hb.min.is_finite() && hb.max.is_finite());
+    }
+
+    #[test]
+    fn half_box_keeps_the_side_of_one_plane() {
+        let tri = [
+            Vec3::ZERO,
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(0.0, 2.0, 1.0),
+        ];
+        let below = half_box(&tri, 0, 1.0, false).unwrap();
+        assert_eq!(below.min, Vec3::ZERO);
+        assert_eq!(below.max, Vec3::new(1.0, 2.0, 1.0));
+        let above = half_box(&tri, 0, 1.0, true).unwrap();
+        assert_eq!(above.min, Vec3::new(1.0, 0.0, 0.0));
+        assert!(above.max.x == 2.0 && above.max.y >= 1.0 && above.max.z >= 0.5);
+        assert_eq!(half_box(&tri, 1, 3.0, true), None);
+        // Rounded outward: it holds what clipping to the whole half-space keeps.
+        let thin = [
+            Vec3::new(0.1, 0.2, 0.3),
+            Vec3::new(0.7, 0.9, 0.35),
+            Vec3::new(0.71, 0.91, 0.3),
+        ];
+        let half = half_box(&thin, 1, 0.5, true).unwrap();
+        let vox = Aabb {
+            min: Vec3::new(-1.0, 0.5, -1.0),
+            max: Vec3::splat(1.0),
+        };
+        let full = clipped_box(&thin, &vox).unwrap();
+        assert!(half.min.cmple(full.min).all() && full.max.cmple(half.max).all());
+    }
+
+    #[test]
+    fn split_boxes_hold_both_parts() {
+        let mut s = 7u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            (s >> 8) as f32 / (1 << 24) as f32 - 0.5
+        };
+        for k in 0..2000 {
+            let scale = [1.0f32, 1e-20, 1e20, 3e37][k % 4];
+            let tri = [0; 3].map(|_| Vec3::new(rnd(), rnd(), rnd()) * scale);
+            let axis = k % 3;
+            let c = rnd() * 0.5 * scale;
+            let (b, a) = split_boxes(&tri, axis, c);
+            for (got, above) in [(b, false), (a, true)] {
+                match (got, half_box(&tri, axis, c, above)) {
+                    (Some(g), Some(h)) => {
+                        assert!(
+                            g.min.cmple(h.min).all() && h.max.cmple(g.max).all(),
+                            "{tri:?}"
+                        )
+                    }
+                    (None, None) => {}
+                    // Only a vertex exactly in the plane can make the two disagree.
+                    (g, h) => assert!(tri.iter().any(|v| v[axis] == c), "{g:?} {h:?}"),
+                }
+            }
+        }
     }
 }

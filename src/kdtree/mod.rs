@@ -1,11 +1,13 @@
 //! The kd-tree: compact nodes, the SAH build, and its figures.
 
+mod binned;
 pub mod build;
 mod clip;
 mod event;
 pub mod node;
 
-pub use build::{KdBuildParams, build};
+pub use binned::build_fast;
+pub use build::{DEFAULT_REFERENCE_BUDGET, KdBuildParams, build};
 pub use node::KdNode;
 
 use crate::geometry::Aabb;
