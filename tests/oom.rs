@@ -409,8 +409,13 @@ fn every_allocation_of_a_build_may_fail() {
         usize::MAX - FAIL_SKIP.load(SeqCst)
     };
     println!("a build makes {count} allocations of at least {SWEEP_MIN} bytes");
-    // The scene's build makes 769 at 6f28c2b: far fewer would mean the sweep tests little.
-    assert!(count > 300, "only {count} allocations to refuse");
+    // The scene's exact build makes 769 at 6f28c2b, the binned one (KDRAY_BUILD_QUALITY=fast, as
+    // tests/all.sh runs the suite once) 32: far fewer would mean the sweep tests little.
+    let least = match sweep_options().quality {
+        kdray::scene::BuildQuality::High => 300,
+        kdray::scene::BuildQuality::Fast => 20,
+    };
+    assert!(count > least, "only {count} allocations to refuse");
     let step: usize = std::env::var("KDRAY_OOM_STEP")
         .ok()
         .and_then(|s| s.parse().ok())

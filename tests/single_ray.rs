@@ -12,11 +12,13 @@ use kdray::{Intersector, Mesh, Ray};
 const SOUP_EXCUSED: [f64; 4] = [1.0; 4];
 const SPHERE_GRID_EXCUSED: [f64; 4] = [1.0; 4];
 /// Axis-parallel rays along grid lines run exactly through shared edges. Measured: no intersector
-/// misses any of the 601 (the default missed 94 before its edge tolerance); MOLLER_TRUMBORE
-/// reports the neighbour across the edge for 13 (its two triangles' t differ by a rounding, and
-/// both pass the tolerant edge test), the others none. Ceilings: 1 of 601, and 18 for
-/// MOLLER_TRUMBORE.
-const SPLIT_PLANE_EXCUSED: [f64; 4] = [2.0, 2.0, 30.0, 2.0];
+/// misses any of the 601 (the default missed 94 before its edge tolerance): ceiling 1 of 601.
+/// Some report the neighbour across the edge at the same t, which both pass with the tolerant
+/// test and the reference misses by a rounding; which one wins depends on the walk order: on the
+/// exact build MOLLER_TRUMBORE 13, the others none; on the binned build the default 10,
+/// MOLLER_TRUMBORE 26. Ceiling for those: 36 of 601.
+const SPLIT_PLANE_MISSES: f64 = 2.0;
+const SPLIT_PLANE_TIES: f64 = 60.0;
 
 #[test]
 fn random_soup_matches_reference() {
@@ -83,12 +85,12 @@ fn spheres_and_grids(k: Intersector, bound: f64) {
 /// first hit as if the stack were front to back loses the closer hit in the other child.
 #[test]
 fn rays_in_split_planes_match_reference() {
-    for (k, bound) in Intersector::ALL.into_iter().zip(SPLIT_PLANE_EXCUSED) {
-        rays_in_split_planes(k, bound);
+    for k in Intersector::ALL {
+        rays_in_split_planes(k);
     }
 }
 
-fn rays_in_split_planes(k: Intersector, bound: f64) {
+fn rays_in_split_planes(k: Intersector) {
     let mut rng = Rng::new(3);
     let scene = build_for(sphere_and_grids(), k);
     let mut tally = Tally::default();
@@ -113,7 +115,11 @@ fn rays_in_split_planes(k: Intersector, bound: f64) {
         d[axis] = if j % 5 < 2 { 1.0 } else { -1.0 };
         tally.check(&scene, scene.meshes(), &Ray::new(o, d));
     }
-    tally.assert_excused_at_most(&format!("rays in split planes {k:?}"), bound);
+    tally.assert_edges_at_most(
+        &format!("rays in split planes {k:?}"),
+        SPLIT_PLANE_MISSES,
+        SPLIT_PLANE_TIES,
+    );
 }
 
 /// Thin but valid triangles, slivers with the apex near the long edge and needles with a short

@@ -201,6 +201,24 @@ impl Tally {
         1000.0 * (self.edge_misses + self.edge_false_hits) as f64 / self.rays.max(1) as f64
     }
 
+    /// Asserts that at most `misses_per_1000` rays in 1000 missed near an edge (edge leaks past
+    /// that fail) and at most `ties_per_1000` reported the neighbour across an edge, at the same
+    /// t, that the reference misses by a rounding (which of the two wins depends on the walk
+    /// order and on the test's rounding).
+    pub fn assert_edges_at_most(&self, what: &str, misses_per_1000: f64, ties_per_1000: f64) {
+        let per_1000 = |n: usize| 1000.0 * n as f64 / self.rays.max(1) as f64;
+        println!("{what}: {self:?}");
+        assert!(
+            per_1000(self.edge_misses) <= misses_per_1000
+                && per_1000(self.edge_false_hits) <= ties_per_1000,
+            "{what}: {} edge misses (at most {misses_per_1000} per 1000) and {} ties across an \
+             edge (at most {ties_per_1000} per 1000) in {} rays",
+            self.edge_misses,
+            self.edge_false_hits,
+            self.rays
+        );
+    }
+
     /// Asserts that at most `per_1000` rays in 1000 needed an excuse: edge leaks past that fail.
     pub fn assert_excused_at_most(&self, what: &str, per_1000: f64) {
         println!(
