@@ -13,6 +13,9 @@
 #   CARGO_C_VERSION=...     another cargo-c version
 #   KDRAY_INSTALL_ONLY=script|cargo-c   one of the two routes (default both)
 set -euo pipefail
+# Whether `ldd FILE` mentions TEXT. Not `ldd | grep -q`: grep leaves at the first match, ldd may
+# then die of SIGPIPE, and pipefail makes the pipeline fail although it matched.
+ldd_has() { local out; out=$(ldd "$1" 2>&1 || true); grep -qF -- "$2" <<<"$out"; }
 cd "$(dirname "$0")/.."
 start=$(date +%s)
 say() { echo "--- .ci/install-test.sh ($(( $(date +%s) - start )) s): $*"; }
@@ -79,14 +82,14 @@ check() {
   # Shared: found at run time through LD_LIBRARY_PATH (the prefix is not on the loader's path).
   $cc -std=c99 -Wall -Wextra -Werror -pedantic c_tests/test_api.c -o "$exe-shared" \
     $(pkg-config --cflags --libs kdray)
-  ldd "$exe-shared" | grep -q "$soname" || { echo "$name: test_shared does not link $soname" >&2; exit 1; }
+  ldd_has "$exe-shared" "$soname" || { echo "$name: test_shared does not link $soname" >&2; exit 1; }
   LD_LIBRARY_PATH="$lib" "$exe-shared" "$work/tmp" | tail -n 1 | sed 's/^/    shared: /'
   # Static: the archive by path, so the linker cannot pick the shared library, plus what it needs.
   local libs_private
   libs_private=$(pkg-config --static --libs-only-l kdray | sed 's/-lkdray//')
   $cc -std=c99 -Wall -Wextra -Werror -pedantic c_tests/test_api.c -o "$exe-static" \
     $(pkg-config --cflags kdray) "$lib/libkdray.a" $libs_private
-  if ldd "$exe-static" | grep -q libkdray; then echo "$name: test_static links libkdray dynamically" >&2; exit 1; fi
+  if ldd_has "$exe-static" libkdray; then echo "$name: test_static links libkdray dynamically" >&2; exit 1; fi
   "$exe-static" "$work/tmp" | tail -n 1 | sed 's/^/    static: /'
   # Both runs also checked kdr_version_string() against the header's KDR_VERSION_* (test_misc).
 
@@ -101,9 +104,9 @@ check() {
       || { cat "$build.log" >&2; echo "$name: cmake found another kdray" >&2; exit 1; }
     cmake --build "$build" -j 2 >>"$build.log" 2>&1 || { cat "$build.log" >&2; exit 1; }
     if [ $kind = shared ]; then
-      ldd "$build/render" | grep -q "$soname => $lib/" \
+      ldd_has "$build/render" "$soname => $lib/" \
         || { ldd "$build/render" >&2; echo "$name: render does not load $lib/$soname" >&2; exit 1; }
-    elif ldd "$build/render" | grep -q libkdray; then
+    elif ldd_has "$build/render" libkdray; then
       echo "$name: the static render links libkdray dynamically" >&2; exit 1
     fi
     # The shared build finds the library through the RPATH CMake gives its build tree.
