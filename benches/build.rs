@@ -1,16 +1,18 @@
 //! kd-tree build benchmark: build time (median of several builds) and memory per triangle on
-//! Bunny and on a ~1M-triangle procedural scene, with the tree's figures and, as a signal of
-//! tree quality, the time to trace 1024x1024 primary rays one by one through `intersect1`.
+//! Bunny, the other models of the scenes folder, hostile meshes (issue 16) and a ~1M-triangle
+//! procedural scene, for both builds (HIGH and FAST), with the tree's figures and, as a signal
+//! of tree quality, the time to trace 1024x1024 primary rays one by one through `intersect1`.
 //!
 //! `cargo bench --bench build` (scenes from `$KDRAY_SCENES`, default `../shared/scenes`).
 //! Options: `KDRAY_BENCH_RUNS` builds per scene (default 7), `KDRAY_BENCH_THREADS` (default 0 =
-//! all cores), `KDRAY_BENCH_ONLY` = `bunny` or `large`, `KDRAY_BENCH_NO_TRACE`; `KDRAY_KI`,
-//! `KDRAY_EMPTY_BONUS`, `KDRAY_MAX_LEAF` override the cost model (for tuning).
+//! all cores), `KDRAY_BENCH_ONLY` = `bunny`, `scenes` (the OBJ models), `hostile` or `large`,
+//! `KDRAY_BENCH_QUALITY` = `high`, `fast` or `both` (default), `KDRAY_BENCH_NO_TRACE`;
+//! `KDRAY_KI`, `KDRAY_EMPTY_BONUS`, `KDRAY_MAX_LEAF` override the cost model (for tuning).
 
 #[path = "common/mod.rs"]
 mod common;
 use common::scenes::bumpy_torus;
-use kdray::{BuildOptions, Mesh, Ray, Scene};
+use kdray::{BuildOptions, BuildQuality, Mesh, Ray, Scene};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -26,7 +28,58 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {
+/// One 20,000-gon triangulated as an OBJ loader does: 19,998 slivers sharing a vertex.
+fn polygon_fan(n: u32) -> Mesh {
+    let v: Vec<[f32; 3]> = (0..n)
+        .map(|i| {
+            let a = std::f32::consts::TAU * i as f32 / n as f32;
+            [a.cos(), a.sin(), 0.0]
+        })
+        .collect();
+    let idx: Vec<[u32; 3]> = (1..n - 1).map(|i| [0, i, i + 1]).collect();
+    Mesh::new(&v, &idx).unwrap()
+}
+
+/// `n` long thin triangles in random directions, all within 1e-3 of the origin.
+fn needles(n: usize) -> Mesh {
+    let mut s = 0x9E37_79B9_7F4A_7C15u64;
+    let mut rnd = || {
+        s ^= s >> 12;
+        s ^= s << 25;
+        s ^= s >> 27;
+        (s.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+    };
+    let mut v = Vec::new();
+    for _ in 0..n {
+        let c = [rnd() * 1e-3, rnd() * 1e-3, rnd() * 1e-3];
+        let d = [rnd(), rnd(), rnd()];
+        let w = [rnd(), rnd(), rnd()];
+        v.push([0, 1, 2].map(|a| c[a] - d[a]));
+        v.push([0, 1, 2].map(|a| c[a] + d[a]));
+        v.push([0, 1, 2].map(|a| c[a] + d[a] + 0.01 * w[a]));
+    }
+    let idx: Vec<[u32; 3]> = (0..n as u32)
+        .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+        .collect();
+    Mesh::new(&v, &idx).unwrap()
+}
+
+/// `bench_scene` for each quality `KDRAY_BENCH_QUALITY` asks for.
+fn bench_qualities(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {
+    let q = std::env::var("KDRAY_BENCH_QUALITY").unwrap_or_default();
+    for quality in [BuildQuality::High, BuildQuality::Fast] {
+        if q.eq_ignore_ascii_case(if quality == BuildQuality::High {
+            "fast"
+        } else {
+            "high"
+        }) {
+            continue;
+        }
+        bench_scene(name, meshes.clone(), runs, threads, quality);
+    }
+}
+
+fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32, quality: BuildQuality) {
     let mut scene = Scene::new();
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
@@ -41,6 +94,7 @@ fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {
     }
     let mut opts = BuildOptions {
         threads,
+        quality,
         ..Default::default()
     };
     // Cost-model overrides, for tuning.
@@ -62,7 +116,11 @@ fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32) {
     }
     let info = scene.info().unwrap();
     let tris = info.triangles as f64;
-    println!("== {name}: {} triangles", info.triangles);
+    println!(
+        "== {name}: {} triangles, {} build",
+        info.triangles,
+        quality.name()
+    );
     println!(
         "build: median {:.1} ms over {runs} runs (min {:.1}, max {:.1})",
         1e3 * median(times.clone()),
@@ -128,23 +186,42 @@ fn main() {
     let dir = std::env::var_os("KDRAY_SCENES")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/scenes"));
-    if only != "large" {
-        let bunny = dir.join("bunny.obj");
-        if bunny.is_file() {
+    let models: &[&str] = match only.as_str() {
+        "" | "scenes" => &["bunny.obj", "sponza_column.obj", "teapot.obj", "cow.obj"],
+        "bunny" => &["bunny.obj"],
+        _ => &[],
+    };
+    for m in models {
+        let path = dir.join(m);
+        if path.is_file() {
             let mut s = Scene::new();
-            s.add_obj(&bunny).unwrap();
-            bench_scene("bunny.obj", s.meshes().to_vec(), runs, threads);
+            s.add_obj(&path).unwrap();
+            bench_qualities(m, s.meshes().to_vec(), runs, threads);
         } else {
             println!(
                 "skipped: scene {} not found (set KDRAY_SCENES)",
-                bunny.display()
+                path.display()
             );
         }
     }
-    if only != "bunny" {
+    if only.is_empty() || only == "hostile" {
+        bench_qualities(
+            "polygon fan (one 20,000-gon)",
+            vec![polygon_fan(20_000)],
+            runs,
+            threads,
+        );
+        bench_qualities(
+            "20,000 needles through one point",
+            vec![needles(20_000)],
+            runs,
+            threads,
+        );
+    }
+    if only.is_empty() || only == "large" {
         // 708 * 706 * 2 = 999,696 triangles.
         let torus = bumpy_torus(708, 706);
-        bench_scene(
+        bench_qualities(
             "bumpy torus (procedural)",
             vec![torus],
             runs.min(3),

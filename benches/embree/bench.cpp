@@ -1070,8 +1070,10 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   {
     Spread b = spread_of(build_ms), bi = spread_of(info_ms), a = spread_of(add_ms);
     double ntd = (double)std::max<size_t>(1, nt);
-    std::printf("  kdray            kdr_scene_build %s ms wall, build_seconds %s ms; add_triangles %s ms\n",
-                fmt_spread(b, 1).c_str(), fmt_spread(bi, 1).c_str(), fmt_spread(a, 1).c_str());
+    // The build kdr_build_options_init chose (KDRAY_BUILD_QUALITY=fast selects FAST).
+    const char *quality = info.quality == (uint32_t)KDR_BUILD_QUALITY_FAST ? "fast" : "high";
+    std::printf("  kdray (%s)      kdr_scene_build %s ms wall, build_seconds %s ms; add_triangles %s ms\n",
+                quality, fmt_spread(b, 1).c_str(), fmt_spread(bi, 1).c_str(), fmt_spread(a, 1).c_str());
     std::printf("                   memory %.1f MB = %.1f B/tri (triangles %.1f, nodes %.1f, references %.1f B/tri)\n",
                 info.bytes_total / 1e6, info.bytes_total / ntd, info.bytes_triangles / ntd,
                 info.bytes_nodes / ntd, info.bytes_references / ntd);
@@ -1080,8 +1082,8 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
                 (unsigned long long)info.references, info.references / ntd, info.max_depth,
                 info.sah_cost, (unsigned long long)info.invalid_triangles,
                 (unsigned long long)info.axis_aligned_triangles);
-    std::printf("RESULT build lib=kdray scene=%s tris=%zu build_ms=%.3f build_ms_min=%.3f build_ms_max=%.3f build_seconds_ms=%.3f add_ms=%.3f bytes=%llu bytes_per_tri=%.2f nodes=%llu leaves=%llu references=%llu max_depth=%u rounds=%zu\n",
-                name.c_str(), nt, b.med, b.lo, b.hi, bi.med, a.med,
+    std::printf("RESULT build lib=kdray quality=%s scene=%s tris=%zu build_ms=%.3f build_ms_min=%.3f build_ms_max=%.3f build_seconds_ms=%.3f add_ms=%.3f bytes=%llu bytes_per_tri=%.2f nodes=%llu leaves=%llu references=%llu max_depth=%u rounds=%zu\n",
+                quality, name.c_str(), nt, b.med, b.lo, b.hi, bi.med, a.med,
                 (unsigned long long)info.bytes_total, info.bytes_total / ntd,
                 (unsigned long long)info.nodes, (unsigned long long)info.leaves,
                 (unsigned long long)info.references, info.max_depth, build_ms.size());
