@@ -747,6 +747,7 @@ struct Options {
   bool single = true;  // also trace single rays (off: packets only, for the growth bench)
   bool obj_check = true;
   bool kdray_variants = false;  // also trace kdray with mailboxing and without the axis-aligned path
+  bool kdray_other_build = false;  // also trace kdray on a tree of the other build quality
   bool lib_cycles = false;      // time each library call with the TSC
   bool call_cost = false;       // per-call cycles of single-ray calls, one thread
   std::string embree_config;
@@ -767,6 +768,8 @@ void usage() {
       "                       memory; --rounds builds each (for the build-scaling bench)\n"
       "  --no-medium          do not trace Embree's MEDIUM-quality scene\n"
       "  --no-single          trace packets only (no single-ray contestants)\n"
+      "  --kdray-other-build  also trace kdray on a scene built with the other quality\n"
+      "                       (FAST, or HIGH under KDRAY_BUILD_QUALITY=fast): ratio per round\n"
       "  --kdray-variants     also trace kdray with KDR_TRACE_MAILBOX and with a scene\n"
       "                       built with axis_aligned_path = 0 (fps and ratios)\n"
       "  --no-obj-check       skip checking the loader against kdr_scene_add_obj\n"
@@ -825,6 +828,8 @@ Options parse_args(int argc, char **argv) {
       o.medium = false;
     } else if (a == "--kdray-variants") {
       o.kdray_variants = true;
+    } else if (a == "--kdray-other-build") {
+      o.kdray_other_build = true;
     } else if (a == "--lib-cycles") {
       o.lib_cycles = true;
     } else if (a == "--call-cost") {
@@ -1105,10 +1110,28 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     check_kdr(kdr_scene_build(ks_noaa, &bo), "kdr_scene_build (axis_aligned_path = 0)");
   }
 
+  // The same triangles built with the other quality, traced as one more contestant.
+  KdrScene *ks_other = nullptr;
+  const char *other_name = info.quality == (uint32_t)KDR_BUILD_QUALITY_FAST ? "kdray-high" : "kdray-fast";
+  if (o.kdray_other_build) {
+    KdrBuildOptions bo;
+    kdr_build_options_init(&bo);
+    bo.threads = (uint32_t)o.build_threads;
+    bo.quality = info.quality == (uint32_t)KDR_BUILD_QUALITY_FAST ? KDR_BUILD_QUALITY_HIGH
+                                                                   : KDR_BUILD_QUALITY_FAST;
+    check_kdr(kdr_scene_create(&ks_other), "kdr_scene_create");
+    uint32_t gid = 0;
+    check_kdr(kdr_scene_add_triangles(ks_other, m.vertices.data(), m.vertices.size() / 3, 12,
+                                      m.indices.data(), m.triangles(), &gid),
+              "kdr_scene_add_triangles");
+    check_kdr(kdr_scene_build(ks_other, &bo), "kdr_scene_build (the other quality)");
+  }
+
   const int ntiles = (o.size / 4) * (o.size / 4);
   const size_t npx = (size_t)o.size * o.size;
   KdrayFrames kf{ks, &m, &view};
   KdrayFrames kf_mb{ks, &m, &view, KDR_TRACE_MAILBOX}, kf_noaa{ks_noaa, &m, &view};
+  KdrayFrames kf_other{ks_other, &m, &view};
   EmbreeFrames eh{high.scene, &m, &view}, em{med.scene, &m, &view};
   LibCycles cyc[5], cyc1[5];
   if (o.lib_cycles) {
@@ -1129,6 +1152,8 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
       cs.push_back({"kdray-mailbox", packet, &kf_mb, nullptr, Image(npx), {}, {}, {}});
       cs.push_back({"kdray-no-axis-path", packet, &kf_noaa, nullptr, Image(npx), {}, {}, {}});
     }
+    if (o.kdray_other_build)
+      cs.push_back({other_name, packet, &kf_other, nullptr, Image(npx), {}, {}, {}});
   }
   auto find = [&](const char *n, bool packet) -> Contestant * {
     for (auto &c : cs)
@@ -1244,7 +1269,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     std::printf(" kdray_fps=%.3f embree_high_fps=%.3f kdray_cpu_mrays=%.3f embree_high_cpu_mrays=%.3f cpu_ratio=%.4f",
                 spread_of(k->fps).med, spread_of(e->fps).med, ck.med, ce.med, cr.med);
     std::printf(" primary_diff=%zu shadow_diff=%zu pixels=%zu kdray_isa=%s\n", d.primary, d.shadow, npx, kdr_isa_name());
-    for (const char *v : {"kdray-mailbox", "kdray-no-axis-path"}) {
+    for (const char *v : {"kdray-mailbox", "kdray-no-axis-path", other_name}) {
       Contestant *c = find(v, packet);
       if (!c) continue;
       Diff dv = compare(c->img, k->img);
@@ -1270,6 +1295,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   }
 
   kdr_scene_destroy(ks_noaa);
+  kdr_scene_destroy(ks_other);
   kdr_scene_destroy(ks);
   rtcReleaseScene(high.scene);
   rtcReleaseScene(med.scene);
