@@ -232,6 +232,29 @@ static void test_options(void) {
     }
   }
 
+  /* kdr_scene_update_vertices: the quad moved to z = 1 (stride 16: a padding float), rebuilt. */
+  {
+    const float moved[16] = {0, 0, 1, -7, 1, 0, 1, -7, 1, 1, 1, -7, 0, 1, 1, -7};
+    KdrRay r = ray(0.75f, 0.25f, 2, 0, 0, -1);
+    KdrHit hit;
+    CHECK_ERR(kdr_scene_update_vertices(s, id + 1, moved, 4, 16), KDR_ERROR_INVALID_ARGUMENT,
+              "geom_id");
+    CHECK_ERR(kdr_scene_update_vertices(s, id, moved, 3, 16), KDR_ERROR_INVALID_ARGUMENT,
+              "vertex_count");
+    CHECK_ERR(kdr_scene_update_vertices(s, id, NULL, 4, 16), KDR_ERROR_NULL_POINTER, "vertices");
+    CHECK_ERR(kdr_scene_update_vertices(NULL, id, moved, 4, 16), KDR_ERROR_NULL_POINTER, "scene");
+    CHECK_OK(kdr_scene_get_info(s, &info)); /* still built: the failed calls changed nothing */
+    CHECK_OK(kdr_scene_update_vertices(s, id, moved, 4, 16));
+    CHECK_ERR(kdr_intersect1(s, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "built");
+    kdr_build_options_init(&o);
+    o.quality = KDR_BUILD_QUALITY_FAST;
+    CHECK_OK(kdr_scene_build(s, &o));
+    CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+    CHECK(hit.geom_id == id && hit.t == 1.0f && hit.prim_id == 0);
+    CHECK_OK(kdr_scene_update_vertices(s, id, quad_v, 4, 12));
+    CHECK_OK(kdr_scene_build(s, NULL));
+  }
+
   /* Both builds, reported by kdr_scene_get_info, trace the same hit. */
   {
     const KdrBuildQuality q[2] = {KDR_BUILD_QUALITY_HIGH, KDR_BUILD_QUALITY_FAST};

@@ -435,6 +435,23 @@ enum KdrStatus kdr_scene_add_triangles(struct KdrScene *scene,
                                        uint32_t *out_geom_id);
 
 /**
+ * Replaces the vertex positions of mesh `geom_id` in place, for animation (an addition to the
+ * contract): `vertex_count` points laid out as `kdr_scene_add_triangles` takes them, exactly as
+ * many as the mesh has; its triangles stay. The scene becomes unbuilt until the next
+ * `kdr_scene_build` (`KDR_BUILD_QUALITY_FAST` builds fastest). An unknown `geom_id` or another
+ * vertex count is `KDR_ERROR_INVALID_ARGUMENT`; on any error nothing changes.
+ *
+ * # Safety
+ * `scene` is NULL or live; `vertices` is NULL or readable for `(vertex_count - 1) *
+ * vertex_stride + 12` bytes.
+ */
+enum KdrStatus kdr_scene_update_vertices(struct KdrScene *scene,
+                                         uint32_t geom_id,
+                                         const float *vertices,
+                                         size_t vertex_count,
+                                         size_t vertex_stride);
+
+/**
  * Loads every shape of a Wavefront OBJ file (polygons triangulated) as one mesh, as
  * `kdr_scene_add_triangles` would add it. `path` is a NUL-terminated UTF-8 file name. A file
  * that cannot be opened or read is `KDR_ERROR_IO`, a malformed one `KDR_ERROR_PARSE`; the

@@ -407,6 +407,52 @@ impl Scene {
         self.add_mesh(mesh)
     }
 
+    /// Replaces the vertex positions of mesh `geom_id` in place (an animation frame): as many
+    /// vertices as the mesh has, its triangles unchanged. The scene becomes unbuilt until the
+    /// next [`Scene::build`] (with [`BuildQuality::Fast`] for a rebuild every frame). On error
+    /// ([`ErrorKind::InvalidArgument`]: an unknown id, another vertex count) nothing changes.
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene};
+    /// let mut v = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    /// let mut scene = Scene::new();
+    /// let id = scene.add_mesh(Mesh::new(&v, &[[0, 1, 2]])?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// let ray = Ray::new([0.25, 0.25, -1.0], [0.0, 0.0, 1.0]);
+    /// assert_eq!(scene.intersect1(&ray, 0)?.t, 1.0);
+    /// for p in &mut v {
+    ///     p[2] = 1.0; // the triangle moves to z = 1
+    /// }
+    /// scene.update_vertices(id, &v)?;
+    /// assert!(!scene.is_built());
+    /// scene.build(&BuildOptions::default())?;
+    /// assert_eq!(scene.intersect1(&ray, 0)?.t, 2.0);
+    /// assert!(scene.update_vertices(id, &v[..2]).is_err());
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
+    pub fn update_vertices(&mut self, geom_id: u32, vertices: &[[f32; 3]]) -> Result<()> {
+        self.update_vertices_strided(geom_id, vertices.as_flattened(), vertices.len(), 3)
+    }
+
+    /// As [`Scene::update_vertices`], from vertices `stride` floats apart (the C ABI's layout).
+    pub fn update_vertices_strided(
+        &mut self,
+        geom_id: u32,
+        vertices: &[f32],
+        vertex_count: usize,
+        stride: usize,
+    ) -> Result<()> {
+        let n = self.meshes.len();
+        let mesh = self.meshes.get_mut(geom_id as usize).ok_or_else(|| {
+            Error::invalid_argument(format!(
+                "geom_id {geom_id} is not a mesh (the scene has {n})"
+            ))
+        })?;
+        mesh.set_vertices_strided(vertices, vertex_count, stride)?;
+        self.accel = None;
+        Ok(())
+    }
+
     /// The meshes, indexed by their id.
     pub fn meshes(&self) -> &[Mesh] {
         &self.meshes

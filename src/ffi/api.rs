@@ -227,6 +227,51 @@ pub unsafe extern "C" fn kdr_scene_add_triangles(
     })
 }
 
+/// Replaces the vertex positions of mesh `geom_id` in place, for animation (an addition to the
+/// contract): `vertex_count` points laid out as `kdr_scene_add_triangles` takes them, exactly as
+/// many as the mesh has; its triangles stay. The scene becomes unbuilt until the next
+/// `kdr_scene_build` (`KDR_BUILD_QUALITY_FAST` builds fastest). An unknown `geom_id` or another
+/// vertex count is `KDR_ERROR_INVALID_ARGUMENT`; on any error nothing changes.
+///
+/// # Safety
+/// `scene` is NULL or live; `vertices` is NULL or readable for `(vertex_count - 1) *
+/// vertex_stride + 12` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_update_vertices(
+    scene: *mut KdrScene,
+    geom_id: u32,
+    vertices: *const f32,
+    vertex_count: usize,
+    vertex_stride: usize,
+) -> KdrStatus {
+    entry("kdr_scene_update_vertices", || {
+        // SAFETY: the caller's contract on `scene`.
+        let (_, s) = unsafe { scene_mut(scene) }?;
+        if vertex_stride < 12 || !vertex_stride.is_multiple_of(4) {
+            return Err(Error::invalid_argument(format!(
+                "vertex_stride {vertex_stride} must be at least 12 and a multiple of 4 bytes"
+            )));
+        }
+        let stride = vertex_stride / 4;
+        let floats = match vertex_count {
+            0 => 0,
+            n => (n - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(3))
+                .ok_or_else(|| {
+                    Error::invalid_argument(format!(
+                        "vertex_count {vertex_count} at vertex_stride {vertex_stride} overflows"
+                    ))
+                })?,
+        };
+        array(vertices, floats, "vertices")?;
+        // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked above);
+        // readable for that length by the caller's contract.
+        let v = unsafe { slice(vertices, floats) };
+        s.update_vertices_strided(geom_id, v, vertex_count, stride)
+    })
+}
+
 /// `&[]` for an empty array (whose pointer may be NULL), else the slice.
 ///
 /// # Safety

@@ -88,6 +88,46 @@ impl Mesh {
         })
     }
 
+    /// Replaces the vertex positions in place (for animation): `vertex_count` vertices
+    /// `stride` floats apart, as in [`Mesh::from_strided`], and as many as the mesh has; the
+    /// triangles stay. Nothing is allocated; on error nothing changes.
+    pub fn set_vertices_strided(
+        &mut self,
+        vertices: &[f32],
+        vertex_count: usize,
+        stride: usize,
+    ) -> Result<()> {
+        if stride < 3 {
+            return Err(Error::invalid_argument(format!(
+                "vertex stride {stride} floats is below 3 (one xyz)"
+            )));
+        }
+        if vertex_count != self.vertices.len() {
+            return Err(Error::invalid_argument(format!(
+                "vertex_count {vertex_count} differs from the mesh's {}",
+                self.vertices.len()
+            )));
+        }
+        let needed = match vertex_count {
+            0 => 0,
+            n => (n - 1)
+                .checked_mul(stride)
+                .and_then(|x| x.checked_add(3))
+                .ok_or_else(|| Error::invalid_argument("vertex_count * stride overflows"))?,
+        };
+        if vertices.len() < needed {
+            return Err(Error::invalid_argument(format!(
+                "vertex buffer holds {} floats, {vertex_count} vertices at stride {stride} need {needed}",
+                vertices.len()
+            )));
+        }
+        for (i, v) in self.vertices.iter_mut().enumerate() {
+            let b = i * stride;
+            *v = [vertices[b], vertices[b + 1], vertices[b + 2]];
+        }
+        Ok(())
+    }
+
     pub fn vertex_count(&self) -> usize {
         self.vertices.len()
     }
