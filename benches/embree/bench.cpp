@@ -752,6 +752,7 @@ struct Options {
   bool single = true;  // also trace single rays (off: packets only, for the growth bench)
   bool obj_check = true;
   bool kdray_variants = false;  // also trace kdray with mailboxing and without the axis-aligned path
+  bool kdray_other_build = false;  // also trace kdray on a tree of the other build quality
   bool lib_cycles = false;      // time each library call with the TSC
   bool call_cost = false;       // per-call cycles of single-ray calls, one thread
   bool frames = true;           // trace the frames (off: --only-incoherent)
@@ -775,6 +776,8 @@ void usage() {
       "                       memory; --rounds builds each (for the build-scaling bench)\n"
       "  --no-medium          do not trace Embree's MEDIUM-quality scene\n"
       "  --no-single          trace packets only (no single-ray contestants)\n"
+      "  --kdray-other-build  also trace kdray on a scene built with the other quality\n"
+      "                       (FAST, or HIGH under KDRAY_BUILD_QUALITY=fast): ratio per round\n"
       "  --kdray-variants     also trace kdray with KDR_TRACE_MAILBOX and with a scene\n"
       "                       built with axis_aligned_path = 0 (fps and ratios)\n"
       "  --no-obj-check       skip checking the loader against kdr_scene_add_obj\n"
@@ -838,6 +841,8 @@ Options parse_args(int argc, char **argv) {
       o.medium = false;
     } else if (a == "--kdray-variants") {
       o.kdray_variants = true;
+    } else if (a == "--kdray-other-build") {
+      o.kdray_other_build = true;
     } else if (a == "--lib-cycles") {
       o.lib_cycles = true;
     } else if (a == "--call-cost") {
@@ -1538,8 +1543,10 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   {
     Spread b = spread_of(build_ms), bi = spread_of(info_ms), a = spread_of(add_ms);
     double ntd = (double)std::max<size_t>(1, nt);
-    std::printf("  kdray            kdr_scene_build %s ms wall, build_seconds %s ms; add_triangles %s ms\n",
-                fmt_spread(b, 1).c_str(), fmt_spread(bi, 1).c_str(), fmt_spread(a, 1).c_str());
+    // The build kdr_build_options_init chose (KDRAY_BUILD_QUALITY=fast selects FAST).
+    const char *quality = info.quality == (uint32_t)KDR_BUILD_QUALITY_FAST ? "fast" : "high";
+    std::printf("  kdray (%s)      kdr_scene_build %s ms wall, build_seconds %s ms; add_triangles %s ms\n",
+                quality, fmt_spread(b, 1).c_str(), fmt_spread(bi, 1).c_str(), fmt_spread(a, 1).c_str());
     std::printf("                   memory %.1f MB = %.1f B/tri (triangles %.1f, nodes %.1f, references %.1f B/tri)\n",
                 info.bytes_total / 1e6, info.bytes_total / ntd, info.bytes_triangles / ntd,
                 info.bytes_nodes / ntd, info.bytes_references / ntd);
@@ -1548,8 +1555,8 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
                 (unsigned long long)info.references, info.references / ntd, info.max_depth,
                 info.sah_cost, (unsigned long long)info.invalid_triangles,
                 (unsigned long long)info.axis_aligned_triangles);
-    std::printf("RESULT build lib=kdray scene=%s tris=%zu build_ms=%.3f build_ms_min=%.3f build_ms_max=%.3f build_seconds_ms=%.3f add_ms=%.3f bytes=%llu bytes_per_tri=%.2f nodes=%llu leaves=%llu references=%llu max_depth=%u rounds=%zu\n",
-                name.c_str(), nt, b.med, b.lo, b.hi, bi.med, a.med,
+    std::printf("RESULT build lib=kdray quality=%s scene=%s tris=%zu build_ms=%.3f build_ms_min=%.3f build_ms_max=%.3f build_seconds_ms=%.3f add_ms=%.3f bytes=%llu bytes_per_tri=%.2f nodes=%llu leaves=%llu references=%llu max_depth=%u rounds=%zu\n",
+                quality, name.c_str(), nt, b.med, b.lo, b.hi, bi.med, a.med,
                 (unsigned long long)info.bytes_total, info.bytes_total / ntd,
                 (unsigned long long)info.nodes, (unsigned long long)info.leaves,
                 (unsigned long long)info.references, info.max_depth, build_ms.size());
@@ -1578,10 +1585,28 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     check_kdr(kdr_scene_build(ks_noaa, &bo), "kdr_scene_build (axis_aligned_path = 0)");
   }
 
+  // The same triangles built with the other quality, traced as one more contestant.
+  KdrScene *ks_other = nullptr;
+  const char *other_name = info.quality == (uint32_t)KDR_BUILD_QUALITY_FAST ? "kdray-high" : "kdray-fast";
+  if (o.kdray_other_build) {
+    KdrBuildOptions bo;
+    kdr_build_options_init(&bo);
+    bo.threads = (uint32_t)o.build_threads;
+    bo.quality = info.quality == (uint32_t)KDR_BUILD_QUALITY_FAST ? KDR_BUILD_QUALITY_HIGH
+                                                                   : KDR_BUILD_QUALITY_FAST;
+    check_kdr(kdr_scene_create(&ks_other), "kdr_scene_create");
+    uint32_t gid = 0;
+    check_kdr(kdr_scene_add_triangles(ks_other, m.vertices.data(), m.vertices.size() / 3, 12,
+                                      m.indices.data(), m.triangles(), &gid),
+              "kdr_scene_add_triangles");
+    check_kdr(kdr_scene_build(ks_other, &bo), "kdr_scene_build (the other quality)");
+  }
+
   const int ntiles = (o.size / 4) * (o.size / 4);
   const size_t npx = (size_t)o.size * o.size;
   KdrayFrames kf{ks, &m, &view};
   KdrayFrames kf_mb{ks, &m, &view, KDR_TRACE_MAILBOX}, kf_noaa{ks_noaa, &m, &view};
+  KdrayFrames kf_other{ks_other, &m, &view};
   EmbreeFrames eh{high.scene, &m, &view}, em{med.scene, &m, &view};
   LibCycles cyc[5], cyc1[5];
   if (o.lib_cycles) {
@@ -1602,6 +1627,8 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
       cs.push_back({"kdray-mailbox", packet, &kf_mb, nullptr, Image(npx), {}, {}, {}});
       cs.push_back({"kdray-no-axis-path", packet, &kf_noaa, nullptr, Image(npx), {}, {}, {}});
     }
+    if (o.kdray_other_build)
+      cs.push_back({other_name, packet, &kf_other, nullptr, Image(npx), {}, {}, {}});
   }
   auto find = [&](const char *n, bool packet) -> Contestant * {
     for (auto &c : cs)
@@ -1717,7 +1744,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
     std::printf(" kdray_fps=%.3f embree_high_fps=%.3f kdray_cpu_mrays=%.3f embree_high_cpu_mrays=%.3f cpu_ratio=%.4f",
                 spread_of(k->fps).med, spread_of(e->fps).med, ck.med, ce.med, cr.med);
     std::printf(" primary_diff=%zu shadow_diff=%zu pixels=%zu kdray_isa=%s\n", d.primary, d.shadow, npx, kdr_isa_name());
-    for (const char *v : {"kdray-mailbox", "kdray-no-axis-path"}) {
+    for (const char *v : {"kdray-mailbox", "kdray-no-axis-path", other_name}) {
       Contestant *c = find(v, packet);
       if (!c) continue;
       Diff dv = compare(c->img, k->img);
@@ -1745,6 +1772,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   if (o.incoherent) run_incoherent(o, m, name, ks, high.scene, dev);
 
   kdr_scene_destroy(ks_noaa);
+  kdr_scene_destroy(ks_other);
   kdr_scene_destroy(ks);
   rtcReleaseScene(high.scene);
   rtcReleaseScene(med.scene);
