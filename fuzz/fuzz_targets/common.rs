@@ -126,6 +126,10 @@ pub fn build(s: &Scene, b: &mut Bytes) -> KdrStatus {
         2 => KdrIntersector::KDR_INTERSECTOR_MOLLER_TRUMBORE,
         _ => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PROJECTION,
     };
+    // Bit 7: the FAST build (its bounds and traversal rules are the same as HIGH's).
+    if mode & 128 != 0 {
+        o.quality = KdrBuildQuality::KDR_BUILD_QUALITY_FAST;
+    }
     // SAFETY: live scene, initialised options, NULL progress.
     let st = no_internal(unsafe { kdr_scene_build(s.0, &o) });
     if st == KdrStatus::KDR_OK {
