@@ -187,28 +187,7 @@ pub unsafe extern "C" fn kdr_scene_add_triangles(
         // SAFETY: the caller's contract on `scene`.
         let (_, s) = unsafe { scene_mut(scene) }?;
         non_null(out_geom_id, "out_geom_id")?;
-        if vertex_stride < 12 {
-            return Err(Error::invalid_argument(format!(
-                "vertex_stride {vertex_stride} is below 12 bytes (one xyz of floats)"
-            )));
-        }
-        if !vertex_stride.is_multiple_of(4) {
-            return Err(Error::invalid_argument(format!(
-                "vertex_stride {vertex_stride} is not a multiple of 4 bytes"
-            )));
-        }
-        let stride = vertex_stride / 4;
-        let floats = match vertex_count {
-            0 => 0,
-            n => (n - 1)
-                .checked_mul(stride)
-                .and_then(|x| x.checked_add(3))
-                .ok_or_else(|| {
-                    Error::invalid_argument(format!(
-                        "vertex_count {vertex_count} at vertex_stride {vertex_stride} overflows"
-                    ))
-                })?,
-        };
+        let (stride, floats) = strided_vertices(vertex_count, vertex_stride)?;
         let index_count = triangle_count.checked_mul(3).ok_or_else(|| {
             Error::invalid_argument(format!("triangle_count {triangle_count} overflows"))
         })?;
@@ -247,23 +226,7 @@ pub unsafe extern "C" fn kdr_scene_update_vertices(
     entry("kdr_scene_update_vertices", || {
         // SAFETY: the caller's contract on `scene`.
         let (_, s) = unsafe { scene_mut(scene) }?;
-        if vertex_stride < 12 || !vertex_stride.is_multiple_of(4) {
-            return Err(Error::invalid_argument(format!(
-                "vertex_stride {vertex_stride} must be at least 12 and a multiple of 4 bytes"
-            )));
-        }
-        let stride = vertex_stride / 4;
-        let floats = match vertex_count {
-            0 => 0,
-            n => (n - 1)
-                .checked_mul(stride)
-                .and_then(|x| x.checked_add(3))
-                .ok_or_else(|| {
-                    Error::invalid_argument(format!(
-                        "vertex_count {vertex_count} at vertex_stride {vertex_stride} overflows"
-                    ))
-                })?,
-        };
+        let (stride, floats) = strided_vertices(vertex_count, vertex_stride)?;
         array(vertices, floats, "vertices")?;
         // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked above);
         // readable for that length by the caller's contract.
@@ -807,4 +770,33 @@ pub unsafe extern "C" fn kdr_offset_ray_origin(
         unsafe { out.cast::<[f32; 3]>().write_unaligned(o) };
         Ok(())
     })
+}
+
+/// The stride in floats and the floats read of `vertex_count` vertices `vertex_stride` bytes
+/// apart (the last one's xyz only), as `kdr_scene_add_triangles` and `kdr_scene_update_vertices`
+/// take them.
+fn strided_vertices(vertex_count: usize, vertex_stride: usize) -> Result<(usize, usize)> {
+    if vertex_stride < 12 {
+        return Err(Error::invalid_argument(format!(
+            "vertex_stride {vertex_stride} is below 12 bytes (one xyz of floats)"
+        )));
+    }
+    if !vertex_stride.is_multiple_of(4) {
+        return Err(Error::invalid_argument(format!(
+            "vertex_stride {vertex_stride} is not a multiple of 4 bytes"
+        )));
+    }
+    let stride = vertex_stride / 4;
+    let floats = match vertex_count {
+        0 => 0,
+        n => (n - 1)
+            .checked_mul(stride)
+            .and_then(|x| x.checked_add(3))
+            .ok_or_else(|| {
+                Error::invalid_argument(format!(
+                    "vertex_count {vertex_count} at vertex_stride {vertex_stride} overflows"
+                ))
+            })?,
+    };
+    Ok((stride, floats))
 }

@@ -42,19 +42,7 @@ impl Mesh {
                 indices.len()
             )));
         }
-        let needed = match vertex_count {
-            0 => 0,
-            n => (n - 1)
-                .checked_mul(stride)
-                .and_then(|x| x.checked_add(3))
-                .ok_or_else(|| Error::invalid_argument("vertex_count * stride overflows"))?,
-        };
-        if vertices.len() < needed {
-            return Err(Error::invalid_argument(format!(
-                "vertex buffer holds {} floats, {vertex_count} vertices at stride {stride} need {needed}",
-                vertices.len()
-            )));
-        }
+        check_strided(vertices, vertex_count, stride)?;
         if vertex_count > u32::MAX as usize {
             return Err(Error::invalid_argument(format!(
                 "vertex_count {vertex_count} exceeds the u32 index range"
@@ -108,19 +96,7 @@ impl Mesh {
                 self.vertices.len()
             )));
         }
-        let needed = match vertex_count {
-            0 => 0,
-            n => (n - 1)
-                .checked_mul(stride)
-                .and_then(|x| x.checked_add(3))
-                .ok_or_else(|| Error::invalid_argument("vertex_count * stride overflows"))?,
-        };
-        if vertices.len() < needed {
-            return Err(Error::invalid_argument(format!(
-                "vertex buffer holds {} floats, {vertex_count} vertices at stride {stride} need {needed}",
-                vertices.len()
-            )));
-        }
+        check_strided(vertices, vertex_count, stride)?;
         for (i, v) in self.vertices.iter_mut().enumerate() {
             let b = i * stride;
             *v = [vertices[b], vertices[b + 1], vertices[b + 2]];
@@ -170,4 +146,22 @@ pub fn is_valid_triangle(p: &[Vec3; 3]) -> bool {
     }
     let n = (p[1] - p[0]).cross(p[2] - p[0]);
     n.is_finite() && n != Vec3::ZERO
+}
+
+/// Whether `vertices` holds `vertex_count` vertices `stride` floats apart (the last one's xyz).
+fn check_strided(vertices: &[f32], vertex_count: usize, stride: usize) -> Result<()> {
+    let needed = match vertex_count {
+        0 => 0,
+        n => (n - 1)
+            .checked_mul(stride)
+            .and_then(|x| x.checked_add(3))
+            .ok_or_else(|| Error::invalid_argument("vertex_count * stride overflows"))?,
+    };
+    if vertices.len() < needed {
+        return Err(Error::invalid_argument(format!(
+            "vertex buffer holds {} floats, {vertex_count} vertices at stride {stride} need {needed}",
+            vertices.len()
+        )));
+    }
+    Ok(())
 }
