@@ -255,7 +255,8 @@ typedef struct KdrSceneInfo {
    */
   uint64_t bytes_triangles;
   /**
-   * Bytes of the kd-tree nodes.
+   * Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one
+   * (`KDRAY_WIDE_BVH=1`).
    */
   uint64_t bytes_nodes;
   /**

@@ -21,6 +21,7 @@
 //! (nodes and the SAH build), [`kernels`] (the hit tests over SIMD lanes), [`traverse`]
 //! (single rays, packets, streams), [`scene`] (this API), and `ffi` (the C boundary).
 
+pub mod accel;
 pub mod error;
 pub mod ffi;
 pub mod geometry;
@@ -31,6 +32,7 @@ pub mod ray;
 pub mod reference;
 pub mod scene;
 pub mod traverse;
+pub mod wide;
 
 pub use error::{Error, ErrorKind, Result};
 pub use geometry::Mesh;

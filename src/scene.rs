@@ -2,12 +2,13 @@
 //! intersector and a kd-tree, then traced from any number of threads. The C ABI (`ffi`) is a thin
 //! shell over this.
 
+use crate::accel::Structures;
 use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::{Mesh, ProjAccel, TriAccel, TriEdges, TriVerts, obj};
-use crate::kdtree::{self, KdBuildParams, KdTree, Progress};
+use crate::kdtree::{self, KdBuildParams, Progress};
 use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
-use crate::traverse::{packet, single, stream};
+use crate::traverse::{self, packet, stream};
 use glam::Vec3;
 use std::path::Path;
 use std::time::Instant;
@@ -164,6 +165,33 @@ pub struct BuildOptions {
     /// Which build (default [`BuildQuality::High`], or what `KDRAY_BUILD_QUALITY` says: see
     /// [`BuildQuality::from_env`]).
     pub quality: BuildQuality,
+    /// Also build the wide BVH ([`crate::wide`]) for single rays (and the rays packets and
+    /// streams trace one by one): fewer, wider steps per ray, for incoherent rays, at about 15-20
+    /// more bytes per triangle. Off by default (or what `KDRAY_WIDE_BVH=0|1` says, for running a
+    /// test suite or program with it): single rays then walk the kd-tree, and every path reports
+    /// the same hits bit for bit. With it, single rays and packets still report the same hits
+    /// except where the test reports a hit by rounding just outside a triangle's kd cells (a ray
+    /// through a shared vertex or edge, hit within an ulp of a tie): the wide BVH's boxes are
+    /// widened to find such hits, and the kd walk of a packet may miss them.
+    pub wide_bvh: bool,
+}
+
+/// `KDRAY_WIDE_BVH`: unset, empty or `0` = off, `1` = on; another value is an error that
+/// [`Scene::build`] reports.
+fn wide_bvh_from_env() -> Result<bool> {
+    static CHOICE: std::sync::OnceLock<Result<bool>> = std::sync::OnceLock::new();
+    CHOICE
+        .get_or_init(|| {
+            let var = std::env::var("KDRAY_WIDE_BVH").unwrap_or_default();
+            match var.trim() {
+                "" | "0" => Ok(false),
+                "1" => Ok(true),
+                _ => Err(Error::invalid_argument(format!(
+                    "KDRAY_WIDE_BVH={var} is not 0 or 1"
+                ))),
+            }
+        })
+        .clone()
 }
 
 impl Default for BuildOptions {
@@ -174,6 +202,7 @@ impl Default for BuildOptions {
             threads: 0,
             kd: KdBuildParams::default(),
             quality: BuildQuality::from_env().unwrap_or_default(),
+            wide_bvh: wide_bvh_from_env().unwrap_or_default(),
         }
     }
 }
@@ -264,7 +293,8 @@ pub struct SceneInfo {
     /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
     /// (the vertices, or a vertex and two edges, and the ids) for WATERTIGHT and MOLLER_TRUMBORE.
     pub bytes_triangles: u64,
-    /// Bytes of the kd-tree nodes (8 each).
+    /// Bytes of the nodes: the kd-tree's (8 each) and, with [`BuildOptions::wide_bvh`], the wide
+    /// BVH's (112 each).
     pub bytes_nodes: u64,
     /// Bytes of the leaves' triangle references.
     pub bytes_references: u64,
@@ -276,13 +306,15 @@ pub struct SceneInfo {
     pub sah_cost: f32,
     /// The build the tree was made with.
     pub quality: BuildQuality,
+    /// Whether the scene has the wide BVH for single rays ([`BuildOptions::wide_bvh`]).
+    pub wide_bvh: bool,
 }
 
 /// What a build produces; immutable, shared by all tracing threads.
 #[derive(Debug)]
 pub(crate) struct Accel {
     pub(crate) prims: Prims,
-    pub(crate) tree: KdTree,
+    pub(crate) structures: Structures,
     pub(crate) options: BuildOptions,
     pub(crate) info: SceneInfo,
 }
@@ -506,6 +538,7 @@ impl Scene {
         crate::kernels::dispatch::isa()?;
         // So does a KDRAY_BUILD_QUALITY that names no build.
         BuildQuality::from_env()?;
+        wide_bvh_from_env()?;
         let start = Instant::now();
         let cell = Progress::new();
         let meshes = &self.meshes;
@@ -660,7 +693,7 @@ impl Scene {
         // One match for the whole packet: the write-back then knows the record type.
         with_prims!(a, p => {
             let mut h = packet::PacketHits::default();
-            packet::intersect16(&a.tree, p, rays, lanes, opts, &mut h);
+            packet::intersect16(&a.structures, p, rays, lanes, opts, &mut h);
             write_back(p, &h, lanes, hits);
         });
         Ok(())
@@ -693,7 +726,7 @@ impl Scene {
         check_flags(trace_flags)?;
         let lanes = lane_bits(valid);
         let opts = a.opts(trace_flags);
-        let blocked = with_prims!(a, p => packet::occluded16(&a.tree, p, rays, lanes, opts));
+        let blocked = with_prims!(a, p => packet::occluded16(&a.structures, p, rays, lanes, opts));
         for i in (0..16).filter(|&i| valid[i]) {
             occluded[i] = blocked & (1 << i) != 0;
         }
@@ -729,7 +762,7 @@ impl Scene {
                 None => Hit::MISS,
             }
         };
-        with_prims!(a, p => stream::intersect(&a.tree, p, rays, opts, emit));
+        with_prims!(a, p => stream::intersect(&a.structures, p, rays, opts, emit));
         Ok(())
     }
 
@@ -760,7 +793,7 @@ impl Scene {
         check_lengths(rays.len(), occluded.len())?;
         let opts = a.opts(trace_flags);
         let emit = &mut |i: usize, o: bool| occluded[i] = o;
-        with_prims!(a, p => stream::occluded(&a.tree, p, rays, opts, emit));
+        with_prims!(a, p => stream::occluded(&a.structures, p, rays, opts, emit));
         Ok(())
     }
 }
@@ -823,7 +856,7 @@ impl Accel {
     #[inline]
     pub(crate) fn intersect1(&self, ray: &Ray) -> Hit {
         let aa = self.options.axis_aligned_path;
-        match with_prims!(self, p => single::trace::<_, false>(&self.tree, p, ray, aa)) {
+        match with_prims!(self, p => traverse::trace1::<_, false>(&self.structures, p, ray, aa)) {
             Some((t, u, v, id)) => self.hit_record(t, u, v, id),
             None => Hit::MISS,
         }
@@ -832,7 +865,7 @@ impl Accel {
     #[inline]
     pub(crate) fn occluded1(&self, ray: &Ray) -> bool {
         let aa = self.options.axis_aligned_path;
-        with_prims!(self, p => single::trace::<_, true>(&self.tree, p, ray, aa)).is_some()
+        with_prims!(self, p => traverse::trace1::<_, true>(&self.structures, p, ray, aa)).is_some()
     }
 
     /// The traversal switches for a call with `trace_flags` (already checked).
@@ -859,7 +892,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         quality: options.quality,
         ..Default::default()
     };
-    let (prims, corners) = match options.intersector {
+    let (prims, mut corners) = match options.intersector {
         Intersector::TriaccelPluecker => records::<TriAccel>(meshes, total, &mut info)
             .map(|(r, c)| (Prims::TriaccelPluecker(r), c))?,
         Intersector::Watertight => {
@@ -875,7 +908,6 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         BuildQuality::High => kdtree::build(&corners, &options.kd, progress)?,
         BuildQuality::Fast => kdtree::build_fast(&corners, &options.kd, progress)?,
     };
-    drop(corners);
     // Records in the tree's walk order (see `KdTree::renumber`).
     let order = tree.renumber(with_prims!(prims, p => p.len()))?;
     let mut prims = prims;
@@ -885,14 +917,18 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         Prims::MollerTrumbore(p) => permute(p, &order)?,
         Prims::TriaccelProjection(p) => permute(p, &order)?,
     }
+    permute(&mut corners, &order)?;
     drop(order);
     info.nodes = tree.nodes.len() as u64;
     info.leaves = tree.leaves;
     info.references = tree.references;
     info.max_depth = tree.max_depth;
     info.sah_cost = tree.sah_cost;
-    info.bytes_nodes = tree.bytes_nodes() as u64;
     info.bytes_references = tree.bytes_references() as u64;
+    let structures = Structures::new(tree, &corners, options.wide_bvh)?;
+    drop(corners);
+    info.bytes_nodes = structures.bytes_nodes() as u64;
+    info.wide_bvh = options.wide_bvh;
     let mesh_bytes: usize =
         meshes.iter().map(|m| m.bytes()).sum::<usize>() + std::mem::size_of_val(meshes);
     info.bytes_total = info.bytes_triangles
@@ -902,7 +938,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         + std::mem::size_of::<Accel>() as u64;
     Ok(Accel {
         prims,
-        tree,
+        structures,
         options: *options,
         info,
     })

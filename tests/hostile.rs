@@ -8,14 +8,11 @@
 //! and a 19,998-triangle one 3,468 (378 MB).
 
 mod common;
+use common::brute::{brute_force_in, key};
 use common::*;
-use kdray::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
 use kdray::kdtree::DEFAULT_REFERENCE_BUDGET;
-use kdray::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
 use kdray::reference::{all_hits, plane_hit};
-use kdray::{
-    BuildOptions, BuildQuality, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene,
-};
+use kdray::{BuildOptions, BuildQuality, Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene};
 
 /// One convex `n`-gon in the plane z = 0, triangulated as an OBJ loader does: a fan from its
 /// first vertex, `n - 2` slivers sharing that vertex and crossing the whole disc.
@@ -79,64 +76,10 @@ pub fn huge_over_tiny(huge: usize, tiny: usize, rng: &mut Rng) -> Vec<Mesh> {
 }
 
 /// Bytes of the whole scene per triangle at most (`SceneInfo::bytes_total`; the meshes here are
-/// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle).
-const MAX_BYTES_PER_TRIANGLE: f64 = 150.0;
-
-/// Closest hit by testing every triangle with `P`'s kernel, in the scene's tie order.
-fn brute_force_with<P: Primitive>(meshes: &[Mesh], order: &[(u32, u32)], ray: &Ray) -> Hit {
-    let lanes = RayLanes {
-        org: ray.org,
-        dir: ray.dir,
-        tnear: ray.tnear,
-    };
-    let mut hit = HitLanes::<f32> {
-        t: ray.tfar,
-        u: 0.0,
-        v: 0.0,
-        id: NO_HIT,
-    };
-    // SAFETY: the scalar lanes need no particular CPU.
-    let pre = unsafe { P::prepare(&lanes, true) };
-    let mut recs = Vec::with_capacity(order.len());
-    for &(g, i) in order {
-        let rec = P::new(meshes[g as usize].triangle(i as usize), i, g).unwrap();
-        let k = recs.len() as u32;
-        // SAFETY: the scalar lanes need no particular CPU.
-        unsafe { rec.intersect::<f32, false>(k, &lanes, &pre, &mut hit, true, true) };
-        recs.push(rec);
-    }
-    if hit.id == NO_HIT {
-        return Hit::MISS;
-    }
-    let r = &recs[hit.id as usize];
-    let (u, v) = kdray::kernels::primitive::onto_triangle(hit.u, hit.v);
-    Hit {
-        t: hit.t,
-        u,
-        v,
-        ng: r.normal(),
-        prim_id: r.prim_id(),
-        geom_id: r.geom_id(),
-    }
-}
-
-fn brute_force(scene: &Scene, order: &[(u32, u32)], ray: &Ray) -> Hit {
-    let m = scene.meshes();
-    match scene.info().unwrap().intersector {
-        Intersector::TriaccelPluecker => brute_force_with::<TriAccel>(m, order, ray),
-        Intersector::Watertight => brute_force_with::<TriVerts>(m, order, ray),
-        Intersector::MollerTrumbore => brute_force_with::<TriEdges>(m, order, ray),
-        Intersector::TriaccelProjection => brute_force_with::<ProjAccel>(m, order, ray),
-    }
-}
-
-fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
-    if !h.is_hit() {
-        return (u32::MAX, u32::MAX, 0, 0, 0);
-    }
-    let b = |x: f32| x.to_bits();
-    (h.geom_id, h.prim_id, b(h.t), b(h.u), b(h.v))
-}
+/// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle, and at
+/// up to 12 references per triangle, 48 of references and 50-60 of the wide BVH's nodes over
+/// them).
+const MAX_BYTES_PER_TRIANGLE: f64 = 175.0;
 
 /// The smallest barycentric of the ray's line through `tri` (negative outside), and its t.
 fn margin(ray: &Ray, tri: [glam::Vec3; 3]) -> Option<(f64, f64)> {
@@ -267,7 +210,7 @@ fn check_scene(name: &str, scene: &Scene, rays: &[Ray]) {
         let mut sh = vec![Hit::MISS; chunk.len()];
         scene.intersect_stream(chunk, &mut sh, 0).unwrap();
         for (i, r) in chunk.iter().enumerate() {
-            let want = brute_force(scene, &order, r);
+            let want = brute_force_in(scene, &order, r);
             let single = scene.intersect1(r, 0).unwrap();
             assert_eq!(key(&single), key(&want), "{name}: single {r:?}");
             assert_eq!(key(&ph.get(i)), key(&want), "{name}: packet lane {i} {r:?}");

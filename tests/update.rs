@@ -3,23 +3,9 @@
 //! both builds; a call that fails changes nothing.
 
 mod common;
+use common::brute::key;
 use common::*;
-use kdray::{
-    BuildOptions, BuildQuality, ErrorKind, Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene,
-};
-
-fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
-    if !h.is_hit() {
-        return (u32::MAX, u32::MAX, 0, 0, 0);
-    }
-    (
-        h.geom_id,
-        h.prim_id,
-        h.t.to_bits(),
-        h.u.to_bits(),
-        h.v.to_bits(),
-    )
-}
+use kdray::{BuildOptions, BuildQuality, ErrorKind, HitPacket16, Mesh, Ray, RayPacket16, Scene};
 
 /// The sphere's vertices moved by a wave at time `t`.
 fn wave(base: &Mesh, t: f32) -> Vec<[f32; 3]> {

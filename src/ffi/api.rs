@@ -332,6 +332,8 @@ fn build_options(raw: &RawBuildOptions) -> Result<BuildOptions> {
         threads: raw.threads,
         kd,
         quality,
+        // Not in the v1 struct (a field would change its size): the environment's choice.
+        wide_bvh: defaults.wide_bvh,
     };
     options
         .validate()

@@ -164,7 +164,8 @@ pub struct KdrSceneInfo {
     pub intersector: u32,
     /// Bytes of the TriAccel records.
     pub bytes_triangles: u64,
-    /// Bytes of the kd-tree nodes.
+    /// Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one
+    /// (`KDRAY_WIDE_BVH=1`).
     pub bytes_nodes: u64,
     /// Bytes of the leaves' triangle references.
     pub bytes_references: u64,

@@ -23,6 +23,11 @@ unsafe impl Lanes for __m256 {
         unsafe { _mm256_loadu_ps(p) }
     }
     #[inline(always)]
+    unsafe fn load_u8(p: *const u8) -> Self {
+        // SAFETY: the caller passes 8 readable bytes; AVX2 under the trait's contract.
+        unsafe { _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(p as *const __m128i))) }
+    }
+    #[inline(always)]
     unsafe fn store(self, p: *mut f32) {
         // SAFETY: the caller passes 8 writable floats.
         unsafe { _mm256_storeu_ps(p, self) }
@@ -86,6 +91,16 @@ unsafe impl Lanes for __m256 {
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         // SAFETY: AVX under the trait's contract.
         unsafe { _mm256_blendv_ps(b, a, m) }
+    }
+    #[inline(always)]
+    unsafe fn min(self, o: Self) -> Self {
+        // SAFETY: AVX under the trait's contract.
+        unsafe { _mm256_min_ps(self, o) }
+    }
+    #[inline(always)]
+    unsafe fn max(self, o: Self) -> Self {
+        // SAFETY: AVX under the trait's contract.
+        unsafe { _mm256_max_ps(self, o) }
     }
     #[inline(always)]
     unsafe fn mask_and(a: Self::Mask, b: Self::Mask) -> Self::Mask {

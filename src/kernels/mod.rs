@@ -37,6 +37,8 @@ pub unsafe trait Lanes: Copy {
     /// Loads `WIDTH` floats (no alignment required).
     unsafe fn load(p: *const f32) -> Self;
     unsafe fn store(self, p: *mut f32);
+    /// Loads `WIDTH` bytes as floats `0.0..=255.0` (no alignment required).
+    unsafe fn load_u8(p: *const u8) -> Self;
     unsafe fn add(self, o: Self) -> Self;
     unsafe fn sub(self, o: Self) -> Self;
     unsafe fn mul(self, o: Self) -> Self;
@@ -54,6 +56,11 @@ pub unsafe trait Lanes: Copy {
     unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask;
     /// `m ? a : b` per lane.
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// `self < o ? self : o`: `o` where either is NaN (the rule of SSE's `minps`, one
+    /// instruction on every width; the box tests rely on it to skip an undefined slab).
+    unsafe fn min(self, o: Self) -> Self;
+    /// `self > o ? self : o`: `o` where either is NaN (`maxps`).
+    unsafe fn max(self, o: Self) -> Self;
 
     unsafe fn mask_and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     unsafe fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;

@@ -18,6 +18,11 @@ unsafe impl Lanes for f32 {
         unsafe { p.read_unaligned() }
     }
     #[inline(always)]
+    unsafe fn load_u8(p: *const u8) -> Self {
+        // SAFETY: the caller passes a readable pointer.
+        unsafe { *p as f32 }
+    }
+    #[inline(always)]
     unsafe fn store(self, p: *mut f32) {
         // SAFETY: the caller passes a writable pointer.
         unsafe { p.write_unaligned(self) }
@@ -64,6 +69,14 @@ unsafe impl Lanes for f32 {
     #[inline(always)]
     unsafe fn select(m: bool, a: f32, b: f32) -> f32 {
         if m { a } else { b }
+    }
+    #[inline(always)]
+    unsafe fn min(self, o: Self) -> Self {
+        if self < o { self } else { o }
+    }
+    #[inline(always)]
+    unsafe fn max(self, o: Self) -> Self {
+        if self > o { self } else { o }
     }
     #[inline(always)]
     unsafe fn mask_and(a: bool, b: bool) -> bool {

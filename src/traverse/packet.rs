@@ -17,6 +17,7 @@
 //! points they are instantiated in; the traversal is generic code over the lane trait, like the
 //! kernel, so it cannot live behind a safe per-ISA wrapper without being written per ISA.
 
+use crate::accel::Structures;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::dispatch::{Isa, isa_or_scalar};
 use crate::kernels::mailbox::Mailbox;
@@ -46,6 +47,9 @@ pub struct Prepared {
     pub tmax: [f32; 16],
     /// Lanes to trace: requested, valid, and meeting the scene box.
     pub active: u32,
+    /// Requested lanes traced as single rays instead, whatever their octant: rays with a
+    /// subnormal coordinate (see `prepare`).
+    pub subnormal: u32,
     /// Direction sign bits per axis (bit i = lane i; -0 counts as negative, like its 1/-0).
     pub signs: [u32; 3],
 }
@@ -78,6 +82,7 @@ impl Prepared {
         tmin: [0.0; 16],
         tmax: [0.0; 16],
         active: 0,
+        subnormal: 0,
         signs: [0; 3],
     };
 
@@ -119,7 +124,7 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
 
 /// A whole packet call under one ISA ([`packet16`]): the hits of the lanes `lanes` into the
 /// `PacketHits`, or (with `ANY`) the lanes blocked.
-type Packet16Fn<P> = unsafe fn(&KdTree, &[P], &RayPacket16, u32, Opts, &mut PacketHits) -> u32;
+type Packet16Fn<P> = unsafe fn(&Structures, &[P], &RayPacket16, u32, Opts, &mut PacketHits) -> u32;
 
 struct PacketFns<P> {
     intersect: Packet16Fn<P>,
@@ -204,7 +209,7 @@ fn by_octant(p: &Prepared) -> Octants {
 /// are (misses, from `PacketHits::default`).
 #[inline(always)]
 pub fn intersect16<P: Primitive>(
-    tree: &KdTree,
+    s: &Structures,
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
@@ -213,13 +218,13 @@ pub fn intersect16<P: Primitive>(
 ) {
     // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that this
     // CPU has it.
-    unsafe { (fns::<P>().intersect)(tree, tris, rays, lanes, opts, out) };
+    unsafe { (fns::<P>().intersect)(s, tris, rays, lanes, opts, out) };
 }
 
 /// Which of the lanes `lanes` of `rays` are blocked (bit i = lane i).
 #[inline(always)]
 pub fn occluded16<P: Primitive>(
-    tree: &KdTree,
+    s: &Structures,
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
@@ -227,7 +232,7 @@ pub fn occluded16<P: Primitive>(
 ) -> u32 {
     let mut out = PacketHits::default();
     // SAFETY: as in `intersect16`.
-    unsafe { (fns::<P>().occluded)(tree, tris, rays, lanes, opts, &mut out) }
+    unsafe { (fns::<P>().occluded)(s, tris, rays, lanes, opts, &mut out) }
 }
 
 /// A whole packet call, generic over the lanes: the rays prepared, traced by octant, and the
@@ -238,7 +243,7 @@ pub fn occluded16<P: Primitive>(
 /// `L`'s instruction set must be available and `G * L::WIDTH == 16`.
 #[inline(always)]
 unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
-    tree: &KdTree,
+    s: &Structures,
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
@@ -247,23 +252,24 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
 ) -> u32 {
     let mut p = Prepared::EMPTY;
     // SAFETY: under the caller's ISA contract.
-    unsafe { prepare::<L, G>(tree, rays, lanes, &mut p) };
+    unsafe { prepare::<L, G>(&s.kd, rays, lanes, &mut p) };
     // No closures here: one not inlined would be compiled without this ISA's features.
     let Octants {
         packets,
         count,
         mut singles,
     } = by_octant(&p);
+    singles |= p.subnormal;
     let mut blocked = 0u32;
     for &lanes in &packets[..count] {
         // SAFETY: under the caller's ISA contract; `lanes` is a subset of `p.active` sharing
         // one octant.
-        blocked |= unsafe { trace::<P, L, G, ANY>(tree, tris, rays, &p, lanes, out, opts) };
+        blocked |= unsafe { trace::<P, L, G, ANY>(&s.kd, tris, rays, &p, lanes, out, opts) };
     }
     while singles != 0 {
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
-        let h = single::trace::<P, ANY>(tree, tris, &rays.get(i), opts.axis_aligned_path);
+        let h = super::trace1::<P, ANY>(s, tris, &rays.get(i), opts.axis_aligned_path);
         if let Some((t, u, v, id)) = h {
             if ANY {
                 blocked |= 1 << i;
@@ -288,7 +294,7 @@ mod x86 {
             #[doc = concat!("`", $feature, "` must be available.")]
             #[target_feature(enable = $feature)]
             pub unsafe fn $packet16<P: Primitive, const ANY: bool>(
-                tree: &KdTree,
+                s: &Structures,
                 tris: &[P],
                 rays: &RayPacket16,
                 lanes: u32,
@@ -296,7 +302,7 @@ mod x86 {
                 out: &mut PacketHits,
             ) -> u32 {
                 // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { packet16::<P, $lanes, $g, ANY>(tree, tris, rays, lanes, opts, out) }
+                unsafe { packet16::<P, $lanes, $g, ANY>(s, tris, rays, lanes, opts, out) }
             }
         };
     }
@@ -341,9 +347,11 @@ unsafe fn prepare<L: Lanes, const G: usize>(
         tmin,
         tmax,
         active: out_active,
+        subnormal: out_subnormal,
         signs: out_signs,
     } = out;
     let mut active = 0u32;
+    let mut subnormal = 0u32;
     let mut signs = [0u32; 3];
     let b = &tree.bounds;
     // SAFETY: lane operations under the caller's ISA contract; loads and stores touch `w`
@@ -353,6 +361,8 @@ unsafe fn prepare<L: Lanes, const G: usize>(
         let one = L::splat(1.0);
         // x - x is 0 for finite x, NaN for infinities and NaN.
         let finite = |x: L| x.sub(x).eq(zero);
+        let min_normal = L::splat(f32::MIN_POSITIVE);
+        let is_subnormal = |x: L| L::mask_and(x.nonzero(), x.abs().lt(min_normal));
         for g in 0..G {
             let at = g * w;
             let ld = |a: &[f32; 16]| L::load(a.as_ptr().add(at));
@@ -362,12 +372,14 @@ unsafe fn prepare<L: Lanes, const G: usize>(
             let tfar = L::load(rays.tfar.as_ptr().add(at));
             let nonzero = L::mask_or(d[0].nonzero(), L::mask_or(d[1].nonzero(), d[2].nonzero()));
             let mut ok = L::mask_and(tnear.le(tfar), nonzero);
-            // Distances end at T_LIMIT, as in single.rs (invalid lanes, NaN included, are
+            // Distances end at single::T_LIMIT, as in single.rs (invalid lanes, NaN included, are
             // dropped by `ok`).
             let limit = L::splat(single::T_LIMIT);
             let (mut lo, mut hi) = (tnear, L::select(limit.lt(tfar), limit, tfar));
+            let mut sub = L::mask_from_bits(0);
             for a in 0..3 {
                 ok = L::mask_and(ok, L::mask_and(finite(o[a]), finite(d[a])));
+                sub = L::mask_or(sub, L::mask_or(is_subnormal(o[a]), is_subnormal(d[a])));
                 let ia = one.div(d[a]);
                 ia.store(inv[a].as_mut_ptr().add(at));
                 let t0 = L::splat(b.min[a]).sub(o[a]).mul(ia);
@@ -384,9 +396,15 @@ unsafe fn prepare<L: Lanes, const G: usize>(
             widen(lo, -single::SLACK).store(tmin.as_mut_ptr().add(at));
             widen(hi, single::SLACK).store(tmax.as_mut_ptr().add(at));
             active |= L::mask_bits(ok) << at;
+            subnormal |= L::mask_bits(sub) << at;
         }
     }
-    *out_active = active & lanes;
+    // A subnormal direction component has an infinite reciprocal, so the kd walk sees the ray
+    // cross no plane while the hit test finds it moving; a subnormal origin beside a triangle of
+    // subnormal coordinates puts a hit of the test by rounding outside the triangle's cells.
+    // The wide BVH's widened boxes find those hits; such a lane takes that walk in every path.
+    *out_subnormal = subnormal & lanes;
+    *out_active = active & lanes & !subnormal;
     *out_signs = signs;
 }
 

@@ -2,9 +2,9 @@
 //! interval ends beyond the closest hit.
 
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
-use crate::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
+use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::Ray;
-use crate::traverse::stats;
+use crate::traverse::{SingleRay, stats};
 use glam::Vec3;
 use std::mem::MaybeUninit;
 
@@ -33,19 +33,7 @@ pub fn trace<P: Primitive, const ANY: bool>(
     (tmin, tmax) = (widen_down(tmin), widen_up(tmax));
     // The interval widened once more, for the split decisions (see below).
     let (mut tmin_lo, mut tmax_hi) = (widen_down(tmin), widen_up(tmax));
-    let lanes = RayLanes {
-        org: ray.org,
-        dir: ray.dir,
-        tnear: ray.tnear,
-    };
-    // SAFETY: the scalar lanes need no particular CPU.
-    let pre = unsafe { P::prepare(&lanes, true) };
-    let mut hit = HitLanes::<f32> {
-        t: ray.tfar,
-        u: 0.0,
-        v: 0.0,
-        id: NO_HIT,
-    };
+    let mut r = SingleRay::<P>::new(ray);
     // Not zeroed: a ray that meets the scene box would otherwise start with a 780-byte memset.
     let mut stack = [MaybeUninit::<(u32, f32, f32)>::uninit(); MAX_DEPTH_LIMIT as usize + 1];
     let mut sp = 0usize;
@@ -96,22 +84,8 @@ pub fn trace<P: Primitive, const ANY: bool>(
             continue;
         }
         stats::bump(|s| s.single_leaves += 1);
-        for &p in n.prims(&tree.refs) {
-            stats::bump(|s| s.single_tests += 1);
-            // SAFETY: the scalar lanes need no particular CPU.
-            let m = unsafe {
-                tris[p as usize].intersect::<f32, false>(
-                    p,
-                    &lanes,
-                    &pre,
-                    &mut hit,
-                    true,
-                    axis_aligned_path,
-                )
-            };
-            if ANY && m {
-                return Some((hit.t, hit.u, hit.v, hit.id));
-            }
+        if r.test::<ANY>(n.prims(&tree.refs), tris, axis_aligned_path) {
+            return r.result();
         }
         // Stacked cells start no earlier than the current one ends, less the slack of the
         // widened bounds (up to 2 slacks), so a hit before that ends the walk, as it ends a
@@ -120,7 +94,7 @@ pub fn trace<P: Primitive, const ANY: bool>(
         // a few ulps after one pushed before it. Cells starting beyond the hit are therefore
         // skipped, not taken as the end; one starting exactly at the hit is still visited, it
         // may hold a tie of lower index. A ray lying in a split plane breaks the order too.
-        if ordered && hit.id != NO_HIT && hit.t < widen_by(tmax, -3.0 * SLACK) {
+        if ordered && r.hit.id != NO_HIT && r.hit.t < widen_by(tmax, -3.0 * SLACK) {
             break;
         }
         if sp == 0 {
@@ -129,15 +103,15 @@ pub fn trace<P: Primitive, const ANY: bool>(
         sp -= 1;
         // SAFETY: every entry below `sp` was written by a push.
         let (nd, lo, hi) = unsafe { stack[sp].assume_init() };
-        if hit.id != NO_HIT && lo > hit.t {
+        if r.hit.id != NO_HIT && lo > r.hit.t {
             continue;
         }
         node = nd as usize;
         tmin = lo;
-        tmax = hi.min(hit.t);
+        tmax = hi.min(r.hit.t);
         (tmin_lo, tmax_hi) = (widen_down(tmin), widen_up(tmax));
     }
-    (hit.id != NO_HIT).then_some((hit.t, hit.u, hit.v, hit.id))
+    r.result()
 }
 
 /// Farthest distance a traversal reaches: a little below `f32::MAX`, so that the interval's

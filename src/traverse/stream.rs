@@ -5,13 +5,11 @@
 //! any order.
 
 use super::packet::{self, Opts};
-use super::single;
-use crate::kdtree::KdTree;
+use crate::accel::Structures;
 use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::{Ray, RayPacket16};
 
-/// A kernel hit: `(t, u, v, record index)`.
-pub type KernelHit = (f32, f32, f32, u32);
+pub use super::KernelHit;
 
 /// Shorter runs are traced as single rays: a packet's fixed costs outweigh its sharing below
 /// this (the same threshold as mixed-sign packets use, `packet::DEFAULT_MIXED_MIN_LANES`).
@@ -90,7 +88,7 @@ fn gather(rays: &[Ray], mut f: impl FnMut(Run)) {
 
 /// Closest hits: `emit(i, hit)` once for every ray `i`, with `(t, u, v, record index)`.
 pub fn intersect<P: Primitive>(
-    tree: &KdTree,
+    s: &Structures,
     tris: &[P],
     rays: &[Ray],
     opts: Opts,
@@ -103,7 +101,7 @@ pub fn intersect<P: Primitive>(
             packet,
         } => {
             let mut h = packet::PacketHits::default();
-            packet::intersect16(tree, tris, packet, lanes, opts, &mut h);
+            packet::intersect16(s, tris, packet, lanes, opts, &mut h);
             let mut b = lanes;
             while b != 0 {
                 let k = b.trailing_zeros() as usize;
@@ -113,7 +111,7 @@ pub fn intersect<P: Primitive>(
             }
         }
         Run::Single(i) => {
-            let hit = single::trace::<P, false>(tree, tris, &rays[i], opts.axis_aligned_path);
+            let hit = super::trace1::<P, false>(s, tris, &rays[i], opts.axis_aligned_path);
             emit(i, hit);
         }
     });
@@ -121,7 +119,7 @@ pub fn intersect<P: Primitive>(
 
 /// Occlusion: `emit(i, blocked)` once for every ray `i`.
 pub fn occluded<P: Primitive>(
-    tree: &KdTree,
+    s: &Structures,
     tris: &[P],
     rays: &[Ray],
     opts: Opts,
@@ -133,7 +131,7 @@ pub fn occluded<P: Primitive>(
             lanes,
             packet,
         } => {
-            let blocked = packet::occluded16(tree, tris, packet, lanes, opts);
+            let blocked = packet::occluded16(s, tris, packet, lanes, opts);
             let mut b = lanes;
             while b != 0 {
                 let k = b.trailing_zeros() as usize;
@@ -142,7 +140,7 @@ pub fn occluded<P: Primitive>(
             }
         }
         Run::Single(i) => {
-            let blocked = single::trace::<P, true>(tree, tris, &rays[i], opts.axis_aligned_path);
+            let blocked = super::trace1::<P, true>(s, tris, &rays[i], opts.axis_aligned_path);
             emit(i, blocked.is_some());
         }
     });

@@ -1,6 +1,7 @@
 //! Shared test fixtures: procedural meshes, a tiny deterministic RNG, the real scenes.
 #![allow(dead_code)]
 
+pub mod brute;
 pub mod closed;
 
 use kdray::reference::{RefHit, all_hits};

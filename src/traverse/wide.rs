@@ -1,0 +1,302 @@
+//! Single-ray traversal of the wide BVH ([`crate::wide`]): at each node the ray is tested
+//! against all eight child boxes at once, the children it enters are visited nearest first (the
+//! others stacked with their entry distance), and the walk ends when no stacked box starts
+//! before the closest hit. Leaves are the kd-tree's; their triangles are tested one at a time with
+//! the scalar kernel, the arithmetic every path shares, so single rays, packets and streams report
+//! the same hits.
+//!
+//! Written once over [`Lanes`]: the eight boxes are `8 / WIDTH` vectors (AVX2 one, SSE two,
+//! scalar eight); each ISA's entry point is this code compiled with its features.
+
+pub use super::KernelHit;
+use crate::kernels::dispatch::{Isa, isa_or_scalar};
+use crate::kernels::{Lanes, Primitive};
+use crate::ray::Ray;
+use crate::traverse::{SingleRay, stats};
+use crate::wide::{Child, MAX_DEPTH, WIDTH, WideBvh, WideNode};
+use std::mem::MaybeUninit;
+
+/// A single ray's closest hit, or `None`. With `ANY`, stops at the first hit found (occlusion);
+/// `t`, `u`, `v` are then that hit's. An invalid ray ([`Ray::is_valid`]) misses.
+#[inline]
+pub fn trace<P: Primitive, const ANY: bool>(
+    w: &WideBvh,
+    refs: &[u32],
+    tris: &[P],
+    ray: &Ray,
+    axis_aligned_path: bool,
+) -> Option<KernelHit> {
+    // SAFETY: `walk_fn` hands out an ISA's entry point only once dispatch has verified that this
+    // CPU has it.
+    unsafe { walk_fn::<P, ANY>()(w, refs, tris, ray, axis_aligned_path) }
+}
+
+type WalkFn<P> = unsafe fn(&WideBvh, &[u32], &[P], &Ray, bool) -> Option<KernelHit>;
+
+/// The entry point of the ISA in force (a constant fn pointer per ISA: the match is all the
+/// dispatch costs per ray).
+#[inline(always)]
+fn walk_fn<P: Primitive, const ANY: bool>() -> WalkFn<P> {
+    match isa_or_scalar() {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Sse41 => x86::walk_sse::<P, ANY>,
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => x86::walk_avx2::<P, ANY>,
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => x86::walk_avx512::<P, ANY>,
+        _ => walk::<P, f32, ANY>,
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::*;
+    use std::arch::x86_64::{__m128, __m256};
+
+    macro_rules! instantiate {
+        ($name:ident, $feature:literal, $lanes:ty) => {
+            /// # Safety
+            #[doc = concat!("`", $feature, "` must be available.")]
+            #[target_feature(enable = $feature)]
+            pub unsafe fn $name<P: Primitive, const ANY: bool>(
+                w: &WideBvh,
+                refs: &[u32],
+                tris: &[P],
+                ray: &Ray,
+                aa: bool,
+            ) -> Option<KernelHit> {
+                // SAFETY: compiled with the feature, which the caller guarantees.
+                unsafe { walk::<P, $lanes, ANY>(w, refs, tris, ray, aa) }
+            }
+        };
+    }
+
+    instantiate!(walk_sse, "sse4.1", __m128);
+    instantiate!(walk_avx2, "avx2", __m256);
+    // Eight boxes fill an AVX2 register; AVX-512F includes AVX2.
+    instantiate!(walk_avx512, "avx512f", __m256);
+}
+
+/// What the box tests need of the ray, per axis: its origin and reciprocal direction, and which
+/// row of a node holds the near planes (minima for a positive direction).
+struct BoxRay {
+    org: [f32; 3],
+    inv: [f32; 3],
+    near_row: [usize; 3],
+    /// A reciprocal is infinite (a subnormal direction component): its slabs' distances may be
+    /// NaN and bound nothing, so even an unused slot's empty box may pass the test.
+    unbounded: bool,
+}
+
+impl BoxRay {
+    fn new(ray: &Ray) -> BoxRay {
+        // A zero component becomes a tiny one of its sign: the slab then bounds the ray (an
+        // infinite reciprocal would make the planes' distances `inf - inf` in the dequantized
+        // form below, which bounds nothing). It moves the ray by 2^-100 of its distance, far
+        // less than the boxes' margins.
+        let inv = ray.dir.map(|d| {
+            let d = if d == 0.0 {
+                (2f32).powi(-100).copysign(d)
+            } else {
+                d
+            };
+            1.0 / d
+        });
+        BoxRay {
+            org: ray.org,
+            unbounded: inv.iter().any(|i| i.is_infinite()),
+            inv,
+            // 1 / -0 is -inf: the sign bit decides, as it does for the packets.
+            near_row: [0, 1, 2].map(|a| if inv[a].is_sign_negative() { 3 + a } else { a }),
+        }
+    }
+}
+
+/// Deepest stack: every wide level consumes at least one level of the binary tree it was
+/// collapsed from, and pushes at most seven entries.
+const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 1;
+
+/// The walk (see the module comment).
+///
+/// # Safety
+/// `L`'s instruction set must be available, and `L::WIDTH` must divide [`WIDTH`].
+#[inline(always)]
+unsafe fn walk<P: Primitive, L: Lanes, const ANY: bool>(
+    w: &WideBvh,
+    refs: &[u32],
+    tris: &[P],
+    ray: &Ray,
+    axis_aligned_path: bool,
+) -> Option<KernelHit> {
+    // Read once, a field at a time (`Ray::load`): the caller has likely just written it.
+    let ray = &ray.load();
+    if !ray.is_valid() || w.root.is_empty() {
+        return None;
+    }
+    let mut r = SingleRay::<P>::new(ray);
+    let br = BoxRay::new(ray);
+    // Not zeroed: most rays use a few entries of it.
+    let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
+    let mut sp = 0usize;
+    let mut node = w.root;
+    stats::bump(|s| s.single_rays += 1);
+    loop {
+        stats::bump(|s| s.single_nodes += 1);
+        if !node.is_node() {
+            stats::bump(|s| s.single_leaves += 1);
+            let prims = node.prims(refs);
+            // Every record's load issued before the first test needs its record.
+            for &p in prims {
+                prefetch(&tris[p as usize]);
+            }
+            if r.test::<ANY>(prims, tris, axis_aligned_path) {
+                return r.result();
+            }
+        } else {
+            let n = &w.nodes[node.word as usize];
+            // SAFETY: under the caller's ISA contract.
+            let mut entered = unsafe { enter::<L>(n, &br, ray.tnear, r.hit.t) };
+            if br.unbounded {
+                entered.bits &= n.used_slots();
+            }
+            if let Some(next) = order::<P, ANY>(w, refs, tris, n, &entered, &mut stack, &mut sp) {
+                node = next;
+                continue;
+            }
+        }
+        // The nearest stacked box that starts no later than the closest hit (inclusive: a tie
+        // of lower index may lie there).
+        loop {
+            if sp == 0 {
+                return r.result();
+            }
+            sp -= 1;
+            // SAFETY: every entry below `sp` was written by a push.
+            let (c, d) = unsafe { stack[sp].assume_init() };
+            if d <= r.hit.t {
+                node = c;
+                break;
+            }
+        }
+    }
+}
+
+/// The children of a node a ray enters within `[tnear, tfar]`: a bit per slot, and each slot's
+/// entry distance.
+struct Entered {
+    bits: u32,
+    tmin: [f32; WIDTH],
+}
+
+/// The slab test of the ray against the node's eight boxes, within `[tnear, tfar]`. A plane at
+/// `origin + q * scale` is at distance `q * (scale * inv) + (origin - org) * inv`: one multiply
+/// and one add per plane and lane, the rest once per node. The interval is widened by a few ulps
+/// (as the kd walk's is) for the rounding of that form. A slab whose distance is NaN (a
+/// subnormal direction component, whose reciprocal is infinite) bounds nothing: `max` and `min`
+/// keep their second operand where the first is NaN.
+///
+/// # Safety
+/// `L`'s instruction set must be available, and `L::WIDTH` must divide [`WIDTH`].
+#[inline(always)]
+unsafe fn enter<L: Lanes>(n: &WideNode, r: &BoxRay, tnear: f32, tfar: f32) -> Entered {
+    let mut e = Entered {
+        bits: 0,
+        tmin: [0.0; WIDTH],
+    };
+    // SAFETY: lane operations under the caller's ISA contract; every load and store is of
+    // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row.
+    unsafe {
+        let step = [0, 1, 2].map(|a| L::splat(n.scale[a] * r.inv[a]));
+        let base = [0, 1, 2].map(|a| L::splat((n.origin[a] - r.org[a]) * r.inv[a]));
+        let (near, far) = (L::splat(tnear), L::splat(tfar));
+        let (down, up) = (L::splat(1.0 - SLACK), L::splat(1.0 + SLACK));
+        for at in (0..WIDTH).step_by(L::WIDTH) {
+            let mut lo = near;
+            let mut hi = far;
+            for a in 0..3 {
+                let qn = L::load_u8(n.q[r.near_row[a]].as_ptr().add(at));
+                let qf = L::load_u8(n.q[(r.near_row[a] + 3) % 6].as_ptr().add(at));
+                lo = qn.mul(step[a]).add(base[a]).max(lo);
+                hi = qf.mul(step[a]).add(base[a]).min(hi);
+            }
+            // Toward -inf and +inf for the usual signs (an end of the other sign is left as is).
+            lo = lo.mul(down).min(lo);
+            hi = hi.mul(up).max(hi);
+            e.bits |= L::mask_bits(lo.le(hi)) << at;
+            lo.store(e.tmin.as_mut_ptr().add(at));
+        }
+    }
+    e
+}
+
+/// Relative slack of the box distances: 4 ulps, more than the rounding of a plane's distance.
+const SLACK: f32 = 4.0 * f32::EPSILON;
+
+/// Where the walk goes from a node: the nearest entered child (for occlusion, any), with the
+/// other entered children pushed farthest first; `None` when it enters none.
+#[inline(always)]
+fn order<P, const ANY: bool>(
+    w: &WideBvh,
+    refs: &[u32],
+    tris: &[P],
+    n: &WideNode,
+    e: &Entered,
+    stack: &mut [MaybeUninit<(Child, f32)>; STACK],
+    sp: &mut usize,
+) -> Option<Child> {
+    let mut bits = e.bits;
+    match bits.count_ones() {
+        0 => None,
+        1 => Some(n.child(bits.trailing_zeros() as usize)),
+        count => {
+            // Insertion sort, farthest first, of the (at most eight) entered children.
+            let mut keys = [(0.0f32, Child::EMPTY); WIDTH];
+            let mut k = 0;
+            while bits != 0 {
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let key = (e.tmin[i], n.child(i));
+                let mut j = k;
+                if !ANY {
+                    while j > 0 && keys[j - 1].0 < key.0 {
+                        keys[j] = keys[j - 1];
+                        j -= 1;
+                    }
+                }
+                keys[j] = key;
+                k += 1;
+            }
+            for &(d, c) in &keys[..count as usize - 1] {
+                stack[*sp].write((c, d));
+                *sp += 1;
+                // What a stacked child reads first, fetched while the nearer ones are walked.
+                match c.prims_start() {
+                    None => prefetch_node(&w.nodes[c.word as usize]),
+                    Some(Ok(r)) => prefetch(&tris[r as usize]),
+                    Some(Err(slot)) => prefetch(&refs[slot as usize]),
+                }
+            }
+            Some(keys[count as usize - 1].1)
+        }
+    }
+}
+
+/// Starts loading the cache line of `x`.
+#[inline(always)]
+fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults, and SSE is part of x86_64.
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>(x as *const T as *const i8)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
+/// Starts loading both cache lines of a node.
+#[inline(always)]
+fn prefetch_node(n: &WideNode) {
+    prefetch(n);
+    prefetch(&n.word[WIDTH - 1]);
+}

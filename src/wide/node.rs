@@ -1,0 +1,172 @@
+//! The 8-wide node: the boxes of up to eight children in SoA rows of bytes, so that one ray tests
+//! all of them with a handful of vector instructions, and what each child is.
+
+use crate::geometry::Aabb;
+
+/// Children per node: one AVX2 register of lanes (two SSE registers, eight scalar steps).
+pub const WIDTH: usize = 8;
+
+/// A node of eight child slots, its children's boxes quantized to bytes against the node's
+/// own box (Ylitie, Karras and Laine 2017): on axis `a`, child `s` spans
+/// `origin[a] + q[a][s] * scale[a]` to `origin[a] + q[3 + a][s] * scale[a]`, each `scale` a power
+/// of two, each plane rounded outward so that the box holds the child's. An unused slot has the
+/// empty box (minima 1, maxima 0), which no ray enters. Slot `s` is
+/// `Child { word: word[s], kind: kind[s] }`.
+#[repr(C, align(16))]
+#[derive(Clone, Copy, Debug)]
+pub struct WideNode {
+    pub origin: [f32; 3],
+    pub scale: [f32; 3],
+    pub q: [[u8; WIDTH]; 6],
+    pub kind: [u8; WIDTH],
+    pub word: [u32; WIDTH],
+}
+
+const _: () = assert!(std::mem::size_of::<WideNode>() == 112);
+
+impl WideNode {
+    /// A node with every slot unused.
+    pub const EMPTY: WideNode = WideNode {
+        origin: [0.0; 3],
+        scale: [1.0; 3],
+        q: [
+            [1; WIDTH], [1; WIDTH], [1; WIDTH], [0; WIDTH], [0; WIDTH], [0; WIDTH],
+        ],
+        kind: [Child::EMPTY.kind; WIDTH],
+        word: [0; WIDTH],
+    };
+
+    /// The node over `boxes` (at most [`WIDTH`], none empty) and their `children`.
+    pub fn new(boxes: &[Aabb], children: &[Child]) -> WideNode {
+        debug_assert!(boxes.len() <= WIDTH && boxes.len() == children.len());
+        let mut n = WideNode::EMPTY;
+        let all = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
+        for a in 0..3 {
+            let origin = all.min[a];
+            let extent = all.max[a] as f64 - origin as f64;
+            // The smallest power of two that spans the extent in 255 steps.
+            let mut scale = (extent / 255.0).max(f64::from(f32::MIN_POSITIVE));
+            scale = 2f64.powi(scale.log2().ceil() as i32);
+            while 255.0 * scale < extent {
+                scale *= 2.0;
+            }
+            n.origin[a] = origin;
+            n.scale[a] = scale as f32;
+            for (s, b) in boxes.iter().enumerate() {
+                // Exact in f64: a difference of floats divided by a power of two.
+                let lo = ((b.min[a] as f64 - origin as f64) / scale).floor();
+                let hi = ((b.max[a] as f64 - origin as f64) / scale).ceil();
+                n.q[a][s] = lo.clamp(0.0, 255.0) as u8;
+                n.q[3 + a][s] = hi.clamp(0.0, 255.0) as u8;
+            }
+        }
+        for (s, &c) in children.iter().enumerate() {
+            n.word[s] = c.word;
+            n.kind[s] = c.kind;
+        }
+        n
+    }
+
+    /// A bit per slot in use.
+    pub fn used_slots(&self) -> u32 {
+        (0..WIDTH).fold(0, |b, s| b | ((!self.child(s).is_empty() as u32) << s))
+    }
+
+    #[inline(always)]
+    pub fn child(&self, s: usize) -> Child {
+        Child {
+            word: self.word[s],
+            kind: self.kind[s],
+        }
+    }
+
+    /// The box of slot `s` as the walk sees it (exactly, in f64), for tests.
+    pub fn child_bounds(&self, s: usize) -> ([f64; 3], [f64; 3]) {
+        let at =
+            |a: usize, r: usize| self.origin[a] as f64 + self.q[r][s] as f64 * self.scale[a] as f64;
+        (
+            [at(0, 0), at(1, 1), at(2, 2)],
+            [at(0, 3), at(1, 4), at(2, 5)],
+        )
+    }
+}
+
+/// What a child slot (or the root) is: a wide node, a leaf (a range of the kd-tree's reference
+/// list, or one record), or nothing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Child {
+    /// The node index, the leaf's first reference slot, or its record.
+    pub word: u32,
+    /// [`INNER`](Child::INNER), [`NONE`](Child::NONE), [`RECORD`](Child::RECORD), or a count
+    /// of references `1..=`[`MAX_LEAF`].
+    pub kind: u8,
+}
+
+/// Most references a leaf holds.
+pub const MAX_LEAF: usize = 127;
+
+impl Child {
+    const INNER: u8 = 0;
+    const NONE: u8 = 0xFF;
+    const RECORD: u8 = 0x80;
+
+    pub const EMPTY: Child = Child {
+        word: 0,
+        kind: Child::NONE,
+    };
+
+    /// Wide node `i`.
+    pub fn node(i: u32) -> Child {
+        Child {
+            word: i,
+            kind: Child::INNER,
+        }
+    }
+
+    /// The leaf of references `first..first + count` (`1 <= count <= MAX_LEAF`).
+    pub fn refs(first: u32, count: usize) -> Child {
+        debug_assert!((1..=MAX_LEAF).contains(&count));
+        Child {
+            word: first,
+            kind: count as u8,
+        }
+    }
+
+    /// The leaf of record `r` alone (named directly, not through a reference slot).
+    pub fn record(r: u32) -> Child {
+        Child {
+            word: r,
+            kind: Child::RECORD,
+        }
+    }
+
+    #[inline(always)]
+    pub fn is_empty(self) -> bool {
+        self.kind == Child::NONE
+    }
+
+    #[inline(always)]
+    pub fn is_node(self) -> bool {
+        self.kind == Child::INNER
+    }
+
+    /// Where a leaf's triangles start: `Ok(record)` for a leaf of one record, `Err(slot)` for a
+    /// range of references; `None` for a node.
+    #[inline(always)]
+    pub fn prims_start(self) -> Option<std::result::Result<u32, u32>> {
+        match self.kind {
+            Child::INNER => None,
+            Child::RECORD => Some(Ok(self.word)),
+            _ => Some(Err(self.word)),
+        }
+    }
+
+    /// The records of a leaf, from the reference list `refs`.
+    #[inline(always)]
+    pub fn prims<'a>(&'a self, refs: &'a [u32]) -> &'a [u32] {
+        match self.kind {
+            Child::RECORD => std::slice::from_ref(&self.word),
+            n => &refs[self.word as usize..self.word as usize + n as usize],
+        }
+    }
+}

@@ -1,0 +1,97 @@
+//! The brute-force reference of the traversal tests: every triangle of a scene tested with the
+//! scene's own kernel, ties to the lower record index, so that a traversal must match it bit for
+//! bit.
+#![allow(dead_code)]
+
+use kdray::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
+use kdray::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
+use kdray::{Hit, Intersector, Mesh, Ray, Scene};
+
+/// Closest hit by testing every triangle with `P`'s kernel, in `order` (the scene's tie order,
+/// [`Scene::tie_order`]).
+pub fn brute_force_with<P: Primitive>(meshes: &[Mesh], order: &[(u32, u32)], ray: &Ray) -> Hit {
+    if !ray.is_valid() {
+        return Hit::MISS;
+    }
+    let lanes = RayLanes {
+        org: ray.org,
+        dir: ray.dir,
+        tnear: ray.tnear,
+    };
+    let mut hit = HitLanes::<f32> {
+        t: ray.tfar,
+        u: 0.0,
+        v: 0.0,
+        id: NO_HIT,
+    };
+    // SAFETY: the scalar lanes need no particular CPU.
+    let pre = unsafe { P::prepare(&lanes, true) };
+    let mut recs = Vec::new();
+    for &(g, i) in order {
+        let rec = P::new(meshes[g as usize].triangle(i as usize), i, g)
+            .expect("the scene's order lists valid triangles only");
+        let k = recs.len() as u32;
+        // SAFETY: the scalar lanes need no particular CPU.
+        unsafe { rec.intersect::<f32, false>(k, &lanes, &pre, &mut hit, true, true) };
+        recs.push(rec);
+    }
+    if hit.id == NO_HIT {
+        return Hit::MISS;
+    }
+    let r = &recs[hit.id as usize];
+    let (u, v) = kdray::kernels::primitive::onto_triangle(hit.u, hit.v);
+    Hit {
+        t: hit.t,
+        u,
+        v,
+        ng: r.normal(),
+        prim_id: r.prim_id(),
+        geom_id: r.geom_id(),
+    }
+}
+
+pub fn brute_force(scene: &Scene, ray: &Ray) -> Hit {
+    brute_force_in(scene, &scene.tie_order().unwrap(), ray)
+}
+
+/// [`brute_force`] with the scene's tie order given (for callers that trace many rays).
+pub fn brute_force_in(scene: &Scene, order: &[(u32, u32)], ray: &Ray) -> Hit {
+    let m = scene.meshes();
+    match scene.info().unwrap().intersector {
+        Intersector::TriaccelPluecker => brute_force_with::<TriAccel>(m, order, ray),
+        Intersector::Watertight => brute_force_with::<TriVerts>(m, order, ray),
+        Intersector::MollerTrumbore => brute_force_with::<TriEdges>(m, order, ray),
+        Intersector::TriaccelProjection => brute_force_with::<ProjAccel>(m, order, ray),
+    }
+}
+
+/// Whether `h`'s hit point on `r` lies outside its triangle's bounding box (in exact arithmetic,
+/// near enough): a hit the kernel reports by rounding at a point no cell of the triangle holds.
+pub fn outside_its_box(scene: &Scene, h: &Hit, r: &Ray) -> bool {
+    if !h.is_hit() {
+        return false;
+    }
+    let p = scene.meshes()[h.geom_id as usize].triangle(h.prim_id as usize);
+    (0..3).any(|a| {
+        let x = r.org[a] as f64 + h.t as f64 * r.dir[a] as f64;
+        let lo = p.iter().map(|v| v[a] as f64).fold(f64::INFINITY, f64::min);
+        let hi = p
+            .iter()
+            .map(|v| v[a] as f64)
+            .fold(f64::NEG_INFINITY, f64::max);
+        x < lo || x > hi
+    })
+}
+
+pub fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
+    if !h.is_hit() {
+        return (u32::MAX, u32::MAX, 0, 0, 0);
+    }
+    (
+        h.geom_id,
+        h.prim_id,
+        h.t.to_bits(),
+        h.u.to_bits(),
+        h.v.to_bits(),
+    )
+}
