@@ -76,10 +76,8 @@ pub fn huge_over_tiny(huge: usize, tiny: usize, rng: &mut Rng) -> Vec<Mesh> {
 }
 
 /// Bytes of the whole scene per triangle at most (`SceneInfo::bytes_total`; the meshes here are
-/// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle, and at
-/// up to 12 references per triangle, 48 of references and 50-60 of the wide BVH's nodes over
-/// them).
-const MAX_BYTES_PER_TRIANGLE: f64 = 175.0;
+/// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle).
+const MAX_BYTES_PER_TRIANGLE: f64 = 150.0;
 
 /// The smallest barycentric of the ray's line through `tri` (negative outside), and its t.
 fn margin(ray: &Ray, tri: [glam::Vec3; 3]) -> Option<(f64, f64)> {

@@ -21,10 +21,11 @@ pub(super) enum BinKind {
     Leaf(Child),
 }
 
-/// Cost of a binary step relative to one triangle test, in the leaf split's SAH. High: a node
-/// visit costs a few tests (mostly its cache misses), and smaller leaves cost memory for little
-/// gain (1 gave half the tests per ray and twice the node bytes, at the same speed on Bunny).
-const STEP_COST: f32 = 4.0;
+/// Cost of a binary step relative to one triangle test, in the leaf split's SAH. At 1 the leaves
+/// come out of one or two triangles: tests, each a dependent load of its record, are what a ray
+/// starting on a surface spends most on, so rays of diffuse bounces gain most from small leaves
+/// (measured on Bunny against 2 and 4, which make fewer nodes and cost less memory).
+const STEP_COST: f32 = 1.0;
 
 /// Leaves with more triangles than this are split whatever the cost model says (a child's
 /// count is a byte).
