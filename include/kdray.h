@@ -391,7 +391,9 @@ const char *kdr_isa_name(void);
 
 /**
  * Fills `*options` with the library's defaults (the values documented on each field).
- * `options == NULL` is ignored.
+ * `options == NULL` is ignored. The environment variable `KDRAY_WIDE_BVH=1` (not a field: it
+ * would change the struct's size) makes every build also derive the wide BVH that single rays
+ * then walk, for incoherent rays (see the contract, `docs/c-api.md`).
  *
  * # Safety
  * `options` is NULL or points to writable memory for one `KdrBuildOptions`.
