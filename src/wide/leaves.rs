@@ -6,6 +6,7 @@ use super::{Child, MAX_LEAF, hit_box};
 use crate::geometry::Aabb;
 use crate::kdtree::{KdNode, KdTree};
 use glam::Vec3;
+use rayon::prelude::*;
 
 /// A node of the binary tree, with its box.
 #[derive(Clone, Copy, Debug)]
@@ -39,26 +40,69 @@ const SAH_DEPTH: usize = 32;
 /// [`SAH_DEPTH`] SAH splits and 32 median ones within a leaf.
 pub const MAX_DEPTH: usize = crate::kdtree::MAX_DEPTH_LIMIT as usize + SAH_DEPTH + 32;
 
-/// Appends the binary tree of kd node `i` (with cell `cell`) to `bins` and returns its root, or
-/// `None` when the subtree holds no triangle. Reorders each kd leaf's references to the order
-/// of its split.
+/// Appends the binary tree of the kd-tree to `bins` and returns its root, or `None` when the
+/// tree holds no triangle. Reorders each kd leaf's references to the order of its split.
+///
+/// The kd leaves are split in parallel (each alone: its own references and cell), then put
+/// together in walk order, so the result does not depend on the thread count.
 pub(super) fn from_kd(
     tree: &mut KdTree,
     corners: &[[Vec3; 3]],
-    i: usize,
-    cell: Aabb,
     bins: &mut Vec<Bin>,
 ) -> Option<u32> {
-    let KdTree { nodes, refs, .. } = tree;
-    walk(nodes, refs, corners, i, cell, bins)
+    let KdTree {
+        nodes,
+        refs,
+        bounds,
+        ..
+    } = tree;
+    let mut jobs = Vec::new();
+    leaves_to_split(nodes, 0, *bounds, &mut jobs);
+    let refs_in: &[u32] = refs;
+    let splits: Vec<LeafSplit> = jobs
+        .par_iter()
+        .map(|&(i, cell)| {
+            let n = nodes[i];
+            let leaf = &refs_in[n.first_ref()..n.first_ref() + n.count()];
+            split_leaf(leaf, n.first_ref() as u32, corners, &cell)
+        })
+        .collect();
+    let mut splits = splits.into_iter();
+    join(nodes, refs, corners, 0, *bounds, &mut splits, bins)
 }
 
-fn walk(
+/// The kd leaves of two or more triangles below node `i` (cell `cell`), with their cells, in walk
+/// order (below child first).
+fn leaves_to_split(nodes: &[KdNode], i: usize, cell: Aabb, out: &mut Vec<(usize, Aabb)>) {
+    let n = nodes[i];
+    if n.is_leaf() {
+        if n.count() >= 2 {
+            out.push((i, cell));
+        }
+        return;
+    }
+    let [below, above] = children_cells(&n, cell);
+    leaves_to_split(nodes, n.first_child(), below, out);
+    leaves_to_split(nodes, n.first_child() + 1, above, out);
+}
+
+fn children_cells(n: &KdNode, cell: Aabb) -> [Aabb; 2] {
+    let (a, s) = (n.axis(), n.split());
+    let (mut below, mut above) = (cell, cell);
+    below.max[a] = s;
+    above.min[a] = s;
+    [below, above]
+}
+
+/// The binary tree of kd node `i`'s subtree appended to `bins`: the inner nodes with an empty side
+/// dropped, and each split leaf (the next of `splits`, in walk order) moved in.
+fn join(
     nodes: &[KdNode],
     refs: &mut [u32],
     corners: &[[Vec3; 3]],
     i: usize,
     cell: Aabb,
+    splits: &mut impl Iterator<Item = LeafSplit>,
     bins: &mut Vec<Bin>,
 ) -> Option<u32> {
     let n = nodes[i];
@@ -72,18 +116,26 @@ fn walk(
                 BinKind::Leaf(Child::record(first as u32)),
             )),
             count => {
-                let leaf = &mut refs[first..first + count];
-                Some(split_leaf(leaf, first as u32, corners, &cell, bins))
+                let split = splits
+                    .next()
+                    .expect("a split for every leaf of two or more");
+                refs[first..first + count].copy_from_slice(&split.order);
+                let at = bins.len() as u32;
+                bins.extend(split.bins.iter().map(|b| Bin {
+                    bounds: b.bounds,
+                    kind: match b.kind {
+                        BinKind::Inner(l, h) => BinKind::Inner(l + at, h + at),
+                        leaf => leaf,
+                    },
+                }));
+                Some(split.root + at)
             }
         };
     }
-    let (a, s) = (n.axis(), n.split());
-    let (mut below, mut above) = (cell, cell);
-    below.max[a] = s;
-    above.min[a] = s;
+    let [below, above] = children_cells(&n, cell);
     let c = n.first_child();
-    let lo = walk(nodes, refs, corners, c, below, bins);
-    let hi = walk(nodes, refs, corners, c + 1, above, bins);
+    let lo = join(nodes, refs, corners, c, below, splits, bins);
+    let hi = join(nodes, refs, corners, c + 1, above, splits, bins);
     match (lo, hi) {
         (Some(l), Some(h)) => {
             let b = bins[l as usize].bounds.union(bins[h as usize].bounds);
@@ -111,15 +163,16 @@ impl Item {
     }
 }
 
-/// The binary tree of the kd leaf whose references are `leaf` (slots from `first`); writes the
-/// references back in the order of the split.
-fn split_leaf(
-    leaf: &mut [u32],
-    first: u32,
-    corners: &[[Vec3; 3]],
-    cell: &Aabb,
-    bins: &mut Vec<Bin>,
-) -> u32 {
+/// A kd leaf split for one ray: its binary tree (indices within `bins`, root `root`) and its
+/// references in the order of the split.
+struct LeafSplit {
+    bins: Vec<Bin>,
+    root: u32,
+    order: Vec<u32>,
+}
+
+/// The split of the kd leaf whose references are `leaf` (slots from `first`, cell `cell`).
+fn split_leaf(leaf: &[u32], first: u32, corners: &[[Vec3; 3]], cell: &Aabb) -> LeafSplit {
     let mut items: Vec<Item> = leaf
         .iter()
         .map(|&r| Item {
@@ -127,11 +180,13 @@ fn split_leaf(
             record: r,
         })
         .collect();
-    let root = split(&mut items, first, 0, bins);
-    for (slot, it) in leaf.iter_mut().zip(&items) {
-        *slot = it.record;
+    let mut bins = Vec::with_capacity(2 * leaf.len());
+    let root = split(&mut items, first, 0, &mut bins);
+    LeafSplit {
+        bins,
+        root,
+        order: items.iter().map(|it| it.record).collect(),
     }
-    root
 }
 
 /// Where to cut a list of items sorted along `axis`: the first `count` go below.

@@ -53,7 +53,7 @@ impl WideBvh {
     /// of the tree's leaves.
     pub fn build(tree: &mut KdTree, corners: &[[Vec3; 3]]) -> Result<WideBvh> {
         let mut bins = try_vec::<Bin>(2 * tree.references as usize + 1, "wide BVH build")?;
-        let Some(root) = leaves::from_kd(tree, corners, 0, tree.bounds, &mut bins) else {
+        let Some(root) = leaves::from_kd(tree, corners, &mut bins) else {
             return Ok(WideBvh::EMPTY);
         };
         // About one wide node per six leaves; reserved generously, then trimmed.
@@ -215,6 +215,25 @@ mod tests {
         }
         kd_after.sort_unstable();
         assert_eq!(kd_after, after);
+    }
+
+    #[test]
+    fn the_same_for_any_thread_count() {
+        let tris = soup(4000, 7);
+        let mut kd = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
+        let order = kd.renumber(tris.len()).unwrap();
+        let corners: Vec<[Vec3; 3]> = order.iter().map(|&o| tris[o as usize]).collect();
+        let kd = kd;
+        let on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut kd = kd.clone();
+            let w = pool.install(|| WideBvh::build(&mut kd, &corners)).unwrap();
+            (w.nodes, w.root, kd.refs)
+        };
+        assert_eq!(on(1), on(3));
     }
 
     #[test]

@@ -13,7 +13,7 @@ pub const WIDTH: usize = 8;
 /// empty box (minima 1, maxima 0), which no ray enters. Slot `s` is
 /// `Child { word: word[s], kind: kind[s] }`.
 #[repr(C, align(16))]
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WideNode {
     pub origin: [f32; 3],
     pub scale: [f32; 3],
