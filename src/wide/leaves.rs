@@ -37,7 +37,7 @@ const MAX_SPLIT_LEAF: usize = MAX_LEAF;
 const SAH_DEPTH: usize = 32;
 
 /// Deepest the binary tree (and so the wide tree) gets: the kd-tree's depth limit, plus
-/// [`SAH_DEPTH`] SAH splits and 32 median ones within a leaf.
+/// 32 SAH splits and 32 median ones within a leaf.
 pub const MAX_DEPTH: usize = crate::kdtree::MAX_DEPTH_LIMIT as usize + SAH_DEPTH + 32;
 
 /// Appends the binary tree of the kd-tree to `bins` and returns its root, or `None` when the

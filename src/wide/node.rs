@@ -97,8 +97,8 @@ impl WideNode {
 pub struct Child {
     /// The node index, the leaf's first reference slot, or its record.
     pub word: u32,
-    /// [`INNER`](Child::INNER), [`NONE`](Child::NONE), [`RECORD`](Child::RECORD), or a count
-    /// of references `1..=`[`MAX_LEAF`].
+    /// A wide node (0), nothing (`0xFF`), one record (`0x80`), or a count of references
+    /// `1..=`[`MAX_LEAF`].
     pub kind: u8,
 }
 
