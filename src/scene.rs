@@ -4,80 +4,16 @@
 
 use crate::accel::Structures;
 use crate::error::{Error, ErrorKind, Result, try_vec};
-use crate::geometry::{Mesh, ProjAccel, TriAccel, TriEdges, TriVerts, obj};
+use crate::geometry::{Mesh, obj};
 use crate::kdtree::{self, KdBuildParams, Progress};
+pub use crate::kernels::Intersector;
+use crate::kernels::intersector::{Records, records_for, with_records};
 use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
 use crate::traverse::{self, packet, stream};
 use glam::Vec3;
 use std::path::Path;
 use std::time::Instant;
-
-/// The ray/triangle test a scene is built for. Every one runs in every path (single, packet,
-/// stream) and width; they differ in speed, memory and where they fail, which the accuracy lab
-/// measures (`cargo bench --bench accuracy`, README "Accuracy"): choose [`Watertight`] when a ray
-/// lost through a shared edge would show (closed meshes seen from inside, refraction, path
-/// tracing, geometry far from the origin); the others are faster for primary rays and hard
-/// shadows, where such a pixel is rare and isolated.
-///
-/// [`Watertight`]: Intersector::Watertight
-#[repr(u32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
-pub enum Intersector {
-    /// The paper's TriAccel test (Plücker/barycentric hybrid, aperture test before the
-    /// division), 48 bytes per triangle, with the axis-aligned path. Default.
-    #[default]
-    TriaccelPluecker = 0,
-    /// Woop, Benthin and Wald 2013: no ray passes through a shared edge or vertex of a closed
-    /// mesh; t accurate to a few ulps far from the origin. 44 bytes per triangle (the vertices)
-    /// and a per-ray shear.
-    Watertight = 1,
-    /// Möller and Trumbore 1997, no epsilon; 44 bytes per triangle (a vertex and two edges).
-    MollerTrumbore = 2,
-    /// Wald 2004's projection test (distance test first) on its own 48-byte TriAccel.
-    TriaccelProjection = 3,
-}
-
-impl Intersector {
-    /// Every intersector, in `KdrIntersector` order.
-    pub const ALL: [Intersector; 4] = [
-        Intersector::TriaccelPluecker,
-        Intersector::Watertight,
-        Intersector::MollerTrumbore,
-        Intersector::TriaccelProjection,
-    ];
-
-    /// The intersector with this `KdrIntersector` value, `None` for any other number.
-    ///
-    /// ```
-    /// use kdray::Intersector;
-    /// assert_eq!(Intersector::from_u32(1), Some(Intersector::Watertight));
-    /// assert_eq!(Intersector::from_u32(4), None);
-    /// ```
-    pub fn from_u32(x: u32) -> Option<Intersector> {
-        Some(match x {
-            0 => Intersector::TriaccelPluecker,
-            1 => Intersector::Watertight,
-            2 => Intersector::MollerTrumbore,
-            3 => Intersector::TriaccelProjection,
-            _ => return None,
-        })
-    }
-
-    /// The name of the C enum value without its `KDR_INTERSECTOR_` prefix, as messages say it.
-    ///
-    /// ```
-    /// assert_eq!(kdray::Intersector::default().name(), "TRIACCEL_PLUECKER");
-    /// ```
-    pub fn name(self) -> &'static str {
-        match self {
-            Intersector::TriaccelPluecker => "TRIACCEL_PLUECKER",
-            Intersector::Watertight => "WATERTIGHT",
-            Intersector::MollerTrumbore => "MOLLER_TRUMBORE",
-            Intersector::TriaccelProjection => "TRIACCEL_PROJECTION",
-        }
-    }
-}
 
 /// Which kd-tree build a scene gets (`KdrBuildQuality` in C). Both make the same kind of tree
 /// (same nodes, every path and intersector traces it), bounded on any input by the reference
@@ -320,24 +256,13 @@ pub(crate) struct Accel {
 }
 
 /// The scene's per-triangle records: one array, of the chosen intersector's type.
-#[derive(Debug)]
-pub(crate) enum Prims {
-    TriaccelPluecker(Vec<TriAccel>),
-    Watertight(Vec<TriVerts>),
-    MollerTrumbore(Vec<TriEdges>),
-    TriaccelProjection(Vec<ProjAccel>),
-}
+pub(crate) type Prims = Records;
 
 /// `$body` with `$p` bound to the records of `$x` (an [`Accel`] or [`Prims`]), instantiated
 /// for each record type: one match per call, then the generic traversal of that intersector.
 macro_rules! with_prims {
     ($x:expr, $p:ident => $body:expr) => {
-        match $x.prims_ref() {
-            Prims::TriaccelPluecker($p) => $body,
-            Prims::Watertight($p) => $body,
-            Prims::MollerTrumbore($p) => $body,
-            Prims::TriaccelProjection($p) => $body,
-        }
+        with_records!($x.prims_ref(), $p => $body)
     };
 }
 
@@ -892,17 +817,9 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         quality: options.quality,
         ..Default::default()
     };
-    let (prims, mut corners) = match options.intersector {
-        Intersector::TriaccelPluecker => records::<TriAccel>(meshes, total, &mut info)
-            .map(|(r, c)| (Prims::TriaccelPluecker(r), c))?,
-        Intersector::Watertight => {
-            records::<TriVerts>(meshes, total, &mut info).map(|(r, c)| (Prims::Watertight(r), c))?
-        }
-        Intersector::MollerTrumbore => records::<TriEdges>(meshes, total, &mut info)
-            .map(|(r, c)| (Prims::MollerTrumbore(r), c))?,
-        Intersector::TriaccelProjection => records::<ProjAccel>(meshes, total, &mut info)
-            .map(|(r, c)| (Prims::TriaccelProjection(r), c))?,
-    };
+    let (prims, mut corners): (Prims, _) = records_for!(options.intersector, P => {
+        records::<P>(meshes, total, &mut info).map(|(r, c)| (r.into(), c))?
+    });
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
     let mut tree = match options.quality {
         BuildQuality::High => kdtree::build(&corners, &options.kd, progress)?,
@@ -911,12 +828,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
     // Records in the tree's walk order (see `KdTree::renumber`).
     let order = tree.renumber(with_prims!(prims, p => p.len()))?;
     let mut prims = prims;
-    match &mut prims {
-        Prims::TriaccelPluecker(p) => permute(p, &order)?,
-        Prims::Watertight(p) => permute(p, &order)?,
-        Prims::MollerTrumbore(p) => permute(p, &order)?,
-        Prims::TriaccelProjection(p) => permute(p, &order)?,
-    }
+    with_records!(&mut prims, p => permute(p, &order)?);
     permute(&mut corners, &order)?;
     drop(order);
     info.nodes = tree.nodes.len() as u64;

@@ -30,7 +30,13 @@ fn every_intersector_builds_and_says_what_it_stores() {
     let zero = Mesh::new(&[[0.0; 3], [1.0, 1.0, 1.0], [2.0, 2.0, 2.0]], &[[0, 1, 2]]).unwrap();
     let mut all = meshes.to_vec();
     all.push(zero);
-    for (k, bytes) in Intersector::ALL.into_iter().zip([48, 44, 44, 48]) {
+    for k in Intersector::ALL {
+        let bytes = k.record_bytes() as u64;
+        // The sizes `SceneInfo::bytes_triangles` and the header document.
+        assert!(
+            bytes == 48 || bytes == 44,
+            "{k:?}: {bytes} bytes, not documented"
+        );
         let s = build(&all, k);
         let i = s.info().unwrap();
         assert_eq!(i.intersector, k);
@@ -40,6 +46,26 @@ fn every_intersector_builds_and_says_what_it_stores() {
         assert_eq!(i.bytes_triangles, 208 * bytes, "{k:?}");
         assert!(i.bytes_total > i.bytes_triangles + i.bytes_nodes);
     }
+}
+
+/// The C enum `KdrIntersector` (written out for cbindgen) has exactly the table's intersectors,
+/// with their values: the compile-time checks in `src/ffi/mod.rs` see only the table's rows.
+#[test]
+fn the_c_enum_lists_every_intersector_of_the_table() {
+    let header = include_str!("../include/kdray.h");
+    let in_header: Vec<(String, u32)> = header
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("KDR_INTERSECTOR_"))
+        .filter_map(|l| {
+            let (name, value) = l.trim_end_matches(',').split_once(" = ")?;
+            Some((name.to_string(), value.parse().ok()?))
+        })
+        .collect();
+    let in_table: Vec<(String, u32)> = Intersector::ALL
+        .iter()
+        .map(|&k| (k.name().to_string(), k as u32))
+        .collect();
+    assert_eq!(in_header, in_table);
 }
 
 /// Random rays at random points well inside random triangles: every method hits the aimed-at

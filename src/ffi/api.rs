@@ -1,10 +1,7 @@
 //! The entry points, in the contract's order.
 
 use super::guard::{array, entry, entry_void, last_error_ptr, non_null, overlap};
-use super::{
-    KdrBuildOptions, KdrBuildQuality, KdrIntersector, KdrScene, KdrSceneInfo, KdrStatus,
-    RawBuildOptions,
-};
+use super::{KdrBuildOptions, KdrBuildQuality, KdrScene, KdrSceneInfo, KdrStatus, RawBuildOptions};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Mesh;
 use crate::ray::{Hit, HitPacket16, Ray, RayPacket16};
@@ -53,14 +50,7 @@ pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
         }
         let d = BuildOptions::default();
         let init = KdrBuildOptions {
-            intersector: match d.intersector {
-                Intersector::TriaccelPluecker => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PLUECKER,
-                Intersector::Watertight => KdrIntersector::KDR_INTERSECTOR_WATERTIGHT,
-                Intersector::MollerTrumbore => KdrIntersector::KDR_INTERSECTOR_MOLLER_TRUMBORE,
-                Intersector::TriaccelProjection => {
-                    KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PROJECTION
-                }
-            },
+            intersector: d.intersector.into(),
             axis_aligned_path: d.axis_aligned_path as u32,
             threads: d.threads,
             traversal_cost: d.kd.traversal_cost,

@@ -94,6 +94,25 @@ pub enum KdrIntersector {
 // bytes and validates them (see `RawBuildOptions`).
 const _: () = assert!(std::mem::size_of::<KdrIntersector>() == 4);
 
+/// `KdrIntersector` is written out for cbindgen (which does not expand macros); this checks it
+/// against the table (`crate::kernels::intersector`) row by row: every row's C enumerator
+/// exists with the row's value, and the conversion covers every row. `tests/intersectors.rs`
+/// checks the other direction (no C enumerator without a row) in the header.
+macro_rules! kdr_intersector_from_table {
+    (() $($(#[$doc:meta])* $v:ident = $n:literal, $c:ident, $r:ty;)*) => {
+        $(const _: () = assert!(KdrIntersector::$c as u32 == $n);)*
+
+        impl From<crate::scene::Intersector> for KdrIntersector {
+            fn from(k: crate::scene::Intersector) -> KdrIntersector {
+                match k {
+                    $(crate::scene::Intersector::$v => KdrIntersector::$c,)*
+                }
+            }
+        }
+    };
+}
+crate::kernels::intersector::intersectors!(kdr_intersector_from_table!());
+
 /// Which kd-tree build (`KdrBuildOptions.quality`, an addition to the contract). Both make the
 /// same kind of tree, which every path and intersector traces, and both are bounded on any input
 /// (at most 12 references per triangle). A value outside this list is rejected with

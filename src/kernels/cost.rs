@@ -8,33 +8,15 @@
 #![doc(hidden)]
 
 use super::dispatch::{CpuFeatures, Isa};
+use super::intersector::{Intersector, Records, records_for, with_records};
 use super::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
-use crate::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
 use crate::ray::RayPacket16;
-use crate::scene::Intersector;
 use glam::Vec3;
 use std::time::Instant;
 
 /// Triangles precomputed into one intersector's records.
 #[doc(hidden)]
-pub enum CostTriangles {
-    TriaccelPluecker(Vec<TriAccel>),
-    Watertight(Vec<TriVerts>),
-    MollerTrumbore(Vec<TriEdges>),
-    TriaccelProjection(Vec<ProjAccel>),
-}
-
-/// `$body` with `$p` bound to the records, for each record type.
-macro_rules! with_records {
-    ($x:expr, $p:ident => $body:expr) => {
-        match $x {
-            CostTriangles::TriaccelPluecker($p) => $body,
-            CostTriangles::Watertight($p) => $body,
-            CostTriangles::MollerTrumbore($p) => $body,
-            CostTriangles::TriaccelProjection($p) => $body,
-        }
-    };
-}
+pub struct CostTriangles(Records);
 
 fn records<P: Primitive>(tris: &[[Vec3; 3]]) -> Option<Vec<P>> {
     tris.iter()
@@ -47,16 +29,13 @@ impl CostTriangles {
     /// `None` if a triangle is degenerate for the intersector (the measurement must test every
     /// triangle it is given).
     pub fn new(intersector: Intersector, tris: &[[Vec3; 3]]) -> Option<CostTriangles> {
-        Some(match intersector {
-            Intersector::TriaccelPluecker => CostTriangles::TriaccelPluecker(records(tris)?),
-            Intersector::Watertight => CostTriangles::Watertight(records(tris)?),
-            Intersector::MollerTrumbore => CostTriangles::MollerTrumbore(records(tris)?),
-            Intersector::TriaccelProjection => CostTriangles::TriaccelProjection(records(tris)?),
-        })
+        Some(CostTriangles(
+            records_for!(intersector, P => records::<P>(tris)?.into()),
+        ))
     }
 
     pub fn len(&self) -> usize {
-        with_records!(self, p => p.len())
+        with_records!(&self.0, p => p.len())
     }
 
     pub fn is_empty(&self) -> bool {
@@ -66,7 +45,7 @@ impl CostTriangles {
     /// How many of the triangles are axis-aligned (those TRIACCEL_PLUECKER's axis-aligned path
     /// takes; the other tests have no such path).
     pub fn axis_aligned(&self) -> usize {
-        with_records!(self, p => p.iter().filter(|t| t.is_axis_aligned()).count())
+        with_records!(&self.0, p => p.iter().filter(|t| t.is_axis_aligned()).count())
     }
 }
 
@@ -105,7 +84,7 @@ pub fn run(
     passes: u32,
     axis_aligned_path: bool,
 ) -> Option<CostRun> {
-    with_records!(tris, t => run_with(isa, t, rays, passes, axis_aligned_path))
+    with_records!(&tris.0, t => run_with(isa, t, rays, passes, axis_aligned_path))
 }
 
 fn run_with<P: Primitive>(

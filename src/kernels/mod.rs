@@ -8,6 +8,7 @@ pub mod avx2;
 pub mod avx512;
 pub mod cost;
 pub mod dispatch;
+pub(crate) mod intersector;
 pub mod mailbox;
 pub mod moller;
 pub mod primitive;
@@ -18,6 +19,7 @@ pub mod sse;
 pub mod triaccel;
 pub mod watertight;
 
+pub use intersector::Intersector;
 pub use primitive::{HitLanes, NO_HIT, Primitive, RayLanes};
 
 /// A vector of `WIDTH` f32 lanes, with the mask and u32-id vectors of the same width.
