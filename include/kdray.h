@@ -251,7 +251,8 @@ typedef struct KdrSceneInfo {
    */
   uint32_t intersector;
   /**
-   * Bytes of the TriAccel records.
+   * Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
+   * for WATERTIGHT and MOLLER_TRUMBORE.
    */
   uint64_t bytes_triangles;
   /**

@@ -392,24 +392,7 @@ pub unsafe extern "C" fn kdr_scene_get_info(
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(out_info, "out_info")?;
-        let i = s.info()?;
-        let info = KdrSceneInfo {
-            triangles: i.triangles,
-            invalid_triangles: i.invalid_triangles,
-            axis_aligned_triangles: i.axis_aligned_triangles,
-            nodes: i.nodes,
-            leaves: i.leaves,
-            references: i.references,
-            max_depth: i.max_depth,
-            intersector: i.intersector as u32,
-            bytes_triangles: i.bytes_triangles,
-            bytes_nodes: i.bytes_nodes,
-            bytes_references: i.bytes_references,
-            bytes_total: i.bytes_total,
-            build_seconds: i.build_seconds,
-            sah_cost: i.sah_cost,
-            quality: i.quality as u32,
-        };
+        let info = KdrSceneInfo::from(s.info()?);
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { out_info.write_unaligned(info) };
         Ok(())

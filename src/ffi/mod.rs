@@ -181,7 +181,8 @@ pub struct KdrSceneInfo {
     pub max_depth: u32,
     /// The `KdrIntersector` the scene was built for.
     pub intersector: u32,
-    /// Bytes of the TriAccel records.
+    /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
+    /// for WATERTIGHT and MOLLER_TRUMBORE.
     pub bytes_triangles: u64,
     /// Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one
     /// (`KDRAY_WIDE_BVH=1`).
@@ -196,6 +197,50 @@ pub struct KdrSceneInfo {
     pub sah_cost: f32,
     /// The `KdrBuildQuality` the tree was built with (an addition).
     pub quality: u32,
+}
+
+impl From<crate::scene::SceneInfo> for KdrSceneInfo {
+    /// Field by field; the destructuring names every field of `SceneInfo`, so one added there
+    /// does not compile until it is mapped here (or said to have no C counterpart).
+    fn from(i: crate::scene::SceneInfo) -> KdrSceneInfo {
+        let crate::scene::SceneInfo {
+            triangles,
+            invalid_triangles,
+            axis_aligned_triangles,
+            nodes,
+            leaves,
+            references,
+            max_depth,
+            intersector,
+            bytes_triangles,
+            bytes_nodes,
+            bytes_references,
+            bytes_total,
+            build_seconds,
+            sah_cost,
+            quality,
+            // No C field: one would change the size of the v1 struct. C learns it from the
+            // environment it set (`KDRAY_WIDE_BVH`), and `bytes_nodes` counts its nodes.
+            wide_bvh: _,
+        } = i;
+        KdrSceneInfo {
+            triangles,
+            invalid_triangles,
+            axis_aligned_triangles,
+            nodes,
+            leaves,
+            references,
+            max_depth,
+            intersector: intersector as u32,
+            bytes_triangles,
+            bytes_nodes,
+            bytes_references,
+            bytes_total,
+            build_seconds,
+            sah_cost,
+            quality: quality as u32,
+        }
+    }
 }
 
 /// A scene: meshes, and once built, the acceleration structure over them. Opaque; create with
