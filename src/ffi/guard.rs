@@ -80,7 +80,8 @@ pub(super) fn entry(function: &str, body: impl FnOnce() -> Result<()>) -> KdrSta
             KdrStatus::KDR_OK
         }
         Ok(Err(e)) => {
-            set_last_error(Some(format!("{function}: {}", e.message())));
+            let e = e.context(function);
+            set_last_error(Some(e.message().to_owned()));
             status_of(e.kind())
         }
         Err(payload) => {
@@ -99,7 +100,7 @@ pub(super) fn entry(function: &str, body: impl FnOnce() -> Result<()>) -> KdrSta
 pub(super) fn entry_void(function: &str, body: impl FnOnce() -> Result<()>) {
     match catch_unwind(AssertUnwindSafe(body)) {
         Ok(Ok(())) => {}
-        Ok(Err(e)) => set_last_error(Some(format!("{function}: {}", e.message()))),
+        Ok(Err(e)) => set_last_error(Some(e.context(function).message().to_owned())),
         Err(payload) => set_last_error(Some(format!(
             "{function}: internal error (panic): {}",
             panic_message(&*payload)

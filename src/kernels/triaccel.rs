@@ -7,7 +7,8 @@ use crate::geometry::TriAccel;
 use crate::geometry::triaccel::UV_OF_W;
 use glam::Vec3;
 
-// Kept here too: code written against the first (TriAccel-only) kernel finds them where it did.
+// The types of `intersect`'s signature, public beside it as well: code that calls this kernel
+// imports them from the module it calls.
 pub use super::primitive::{HitLanes, NO_HIT, RayLanes};
 
 /// Tests triangle `tri` (index `id`) against the `active` lanes and records closer hits in `hit`.
