@@ -1,10 +1,7 @@
 //! The entry points, in the contract's order.
 
 use super::guard::{array, entry, entry_void, last_error_ptr, non_null, overlap};
-use super::{
-    KdrBuildOptions, KdrBuildQuality, KdrIntersector, KdrScene, KdrSceneInfo, KdrStatus,
-    RawBuildOptions,
-};
+use super::{KdrBuildOptions, KdrBuildQuality, KdrScene, KdrSceneInfo, KdrStatus, RawBuildOptions};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Mesh;
 use crate::ray::{Hit, HitPacket16, Ray, RayPacket16};
@@ -53,14 +50,7 @@ pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
         }
         let d = BuildOptions::default();
         let init = KdrBuildOptions {
-            intersector: match d.intersector {
-                Intersector::TriaccelPluecker => KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PLUECKER,
-                Intersector::Watertight => KdrIntersector::KDR_INTERSECTOR_WATERTIGHT,
-                Intersector::MollerTrumbore => KdrIntersector::KDR_INTERSECTOR_MOLLER_TRUMBORE,
-                Intersector::TriaccelProjection => {
-                    KdrIntersector::KDR_INTERSECTOR_TRIACCEL_PROJECTION
-                }
-            },
+            intersector: d.intersector.into(),
             axis_aligned_path: d.axis_aligned_path as u32,
             threads: d.threads,
             traversal_cost: d.kd.traversal_cost,
@@ -402,24 +392,7 @@ pub unsafe extern "C" fn kdr_scene_get_info(
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(out_info, "out_info")?;
-        let i = s.info()?;
-        let info = KdrSceneInfo {
-            triangles: i.triangles,
-            invalid_triangles: i.invalid_triangles,
-            axis_aligned_triangles: i.axis_aligned_triangles,
-            nodes: i.nodes,
-            leaves: i.leaves,
-            references: i.references,
-            max_depth: i.max_depth,
-            intersector: i.intersector as u32,
-            bytes_triangles: i.bytes_triangles,
-            bytes_nodes: i.bytes_nodes,
-            bytes_references: i.bytes_references,
-            bytes_total: i.bytes_total,
-            build_seconds: i.build_seconds,
-            sah_cost: i.sah_cost,
-            quality: i.quality as u32,
-        };
+        let info = KdrSceneInfo::from(s.info()?);
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { out_info.write_unaligned(info) };
         Ok(())

@@ -94,6 +94,25 @@ pub enum KdrIntersector {
 // bytes and validates them (see `RawBuildOptions`).
 const _: () = assert!(std::mem::size_of::<KdrIntersector>() == 4);
 
+/// `KdrIntersector` is written out for cbindgen (which does not expand macros); this checks it
+/// against the table (`crate::kernels::intersector`) row by row: every row's C enumerator
+/// exists with the row's value, and the conversion covers every row. `tests/intersectors.rs`
+/// checks the other direction (no C enumerator without a row) in the header.
+macro_rules! kdr_intersector_from_table {
+    (() $($(#[$doc:meta])* $v:ident = $n:literal, $c:ident, $r:ty;)*) => {
+        $(const _: () = assert!(KdrIntersector::$c as u32 == $n);)*
+
+        impl From<crate::scene::Intersector> for KdrIntersector {
+            fn from(k: crate::scene::Intersector) -> KdrIntersector {
+                match k {
+                    $(crate::scene::Intersector::$v => KdrIntersector::$c,)*
+                }
+            }
+        }
+    };
+}
+crate::kernels::intersector::intersectors!(kdr_intersector_from_table!());
+
 /// Which kd-tree build (`KdrBuildOptions.quality`, an addition to the contract). Both make the
 /// same kind of tree, which every path and intersector traces, and both are bounded on any input
 /// (at most 12 references per triangle). A value outside this list is rejected with
@@ -162,7 +181,8 @@ pub struct KdrSceneInfo {
     pub max_depth: u32,
     /// The `KdrIntersector` the scene was built for.
     pub intersector: u32,
-    /// Bytes of the TriAccel records.
+    /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
+    /// for WATERTIGHT and MOLLER_TRUMBORE.
     pub bytes_triangles: u64,
     /// Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one
     /// (`KDRAY_WIDE_BVH=1`).
@@ -177,6 +197,50 @@ pub struct KdrSceneInfo {
     pub sah_cost: f32,
     /// The `KdrBuildQuality` the tree was built with (an addition).
     pub quality: u32,
+}
+
+impl From<crate::scene::SceneInfo> for KdrSceneInfo {
+    /// Field by field; the destructuring names every field of `SceneInfo`, so one added there
+    /// does not compile until it is mapped here (or said to have no C counterpart).
+    fn from(i: crate::scene::SceneInfo) -> KdrSceneInfo {
+        let crate::scene::SceneInfo {
+            triangles,
+            invalid_triangles,
+            axis_aligned_triangles,
+            nodes,
+            leaves,
+            references,
+            max_depth,
+            intersector,
+            bytes_triangles,
+            bytes_nodes,
+            bytes_references,
+            bytes_total,
+            build_seconds,
+            sah_cost,
+            quality,
+            // No C field: one would change the size of the v1 struct. C learns it from the
+            // environment it set (`KDRAY_WIDE_BVH`), and `bytes_nodes` counts its nodes.
+            wide_bvh: _,
+        } = i;
+        KdrSceneInfo {
+            triangles,
+            invalid_triangles,
+            axis_aligned_triangles,
+            nodes,
+            leaves,
+            references,
+            max_depth,
+            intersector: intersector as u32,
+            bytes_triangles,
+            bytes_nodes,
+            bytes_references,
+            bytes_total,
+            build_seconds,
+            sah_cost,
+            quality: quality as u32,
+        }
+    }
 }
 
 /// A scene: meshes, and once built, the acceleration structure over them. Opaque; create with
