@@ -179,3 +179,41 @@ fn bunny_vertices_and_edges() {
         assert!(differ * 200 <= rays.len());
     }
 }
+
+/// `KDRAY_WIDE_BVH` sets the default of `BuildOptions::wide_bvh` (and so what C callers get from
+/// `kdr_build_options_init`), read once per process: checked in child processes of this test.
+#[test]
+fn the_environment_switches_it_on_and_a_bad_value_fails_the_build() {
+    if std::env::var_os("KDRAY_WIDE_BVH_CHILD").is_some() {
+        let mut s = Scene::new();
+        s.add_mesh(grid(4, 2, 0.0, 1.0)).unwrap();
+        match s.build(&BuildOptions::default()) {
+            Ok(()) => println!("child: wide_bvh={}", s.info().unwrap().wide_bvh),
+            Err(e) => println!("child: {:?} {}", e.kind(), e.message()),
+        }
+        return;
+    }
+    for (value, want) in [
+        ("1", "child: wide_bvh=true"),
+        ("0", "child: wide_bvh=false"),
+        ("", "child: wide_bvh=false"),
+        (
+            "yes",
+            "child: InvalidArgument KDRAY_WIDE_BVH=yes is not 0 or 1",
+        ),
+    ] {
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--exact",
+                "the_environment_switches_it_on_and_a_bad_value_fails_the_build",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env("KDRAY_WIDE_BVH", value)
+            .env("KDRAY_WIDE_BVH_CHILD", "1")
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains(want), "KDRAY_WIDE_BVH={value:?}: {stdout}");
+    }
+}
