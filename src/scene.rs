@@ -681,7 +681,7 @@ impl Scene {
         check_flags(trace_flags)?;
         check_lengths(rays.len(), hits.len())?;
         let opts = a.opts(trace_flags);
-        let emit = &mut |i: usize, h: Option<stream::KernelHit>| {
+        let emit = &mut |i: usize, h: Option<traverse::KernelHit>| {
             hits[i] = match h {
                 Some((t, u, v, id)) => a.hit_record(t, u, v, id),
                 None => Hit::MISS,

@@ -9,7 +9,7 @@ use crate::accel::Structures;
 use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::{Ray, RayPacket16};
 
-pub use super::KernelHit;
+use super::KernelHit;
 
 /// Shorter runs are traced as single rays: a packet's fixed costs outweigh its sharing below
 /// this (the same threshold as mixed-sign packets use, `packet::DEFAULT_MIXED_MIN_LANES`).

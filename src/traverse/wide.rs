@@ -8,7 +8,7 @@
 //! Written once over [`Lanes`]: the eight boxes are `8 / WIDTH` vectors (AVX2 one, SSE two,
 //! scalar eight); each ISA's entry point is this code compiled with its features.
 
-pub use super::KernelHit;
+use super::KernelHit;
 use crate::kernels::dispatch::{Isa, isa_or_scalar};
 use crate::kernels::{Lanes, Primitive};
 use crate::ray::Ray;
