@@ -2,7 +2,7 @@
 //! intersector and a kd-tree, then traced from any number of threads. The C ABI (`ffi`) is a thin
 //! shell over this.
 
-use crate::accel::Structures;
+use crate::accel::{Ordered, Structures};
 use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::{Mesh, obj};
 use crate::kdtree::{self, KdBuildParams, Progress};
@@ -11,6 +11,7 @@ use crate::kernels::intersector::{Records, records_for, with_records};
 use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
 use crate::traverse::{self, packet, stream};
+use crate::wide::WideBvh;
 use glam::Vec3;
 use std::path::Path;
 use std::time::Instant;
@@ -817,28 +818,36 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         quality: options.quality,
         ..Default::default()
     };
-    let (prims, mut corners): (Prims, _) = records_for!(options.intersector, P => {
+    let (prims, corners): (Prims, _) = records_for!(options.intersector, P => {
         records::<P>(meshes, total, &mut info).map(|(r, c)| (r.into(), c))?
     });
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
-    let mut tree = match options.quality {
-        BuildQuality::High => kdtree::build(&corners, &options.kd, progress)?,
-        BuildQuality::Fast => kdtree::build_fast(&corners, &options.kd, progress)?,
-    };
-    // Records in the tree's walk order (see `KdTree::renumber`).
-    let order = tree.renumber(with_prims!(prims, p => p.len()))?;
+    // The two structures are independent builds over the same triangles.
+    let (tree, wide) = rayon::join(
+        || match options.quality {
+            BuildQuality::High => kdtree::build(&corners, &options.kd, progress),
+            BuildQuality::Fast => kdtree::build_fast(&corners, &options.kd, progress),
+        },
+        || {
+            options
+                .wide_bvh
+                .then(|| WideBvh::build(&corners))
+                .transpose()
+        },
+    );
+    drop(corners);
+    let Ordered { structures, order } =
+        Structures::order(tree?, wide?, with_prims!(prims, p => p.len()))?;
     let mut prims = prims;
     with_records!(&mut prims, p => permute(p, &order)?);
-    permute(&mut corners, &order)?;
     drop(order);
+    let tree = &structures.kd;
     info.nodes = tree.nodes.len() as u64;
     info.leaves = tree.leaves;
     info.references = tree.references;
     info.max_depth = tree.max_depth;
     info.sah_cost = tree.sah_cost;
     info.bytes_references = tree.bytes_references() as u64;
-    let structures = Structures::new(tree, &corners, options.wide_bvh)?;
-    drop(corners);
     info.bytes_nodes = structures.bytes_nodes() as u64;
     info.wide_bvh = options.wide_bvh;
     let mesh_bytes: usize =

@@ -130,6 +130,27 @@ impl KdTree {
     }
 }
 
+impl KdTree {
+    /// Renumbers the triangles the leaves reference: old index `i` becomes `new_of[i]`. For a
+    /// record order another structure chose (the wide BVH's leaf order).
+    pub fn remap(&mut self, new_of: &[u32]) {
+        for i in 0..self.nodes.len() {
+            let nd = self.nodes[i];
+            if !nd.is_leaf() {
+                continue;
+            }
+            if nd.count() == 1 {
+                self.nodes[i] = KdNode::leaf(1, new_of[nd.first_ref()]);
+            } else {
+                let at = nd.first_ref();
+                for r in &mut self.refs[at..at + nd.count()] {
+                    *r = new_of[*r as usize];
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -25,7 +25,7 @@ pub fn trace1<P: Primitive, const ANY: bool>(
     axis_aligned_path: bool,
 ) -> Option<KernelHit> {
     match &s.wide {
-        Some(w) => wide::trace::<P, ANY>(w, &s.kd.refs, tris, ray, axis_aligned_path),
+        Some(w) => wide::trace::<P, ANY>(w, tris, ray, axis_aligned_path),
         None => single::trace::<P, ANY>(&s.kd, tris, ray, axis_aligned_path),
     }
 }
@@ -62,8 +62,13 @@ impl<P: Primitive> SingleRay<P> {
     /// Tests the records `prims` (the scalar kernel, which every path shares), recording closer
     /// hits. With `ANY`, returns true at the first hit.
     #[inline(always)]
-    pub fn test<const ANY: bool>(&mut self, prims: &[u32], tris: &[P], aa: bool) -> bool {
-        for &p in prims {
+    pub fn test<const ANY: bool>(
+        &mut self,
+        prims: impl IntoIterator<Item = u32>,
+        tris: &[P],
+        aa: bool,
+    ) -> bool {
+        for p in prims {
             counters::bump(|s| s.single_tests += 1);
             // SAFETY: the scalar lanes need no particular CPU.
             let m = unsafe {

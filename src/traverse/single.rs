@@ -84,7 +84,7 @@ pub fn trace<P: Primitive, const ANY: bool>(
             continue;
         }
         stats::bump(|s| s.single_leaves += 1);
-        if r.test::<ANY>(n.prims(&tree.refs), tris, axis_aligned_path) {
+        if r.test::<ANY>(n.prims(&tree.refs).iter().copied(), tris, axis_aligned_path) {
             return r.result();
         }
         // Stacked cells start no earlier than the current one ends, less the slack of the

@@ -1,8 +1,8 @@
 //! Single-ray traversal of the wide BVH ([`crate::wide`]): at each node the ray is tested
 //! against all eight child boxes at once, the children it enters are visited nearest first (the
 //! others stacked with their entry distance), and the walk ends when no stacked box starts
-//! before the closest hit. Leaves are the kd-tree's; their triangles are tested one at a time with
-//! the scalar kernel, the arithmetic every path shares, so single rays, packets and streams report
+//! before the closest hit. A leaf is a run of consecutive records, tested one at a time with the
+//! scalar kernel, the arithmetic every path shares, so single rays, packets and streams report
 //! the same hits.
 //!
 //! Written once over [`Lanes`]: the eight boxes are `8 / WIDTH` vectors (AVX2 one, SSE two,
@@ -21,17 +21,16 @@ use std::mem::MaybeUninit;
 #[inline]
 pub fn trace<P: Primitive, const ANY: bool>(
     w: &WideBvh,
-    refs: &[u32],
     tris: &[P],
     ray: &Ray,
     axis_aligned_path: bool,
 ) -> Option<KernelHit> {
     // SAFETY: `walk_fn` hands out an ISA's entry point only once dispatch has verified that this
     // CPU has it.
-    unsafe { walk_fn::<P, ANY>()(w, refs, tris, ray, axis_aligned_path) }
+    unsafe { walk_fn::<P, ANY>()(w, tris, ray, axis_aligned_path) }
 }
 
-type WalkFn<P> = unsafe fn(&WideBvh, &[u32], &[P], &Ray, bool) -> Option<KernelHit>;
+type WalkFn<P> = unsafe fn(&WideBvh, &[P], &Ray, bool) -> Option<KernelHit>;
 
 /// The entry point of the ISA in force (a constant fn pointer per ISA: the match is all the
 /// dispatch costs per ray).
@@ -60,13 +59,12 @@ mod x86 {
             #[target_feature(enable = $feature)]
             pub unsafe fn $name<P: Primitive, const ANY: bool>(
                 w: &WideBvh,
-                refs: &[u32],
                 tris: &[P],
                 ray: &Ray,
                 aa: bool,
             ) -> Option<KernelHit> {
                 // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { walk::<P, $lanes, ANY>(w, refs, tris, ray, aa) }
+                unsafe { walk::<P, $lanes, ANY>(w, tris, ray, aa) }
             }
         };
     }
@@ -123,7 +121,6 @@ const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 1;
 #[inline(always)]
 unsafe fn walk<P: Primitive, L: Lanes, const ANY: bool>(
     w: &WideBvh,
-    refs: &[u32],
     tris: &[P],
     ray: &Ray,
     axis_aligned_path: bool,
@@ -144,12 +141,10 @@ unsafe fn walk<P: Primitive, L: Lanes, const ANY: bool>(
         stats::bump(|s| s.single_nodes += 1);
         if !node.is_node() {
             stats::bump(|s| s.single_leaves += 1);
-            let prims = node.prims(refs);
+            let records = node.records();
             // Every record's load issued before the first test needs its record.
-            for &p in prims {
-                prefetch(&tris[p as usize]);
-            }
-            if r.test::<ANY>(prims, tris, axis_aligned_path) {
+            prefetch_records(&tris[records.clone()]);
+            if r.test::<ANY>(records.map(|p| p as u32), tris, axis_aligned_path) {
                 return r.result();
             }
         } else {
@@ -159,7 +154,7 @@ unsafe fn walk<P: Primitive, L: Lanes, const ANY: bool>(
             if br.unbounded {
                 entered.bits &= n.used_slots();
             }
-            if let Some(next) = order::<P, ANY>(w, refs, tris, n, &entered, &mut stack, &mut sp) {
+            if let Some(next) = order::<P, ANY>(w, tris, n, &entered, &mut stack, &mut sp) {
                 node = next;
                 continue;
             }
@@ -237,7 +232,6 @@ const SLACK: f32 = 4.0 * f32::EPSILON;
 #[inline(always)]
 fn order<P, const ANY: bool>(
     w: &WideBvh,
-    refs: &[u32],
     tris: &[P],
     n: &WideNode,
     e: &Entered,
@@ -270,10 +264,10 @@ fn order<P, const ANY: bool>(
                 stack[*sp].write((c, d));
                 *sp += 1;
                 // What a stacked child reads first, fetched while the nearer ones are walked.
-                match c.prims_start() {
-                    None => prefetch_node(&w.nodes[c.word as usize]),
-                    Some(Ok(r)) => prefetch(&tris[r as usize]),
-                    Some(Err(slot)) => prefetch(&refs[slot as usize]),
+                if c.is_node() {
+                    prefetch_node(&w.nodes[c.word as usize]);
+                } else {
+                    prefetch_records(&tris[c.records()]);
                 }
             }
             Some(keys[count as usize - 1].1)
@@ -284,14 +278,30 @@ fn order<P, const ANY: bool>(
 /// Starts loading the cache line of `x`.
 #[inline(always)]
 fn prefetch<T>(x: &T) {
+    prefetch_line(x as *const T as *const u8);
+}
+
+/// Starts loading the cache line at `p` (any address: a prefetch never faults).
+#[inline(always)]
+fn prefetch_line(p: *const u8) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: a prefetch never faults, and SSE is part of x86_64.
     unsafe {
         use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
-        _mm_prefetch::<_MM_HINT_T0>(x as *const T as *const i8)
+        _mm_prefetch::<_MM_HINT_T0>(p as *const i8)
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = x;
+    let _ = p;
+}
+
+/// Starts loading every cache line of `records` (consecutive in memory).
+#[inline(always)]
+fn prefetch_records<P>(records: &[P]) {
+    let start = records.as_ptr() as *const u8;
+    let lines = (start as usize % 64 + std::mem::size_of_val(records)).div_ceil(64);
+    for line in 0..lines {
+        prefetch_line(start.wrapping_add(64 * line));
+    }
 }
 
 /// Starts loading both cache lines of a node.

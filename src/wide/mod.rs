@@ -1,40 +1,43 @@
-//! The wide BVH single rays walk, derived from the kd-tree (the build stays the kd-tree's).
+//! The wide BVH single rays walk: a bounding volume hierarchy of 8-wide nodes over the scene's
+//! triangles, built beside the kd-tree (which packets walk) over the same records.
 //!
 //! A kd-tree step decides one plane per dependent load; a single ray takes dozens of them, and
-//! the kd leaves, sized for 16-ray packets, hold many triangles. Here each kd leaf is split
-//! further, for one ray, into small groups of its triangles (an SAH over their boxes within the
-//! cell); the kd-tree's inner nodes and those splits are then collapsed, a few levels at a time,
-//! into nodes of up to eight children whose boxes a ray tests at once. Every box is shrunk from
-//! the cell to what it holds: its triangles' boxes within the cell. The groups are ranges of the
-//! kd leaves' own reference lists (reordered within each leaf, which the packets do not mind), so
-//! references and records are shared, and only the wide nodes cost memory.
+//! the kd leaves, sized for 16-ray packets, hold many triangles and reference most triangles
+//! more than once. Here a binary SAH tree over the triangles' boxes (`binary.rs`) is collapsed, a
+//! few levels at a time, into nodes of up to eight children whose boxes a ray tests at once.
+//! Each triangle is in one leaf, and the records are numbered in leaf order, so a leaf is a run
+//! of consecutive records: no reference list, and the triangles of a leaf share cache lines.
 //!
 //! Every box is widened by a margin that covers where the hit tests still report a hit: the edge
 //! tolerance around each triangle ([`EDGE_TOLERANCE`]) and a few ulps of its coordinates. A ray
-//! whose test reports a hit on a triangle then enters a box of that triangle's leaf at a
-//! distance no greater than the hit, which is what makes this walk find the hit the kd-tree walk
-//! of a packet finds.
+//! whose test reports a hit on a triangle then enters the box of that triangle's leaf at a
+//! distance no greater than the hit, so the walk finds every hit the kernel reports.
 
-mod leaves;
+mod binary;
 pub mod node;
 
-pub use leaves::MAX_DEPTH;
+pub use binary::MAX_DEPTH;
 pub use node::{Child, MAX_LEAF, WIDTH, WideNode};
 
 use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
-use crate::kdtree::KdTree;
 use crate::kernels::primitive::EDGE_TOLERANCE;
+use binary::{Bin, BinKind};
 use glam::Vec3;
-use leaves::{Bin, BinKind};
 
-/// The wide nodes over a kd-tree's leaves.
+/// The wide nodes over a scene's records.
 #[derive(Clone, Debug)]
 pub struct WideBvh {
     /// Root first; children after their parent, depth first.
     pub nodes: Vec<WideNode>,
     /// A wide node, a leaf (a scene of a few triangles) or nothing (no triangle).
     pub root: Child,
+}
+
+/// A wide BVH and the record order its leaves assume: `order[record] = triangle`.
+pub struct Built {
+    pub bvh: WideBvh,
+    pub order: Vec<u32>,
 }
 
 impl WideBvh {
@@ -48,19 +51,21 @@ impl WideBvh {
         self.nodes.capacity() * std::mem::size_of::<WideNode>()
     }
 
-    /// Builds the wide BVH over `tree`, whose leaves index triangles with corners `corners` (in
-    /// the records' order, as after [`KdTree::renumber`]). Reorders the references within each
-    /// of the tree's leaves.
-    pub fn build(tree: &mut KdTree, corners: &[[Vec3; 3]]) -> Result<WideBvh> {
-        let mut bins = try_vec::<Bin>(2 * tree.references as usize + 1, "wide BVH build")?;
-        let Some(root) = leaves::from_kd(tree, corners, &mut bins) else {
-            return Ok(WideBvh::EMPTY);
+    /// Builds the wide BVH over triangles `corners`. Its leaves name records in the order it
+    /// returns, which the records must then be put in. The same for any thread count.
+    pub fn build(corners: &[[Vec3; 3]]) -> Result<Built> {
+        let Some(tree) = binary::build(corners)? else {
+            return Ok(Built {
+                bvh: WideBvh::EMPTY,
+                order: Vec::new(),
+            });
         };
+        let bins = &tree.bins;
         // About one wide node per six leaves; reserved generously, then trimmed.
         let mut nodes = try_vec::<WideNode>(bins.len() / 8 + 1, "wide BVH nodes")?;
-        let root = match bins[root as usize].kind {
+        let root = match bins[tree.root as usize].kind {
             BinKind::Leaf(l) => l,
-            BinKind::Inner(..) => collapse(&bins, root, &mut nodes),
+            BinKind::Inner(..) => collapse(bins, tree.root, &mut nodes),
         };
         // A copy that cannot be had just keeps the room.
         if nodes.len() < nodes.capacity()
@@ -69,7 +74,10 @@ impl WideBvh {
             exact.extend_from_slice(&nodes);
             nodes = exact;
         }
-        Ok(WideBvh { nodes, root })
+        Ok(Built {
+            bvh: WideBvh { nodes, root },
+            order: tree.order,
+        })
     }
 }
 
@@ -82,15 +90,14 @@ fn margin(b: &Aabb) -> f32 {
     2.0 * EDGE_TOLERANCE * size + 4.0 * f32::EPSILON * magnitude
 }
 
-/// The box within `cell` where a hit test may report a hit on triangle `p`.
-fn hit_box(p: &[Vec3; 3], cell: &Aabb) -> Aabb {
+/// The box where a hit test may report a hit on triangle `p`.
+fn hit_box(p: &[Vec3; 3]) -> Aabb {
     let tri = Aabb::from_points(p);
     let m = Vec3::splat(margin(&tri));
-    let widen = |b: &Aabb| Aabb {
-        min: b.min - m,
-        max: b.max + m,
-    };
-    widen(&tri).intersection(widen(cell))
+    Aabb {
+        min: tri.min - m,
+        max: tri.max + m,
+    }
 }
 
 /// The wide node for binary node `i` (an inner node) and its subtree, appended to `nodes` with
@@ -133,7 +140,6 @@ fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kdtree::{KdBuildParams, Progress, build};
 
     fn soup(n: usize, seed: u32) -> Vec<[Vec3; 3]> {
         let mut s = seed;
@@ -177,61 +183,50 @@ mod tests {
         out
     }
 
-    #[test]
-    fn leaves_hold_every_reference_once_in_boxes_that_hold_their_triangles() {
-        let tris = soup(3000, 99);
-        let mut kd = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
-        let order = kd.renumber(tris.len()).unwrap();
-        let corners: Vec<[Vec3; 3]> = order.iter().map(|&o| tris[o as usize]).collect();
-        let mut before: Vec<u32> = Vec::new();
-        for n in &kd.nodes {
-            if n.is_leaf() {
-                before.extend_from_slice(n.prims(&kd.refs));
-            }
+    /// Every record in exactly one leaf, whose box holds the triangle's box; the order a
+    /// permutation of the triangles.
+    fn check(tris: &[[Vec3; 3]]) -> Built {
+        let built = WideBvh::build(tris).unwrap();
+        let mut seen = vec![false; tris.len()];
+        for &o in &built.order {
+            assert!(!std::mem::replace(&mut seen[o as usize], true));
         }
-        let w = WideBvh::build(&mut kd, &corners).unwrap();
-        let mut after: Vec<u32> = Vec::new();
-        for (leaf, lo, hi) in leaves(&w) {
-            for &p in leaf.prims(&kd.refs) {
-                after.push(p);
-                // The triangle's part within its cells lies in the box, so its box and the leaf's
-                // box overlap on every axis (the leaf box is clipped to the cell, the triangle's
-                // box is not).
-                let b = Aabb::from_points(&corners[p as usize]);
+        assert_eq!(built.order.len(), tris.len());
+        let mut records = vec![0u32; tris.len()];
+        for (leaf, lo, hi) in leaves(&built.bvh) {
+            for r in leaf.records() {
+                records[r] += 1;
+                let b = Aabb::from_points(&tris[built.order[r] as usize]);
                 for a in 0..3 {
-                    assert!(lo[a] <= b.max[a] as f64 && b.min[a] as f64 <= hi[a]);
+                    assert!(lo[a] <= b.min[a] as f64 && b.max[a] as f64 <= hi[a]);
                 }
             }
         }
-        before.sort_unstable();
-        after.sort_unstable();
-        assert_eq!(before, after);
-        // The kd leaves still hold the same triangles (reordered within each leaf only).
-        let mut kd_after: Vec<u32> = Vec::new();
-        for n in &kd.nodes {
-            if n.is_leaf() {
-                kd_after.extend_from_slice(n.prims(&kd.refs));
-            }
-        }
-        kd_after.sort_unstable();
-        assert_eq!(kd_after, after);
+        assert!(records.iter().all(|&c| c == 1));
+        built
+    }
+
+    #[test]
+    fn leaves_hold_every_triangle_once_in_boxes_that_hold_it() {
+        check(&soup(3000, 99));
+        check(&soup(1, 3));
+        // Coincident triangles: no centroid split exists, the median bounds the depth.
+        let one = soup(1, 4)[0];
+        let built = check(&vec![one; 5000]);
+        assert!(built.bvh.nodes.len() < 5000);
+        assert!(WideBvh::build(&[]).unwrap().bvh.root.is_empty());
     }
 
     #[test]
     fn the_same_for_any_thread_count() {
-        let tris = soup(4000, 7);
-        let mut kd = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
-        let order = kd.renumber(tris.len()).unwrap();
-        let corners: Vec<[Vec3; 3]> = order.iter().map(|&o| tris[o as usize]).collect();
-        let kd = kd;
+        let tris = soup(20000, 7);
         let on = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
                 .unwrap();
-            let mut kd = kd.clone();
-            let w = pool.install(|| WideBvh::build(&mut kd, &corners)).unwrap();
-            (w.nodes, w.root, kd.refs)
+            let b = pool.install(|| WideBvh::build(&tris)).unwrap();
+            (b.bvh.nodes, b.bvh.root, b.order)
         };
         assert_eq!(on(1), on(3));
     }
@@ -252,7 +247,7 @@ mod tests {
                         Aabb::from_points(&[p, q])
                     })
                     .collect();
-                let n = WideNode::new(&boxes, &[Child::record(0); WIDTH]);
+                let n = WideNode::new(&boxes, &[Child::leaf(0, 1); WIDTH]);
                 for (k, b) in boxes.iter().enumerate() {
                     let (lo, hi) = n.child_bounds(k);
                     for a in 0..3 {

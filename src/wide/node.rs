@@ -91,24 +91,22 @@ impl WideNode {
     }
 }
 
-/// What a child slot (or the root) is: a wide node, a leaf (a range of the kd-tree's reference
-/// list, or one record), or nothing.
+/// What a child slot (or the root) is: a wide node, a leaf (a run of consecutive records), or
+/// nothing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Child {
-    /// The node index, the leaf's first reference slot, or its record.
+    /// The node index, or the leaf's first record.
     pub word: u32,
-    /// A wide node (0), nothing (`0xFF`), one record (`0x80`), or a count of references
-    /// `1..=`[`MAX_LEAF`].
+    /// A wide node (0), nothing (`0xFF`), or the leaf's record count `1..=`[`MAX_LEAF`].
     pub kind: u8,
 }
 
-/// Most references a leaf holds.
+/// Most records a leaf holds.
 pub const MAX_LEAF: usize = 127;
 
 impl Child {
     const INNER: u8 = 0;
     const NONE: u8 = 0xFF;
-    const RECORD: u8 = 0x80;
 
     pub const EMPTY: Child = Child {
         word: 0,
@@ -123,20 +121,12 @@ impl Child {
         }
     }
 
-    /// The leaf of references `first..first + count` (`1 <= count <= MAX_LEAF`).
-    pub fn refs(first: u32, count: usize) -> Child {
+    /// The leaf of records `first..first + count` (`1 <= count <= MAX_LEAF`).
+    pub fn leaf(first: u32, count: usize) -> Child {
         debug_assert!((1..=MAX_LEAF).contains(&count));
         Child {
             word: first,
             kind: count as u8,
-        }
-    }
-
-    /// The leaf of record `r` alone (named directly, not through a reference slot).
-    pub fn record(r: u32) -> Child {
-        Child {
-            word: r,
-            kind: Child::RECORD,
         }
     }
 
@@ -150,23 +140,9 @@ impl Child {
         self.kind == Child::INNER
     }
 
-    /// Where a leaf's triangles start: `Ok(record)` for a leaf of one record, `Err(slot)` for a
-    /// range of references; `None` for a node.
+    /// The records of a leaf.
     #[inline(always)]
-    pub fn prims_start(self) -> Option<std::result::Result<u32, u32>> {
-        match self.kind {
-            Child::INNER => None,
-            Child::RECORD => Some(Ok(self.word)),
-            _ => Some(Err(self.word)),
-        }
-    }
-
-    /// The records of a leaf, from the reference list `refs`.
-    #[inline(always)]
-    pub fn prims<'a>(&'a self, refs: &'a [u32]) -> &'a [u32] {
-        match self.kind {
-            Child::RECORD => std::slice::from_ref(&self.word),
-            n => &refs[self.word as usize..self.word as usize + n as usize],
-        }
+    pub fn records(self) -> std::ops::Range<usize> {
+        self.word as usize..self.word as usize + self.kind as usize
     }
 }

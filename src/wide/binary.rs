@@ -1,0 +1,266 @@
+//! The binary tree the wide nodes are collapsed from: an SAH bounding volume hierarchy over the
+//! triangles' hit boxes, split by centroid (binned over the occupied centroid extent in large
+//! nodes, an exact sweep in small ones), built in parallel from the root. Its leaves are runs of
+//! consecutive triangles in the order the build leaves them in; that order becomes the record
+//! order, so a leaf names its records directly and they share cache lines.
+
+use super::{Child, MAX_LEAF, hit_box};
+use crate::error::{Result, try_vec};
+use crate::geometry::Aabb;
+use glam::Vec3;
+
+/// A node of the binary tree, with its box.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Bin {
+    pub bounds: Aabb,
+    pub kind: BinKind,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub(super) enum BinKind {
+    /// The indices of the two children in the `Bin` list.
+    Inner(u32, u32),
+    Leaf(Child),
+}
+
+/// The tree over a scene's triangles: its nodes (root `root`) and the triangles in leaf order,
+/// `order[record] = triangle`.
+pub(super) struct BinaryTree {
+    pub bins: Vec<Bin>,
+    pub root: u32,
+    pub order: Vec<u32>,
+}
+
+/// Cost of a binary step relative to one triangle test, in the SAH.
+const STEP_COST: f32 = 1.0;
+
+/// Below this depth splits follow the SAH; deeper, the median of the longest axis, so that the
+/// tree stays within [`MAX_DEPTH`] on any input.
+const SAH_DEPTH: usize = 32;
+
+/// Deepest the binary tree (and so the wide tree) gets: the SAH levels, then median splits of at
+/// most 2^32 triangles.
+pub const MAX_DEPTH: usize = SAH_DEPTH + 33;
+
+/// Nodes of at most this many triangles are split by an exact sweep over their sorted
+/// centroids; larger ones by [`BINS`] bins per axis.
+const SWEEP_MAX: usize = 32;
+const BINS: usize = 32;
+
+/// Nodes of at least this many triangles build their two subtrees in parallel.
+const PARALLEL_MIN: usize = 4096;
+
+/// A triangle: its index in the input and its hit box.
+#[derive(Clone, Copy)]
+struct Item {
+    bounds: Aabb,
+    tri: u32,
+}
+
+impl Item {
+    /// Twice the centroid of the box on axis `a` (the factor does not move a split).
+    fn centroid(&self, a: usize) -> f32 {
+        self.bounds.min[a] + self.bounds.max[a]
+    }
+}
+
+/// The tree over triangles `corners`, or `None` for none. The same tree for any thread count.
+pub(super) fn build(corners: &[[Vec3; 3]]) -> Result<Option<BinaryTree>> {
+    let n = corners.len();
+    if n == 0 {
+        return Ok(None);
+    }
+    let mut items = try_vec::<Item>(n, "wide BVH build")?;
+    items.extend(corners.iter().enumerate().map(|(i, p)| Item {
+        bounds: hit_box(p),
+        tri: i as u32,
+    }));
+    // A binary tree over n leaves of one or more triangles has at most 2n - 1 nodes.
+    let mut bins = try_vec::<Bin>(2 * n, "wide BVH build")?;
+    let root = split(&mut items, 0, 0, &mut bins)?;
+    let mut order = try_vec::<u32>(n, "wide BVH build")?;
+    order.extend(items.iter().map(|it| it.tri));
+    Ok(Some(BinaryTree { bins, root, order }))
+}
+
+/// The subtree over `items` (triangles `first..` in the final order) at `depth`, appended to
+/// `bins`; returns its root. Reorders `items` into leaf order.
+fn split(items: &mut [Item], first: u32, depth: usize, bins: &mut Vec<Bin>) -> Result<u32> {
+    let n = items.len();
+    let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(it.bounds));
+    if n == 1 {
+        return Ok(push(bins, bounds, BinKind::Leaf(Child::leaf(first, 1))));
+    }
+    let cut = if depth >= SAH_DEPTH {
+        None
+    } else if n <= SWEEP_MAX {
+        Some(sweep(items, &bounds))
+    } else {
+        binned(items, &bounds)
+    };
+    let count = match cut {
+        Some(c) if c.cost >= n as f32 && n <= MAX_LEAF => {
+            return Ok(push(bins, bounds, BinKind::Leaf(Child::leaf(first, n))));
+        }
+        Some(c) => c.count,
+        // Too deep, or every centroid in one place: the median of the longest axis.
+        None => {
+            let axis = bounds.extent().max_position();
+            items.select_nth_unstable_by(n / 2, |p, q| {
+                p.centroid(axis).total_cmp(&q.centroid(axis))
+            });
+            n / 2
+        }
+    };
+    let (lo, hi) = items.split_at_mut(count);
+    let hi_first = first + count as u32;
+    let (l, h) = if n >= PARALLEL_MIN {
+        let (l, h) = rayon::join(
+            || own(lo, first, depth + 1),
+            || own(hi, hi_first, depth + 1),
+        );
+        (append(bins, l?), append(bins, h?))
+    } else {
+        let l = split(lo, first, depth + 1, bins)?;
+        (l, split(hi, hi_first, depth + 1, bins)?)
+    };
+    Ok(push(bins, bounds, BinKind::Inner(l, h)))
+}
+
+/// A subtree in a list of its own (for a parallel branch): its nodes and its root.
+fn own(items: &mut [Item], first: u32, depth: usize) -> Result<(Vec<Bin>, u32)> {
+    let mut bins = try_vec::<Bin>(2 * items.len(), "wide BVH build")?;
+    let root = split(items, first, depth, &mut bins)?;
+    Ok((bins, root))
+}
+
+/// Moves a subtree built in its own list to the end of `bins`; returns its root there.
+fn append(bins: &mut Vec<Bin>, (sub, root): (Vec<Bin>, u32)) -> u32 {
+    let at = bins.len() as u32;
+    bins.extend(sub.iter().map(|b| Bin {
+        bounds: b.bounds,
+        kind: match b.kind {
+            BinKind::Inner(l, h) => BinKind::Inner(l + at, h + at),
+            leaf => leaf,
+        },
+    }));
+    root + at
+}
+
+fn push(bins: &mut Vec<Bin>, bounds: Aabb, kind: BinKind) -> u32 {
+    bins.push(Bin { bounds, kind });
+    (bins.len() - 1) as u32
+}
+
+/// A split of a node's items, applied to them: the first `count` go below. `cost` in triangle
+/// tests, by the SAH.
+#[derive(Clone, Copy)]
+struct Cut {
+    cost: f32,
+    count: usize,
+}
+
+/// The cheapest cut by an exact sweep over the items sorted by centroid on each axis in turn;
+/// leaves the items sorted on the axis chosen.
+fn sweep(items: &mut [Item], bounds: &Aabb) -> Cut {
+    let n = items.len();
+    let inv_area = inverse_area(bounds);
+    let mut best = (f32::INFINITY, 0, n / 2);
+    let mut above = [0.0f32; SWEEP_MAX];
+    for axis in 0..3 {
+        sort_on(items, axis);
+        let mut b = Aabb::EMPTY;
+        for k in (1..n).rev() {
+            b = b.union(items[k].bounds);
+            above[k] = b.area();
+        }
+        let mut b = Aabb::EMPTY;
+        for k in 1..n {
+            b = b.union(items[k - 1].bounds);
+            let cost = STEP_COST + (b.area() * k as f32 + above[k] * (n - k) as f32) * inv_area;
+            if cost < best.0 {
+                best = (cost, axis, k);
+            }
+        }
+    }
+    if best.1 != 2 {
+        sort_on(items, best.1);
+    }
+    Cut {
+        cost: best.0,
+        count: best.2,
+    }
+}
+
+fn sort_on(items: &mut [Item], axis: usize) {
+    items.sort_unstable_by(|p, q| p.centroid(axis).total_cmp(&q.centroid(axis)));
+}
+
+fn inverse_area(bounds: &Aabb) -> f32 {
+    let area = bounds.area();
+    if area > 0.0 { 1.0 / area } else { 0.0 }
+}
+
+/// The cheapest cut between [`BINS`] bins of the centroids' extent on some axis, applied to the
+/// items (partitioned in place); `None` when the centroids coincide.
+fn binned(items: &mut [Item], bounds: &Aabb) -> Option<Cut> {
+    let n = items.len();
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for it in items.iter() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(it.centroid(a));
+            hi[a] = hi[a].max(it.centroid(a));
+        }
+    }
+    // Bin of centroid c on axis a: (c - lo) * scale, the last bin closed.
+    let scale = [0, 1, 2].map(|a| {
+        let e = hi[a] - lo[a];
+        if e > 0.0 { BINS as f32 / e } else { 0.0 }
+    });
+    let bin = |it: &Item, a: usize| (((it.centroid(a) - lo[a]) * scale[a]) as usize).min(BINS - 1);
+    let mut count = [[0usize; BINS]; 3];
+    let mut boxes = [[Aabb::EMPTY; BINS]; 3];
+    for it in items.iter() {
+        for a in 0..3 {
+            let b = bin(it, a);
+            count[a][b] += 1;
+            boxes[a][b] = boxes[a][b].union(it.bounds);
+        }
+    }
+    let inv_area = inverse_area(bounds);
+    let mut best: Option<(f32, usize, usize)> = None;
+    for a in (0..3).filter(|&a| scale[a] > 0.0) {
+        let mut above = [0.0f32; BINS];
+        let mut b = Aabb::EMPTY;
+        for k in (1..BINS).rev() {
+            b = b.union(boxes[a][k]);
+            above[k] = b.area();
+        }
+        let (mut b, mut below) = (Aabb::EMPTY, 0usize);
+        for k in 1..BINS {
+            b = b.union(boxes[a][k - 1]);
+            below += count[a][k - 1];
+            if below == 0 || below == n {
+                continue;
+            }
+            let cost =
+                STEP_COST + (b.area() * below as f32 + above[k] * (n - below) as f32) * inv_area;
+            if best.is_none_or(|(c, ..)| cost < c) {
+                best = Some((cost, a, k));
+            }
+        }
+    }
+    let (cost, a, k) = best?;
+    // In place, keeping nothing of the order within a side.
+    let (mut i, mut j) = (0, n);
+    while i < j {
+        if bin(&items[i], a) < k {
+            i += 1;
+        } else {
+            j -= 1;
+            items.swap(i, j);
+        }
+    }
+    Some(Cut { cost, count: i })
+}
