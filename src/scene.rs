@@ -103,8 +103,8 @@ pub struct BuildOptions {
     /// [`BuildQuality::from_env`]).
     pub quality: BuildQuality,
     /// Also build the wide BVH ([`crate::wide`]) for single rays (and the rays packets and
-    /// streams trace one by one): fewer, wider steps per ray, for incoherent rays, at about 15-20
-    /// more bytes per triangle. Off by default (or what `KDRAY_WIDE_BVH=0|1` says, for running a
+    /// streams trace one by one): fewer, wider steps per ray, for incoherent rays, at about 20
+    /// more bytes per triangle and a build beside the kd-tree's. Off by default (or what `KDRAY_WIDE_BVH=0|1` says, for running a
     /// test suite or program with it): single rays then walk the kd-tree, and every path reports
     /// the same hits bit for bit. With it, single rays and packets still report the same hits
     /// except where the test reports a hit by rounding just outside a triangle's kd cells (a ray
@@ -519,9 +519,9 @@ impl Scene {
     }
 
     /// `(geom_id, prim_id)` of every valid triangle in the order ties are broken in: at equal
-    /// `t` the triangle listed first wins. The build fixes this order (the kd-tree's walk order,
-    /// so that neighbouring triangles share cache lines); it is the same for every path, ISA
-    /// and build thread count. For tests that check the traversal against a brute force.
+    /// `t` the triangle listed first wins. The build fixes this order (the kd-tree's walk
+    /// order, or the wide BVH's leaf order, so that neighbouring triangles share cache lines);
+    /// it is the same for every path, ISA and build thread count. For tests that check the traversal against a brute force.
     #[doc(hidden)]
     pub fn tie_order(&self) -> Result<Vec<(u32, u32)>> {
         let a = self.accel()?;

@@ -31,7 +31,9 @@ pub(super) struct BinaryTree {
     pub order: Vec<u32>,
 }
 
-/// Cost of a binary step relative to one triangle test, in the SAH.
+/// Cost of a binary step relative to one triangle test, in the SAH. Rays starting on a surface
+/// (diffuse bounces, next-event rays) spend most in the leaves around their origin, so small
+/// leaves pay (measured against 2, which makes fewer nodes; see the README).
 const STEP_COST: f32 = 1.0;
 
 /// Below this depth splits follow the SAH; deeper, the median of the longest axis, so that the
