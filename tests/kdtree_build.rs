@@ -6,6 +6,7 @@ mod common;
 use common::*;
 use glam::Vec3;
 use kdray::kdtree::{self, KdBuildParams, KdTree, MAX_DEPTH_LIMIT, Progress};
+use kdray::kernels::primitive::hit_box;
 use kdray::reference::all_hits;
 use kdray::{BuildOptions, BuildQuality, Mesh, Ray, Scene};
 
@@ -213,12 +214,12 @@ fn every_triangle_is_referenced_and_indices_are_in_range(q: BuildQuality) {
     // One-triangle leaves take no reference slot.
     let multi: usize = leaves.iter().filter(|l| l.1 >= 2).map(|l| l.1).sum();
     assert_eq!(t.refs.len(), multi);
-    // The bounds are those of the triangles.
+    // The bounds are those of the triangles' hit boxes (each grown by the margin within which
+    // the kernel may report a hit on it).
     let mut b = (Vec3::INFINITY, Vec3::NEG_INFINITY);
     for tri in &tris {
-        for v in tri {
-            b = (b.0.min(*v), b.1.max(*v));
-        }
+        let h = hit_box(tri);
+        b = (b.0.min(h.min), b.1.max(h.max));
     }
     assert_eq!((t.bounds.min, t.bounds.max), b);
 }

@@ -14,11 +14,12 @@ const SPHERE_GRID_EXCUSED: [f64; 4] = [1.0; 4];
 /// Axis-parallel rays along grid lines run exactly through shared edges. Measured: no intersector
 /// misses any of the 601 (the default missed 94 before its edge tolerance): ceiling 1 of 601.
 /// Some report the neighbour across the edge at the same t, which both pass with the tolerant
-/// test and the reference misses by a rounding; which one wins depends on the walk order: on the
-/// exact build MOLLER_TRUMBORE 13, the others none; on the binned build the default 10,
-/// MOLLER_TRUMBORE 26. Ceiling for those: 36 of 601.
+/// test and the reference misses by a rounding; ties go to the lower record index, so which one
+/// wins depends on the record order the build picks. Every walk finds both (each triangle is
+/// referenced wherever its hit box reaches): on the exact build the default 41, MOLLER_TRUMBORE
+/// 47, WATERTIGHT none; on the binned build 21 and 32. Ceiling for those: 60 of 601.
 const SPLIT_PLANE_MISSES: f64 = 2.0;
-const SPLIT_PLANE_TIES: f64 = 60.0;
+const SPLIT_PLANE_TIES: f64 = 100.0;
 
 #[test]
 fn random_soup_matches_reference() {

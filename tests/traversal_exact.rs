@@ -10,7 +10,7 @@
 //! path tests (tests/packet.rs has that case).
 
 mod common;
-use common::brute::{brute_force, key, outside_its_box};
+use common::brute::{brute_force, key};
 use common::*;
 use kdray::{
     BuildOptions, BuildQuality, Hit, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene,
@@ -44,17 +44,6 @@ fn check_all(scene: &Scene, rays: &[Ray]) -> usize {
         for (i, r) in chunk.iter().enumerate() {
             let want = brute_force(scene, r);
             let single = scene.intersect1(r, 0).unwrap();
-            if key(&single) != key(&want) && outside_its_box(scene, &want, r) {
-                // A rounding hit the walk cannot find: the cells holding the point are not
-                // the triangle's. Every path must still agree with the others.
-                assert_eq!(key(&ph.get(i)), key(&single), "packet lane {i} {r:?}");
-                assert_eq!(key(&sh[i]), key(&single), "stream {r:?}");
-                eprintln!(
-                    "{:?}: kernel hit outside the triangle's box: {want:?} for {r:?}",
-                    scene.info().unwrap().intersector
-                );
-                continue;
-            }
             assert_eq!(
                 key(&single),
                 key(&want),

@@ -1,13 +1,11 @@
 //! The wide BVH for single rays (`BuildOptions::wide_bvh`): its walk never loses a hit the kernel
 //! reports. For every ray aimed at a vertex, an edge midpoint or a centroid of every triangle
 //! (plus axis-parallel, grazing and random rays), `intersect1` returns exactly what testing every
-//! triangle with the same kernel returns, and `occluded1` agrees. Packets and streams walk the
-//! kd-tree, which can miss a hit the kernel reports by rounding just outside the triangle's cells;
-//! where they differ from the single ray, the brute force must side with the single ray, and such
-//! rays must stay rare.
+//! triangle with the same kernel returns, and `occluded1` agrees; so do packets and streams,
+//! which walk the kd-tree: every path reports the same hits bit for bit with it too.
 
 mod common;
-use common::brute::{brute_force, key, outside_its_box};
+use common::brute::{brute_force, key};
 use common::*;
 use kdray::{BuildOptions, BuildQuality, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
 
@@ -75,9 +73,9 @@ fn aimed_rays(meshes: &[Mesh], per_mesh: usize, lo: f32, hi: f32, rng: &mut Rng)
     rays
 }
 
-/// Checks every ray; returns (hits, rays where packets or streams differ from the single ray).
-fn check(scene: &Scene, rays: &[Ray]) -> (usize, usize) {
-    let (mut hits, mut differ) = (0, 0);
+/// Checks every ray (every path equal to the kernel over all triangles); returns the hits.
+fn check(scene: &Scene, rays: &[Ray]) -> usize {
+    let mut hits = 0;
     for chunk in rays.chunks(16) {
         let (packet, valid) = RayPacket16::from_rays(chunk);
         let mut ph = HitPacket16::default();
@@ -93,37 +91,24 @@ fn check(scene: &Scene, rays: &[Ray]) -> (usize, usize) {
                 "single ray {r:?}: {single:?}, kernel over all triangles: {want:?}"
             );
             assert_eq!(scene.occluded1(r, 0).unwrap(), want.is_hit(), "{r:?}");
-            for (path, h) in [("packet", ph.get(i)), ("stream", sh[i])] {
-                if key(&h) != key(&want) {
-                    // Only a hit the kernel reports by rounding, where the kd walk cannot find it:
-                    // outside the triangle's box, or tied with it within an ulp of distance.
-                    let tie =
-                        h.is_hit() && (h.t.to_bits() as i64 - want.t.to_bits() as i64).abs() <= 1;
-                    assert!(
-                        outside_its_box(scene, &want, r) || tie,
-                        "{path} {r:?}: {h:?}, single ray and kernel over all triangles: {want:?}"
-                    );
-                    differ += 1;
-                }
-            }
+            assert_eq!(key(&ph.get(i)), key(&want), "packet lane {i} {r:?}");
+            assert_eq!(key(&sh[i]), key(&want), "stream {r:?}");
             hits += want.is_hit() as usize;
         }
     }
-    (hits, differ)
+    hits
 }
 
 fn check_all(name: &str, meshes: &[Mesh], rays: &[Ray]) {
     for quality in [BuildQuality::High, BuildQuality::Fast] {
         for k in Intersector::ALL {
             let scene = build_wide(meshes, k, quality);
-            let (hits, differ) = check(&scene, rays);
+            let hits = check(&scene, rays);
             eprintln!(
-                "{name}, {k:?}, {quality:?}: {hits} of {} rays hit, {differ} packet or stream \
-                 results differ from the single ray",
+                "{name}, {k:?}, {quality:?}: {hits} of {} rays hit",
                 rays.len()
             );
             assert!(hits > rays.len() / 4, "{name}: only {hits} hits");
-            assert!(differ * 200 <= rays.len(), "{name}: {differ} differ");
         }
     }
 }
@@ -174,9 +159,8 @@ fn bunny_vertices_and_edges() {
     let rays = aimed_rays(&meshes, 400, lo[0] - 0.05, hi[0] + 0.05, &mut Rng::new(44));
     for k in [Intersector::TriaccelPluecker, Intersector::Watertight] {
         let scene = build_wide(&meshes, k, BuildQuality::High);
-        let (hits, differ) = check(&scene, &rays);
-        eprintln!("bunny, {k:?}: {hits} hits, {differ} differ");
-        assert!(differ * 200 <= rays.len());
+        let hits = check(&scene, &rays);
+        eprintln!("bunny, {k:?}: {hits} of {} rays hit", rays.len());
     }
 }
 

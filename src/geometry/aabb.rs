@@ -27,6 +27,15 @@ impl Aabb {
         }
     }
 
+    /// This box grown by `m` on every side.
+    #[inline]
+    pub fn grown(self, m: f32) -> Aabb {
+        Aabb {
+            min: self.min - Vec3::splat(m),
+            max: self.max + Vec3::splat(m),
+        }
+    }
+
     #[inline]
     pub fn union(self, o: Aabb) -> Aabb {
         Aabb {

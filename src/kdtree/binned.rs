@@ -8,8 +8,9 @@
 //!   weighs the SAH at the bin boundaries, plus the two planes that cut off the empty space on
 //!   each side exactly.
 //! - A smaller node sorts its boxes' bounds and sweeps every plane, as the exact build does.
-//! - A straddler's box is cut at the plane and intersected with the box of the part of the
-//!   triangle on that side of it: clipping against the one new plane (f64, rounded outward)
+//! - Triangles are placed by their hit boxes, as in the exact build. A straddler's box is cut
+//!   at the plane and intersected with the hit box of the part of the triangle on that side of
+//!   it (and within the margin beyond it): clipping against the one new plane (f64, rounded outward)
 //!   where the exact build clips against the whole voxel. Over the splits above a node this
 //!   comes close to the exact build's "perfect splits" (Bunny's SAH cost 52.5 against 52.0 with
 //!   the whole voxel at every level; a sliver or a needle is nearly a segment, which one plane
@@ -34,6 +35,7 @@ use super::event;
 use super::{KdBuildParams, KdNode, KdTree, Progress};
 use crate::error::{Error, Result, try_vec};
 use crate::geometry::Aabb;
+use crate::kernels::primitive::{hit_box, hit_margin};
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -95,7 +97,7 @@ pub fn build_fast(
     let ctx = Ctx::new(tris, params, progress);
     let mut prims = try_vec::<Prim>(n, "kd-tree triangle lists")?;
     prims.par_extend(tris.par_iter().enumerate().map(|(i, t)| Prim {
-        b: Aabb::from_points(t),
+        b: hit_box(t),
         id: i as u32,
     }));
     let bounds = prims
@@ -420,16 +422,19 @@ fn child_voxels(v: &Aabb, s: &Split) -> (Aabb, Aabb) {
     (l, r)
 }
 
-/// A straddler's boxes in the two children: its box cut at the plane, and intersected with
-/// the box of the part of the triangle on each side of the plane.
+/// A straddler's boxes in the two children: its (hit) box cut at the plane, and intersected
+/// with the hit box of the part of the triangle on each side of the plane (the part within the
+/// margin beyond the plane included).
 #[inline]
 fn cut(ctx: &Ctx, p: &Prim, s: &Split, vl: &Aabb, vr: &Aabb) -> (Aabb, Aabb) {
     let bl = p.b.intersection(*vl);
     let br = p.b.intersection(*vr);
     let tri = &ctx.tris[p.id as usize];
-    let (hl, hr) = split_boxes(tri, s.axis, s.pos);
-    let cl = hl.map_or(bl, |c| c.intersection(bl));
-    let cr = hr.map_or(br, |c| c.intersection(br));
+    let m = hit_margin(&Aabb::from_points(tri));
+    let hl = split_boxes(tri, s.axis, s.pos + m).0;
+    let hr = split_boxes(tri, s.axis, s.pos - m).1;
+    let cl = hl.map_or(bl, |c| c.grown(m).intersection(bl));
+    let cr = hr.map_or(br, |c| c.grown(m).intersection(br));
     // In exact arithmetic a straddler always overlaps both children; if rounding loses it,
     // keep the cut box (never drop a triangle).
     (

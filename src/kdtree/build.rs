@@ -8,17 +8,22 @@
 //! get new events, which are sorted (there are few) and merged in. Every step is O(n), so the
 //! build is O(N log N).
 //!
+//! Each triangle is placed by its hit box ([`hit_box`]: its box grown by the margin within which
+//! a hit test may report a hit on it), clipped to the voxel: a cell references every triangle
+//! the kernel may report a hit on inside it, so the walks find every hit the kernel reports.
+//!
 //! Determinism: events are totally ordered integers (see `event`), triangles are numbered within
 //! a node by rank, ties between split candidates go to the first one swept (axis 0, 1, 2, low to
 //! high), and parallel subtrees are laid out exactly as a sequential build would lay them out.
 //! The tree is therefore the same whatever the thread count.
 
-use super::clip::clipped_box;
+use super::clip::clipped_hit_box;
 use super::event::{self, END, MAX_TRIANGLES, PLANAR, SENTINEL, START};
 use super::node::MAX_NODE_INDEX;
 use super::{KdNode, KdTree, MAX_DEPTH_LIMIT, Progress};
 use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::Aabb;
+use crate::kernels::primitive::hit_box;
 use glam::Vec3;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -267,7 +272,7 @@ pub fn build(tris: &[[Vec3; 3]], params: &KdBuildParams, progress: &Progress) ->
     let mut flat = try_vec::<u8>(n, "kd-tree triangle lists")?;
     flat.resize(n, 0);
     flat.par_iter_mut().zip(tris.par_iter()).for_each(|(f, t)| {
-        let b = Aabb::from_points(t);
+        let b = hit_box(t);
         *f = (0..3).map(|a| ((b.min[a] == b.max[a]) as u8) << a).sum();
     });
     progress.report(SORTED_FRACTION);
@@ -394,9 +399,8 @@ fn root_events(tris: &[[Vec3; 3]], axis: usize) -> Result<Vec<u64>> {
     let mut v = try_vec::<u64>(2 * n, "kd-tree split events")?;
     v.resize(2 * n, SENTINEL);
     v.par_chunks_mut(2).enumerate().for_each(|(i, c)| {
-        let t = &tris[i];
-        let lo = t[0][axis].min(t[1][axis]).min(t[2][axis]);
-        let hi = t[0][axis].max(t[1][axis]).max(t[2][axis]);
+        let b = hit_box(&tris[i]);
+        let (lo, hi) = (b.min[axis], b.max[axis]);
         if lo == hi {
             c[0] = event::make(lo, PLANAR, i as u32);
         } else {
@@ -712,10 +716,10 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
     let clip = |&(g, _, _): &(u32, u32, u32), b: &mut (Aabb, Aabb)| {
         let tri = &ctx.tris[g as usize];
         // In exact arithmetic a straddler always overlaps both children; if rounding loses it,
-        // fall back to its box (never drop a triangle).
-        let tb = Aabb::from_points(tri);
-        b.0 = clipped_box(tri, &vl).unwrap_or_else(|| tb.intersection(vl));
-        b.1 = clipped_box(tri, &vr).unwrap_or_else(|| tb.intersection(vr));
+        // fall back to its hit box (never drop a triangle).
+        let tb = hit_box(tri);
+        b.0 = clipped_hit_box(tri, &vl).unwrap_or_else(|| tb.intersection(vl));
+        b.1 = clipped_hit_box(tri, &vr).unwrap_or_else(|| tb.intersection(vr));
         debug_assert!(!b.0.is_empty() && !b.1.is_empty());
     };
     if strad.len() > PAR_CLIPS {

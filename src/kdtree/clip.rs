@@ -6,6 +6,9 @@
 //! face keeps that coordinate exactly (interpolating between equal values is exact).
 
 use crate::geometry::Aabb;
+#[cfg(doc)]
+use crate::kernels::primitive::hit_box;
+use crate::kernels::primitive::hit_margin;
 use glam::{DVec3, Vec3};
 
 /// Up to 3 + 6 vertices: each plane adds at most one.
@@ -48,6 +51,15 @@ pub(super) fn clipped_box(tri: &[Vec3; 3], vox: &Aabb) -> Option<Aabb> {
     }
     .intersection(*vox);
     (!out.is_empty()).then_some(out)
+}
+
+/// The part of `tri`'s hit box ([`hit_box`]) within `vox`, as tight as clipping makes it: the
+/// box of the triangle clipped to `vox` grown by the margin, grown by the margin and cut to
+/// `vox`. `None` when (in f64) no point within the margin of the triangle lies in `vox`.
+pub(super) fn clipped_hit_box(tri: &[Vec3; 3], vox: &Aabb) -> Option<Aabb> {
+    let m = hit_margin(&Aabb::from_points(tri));
+    let b = clipped_box(tri, &vox.grown(m))?.grown(m).intersection(*vox);
+    (!b.is_empty()).then_some(b)
 }
 
 /// The box of the part of `tri` on one side of the plane `p[axis] = c` (`keep_above`: the side

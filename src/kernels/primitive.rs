@@ -4,6 +4,7 @@
 //! [`Lanes`], so each intersector exists in every width and every path from one kernel.
 
 use super::Lanes;
+use crate::geometry::Aabb;
 use glam::Vec3;
 
 /// "No triangle yet" in a [`HitLanes::id`]; triangle indices stay below it, so the signed integer
@@ -83,6 +84,24 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
 /// of any well-shaped triangle at any distance from the origin, small enough that a ray aimed
 /// that far outside an open edge is as good as on it.
 pub const EDGE_TOLERANCE: f32 = 1e-5;
+
+/// How far outside the box `b` of a triangle a hit test may still report a hit on it: the edge
+/// tolerance in barycentric units (twice over, for a margin), and four ulps of its coordinates
+/// for the rounding of the test and of the box tests of the traversals.
+pub fn hit_margin(b: &Aabb) -> f32 {
+    let size = b.extent().max_element();
+    let magnitude = b.min.abs().max(b.max.abs()).max_element();
+    2.0 * EDGE_TOLERANCE * size + 4.0 * f32::EPSILON * magnitude
+}
+
+/// The box within which every hit a test may report on triangle `p` lies: its bounding box
+/// grown by [`hit_margin`]. The acceleration structures place each triangle by it (the kd-tree
+/// references a triangle in every cell its hit box, clipped, overlaps; the wide BVH's leaves
+/// are bounded by it), so that their walks find every hit the kernel reports.
+pub fn hit_box(p: &[Vec3; 3]) -> Aabb {
+    let tri = Aabb::from_points(p);
+    tri.grown(hit_margin(&tri))
+}
 
 /// The end of every test: of the lanes `m` that passed the aperture test, those whose `t` lies in
 /// `[tnear, hit.t]` (ties to the lower record index) hit; without `ANY` their `t`, `u`, `v`

@@ -4,9 +4,10 @@
 //! consecutive triangles in the order the build leaves them in; that order becomes the record
 //! order, so a leaf names its records directly and they share cache lines.
 
-use super::{Child, MAX_LEAF, hit_box};
+use super::{Child, MAX_LEAF};
 use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
+use crate::kernels::primitive::hit_box;
 use glam::Vec3;
 
 /// A node of the binary tree, with its box.

@@ -8,10 +8,10 @@
 //! Each triangle is in one leaf, and the records are numbered in leaf order, so a leaf is a run
 //! of consecutive records: no reference list, and the triangles of a leaf share cache lines.
 //!
-//! Every box is widened by a margin that covers where the hit tests still report a hit: the edge
-//! tolerance around each triangle ([`EDGE_TOLERANCE`]) and a few ulps of its coordinates. A ray
-//! whose test reports a hit on a triangle then enters the box of that triangle's leaf at a
-//! distance no greater than the hit, so the walk finds every hit the kernel reports.
+//! Every box is a triangle's hit box ([`hit_box`]): widened by a margin that covers where the hit
+//! tests still report a hit. A ray whose test reports a hit on a triangle then enters the box of
+//! that triangle's leaf at a distance no greater than the hit, so the walk finds every hit the
+//! kernel reports.
 
 mod binary;
 pub mod node;
@@ -21,7 +21,8 @@ pub use node::{Child, MAX_LEAF, WIDTH, WideNode};
 
 use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
-use crate::kernels::primitive::EDGE_TOLERANCE;
+#[cfg(doc)]
+use crate::kernels::primitive::hit_box;
 use binary::{Bin, BinKind};
 use glam::Vec3;
 
@@ -78,25 +79,6 @@ impl WideBvh {
             bvh: WideBvh { nodes, root },
             order: tree.order,
         })
-    }
-}
-
-/// How far outside a triangle's box `b` a hit test may still report a hit on it: the edge
-/// tolerance in barycentric units (twice over, for a margin), and four ulps of its coordinates
-/// for the rounding of the test and of the box test itself.
-fn margin(b: &Aabb) -> f32 {
-    let size = b.extent().max_element();
-    let magnitude = b.min.abs().max(b.max.abs()).max_element();
-    2.0 * EDGE_TOLERANCE * size + 4.0 * f32::EPSILON * magnitude
-}
-
-/// The box where a hit test may report a hit on triangle `p`.
-fn hit_box(p: &[Vec3; 3]) -> Aabb {
-    let tri = Aabb::from_points(p);
-    let m = Vec3::splat(margin(&tri));
-    Aabb {
-        min: tri.min - m,
-        max: tri.max + m,
     }
 }
 

@@ -65,24 +65,6 @@ pub fn brute_force_in(scene: &Scene, order: &[(u32, u32)], ray: &Ray) -> Hit {
     }
 }
 
-/// Whether `h`'s hit point on `r` lies outside its triangle's bounding box (in exact arithmetic,
-/// near enough): a hit the kernel reports by rounding at a point no cell of the triangle holds.
-pub fn outside_its_box(scene: &Scene, h: &Hit, r: &Ray) -> bool {
-    if !h.is_hit() {
-        return false;
-    }
-    let p = scene.meshes()[h.geom_id as usize].triangle(h.prim_id as usize);
-    (0..3).any(|a| {
-        let x = r.org[a] as f64 + h.t as f64 * r.dir[a] as f64;
-        let lo = p.iter().map(|v| v[a] as f64).fold(f64::INFINITY, f64::min);
-        let hi = p
-            .iter()
-            .map(|v| v[a] as f64)
-            .fold(f64::NEG_INFINITY, f64::max);
-        x < lo || x > hi
-    })
-}
-
 pub fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
     if !h.is_hit() {
         return (u32::MAX, u32::MAX, 0, 0, 0);
