@@ -103,17 +103,15 @@ pub struct BuildOptions {
     /// [`BuildQuality::from_env`]).
     pub quality: BuildQuality,
     /// Also build the wide BVH ([`crate::wide`]) for single rays (and the rays packets and
-    /// streams trace one by one): fewer, wider steps per ray, for incoherent rays, at about 20
-    /// more bytes per triangle and a build beside the kd-tree's. Off by default (or what `KDRAY_WIDE_BVH=0|1` says, for running a
-    /// test suite or program with it): single rays then walk the kd-tree, and every path reports
-    /// the same hits bit for bit. With it, single rays and packets still report the same hits
-    /// except where the test reports a hit by rounding just outside a triangle's kd cells (a ray
-    /// through a shared vertex or edge, hit within an ulp of a tie): the wide BVH's boxes are
-    /// widened to find such hits, and the kd walk of a packet may miss them.
+    /// streams trace one by one): fewer, wider steps per ray, for a path tracer's incoherent
+    /// rays. On by default (or what `KDRAY_WIDE_BVH=0|1` says, for running a test suite or
+    /// program without it). Off, single rays walk the kd-tree: about 20 bytes per triangle and a
+    /// third of the build time less, for programs that trace packets only. Either way every path
+    /// reports the same hits bit for bit.
     pub wide_bvh: bool,
 }
 
-/// `KDRAY_WIDE_BVH`: unset, empty or `0` = off, `1` = on; another value is an error that
+/// `KDRAY_WIDE_BVH`: unset, empty or `1` = on, `0` = off; another value is an error that
 /// [`Scene::build`] reports.
 fn wide_bvh_from_env() -> Result<bool> {
     static CHOICE: std::sync::OnceLock<Result<bool>> = std::sync::OnceLock::new();
@@ -121,8 +119,8 @@ fn wide_bvh_from_env() -> Result<bool> {
         .get_or_init(|| {
             let var = std::env::var("KDRAY_WIDE_BVH").unwrap_or_default();
             match var.trim() {
-                "" | "0" => Ok(false),
-                "1" => Ok(true),
+                "" | "1" => Ok(true),
+                "0" => Ok(false),
                 _ => Err(Error::invalid_argument(format!(
                     "KDRAY_WIDE_BVH={var} is not 0 or 1"
                 ))),
@@ -139,7 +137,7 @@ impl Default for BuildOptions {
             threads: 0,
             kd: KdBuildParams::default(),
             quality: BuildQuality::from_env().unwrap_or_default(),
-            wide_bvh: wide_bvh_from_env().unwrap_or_default(),
+            wide_bvh: wide_bvh_from_env().unwrap_or(true),
         }
     }
 }

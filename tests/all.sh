@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs the whole test suite (Rust unit, integration and doc tests, the C test program, the sample
 # renderer's test) once per kernel ISA this CPU can run, forcing the dispatch with KDRAY_ISA; then
-# the unit and integration tests once more on the FAST kd-tree build (KDRAY_BUILD_QUALITY=fast).
+# the unit and integration tests once more on the FAST kd-tree build (KDRAY_BUILD_QUALITY=fast),
+# and once more without the wide BVH (KDRAY_WIDE_BVH=0: single rays through the kd-tree).
 # Usage: bash tests/all.sh [extra cargo test args]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -35,7 +36,11 @@ done
 # program and the renderer too, through kdr_build_options_init): both builds must pass them all.
 echo "=== KDRAY_BUILD_QUALITY=fast ==="
 KDRAY_BUILD_QUALITY=fast cargo test --lib --bins --tests "$@"
-echo "tests/all.sh: all suites passed for: $isas, and on the FAST build"
+# And once with single rays through the kd-tree (the wide BVH off), the other structure a scene
+# may be built with: every path must give the same hits on it too.
+echo "=== KDRAY_WIDE_BVH=0 ==="
+KDRAY_WIDE_BVH=0 cargo test --lib --bins --tests "$@"
+echo "tests/all.sh: all suites passed for: $isas, on the FAST build and without the wide BVH"
 if [ -s "$skipped" ]; then
   echo "tests/all.sh: $(wc -l < "$skipped") scene-dependent test runs SKIPPED (not counted above as tested):"
   sort "$skipped" | uniq -c

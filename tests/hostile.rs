@@ -76,8 +76,11 @@ pub fn huge_over_tiny(huge: usize, tiny: usize, rng: &mut Rng) -> Vec<Mesh> {
 }
 
 /// Bytes of the whole scene per triangle at most (`SceneInfo::bytes_total`; the meshes here are
-/// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle).
+/// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle), with
+/// the kd-tree alone (`wide_bvh: false`) and with the wide BVH beside it (the default: its nodes
+/// cost 1-12 more; measured at most 153, on the needles).
 const MAX_BYTES_PER_TRIANGLE: f64 = 150.0;
+const MAX_BYTES_PER_TRIANGLE_WIDE: f64 = 160.0;
 
 /// The smallest barycentric of the ray's line through `tri` (negative outside), and its t.
 fn margin(ray: &Ray, tri: [glam::Vec3; 3]) -> Option<(f64, f64)> {
@@ -166,12 +169,24 @@ fn run(name: &str, meshes: Vec<Mesh>, focus: [f32; 3], n_rays: usize, seed: u64)
         scene.add_mesh(m).unwrap();
     }
     for quality in [BuildQuality::High, BuildQuality::Fast] {
-        let opts = BuildOptions {
-            quality,
-            ..Default::default()
-        };
-        scene.build(&opts).unwrap();
-        check_scene(&format!("{name}, {}", quality.name()), &scene, &rays);
+        for wide_bvh in [false, true] {
+            let opts = BuildOptions {
+                quality,
+                wide_bvh,
+                ..Default::default()
+            };
+            scene.build(&opts).unwrap();
+            let with = if wide_bvh {
+                "wide BVH"
+            } else {
+                "kd-tree alone"
+            };
+            check_scene(
+                &format!("{name}, {}, {with}", quality.name()),
+                &scene,
+                &rays,
+            );
+        }
     }
 }
 
@@ -192,10 +207,12 @@ fn check_scene(name: &str, scene: &Scene, rays: &[Ray]) {
         refs <= DEFAULT_REFERENCE_BUDGET as f64,
         "{name}: {refs} references per triangle"
     );
-    assert!(
-        bytes <= MAX_BYTES_PER_TRIANGLE,
-        "{name}: {bytes} bytes per triangle"
-    );
+    let most = if info.wide_bvh {
+        MAX_BYTES_PER_TRIANGLE_WIDE
+    } else {
+        MAX_BYTES_PER_TRIANGLE
+    };
+    assert!(bytes <= most, "{name}: {bytes} bytes per triangle");
 
     let order = scene.tie_order().unwrap();
     let mut hits = 0;

@@ -1,4 +1,4 @@
-//! The wide BVH for single rays (`BuildOptions::wide_bvh`): its walk never loses a hit the kernel
+//! The wide BVH for single rays (`BuildOptions::wide_bvh`, the default): its walk never loses a hit the kernel
 //! reports. For every ray aimed at a vertex, an edge midpoint or a centroid of every triangle
 //! (plus axis-parallel, grazing and random rays), `intersect1` returns exactly what testing every
 //! triangle with the same kernel returns, and `occluded1` agrees; so do packets and streams,
@@ -178,25 +178,29 @@ fn the_environment_switches_it_on_and_a_bad_value_fails_the_build() {
         return;
     }
     for (value, want) in [
-        ("1", "child: wide_bvh=true"),
-        ("0", "child: wide_bvh=false"),
-        ("", "child: wide_bvh=false"),
+        (None, "child: wide_bvh=true"),
+        (Some("1"), "child: wide_bvh=true"),
+        (Some("0"), "child: wide_bvh=false"),
+        (Some(""), "child: wide_bvh=true"),
         (
-            "yes",
+            Some("yes"),
             "child: InvalidArgument KDRAY_WIDE_BVH=yes is not 0 or 1",
         ),
     ] {
-        let out = std::process::Command::new(std::env::current_exe().unwrap())
+        let mut child = std::process::Command::new(std::env::current_exe().unwrap());
+        child
             .args([
                 "--exact",
                 "the_environment_switches_it_on_and_a_bad_value_fails_the_build",
                 "--nocapture",
                 "--test-threads=1",
             ])
-            .env("KDRAY_WIDE_BVH", value)
-            .env("KDRAY_WIDE_BVH_CHILD", "1")
-            .output()
-            .unwrap();
+            .env("KDRAY_WIDE_BVH_CHILD", "1");
+        match value {
+            Some(v) => child.env("KDRAY_WIDE_BVH", v),
+            None => child.env_remove("KDRAY_WIDE_BVH"),
+        };
+        let out = child.output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(stdout.contains(want), "KDRAY_WIDE_BVH={value:?}: {stdout}");
     }

@@ -10,11 +10,14 @@ use crate::geometry::Aabb;
 use crate::kernels::primitive::hit_box;
 use glam::Vec3;
 
-/// A node of the binary tree, with its box.
+/// A node of the binary tree, with its box and its triangles: a subtree holds a run of
+/// consecutive records, `first..first + count`, so any subtree can also be made one leaf.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Bin {
     pub bounds: Aabb,
     pub kind: BinKind,
+    pub first: u32,
+    pub count: u32,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -92,7 +95,13 @@ fn split(items: &mut [Item], first: u32, depth: usize, bins: &mut Vec<Bin>) -> R
     let n = items.len();
     let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(it.bounds));
     if n == 1 {
-        return Ok(push(bins, bounds, BinKind::Leaf(Child::leaf(first, 1))));
+        return Ok(push(
+            bins,
+            bounds,
+            BinKind::Leaf(Child::leaf(first, 1)),
+            first,
+            1,
+        ));
     }
     let cut = if depth >= SAH_DEPTH {
         None
@@ -103,7 +112,8 @@ fn split(items: &mut [Item], first: u32, depth: usize, bins: &mut Vec<Bin>) -> R
     };
     let count = match cut {
         Some(c) if c.cost >= n as f32 && n <= MAX_LEAF => {
-            return Ok(push(bins, bounds, BinKind::Leaf(Child::leaf(first, n))));
+            let leaf = BinKind::Leaf(Child::leaf(first, n));
+            return Ok(push(bins, bounds, leaf, first, n));
         }
         Some(c) => c.count,
         // Too deep, or every centroid in one place: the median of the longest axis.
@@ -127,7 +137,7 @@ fn split(items: &mut [Item], first: u32, depth: usize, bins: &mut Vec<Bin>) -> R
         let l = split(lo, first, depth + 1, bins)?;
         (l, split(hi, hi_first, depth + 1, bins)?)
     };
-    Ok(push(bins, bounds, BinKind::Inner(l, h)))
+    Ok(push(bins, bounds, BinKind::Inner(l, h), first, n))
 }
 
 /// A subtree in a list of its own (for a parallel branch): its nodes and its root.
@@ -141,17 +151,22 @@ fn own(items: &mut [Item], first: u32, depth: usize) -> Result<(Vec<Bin>, u32)> 
 fn append(bins: &mut Vec<Bin>, (sub, root): (Vec<Bin>, u32)) -> u32 {
     let at = bins.len() as u32;
     bins.extend(sub.iter().map(|b| Bin {
-        bounds: b.bounds,
         kind: match b.kind {
             BinKind::Inner(l, h) => BinKind::Inner(l + at, h + at),
             leaf => leaf,
         },
+        ..*b
     }));
     root + at
 }
 
-fn push(bins: &mut Vec<Bin>, bounds: Aabb, kind: BinKind) -> u32 {
-    bins.push(Bin { bounds, kind });
+fn push(bins: &mut Vec<Bin>, bounds: Aabb, kind: BinKind, first: u32, count: usize) -> u32 {
+    bins.push(Bin {
+        bounds,
+        kind,
+        first,
+        count: count as u32,
+    });
     (bins.len() - 1) as u32
 }
 

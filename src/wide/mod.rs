@@ -82,6 +82,9 @@ impl WideBvh {
     }
 }
 
+/// Subtrees of at most this many triangles left below a wide node's slots are made one leaf.
+const SMALL_SUBTREE: usize = 4;
+
 /// The wide node for binary node `i` (an inner node) and its subtree, appended to `nodes` with
 /// its subtrees after it. The inner node of largest surface area (the one a ray most likely
 /// enters) is replaced by its two children until eight slots are used or only leaves remain.
@@ -112,6 +115,11 @@ fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
         boxes[s] = bin.bounds;
         children[s] = match bin.kind {
             BinKind::Leaf(l) => l,
+            // A node of two or three slots would cost a box test more than testing its few
+            // triangles does.
+            BinKind::Inner(..) if bin.count as usize <= SMALL_SUBTREE => {
+                Child::leaf(bin.first, bin.count as usize)
+            }
             BinKind::Inner(..) => collapse(bins, k, nodes),
         };
     }
