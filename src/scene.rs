@@ -105,8 +105,8 @@ pub struct BuildOptions {
     /// Also build the wide BVH ([`crate::wide`]) for single rays (and the rays packets and
     /// streams trace one by one): fewer, wider steps per ray, for a path tracer's incoherent
     /// rays. On by default (or what `KDRAY_WIDE_BVH=0|1` says, for running a test suite or
-    /// program without it). Off, single rays walk the kd-tree: about 20 bytes per triangle and a
-    /// third of the build time less, for programs that trace packets only. Either way every path
+    /// program without it). Off, single rays walk the kd-tree: 10-12 bytes per triangle and an
+    /// eighth of the build time less, for programs that trace packets only. Either way every path
     /// reports the same hits bit for bit.
     pub wide_bvh: bool,
 }
