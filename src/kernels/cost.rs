@@ -7,7 +7,7 @@
 //! may hold the `unsafe` of the lane types.
 #![doc(hidden)]
 
-use super::dispatch::{CpuFeatures, Isa};
+use super::dispatch::{CpuFeatures, Isa, simd_isas};
 use super::intersector::{Intersector, Records, records_for, with_records};
 use super::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::RayPacket16;
@@ -99,23 +99,8 @@ fn run_with<P: Primitive>(
     }
     let start = Instant::now();
     let c0 = tsc();
-    let lane_hits = match isa {
-        Isa::Scalar => {
-            // SAFETY: the scalar lanes need no instruction set.
-            unsafe { passes_of::<P, f32, 16>(t, rays, passes, axis_aligned_path) }
-        }
-        // SAFETY: the CPU has SSE4.1, checked above.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Sse41 => unsafe { x86::sse(t, rays, passes, axis_aligned_path) },
-        // SAFETY: the CPU has AVX2, checked above.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { x86::avx2(t, rays, passes, axis_aligned_path) },
-        // SAFETY: the CPU has AVX-512F, checked above.
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { x86::avx512(t, rays, passes, axis_aligned_path) },
-        #[cfg(not(target_arch = "x86_64"))]
-        _ => return None,
-    };
+    // SAFETY: the CPU has `isa`, checked above.
+    let lane_hits = unsafe { passes_for(isa, t, rays, passes, axis_aligned_path) };
     let c1 = tsc();
     Some(CostRun {
         tests: passes as u64 * t.len() as u64,
@@ -179,29 +164,54 @@ unsafe fn passes_of<P: Primitive, L: Lanes, const G: usize>(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-mod x86 {
-    use super::*;
-    use std::arch::x86_64::{__m128, __m256, __m512};
+/// The passes compiled for each SIMD instruction set (one module per row of [`simd_isas`]),
+/// and [`passes_for`], which runs those of one.
+macro_rules! cost_entries {
+    ($([$isa:ident, $feature:literal, $lanes:ty, $groups:literal, $lanes8:ty])*) => {
+        #[cfg(target_arch = "x86_64")]
+        #[allow(non_snake_case)]
+        mod x86 {
+            $(pub mod $isa {
+                use super::super::*;
+                use std::arch::x86_64::*;
 
-    macro_rules! entry {
-        ($name:ident, $feature:literal, $lanes:ty, $g:literal) => {
-            /// # Safety
-            #[doc = concat!("`", $feature, "` must be available.")]
-            #[target_feature(enable = $feature)]
-            pub unsafe fn $name<P: Primitive>(
-                tris: &[P],
-                rays: &RayPacket16,
-                passes: u32,
-                axis_aligned_path: bool,
-            ) -> u64 {
-                // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { passes_of::<P, $lanes, $g>(tris, rays, passes, axis_aligned_path) }
+                /// # Safety
+                #[doc = concat!("`", $feature, "` must be available.")]
+                #[target_feature(enable = $feature)]
+                pub unsafe fn passes<P: Primitive>(
+                    tris: &[P],
+                    rays: &RayPacket16,
+                    passes: u32,
+                    axis_aligned_path: bool,
+                ) -> u64 {
+                    // SAFETY: compiled with the feature, which the caller guarantees.
+                    unsafe {
+                        passes_of::<P, $lanes, $groups>(tris, rays, passes, axis_aligned_path)
+                    }
+                }
+            })*
+        }
+
+        /// [`passes_of`] with `isa`'s lanes.
+        ///
+        /// # Safety
+        /// The CPU has `isa`.
+        unsafe fn passes_for<P: Primitive>(
+            isa: Isa,
+            tris: &[P],
+            rays: &RayPacket16,
+            passes: u32,
+            axis_aligned_path: bool,
+        ) -> u64 {
+            // SAFETY: the caller's contract on `isa`; the scalar lanes need no instruction set.
+            unsafe {
+                match isa {
+                    $(#[cfg(target_arch = "x86_64")]
+                    Isa::$isa => x86::$isa::passes(tris, rays, passes, axis_aligned_path),)*
+                    _ => passes_of::<P, f32, 16>(tris, rays, passes, axis_aligned_path),
+                }
             }
-        };
-    }
-
-    entry!(sse, "sse4.1", __m128, 4);
-    entry!(avx2, "avx2", __m256, 2);
-    entry!(avx512, "avx512f", __m512, 1);
+        }
+    };
 }
+simd_isas!(cost_entries);

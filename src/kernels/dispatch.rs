@@ -30,6 +30,25 @@ impl Isa {
     pub const ALL: [Isa; 4] = [Isa::Scalar, Isa::Sse41, Isa::Avx2, Isa::Avx512];
 }
 
+/// The SIMD instruction sets, one row each: the one list every per-ISA entry point and every
+/// dispatch `match` is generated from. A row is `[variant, feature, lanes, groups, lanes8]`: the
+/// [`Isa`] variant, the `target_feature` its entry points are compiled with, its widest
+/// [`Lanes`](super::Lanes) type and how many of them hold a 16-ray packet, and its 8-lane type
+/// (the wide BVH's eight boxes: AVX-512F includes AVX2, whose register holds them).
+/// `simd_isas!(m)` calls macro `m` once with every row; `m` makes the entry points (one module
+/// per row, named after the variant, compiled with its feature) and the `match` over them.
+/// Adding an instruction set is a row here, its `Lanes` implementation, and its detection.
+macro_rules! simd_isas {
+    ($m:ident) => {
+        $m! {
+            [Sse41, "sse4.1", __m128, 4, __m128]
+            [Avx2, "avx2", __m256, 2, __m256]
+            [Avx512, "avx512f", __m512, 1, __m256]
+        }
+    };
+}
+pub(crate) use simd_isas;
+
 /// What the CPU offers, as far as the kernels care.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CpuFeatures {

@@ -19,7 +19,7 @@
 
 use crate::accel::Structures;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
-use crate::kernels::dispatch::{Isa, isa_or_scalar};
+use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
 use crate::kernels::mailbox::Mailbox;
 use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::RayPacket16;
@@ -131,33 +131,59 @@ struct PacketFns<P> {
     occluded: Packet16Fn<P>,
 }
 
-/// The entry points of the ISA in force for records `P` (constant fn pointers: the match is all
-/// this costs per call).
-#[inline]
-fn fns<P: Primitive>() -> PacketFns<P> {
-    match isa_or_scalar() {
+/// A packet call compiled for each SIMD instruction set (one module per row of
+/// [`simd_isas`]: the generic [`packet16`] with its widest lanes, as many register groups as
+/// hold 16 rays), and [`fns`], the entry points of the ISA in force.
+macro_rules! packet_entries {
+    ($([$isa:ident, $feature:literal, $lanes:ty, $groups:literal, $lanes8:ty])*) => {
         #[cfg(target_arch = "x86_64")]
-        Isa::Sse41 => PacketFns {
-            intersect: x86::packet16_sse::<P, false>,
-            occluded: x86::packet16_sse::<P, true>,
-        },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => PacketFns {
-            intersect: x86::packet16_avx2::<P, false>,
-            occluded: x86::packet16_avx2::<P, true>,
-        },
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => PacketFns {
-            intersect: x86::packet16_avx512::<P, false>,
-            occluded: x86::packet16_avx512::<P, true>,
-        },
-        // The scalar lanes need no particular CPU: the generic entry point itself.
-        _ => PacketFns {
-            intersect: packet16::<P, f32, 16, false>,
-            occluded: packet16::<P, f32, 16, true>,
-        },
-    }
+        #[allow(non_snake_case)]
+        mod x86 {
+            $(pub mod $isa {
+                use super::super::*;
+                use std::arch::x86_64::*;
+
+                /// # Safety
+                #[doc = concat!("`", $feature, "` must be available.")]
+                #[target_feature(enable = $feature)]
+                pub unsafe fn packet16<P: Primitive, const ANY: bool>(
+                    s: &Structures,
+                    tris: &[P],
+                    rays: &RayPacket16,
+                    lanes: u32,
+                    opts: Opts,
+                    out: &mut PacketHits,
+                ) -> u32 {
+                    // SAFETY: compiled with the feature, which the caller guarantees.
+                    unsafe {
+                        super::super::packet16::<P, $lanes, $groups, ANY>(
+                            s, tris, rays, lanes, opts, out,
+                        )
+                    }
+                }
+            })*
+        }
+
+        /// The entry points of the ISA in force for records `P` (constant fn pointers: the
+        /// match is all this costs per call).
+        #[inline]
+        fn fns<P: Primitive>() -> PacketFns<P> {
+            match isa_or_scalar() {
+                $(#[cfg(target_arch = "x86_64")]
+                Isa::$isa => PacketFns {
+                    intersect: x86::$isa::packet16::<P, false>,
+                    occluded: x86::$isa::packet16::<P, true>,
+                },)*
+                // The scalar lanes need no particular CPU: the generic entry point itself.
+                _ => PacketFns {
+                    intersect: packet16::<P, f32, 16, false>,
+                    occluded: packet16::<P, f32, 16, true>,
+                },
+            }
+        }
+    };
 }
+simd_isas!(packet_entries);
 
 /// How the active lanes of a packet are traced: as sub-packets of one octant each, and as
 /// single rays.
@@ -279,37 +305,6 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
         }
     }
     blocked
-}
-
-#[cfg(target_arch = "x86_64")]
-mod x86 {
-    use super::*;
-    use std::arch::x86_64::{__m128, __m256, __m512};
-
-    /// The entry point of one ISA: the generic [`packet16`] compiled with its features,
-    /// `$lanes` its register type, `$g` the register groups of a 16-ray packet.
-    macro_rules! instantiate {
-        ($packet16:ident, $feature:literal, $lanes:ty, $g:literal) => {
-            /// # Safety
-            #[doc = concat!("`", $feature, "` must be available.")]
-            #[target_feature(enable = $feature)]
-            pub unsafe fn $packet16<P: Primitive, const ANY: bool>(
-                s: &Structures,
-                tris: &[P],
-                rays: &RayPacket16,
-                lanes: u32,
-                opts: Opts,
-                out: &mut PacketHits,
-            ) -> u32 {
-                // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { packet16::<P, $lanes, $g, ANY>(s, tris, rays, lanes, opts, out) }
-            }
-        };
-    }
-
-    instantiate!(packet16_sse, "sse4.1", __m128, 4);
-    instantiate!(packet16_avx2, "avx2", __m256, 2);
-    instantiate!(packet16_avx512, "avx512f", __m512, 1);
 }
 
 /// `f32::min`: the other operand where one is NaN.

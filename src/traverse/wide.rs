@@ -9,7 +9,7 @@
 //! scalar eight); each ISA's entry point is this code compiled with its features.
 
 use super::KernelHit;
-use crate::kernels::dispatch::{Isa, isa_or_scalar};
+use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
 use crate::kernels::{Lanes, Primitive};
 use crate::ray::Ray;
 use crate::traverse::{SingleRay, stats};
@@ -32,48 +32,45 @@ pub fn trace<P: Primitive, const ANY: bool>(
 
 type WalkFn<P> = unsafe fn(&WideBvh, &[P], &Ray, bool) -> Option<KernelHit>;
 
-/// The entry point of the ISA in force (a constant fn pointer per ISA: the match is all the
-/// dispatch costs per ray).
-#[inline(always)]
-fn walk_fn<P: Primitive, const ANY: bool>() -> WalkFn<P> {
-    match isa_or_scalar() {
+/// The walk compiled for each SIMD instruction set (one module per row of
+/// [`simd_isas`]), and [`walk_fn`], the entry point of the ISA in force.
+macro_rules! walk_entries {
+    ($([$isa:ident, $feature:literal, $lanes:ty, $groups:literal, $lanes8:ty])*) => {
         #[cfg(target_arch = "x86_64")]
-        Isa::Sse41 => x86::walk_sse::<P, ANY>,
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => x86::walk_avx2::<P, ANY>,
-        #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => x86::walk_avx512::<P, ANY>,
-        _ => walk::<P, f32, ANY>,
-    }
-}
+        #[allow(non_snake_case)]
+        mod x86 {
+            $(pub mod $isa {
+                use super::super::*;
+                use std::arch::x86_64::*;
 
-#[cfg(target_arch = "x86_64")]
-mod x86 {
-    use super::*;
-    use std::arch::x86_64::{__m128, __m256};
+                /// # Safety
+                #[doc = concat!("`", $feature, "` must be available.")]
+                #[target_feature(enable = $feature)]
+                pub unsafe fn walk<P: Primitive, const ANY: bool>(
+                    w: &WideBvh,
+                    tris: &[P],
+                    ray: &Ray,
+                    aa: bool,
+                ) -> Option<KernelHit> {
+                    // SAFETY: compiled with the feature, which the caller guarantees.
+                    unsafe { super::super::walk::<P, $lanes8, ANY>(w, tris, ray, aa) }
+                }
+            })*
+        }
 
-    macro_rules! instantiate {
-        ($name:ident, $feature:literal, $lanes:ty) => {
-            /// # Safety
-            #[doc = concat!("`", $feature, "` must be available.")]
-            #[target_feature(enable = $feature)]
-            pub unsafe fn $name<P: Primitive, const ANY: bool>(
-                w: &WideBvh,
-                tris: &[P],
-                ray: &Ray,
-                aa: bool,
-            ) -> Option<KernelHit> {
-                // SAFETY: compiled with the feature, which the caller guarantees.
-                unsafe { walk::<P, $lanes, ANY>(w, tris, ray, aa) }
+        /// The entry point of the ISA in force (a constant fn pointer per ISA: the match is
+        /// all the dispatch costs per ray).
+        #[inline(always)]
+        fn walk_fn<P: Primitive, const ANY: bool>() -> WalkFn<P> {
+            match isa_or_scalar() {
+                $(#[cfg(target_arch = "x86_64")]
+                Isa::$isa => x86::$isa::walk::<P, ANY>,)*
+                _ => walk::<P, f32, ANY>,
             }
-        };
-    }
-
-    instantiate!(walk_sse, "sse4.1", __m128);
-    instantiate!(walk_avx2, "avx2", __m256);
-    // Eight boxes fill an AVX2 register; AVX-512F includes AVX2.
-    instantiate!(walk_avx512, "avx512f", __m256);
+        }
+    };
 }
+simd_isas!(walk_entries);
 
 /// What the box tests need of the ray, per axis: its origin and reciprocal direction, and which
 /// row of a node holds the near planes (minima for a positive direction).
