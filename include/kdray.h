@@ -63,8 +63,8 @@
 
 /**
  * Trace flag: inverse mailboxing on (an addition to the contract). Off by default: on this
- * library's trees it saves 2-4% of the packet-triangle tests and costs 4-10% of the time.
- * Results are the same bit for bit either way.
+ * library's trees it saves few packet-triangle tests and costs more time than they do (the
+ * README's figures). Results are the same bit for bit either way.
  */
 #define KDR_TRACE_MAILBOX 2u
 

@@ -13,8 +13,8 @@ pub mod flags {
     /// over [`MAILBOX`].
     pub const NO_MAILBOX: u32 = 1;
     /// Inverse mailboxing on (`docs/math.md`, section 6): a packet skips triangles it tested in an
-    /// earlier leaf. Off by default because on this library's trees it saves 2-4% of the
-    /// tests and costs 4-10% of the time (README, "Figures"); results are the same bit for bit.
+    /// earlier leaf. Off by default because on this library's trees it saves few tests and costs
+    /// more time than they do (README, "Figures"); results are the same bit for bit.
     pub const MAILBOX: u32 = 2;
     /// Every flag this version knows; other bits are rejected.
     pub const ALL: u32 = NO_MAILBOX | MAILBOX;

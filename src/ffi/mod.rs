@@ -30,8 +30,8 @@ pub const KDR_TRACE_DEFAULT: u32 = 0u32;
 /// keeps its contract meaning and wins over `KDR_TRACE_MAILBOX`.
 pub const KDR_TRACE_NO_MAILBOX: u32 = 1u32;
 /// Trace flag: inverse mailboxing on (an addition to the contract). Off by default: on this
-/// library's trees it saves 2-4% of the packet-triangle tests and costs 4-10% of the time.
-/// Results are the same bit for bit either way.
+/// library's trees it saves few packet-triangle tests and costs more time than they do (the
+/// README's figures). Results are the same bit for bit either way.
 pub const KDR_TRACE_MAILBOX: u32 = 2u32;
 
 // cbindgen cannot evaluate paths, so the constants above are literals; these keep them equal to

@@ -12,10 +12,9 @@
 //!   at the plane and intersected with the hit box of the part of the triangle on that side of
 //!   it (and within the margin beyond it): clipping against the one new plane (f64, rounded outward)
 //!   where the exact build clips against the whole voxel. Over the splits above a node this
-//!   comes close to the exact build's "perfect splits" (Bunny's SAH cost 52.5 against 52.0 with
-//!   the whole voxel at every level; a sliver or a needle is nearly a segment, which one plane
-//!   at a time clips exactly) for less time; without clipping above the small nodes Bunny's
-//!   SAH cost was 6% higher and that of 20,000 needles crossing at a point four times.
+//!   comes close to the exact build's "perfect splits" (a sliver or a needle is nearly a
+//!   segment, which one plane at a time clips exactly) for less time; without clipping the
+//!   trees cost clearly more by the SAH, most on needles (the README's "Build quality").
 //! - Parallel from the root: a node of more than [`PAR_PRIMS`] triangles bins and partitions
 //!   them in chunks on all threads, and subtrees of more than [`PAR_SUBTREE`] are built in
 //!   parallel; below that a subtree runs on one thread over one stack of triangle slots,

@@ -103,7 +103,7 @@ pub unsafe trait Lanes: Copy {
 /// ray), where the branch is well predicted and saves the rest of the test. Wider lanes run the
 /// test to its end branch-free, as the paper's kernel does: whether any of 16 lanes is left
 /// cannot be predicted, and the mispredicted exits cost more than the arithmetic they skip
-/// (measured with the Embree bench: 5-7% less time per packet on Bunny and sponza_column).
+/// (measured with the Embree bench on Bunny and sponza_column).
 ///
 /// # Safety
 /// `L`'s instruction set must be available (see [`Lanes`]).

@@ -545,7 +545,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                     }
                     // A child that is an empty leaf holds nothing to test: not pushed, not
                     // visited (a skipped near child is left as a pop of `e` would leave it).
-                    // Shadow packets, which start among the surfaces, spend 3-5% less.
+                    // Shadow packets, which start among the surfaces, gain most from it.
                     let empty = |i: usize| {
                         let c = &tree.nodes[i];
                         c.is_leaf() && c.count() == 0
