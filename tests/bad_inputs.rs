@@ -581,6 +581,17 @@ fn obj_content_errors_name_the_line_and_what_was_expected() {
             vec!["line 5:", "'//1'", "no position index"],
         ),
         (
+            // Faces are resolved when `o` or `g` ends their object: a vertex defined after
+            // that is out of reach.
+            "face-past-object-end.obj",
+            format!("{tri}f 1 2 4\no next\nv 0 0 1\n").into_bytes(),
+            vec![
+                "line 4:",
+                "position index 4 is out of range",
+                "has 3 positions before line 5, where 'o' ends the object",
+            ],
+        ),
+        (
             "face-past-last.obj",
             format!("{tri}f 1 2 3\nf 1 2 4\n").into_bytes(),
             vec![

@@ -205,9 +205,27 @@ fn scan(reader: &mut impl std::io::BufRead, path: &Path, numbers: bool) -> Resul
         )
     };
     let mut s = Summary::default();
-    // Elements read so far, and the largest positive index seen (with its line), per kind.
+    // Elements read so far, and the largest positive index seen (with its line), per kind, in
+    // the faces not yet resolved: `tobj` resolves an object's faces when an `o` or `g` record
+    // ends it (against the elements read by then), and the last object's at the end.
     let mut count = [0i128; 3];
     let mut ahead = [(0i128, 0usize); 3];
+    let mut pending = false;
+    let resolve = |ahead: &[(i128, usize); 3], count: &[i128; 3], until: &str| {
+        for k in 0..3 {
+            let (i, line) = ahead[k];
+            if i > count[k] {
+                return Err(at(
+                    line,
+                    format!(
+                        "{} index {i} is out of range: the file has {} {}{until}",
+                        KINDS[k], count[k], PLURAL[k]
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    };
     // Vertices with a colour, and the largest 0-based position a face uses, with its line.
     let mut colored = 0i128;
     let mut first_colored_line = 0usize;
@@ -403,6 +421,15 @@ fn scan(reader: &mut impl std::io::BufRead, path: &Path, numbers: bool) -> Resul
                     s.first_face_line = line_no;
                 }
                 s.faces += 1;
+                pending = true;
+            }
+            "o" | "g" if pending => {
+                let until = format!(
+                    " before line {line_no}, where '{keyword}' ends the object whose faces use it"
+                );
+                resolve(&ahead, &count, &until)?;
+                ahead = [(0, 0); 3];
+                pending = false;
             }
             "usemtl" => {
                 // tobj's own reading of the name.
@@ -417,18 +444,7 @@ fn scan(reader: &mut impl std::io::BufRead, path: &Path, numbers: bool) -> Resul
             _ => {}
         }
     }
-    for k in 0..3 {
-        let (i, line) = ahead[k];
-        if i > count[k] {
-            return Err(at(
-                line,
-                format!(
-                    "{} index {i} is out of range: the file has {} {}",
-                    KINDS[k], count[k], PLURAL[k]
-                ),
-            ));
-        }
-    }
+    resolve(&ahead, &count, "")?;
     if colored > 0 && used.0 >= colored {
         return Err(at(
             used.1,
