@@ -256,8 +256,8 @@ typedef struct KdrSceneInfo {
    */
   uint64_t bytes_triangles;
   /**
-   * Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one (the
-   * default; not with `KDRAY_WIDE_BVH=0`).
+   * Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one
+   * (`KDRAY_WIDE_BVH=1`).
    */
   uint64_t bytes_nodes;
   /**
@@ -392,9 +392,9 @@ const char *kdr_isa_name(void);
 
 /**
  * Fills `*options` with the library's defaults (the values documented on each field).
- * `options == NULL` is ignored. Every build also builds the wide BVH that single rays walk,
- * for incoherent rays, unless the environment variable `KDRAY_WIDE_BVH=0` (not a field: it
- * would change the struct's size) turns it off (see the contract, `docs/c-api.md`).
+ * `options == NULL` is ignored. The environment variable `KDRAY_WIDE_BVH=1` (not a field: it
+ * would change the struct's size) makes every build also build the wide BVH that single rays
+ * then walk, for incoherent rays (see the contract, `docs/c-api.md`).
  *
  * # Safety
  * `options` is NULL or points to writable memory for one `KdrBuildOptions`.

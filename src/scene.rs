@@ -104,14 +104,16 @@ pub struct BuildOptions {
     pub quality: BuildQuality,
     /// Also build the wide BVH ([`crate::wide`]) for single rays (and the rays packets and
     /// streams trace one by one): fewer, wider steps per ray, for a path tracer's incoherent
-    /// rays. On by default (or what `KDRAY_WIDE_BVH=0|1` says, for running a test suite or
-    /// program without it). Off, single rays walk the kd-tree: 10-12 bytes per triangle and an
-    /// eighth of the build time less, for programs that trace packets only. Either way every path
-    /// reports the same hits bit for bit.
+    /// rays, at 10-12 more bytes per triangle and an eighth more build time. Off by default (or
+    /// what `KDRAY_WIDE_BVH=0|1` says, for running a test suite or program with it): single rays
+    /// then walk the kd-tree. Either way every path reports the same hits bit for bit on the
+    /// rays the tests aim (shared vertices and edges, grazing rays); the fuzz target still finds
+    /// rays with components near `f32::MAX` or zero-length intervals on which the two structures
+    /// differ, which is why it is not the default yet.
     pub wide_bvh: bool,
 }
 
-/// `KDRAY_WIDE_BVH`: unset, empty or `1` = on, `0` = off; another value is an error that
+/// `KDRAY_WIDE_BVH`: unset, empty or `0` = off, `1` = on; another value is an error that
 /// [`Scene::build`] reports.
 fn wide_bvh_from_env() -> Result<bool> {
     static CHOICE: std::sync::OnceLock<Result<bool>> = std::sync::OnceLock::new();
@@ -119,8 +121,8 @@ fn wide_bvh_from_env() -> Result<bool> {
         .get_or_init(|| {
             let var = std::env::var("KDRAY_WIDE_BVH").unwrap_or_default();
             match var.trim() {
-                "" | "1" => Ok(true),
-                "0" => Ok(false),
+                "" | "0" => Ok(false),
+                "1" => Ok(true),
                 _ => Err(Error::invalid_argument(format!(
                     "KDRAY_WIDE_BVH={var} is not 0 or 1"
                 ))),
@@ -137,7 +139,7 @@ impl Default for BuildOptions {
             threads: 0,
             kd: KdBuildParams::default(),
             quality: BuildQuality::from_env().unwrap_or_default(),
-            wide_bvh: wide_bvh_from_env().unwrap_or(true),
+            wide_bvh: wide_bvh_from_env().unwrap_or_default(),
         }
     }
 }

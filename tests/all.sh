@@ -2,7 +2,7 @@
 # Runs the whole test suite (Rust unit, integration and doc tests, the C test program, the sample
 # renderer's test) once per kernel ISA this CPU can run, forcing the dispatch with KDRAY_ISA; then
 # the unit and integration tests once more on the FAST kd-tree build (KDRAY_BUILD_QUALITY=fast),
-# and once more without the wide BVH (KDRAY_WIDE_BVH=0: single rays through the kd-tree).
+# and once more with the wide BVH (KDRAY_WIDE_BVH=1: single rays through it).
 # Usage: bash tests/all.sh [extra cargo test args]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -36,11 +36,11 @@ done
 # program and the renderer too, through kdr_build_options_init): both builds must pass them all.
 echo "=== KDRAY_BUILD_QUALITY=fast ==="
 KDRAY_BUILD_QUALITY=fast cargo test --lib --bins --tests "$@"
-# And once with single rays through the kd-tree (the wide BVH off), the other structure a scene
-# may be built with: every path must give the same hits on it too.
-echo "=== KDRAY_WIDE_BVH=0 ==="
-KDRAY_WIDE_BVH=0 cargo test --lib --bins --tests "$@"
-echo "tests/all.sh: all suites passed for: $isas, on the FAST build and without the wide BVH"
+# And once with the wide BVH for single rays (KDRAY_WIDE_BVH=1), the other structure a scene
+# may be built with: every path must give the same hits with it too.
+echo "=== KDRAY_WIDE_BVH=1 ==="
+KDRAY_WIDE_BVH=1 cargo test --lib --bins --tests "$@"
+echo "tests/all.sh: all suites passed for: $isas, on the FAST build and with the wide BVH"
 if [ -s "$skipped" ]; then
   echo "tests/all.sh: $(wc -l < "$skipped") scene-dependent test runs SKIPPED (not counted above as tested):"
   sort "$skipped" | uniq -c

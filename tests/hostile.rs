@@ -77,7 +77,7 @@ pub fn huge_over_tiny(huge: usize, tiny: usize, rng: &mut Rng) -> Vec<Mesh> {
 
 /// Bytes of the whole scene per triangle at most (`SceneInfo::bytes_total`; the meshes here are
 /// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle), with
-/// the kd-tree alone (`wide_bvh: false`) and with the wide BVH beside it (the default: its nodes
+/// the kd-tree alone (`wide_bvh: false`, the default) and with the wide BVH beside it (its nodes
 /// cost 1-12 more; measured at most 153, on the needles).
 const MAX_BYTES_PER_TRIANGLE: f64 = 150.0;
 const MAX_BYTES_PER_TRIANGLE_WIDE: f64 = 160.0;

@@ -1,4 +1,4 @@
-//! The wide BVH for single rays (`BuildOptions::wide_bvh`, the default): its walk never loses a hit the kernel
+//! The wide BVH for single rays (`BuildOptions::wide_bvh`): its walk never loses a hit the kernel
 //! reports. For every ray aimed at a vertex, an edge midpoint or a centroid of every triangle
 //! (plus axis-parallel, grazing and random rays), `intersect1` returns exactly what testing every
 //! triangle with the same kernel returns, and `occluded1` agrees; so do packets and streams,
@@ -178,10 +178,10 @@ fn the_environment_switches_it_on_and_a_bad_value_fails_the_build() {
         return;
     }
     for (value, want) in [
-        (None, "child: wide_bvh=true"),
+        (None, "child: wide_bvh=false"),
         (Some("1"), "child: wide_bvh=true"),
         (Some("0"), "child: wide_bvh=false"),
-        (Some(""), "child: wide_bvh=true"),
+        (Some(""), "child: wide_bvh=false"),
         (
             Some("yes"),
             "child: InvalidArgument KDRAY_WIDE_BVH=yes is not 0 or 1",

@@ -36,9 +36,9 @@ pub extern "C" fn kdr_isa_name() -> *const c_char {
 }
 
 /// Fills `*options` with the library's defaults (the values documented on each field).
-/// `options == NULL` is ignored. Every build also builds the wide BVH that single rays walk,
-/// for incoherent rays, unless the environment variable `KDRAY_WIDE_BVH=0` (not a field: it
-/// would change the struct's size) turns it off (see the contract, `docs/c-api.md`).
+/// `options == NULL` is ignored. The environment variable `KDRAY_WIDE_BVH=1` (not a field: it
+/// would change the struct's size) makes every build also build the wide BVH that single rays
+/// then walk, for incoherent rays (see the contract, `docs/c-api.md`).
 ///
 /// # Safety
 /// `options` is NULL or points to writable memory for one `KdrBuildOptions`.

@@ -184,8 +184,8 @@ pub struct KdrSceneInfo {
     /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
     /// for WATERTIGHT and MOLLER_TRUMBORE.
     pub bytes_triangles: u64,
-    /// Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one (the
-    /// default; not with `KDRAY_WIDE_BVH=0`).
+    /// Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one
+    /// (`KDRAY_WIDE_BVH=1`).
     pub bytes_nodes: u64,
     /// Bytes of the leaves' triangle references.
     pub bytes_references: u64,

@@ -78,9 +78,6 @@ struct BoxRay {
     org: [f32; 3],
     inv: [f32; 3],
     near_row: [usize; 3],
-    /// A reciprocal is infinite (a subnormal direction component): its slabs' distances may be
-    /// NaN and bound nothing, so even an unused slot's empty box may pass the test.
-    unbounded: bool,
 }
 
 impl BoxRay {
@@ -99,7 +96,6 @@ impl BoxRay {
         });
         BoxRay {
             org: ray.org,
-            unbounded: inv.iter().any(|i| i.is_infinite()),
             inv,
             // 1 / -0 is -inf: the sign bit decides, as it does for the packets.
             near_row: [0, 1, 2].map(|a| if inv[a].is_sign_negative() { 3 + a } else { a }),
@@ -148,9 +144,10 @@ unsafe fn walk<P: Primitive, L: Lanes, const ANY: bool>(
             let n = &w.nodes[node.word as usize];
             // SAFETY: under the caller's ISA contract.
             let mut entered = unsafe { enter::<L>(n, &br, ray.tnear, r.hit.t) };
-            if br.unbounded {
-                entered.bits &= n.used_slots();
-            }
+            // A slab whose distances are NaN bounds nothing (see `enter`), so an unused slot's
+            // empty box may pass where all three are: a subnormal direction component (an
+            // infinite reciprocal), or overflow far from the origin.
+            entered.bits &= n.used_slots();
             if let Some(next) = order::<P, ANY>(w, tris, n, &entered, &mut stack, &mut sp) {
                 node = next;
                 continue;

@@ -64,8 +64,15 @@ impl WideBvh {
         let bins = &tree.bins;
         // About one wide node per six leaves; reserved generously, then trimmed.
         let mut nodes = try_vec::<WideNode>(bins.len() / 8 + 1, "wide BVH nodes")?;
-        let root = match bins[tree.root as usize].kind {
-            BinKind::Leaf(l) => l,
+        let root = &bins[tree.root as usize];
+        let root = match root.kind {
+            // A scene of one leaf still gets a node: every ray is tested against the scene's
+            // box before any triangle, as the kd walks clip it to theirs. A ray far outside
+            // (huge coordinates) can pass a hit test by overflow, and the paths must agree.
+            BinKind::Leaf(l) => {
+                nodes.push(WideNode::new(&[root.bounds], &[l]));
+                Child::node(0)
+            }
             BinKind::Inner(..) => collapse(bins, tree.root, &mut nodes),
         };
         // A copy that cannot be had just keeps the room.
@@ -219,6 +226,20 @@ mod tests {
             (b.bvh.nodes, b.bvh.root, b.order)
         };
         assert_eq!(on(1), on(3));
+    }
+
+    #[test]
+    fn used_slots_are_the_slots_not_empty() {
+        for pattern in 0..256u32 {
+            let mut n = WideNode::EMPTY;
+            for s in 0..WIDTH {
+                if pattern >> s & 1 == 1 {
+                    // Every kind a used slot can have: a node (0) and counts 1..=MAX_LEAF.
+                    n.kind[s] = [0, 1, 2, 0x7F, 0x80 - 1][s % 5];
+                }
+            }
+            assert_eq!(n.used_slots(), pattern);
+        }
     }
 
     #[test]

@@ -67,9 +67,16 @@ impl WideNode {
         n
     }
 
-    /// A bit per slot in use.
+    /// A bit per slot in use (slot 0 in bit 0): a handful of integer operations on the eight
+    /// kind bytes at once, cheap enough for every node a ray visits.
+    #[inline(always)]
     pub fn used_slots(&self) -> u32 {
-        (0..WIDTH).fold(0, |b, s| b | ((!self.child(s).is_empty() as u32) << s))
+        const LOW7: u64 = 0x7F7F_7F7F_7F7F_7F7F;
+        // Unused slots' bytes (0xFF) become 0; every other byte gets its high bit set.
+        let x = !u64::from_le_bytes(self.kind);
+        let high = (((x & LOW7) + LOW7) | x) & !LOW7;
+        // The eight high bits gathered into one byte.
+        ((high >> 7).wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32
     }
 
     #[inline(always)]
