@@ -37,5 +37,6 @@ pub mod wide;
 pub use error::{Error, ErrorKind, Result};
 pub use geometry::Mesh;
 pub use offset::offset_ray_origin;
-pub use ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
+pub use ray::{Candidate, Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
 pub use scene::{BuildOptions, BuildQuality, Intersector, Scene, SceneInfo};
+pub use traverse::hooks::Filter;

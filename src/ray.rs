@@ -20,6 +20,72 @@ pub mod flags {
     pub const ALL: u32 = NO_MAILBOX | MAILBOX;
 }
 
+/// What a trace call is told besides its rays (`KdrTraceArgs` in C): its [`flags`] and its ray
+/// mask. A mesh whose mask ([`crate::Scene::set_mesh_mask`]) shares no bit with `mask` is
+/// invisible to the call's rays. A plain `u32` converts to the flags with every mask bit set, so
+/// `scene.intersect1(&ray, 0)` traces with the defaults.
+///
+/// ```
+/// use kdray::{TraceArgs, flags};
+/// assert_eq!(TraceArgs::from(flags::MAILBOX), TraceArgs { flags: flags::MAILBOX, mask: !0 });
+/// assert_eq!(TraceArgs::default().with_mask(2).mask, 2);
+/// ```
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct TraceArgs {
+    /// [`flags`] bits; unknown bits are an error.
+    pub flags: u32,
+    /// The rays' visibility mask: all bits by default.
+    pub mask: u32,
+}
+
+impl TraceArgs {
+    /// The same arguments with ray mask `mask`.
+    pub fn with_mask(self, mask: u32) -> TraceArgs {
+        TraceArgs { mask, ..self }
+    }
+}
+
+impl Default for TraceArgs {
+    fn default() -> Self {
+        TraceArgs {
+            flags: flags::DEFAULT,
+            mask: !0,
+        }
+    }
+}
+
+impl From<u32> for TraceArgs {
+    fn from(flags: u32) -> Self {
+        TraceArgs { flags, mask: !0 }
+    }
+}
+
+/// A hit a trace call found and has not yet taken, as an intersection filter sees it
+/// (`KdrCandidate` in C; [`crate::Scene::set_mesh_filter`]): the filter of the triangle's mesh
+/// decides whether the ray takes it (in an occlusion call: whether it blocks the ray) or goes on
+/// as if the triangle were not there.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Candidate {
+    /// The ray's origin and direction, as the call was given them.
+    pub org: [f32; 3],
+    /// Distance of the hit along the ray.
+    pub t: f32,
+    pub dir: [f32; 3],
+    /// Barycentrics of the hit, as [`Hit::u`] and [`Hit::v`].
+    pub u: f32,
+    pub v: f32,
+    /// The triangle within its mesh, and the mesh.
+    pub prim_id: u32,
+    pub geom_id: u32,
+    /// Which ray of the call: 0 for a single ray, the lane (0-15) of a packet, the index in a
+    /// stream.
+    pub ray_index: u64,
+    /// 1 in an occlusion call, 0 in a closest-hit call.
+    pub occlusion: u32,
+}
+
 /// A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).
 /// `dir` need not be normalised: `t` is in units of its length.
 #[repr(C)]

@@ -9,7 +9,8 @@ use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
 use crate::kernels::intersector::{Records, records_for, with_records};
 use crate::kernels::{NO_HIT, Primitive};
-use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, flags};
+use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
+use crate::traverse::hooks::{Filter, Hooks, MeshHooks, NoHooks};
 use crate::traverse::{self, packet, stream};
 use crate::wide::WideBvh;
 use glam::Vec3;
@@ -281,6 +282,21 @@ impl Accel {
     }
 }
 
+/// `$body` with `$h` bound to the hooks a call on `$scene` with ray mask `$mask` needs
+/// ([`MeshHooks::for_call`]): [`NoHooks`] when no mesh has a filter or is hidden from the rays,
+/// so that such calls run the traversal compiled without them.
+macro_rules! with_hooks {
+    ($scene:expr, $mask:expr, $occlusion:expr, $h:ident => $body:expr) => {
+        match $scene.hooks.for_call($mask, $occlusion) {
+            None => {
+                let $h = NoHooks;
+                $body
+            }
+            Some($h) => $body,
+        }
+    };
+}
+
 /// A scene: meshes, and once built, the acceleration structure over them.
 ///
 /// Add meshes, [`build`](Scene::build), then trace: a built scene is immutable (`&self`) and may
@@ -312,6 +328,8 @@ impl Accel {
 pub struct Scene {
     meshes: Vec<Mesh>,
     accel: Option<Accel>,
+    /// Read at trace time: setting them leaves a built scene built.
+    hooks: MeshHooks,
 }
 
 impl Scene {
@@ -412,6 +430,83 @@ impl Scene {
         mesh.set_vertices_strided(vertices, vertex_count, stride)?;
         self.accel = None;
         Ok(())
+    }
+
+    /// Sets the visibility mask of mesh `geom_id` (every bit by default): a ray of a call whose
+    /// mask ([`TraceArgs::mask`]) shares no bit with it goes through the mesh as if it were not
+    /// there, in every path. A built scene stays built. An unknown id is
+    /// [`ErrorKind::InvalidArgument`].
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene, TraceArgs};
+    /// let tri = |z: f32| Mesh::new(&[[0.0, 0.0, z], [1.0, 0.0, z], [0.0, 1.0, z]], &[[0, 1, 2]]);
+    /// let mut scene = Scene::new();
+    /// let near = scene.add_mesh(tri(1.0)?)?;
+    /// let far = scene.add_mesh(tri(2.0)?)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// scene.set_mesh_mask(near, 0b10)?; // e.g. seen by shadow rays only
+    /// let ray = Ray::new([0.25, 0.25, 0.0], [0.0, 0.0, 1.0]);
+    /// assert_eq!(scene.intersect1(&ray, 0)?.geom_id, near);
+    /// assert_eq!(scene.intersect1(&ray, TraceArgs::default().with_mask(0b01))?.geom_id, far);
+    /// assert!(scene.set_mesh_mask(7, 1).is_err());
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
+    pub fn set_mesh_mask(&mut self, geom_id: u32, mask: u32) -> Result<()> {
+        self.check_mesh(geom_id)?;
+        self.hooks.set_mask(geom_id, mask)
+    }
+
+    /// The visibility mask of mesh `geom_id` ([`Scene::set_mesh_mask`]).
+    pub fn mesh_mask(&self, geom_id: u32) -> Result<u32> {
+        self.check_mesh(geom_id)?;
+        Ok(self.hooks.mask(geom_id))
+    }
+
+    /// Sets (or with `None` removes) the intersection filter of mesh `geom_id`: every hit a
+    /// trace call finds on the mesh, before the ray takes it, is given to `filter` as a
+    /// [`Candidate`](crate::Candidate); `false` rejects it (the traversal goes on as if the
+    /// triangle were not there), `true` takes it (in an occlusion call: the ray is blocked).
+    /// Every path calls it: single rays, packets (`ray_index` = lane), streams (`ray_index` =
+    /// index), closest hit and occlusion. A candidate is a hit closer than the ray's closest
+    /// so far: a filter that rejects every hit sees every triangle the ray crosses (all hits
+    /// along a ray), possibly one more than once (a triangle in several cells of the kd-tree).
+    /// It runs on the tracing thread, from any number of threads at once, and may trace the
+    /// scene but not change it. A built scene stays built. An unknown id is
+    /// [`ErrorKind::InvalidArgument`].
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene};
+    /// use std::sync::Arc;
+    /// let quad = Mesh::new(
+    ///     &[[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 1.0, 1.0]],
+    ///     &[[0, 1, 2], [0, 2, 3]],
+    /// )?;
+    /// let mut scene = Scene::new();
+    /// let id = scene.add_mesh(quad)?;
+    /// scene.build(&BuildOptions::default())?;
+    /// // An alpha cut-out: the half of the quad with x > 0.5 is transparent.
+    /// scene.set_mesh_filter(id, Some(Arc::new(|c: &kdray::Candidate| {
+    ///     c.org[0] + c.t * c.dir[0] <= 0.5
+    /// })))?;
+    /// let down = |x: f32| Ray::new([x, 0.3, 0.0], [0.0, 0.0, 1.0]);
+    /// assert!(scene.intersect1(&down(0.25), 0)?.is_hit());
+    /// assert!(!scene.intersect1(&down(0.75), 0)?.is_hit());
+    /// assert!(!scene.occluded1(&down(0.75), 0)?);
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
+    pub fn set_mesh_filter(&mut self, geom_id: u32, filter: Option<Filter>) -> Result<()> {
+        self.check_mesh(geom_id)?;
+        self.hooks.set_filter(geom_id, filter)
+    }
+
+    fn check_mesh(&self, geom_id: u32) -> Result<()> {
+        if (geom_id as usize) < self.meshes.len() {
+            return Ok(());
+        }
+        Err(Error::invalid_argument(format!(
+            "geom_id {geom_id} is not a mesh (the scene has {})",
+            self.meshes.len()
+        )))
     }
 
     /// The meshes, indexed by their id.
@@ -557,10 +652,11 @@ impl Scene {
     /// assert_eq!(scene.intersect1(&r, 0)?.geom_id, INVALID_ID);
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    pub fn intersect1(&self, ray: &Ray, trace_flags: u32) -> Result<Hit> {
+    pub fn intersect1(&self, ray: &Ray, args: impl Into<TraceArgs>) -> Result<Hit> {
+        let args = args.into();
         let a = self.accel()?;
-        check_flags(trace_flags)?;
-        Ok(a.intersect1(ray))
+        check_flags(args.flags)?;
+        Ok(with_hooks!(self, args.mask, false, h => a.intersect1(ray, h)))
     }
 
     /// Whether anything lies on the ray within `[tnear, tfar]` (any hit, the cheaper query for
@@ -575,10 +671,11 @@ impl Scene {
     /// assert!(!scene.occluded1(&Ray::new([0.9, 0.9, -1.0], [0.0, 0.0, 1.0]), 0)?);
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    pub fn occluded1(&self, ray: &Ray, trace_flags: u32) -> Result<bool> {
+    pub fn occluded1(&self, ray: &Ray, args: impl Into<TraceArgs>) -> Result<bool> {
+        let args = args.into();
         let a = self.accel()?;
-        check_flags(trace_flags)?;
-        Ok(a.occluded1(ray))
+        check_flags(args.flags)?;
+        Ok(with_hooks!(self, args.mask, true, h => a.occluded1(ray, h)))
     }
 
     /// 16 rays; lanes with `valid[i] == false` are neither read nor written. Each active lane
@@ -610,16 +707,19 @@ impl Scene {
         valid: &[bool; 16],
         rays: &RayPacket16,
         hits: &mut HitPacket16,
-        trace_flags: u32,
+        args: impl Into<TraceArgs>,
     ) -> Result<()> {
+        let args = args.into();
         let a = self.accel()?;
-        check_flags(trace_flags)?;
+        check_flags(args.flags)?;
         let lanes = lane_bits(valid);
-        let opts = a.opts(trace_flags);
+        let opts = a.opts(args.flags);
         // One match for the whole packet: the write-back then knows the record type.
         with_prims!(a, p => {
             let mut h = packet::PacketHits::default();
-            packet::intersect16(&a.structures, p, rays, lanes, opts, &mut h);
+            with_hooks!(self, args.mask, false, hk => {
+                packet::intersect16(&a.structures, p, rays, lanes, opts, hk, &mut h)
+            });
             write_back(p, &h, lanes, hits);
         });
         Ok(())
@@ -646,13 +746,16 @@ impl Scene {
         valid: &[bool; 16],
         rays: &RayPacket16,
         occluded: &mut [bool; 16],
-        trace_flags: u32,
+        args: impl Into<TraceArgs>,
     ) -> Result<()> {
+        let args = args.into();
         let a = self.accel()?;
-        check_flags(trace_flags)?;
+        check_flags(args.flags)?;
         let lanes = lane_bits(valid);
-        let opts = a.opts(trace_flags);
-        let blocked = with_prims!(a, p => packet::occluded16(&a.structures, p, rays, lanes, opts));
+        let opts = a.opts(args.flags);
+        let blocked = with_prims!(a, p => with_hooks!(self, args.mask, true, h => {
+            packet::occluded16(&a.structures, p, rays, lanes, opts, h)
+        }));
         for i in (0..16).filter(|&i| valid[i]) {
             occluded[i] = blocked & (1 << i) != 0;
         }
@@ -677,18 +780,26 @@ impl Scene {
     /// assert!(scene.intersect_stream(&rays, &mut hits[..10], 0).is_err());
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    pub fn intersect_stream(&self, rays: &[Ray], hits: &mut [Hit], trace_flags: u32) -> Result<()> {
+    pub fn intersect_stream(
+        &self,
+        rays: &[Ray],
+        hits: &mut [Hit],
+        args: impl Into<TraceArgs>,
+    ) -> Result<()> {
+        let args = args.into();
         let a = self.accel()?;
-        check_flags(trace_flags)?;
+        check_flags(args.flags)?;
         check_lengths(rays.len(), hits.len())?;
-        let opts = a.opts(trace_flags);
+        let opts = a.opts(args.flags);
         let emit = &mut |i: usize, h: Option<traverse::KernelHit>| {
             hits[i] = match h {
                 Some((t, u, v, id)) => a.hit_record(t, u, v, id),
                 None => Hit::MISS,
             }
         };
-        with_prims!(a, p => stream::intersect(&a.structures, p, rays, opts, emit));
+        with_prims!(a, p => with_hooks!(self, args.mask, false, h => {
+            stream::intersect(&a.structures, p, rays, opts, h, emit)
+        }));
         Ok(())
     }
 
@@ -712,14 +823,29 @@ impl Scene {
         &self,
         rays: &[Ray],
         occluded: &mut [bool],
-        trace_flags: u32,
+        args: impl Into<TraceArgs>,
+    ) -> Result<()> {
+        self.occluded_stream_from(rays, occluded, args.into(), 0)
+    }
+
+    /// As [`Scene::occluded_stream`], for the part of a longer stream that starts at its ray
+    /// `first` (the index filters are told is `first + i`).
+    #[doc(hidden)]
+    pub fn occluded_stream_from(
+        &self,
+        rays: &[Ray],
+        occluded: &mut [bool],
+        args: TraceArgs,
+        first: usize,
     ) -> Result<()> {
         let a = self.accel()?;
-        check_flags(trace_flags)?;
+        check_flags(args.flags)?;
         check_lengths(rays.len(), occluded.len())?;
-        let opts = a.opts(trace_flags);
+        let opts = a.opts(args.flags);
         let emit = &mut |i: usize, o: bool| occluded[i] = o;
-        with_prims!(a, p => stream::occluded(&a.structures, p, rays, opts, emit));
+        with_prims!(a, p => with_hooks!(self, args.mask, true, h => {
+            stream::occluded(&a.structures, p, rays, opts, h.based(first), emit)
+        }));
         Ok(())
     }
 }
@@ -780,18 +906,20 @@ fn check_lengths(rays: usize, out: usize) -> Result<()> {
 
 impl Accel {
     #[inline]
-    pub(crate) fn intersect1(&self, ray: &Ray) -> Hit {
+    pub(crate) fn intersect1<H: Hooks>(&self, ray: &Ray, hooks: H) -> Hit {
         let aa = self.options.axis_aligned_path;
-        match with_prims!(self, p => traverse::trace1::<_, false>(&self.structures, p, ray, aa)) {
+        let s = &self.structures;
+        match with_prims!(self, p => traverse::trace1::<_, H, false>(s, p, ray, aa, hooks)) {
             Some((t, u, v, id)) => self.hit_record(t, u, v, id),
             None => Hit::MISS,
         }
     }
 
     #[inline]
-    pub(crate) fn occluded1(&self, ray: &Ray) -> bool {
+    pub(crate) fn occluded1<H: Hooks>(&self, ray: &Ray, hooks: H) -> bool {
         let aa = self.options.axis_aligned_path;
-        with_prims!(self, p => traverse::trace1::<_, true>(&self.structures, p, ray, aa)).is_some()
+        let s = &self.structures;
+        with_prims!(self, p => traverse::trace1::<_, H, true>(s, p, ray, aa, hooks)).is_some()
     }
 
     /// The traversal switches for a call with `trace_flags` (already checked).

@@ -1,6 +1,7 @@
 //! Traversal: single rays (through the kd-tree, or the wide BVH when the scene has one), 16-ray
 //! packets (the kd-tree), and streams that gather rays into packets.
 
+pub mod hooks;
 pub mod packet;
 pub mod single;
 pub mod stats;
@@ -10,6 +11,7 @@ pub mod wide;
 use crate::accel::Structures;
 use crate::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
+use hooks::Hooks;
 use stats as counters;
 
 /// A single ray's kernel hit: `(t, u, v, record index)`.
@@ -17,30 +19,33 @@ pub type KernelHit = (f32, f32, f32, u32);
 
 /// One ray through the structure the scene has for single rays: its wide BVH when it was built
 /// with one ([`crate::BuildOptions::wide_bvh`]), else the kd-tree. With `ANY`, the first hit found.
+/// `hooks` are asked before each hit is taken, the ray numbered lane 0 of their block.
 #[inline]
-pub fn trace1<P: Primitive, const ANY: bool>(
+pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
     s: &Structures,
     tris: &[P],
     ray: &Ray,
     axis_aligned_path: bool,
+    hooks: H,
 ) -> Option<KernelHit> {
     match &s.wide {
-        Some(w) => wide::trace::<P, ANY>(w, tris, ray, axis_aligned_path),
-        None => single::trace::<P, ANY>(&s.kd, tris, ray, axis_aligned_path),
+        Some(w) => wide::trace::<P, H, ANY>(w, tris, ray, axis_aligned_path, hooks),
+        None => single::trace::<P, H, ANY>(&s.kd, tris, ray, axis_aligned_path, hooks),
     }
 }
 
 /// A single ray as the kernels see it: one lane, the test's per-ray precomputation, and the
-/// running hit (from `tfar`, no triangle yet).
-pub(crate) struct SingleRay<P: Primitive> {
+/// running hit (from `tfar`, no triangle yet), and the hooks asked before a hit is taken.
+pub(crate) struct SingleRay<P: Primitive, H: Hooks> {
     pub lanes: RayLanes<f32>,
     pub pre: P::RayPre<f32>,
     pub hit: HitLanes<f32>,
+    pub hooks: H,
 }
 
-impl<P: Primitive> SingleRay<P> {
+impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     #[inline(always)]
-    pub fn new(ray: &Ray) -> SingleRay<P> {
+    pub fn new(ray: &Ray, hooks: H) -> SingleRay<P, H> {
         let lanes = RayLanes {
             org: ray.org,
             dir: ray.dir,
@@ -56,6 +61,7 @@ impl<P: Primitive> SingleRay<P> {
                 v: 0.0,
                 id: NO_HIT,
             },
+            hooks,
         }
     }
 
@@ -72,13 +78,16 @@ impl<P: Primitive> SingleRay<P> {
             counters::bump(|s| s.single_tests += 1);
             // SAFETY: the scalar lanes need no particular CPU.
             let m = unsafe {
-                tris[p as usize].intersect::<f32, false>(
+                hooks::test::<P, f32, H, false>(
+                    &tris[p as usize],
                     p,
                     &self.lanes,
                     &self.pre,
                     &mut self.hit,
                     true,
                     aa,
+                    &self.hooks,
+                    0,
                 )
             };
             if ANY && m {

@@ -23,6 +23,7 @@ use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
 use crate::kernels::mailbox::Mailbox;
 use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::RayPacket16;
+use crate::traverse::hooks::{self, Hooks};
 use crate::traverse::{single, stats};
 use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -124,11 +125,12 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
 
 /// A whole packet call under one ISA ([`packet16`]): the hits of the lanes `lanes` into the
 /// `PacketHits`, or (with `ANY`) the lanes blocked.
-type Packet16Fn<P> = unsafe fn(&Structures, &[P], &RayPacket16, u32, Opts, &mut PacketHits) -> u32;
+type Packet16Fn<P, H> =
+    unsafe fn(&Structures, &[P], &RayPacket16, u32, Opts, H, &mut PacketHits) -> u32;
 
-struct PacketFns<P> {
-    intersect: Packet16Fn<P>,
-    occluded: Packet16Fn<P>,
+struct PacketFns<P, H> {
+    intersect: Packet16Fn<P, H>,
+    occluded: Packet16Fn<P, H>,
 }
 
 /// A packet call compiled for each SIMD instruction set (one module per row of
@@ -146,18 +148,19 @@ macro_rules! packet_entries {
                 /// # Safety
                 #[doc = concat!("`", $feature, "` must be available.")]
                 #[target_feature(enable = $feature)]
-                pub unsafe fn packet16<P: Primitive, const ANY: bool>(
+                pub unsafe fn packet16<P: Primitive, H: Hooks, const ANY: bool>(
                     s: &Structures,
                     tris: &[P],
                     rays: &RayPacket16,
                     lanes: u32,
                     opts: Opts,
+                    hooks: H,
                     out: &mut PacketHits,
                 ) -> u32 {
                     // SAFETY: compiled with the feature, which the caller guarantees.
                     unsafe {
-                        super::super::packet16::<P, $lanes, $groups, ANY>(
-                            s, tris, rays, lanes, opts, out,
+                        super::super::packet16::<P, $lanes, $groups, H, ANY>(
+                            s, tris, rays, lanes, opts, hooks, out,
                         )
                     }
                 }
@@ -167,17 +170,17 @@ macro_rules! packet_entries {
         /// The entry points of the ISA in force for records `P` (constant fn pointers: the
         /// match is all this costs per call).
         #[inline]
-        fn fns<P: Primitive>() -> PacketFns<P> {
+        fn fns<P: Primitive, H: Hooks>() -> PacketFns<P, H> {
             match isa_or_scalar() {
                 $(#[cfg(target_arch = "x86_64")]
                 Isa::$isa => PacketFns {
-                    intersect: x86::$isa::packet16::<P, false>,
-                    occluded: x86::$isa::packet16::<P, true>,
+                    intersect: x86::$isa::packet16::<P, H, false>,
+                    occluded: x86::$isa::packet16::<P, H, true>,
                 },)*
                 // The scalar lanes need no particular CPU: the generic entry point itself.
                 _ => PacketFns {
-                    intersect: packet16::<P, f32, 16, false>,
-                    occluded: packet16::<P, f32, 16, true>,
+                    intersect: packet16::<P, f32, 16, H, false>,
+                    occluded: packet16::<P, f32, 16, H, true>,
                 },
             }
         }
@@ -232,33 +235,36 @@ fn by_octant(p: &Prepared) -> Octants {
 }
 
 /// Closest hits of the lanes `lanes` of `rays` into `out`, whose other lanes are left as they
-/// are (misses, from `PacketHits::default`).
+/// are (misses, from `PacketHits::default`). `hooks` are asked before each hit is taken, lane i
+/// numbered i in their block.
 #[inline(always)]
-pub fn intersect16<P: Primitive>(
+pub fn intersect16<P: Primitive, H: Hooks>(
     s: &Structures,
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts,
+    hooks: H,
     out: &mut PacketHits,
 ) {
     // SAFETY: `fns` only hands out an ISA's entry points once dispatch has verified that this
     // CPU has it.
-    unsafe { (fns::<P>().intersect)(s, tris, rays, lanes, opts, out) };
+    unsafe { (fns::<P, H>().intersect)(s, tris, rays, lanes, opts, hooks, out) };
 }
 
 /// Which of the lanes `lanes` of `rays` are blocked (bit i = lane i).
 #[inline(always)]
-pub fn occluded16<P: Primitive>(
+pub fn occluded16<P: Primitive, H: Hooks>(
     s: &Structures,
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts,
+    hooks: H,
 ) -> u32 {
     let mut out = PacketHits::default();
     // SAFETY: as in `intersect16`.
-    unsafe { (fns::<P>().occluded)(s, tris, rays, lanes, opts, &mut out) }
+    unsafe { (fns::<P, H>().occluded)(s, tris, rays, lanes, opts, hooks, &mut out) }
 }
 
 /// A whole packet call, generic over the lanes: the rays prepared, traced by octant, and the
@@ -268,12 +274,13 @@ pub fn occluded16<P: Primitive>(
 /// # Safety
 /// `L`'s instruction set must be available and `G * L::WIDTH == 16`.
 #[inline(always)]
-unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
+unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: bool>(
     s: &Structures,
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts,
+    hooks: H,
     out: &mut PacketHits,
 ) -> u32 {
     let mut p = Prepared::EMPTY;
@@ -290,12 +297,14 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     for &lanes in &packets[..count] {
         // SAFETY: under the caller's ISA contract; `lanes` is a subset of `p.active` sharing
         // one octant.
-        blocked |= unsafe { trace::<P, L, G, ANY>(&s.kd, tris, rays, &p, lanes, out, opts) };
+        blocked |=
+            unsafe { trace::<P, L, G, H, ANY>(&s.kd, tris, rays, &p, lanes, out, opts, hooks) };
     }
     while singles != 0 {
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
-        let h = super::trace1::<P, ANY>(s, tris, &rays.get(i), opts.axis_aligned_path);
+        let aa = opts.axis_aligned_path;
+        let h = super::trace1::<P, H, ANY>(s, tris, &rays.get(i), aa, hooks.based(i));
         if let Some((t, u, v, id)) = h {
             if ANY {
                 blocked |= 1 << i;
@@ -417,7 +426,8 @@ struct Entry<L, const G: usize> {
 /// `L`'s instruction set must be available and `G * L::WIDTH == 16`; `active` is a subset of
 /// `p.active` whose lanes share one octant.
 #[inline(always)]
-unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
+#[allow(clippy::too_many_arguments)]
+unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
     packet: &RayPacket16,
@@ -425,6 +435,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
     mut active: u32,
     out: &mut PacketHits,
     opts: Opts,
+    hooks: H,
 ) -> u32 {
     debug_assert_eq!(G * L::WIDTH, 16);
     debug_assert_eq!(active & !p.active, 0);
@@ -595,13 +606,16 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, const ANY: bool>(
                     let tri = &tris[prim as usize];
                     let mut hits = 0u32;
                     for g in 0..G {
-                        let m = tri.intersect::<L, ANY>(
+                        let m = hooks::test::<P, L, H, ANY>(
+                            tri,
                             prim,
                             &rays[g],
                             &pre[g],
                             &mut hit[g],
                             tm[g],
                             opts.axis_aligned_path,
+                            &hooks,
+                            (g * w) as u32,
                         );
                         if ANY {
                             hits |= L::mask_bits(m) << (g * w);

@@ -4,19 +4,20 @@
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::{NO_HIT, Primitive};
 use crate::ray::Ray;
-use crate::traverse::{SingleRay, stats};
+use crate::traverse::{SingleRay, hooks::Hooks, stats};
 use glam::Vec3;
 use std::mem::MaybeUninit;
 
 /// A single ray's closest hit: `(t, u, v, record index)`, or `None`.
 /// With `ANY`, stops at the first hit found (occlusion); `t`, `u`, `v` are then that hit's.
-/// An invalid ray ([`Ray::is_valid`]) misses.
+/// An invalid ray ([`Ray::is_valid`]) misses. `hooks` are asked before each hit is taken.
 #[inline]
-pub fn trace<P: Primitive, const ANY: bool>(
+pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
     ray: &Ray,
     axis_aligned_path: bool,
+    hooks: H,
 ) -> Option<(f32, f32, f32, u32)> {
     // Read once, a field at a time (`Ray::load`): the caller has likely just written it.
     let ray = &ray.load();
@@ -33,7 +34,7 @@ pub fn trace<P: Primitive, const ANY: bool>(
     (tmin, tmax) = (widen_down(tmin), widen_up(tmax));
     // The interval widened once more, for the split decisions (see below).
     let (mut tmin_lo, mut tmax_hi) = (widen_down(tmin), widen_up(tmax));
-    let mut r = SingleRay::<P>::new(ray);
+    let mut r = SingleRay::<P, H>::new(ray, hooks);
     // Not zeroed: a ray that meets the scene box would otherwise start with a 780-byte memset.
     let mut stack = [MaybeUninit::<(u32, f32, f32)>::uninit(); MAX_DEPTH_LIMIT as usize + 1];
     let mut sp = 0usize;

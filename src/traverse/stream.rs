@@ -4,6 +4,7 @@
 //! lanes, reported as misses), and every ray gets the hit the single-ray path would give, in
 //! any order.
 
+use super::hooks::Hooks;
 use super::packet::{self, Opts};
 use crate::accel::Structures;
 use crate::kernels::{NO_HIT, Primitive};
@@ -86,12 +87,14 @@ fn gather(rays: &[Ray], mut f: impl FnMut(Run)) {
     }
 }
 
-/// Closest hits: `emit(i, hit)` once for every ray `i`, with `(t, u, v, record index)`.
-pub fn intersect<P: Primitive>(
+/// Closest hits: `emit(i, hit)` once for every ray `i`, with `(t, u, v, record index)`. `hooks`
+/// are asked before each hit is taken, ray `i` numbered `i`.
+pub fn intersect<P: Primitive, H: Hooks>(
     s: &Structures,
     tris: &[P],
     rays: &[Ray],
     opts: Opts,
+    hooks: H,
     emit: &mut dyn FnMut(usize, Option<KernelHit>),
 ) {
     gather(rays, |run| match run {
@@ -101,7 +104,7 @@ pub fn intersect<P: Primitive>(
             packet,
         } => {
             let mut h = packet::PacketHits::default();
-            packet::intersect16(s, tris, packet, lanes, opts, &mut h);
+            packet::intersect16(s, tris, packet, lanes, opts, hooks.based(start), &mut h);
             let mut b = lanes;
             while b != 0 {
                 let k = b.trailing_zeros() as usize;
@@ -111,18 +114,20 @@ pub fn intersect<P: Primitive>(
             }
         }
         Run::Single(i) => {
-            let hit = super::trace1::<P, false>(s, tris, &rays[i], opts.axis_aligned_path);
+            let aa = opts.axis_aligned_path;
+            let hit = super::trace1::<P, H, false>(s, tris, &rays[i], aa, hooks.based(i));
             emit(i, hit);
         }
     });
 }
 
-/// Occlusion: `emit(i, blocked)` once for every ray `i`.
-pub fn occluded<P: Primitive>(
+/// Occlusion: `emit(i, blocked)` once for every ray `i`; `hooks` as for [`intersect`].
+pub fn occluded<P: Primitive, H: Hooks>(
     s: &Structures,
     tris: &[P],
     rays: &[Ray],
     opts: Opts,
+    hooks: H,
     emit: &mut dyn FnMut(usize, bool),
 ) {
     gather(rays, |run| match run {
@@ -131,7 +136,7 @@ pub fn occluded<P: Primitive>(
             lanes,
             packet,
         } => {
-            let blocked = packet::occluded16(s, tris, packet, lanes, opts);
+            let blocked = packet::occluded16(s, tris, packet, lanes, opts, hooks.based(start));
             let mut b = lanes;
             while b != 0 {
                 let k = b.trailing_zeros() as usize;
@@ -140,7 +145,8 @@ pub fn occluded<P: Primitive>(
             }
         }
         Run::Single(i) => {
-            let blocked = super::trace1::<P, true>(s, tris, &rays[i], opts.axis_aligned_path);
+            let aa = opts.axis_aligned_path;
+            let blocked = super::trace1::<P, H, true>(s, tris, &rays[i], aa, hooks.based(i));
             emit(i, blocked.is_some());
         }
     });

@@ -12,25 +12,27 @@ use super::KernelHit;
 use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
 use crate::kernels::{Lanes, Primitive};
 use crate::ray::Ray;
-use crate::traverse::{SingleRay, stats};
+use crate::traverse::{SingleRay, hooks::Hooks, stats};
 use crate::wide::{Child, MAX_DEPTH, WIDTH, WideBvh, WideNode};
 use std::mem::MaybeUninit;
 
 /// A single ray's closest hit, or `None`. With `ANY`, stops at the first hit found (occlusion);
-/// `t`, `u`, `v` are then that hit's. An invalid ray ([`Ray::is_valid`]) misses.
+/// `t`, `u`, `v` are then that hit's. An invalid ray ([`Ray::is_valid`]) misses. `hooks` are
+/// asked before each hit is taken.
 #[inline]
-pub fn trace<P: Primitive, const ANY: bool>(
+pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     w: &WideBvh,
     tris: &[P],
     ray: &Ray,
     axis_aligned_path: bool,
+    hooks: H,
 ) -> Option<KernelHit> {
     // SAFETY: `walk_fn` hands out an ISA's entry point only once dispatch has verified that this
     // CPU has it.
-    unsafe { walk_fn::<P, ANY>()(w, tris, ray, axis_aligned_path) }
+    unsafe { walk_fn::<P, H, ANY>()(w, tris, ray, axis_aligned_path, hooks) }
 }
 
-type WalkFn<P> = unsafe fn(&WideBvh, &[P], &Ray, bool) -> Option<KernelHit>;
+type WalkFn<P, H> = unsafe fn(&WideBvh, &[P], &Ray, bool, H) -> Option<KernelHit>;
 
 /// The walk compiled for each SIMD instruction set (one module per row of
 /// [`simd_isas`]), and [`walk_fn`], the entry point of the ISA in force.
@@ -46,14 +48,15 @@ macro_rules! walk_entries {
                 /// # Safety
                 #[doc = concat!("`", $feature, "` must be available.")]
                 #[target_feature(enable = $feature)]
-                pub unsafe fn walk<P: Primitive, const ANY: bool>(
+                pub unsafe fn walk<P: Primitive, H: Hooks, const ANY: bool>(
                     w: &WideBvh,
                     tris: &[P],
                     ray: &Ray,
                     aa: bool,
+                    hooks: H,
                 ) -> Option<KernelHit> {
                     // SAFETY: compiled with the feature, which the caller guarantees.
-                    unsafe { super::super::walk::<P, $lanes8, ANY>(w, tris, ray, aa) }
+                    unsafe { super::super::walk::<P, $lanes8, H, ANY>(w, tris, ray, aa, hooks) }
                 }
             })*
         }
@@ -61,11 +64,11 @@ macro_rules! walk_entries {
         /// The entry point of the ISA in force (a constant fn pointer per ISA: the match is
         /// all the dispatch costs per ray).
         #[inline(always)]
-        fn walk_fn<P: Primitive, const ANY: bool>() -> WalkFn<P> {
+        fn walk_fn<P: Primitive, H: Hooks, const ANY: bool>() -> WalkFn<P, H> {
             match isa_or_scalar() {
                 $(#[cfg(target_arch = "x86_64")]
-                Isa::$isa => x86::$isa::walk::<P, ANY>,)*
-                _ => walk::<P, f32, ANY>,
+                Isa::$isa => x86::$isa::walk::<P, H, ANY>,)*
+                _ => walk::<P, f32, H, ANY>,
             }
         }
     };
@@ -112,18 +115,19 @@ const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 1;
 /// # Safety
 /// `L`'s instruction set must be available, and `L::WIDTH` must divide [`WIDTH`].
 #[inline(always)]
-unsafe fn walk<P: Primitive, L: Lanes, const ANY: bool>(
+unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     w: &WideBvh,
     tris: &[P],
     ray: &Ray,
     axis_aligned_path: bool,
+    hooks: H,
 ) -> Option<KernelHit> {
     // Read once, a field at a time (`Ray::load`): the caller has likely just written it.
     let ray = &ray.load();
     if !ray.is_valid() || w.root.is_empty() {
         return None;
     }
-    let mut r = SingleRay::<P>::new(ray);
+    let mut r = SingleRay::<P, H>::new(ray, hooks);
     let br = BoxRay::new(ray);
     // Not zeroed: most rays use a few entries of it.
     let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];

@@ -77,3 +77,89 @@ pub fn key(h: &Hit) -> (u32, u32, u32, u32, u32) {
         h.v.to_bits(),
     )
 }
+
+/// A hit the kernel reports on one triangle, tested alone against the ray's whole interval: what
+/// a traversal offers an intersection filter (when it is closer than the ray's running hit).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KernelCandidate {
+    /// Index in the scene's tie order: ties go to the lower.
+    pub record: usize,
+    pub geom_id: u32,
+    pub prim_id: u32,
+    pub t: f32,
+    pub u: f32,
+    pub v: f32,
+}
+
+fn candidates_with<P: Primitive>(
+    meshes: &[Mesh],
+    order: &[(u32, u32)],
+    ray: &Ray,
+) -> Vec<KernelCandidate> {
+    if !ray.is_valid() {
+        return Vec::new();
+    }
+    let lanes = RayLanes {
+        org: ray.org,
+        dir: ray.dir,
+        tnear: ray.tnear,
+    };
+    // SAFETY: the scalar lanes need no particular CPU.
+    let pre = unsafe { P::prepare(&lanes, true) };
+    let mut out = Vec::new();
+    for (k, &(g, i)) in order.iter().enumerate() {
+        let rec = P::new(meshes[g as usize].triangle(i as usize), i, g)
+            .expect("the scene's order lists valid triangles only");
+        let mut hit = HitLanes::<f32> {
+            t: ray.tfar,
+            u: 0.0,
+            v: 0.0,
+            id: NO_HIT,
+        };
+        // SAFETY: the scalar lanes need no particular CPU.
+        if unsafe { rec.intersect::<f32, false>(k as u32, &lanes, &pre, &mut hit, true, true) } {
+            let (u, v) = kdray::kernels::primitive::onto_triangle(hit.u, hit.v);
+            out.push(KernelCandidate {
+                record: k,
+                geom_id: g,
+                prim_id: i,
+                t: hit.t,
+                u,
+                v,
+            });
+        }
+    }
+    out
+}
+
+/// Every hit the scene's kernel reports on `ray`, one per triangle, in tie order.
+pub fn candidates_in(scene: &Scene, order: &[(u32, u32)], ray: &Ray) -> Vec<KernelCandidate> {
+    let m = scene.meshes();
+    match scene.info().unwrap().intersector {
+        Intersector::TriaccelPluecker => candidates_with::<TriAccel>(m, order, ray),
+        Intersector::Watertight => candidates_with::<TriVerts>(m, order, ray),
+        Intersector::MollerTrumbore => candidates_with::<TriEdges>(m, order, ray),
+        Intersector::TriaccelProjection => candidates_with::<ProjAccel>(m, order, ray),
+    }
+}
+
+/// The closest of `cands` that `keep` keeps (ties to the lower record), as [`key`] makes of a
+/// hit.
+pub fn closest_key(
+    cands: &[KernelCandidate],
+    keep: impl Fn(&KernelCandidate) -> bool,
+) -> (u32, u32, u32, u32, u32) {
+    cands
+        .iter()
+        .filter(|c| keep(c))
+        .min_by(|a, b| a.t.total_cmp(&b.t).then(a.record.cmp(&b.record)))
+        .map_or((u32::MAX, u32::MAX, 0, 0, 0), |c| {
+            (
+                c.geom_id,
+                c.prim_id,
+                c.t.to_bits(),
+                c.u.to_bits(),
+                c.v.to_bits(),
+            )
+        })
+}
