@@ -612,6 +612,166 @@ static void test_offset(void) {
   }
 }
 
+/* What the filters below saw: up to 16 candidates, and what the filter answers. */
+typedef struct Log {
+  int count;
+  int accept;           /* returned for every candidate */
+  uint32_t reject_prim; /* ...except this prim_id, rejected (KDR_INVALID_ID: none) */
+  KdrCandidate seen[16];
+  KdrScene *scene;      /* for the reentrancy checks: a scene the filter tries to change */
+  KdrStatus change;     /* what that attempt returned */
+  int traced;           /* and whether a trace from inside the filter worked */
+} Log;
+
+static int32_t record(void *user, const KdrCandidate *c) {
+  Log *log = (Log *)user;
+  if (log->count < 16) log->seen[log->count] = *c;
+  log->count++;
+  if (c->prim_id == log->reject_prim) return 0;
+  return log->accept;
+}
+
+static int32_t meddle(void *user, const KdrCandidate *c) {
+  Log *log = (Log *)user;
+  KdrRay r = ray(0.25f, 0.75f, -1.0f, 0.0f, 0.0f, 1.0f);
+  KdrHit hit;
+  (void)c;
+  log->count++;
+  log->change = kdr_scene_set_mesh_mask(log->scene, 0, 1u);
+  /* Tracing is allowed; this scene's other mesh has no filter, so this does not recurse. */
+  r.org[2] = 1.0f;
+  log->traced = kdr_intersect1(log->scene, &r, &hit, 0) == KDR_OK && hit.geom_id == 1;
+  return 1;
+}
+
+/* Masks, filters and all hits along a ray (additions to the contract), in every path. */
+static void test_masks_and_filters(void) {
+  KdrScene *s = NULL;
+  uint32_t a = 0, b = 0;
+  KdrRay r = ray(0.25f, 0.75f, -1.0f, 0.0f, 0.0f, 1.0f); /* hits prim 1 of both quads */
+  KdrHit hit;
+  KdrTraceArgs args;
+  int32_t occ = 7;
+  Log log;
+  int k;
+
+  CHECK(sizeof(KdrTraceArgs) == 8 && sizeof(KdrCandidate) == 56);
+  CHECK_OK(kdr_scene_create(&s));
+  CHECK_OK(kdr_scene_add_triangles(s, quad_v, 4, 12, quad_i, 2, &a));
+  CHECK_OK(kdr_scene_add_triangles(s, quad2_v, 4, 16, quad_i, 2, &b));
+  CHECK_OK(kdr_scene_build(s, NULL));
+
+  /* Masks: the near quad seen by mask bit 2 only. */
+  CHECK_ERR(kdr_scene_set_mesh_mask(NULL, a, 2u), KDR_ERROR_NULL_POINTER, "scene");
+  CHECK_ERR(kdr_scene_set_mesh_mask(s, 2, 2u), KDR_ERROR_INVALID_ARGUMENT, "geom_id 2");
+  CHECK_OK(kdr_scene_set_mesh_mask(s, a, 2u));
+  CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+  CHECK(hit.geom_id == a && hit.t == 1.0f);
+  CHECK_OK(kdr_intersect1_args(s, &r, &hit, NULL));
+  CHECK(hit.geom_id == a);
+  args.flags = KDR_TRACE_DEFAULT;
+  args.mask = 1u;
+  CHECK_OK(kdr_intersect1_args(s, &r, &hit, &args));
+  CHECK(hit.geom_id == b && hit.t == 3.0f);
+  args.mask = 0u;
+  CHECK_OK(kdr_intersect1_args(s, &r, &hit, &args));
+  CHECK(hit.geom_id == KDR_INVALID_ID);
+  CHECK_OK(kdr_occluded1_args(s, &r, &occ, &args));
+  CHECK(occ == 0);
+  args.flags = 0x80u;
+  CHECK_ERR(kdr_intersect1_args(s, &r, &hit, &args), KDR_ERROR_INVALID_ARGUMENT, "flags");
+  CHECK_OK(kdr_scene_set_mesh_mask(s, a, 0xFFFFFFFFu));
+
+  /* A filter on the near quad that rejects its prim 1: the ray goes on to the far quad. */
+  memset(&log, 0, sizeof log);
+  log.accept = 1;
+  log.reject_prim = 1;
+  CHECK_ERR(kdr_scene_set_mesh_filter(s, a, NULL, &log), KDR_ERROR_NULL_POINTER, "filter");
+  CHECK_ERR(kdr_scene_set_mesh_filter(s, 9, record, &log), KDR_ERROR_INVALID_ARGUMENT, "geom_id");
+  CHECK_OK(kdr_scene_set_mesh_filter(s, a, record, &log));
+  CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+  CHECK(hit.geom_id == b && hit.prim_id == 1 && hit.t == 3.0f);
+  CHECK(log.count >= 1 && log.seen[0].geom_id == a && log.seen[0].prim_id == 1);
+  CHECK(log.seen[0].t == 1.0f && log.seen[0].ray_index == 0 && log.seen[0].occlusion == 0);
+  CHECK(near(log.seen[0].org[0] + log.seen[0].t * log.seen[0].dir[0], 0.25f));
+  log.count = 0;
+  CHECK_OK(kdr_occluded1(s, &r, &occ, 0));
+  CHECK(occ == 1 && log.count >= 1 && log.seen[0].occlusion == 1);
+
+  /* All hits: a filter on both meshes that rejects everything sees both quads; nothing is hit,
+   * nothing blocks. */
+  log.count = 0;
+  log.accept = 0;
+  CHECK_OK(kdr_scene_set_mesh_filter(s, b, record, &log));
+  CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+  CHECK(hit.geom_id == KDR_INVALID_ID);
+  CHECK(log.count >= 2);
+  {
+    int near_seen = 0, far_seen = 0;
+    for (k = 0; k < log.count && k < 16; k++) {
+      near_seen |= log.seen[k].geom_id == a && log.seen[k].t == 1.0f;
+      far_seen |= log.seen[k].geom_id == b && log.seen[k].t == 3.0f;
+    }
+    CHECK(near_seen && far_seen);
+  }
+  CHECK_OK(kdr_occluded1(s, &r, &occ, 0));
+  CHECK(occ == 0);
+
+  /* Packets and streams number the candidates' rays by lane and by index. */
+  {
+    KDR_ALIGNED(64) KdrRayPacket16 p;
+    KDR_ALIGNED(64) KdrHitPacket16 h;
+    int32_t valid[16] = {0};
+    int32_t o[16];
+    KdrRay rs[3];
+    KdrHit hs[3];
+    memset(&p, 0, sizeof p);
+    p.org_x[5] = 0.25f; p.org_y[5] = 0.75f; p.org_z[5] = -1.0f;
+    p.dir_z[5] = 1.0f; p.tfar[5] = INFINITY;
+    valid[5] = 1;
+    log.count = 0;
+    CHECK_OK(kdr_intersect16_args(s, valid, &p, &h, NULL));
+    CHECK(h.geom_id[5] == KDR_INVALID_ID && log.count >= 2 && log.seen[0].ray_index == 5);
+    log.count = 0;
+    CHECK_OK(kdr_occluded16(s, valid, &p, o, 0));
+    CHECK(o[5] == 0 && log.count >= 2 && log.seen[0].ray_index == 5 && log.seen[0].occlusion == 1);
+    /* Both quads' prim 1 rejected (one filter on both), the rest accepted: still a miss;
+     * nothing rejected: the near quad. */
+    log.accept = 1;
+    CHECK_OK(kdr_intersect16(s, valid, &p, &h, 0));
+    CHECK(h.geom_id[5] == KDR_INVALID_ID);
+    log.reject_prim = KDR_INVALID_ID;
+    CHECK_OK(kdr_intersect16(s, valid, &p, &h, 0));
+    CHECK(h.geom_id[5] == a && h.t[5] == 1.0f);
+    rs[0] = ray(5.0f, 5.0f, -1.0f, 0.0f, 0.0f, 1.0f); /* misses both */
+    rs[1] = ray(5.0f, 5.0f, -1.0f, 0.0f, 0.0f, 1.0f);
+    rs[2] = r;
+    log.count = 0;
+    log.accept = 0;
+    CHECK_OK(kdr_intersect_stream_args(s, rs, hs, 3, NULL));
+    CHECK(hs[2].geom_id == KDR_INVALID_ID && log.count >= 2 && log.seen[0].ray_index == 2);
+    log.count = 0;
+    CHECK_OK(kdr_occluded_stream_args(s, rs, o, 3, NULL));
+    CHECK(o[2] == 0 && log.count >= 2 && log.seen[0].ray_index == 2);
+  }
+
+  /* Removed with NULL, NULL: the kernel's hits again. */
+  CHECK_OK(kdr_scene_set_mesh_filter(s, a, NULL, NULL));
+  CHECK_OK(kdr_scene_set_mesh_filter(s, b, NULL, NULL));
+  log.count = 0;
+  CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+  CHECK(hit.geom_id == a && log.count == 0);
+
+  /* From inside a filter a scene can be traced but not changed. */
+  memset(&log, 0, sizeof log);
+  log.scene = s;
+  CHECK_OK(kdr_scene_set_mesh_filter(s, a, meddle, &log));
+  CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+  CHECK(log.count >= 1 && log.change == KDR_ERROR_INVALID_STATE && log.traced);
+  CHECK(hit.geom_id == a);
+  kdr_scene_destroy(s);
+}
+
 int main(int argc, char **argv) {
   const char *dir = argc > 1 ? argv[1] : ".";
   test_misc();
@@ -621,6 +781,7 @@ int main(int argc, char **argv) {
   test_hits();
   test_packets_and_streams();
   test_offset();
+  test_masks_and_filters();
   printf("%d passed, %d failed\n", passed, failed);
   return failed == 0 ? 0 : 1;
 }

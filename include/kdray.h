@@ -283,6 +283,55 @@ typedef struct KdrSceneInfo {
 } KdrSceneInfo;
 
 /**
+ * A hit a trace call found and has not yet taken, as an intersection filter sees it
+ * (`KdrCandidate` in C; [`crate::Scene::set_mesh_filter`]): the filter of the triangle's mesh
+ * decides whether the ray takes it (in an occlusion call: whether it blocks the ray) or goes on
+ * as if the triangle were not there.
+ */
+typedef struct KdrCandidate {
+  /**
+   * The ray's origin and direction, as the call was given them.
+   */
+  float org[3];
+  /**
+   * Distance of the hit along the ray.
+   */
+  float t;
+  float dir[3];
+  /**
+   * Barycentrics of the hit, as a hit reports them.
+   */
+  float u;
+  float v;
+  /**
+   * The triangle within its mesh, and the mesh.
+   */
+  uint32_t prim_id;
+  uint32_t geom_id;
+  /**
+   * 1 in an occlusion call, 0 in a closest-hit call.
+   */
+  uint32_t occlusion;
+  /**
+   * Which ray of the call: 0 for a single ray, the lane (0-15) of a packet, the index in a
+   * stream.
+   */
+  uint64_t ray_index;
+} KdrCandidate;
+
+/**
+ * An intersection filter (an addition to the contract): called with its `user` pointer for
+ * each hit a trace call finds on its mesh before the ray takes it; nonzero takes the hit (in
+ * an occlusion call: the ray is blocked), 0 rejects it (the traversal goes on as if the
+ * triangle were not there). It runs on the tracing thread, from any number of threads at once
+ * when they trace, may be called more than once for one triangle and ray, and must return
+ * normally (no longjmp, no C++ exception). It may trace the scene; a call that would change a
+ * scene (add, update, build, set a mask or filter, destroy) from inside it is refused with
+ * `KDR_ERROR_INVALID_STATE`.
+ */
+typedef int32_t (*KdrFilterFn)(void *user, const struct KdrCandidate *candidate);
+
+/**
  * A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).
  * `dir` need not be normalised: `t` is in units of its length.
  */
@@ -336,6 +385,29 @@ typedef struct KdrHit {
    */
   uint32_t geom_id;
 } KdrHit;
+
+/**
+ * What a trace call is told besides its rays (`KdrTraceArgs` in C): its [`flags`] and its ray
+ * mask. A mesh whose mask ([`crate::Scene::set_mesh_mask`]) shares no bit with `mask` is
+ * invisible to the call's rays. A plain `u32` converts to the flags with every mask bit set, so
+ * `scene.intersect1(&ray, 0)` traces with the defaults.
+ *
+ * ```
+ * use kdray::{TraceArgs, flags};
+ * assert_eq!(TraceArgs::from(flags::MAILBOX), TraceArgs { flags: flags::MAILBOX, mask: !0 });
+ * assert_eq!(TraceArgs::default().with_mask(2).mask, 2);
+ * ```
+ */
+typedef struct KdrTraceArgs {
+  /**
+   * Trace flag bits (`KDR_TRACE_*`, [`flags`]); unknown bits are an error.
+   */
+  uint32_t flags;
+  /**
+   * The rays' visibility mask: all bits by default.
+   */
+  uint32_t mask;
+} KdrTraceArgs;
 
 /**
  * 16 rays in SoA layout (a 4x4 tile in the sample renderer), 64-byte aligned
@@ -494,6 +566,39 @@ enum KdrStatus kdr_scene_build(struct KdrScene *scene, const struct KdrBuildOpti
 enum KdrStatus kdr_scene_get_info(const struct KdrScene *scene, struct KdrSceneInfo *out_info);
 
 /**
+ * Sets the visibility mask of mesh `geom_id` (an addition to the contract; every bit by
+ * default): the rays of a `*_args` call whose `args->mask` shares no bit with it go through
+ * the mesh as if it were not there, in every path. The calls without `args` trace with every
+ * bit, so they see a mesh unless its mask is 0. A built scene stays built; the mask applies
+ * from the next trace call, which must not run at the same time (it changes the scene). An
+ * unknown `geom_id` is `KDR_ERROR_INVALID_ARGUMENT`.
+ *
+ * # Safety
+ * `scene` is NULL or live, used by no other call meanwhile.
+ */
+enum KdrStatus kdr_scene_set_mesh_mask(struct KdrScene *scene, uint32_t geom_id, uint32_t mask);
+
+/**
+ * Sets the intersection filter of mesh `geom_id` to `filter`, called with `user` (an addition
+ * to the contract). `filter` and `user` both NULL remove it; `filter` NULL with a `user` is
+ * `KDR_ERROR_NULL_POINTER` (a filter to set, missing). A built scene stays built; the filter
+ * applies from the next trace call. Every path calls it: `kdr_intersect1`/`kdr_occluded1`
+ * (`candidate->ray_index` 0), the packets (the lane), the streams (the index). A filter that
+ * rejects every hit and records it sees every triangle the ray crosses (all hits along a ray;
+ * one triangle possibly more than once). An unknown `geom_id` is
+ * `KDR_ERROR_INVALID_ARGUMENT`.
+ *
+ * # Safety
+ * `scene` is NULL or live, used by no other call meanwhile; `filter` is NULL or a function of
+ * its type, callable with `user` from any thread that traces the scene, until it is replaced
+ * or the scene destroyed.
+ */
+enum KdrStatus kdr_scene_set_mesh_filter(struct KdrScene *scene,
+                                         uint32_t geom_id,
+                                         KdrFilterFn filter,
+                                         void *user);
+
+/**
  * Closest hit of `*ray` in the closed interval [tnear, tfar] into `*hit`. On a miss
  * `hit->geom_id = KDR_INVALID_ID` and the rest is unspecified. A ray with a NaN or infinite
  * origin or direction, a zero direction, or tnear > tfar misses. `flags`: `KDR_TRACE_*` bits;
@@ -510,6 +615,20 @@ enum KdrStatus kdr_intersect1(const struct KdrScene *scene,
                               uint32_t flags);
 
 /**
+ * `kdr_intersect1` with trace arguments (an addition to the contract): `args->flags` as
+ * `flags` there, and `args->mask` the ray's visibility mask (meshes whose mask, from
+ * `kdr_scene_set_mesh_mask`, shares no bit with it are not there for the ray). `args` NULL is
+ * `{KDR_TRACE_DEFAULT, 0xFFFFFFFF}`, the same as `kdr_intersect1`.
+ *
+ * # Safety
+ * As `kdr_intersect1`; `args` is NULL or readable for one `KdrTraceArgs`.
+ */
+enum KdrStatus kdr_intersect1_args(const struct KdrScene *scene,
+                                   const struct KdrRay *ray,
+                                   struct KdrHit *hit,
+                                   const struct KdrTraceArgs *args);
+
+/**
  * Whether anything lies on `*ray` within [tnear, tfar]: `*occluded` = 1 or 0. Rays and errors
  * as for `kdr_intersect1`.
  *
@@ -520,6 +639,17 @@ enum KdrStatus kdr_occluded1(const struct KdrScene *scene,
                              const struct KdrRay *ray,
                              int32_t *occluded,
                              uint32_t flags);
+
+/**
+ * `kdr_occluded1` with trace arguments, as `kdr_intersect1_args`.
+ *
+ * # Safety
+ * As `kdr_occluded1`; `args` is NULL or readable for one `KdrTraceArgs`.
+ */
+enum KdrStatus kdr_occluded1_args(const struct KdrScene *scene,
+                                  const struct KdrRay *ray,
+                                  int32_t *occluded,
+                                  const struct KdrTraceArgs *args);
 
 /**
  * Closest hits of 16 rays (SoA). `valid[i] != 0` marks active lanes; inactive lanes of `rays`
@@ -539,6 +669,18 @@ enum KdrStatus kdr_intersect16(const struct KdrScene *scene,
                                uint32_t flags);
 
 /**
+ * `kdr_intersect16` with trace arguments, as `kdr_intersect1_args` (one mask for the packet).
+ *
+ * # Safety
+ * As `kdr_intersect16`; `args` is NULL or readable for one `KdrTraceArgs`.
+ */
+enum KdrStatus kdr_intersect16_args(const struct KdrScene *scene,
+                                    const int32_t *valid,
+                                    const struct KdrRayPacket16 *rays,
+                                    struct KdrHitPacket16 *hits,
+                                    const struct KdrTraceArgs *args);
+
+/**
  * Occlusion of 16 rays: `occluded[i]` = 1 or 0 for active lanes; inactive lanes of `rays` and
  * `occluded` are neither read nor written. Alignment as for `kdr_intersect16`.
  *
@@ -551,6 +693,18 @@ enum KdrStatus kdr_occluded16(const struct KdrScene *scene,
                               const struct KdrRayPacket16 *rays,
                               int32_t *occluded,
                               uint32_t flags);
+
+/**
+ * `kdr_occluded16` with trace arguments, as `kdr_intersect1_args` (one mask for the packet).
+ *
+ * # Safety
+ * As `kdr_occluded16`; `args` is NULL or readable for one `KdrTraceArgs`.
+ */
+enum KdrStatus kdr_occluded16_args(const struct KdrScene *scene,
+                                   const int32_t *valid,
+                                   const struct KdrRayPacket16 *rays,
+                                   int32_t *occluded,
+                                   const struct KdrTraceArgs *args);
 
 /**
  * Closest hits of `count` rays into `hits[0..count]`, each as `kdr_intersect1`. Neighbours in
@@ -568,6 +722,19 @@ enum KdrStatus kdr_intersect_stream(const struct KdrScene *scene,
                                     uint32_t flags);
 
 /**
+ * `kdr_intersect_stream` with trace arguments, as `kdr_intersect1_args` (one mask for the
+ * stream).
+ *
+ * # Safety
+ * As `kdr_intersect_stream`; `args` is NULL or readable for one `KdrTraceArgs`.
+ */
+enum KdrStatus kdr_intersect_stream_args(const struct KdrScene *scene,
+                                         const struct KdrRay *rays,
+                                         struct KdrHit *hits,
+                                         size_t count,
+                                         const struct KdrTraceArgs *args);
+
+/**
  * Occlusion of `count` rays into `occluded[0..count]` (1 or 0), each as `kdr_occluded1`.
  * Arrays as for `kdr_intersect_stream`.
  *
@@ -580,6 +747,19 @@ enum KdrStatus kdr_occluded_stream(const struct KdrScene *scene,
                                    int32_t *occluded,
                                    size_t count,
                                    uint32_t flags);
+
+/**
+ * `kdr_occluded_stream` with trace arguments, as `kdr_intersect1_args` (one mask for the
+ * stream).
+ *
+ * # Safety
+ * As `kdr_occluded_stream`; `args` is NULL or readable for one `KdrTraceArgs`.
+ */
+enum KdrStatus kdr_occluded_stream_args(const struct KdrScene *scene,
+                                        const struct KdrRay *rays,
+                                        int32_t *occluded,
+                                        size_t count,
+                                        const struct KdrTraceArgs *args);
 
 /**
  * The origin for a secondary (shadow, bounce, ambient-occlusion) ray leaving the surface at hit

@@ -33,7 +33,7 @@ pub mod flags {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct TraceArgs {
-    /// [`flags`] bits; unknown bits are an error.
+    /// Trace flag bits (`KDR_TRACE_*`, [`flags`]); unknown bits are an error.
     pub flags: u32,
     /// The rays' visibility mask: all bits by default.
     pub mask: u32,
@@ -73,17 +73,17 @@ pub struct Candidate {
     /// Distance of the hit along the ray.
     pub t: f32,
     pub dir: [f32; 3],
-    /// Barycentrics of the hit, as [`Hit::u`] and [`Hit::v`].
+    /// Barycentrics of the hit, as a hit reports them.
     pub u: f32,
     pub v: f32,
     /// The triangle within its mesh, and the mesh.
     pub prim_id: u32,
     pub geom_id: u32,
+    /// 1 in an occlusion call, 0 in a closest-hit call.
+    pub occlusion: u32,
     /// Which ray of the call: 0 for a single ray, the lane (0-15) of a packet, the index in a
     /// stream.
     pub ray_index: u64,
-    /// 1 in an occlusion call, 0 in a closest-hit call.
-    pub occlusion: u32,
 }
 
 /// A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).

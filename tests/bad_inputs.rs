@@ -777,3 +777,188 @@ fn obj_mutations_are_parse_errors_that_name_a_line() {
     println!("{} loaded, {} parse errors", tally[0], tally[1]);
     assert!(tally[0] > 20 && tally[1] > 100, "{tally:?}");
 }
+
+/// Masks, filters and the `_args` trace calls: unknown meshes, NULL scenes and callbacks,
+/// unknown flags in the arguments, and a filter that tries to change the scene it is called
+/// from. Each refused with its status and a message naming the function and the argument;
+/// nothing changes.
+#[test]
+fn masks_filters_and_trace_arguments() {
+    use kdray::{Candidate, TraceArgs};
+    use std::ffi::c_void;
+    let q = Quad::new();
+    let r = Ray::new([0.75, 0.25, -1.0], [0.0, 0.0, 1.0]);
+    let mut h = Hit::MISS;
+    let mut occ = 7;
+    // SAFETY (every call below): live scene or NULL, valid or NULL pointers as each case says.
+    unsafe {
+        let m = "kdr_scene_set_mesh_mask";
+        assert_err(
+            kdr_scene_set_mesh_mask(null_mut(), 0, 1),
+            KDR_ERROR_NULL_POINTER,
+            m,
+            &["scene"],
+        );
+        for id in [1, 7, u32::MAX] {
+            let st = kdr_scene_set_mesh_mask(q.0, id, 1);
+            assert_err(st, KDR_ERROR_INVALID_ARGUMENT, m, &["geom_id", "has 1"]);
+        }
+        extern "C" fn reject(_: *mut c_void, _: *const Candidate) -> i32 {
+            0
+        }
+        let f = "kdr_scene_set_mesh_filter";
+        let user = 5usize as *mut c_void;
+        let st = kdr_scene_set_mesh_filter(null_mut(), 0, Some(reject), null_mut());
+        assert_err(st, KDR_ERROR_NULL_POINTER, f, &["scene"]);
+        let st = kdr_scene_set_mesh_filter(q.0, 0, None, user);
+        assert_err(st, KDR_ERROR_NULL_POINTER, f, &["filter is NULL", "user"]);
+        let st = kdr_scene_set_mesh_filter(q.0, 3, Some(reject), null_mut());
+        assert_err(st, KDR_ERROR_INVALID_ARGUMENT, f, &["geom_id 3"]);
+        // Removing a filter that is not there is fine.
+        assert_eq!(kdr_scene_set_mesh_filter(q.0, 0, None, null_mut()), KDR_OK);
+        q.assert_unchanged();
+
+        let bad = TraceArgs {
+            flags: 0x40,
+            mask: !0,
+        };
+        let st = kdr_intersect1_args(q.0, &r, &mut h, &bad);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            "kdr_intersect1_args",
+            &["flags 0x40"],
+        );
+        let st = kdr_occluded1_args(q.0, &r, &mut occ, &bad);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            "kdr_occluded1_args",
+            &["flags"],
+        );
+        assert_eq!(occ, 7);
+        let st = kdr_intersect1_args(null(), &r, &mut h, null());
+        assert_err(
+            st,
+            KDR_ERROR_NULL_POINTER,
+            "kdr_intersect1_args",
+            &["scene"],
+        );
+        let st = kdr_intersect1_args(q.0, null(), &mut h, null());
+        assert_err(st, KDR_ERROR_NULL_POINTER, "kdr_intersect1_args", &["ray"]);
+        let st = kdr_occluded1_args(q.0, &r, null_mut(), null());
+        assert_err(
+            st,
+            KDR_ERROR_NULL_POINTER,
+            "kdr_occluded1_args",
+            &["occluded"],
+        );
+        let (p, valid) = RayPacket16::from_rays(&[r]);
+        let valid = valid.map(|v| v as i32);
+        let mut hp = kdray::HitPacket16::default();
+        let st = kdr_intersect16_args(q.0, valid.as_ptr(), &p, &mut hp, &bad);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            "kdr_intersect16_args",
+            &["flags"],
+        );
+        let st = kdr_occluded16_args(q.0, null(), &p, [0; 16].as_mut_ptr(), null());
+        assert_err(
+            st,
+            KDR_ERROR_NULL_POINTER,
+            "kdr_occluded16_args",
+            &["valid"],
+        );
+        let mut hs = [Hit::MISS; 2];
+        let st = kdr_intersect_stream_args(q.0, [r, r].as_ptr(), hs.as_mut_ptr(), 2, &bad);
+        assert_err(
+            st,
+            KDR_ERROR_INVALID_ARGUMENT,
+            "kdr_intersect_stream_args",
+            &["flags"],
+        );
+        let st = kdr_occluded_stream_args(q.0, null(), [0; 2].as_mut_ptr(), 2, null());
+        assert_err(
+            st,
+            KDR_ERROR_NULL_POINTER,
+            "kdr_occluded_stream_args",
+            &["rays"],
+        );
+        q.assert_unchanged();
+    }
+}
+
+/// A C filter may trace the scene it is called from, and every call that would change a scene
+/// is refused from inside it (the trace holds the scene shared): the scene is unchanged after.
+#[test]
+fn a_filter_cannot_change_a_scene() {
+    use kdray::Candidate;
+    use std::ffi::c_void;
+    struct Tries {
+        scene: *mut KdrScene,
+        statuses: Vec<KdrStatus>,
+        messages: Vec<String>,
+    }
+    extern "C" fn meddle(user: *mut c_void, _: *const Candidate) -> i32 {
+        // SAFETY: the test passes a live `Tries` and traces on this thread only.
+        let t = unsafe { &mut *(user as *mut Tries) };
+        let s = t.scene;
+        let mut id = 0;
+        let mut calls = Vec::new();
+        // SAFETY: a live scene, valid arguments: each would change the scene outside a filter.
+        unsafe {
+            calls.push(kdr_scene_add_triangles(
+                s,
+                QUAD_V.as_ptr(),
+                4,
+                12,
+                QUAD_I.as_ptr(),
+                2,
+                &mut id,
+            ));
+            t.messages.push(message());
+            calls.push(kdr_scene_update_vertices(s, 0, QUAD_V.as_ptr(), 4, 12));
+            calls.push(kdr_scene_build(s, null()));
+            calls.push(kdr_scene_set_mesh_mask(s, 0, 0));
+            calls.push(kdr_scene_set_mesh_filter(s, 0, None, null_mut()));
+            kdr_scene_destroy(s);
+            t.messages.push(message());
+            // Tracing is allowed (this ray misses the quad, so it calls no filter).
+            let mut h = Hit::MISS;
+            let r = Ray::new([5.0, 5.0, -1.0], [0.0, 0.0, 1.0]);
+            calls.push(kdr_intersect1(s, &r, &mut h, 0));
+        }
+        t.statuses.extend(calls);
+        1
+    }
+    let q = Quad::new();
+    let mut tries = Tries {
+        scene: q.0,
+        statuses: Vec::new(),
+        messages: Vec::new(),
+    };
+    let user = &mut tries as *mut Tries as *mut c_void;
+    // SAFETY: live scene; the filter and its user outlive every trace below.
+    unsafe {
+        assert_eq!(
+            kdr_scene_set_mesh_filter(q.0, 0, Some(meddle), user),
+            KDR_OK
+        );
+        let mut h = Hit::MISS;
+        let r = Ray::new([0.75, 0.25, -1.0], [0.0, 0.0, 1.0]);
+        assert_eq!(kdr_intersect1(q.0, &r, &mut h, 0), KDR_OK);
+        assert_eq!((h.geom_id, h.prim_id), (0, 0));
+        assert_eq!(kdr_scene_set_mesh_filter(q.0, 0, None, null_mut()), KDR_OK);
+    }
+    let state = KDR_ERROR_INVALID_STATE;
+    assert_eq!(tries.statuses[..5], [state; 5], "{:?}", tries.messages);
+    assert_eq!(tries.statuses[5], KDR_OK, "tracing from a filter");
+    assert!(
+        tries.messages[0].contains("intersection filter"),
+        "{:?}",
+        tries.messages
+    );
+    assert!(tries.messages[1].starts_with("kdr_scene_destroy: called from an intersection filter"));
+    q.assert_unchanged();
+}

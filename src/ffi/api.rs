@@ -1,12 +1,12 @@
 //! The entry points, in the contract's order.
 
-use super::guard::{array, entry, entry_void, last_error_ptr, non_null, overlap};
+use super::guard::{FilterCall, array, entry, entry_void, last_error_ptr, non_null, overlap};
 use super::{KdrBuildOptions, KdrBuildQuality, KdrScene, KdrSceneInfo, KdrStatus, RawBuildOptions};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Mesh;
-use crate::ray::{Hit, HitPacket16, Ray, RayPacket16};
+use crate::ray::{Candidate, Hit, HitPacket16, Ray, RayPacket16, TraceArgs};
 use crate::scene::{BuildOptions, BuildQuality, Intersector, Scene};
-use std::ffi::{CStr, CString, c_char};
+use std::ffi::{CStr, CString, c_char, c_void};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -98,6 +98,7 @@ pub unsafe extern "C" fn kdr_scene_destroy(scene: *mut KdrScene) {
         if scene.is_null() {
             return Ok(());
         }
+        FilterCall::refuse_inside()?;
         // SAFETY: a live scene by the caller's contract; only the flag is borrowed, which a
         // build in progress on this very scene does not hold mutably.
         if unsafe { &(*scene).building }.load(Ordering::Acquire) {
@@ -143,6 +144,7 @@ unsafe fn scene_ref<'a>(p: *const KdrScene) -> Result<&'a Scene> {
 /// contract's rule for calls that change a scene).
 unsafe fn scene_mut<'a>(p: *mut KdrScene) -> Result<(&'a AtomicBool, &'a mut Scene)> {
     non_null(p, "scene")?;
+    FilterCall::refuse_inside()?;
     // SAFETY: as in `scene_ref`; the flag is an atomic, shared, and disjoint from `scene`.
     unsafe {
         let building = &(*p).building;
@@ -399,6 +401,104 @@ pub unsafe extern "C" fn kdr_scene_get_info(
     })
 }
 
+/// Sets the visibility mask of mesh `geom_id` (an addition to the contract; every bit by
+/// default): the rays of a `*_args` call whose `args->mask` shares no bit with it go through
+/// the mesh as if it were not there, in every path. The calls without `args` trace with every
+/// bit, so they see a mesh unless its mask is 0. A built scene stays built; the mask applies
+/// from the next trace call, which must not run at the same time (it changes the scene). An
+/// unknown `geom_id` is `KDR_ERROR_INVALID_ARGUMENT`.
+///
+/// # Safety
+/// `scene` is NULL or live, used by no other call meanwhile.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_set_mesh_mask(
+    scene: *mut KdrScene,
+    geom_id: u32,
+    mask: u32,
+) -> KdrStatus {
+    entry("kdr_scene_set_mesh_mask", || {
+        // SAFETY: the caller's contract on `scene`.
+        let (_, s) = unsafe { scene_mut(scene) }?;
+        s.set_mesh_mask(geom_id, mask)
+    })
+}
+
+/// An intersection filter (an addition to the contract): called with its `user` pointer for
+/// each hit a trace call finds on its mesh before the ray takes it; nonzero takes the hit (in
+/// an occlusion call: the ray is blocked), 0 rejects it (the traversal goes on as if the
+/// triangle were not there). It runs on the tracing thread, from any number of threads at once
+/// when they trace, may be called more than once for one triangle and ray, and must return
+/// normally (no longjmp, no C++ exception). It may trace the scene; a call that would change a
+/// scene (add, update, build, set a mask or filter, destroy) from inside it is refused with
+/// `KDR_ERROR_INVALID_STATE`.
+pub type KdrFilterFn =
+    Option<unsafe extern "C" fn(user: *mut c_void, candidate: *const Candidate) -> i32>;
+
+/// Sets the intersection filter of mesh `geom_id` to `filter`, called with `user` (an addition
+/// to the contract). `filter` and `user` both NULL remove it; `filter` NULL with a `user` is
+/// `KDR_ERROR_NULL_POINTER` (a filter to set, missing). A built scene stays built; the filter
+/// applies from the next trace call. Every path calls it: `kdr_intersect1`/`kdr_occluded1`
+/// (`candidate->ray_index` 0), the packets (the lane), the streams (the index). A filter that
+/// rejects every hit and records it sees every triangle the ray crosses (all hits along a ray;
+/// one triangle possibly more than once). An unknown `geom_id` is
+/// `KDR_ERROR_INVALID_ARGUMENT`.
+///
+/// # Safety
+/// `scene` is NULL or live, used by no other call meanwhile; `filter` is NULL or a function of
+/// its type, callable with `user` from any thread that traces the scene, until it is replaced
+/// or the scene destroyed.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_set_mesh_filter(
+    scene: *mut KdrScene,
+    geom_id: u32,
+    filter: KdrFilterFn,
+    user: *mut c_void,
+) -> KdrStatus {
+    entry("kdr_scene_set_mesh_filter", || {
+        // SAFETY: the caller's contract on `scene`.
+        let (_, s) = unsafe { scene_mut(scene) }?;
+        let f = match filter {
+            None if user.is_null() => None,
+            None => {
+                return Err(Error::new(
+                    ErrorKind::NullPointer,
+                    "filter is NULL but user is not (pass both NULL to remove a filter)",
+                ));
+            }
+            Some(f) => Some(c_filter(f, user)),
+        };
+        s.set_mesh_filter(geom_id, f)
+    })
+}
+
+/// A C filter and its user pointer, as the safe API's `Filter`: each call marked as inside a
+/// filter for the thread (see `guard::FilterCall`).
+fn c_filter(
+    f: unsafe extern "C" fn(*mut c_void, *const Candidate) -> i32,
+    user: *mut c_void,
+) -> crate::Filter {
+    struct User(*mut c_void);
+    // SAFETY: the caller of `kdr_scene_set_mesh_filter` promises that the filter may be called
+    // with `user` from any thread that traces the scene; kdray only passes the pointer on.
+    unsafe impl Send for User {}
+    // SAFETY: as for Send: kdray never dereferences it.
+    unsafe impl Sync for User {}
+    impl User {
+        // A method, so that the closure captures the whole `User` (a field would be captured
+        // as the bare pointer).
+        fn ptr(&self) -> *mut c_void {
+            self.0
+        }
+    }
+    let user = User(user);
+    std::sync::Arc::new(move |c: &Candidate| {
+        let _inside = FilterCall::enter();
+        // SAFETY: a function of this type by the caller's contract, given its own `user`; the
+        // candidate lives through the call.
+        unsafe { f(user.ptr(), c) != 0 }
+    })
+}
+
 /// Closest hit of `*ray` in the closed interval [tnear, tfar] into `*hit`. On a miss
 /// `hit->geom_id = KDR_INVALID_ID` and the rest is unspecified. A ray with a NaN or infinite
 /// origin or direction, a zero direction, or tnear > tfar misses. `flags`: `KDR_TRACE_*` bits;
@@ -415,7 +515,41 @@ pub unsafe extern "C" fn kdr_intersect1(
     hit: *mut Hit,
     flags: u32,
 ) -> KdrStatus {
-    entry("kdr_intersect1", || {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { intersect1("kdr_intersect1", scene, ray, hit, flags.into()) }
+}
+
+/// `kdr_intersect1` with trace arguments (an addition to the contract): `args->flags` as
+/// `flags` there, and `args->mask` the ray's visibility mask (meshes whose mask, from
+/// `kdr_scene_set_mesh_mask`, shares no bit with it are not there for the ray). `args` NULL is
+/// `{KDR_TRACE_DEFAULT, 0xFFFFFFFF}`, the same as `kdr_intersect1`.
+///
+/// # Safety
+/// As `kdr_intersect1`; `args` is NULL or readable for one `KdrTraceArgs`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_intersect1_args(
+    scene: *const KdrScene,
+    ray: *const Ray,
+    hit: *mut Hit,
+    args: *const TraceArgs,
+) -> KdrStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { intersect1("kdr_intersect1_args", scene, ray, hit, trace_args(args)) }
+}
+
+/// The body of `kdr_intersect1` and `kdr_intersect1_args`.
+///
+/// # Safety
+/// As `kdr_intersect1`.
+#[inline(always)]
+unsafe fn intersect1(
+    name: &str,
+    scene: *const KdrScene,
+    ray: *const Ray,
+    hit: *mut Hit,
+    args: TraceArgs,
+) -> KdrStatus {
+    entry(name, || {
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(ray, "ray")?;
@@ -425,7 +559,7 @@ pub unsafe extern "C" fn kdr_intersect1(
         let r = unsafe { ray_in(ray, &mut copy) };
         // Read where it was returned, a field at a time (`Hit::load`): moving it out of the
         // `Result` is a block copy, which would wait for the stores that just wrote it.
-        let h = match s.intersect1(r, flags) {
+        let h = match s.intersect1(r, args) {
             Ok(ref h) => h.load(),
             Err(e) => return Err(e),
         };
@@ -447,7 +581,38 @@ pub unsafe extern "C" fn kdr_occluded1(
     occluded: *mut i32,
     flags: u32,
 ) -> KdrStatus {
-    entry("kdr_occluded1", || {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { occluded1("kdr_occluded1", scene, ray, occluded, flags.into()) }
+}
+
+/// `kdr_occluded1` with trace arguments, as `kdr_intersect1_args`.
+///
+/// # Safety
+/// As `kdr_occluded1`; `args` is NULL or readable for one `KdrTraceArgs`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_occluded1_args(
+    scene: *const KdrScene,
+    ray: *const Ray,
+    occluded: *mut i32,
+    args: *const TraceArgs,
+) -> KdrStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { occluded1("kdr_occluded1_args", scene, ray, occluded, trace_args(args)) }
+}
+
+/// The body of `kdr_occluded1` and `kdr_occluded1_args`.
+///
+/// # Safety
+/// As `kdr_occluded1`.
+#[inline(always)]
+unsafe fn occluded1(
+    name: &str,
+    scene: *const KdrScene,
+    ray: *const Ray,
+    occluded: *mut i32,
+    args: TraceArgs,
+) -> KdrStatus {
+    entry(name, || {
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(ray, "ray")?;
@@ -455,11 +620,25 @@ pub unsafe extern "C" fn kdr_occluded1(
         // SAFETY: non-null, readable by the caller's contract.
         let mut copy = Ray::default();
         let r = unsafe { ray_in(ray, &mut copy) };
-        let o = s.occluded1(r, flags)?;
+        let o = s.occluded1(r, args)?;
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { occluded.write_unaligned(o as i32) };
         Ok(())
     })
+}
+
+/// The trace arguments behind `args`: the defaults for NULL.
+///
+/// # Safety
+/// `args` is NULL or readable for one `KdrTraceArgs`.
+#[inline(always)]
+unsafe fn trace_args(args: *const TraceArgs) -> TraceArgs {
+    if args.is_null() {
+        TraceArgs::default()
+    } else {
+        // SAFETY: readable by the caller's contract; C does not promise Rust's alignment.
+        unsafe { args.read_unaligned() }
+    }
 }
 
 /// The caller's ray where it is, when aligned: the traversal reads it a field at a time
@@ -550,7 +729,48 @@ pub unsafe extern "C" fn kdr_intersect16(
     hits: *mut HitPacket16,
     flags: u32,
 ) -> KdrStatus {
-    entry("kdr_intersect16", || {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { intersect16("kdr_intersect16", scene, valid, rays, hits, flags.into()) }
+}
+
+/// `kdr_intersect16` with trace arguments, as `kdr_intersect1_args` (one mask for the packet).
+///
+/// # Safety
+/// As `kdr_intersect16`; `args` is NULL or readable for one `KdrTraceArgs`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_intersect16_args(
+    scene: *const KdrScene,
+    valid: *const i32,
+    rays: *const RayPacket16,
+    hits: *mut HitPacket16,
+    args: *const TraceArgs,
+) -> KdrStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        intersect16(
+            "kdr_intersect16_args",
+            scene,
+            valid,
+            rays,
+            hits,
+            trace_args(args),
+        )
+    }
+}
+
+/// The body of `kdr_intersect16` and `kdr_intersect16_args`.
+///
+/// # Safety
+/// As `kdr_intersect16`.
+unsafe fn intersect16(
+    name: &str,
+    scene: *const KdrScene,
+    valid: *const i32,
+    rays: *const RayPacket16,
+    hits: *mut HitPacket16,
+    args: TraceArgs,
+) -> KdrStatus {
+    entry(name, || {
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(valid, "valid")?;
@@ -573,10 +793,10 @@ pub unsafe extern "C" fn kdr_intersect16(
         };
         if hits.is_aligned() {
             // SAFETY: aligned, writable by the caller's contract, disjoint from `r`.
-            s.intersect16(&mask, r, unsafe { &mut *hits }, flags)
+            s.intersect16(&mask, r, unsafe { &mut *hits }, args)
         } else {
             let mut h = HitPacket16::default();
-            s.intersect16(&mask, r, &mut h, flags)?;
+            s.intersect16(&mask, r, &mut h, args)?;
             // SAFETY: writable by the caller's contract.
             unsafe { scatter_hits(&h, hits, &mask) };
             Ok(())
@@ -598,7 +818,48 @@ pub unsafe extern "C" fn kdr_occluded16(
     occluded: *mut i32,
     flags: u32,
 ) -> KdrStatus {
-    entry("kdr_occluded16", || {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { occluded16("kdr_occluded16", scene, valid, rays, occluded, flags.into()) }
+}
+
+/// `kdr_occluded16` with trace arguments, as `kdr_intersect1_args` (one mask for the packet).
+///
+/// # Safety
+/// As `kdr_occluded16`; `args` is NULL or readable for one `KdrTraceArgs`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_occluded16_args(
+    scene: *const KdrScene,
+    valid: *const i32,
+    rays: *const RayPacket16,
+    occluded: *mut i32,
+    args: *const TraceArgs,
+) -> KdrStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        occluded16(
+            "kdr_occluded16_args",
+            scene,
+            valid,
+            rays,
+            occluded,
+            trace_args(args),
+        )
+    }
+}
+
+/// The body of `kdr_occluded16` and `kdr_occluded16_args`.
+///
+/// # Safety
+/// As `kdr_occluded16`.
+unsafe fn occluded16(
+    name: &str,
+    scene: *const KdrScene,
+    valid: *const i32,
+    rays: *const RayPacket16,
+    occluded: *mut i32,
+    args: TraceArgs,
+) -> KdrStatus {
+    entry(name, || {
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(valid, "valid")?;
@@ -609,11 +870,11 @@ pub unsafe extern "C" fn kdr_occluded16(
         if rays.is_aligned() {
             // SAFETY: aligned, readable by the caller's contract; `occluded` is written only
             // after this borrow ends.
-            s.occluded16(&mask, unsafe { &*rays }, &mut out, flags)?;
+            s.occluded16(&mask, unsafe { &*rays }, &mut out, args)?;
         } else {
             // SAFETY: readable by the caller's contract.
             let r = unsafe { gather_rays(rays, &mask) };
-            s.occluded16(&mask, &r, &mut out, flags)?;
+            s.occluded16(&mask, &r, &mut out, args)?;
         }
         for i in (0..16).filter(|&i| mask[i]) {
             // SAFETY: lane `i` of 16 writable int32, by the caller's contract.
@@ -638,7 +899,52 @@ pub unsafe extern "C" fn kdr_intersect_stream(
     count: usize,
     flags: u32,
 ) -> KdrStatus {
-    entry("kdr_intersect_stream", || {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        intersect_stream(
+            "kdr_intersect_stream",
+            scene,
+            rays,
+            hits,
+            count,
+            flags.into(),
+        )
+    }
+}
+
+/// `kdr_intersect_stream` with trace arguments, as `kdr_intersect1_args` (one mask for the
+/// stream).
+///
+/// # Safety
+/// As `kdr_intersect_stream`; `args` is NULL or readable for one `KdrTraceArgs`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_intersect_stream_args(
+    scene: *const KdrScene,
+    rays: *const Ray,
+    hits: *mut Hit,
+    count: usize,
+    args: *const TraceArgs,
+) -> KdrStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        let args = trace_args(args);
+        intersect_stream("kdr_intersect_stream_args", scene, rays, hits, count, args)
+    }
+}
+
+/// The body of `kdr_intersect_stream` and `kdr_intersect_stream_args`.
+///
+/// # Safety
+/// As `kdr_intersect_stream`.
+unsafe fn intersect_stream(
+    name: &str,
+    scene: *const KdrScene,
+    rays: *const Ray,
+    hits: *mut Hit,
+    count: usize,
+    args: TraceArgs,
+) -> KdrStatus {
+    entry(name, || {
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         array(rays, count, "rays")?;
@@ -650,7 +956,7 @@ pub unsafe extern "C" fn kdr_intersect_stream(
         // SAFETY: checked non-null, aligned, within isize::MAX and disjoint; readable /
         // writable for `count` by the caller's contract.
         let (r, h) = unsafe { (slice(rays, count), slice_mut(hits, count)) };
-        s.intersect_stream(r, h, flags)
+        s.intersect_stream(r, h, args)
     })
 }
 
@@ -668,7 +974,59 @@ pub unsafe extern "C" fn kdr_occluded_stream(
     count: usize,
     flags: u32,
 ) -> KdrStatus {
-    entry("kdr_occluded_stream", || {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        occluded_stream(
+            "kdr_occluded_stream",
+            scene,
+            rays,
+            occluded,
+            count,
+            flags.into(),
+        )
+    }
+}
+
+/// `kdr_occluded_stream` with trace arguments, as `kdr_intersect1_args` (one mask for the
+/// stream).
+///
+/// # Safety
+/// As `kdr_occluded_stream`; `args` is NULL or readable for one `KdrTraceArgs`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_occluded_stream_args(
+    scene: *const KdrScene,
+    rays: *const Ray,
+    occluded: *mut i32,
+    count: usize,
+    args: *const TraceArgs,
+) -> KdrStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        let args = trace_args(args);
+        occluded_stream(
+            "kdr_occluded_stream_args",
+            scene,
+            rays,
+            occluded,
+            count,
+            args,
+        )
+    }
+}
+
+/// The body of `kdr_occluded_stream` and `kdr_occluded_stream_args`.
+///
+/// # Safety
+/// As `kdr_occluded_stream`.
+unsafe fn occluded_stream(
+    name: &str,
+    scene: *const KdrScene,
+    rays: *const Ray,
+    occluded: *mut i32,
+    count: usize,
+    args: TraceArgs,
+) -> KdrStatus {
+    entry(name, || {
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         array(rays, count, "rays")?;
@@ -686,12 +1044,13 @@ pub unsafe extern "C" fn kdr_occluded_stream(
         // The safe API answers in bools: go through a small buffer, in chunks that keep whole
         // packets together. State and flags are checked once, before anything is written, so
         // a failure leaves `occluded` untouched.
-        s.occluded_stream(&[], &mut [], flags)?;
+        s.occluded_stream(&[], &mut [], args)?;
         const CHUNK: usize = 1024;
         let mut buf = [false; CHUNK];
-        for (rc, oc) in r.chunks(CHUNK).zip(o.chunks_mut(CHUNK)) {
+        for (k, (rc, oc)) in r.chunks(CHUNK).zip(o.chunks_mut(CHUNK)).enumerate() {
             let b = &mut buf[..rc.len()];
-            s.occluded_stream(rc, b, flags)?;
+            // Numbered from the chunk's first ray, for the filters.
+            s.occluded_stream_from(rc, b, args, k * CHUNK)?;
             for (dst, &src) in oc.iter_mut().zip(b.iter()) {
                 *dst = src as i32;
             }

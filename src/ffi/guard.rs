@@ -14,6 +14,37 @@ thread_local! {
     /// instead of taking the `RefCell` mutably (two stores and a load on its borrow count) and
     /// storing `None` again: every traced ray or packet is a call.
     static HAS_ERROR: Cell<bool> = const { Cell::new(false) };
+    /// How many C intersection filters this thread is inside (a filter may trace, and that
+    /// trace may call another filter).
+    static IN_FILTER: Cell<u32> = const { Cell::new(0) };
+}
+
+/// A C filter's call, for as long as it runs: calls that change a scene are refused on this
+/// thread meanwhile, since the trace that called the filter holds its scene shared.
+pub(super) struct FilterCall(());
+
+impl FilterCall {
+    pub(super) fn enter() -> FilterCall {
+        IN_FILTER.with(|n| n.set(n.get() + 1));
+        FilterCall(())
+    }
+
+    /// `KDR_ERROR_INVALID_STATE` inside a filter.
+    pub(super) fn refuse_inside() -> Result<()> {
+        if IN_FILTER.with(Cell::get) == 0 {
+            return Ok(());
+        }
+        Err(Error::new(
+            ErrorKind::InvalidState,
+            "called from an intersection filter, which may trace scenes but not change them",
+        ))
+    }
+}
+
+impl Drop for FilterCall {
+    fn drop(&mut self) {
+        IN_FILTER.with(|n| n.set(n.get() - 1));
+    }
 }
 
 /// The message of the last failed call on this thread, or "".

@@ -40,6 +40,9 @@ const _: () = assert!(KDR_INVALID_ID == crate::ray::INVALID_ID);
 const _: () = assert!(KDR_TRACE_DEFAULT == crate::ray::flags::DEFAULT);
 const _: () = assert!(KDR_TRACE_NO_MAILBOX == crate::ray::flags::NO_MAILBOX);
 const _: () = assert!(KDR_TRACE_MAILBOX == crate::ray::flags::MAILBOX);
+// The sizes the C tests check (`c_tests/test_api.c`): no padding in either.
+const _: () = assert!(std::mem::size_of::<crate::ray::TraceArgs>() == 8);
+const _: () = assert!(std::mem::size_of::<crate::ray::Candidate>() == 56);
 // The limit documented on `KdrBuildOptions.threads`.
 const _: () = assert!(crate::scene::MAX_BUILD_THREADS == 1024);
 
