@@ -40,3 +40,8 @@ pub use offset::offset_ray_origin;
 pub use ray::{Candidate, Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
 pub use scene::{BuildOptions, BuildQuality, Intersector, Scene, SceneInfo};
 pub use traverse::hooks::Filter;
+
+/// The README's Rust examples, run as doctests.
+#[cfg(doctest)]
+#[doc = concat!("```\n", include_str!("../examples/masks.rs"), "\n```")]
+pub struct ReadmeExamples;

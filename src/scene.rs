@@ -285,6 +285,8 @@ impl Accel {
 /// `$body` with `$h` bound to the hooks a call on `$scene` with ray mask `$mask` needs
 /// ([`MeshHooks::for_call`]): [`NoHooks`] when no mesh has a filter or is hidden from the rays,
 /// so that such calls run the traversal compiled without them.
+/// The traversal with hooks is compiled out of line ([`hooked`]), so that calls without them
+/// run the code they ran before hooks existed, plus one test.
 macro_rules! with_hooks {
     ($scene:expr, $mask:expr, $occlusion:expr, $h:ident => $body:expr) => {
         match $scene.hooks.for_call($mask, $occlusion) {
@@ -292,9 +294,16 @@ macro_rules! with_hooks {
                 let $h = NoHooks;
                 $body
             }
-            Some($h) => $body,
+            Some($h) => hooked(|| $body),
         }
     };
+}
+
+/// `f()`, not inlined into its caller (see [`with_hooks`]).
+#[inline(never)]
+#[cold]
+fn hooked<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
 /// A scene: meshes, and once built, the acceleration structure over them.
@@ -652,6 +661,7 @@ impl Scene {
     /// assert_eq!(scene.intersect1(&r, 0)?.geom_id, INVALID_ID);
     /// # Ok::<(), kdray::Error>(())
     /// ```
+    #[inline(always)]
     pub fn intersect1(&self, ray: &Ray, args: impl Into<TraceArgs>) -> Result<Hit> {
         let args = args.into();
         let a = self.accel()?;
@@ -671,6 +681,7 @@ impl Scene {
     /// assert!(!scene.occluded1(&Ray::new([0.9, 0.9, -1.0], [0.0, 0.0, 1.0]), 0)?);
     /// # Ok::<(), kdray::Error>(())
     /// ```
+    #[inline(always)]
     pub fn occluded1(&self, ray: &Ray, args: impl Into<TraceArgs>) -> Result<bool> {
         let args = args.into();
         let a = self.accel()?;
@@ -702,6 +713,7 @@ impl Scene {
     /// assert!(hits.get(0).is_hit() && !hits.get(14).is_hit());
     /// # Ok::<(), kdray::Error>(())
     /// ```
+    #[inline(always)]
     pub fn intersect16(
         &self,
         valid: &[bool; 16],
@@ -741,6 +753,7 @@ impl Scene {
     /// assert_eq!(occluded[..2], [true, false]);
     /// # Ok::<(), kdray::Error>(())
     /// ```
+    #[inline(always)]
     pub fn occluded16(
         &self,
         valid: &[bool; 16],
@@ -780,6 +793,7 @@ impl Scene {
     /// assert!(scene.intersect_stream(&rays, &mut hits[..10], 0).is_err());
     /// # Ok::<(), kdray::Error>(())
     /// ```
+    #[inline(always)]
     pub fn intersect_stream(
         &self,
         rays: &[Ray],
@@ -831,6 +845,7 @@ impl Scene {
     /// As [`Scene::occluded_stream`], for the part of a longer stream that starts at its ray
     /// `first` (the index filters are told is `first + i`).
     #[doc(hidden)]
+    #[inline(always)]
     pub fn occluded_stream_from(
         &self,
         rays: &[Ray],
@@ -905,7 +920,7 @@ fn check_lengths(rays: usize, out: usize) -> Result<()> {
 }
 
 impl Accel {
-    #[inline]
+    #[inline(always)]
     pub(crate) fn intersect1<H: Hooks>(&self, ray: &Ray, hooks: H) -> Hit {
         let aa = self.options.axis_aligned_path;
         let s = &self.structures;
@@ -915,7 +930,7 @@ impl Accel {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub(crate) fn occluded1<H: Hooks>(&self, ray: &Ray, hooks: H) -> bool {
         let aa = self.options.axis_aligned_path;
         let s = &self.structures;

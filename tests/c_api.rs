@@ -186,25 +186,62 @@ fn linked_library_is_this_version() {
     assert_eq!(v.to_str().unwrap(), env!("CARGO_PKG_VERSION"));
 }
 
-/// The README shows `examples/minimal.c` as it is: the first C block after the line that names
-/// the file is the file, byte for byte, so the listing a reader copies is the one compiled below.
+/// The README shows `examples/minimal.c`, `examples/all_hits.c` and `examples/masks.rs` as they
+/// are: the first code block after the line that names each file is the file, byte for byte, so
+/// the listing a reader copies is the one compiled (and run) by the tests.
 #[test]
-fn readme_shows_examples_minimal_c_verbatim() {
+fn readme_shows_the_examples_verbatim() {
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
-    let file = std::fs::read_to_string(root().join("examples/minimal.c")).unwrap();
-    let after = readme
-        .find("(`examples/minimal.c`")
-        .expect("README.md no longer introduces examples/minimal.c as (`examples/minimal.c`...");
-    let block = readme[after..]
-        .split_once("```c\n")
-        .and_then(|(_, rest)| rest.split_once("```\n"))
-        .map(|(block, _)| block)
-        .expect("no ```c block after the mention of examples/minimal.c in README.md");
+    for (name, lang) in [
+        ("examples/minimal.c", "c"),
+        ("examples/all_hits.c", "c"),
+        ("examples/masks.rs", "rust"),
+    ] {
+        let file = std::fs::read_to_string(root().join(name)).unwrap();
+        let mention = format!("(`{name}`");
+        let after = readme
+            .find(&mention)
+            .unwrap_or_else(|| panic!("README.md no longer introduces {name} as {mention}..."));
+        let block = readme[after..]
+            .split_once(&format!("```{lang}\n"))
+            .and_then(|(_, rest)| rest.split_once("```\n"))
+            .map(|(block, _)| block)
+            .unwrap_or_else(|| panic!("no ```{lang} block after the mention of {name}"));
+        assert!(
+            block == file,
+            "README.md's listing of {name} differs from the file; paste the file into the \
+             README:\n--- README.md\n{block}--- {name}\n{file}"
+        );
+    }
+}
+
+/// `examples/all_hits.c` (also shown in the README): a filter that rejects every hit sees every
+/// triangle along the ray, and a mask hides a mesh.
+#[test]
+fn all_hits_example_runs() {
+    let out = out_dir("all_hits");
+    let cc = compiler(false, &out);
+    let exe = out.join("all_hits");
+    let mut cmd = cc.to_command();
+    cmd.arg("-std=c99")
+        .args(STRICT)
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(root().join("examples/all_hits.c"))
+        .arg("-o")
+        .arg(&exe)
+        .arg(staticlib())
+        .args(["-lpthread", "-ldl", "-lm"]);
+    run(cmd, "compiling examples/all_hits.c");
+    let text = run(Command::new(&exe), "running examples/all_hits.c");
+    let hits = text.split_once(':').map(|(_, r)| r).unwrap_or("");
+    assert!(text.starts_with("closest: none;"), "{text}");
     assert!(
-        block == file,
-        "README.md's listing of examples/minimal.c differs from the file; paste the file \
-         into the README:\n--- README.md\n{block}--- examples/minimal.c\n{file}"
+        hits.contains("mesh 0 at t=1") && hits.contains("mesh 2 at t=3"),
+        "{text}"
     );
+    assert!(!hits.contains("mesh 1"), "{text}");
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// The README's minimal C program builds with the strict flags and finds its hit.

@@ -282,4 +282,96 @@ pub fn trace(s: &Scene, b: &mut Bytes, built: bool) {
         assert_eq!(occ[i], 9, "inactive lane {i} written");
         assert_eq!(hits.geom_id[i], u32::MAX, "inactive lane {i} written");
     }
+    trace_hooked(s, b, &rays, flags);
+}
+
+/// What a fuzzed filter keeps: the triangles whose `prim_id` has bit `bit` equal to `value`;
+/// pure, so every path must keep the same hits. Counts its calls and checks each candidate.
+struct Keep {
+    bit: u32,
+    value: u32,
+    calls: usize,
+}
+
+extern "C" fn keep(user: *mut std::ffi::c_void, c: *const kdray::Candidate) -> i32 {
+    // SAFETY: the `Keep` given with this filter, on this thread; a live candidate.
+    let (k, c) = unsafe { (&mut *(user as *mut Keep), &*c) };
+    k.calls += 1;
+    assert!(c.occlusion <= 1 && c.ray_index < 20, "{c:?}");
+    assert!(c.u >= 0.0 && c.v >= 0.0 && c.u + c.v <= 1.0 + 1e-6, "{c:?}");
+    (c.prim_id >> k.bit & 1 == k.value) as i32
+}
+
+/// The same rays with a mask on mesh 0 and a filter on mesh 1 (when the scene has them), through
+/// the `_args` calls with a fuzzed ray mask: single, packet and stream calls must agree, and
+/// closest hit with occlusion; then both removed.
+fn trace_hooked(s: &Scene, b: &mut Bytes, rays: &[Ray], flags: u32) {
+    let mut keeper = Keep {
+        bit: b.u8() as u32 % 4,
+        value: b.u8() as u32 & 1,
+        calls: 0,
+    };
+    let (mesh_mask, ray_mask) = (b.u32(), b.u32());
+    let args = kdray::TraceArgs {
+        flags,
+        mask: ray_mask,
+    };
+    let user = &mut keeper as *mut Keep as *mut std::ffi::c_void;
+    // SAFETY: live scene; `keeper` outlives every trace below (the filter is removed at the end).
+    unsafe {
+        // Unknown meshes are refused (INVALID_ARGUMENT): any status but INTERNAL is fine.
+        no_internal(kdr_scene_set_mesh_mask(s.0, 0, mesh_mask));
+        no_internal(kdr_scene_set_mesh_filter(s.0, 1, Some(keep), user));
+    }
+    let mut single = Vec::new();
+    for r in rays {
+        let mut h = Hit::MISS;
+        let mut o = 7;
+        // SAFETY: live scene, valid ray and out-pointers.
+        let st = unsafe {
+            no_internal(kdr_intersect1_args(s.0, r, &mut h, &args));
+            no_internal(kdr_occluded1_args(s.0, r, &mut o, &args))
+        };
+        if st == KdrStatus::KDR_OK {
+            assert_eq!(h.is_hit(), o == 1, "hooked intersect1 and occluded1 on {r:?}");
+        }
+        single.push((st, h));
+    }
+    let mut packet = RayPacket16::default();
+    let mut valid = [0i32; 16];
+    for (i, r) in rays.iter().take(16).enumerate() {
+        packet.set(i, r);
+        valid[i] = 1;
+    }
+    let mut hits = HitPacket16::default();
+    let mut occ = [9i32; 16];
+    let mut stream = vec![Hit::MISS; rays.len()];
+    // SAFETY: live scene, 16 lane flags, aligned packets; `rays` and `stream` hold as many.
+    let st = unsafe {
+        no_internal(kdr_intersect16_args(s.0, valid.as_ptr(), &packet, &mut hits, &args));
+        no_internal(kdr_occluded16_args(s.0, valid.as_ptr(), &packet, occ.as_mut_ptr(), &args));
+        no_internal(kdr_intersect_stream_args(
+            s.0,
+            rays.as_ptr(),
+            stream.as_mut_ptr(),
+            rays.len(),
+            &args,
+        ))
+    };
+    if st == KdrStatus::KDR_OK {
+        for (i, (sst, h)) in single.iter().enumerate() {
+            assert_eq!(*sst, KdrStatus::KDR_OK);
+            let same = |o: &Hit| o.geom_id == h.geom_id && o.prim_id == h.prim_id;
+            assert!(same(&stream[i]), "hooked stream differs on {:?}", rays[i]);
+            if i < 16 {
+                assert!(same(&hits.get(i)), "hooked packet differs on {:?}", rays[i]);
+                assert_eq!(occ[i], h.is_hit() as i32, "hooked occluded16 on {:?}", rays[i]);
+            }
+        }
+    }
+    // SAFETY: live scene.
+    unsafe {
+        no_internal(kdr_scene_set_mesh_mask(s.0, 0, !0));
+        no_internal(kdr_scene_set_mesh_filter(s.0, 1, None, std::ptr::null_mut()));
+    }
 }

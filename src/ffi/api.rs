@@ -516,7 +516,7 @@ pub unsafe extern "C" fn kdr_intersect1(
     flags: u32,
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
-    unsafe { intersect1("kdr_intersect1", scene, ray, hit, flags.into()) }
+    unsafe { intersect1("kdr_intersect1", scene, ray, hit, || flags.into()) }
 }
 
 /// `kdr_intersect1` with trace arguments (an addition to the contract): `args->flags` as
@@ -534,7 +534,7 @@ pub unsafe extern "C" fn kdr_intersect1_args(
     args: *const TraceArgs,
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
-    unsafe { intersect1("kdr_intersect1_args", scene, ray, hit, trace_args(args)) }
+    unsafe { intersect1("kdr_intersect1_args", scene, ray, hit, || trace_args(args)) }
 }
 
 /// The body of `kdr_intersect1` and `kdr_intersect1_args`.
@@ -547,9 +547,10 @@ unsafe fn intersect1(
     scene: *const KdrScene,
     ray: *const Ray,
     hit: *mut Hit,
-    args: TraceArgs,
+    args: impl FnOnce() -> TraceArgs,
 ) -> KdrStatus {
     entry(name, || {
+        let args = args();
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(ray, "ray")?;
@@ -582,7 +583,7 @@ pub unsafe extern "C" fn kdr_occluded1(
     flags: u32,
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
-    unsafe { occluded1("kdr_occluded1", scene, ray, occluded, flags.into()) }
+    unsafe { occluded1("kdr_occluded1", scene, ray, occluded, || flags.into()) }
 }
 
 /// `kdr_occluded1` with trace arguments, as `kdr_intersect1_args`.
@@ -597,7 +598,11 @@ pub unsafe extern "C" fn kdr_occluded1_args(
     args: *const TraceArgs,
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
-    unsafe { occluded1("kdr_occluded1_args", scene, ray, occluded, trace_args(args)) }
+    unsafe {
+        occluded1("kdr_occluded1_args", scene, ray, occluded, || {
+            trace_args(args)
+        })
+    }
 }
 
 /// The body of `kdr_occluded1` and `kdr_occluded1_args`.
@@ -610,9 +615,10 @@ unsafe fn occluded1(
     scene: *const KdrScene,
     ray: *const Ray,
     occluded: *mut i32,
-    args: TraceArgs,
+    args: impl FnOnce() -> TraceArgs,
 ) -> KdrStatus {
     entry(name, || {
+        let args = args();
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(ray, "ray")?;
@@ -730,7 +736,7 @@ pub unsafe extern "C" fn kdr_intersect16(
     flags: u32,
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
-    unsafe { intersect16("kdr_intersect16", scene, valid, rays, hits, flags.into()) }
+    unsafe { intersect16("kdr_intersect16", scene, valid, rays, hits, || flags.into()) }
 }
 
 /// `kdr_intersect16` with trace arguments, as `kdr_intersect1_args` (one mask for the packet).
@@ -747,14 +753,9 @@ pub unsafe extern "C" fn kdr_intersect16_args(
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
     unsafe {
-        intersect16(
-            "kdr_intersect16_args",
-            scene,
-            valid,
-            rays,
-            hits,
-            trace_args(args),
-        )
+        intersect16("kdr_intersect16_args", scene, valid, rays, hits, || {
+            trace_args(args)
+        })
     }
 }
 
@@ -768,9 +769,10 @@ unsafe fn intersect16(
     valid: *const i32,
     rays: *const RayPacket16,
     hits: *mut HitPacket16,
-    args: TraceArgs,
+    args: impl FnOnce() -> TraceArgs,
 ) -> KdrStatus {
     entry(name, || {
+        let args = args();
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(valid, "valid")?;
@@ -819,7 +821,11 @@ pub unsafe extern "C" fn kdr_occluded16(
     flags: u32,
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
-    unsafe { occluded16("kdr_occluded16", scene, valid, rays, occluded, flags.into()) }
+    unsafe {
+        occluded16("kdr_occluded16", scene, valid, rays, occluded, || {
+            flags.into()
+        })
+    }
 }
 
 /// `kdr_occluded16` with trace arguments, as `kdr_intersect1_args` (one mask for the packet).
@@ -836,14 +842,9 @@ pub unsafe extern "C" fn kdr_occluded16_args(
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
     unsafe {
-        occluded16(
-            "kdr_occluded16_args",
-            scene,
-            valid,
-            rays,
-            occluded,
-            trace_args(args),
-        )
+        occluded16("kdr_occluded16_args", scene, valid, rays, occluded, || {
+            trace_args(args)
+        })
     }
 }
 
@@ -857,9 +858,10 @@ unsafe fn occluded16(
     valid: *const i32,
     rays: *const RayPacket16,
     occluded: *mut i32,
-    args: TraceArgs,
+    args: impl FnOnce() -> TraceArgs,
 ) -> KdrStatus {
     entry(name, || {
+        let args = args();
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(valid, "valid")?;
@@ -901,14 +903,9 @@ pub unsafe extern "C" fn kdr_intersect_stream(
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
     unsafe {
-        intersect_stream(
-            "kdr_intersect_stream",
-            scene,
-            rays,
-            hits,
-            count,
-            flags.into(),
-        )
+        intersect_stream("kdr_intersect_stream", scene, rays, hits, count, || {
+            flags.into()
+        })
     }
 }
 
@@ -927,7 +924,7 @@ pub unsafe extern "C" fn kdr_intersect_stream_args(
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
     unsafe {
-        let args = trace_args(args);
+        let args = || trace_args(args);
         intersect_stream("kdr_intersect_stream_args", scene, rays, hits, count, args)
     }
 }
@@ -942,9 +939,10 @@ unsafe fn intersect_stream(
     rays: *const Ray,
     hits: *mut Hit,
     count: usize,
-    args: TraceArgs,
+    args: impl FnOnce() -> TraceArgs,
 ) -> KdrStatus {
     entry(name, || {
+        let args = args();
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         array(rays, count, "rays")?;
@@ -976,14 +974,9 @@ pub unsafe extern "C" fn kdr_occluded_stream(
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
     unsafe {
-        occluded_stream(
-            "kdr_occluded_stream",
-            scene,
-            rays,
-            occluded,
-            count,
-            flags.into(),
-        )
+        occluded_stream("kdr_occluded_stream", scene, rays, occluded, count, || {
+            flags.into()
+        })
     }
 }
 
@@ -1002,7 +995,7 @@ pub unsafe extern "C" fn kdr_occluded_stream_args(
 ) -> KdrStatus {
     // SAFETY: the caller's contract, passed on.
     unsafe {
-        let args = trace_args(args);
+        let args = || trace_args(args);
         occluded_stream(
             "kdr_occluded_stream_args",
             scene,
@@ -1024,9 +1017,10 @@ unsafe fn occluded_stream(
     rays: *const Ray,
     occluded: *mut i32,
     count: usize,
-    args: TraceArgs,
+    args: impl FnOnce() -> TraceArgs,
 ) -> KdrStatus {
     entry(name, || {
+        let args = args();
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         array(rays, count, "rays")?;

@@ -20,14 +20,12 @@ pub type Filter = Arc<dyn Fn(&Candidate) -> bool + Send + Sync>;
 
 /// The masks and filters of a scene's meshes, by mesh id; a mesh past the end of either list has
 /// the default (every mask bit, no filter).
-#[derive(Clone, Default)]
+#[derive(Clone)]
 pub struct MeshHooks {
     masks: Vec<u32>,
     filters: Vec<Option<Filter>>,
-    /// Whether some mesh has a mask other than all bits.
-    masked: bool,
-    /// Whether some mesh has a filter.
-    filtered: bool,
+    /// No mesh has a filter or a mask other than all bits: the one flag a trace call reads.
+    plain: bool,
 }
 
 impl std::fmt::Debug for MeshHooks {
@@ -39,6 +37,16 @@ impl std::fmt::Debug for MeshHooks {
                 &self.filters.iter().map(Option::is_some).collect::<Vec<_>>(),
             )
             .finish()
+    }
+}
+
+impl Default for MeshHooks {
+    fn default() -> Self {
+        MeshHooks {
+            masks: Vec::new(),
+            filters: Vec::new(),
+            plain: true,
+        }
     }
 }
 
@@ -57,7 +65,7 @@ impl MeshHooks {
     pub fn set_mask(&mut self, geom_id: u32, mask: u32) -> crate::Result<()> {
         grow(&mut self.masks, geom_id, !0)?;
         self.masks[geom_id as usize] = mask;
-        self.masked = self.masks.iter().any(|&m| m != !0);
+        self.update();
         Ok(())
     }
 
@@ -65,16 +73,23 @@ impl MeshHooks {
     pub fn set_filter(&mut self, geom_id: u32, filter: Option<Filter>) -> crate::Result<()> {
         grow(&mut self.filters, geom_id, None)?;
         self.filters[geom_id as usize] = filter;
-        self.filtered = self.filters.iter().any(Option::is_some);
+        self.update();
         Ok(())
+    }
+
+    fn update(&mut self) {
+        self.plain =
+            self.masks.iter().all(|&m| m == !0) && self.filters.iter().all(Option::is_none);
     }
 
     /// The hooks a call with ray mask `ray_mask` (an occlusion call or not) needs: `None` when no mesh has a filter and
     /// no mesh is hidden from the rays (the traversal then runs without hooks).
     #[inline(always)]
     pub fn for_call(&self, ray_mask: u32, occlusion: bool) -> Option<Active<'_>> {
-        let none = !self.filtered && !self.masked && ray_mask != 0;
-        (!none).then_some(Active {
+        if self.plain && ray_mask != 0 {
+            return None;
+        }
+        Some(Active {
             meshes: self,
             ray_mask,
             base: 0,
