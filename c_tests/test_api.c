@@ -88,8 +88,8 @@ static void test_misc(void) {
   CHECK(KDR_OK == 0);
   kdr_scene_destroy(NULL); /* a no-op */
   kdr_build_options_init(NULL); /* ignored */
-  CHECK(sizeof(KdrRay) == 32 && sizeof(KdrHit) == 32);
-  CHECK(sizeof(KdrRayPacket16) == 512 && sizeof(KdrHitPacket16) == 512);
+  CHECK(sizeof(KdrRay) == 32 && sizeof(KdrHit) == 36);
+  CHECK(sizeof(KdrRayPacket16) == 512 && sizeof(KdrHitPacket16) == 576);
 }
 
 static void test_errors(void) {

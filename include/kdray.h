@@ -1,5 +1,6 @@
 /*
- * kdray: ray-triangle kernels (TriAccel, Shevtsov et al. 2007) over an SAH kd-tree, C API v1.
+ * kdray: ray-triangle kernels (TriAccel, Shevtsov et al. 2007) over an SAH kd-tree, C contract v2
+ * (KDR_CONTRACT_VERSION: v1 with additions; KdrHit and KdrHitPacket16 have inst_id since v2).
  *
  * Conventions: every fallible call returns a KdrStatus (KDR_OK = 0) and passes results through
  * out-pointers; a failed call changes nothing and kdr_last_error_message() names the argument
@@ -38,12 +39,19 @@
 /**
  * Version of the library (and of this header): minor part.
  */
-#define KDR_VERSION_MINOR 1
+#define KDR_VERSION_MINOR 2
 
 /**
  * Version of the library (and of this header): patch part.
  */
 #define KDR_VERSION_PATCH 0
+
+/**
+ * The version of the C contract this header implements: 2 is contract v1 with the additions
+ * `docs/c-api.md` lists, and `KdrHit` / `KdrHitPacket16` grown by `inst_id` (for instances),
+ * which changed their size: code compiled against a v1 header must be recompiled.
+ */
+#define KDR_CONTRACT_VERSION 2
 
 /**
  * `geom_id` / `prim_id` of a miss.
@@ -381,9 +389,15 @@ typedef struct KdrHit {
    */
   uint32_t prim_id;
   /**
-   * Mesh id; [`INVALID_ID`] (`KDR_INVALID_ID` in C) on a miss.
+   * Mesh id; [`INVALID_ID`] (`KDR_INVALID_ID` in C) on a miss. For a hit in an instance, the
+   * mesh's id in the instanced scene.
    */
   uint32_t geom_id;
+  /**
+   * For a hit in an instance ([`crate::Scene::add_instance`]), the instance's id in the
+   * scene traced; [`INVALID_ID`] for a hit on the scene's own meshes (and on a miss).
+   */
+  uint32_t inst_id;
 } KdrHit;
 
 /**
@@ -436,6 +450,7 @@ typedef struct KDR_ALIGNED(64) KdrHitPacket16 {
   float ng_z[16];
   uint32_t prim_id[16];
   uint32_t geom_id[16];
+  uint32_t inst_id[16];
 } KdrHitPacket16;
 
 #ifdef __cplusplus

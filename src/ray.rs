@@ -179,8 +179,12 @@ pub struct Hit {
     pub ng: [f32; 3],
     /// Triangle index within its mesh.
     pub prim_id: u32,
-    /// Mesh id; [`INVALID_ID`] (`KDR_INVALID_ID` in C) on a miss.
+    /// Mesh id; [`INVALID_ID`] (`KDR_INVALID_ID` in C) on a miss. For a hit in an instance, the
+    /// mesh's id in the instanced scene.
     pub geom_id: u32,
+    /// For a hit in an instance ([`crate::Scene::add_instance`]), the instance's id in the
+    /// scene traced; [`INVALID_ID`] for a hit on the scene's own meshes (and on a miss).
+    pub inst_id: u32,
 }
 
 impl Hit {
@@ -192,6 +196,7 @@ impl Hit {
         ng: [0.0; 3],
         prim_id: INVALID_ID,
         geom_id: INVALID_ID,
+        inst_id: INVALID_ID,
     };
 
     /// A copy read a field at a time, for handing a hit just computed on to the caller: its
@@ -208,6 +213,7 @@ impl Hit {
             ng: [f(&self.ng[0]), f(&self.ng[1]), f(&self.ng[2])],
             prim_id: n(&self.prim_id),
             geom_id: n(&self.geom_id),
+            inst_id: n(&self.inst_id),
         }
     }
 
@@ -329,6 +335,7 @@ pub struct HitPacket16 {
     pub ng_z: [f32; 16],
     pub prim_id: [u32; 16],
     pub geom_id: [u32; 16],
+    pub inst_id: [u32; 16],
 }
 
 /// 16 misses.
@@ -343,6 +350,7 @@ impl Default for HitPacket16 {
             ng_z: [0.0; 16],
             prim_id: [INVALID_ID; 16],
             geom_id: [INVALID_ID; 16],
+            inst_id: [INVALID_ID; 16],
         }
     }
 }
@@ -366,6 +374,7 @@ impl HitPacket16 {
             ng: [self.ng_x[i], self.ng_y[i], self.ng_z[i]],
             prim_id: self.prim_id[i],
             geom_id: self.geom_id[i],
+            inst_id: self.inst_id[i],
         }
     }
 
@@ -380,5 +389,6 @@ impl HitPacket16 {
         self.ng_z[i] = h.ng[2];
         self.prim_id[i] = h.prim_id;
         self.geom_id[i] = h.geom_id;
+        self.inst_id[i] = h.inst_id;
     }
 }

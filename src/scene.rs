@@ -1062,6 +1062,7 @@ fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
         ng: tri.normal(),
         prim_id: tri.prim_id(),
         geom_id: tri.geom_id(),
+        inst_id: INVALID_ID,
     }
 }
 

@@ -101,6 +101,7 @@ fn sentinel_hit() -> Hit {
         ng: [-7.0; 3],
         prim_id: 777,
         geom_id: 777,
+        inst_id: 777,
     }
 }
 

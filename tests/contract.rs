@@ -160,6 +160,7 @@ fn sentinel_hit() -> Hit {
         ng: [-7.0; 3],
         prim_id: 12345,
         geom_id: 54321,
+        inst_id: 54321,
     }
 }
 
@@ -173,6 +174,7 @@ fn sentinel_packet() -> HitPacket16 {
         ng_z: [-7.0; 16],
         prim_id: [12345; 16],
         geom_id: [54321; 16],
+        inst_id: [54321; 16],
     }
 }
 

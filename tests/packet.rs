@@ -59,6 +59,7 @@ const SENTINEL: Hit = Hit {
     ng: [9.0; 3],
     prim_id: 12345,
     geom_id: 54321,
+    inst_id: 54321,
 };
 
 /// Checks one packet (and its lanes as a stream) against single rays, mailbox on and off.

@@ -511,6 +511,7 @@ impl EmbreeScene<'_> {
             ng: rh.hit.ng,
             prim_id: rh.hit.prim_id,
             geom_id: rh.hit.geom_id,
+            inst_id: kdray::INVALID_ID,
         }
     }
 
@@ -560,6 +561,7 @@ impl EmbreeScene<'_> {
                 ng: [rh.hit.ng_x[i], rh.hit.ng_y[i], rh.hit.ng_z[i]],
                 prim_id: rh.hit.prim_id[i],
                 geom_id: rh.hit.geom_id[i],
+                inst_id: kdray::INVALID_ID,
             }
         })
     }

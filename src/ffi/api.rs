@@ -664,11 +664,12 @@ unsafe fn ray_in(ray: *const Ray, copy: &mut Ray) -> &Ray {
     }
 }
 
-/// Both packet types are 8 rows of 16 four-byte lanes, without padding; lane-wise copies treat
-/// them as such.
-const ROWS: usize = 8;
-const _: () = assert!(std::mem::size_of::<RayPacket16>() == ROWS * 16 * 4);
-const _: () = assert!(std::mem::size_of::<HitPacket16>() == ROWS * 16 * 4);
+/// A ray packet is 8 rows of 16 four-byte lanes, a hit packet 9, without padding; lane-wise
+/// copies treat them as such.
+const RAY_ROWS: usize = 8;
+const HIT_ROWS: usize = 9;
+const _: () = assert!(std::mem::size_of::<RayPacket16>() == RAY_ROWS * 16 * 4);
+const _: () = assert!(std::mem::size_of::<HitPacket16>() == HIT_ROWS * 16 * 4);
 
 fn lane_mask(valid: *const i32) -> [bool; 16] {
     // SAFETY: the callers checked `valid` non-null; it is readable for 16 int32 by their
@@ -686,9 +687,9 @@ unsafe fn gather_rays(src: *const RayPacket16, valid: &[bool; 16]) -> RayPacket1
     let mut dst = RayPacket16::default();
     let d = (&raw mut dst).cast::<u32>();
     let s = src.cast::<u32>();
-    for row in 0..ROWS {
+    for row in 0..RAY_ROWS {
         for lane in (0..16).filter(|&l| valid[l]) {
-            // SAFETY: within both packets (ROWS x 16 lanes of 4 bytes, asserted above); `d` is
+            // SAFETY: within both packets (RAY_ROWS x 16 lanes of 4 bytes, asserted above); `d` is
             // aligned, `s` read unaligned. f32 and u32 take any bit pattern.
             unsafe {
                 d.add(row * 16 + lane)
@@ -707,7 +708,7 @@ unsafe fn gather_rays(src: *const RayPacket16, valid: &[bool; 16]) -> RayPacket1
 unsafe fn scatter_hits(src: &HitPacket16, dst: *mut HitPacket16, valid: &[bool; 16]) {
     let s = (src as *const HitPacket16).cast::<u32>();
     let d = dst.cast::<u32>();
-    for row in 0..ROWS {
+    for row in 0..HIT_ROWS {
         for lane in (0..16).filter(|&l| valid[l]) {
             // SAFETY: within both packets, as in `gather_rays`.
             unsafe {

@@ -17,9 +17,14 @@ use std::ffi::c_void;
 /// Version of the library (and of this header): major part.
 pub const KDR_VERSION_MAJOR: u32 = 0;
 /// Version of the library (and of this header): minor part.
-pub const KDR_VERSION_MINOR: u32 = 1;
+pub const KDR_VERSION_MINOR: u32 = 2;
 /// Version of the library (and of this header): patch part.
 pub const KDR_VERSION_PATCH: u32 = 0;
+
+/// The version of the C contract this header implements: 2 is contract v1 with the additions
+/// `docs/c-api.md` lists, and `KdrHit` / `KdrHitPacket16` grown by `inst_id` (for instances),
+/// which changed their size: code compiled against a v1 header must be recompiled.
+pub const KDR_CONTRACT_VERSION: u32 = 2;
 
 /// `geom_id` / `prim_id` of a miss.
 pub const KDR_INVALID_ID: u32 = 0xFFFF_FFFFu32;
@@ -298,7 +303,7 @@ const _: () = {
     // The ray and hit types are passed through as the safe API's, without copying: their C
     // layouts are fixed here.
     assert!(size_of::<Ray>() == 32 && align_of::<Ray>() == 4);
-    assert!(size_of::<Hit>() == 32 && align_of::<Hit>() == 4);
+    assert!(size_of::<Hit>() == 36 && align_of::<Hit>() == 4);
     assert!(size_of::<RayPacket16>() == 512 && align_of::<RayPacket16>() == 64);
-    assert!(size_of::<HitPacket16>() == 512 && align_of::<HitPacket16>() == 64);
+    assert!(size_of::<HitPacket16>() == 576 && align_of::<HitPacket16>() == 64);
 };

@@ -47,6 +47,7 @@ pub fn brute_force_with<P: Primitive>(meshes: &[Mesh], order: &[(u32, u32)], ray
         ng: r.normal(),
         prim_id: r.prim_id(),
         geom_id: r.geom_id(),
+        inst_id: kdray::INVALID_ID,
     }
 }
 
