@@ -288,6 +288,12 @@ typedef struct KdrSceneInfo {
    * The `KdrBuildQuality` the tree was built with (an addition).
    */
   uint32_t quality;
+  /**
+   * Instances (`kdr_scene_add_instance`, an addition of contract v2); the instanced scenes'
+   * memory is not counted in this scene's bytes (it is shared), the instances' records and
+   * the hierarchy over them are (in `bytes_nodes`).
+   */
+  uint64_t instances;
 } KdrSceneInfo;
 
 /**

@@ -25,6 +25,7 @@ pub mod accel;
 pub mod error;
 pub mod ffi;
 pub mod geometry;
+pub mod instance;
 pub mod kdtree;
 pub mod kernels;
 pub mod offset;

@@ -5,6 +5,7 @@
 use crate::accel::{Ordered, Structures};
 use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::{Mesh, obj};
+use crate::instance::{InstanceDef, Instances, Published, Transform};
 use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
 use crate::kernels::intersector::{Records, records_for, with_records};
@@ -15,6 +16,7 @@ use crate::traverse::{self, packet, stream};
 use crate::wide::WideBvh;
 use glam::Vec3;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Which kd-tree build a scene gets (`KdrBuildQuality` in C). Both make the same kind of tree
@@ -246,6 +248,9 @@ pub struct SceneInfo {
     pub quality: BuildQuality,
     /// Whether the scene has the wide BVH for single rays ([`BuildOptions::wide_bvh`]).
     pub wide_bvh: bool,
+    /// Instances ([`Scene::add_instance`]); their scenes' memory is not counted here (it is
+    /// shared), their records and the hierarchy over them are (in `bytes_nodes`).
+    pub instances: u64,
 }
 
 /// What a build produces; immutable, shared by all tracing threads.
@@ -255,6 +260,8 @@ pub(crate) struct Accel {
     pub(crate) structures: Structures,
     pub(crate) options: BuildOptions,
     pub(crate) info: SceneInfo,
+    /// The scene's instances and the hierarchy over them, when it has any.
+    pub(crate) instances: Option<Instances>,
 }
 
 /// The scene's per-triangle records: one array, of the chosen intersector's type.
@@ -335,10 +342,23 @@ fn hooked<R>(f: impl FnOnce() -> R) -> R {
 /// ```
 #[derive(Debug, Default)]
 pub struct Scene {
+    /// By id; an instance holds its id with an empty mesh.
     meshes: Vec<Mesh>,
-    accel: Option<Accel>,
+    /// Shared with the scenes that instance this one (through `published`).
+    accel: Option<Arc<Accel>>,
     /// Read at trace time: setting them leaves a built scene built.
     hooks: MeshHooks,
+    /// The instances, by increasing id.
+    instances: Vec<InstanceDef>,
+    /// The build as the scenes that instance this one see it.
+    published: Arc<Published>,
+}
+
+impl Drop for Scene {
+    fn drop(&mut self) {
+        // The scenes that instance this one find out at their next trace or build.
+        self.published.publish(None);
+    }
 }
 
 impl Scene {
@@ -367,7 +387,7 @@ impl Scene {
             .try_reserve(1)
             .map_err(|_| Error::out_of_memory("the mesh list"))?;
         self.meshes.push(mesh);
-        self.accel = None;
+        self.unbuild();
         Ok(self.meshes.len() as u32 - 1)
     }
 
@@ -431,13 +451,18 @@ impl Scene {
         stride: usize,
     ) -> Result<()> {
         let n = self.meshes.len();
+        if self.is_instance(geom_id) {
+            return Err(Error::invalid_argument(format!(
+                "geom_id {geom_id} is an instance, not a mesh"
+            )));
+        }
         let mesh = self.meshes.get_mut(geom_id as usize).ok_or_else(|| {
             Error::invalid_argument(format!(
                 "geom_id {geom_id} is not a mesh (the scene has {n})"
             ))
         })?;
         mesh.set_vertices_strided(vertices, vertex_count, stride)?;
-        self.accel = None;
+        self.unbuild();
         Ok(())
     }
 
@@ -505,7 +530,85 @@ impl Scene {
     /// ```
     pub fn set_mesh_filter(&mut self, geom_id: u32, filter: Option<Filter>) -> Result<()> {
         self.check_mesh(geom_id)?;
+        if self.is_instance(geom_id) && filter.is_some() {
+            return Err(Error::invalid_argument(format!(
+                "geom_id {geom_id} is an instance: filters are set on the meshes of the scene it \
+                 instances, and apply to rays traced in that scene itself"
+            )));
+        }
         self.hooks.set_filter(geom_id, filter)
+    }
+
+    /// Adds an instance of the built scene `child` under the affine transform `transform` (3x4,
+    /// row-major: `x' = m[0] x + m[1] y + m[2] z + m[3]`, then `y'`, `z'`; from the child's
+    /// space to this scene's); returns its id, from the same counter as the meshes' ids. Hits in
+    /// it report the instance's id as [`Hit::inst_id`] and the child's mesh and triangle ids.
+    /// The scene becomes unbuilt; its next [`Scene::build`] takes the child's build as it is
+    /// then. Instances are one level deep: a child with instances of its own is refused
+    /// ([`ErrorKind::InvalidArgument`]), and so is a transform with a value that is not finite
+    /// or without an inverse; an unbuilt child is [`ErrorKind::InvalidState`]. Rebuilding,
+    /// changing or dropping the child later makes this scene's trace calls and build fail with
+    /// [`ErrorKind::InvalidState`] until it is built again (with a child that is built). The
+    /// child's masks and filters do not apply in the instance; this scene's mask for the
+    /// instance's id hides the whole instance. On error nothing changes.
+    ///
+    /// ```
+    /// use kdray::{BuildOptions, Mesh, Ray, Scene};
+    /// let mut tree = Scene::new();
+    /// tree.add_mesh(Mesh::new(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], &[[0, 1, 2]])?)?;
+    /// tree.build(&BuildOptions::default())?;
+    /// let mut forest = Scene::new();
+    /// let moved = [1.0, 0.0, 0.0, 10.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 5.0]; // by (10, 0, 5)
+    /// let inst = forest.add_instance(&tree, &moved)?;
+    /// forest.build(&BuildOptions::default())?;
+    /// let hit = forest.intersect1(&Ray::new([10.25, 0.25, 0.0], [0.0, 0.0, 1.0]), 0)?;
+    /// assert_eq!((hit.inst_id, hit.geom_id, hit.prim_id, hit.t), (inst, 0, 0, 5.0));
+    /// // Changing the child: the forest refuses to trace until it is built again.
+    /// tree.build(&BuildOptions::default())?;
+    /// assert!(forest.intersect1(&Ray::new([0.0; 3], [0.0, 0.0, 1.0]), 0).is_err());
+    /// forest.build(&BuildOptions::default())?;
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
+    pub fn add_instance(&mut self, child: &Scene, transform: &[f32; 12]) -> Result<u32> {
+        let transform = Transform::new(transform)?;
+        let built = child.accel().map_err(|_| {
+            Error::new(
+                ErrorKind::InvalidState,
+                "the scene to instance is not built: build it first",
+            )
+        })?;
+        if built.instances.is_some() || !child.instances.is_empty() {
+            return Err(Error::invalid_argument(
+                "the scene to instance has instances of its own (instances are one level deep)",
+            ));
+        }
+        if self.meshes.len() >= INVALID_ID as usize {
+            return Err(Error::invalid_argument("too many meshes and instances"));
+        }
+        self.instances
+            .try_reserve(1)
+            .map_err(|_| Error::out_of_memory("the instance list"))?;
+        let geom_id = self.add_mesh(Mesh::default())?;
+        self.instances.push(InstanceDef {
+            geom_id,
+            child: child.published.clone(),
+            transform,
+        });
+        Ok(geom_id)
+    }
+
+    /// Whether `geom_id` is an instance ([`Scene::add_instance`]).
+    pub fn is_instance(&self, geom_id: u32) -> bool {
+        self.instances
+            .binary_search_by_key(&geom_id, |d| d.geom_id)
+            .is_ok()
+    }
+
+    /// No build any more: what a change of the meshes or instances makes of the scene.
+    fn unbuild(&mut self) {
+        if self.accel.take().is_some() {
+            self.published.publish(None);
+        }
     }
 
     fn check_mesh(&self, geom_id: u32) -> Result<()> {
@@ -570,6 +673,8 @@ impl Scene {
         BuildQuality::from_env()?;
         wide_bvh_from_env()?;
         let start = Instant::now();
+        // The instanced scenes' current builds, checked before the long part.
+        let instances = Instances::build(&self.instances)?;
         let cell = Progress::new();
         let meshes = &self.meshes;
         // The build runs on its own thread (and rayon's pool below it) so that the callback is
@@ -613,7 +718,15 @@ impl Scene {
         };
         progress(1.0);
         accel.info.build_seconds = start.elapsed().as_secs_f64();
-        self.accel = Some(accel);
+        accel.instances = instances;
+        if let Some(i) = &accel.instances {
+            accel.info.instances = i.len() as u64;
+            accel.info.bytes_total += i.bytes() as u64;
+            accel.info.bytes_nodes += i.bytes() as u64;
+        }
+        let accel = Arc::new(accel);
+        self.accel = Some(accel.clone());
+        self.published.publish(Some(accel));
         Ok(())
     }
 
@@ -633,7 +746,7 @@ impl Scene {
     }
 
     pub(crate) fn accel(&self) -> Result<&Accel> {
-        self.accel.as_ref().ok_or_else(|| {
+        self.accel.as_deref().ok_or_else(|| {
             Error::new(
                 ErrorKind::InvalidState,
                 "the scene is not built: call kdr_scene_build (Scene::build) first",
@@ -666,6 +779,14 @@ impl Scene {
         let args = args.into();
         let a = self.accel()?;
         check_flags(args.flags)?;
+        if let Some(inst) = &a.instances {
+            return hooked(|| {
+                inst.check()?;
+                let mut best = with_hooks!(self, args.mask, false, h => a.intersect1(ray, h));
+                inst.intersect1(ray, &mut best, &|g| self.hidden(args.mask, g));
+                Ok(best)
+            });
+        }
         Ok(with_hooks!(self, args.mask, false, h => a.intersect1(ray, h)))
     }
 
@@ -686,6 +807,13 @@ impl Scene {
         let args = args.into();
         let a = self.accel()?;
         check_flags(args.flags)?;
+        if let Some(inst) = &a.instances {
+            return hooked(|| {
+                inst.check()?;
+                Ok(with_hooks!(self, args.mask, true, h => a.occluded1(ray, h))
+                    || inst.occluded1(ray, &|g| self.hidden(args.mask, g)))
+            });
+        }
         Ok(with_hooks!(self, args.mask, true, h => a.occluded1(ray, h)))
     }
 
@@ -725,6 +853,9 @@ impl Scene {
         let a = self.accel()?;
         check_flags(args.flags)?;
         let lanes = lane_bits(valid);
+        if a.instances.is_some() {
+            return hooked(|| self.intersect16_instanced(a, rays, lanes, args, 0, hits));
+        }
         let opts = a.opts(args.flags);
         // One match for the whole packet: the write-back then knows the record type.
         with_prims!(a, p => {
@@ -735,6 +866,63 @@ impl Scene {
             write_back(p, &h, lanes, hits);
         });
         Ok(())
+    }
+
+    /// [`Scene::intersect16`] of a scene with instances: its own triangles, then the instances;
+    /// filters number the lanes from `base`.
+    fn intersect16_instanced(
+        &self,
+        a: &Accel,
+        rays: &RayPacket16,
+        lanes: u32,
+        args: TraceArgs,
+        base: usize,
+        hits: &mut HitPacket16,
+    ) -> Result<()> {
+        let inst = a
+            .instances
+            .as_ref()
+            .expect("called for a scene with instances");
+        inst.check()?;
+        let opts = a.opts(args.flags);
+        with_prims!(a, p => {
+            let mut h = packet::PacketHits::default();
+            with_hooks!(self, args.mask, false, hk => {
+                packet::intersect16(&a.structures, p, rays, lanes, opts, hk.based(base), &mut h)
+            });
+            write_back(p, &h, lanes, hits);
+        });
+        inst.intersect16(rays, lanes, opts.mailbox, hits, &|g| {
+            self.hidden(args.mask, g)
+        });
+        Ok(())
+    }
+
+    /// [`Scene::occluded16`] of a scene with instances, as [`Scene::intersect16_instanced`].
+    fn occluded16_instanced(
+        &self,
+        a: &Accel,
+        rays: &RayPacket16,
+        lanes: u32,
+        args: TraceArgs,
+        base: usize,
+    ) -> Result<u32> {
+        let inst = a
+            .instances
+            .as_ref()
+            .expect("called for a scene with instances");
+        inst.check()?;
+        let opts = a.opts(args.flags);
+        let own = with_prims!(a, p => with_hooks!(self, args.mask, true, h => {
+            packet::occluded16(&a.structures, p, rays, lanes, opts, h.based(base))
+        }));
+        let hidden = |g| self.hidden(args.mask, g);
+        Ok(own | inst.occluded16(rays, lanes & !own, opts.mailbox, &hidden))
+    }
+
+    /// Whether the mask of mesh or instance `geom_id` hides it from a call with ray mask `mask`.
+    fn hidden(&self, mask: u32, geom_id: u32) -> bool {
+        self.hooks.mask(geom_id) & mask == 0
     }
 
     /// 16 occlusion rays; lanes with `valid[i] == false` are neither read nor written.
@@ -766,9 +954,13 @@ impl Scene {
         check_flags(args.flags)?;
         let lanes = lane_bits(valid);
         let opts = a.opts(args.flags);
-        let blocked = with_prims!(a, p => with_hooks!(self, args.mask, true, h => {
-            packet::occluded16(&a.structures, p, rays, lanes, opts, h)
-        }));
+        let blocked = if a.instances.is_some() {
+            hooked(|| self.occluded16_instanced(a, rays, lanes, args, 0))?
+        } else {
+            with_prims!(a, p => with_hooks!(self, args.mask, true, h => {
+                packet::occluded16(&a.structures, p, rays, lanes, opts, h)
+            }))
+        };
         for i in (0..16).filter(|&i| valid[i]) {
             occluded[i] = blocked & (1 << i) != 0;
         }
@@ -804,6 +996,20 @@ impl Scene {
         let a = self.accel()?;
         check_flags(args.flags)?;
         check_lengths(rays.len(), hits.len())?;
+        if a.instances.is_some() {
+            return hooked(|| {
+                for (k, (rc, hc)) in rays.chunks(16).zip(hits.chunks_mut(16)).enumerate() {
+                    let (packet, valid) = RayPacket16::from_rays(rc);
+                    let mut h = HitPacket16::default();
+                    let lanes = lane_bits(&valid);
+                    self.intersect16_instanced(a, &packet, lanes, args, 16 * k, &mut h)?;
+                    for (i, out) in hc.iter_mut().enumerate() {
+                        *out = h.get(i);
+                    }
+                }
+                Ok(())
+            });
+        }
         let opts = a.opts(args.flags);
         let emit = &mut |i: usize, h: Option<traverse::KernelHit>| {
             hits[i] = match h {
@@ -856,6 +1062,20 @@ impl Scene {
         let a = self.accel()?;
         check_flags(args.flags)?;
         check_lengths(rays.len(), occluded.len())?;
+        if a.instances.is_some() {
+            return hooked(|| {
+                for (k, (rc, oc)) in rays.chunks(16).zip(occluded.chunks_mut(16)).enumerate() {
+                    let (packet, valid) = RayPacket16::from_rays(rc);
+                    let lanes = lane_bits(&valid);
+                    let base = first + 16 * k;
+                    let b = self.occluded16_instanced(a, &packet, lanes, args, base)?;
+                    for (i, out) in oc.iter_mut().enumerate() {
+                        *out = b >> i & 1 != 0;
+                    }
+                }
+                Ok(())
+            });
+        }
         let opts = a.opts(args.flags);
         let emit = &mut |i: usize, o: bool| occluded[i] = o;
         with_prims!(a, p => with_hooks!(self, args.mask, true, h => {
@@ -937,6 +1157,35 @@ impl Accel {
         with_prims!(self, p => traverse::trace1::<_, H, true>(s, p, ray, aa, hooks)).is_some()
     }
 
+    /// The closest hits of the lanes `lanes` of `rays` into `out` (the others left as they
+    /// are), without hooks: an instanced scene traced from the scene that instances it.
+    pub(crate) fn intersect16_lanes(
+        &self,
+        rays: &RayPacket16,
+        lanes: u32,
+        mailbox: bool,
+        out: &mut HitPacket16,
+    ) {
+        let opts = packet::Opts {
+            axis_aligned_path: self.options.axis_aligned_path,
+            mailbox,
+        };
+        with_prims!(self, p => {
+            let mut h = packet::PacketHits::default();
+            packet::intersect16(&self.structures, p, rays, lanes, opts, NoHooks, &mut h);
+            write_back(p, &h, lanes, out);
+        });
+    }
+
+    /// The lanes of `lanes` blocked, as [`Accel::intersect16_lanes`].
+    pub(crate) fn occluded16_lanes(&self, rays: &RayPacket16, lanes: u32, mailbox: bool) -> u32 {
+        let opts = packet::Opts {
+            axis_aligned_path: self.options.axis_aligned_path,
+            mailbox,
+        };
+        with_prims!(self, p => packet::occluded16(&self.structures, p, rays, lanes, opts, NoHooks))
+    }
+
     /// The traversal switches for a call with `trace_flags` (already checked).
     #[inline]
     pub(crate) fn opts(&self, trace_flags: u32) -> packet::Opts {
@@ -1005,6 +1254,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         structures,
         options: *options,
         info,
+        instances: None,
     })
 }
 

@@ -205,6 +205,10 @@ pub struct KdrSceneInfo {
     pub sah_cost: f32,
     /// The `KdrBuildQuality` the tree was built with (an addition).
     pub quality: u32,
+    /// Instances (`kdr_scene_add_instance`, an addition of contract v2); the instanced scenes'
+    /// memory is not counted in this scene's bytes (it is shared), the instances' records and
+    /// the hierarchy over them are (in `bytes_nodes`).
+    pub instances: u64,
 }
 
 impl From<crate::scene::SceneInfo> for KdrSceneInfo {
@@ -230,6 +234,7 @@ impl From<crate::scene::SceneInfo> for KdrSceneInfo {
             // No C field: one would change the size of the v1 struct. C learns it from the
             // environment it set (`KDRAY_WIDE_BVH`), and `bytes_nodes` counts its nodes.
             wide_bvh: _,
+            instances,
         } = i;
         KdrSceneInfo {
             triangles,
@@ -247,6 +252,7 @@ impl From<crate::scene::SceneInfo> for KdrSceneInfo {
             build_seconds,
             sah_cost,
             quality: quality as u32,
+            instances,
         }
     }
 }

@@ -1,0 +1,615 @@
+//! Instances: entries of a scene that are other built scenes under 3x4 affine transforms, one
+//! level deep, with a bounding volume hierarchy over their world boxes on top of the scene's own
+//! structures. A ray (or a packet's lanes) reaching an instance's box is moved into the instanced
+//! scene's space (`t`, `u`, `v` do not change under an affine map of the ray) and traced through
+//! that scene's own structures and kernels: packets stay packets. A hit reports the instance's id
+//! (`inst_id`) and the instanced scene's mesh and triangle ids.
+//!
+//! A scene publishes its build ([`Published`]) for the scenes that instance it: each build
+//! replaces it and counts a generation, and a change that unbuilds the scene (a mesh added,
+//! vertices updated, the scene dropped) withdraws it. An instancing scene takes the published
+//! build when it is built, and a trace call finds out, by one atomic load per call, when any
+//! instanced scene has changed since: it then checks its own instances and refuses to trace
+//! (`InvalidState`) until it is rebuilt.
+//!
+//! Ties (equal `t`) go to the scene's own triangles, then to the instance of lower id.
+
+use crate::error::{Error, ErrorKind, Result, try_vec};
+use crate::geometry::Aabb;
+use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16};
+use crate::scene::Accel;
+use crate::traverse::hooks::NoHooks;
+use glam::Vec3;
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// Counts every change of a scene that other scenes instance: an instancing scene whose last
+/// check saw this value need not look at its instances.
+static EPOCH: AtomicU64 = AtomicU64::new(1);
+
+/// A scene's current build, as the scenes that instance it see it.
+#[derive(Debug, Default)]
+pub struct Published {
+    generation: AtomicU64,
+    build: Mutex<Option<Arc<Accel>>>,
+}
+
+impl Published {
+    /// Publishes `build` (`None`: the scene is unbuilt or gone) as a new generation.
+    pub(crate) fn publish(self: &Arc<Self>, build: Option<Arc<Accel>>) {
+        *self.build.lock().unwrap_or_else(|e| e.into_inner()) = build;
+        self.generation.fetch_add(1, Ordering::Release);
+        // Only scenes that somebody instances need to wake the instancing scenes' checks.
+        if Arc::strong_count(self) > 1 {
+            EPOCH.fetch_add(1, Ordering::Release);
+        }
+    }
+
+    /// The current build and its generation.
+    fn current(&self) -> (Option<Arc<Accel>>, u64) {
+        let b = self.build.lock().unwrap_or_else(|e| e.into_inner());
+        (b.clone(), self.generation.load(Ordering::Acquire))
+    }
+}
+
+/// A 3x4 affine transform, row-major: `x' = m[0] x + m[1] y + m[2] z + m[3]`, then the rows of
+/// `y'` and `z'`, with its inverse, both in single precision (the inverse computed in double).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transform {
+    /// Instanced scene's space to the instancing scene's ("world").
+    pub to_world: [f32; 12],
+    /// World to the instanced scene's space.
+    pub to_child: [f32; 12],
+    /// -1 for a transform that mirrors (negative determinant), else 1.
+    pub orientation: f32,
+}
+
+impl Transform {
+    /// The transform `m`, refused when a value is not finite or it has no inverse (its
+    /// determinant is 0, or its inverse overflows single precision).
+    ///
+    /// ```
+    /// use kdray::instance::Transform;
+    /// let t = Transform::new(&[2.0, 0.0, 0.0, 1.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0])?;
+    /// assert_eq!(t.to_child[0], 0.5);
+    /// assert!(Transform::new(&[0.0; 12]).is_err());
+    /// # Ok::<(), kdray::Error>(())
+    /// ```
+    pub fn new(m: &[f32; 12]) -> Result<Transform> {
+        if let Some(i) = m.iter().position(|x| !x.is_finite()) {
+            return Err(Error::invalid_argument(format!(
+                "transform element {i} is {}, not a finite number",
+                m[i]
+            )));
+        }
+        let a = |r: usize, c: usize| m[4 * r + c] as f64;
+        let cof = |r0: usize, r1: usize, c0: usize, c1: usize| {
+            a(r0, c0) * a(r1, c1) - a(r0, c1) * a(r1, c0)
+        };
+        // The adjugate of the linear part, row by row (inverse = adjugate / det).
+        let adj = [
+            [cof(1, 2, 1, 2), -cof(0, 2, 1, 2), cof(0, 1, 1, 2)],
+            [-cof(1, 2, 0, 2), cof(0, 2, 0, 2), -cof(0, 1, 0, 2)],
+            [cof(1, 2, 0, 1), -cof(0, 2, 0, 1), cof(0, 1, 0, 1)],
+        ];
+        let det = a(0, 0) * adj[0][0] + a(0, 1) * adj[1][0] + a(0, 2) * adj[2][0];
+        if det == 0.0 || !det.is_finite() {
+            return Err(Error::invalid_argument(format!(
+                "transform has determinant {det}: it has no inverse"
+            )));
+        }
+        let mut inv = [0.0f32; 12];
+        for r in 0..3 {
+            let row = [adj[r][0] / det, adj[r][1] / det, adj[r][2] / det];
+            let t = -(row[0] * a(0, 3) + row[1] * a(1, 3) + row[2] * a(2, 3));
+            for (c, x) in [row[0], row[1], row[2], t].into_iter().enumerate() {
+                inv[4 * r + c] = x as f32;
+            }
+        }
+        if let Some(i) = inv.iter().position(|x| !x.is_finite()) {
+            return Err(Error::invalid_argument(format!(
+                "transform's inverse has element {i} = {}: too close to singular",
+                inv[i]
+            )));
+        }
+        Ok(Transform {
+            to_world: *m,
+            to_child: inv,
+            orientation: if det < 0.0 { -1.0 } else { 1.0 },
+        })
+    }
+
+    /// The world ray in the instanced scene's space: the same `t` names the same point. Plain
+    /// single-precision arithmetic, the same for every path (the hits stay bit-identical).
+    #[inline]
+    pub fn ray_to_child(&self, r: &Ray) -> Ray {
+        let m = &self.to_child;
+        let lin =
+            |v: [f32; 3], k: usize| m[4 * k] * v[0] + m[4 * k + 1] * v[1] + m[4 * k + 2] * v[2];
+        Ray {
+            org: [0, 1, 2].map(|k| lin(r.org, k) + m[4 * k + 3]),
+            tnear: r.tnear,
+            dir: [0, 1, 2].map(|k| lin(r.dir, k)),
+            tfar: r.tfar,
+        }
+    }
+
+    /// A geometric normal of the instanced scene in world space, along the cross product of the
+    /// transformed triangle's edges as every `ng` is: by the inverse transpose, turned over by a
+    /// mirroring transform (its length unspecified, as every `ng`'s).
+    #[inline]
+    pub fn normal_to_world(&self, n: [f32; 3]) -> [f32; 3] {
+        let m = &self.to_child;
+        let s = self.orientation;
+        [0, 1, 2].map(|c| s * (m[c] * n[0] + m[4 + c] * n[1] + m[8 + c] * n[2]))
+    }
+
+    /// The world box of the child-space box `b`: its eight corners transformed, grown for the
+    /// rounding of the rays' transforms, so that no ray whose child-space copy enters `b`
+    /// misses it.
+    fn box_to_world(&self, b: &Aabb) -> Aabb {
+        let m = &self.to_world;
+        let mut w = Aabb::EMPTY;
+        for k in 0..8 {
+            let p = [
+                if k & 1 == 0 { b.min.x } else { b.max.x },
+                if k & 2 == 0 { b.min.y } else { b.max.y },
+                if k & 4 == 0 { b.min.z } else { b.max.z },
+            ];
+            let q = [0, 1, 2].map(|r| {
+                m[4 * r] as f64 * p[0] as f64
+                    + m[4 * r + 1] as f64 * p[1] as f64
+                    + m[4 * r + 2] as f64 * p[2] as f64
+                    + m[4 * r + 3] as f64
+            });
+            w = w.grow(Vec3::new(q[0] as f32, q[1] as f32, q[2] as f32));
+        }
+        let size = w.extent().max_element();
+        let magnitude = w.min.abs().max(w.max.abs()).max_element();
+        w.grown(1e-4 * size + 64.0 * f32::EPSILON * magnitude)
+    }
+}
+
+/// An instance as a scene holds it before it is built: its id, the scene it instances and the
+/// transform.
+#[derive(Clone, Debug)]
+pub struct InstanceDef {
+    pub geom_id: u32,
+    pub child: Arc<Published>,
+    pub transform: Transform,
+}
+
+/// An instance in a built scene: the instanced scene's build as it was then.
+#[derive(Debug)]
+struct Item {
+    geom_id: u32,
+    child: Arc<Accel>,
+    link: Arc<Published>,
+    generation: u64,
+    transform: Transform,
+}
+
+/// A node of the top-level hierarchy: a box and either two children (`count == 0`, at `first`
+/// and `first + 1`) or the items `first..first + count`.
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    bounds: Aabb,
+    first: u32,
+    count: u32,
+}
+
+/// The instances of a built scene and the hierarchy over their world boxes.
+#[derive(Debug)]
+pub struct Instances {
+    items: Vec<Item>,
+    nodes: Vec<Node>,
+    /// The [`EPOCH`] at which every item was last seen current.
+    checked: AtomicU64,
+}
+
+/// Most items in a leaf of the top-level hierarchy.
+const LEAF_ITEMS: usize = 2;
+
+impl Instances {
+    /// The instances of `defs`, with the instanced scenes' current builds. An instanced scene
+    /// that is not built (or is gone) is [`ErrorKind::InvalidState`]; one that has instances of
+    /// its own is [`ErrorKind::InvalidArgument`] (instances are one level deep).
+    pub fn build(defs: &[InstanceDef]) -> Result<Option<Instances>> {
+        if defs.is_empty() {
+            return Ok(None);
+        }
+        let epoch = EPOCH.load(Ordering::Acquire);
+        let mut items = try_vec::<Item>(defs.len(), "the instances")?;
+        let mut boxes = try_vec::<Aabb>(defs.len(), "the instance boxes")?;
+        for d in defs {
+            let (build, generation) = d.child.current();
+            let Some(child) = build else {
+                return Err(Error::new(
+                    ErrorKind::InvalidState,
+                    format!(
+                        "instance {}: the scene it instances is not built (or was destroyed)",
+                        d.geom_id
+                    ),
+                ));
+            };
+            if child.instances.is_some() {
+                return Err(Error::invalid_argument(format!(
+                    "instance {}: the scene it instances has instances of its own (instances \
+                     are one level deep)",
+                    d.geom_id
+                )));
+            }
+            boxes.push(d.transform.box_to_world(&child.structures.kd.bounds));
+            items.push(Item {
+                geom_id: d.geom_id,
+                child,
+                link: d.child.clone(),
+                generation,
+                transform: d.transform,
+            });
+        }
+        let mut order: Vec<u32> = try_vec(items.len(), "the instance order")?;
+        order.extend(0..items.len() as u32);
+        let mut nodes = try_vec::<Node>(2 * items.len(), "the instance hierarchy")?;
+        nodes.push(Node {
+            bounds: Aabb::EMPTY,
+            first: 0,
+            count: 0,
+        });
+        split(&mut nodes, 0, &boxes, &mut order, 0);
+        // Items in leaf order, so that a leaf's are consecutive.
+        let mut slots: Vec<Option<Item>> = items.into_iter().map(Some).collect();
+        let mut items = try_vec::<Item>(slots.len(), "the instances")?;
+        items.extend(
+            order
+                .iter()
+                .map(|&i| slots[i as usize].take().expect("each item once")),
+        );
+        Ok(Some(Instances {
+            items,
+            nodes,
+            checked: AtomicU64::new(epoch),
+        }))
+    }
+
+    /// Bytes held: items and nodes (not the instanced scenes, which are shared).
+    pub fn bytes(&self) -> usize {
+        self.items.capacity() * std::mem::size_of::<Item>()
+            + self.nodes.capacity() * std::mem::size_of::<Node>()
+    }
+
+    pub fn len(&self) -> usize {
+        self.items.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+
+    /// [`ErrorKind::InvalidState`] when an instanced scene changed since this scene was built.
+    /// One atomic load while nothing instanced changed.
+    #[inline]
+    pub fn check(&self) -> Result<()> {
+        let epoch = EPOCH.load(Ordering::Acquire);
+        if epoch == self.checked.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        for it in &self.items {
+            if it.link.generation.load(Ordering::Acquire) != it.generation {
+                return Err(Error::new(
+                    ErrorKind::InvalidState,
+                    format!(
+                        "instance {}: the scene it instances was rebuilt, changed or destroyed \
+                         since this scene was built; build this scene again",
+                        it.geom_id
+                    ),
+                ));
+            }
+        }
+        self.checked.store(epoch, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// The closest hit of `ray` in the instances, into `best` (which holds the scene's own hit,
+    /// or a miss) when closer; instances `hidden` (by their id) from the ray are skipped.
+    pub fn intersect1(&self, ray: &Ray, best: &mut Hit, hidden: &dyn Fn(u32) -> bool) {
+        if !ray.is_valid() {
+            return;
+        }
+        let reach = Cell::new(reach_of(ray, best));
+        self.walk(ray, &reach, &mut |it| {
+            if hidden(it.geom_id) {
+                return false;
+            }
+            let mut r = it.transform.ray_to_child(ray);
+            r.tfar = reach.get();
+            let h = it.child.intersect1(&r, NoHooks);
+            if h.is_hit() && takes(&h, it.geom_id, best) {
+                *best = world_hit(&h, it);
+                reach.set(h.t);
+            }
+            false
+        });
+    }
+
+    /// Whether anything in the instances not `hidden` from `ray` blocks it.
+    pub fn occluded1(&self, ray: &Ray, hidden: &dyn Fn(u32) -> bool) -> bool {
+        if !ray.is_valid() {
+            return false;
+        }
+        let reach = Cell::new(ray.tfar);
+        self.walk(ray, &reach, &mut |it| {
+            !hidden(it.geom_id) && it.child.occluded1(&it.transform.ray_to_child(ray), NoHooks)
+        })
+    }
+
+    /// The items whose boxes `ray` enters within `[tnear, reach]`, nearer subtrees first, to
+    /// `visit` until it returns true (then true); `reach` is read at every box (the closest hit
+    /// so far). Only the box test prunes: every item reached is visited.
+    fn walk(&self, ray: &Ray, reach: &Cell<f32>, visit: &mut dyn FnMut(&Item) -> bool) -> bool {
+        let org = Vec3::from(ray.org);
+        let inv = Vec3::from(ray.dir).recip();
+        let enter = |n: &Node| {
+            n.bounds
+                .clip(org, inv, ray.tnear, reach.get())
+                .map(|(t, _)| t)
+        };
+        let mut stack = [0u32; 64];
+        let mut sp = 0;
+        let mut node = 0usize;
+        loop {
+            let n = &self.nodes[node];
+            if enter(n).is_some() {
+                if n.count == 0 {
+                    let (a, b) = (n.first as usize, n.first as usize + 1);
+                    let at = |i: usize| enter(&self.nodes[i]).unwrap_or(f32::INFINITY);
+                    let (near, far) = if at(b) < at(a) { (b, a) } else { (a, b) };
+                    stack[sp] = far as u32;
+                    sp += 1;
+                    node = near;
+                    continue;
+                }
+                for it in &self.items[n.first as usize..(n.first + n.count) as usize] {
+                    if visit(it) {
+                        return true;
+                    }
+                }
+            }
+            if sp == 0 {
+                return false;
+            }
+            sp -= 1;
+            node = stack[sp] as usize;
+        }
+    }
+}
+
+/// The interval end a ray's instanced copy is traced to: its `tfar`, or its closest hit so far
+/// (inclusive, so that a tie at that `t` is found and decided by [`takes`]).
+#[inline]
+fn reach_of(ray: &Ray, best: &Hit) -> f32 {
+    if best.is_hit() && best.t < ray.tfar {
+        best.t
+    } else {
+        ray.tfar
+    }
+}
+
+/// Whether a hit `h` in instance `inst` beats `best`: closer, or as close and of a lower
+/// instance id (the scene's own triangles, `inst_id` = INVALID_ID, win ties).
+#[inline]
+fn takes(h: &Hit, inst: u32, best: &Hit) -> bool {
+    !best.is_hit()
+        || h.t < best.t
+        || (h.t == best.t && best.inst_id != INVALID_ID && inst < best.inst_id)
+}
+
+/// A hit in `it`'s scene as the instancing scene reports it.
+#[inline]
+fn world_hit(h: &Hit, it: &Item) -> Hit {
+    Hit {
+        ng: it.transform.normal_to_world(h.ng),
+        inst_id: it.geom_id,
+        ..*h
+    }
+}
+
+/// Builds the subtree of node `at` over `order[..]` (indices into `boxes`), whose items start
+/// at `offset` in leaf order: median split on the longest axis of the centres' box.
+fn split(nodes: &mut Vec<Node>, at: usize, boxes: &[Aabb], order: &mut [u32], offset: u32) {
+    let bounds = order
+        .iter()
+        .fold(Aabb::EMPTY, |b, &i| b.union(boxes[i as usize]));
+    if order.len() <= LEAF_ITEMS {
+        nodes[at] = Node {
+            bounds,
+            first: offset,
+            count: order.len() as u32,
+        };
+        return;
+    }
+    let centre = |i: u32| {
+        let b = &boxes[i as usize];
+        (b.min + b.max) * 0.5
+    };
+    let cb = order.iter().fold(Aabb::EMPTY, |b, &i| b.grow(centre(i)));
+    let axis = cb.extent().max_position();
+    let mid = order.len() / 2;
+    order.select_nth_unstable_by(mid, |&a, &b| centre(a)[axis].total_cmp(&centre(b)[axis]));
+    let first = nodes.len();
+    let blank = Node {
+        bounds: Aabb::EMPTY,
+        first: 0,
+        count: 0,
+    };
+    // Room was reserved for 2n nodes, more than a tree of n items in leaves of 1-2 needs.
+    nodes.push(blank);
+    nodes.push(blank);
+    nodes[at] = Node {
+        bounds,
+        first: first as u32,
+        count: 0,
+    };
+    let (lo, hi) = order.split_at_mut(mid);
+    split(nodes, first, boxes, lo, offset);
+    split(nodes, first + 1, boxes, hi, offset + mid as u32);
+}
+
+/// The packet forms, lane by lane at the top level and as packets in each instanced scene.
+impl Instances {
+    /// The closest hits of the lanes `lanes` of `rays` in the instances, into `best` (the
+    /// scene's own hits, or misses) where closer. The lanes that reach an instance's box are
+    /// traced through its scene as one packet.
+    pub fn intersect16(
+        &self,
+        rays: &RayPacket16,
+        lanes: u32,
+        mailbox: bool,
+        best: &mut HitPacket16,
+        hidden: &dyn Fn(u32) -> bool,
+    ) {
+        let valid = valid_lanes(rays, lanes);
+        let mut work = Work::new(rays, valid, |i| reach_of(&rays.get(i), &best.get(i)));
+        self.walk16(&mut work, &mut |it, reached, work| {
+            if hidden(it.geom_id) {
+                return;
+            }
+            let mut child = RayPacket16::default();
+            for i in bits(reached) {
+                let mut r = it.transform.ray_to_child(&rays.get(i));
+                r.tfar = reach_of(&rays.get(i), &best.get(i));
+                child.set(i, &r);
+            }
+            let mut h = HitPacket16::default();
+            it.child.intersect16_lanes(&child, reached, mailbox, &mut h);
+            for i in bits(reached) {
+                let hit = h.get(i);
+                if hit.is_hit() && takes(&hit, it.geom_id, &best.get(i)) {
+                    best.set(i, &world_hit(&hit, it));
+                    work.reach[i] = hit.t;
+                }
+            }
+        });
+    }
+
+    /// The lanes of `lanes` that something in the instances blocks.
+    pub fn occluded16(
+        &self,
+        rays: &RayPacket16,
+        lanes: u32,
+        mailbox: bool,
+        hidden: &dyn Fn(u32) -> bool,
+    ) -> u32 {
+        let valid = valid_lanes(rays, lanes);
+        let mut work = Work::new(rays, valid, |i| rays.tfar[i]);
+        let mut blocked = 0u32;
+        self.walk16(&mut work, &mut |it, reached, work| {
+            if hidden(it.geom_id) {
+                return;
+            }
+            let mut child = RayPacket16::default();
+            for i in bits(reached) {
+                child.set(i, &it.transform.ray_to_child(&rays.get(i)));
+            }
+            let b = it.child.occluded16_lanes(&child, reached, mailbox);
+            blocked |= b;
+            work.active &= !b;
+        });
+        blocked
+    }
+
+    /// The packet walk: at each node the lanes (of `work.active`) whose rays enter its box
+    /// within their reach; `visit` gets each item with the lanes that reached its leaf, and may
+    /// shorten their reach or retire lanes.
+    fn walk16(&self, work: &mut Work, visit: &mut dyn FnMut(&Item, u32, &mut Work)) {
+        let mut stack = [(0u32, 0u32); 64];
+        let mut sp = 0;
+        let (mut node, mut lanes) = (0usize, work.active);
+        loop {
+            let reached = work.enter(&self.nodes[node].bounds, lanes & work.active);
+            if reached != 0 {
+                let n = self.nodes[node];
+                if n.count == 0 {
+                    stack[sp] = (n.first + 1, reached);
+                    sp += 1;
+                    node = n.first as usize;
+                    lanes = reached;
+                    continue;
+                }
+                for it in &self.items[n.first as usize..(n.first + n.count) as usize] {
+                    let l = reached & work.active;
+                    if l != 0 {
+                        visit(it, l, work);
+                    }
+                }
+            }
+            if sp == 0 || work.active == 0 {
+                return;
+            }
+            sp -= 1;
+            (node, lanes) = (stack[sp].0 as usize, stack[sp].1);
+        }
+    }
+}
+
+/// A packet's lanes at the top level: origins, reciprocal directions, intervals.
+struct Work {
+    org: [Vec3; 16],
+    inv: [Vec3; 16],
+    tnear: [f32; 16],
+    reach: [f32; 16],
+    active: u32,
+}
+
+impl Work {
+    fn new(rays: &RayPacket16, active: u32, reach: impl Fn(usize) -> f32) -> Work {
+        let mut w = Work {
+            org: [Vec3::ZERO; 16],
+            inv: [Vec3::ZERO; 16],
+            tnear: [0.0; 16],
+            reach: [0.0; 16],
+            active,
+        };
+        for i in bits(active) {
+            let r = rays.get(i);
+            w.org[i] = Vec3::from(r.org);
+            w.inv[i] = Vec3::from(r.dir).recip();
+            w.tnear[i] = r.tnear;
+            w.reach[i] = reach(i);
+        }
+        w
+    }
+
+    /// The lanes of `lanes` whose rays enter `b` within `[tnear, reach]`.
+    fn enter(&self, b: &Aabb, lanes: u32) -> u32 {
+        let mut out = 0;
+        for i in bits(lanes) {
+            if b.clip(self.org[i], self.inv[i], self.tnear[i], self.reach[i])
+                .is_some()
+            {
+                out |= 1 << i;
+            }
+        }
+        out
+    }
+}
+
+/// The lanes of `lanes` whose rays are valid ([`Ray::is_valid`]); no other lane is read.
+fn valid_lanes(rays: &RayPacket16, lanes: u32) -> u32 {
+    bits(lanes)
+        .filter(|&i| rays.get(i).is_valid())
+        .map(|i| 1u32 << i)
+        .sum()
+}
+
+/// The set bits of `b`, low to high.
+fn bits(mut b: u32) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (b != 0).then(|| {
+            let i = b.trailing_zeros() as usize;
+            b &= b - 1;
+            i
+        })
+    })
+}

@@ -1,0 +1,401 @@
+//! Instances, in every path (single rays, packets, streams; closest hit and occlusion), against
+//! a brute force: the scene's own triangles and every instance's scene tested triangle by
+//! triangle with the ray moved into its space by the instance's transform, the closest kept
+//! (ties: own triangles, then the lower instance id). Transforms that translate, scale
+//! unevenly, rotate and mirror. Then the rules: masks hide whole instances, instances are one
+//! level deep, bad transforms and unbuilt scenes are refused, and a changed instanced scene
+//! makes the instancing scene refuse to trace until it is built again.
+
+mod common;
+use common::brute::{brute_force_in, key};
+use common::*;
+use kdray::instance::Transform;
+use kdray::{
+    BuildOptions, ErrorKind, Hit, HitPacket16, INVALID_ID, Intersector, Ray, RayPacket16, Scene,
+    TraceArgs,
+};
+
+/// A 3x4 row-major transform: rotation by `angle` about the unit `axis`, then scaled by `s`
+/// per axis, then moved by `t`.
+fn affine(axis: [f32; 3], angle: f32, s: [f32; 3], t: [f32; 3]) -> [f32; 12] {
+    let [x, y, z] = axis;
+    let (sn, c) = angle.sin_cos();
+    let k = 1.0 - c;
+    let r = [
+        [c + x * x * k, x * y * k - z * sn, x * z * k + y * sn],
+        [y * x * k + z * sn, c + y * y * k, y * z * k - x * sn],
+        [z * x * k - y * sn, z * y * k + x * sn, c + z * z * k],
+    ];
+    let mut m = [0.0; 12];
+    for i in 0..3 {
+        for j in 0..3 {
+            m[4 * i + j] = s[i] * r[i][j];
+        }
+        m[4 * i + 3] = t[i];
+    }
+    m
+}
+
+/// The transforms the tests place instances with: identity, a move, uneven scales, rotations,
+/// mirrors (negative determinant), and a mix.
+fn transforms() -> Vec<[f32; 12]> {
+    let n = |v: [f32; 3]| {
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        v.map(|c| c / l)
+    };
+    vec![
+        affine([0.0, 0.0, 1.0], 0.0, [1.0; 3], [0.0; 3]),
+        affine([0.0, 0.0, 1.0], 0.0, [1.0; 3], [3.0, 0.5, -2.0]),
+        affine([0.0, 1.0, 0.0], 0.0, [2.0, 0.5, 3.0], [-3.0, 0.0, 1.0]),
+        affine(n([1.0, 2.0, 3.0]), 0.9, [1.0; 3], [0.0, 3.0, 0.0]),
+        affine([1.0, 0.0, 0.0], 0.0, [-1.0, 1.0, 1.0], [0.0, -3.0, 0.5]),
+        affine(n([-2.0, 1.0, 0.5]), 2.4, [0.7, -1.3, 1.9], [2.5, 2.5, 2.5]),
+        affine(
+            n([0.0, 1.0, 1.0]),
+            4.0,
+            [-0.25, -0.25, -0.25],
+            [-2.5, 2.0, -2.5],
+        ),
+    ]
+}
+
+/// Two scenes to instance: a sphere and a random soup (shared edges, slivers).
+fn children(intersector: Intersector) -> Vec<Scene> {
+    let mut rng = Rng::new(17);
+    vec![
+        build_for(vec![uv_sphere(10, [0.0, 0.0, 0.0], 0.8)], intersector),
+        build_for(
+            vec![soup(150, 1.5, &mut rng), grid(4, 2, 0.0, 1.0)],
+            intersector,
+        ),
+    ]
+}
+
+/// Which child and transform each instance of [`parent`] has.
+fn layout() -> Vec<(usize, [f32; 12])> {
+    let t = transforms();
+    (0..2 * t.len()).map(|k| (k % 2, t[k / 2])).collect()
+}
+
+/// A scene with a floor of its own (mesh 0) and an instance of each child under each
+/// transform.
+fn parent(children: &[Scene], intersector: Intersector) -> (Scene, Vec<u32>) {
+    let mut s = Scene::new();
+    s.add_mesh(grid(6, 1, -4.0, 10.0)).unwrap();
+    let ids = layout()
+        .iter()
+        .map(|(c, m)| s.add_instance(&children[*c], m).unwrap())
+        .collect();
+    s.build(&BuildOptions {
+        intersector,
+        ..BuildOptions::default()
+    })
+    .unwrap();
+    (s, ids)
+}
+
+/// The brute force of an instanced scene: own triangles, then each instance's, as documented.
+fn reference(parent: &Scene, children: &[Scene], ids: &[u32], ray: &Ray, hidden: u32) -> Hit {
+    let own = brute_force_in(parent, &parent.tie_order().unwrap(), ray);
+    let mut best = if hidden & 1 != 0 { Hit::MISS } else { own };
+    for (k, (c, m)) in layout().iter().enumerate() {
+        if hidden >> (k + 1) & 1 != 0 || !ray.is_valid() {
+            continue;
+        }
+        let t = Transform::new(m).unwrap();
+        let child = &children[*c];
+        let h = brute_force_in(child, &child.tie_order().unwrap(), &t.ray_to_child(ray));
+        let takes = h.is_hit()
+            && (!best.is_hit()
+                || h.t < best.t
+                || (h.t == best.t && best.inst_id != INVALID_ID && ids[k] < best.inst_id));
+        if takes {
+            best = Hit {
+                ng: t.normal_to_world(h.ng),
+                inst_id: ids[k],
+                ..h
+            };
+        }
+    }
+    best
+}
+
+fn full_key(h: &Hit) -> ((u32, u32, u32, u32, u32), u32) {
+    (key(h), if h.is_hit() { h.inst_id } else { INVALID_ID })
+}
+
+/// Rays over the whole layout: a camera's, and random ones from inside it in every direction.
+fn rays() -> Vec<Ray> {
+    let mut rays = camera_rays([-5.0, -4.0, -5.0], [5.0, 5.0, 5.0], 28);
+    let mut rng = Rng::new(3);
+    for _ in 0..400 {
+        let o = [
+            rng.range(-4.0, 4.0),
+            rng.range(-3.5, 4.0),
+            rng.range(-4.0, 4.0),
+        ];
+        let d = [
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+        ];
+        rays.push(Ray::new(o, d));
+    }
+    rays
+}
+
+/// Every path against the reference, with ray mask `mask` (bit 0 of `hidden`: the own mesh is
+/// hidden, bit k + 1: instance k).
+fn check_paths(parent: &Scene, children: &[Scene], ids: &[u32], mask: u32, hidden: u32) {
+    let rays = rays();
+    let args = TraceArgs::default().with_mask(mask);
+    let want: Vec<Hit> = rays
+        .iter()
+        .map(|r| reference(parent, children, ids, r, hidden))
+        .collect();
+    let mut hits = vec![Hit::MISS; rays.len()];
+    parent.intersect_stream(&rays, &mut hits, args).unwrap();
+    let mut occ = vec![false; rays.len()];
+    parent.occluded_stream(&rays, &mut occ, args).unwrap();
+    let mut instanced = 0;
+    for (c, chunk) in rays.chunks(16).enumerate() {
+        let (p, valid) = RayPacket16::from_rays(chunk);
+        let mut ph = HitPacket16::default();
+        parent.intersect16(&valid, &p, &mut ph, args).unwrap();
+        let mut po = [false; 16];
+        parent.occluded16(&valid, &p, &mut po, args).unwrap();
+        for (i, r) in chunk.iter().enumerate() {
+            let k = 16 * c + i;
+            let w = full_key(&want[k]);
+            let single = parent.intersect1(r, args).unwrap();
+            assert_eq!(
+                full_key(&single),
+                w,
+                "intersect1 {r:?}: {single:?} vs {:?}",
+                want[k]
+            );
+            assert_eq!(full_key(&ph.get(i)), w, "intersect16 lane {i} {r:?}");
+            assert_eq!(full_key(&hits[k]), w, "stream {r:?}");
+            assert_eq!(single.ng, want[k].ng, "normal {r:?}");
+            let blocked = want[k].is_hit();
+            assert_eq!(
+                parent.occluded1(r, args).unwrap(),
+                blocked,
+                "occluded1 {r:?}"
+            );
+            assert_eq!(po[i], blocked, "occluded16 {r:?}");
+            assert_eq!(occ[k], blocked, "occluded stream {r:?}");
+            instanced += (want[k].is_hit() && want[k].inst_id != INVALID_ID) as usize;
+        }
+    }
+    assert!(
+        instanced > rays.len() / 8,
+        "{instanced} instance hits of {}",
+        rays.len()
+    );
+}
+
+#[test]
+fn instances_match_the_brute_force_in_every_path() {
+    for intersector in [Intersector::TriaccelPluecker, Intersector::Watertight] {
+        let children = children(intersector);
+        let (parent, ids) = parent(&children, intersector);
+        assert_eq!(parent.info().unwrap().instances, ids.len() as u64);
+        check_paths(&parent, &children, &ids, !0, 0);
+    }
+}
+
+/// The world normal follows the transformed triangle's winding (mirrors flip it).
+#[test]
+fn normals_follow_the_transformed_triangles() {
+    let children = children(Intersector::default());
+    let (parent, _) = parent(&children, Intersector::default());
+    let layout = layout();
+    let mut checked = 0;
+    for r in rays() {
+        let h = parent.intersect1(&r, 0).unwrap();
+        if !h.is_hit() || h.inst_id == INVALID_ID {
+            continue;
+        }
+        let (c, m) = layout[(h.inst_id - 1) as usize];
+        let tri = children[c].meshes()[h.geom_id as usize].triangle(h.prim_id as usize);
+        let w = tri.map(|p| {
+            glam::Vec3::new(
+                m[0] * p.x + m[1] * p.y + m[2] * p.z + m[3],
+                m[4] * p.x + m[5] * p.y + m[6] * p.z + m[7],
+                m[8] * p.x + m[9] * p.y + m[10] * p.z + m[11],
+            )
+        });
+        let n = (w[1] - w[0]).cross(w[2] - w[0]).normalize();
+        let ng = glam::Vec3::from(h.ng).normalize();
+        assert!(n.dot(ng) > 0.999, "{n} vs {ng} in instance {}", h.inst_id);
+        // The hit point is on the world triangle.
+        let p = glam::Vec3::from(r.org) + h.t * glam::Vec3::from(r.dir);
+        let q = w[0] * (1.0 - h.u - h.v) + w[1] * h.u + w[2] * h.v;
+        assert!((p - q).length() < 1e-3 * (1.0 + p.length()), "{p} vs {q}");
+        checked += 1;
+    }
+    assert!(checked > 100, "{checked}");
+}
+
+#[test]
+fn masks_hide_whole_instances() {
+    let children = children(Intersector::default());
+    let (mut parent, ids) = parent(&children, Intersector::default());
+    // The floor and every third instance get bit 2 only.
+    let mut hidden = 0u32;
+    parent.set_mesh_mask(0, 0b10).unwrap();
+    hidden |= 1;
+    for (k, &id) in ids.iter().enumerate().filter(|(k, _)| k % 3 == 0) {
+        parent.set_mesh_mask(id, 0b10).unwrap();
+        hidden |= 1 << (k + 1);
+    }
+    check_paths(&parent, &children, &ids, 0b01, hidden);
+    check_paths(&parent, &children, &ids, 0b11, 0);
+    // A filter is per mesh: refused on an instance.
+    let f: kdray::Filter = std::sync::Arc::new(|_: &kdray::Candidate| true);
+    let e = parent.set_mesh_filter(ids[0], Some(f)).unwrap_err();
+    assert!(e.message().contains("is an instance"), "{}", e.message());
+}
+
+#[test]
+fn a_changed_instanced_scene_is_reported_until_the_scene_is_built_again() {
+    let mut children = children(Intersector::default());
+    let (mut parent, ids) = parent(&children, Intersector::default());
+    let r = Ray::new([0.0, 5.0, 0.0], [0.0, -1.0, 0.0]);
+    parent.intersect1(&r, 0).unwrap();
+    // Rebuilt: every trace call refuses, naming the instance.
+    children[0].build(&BuildOptions::default()).unwrap();
+    let e = parent.intersect1(&r, 0).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidState);
+    assert!(e.message().starts_with("instance "), "{}", e.message());
+    assert!(parent.occluded1(&r, 0).is_err());
+    let (p, valid) = RayPacket16::from_rays(&[r]);
+    assert!(
+        parent
+            .intersect16(&valid, &p, &mut HitPacket16::default(), 0)
+            .is_err()
+    );
+    assert!(parent.occluded16(&valid, &p, &mut [false; 16], 0).is_err());
+    assert!(parent.intersect_stream(&[r], &mut [Hit::MISS], 0).is_err());
+    assert!(parent.occluded_stream(&[r], &mut [false], 0).is_err());
+    // Built again: it takes the child's new build and traces.
+    parent.build(&BuildOptions::default()).unwrap();
+    check_paths(&parent, &children, &ids, !0, 0);
+    // A child given a mesh is unbuilt: the parent refuses, and cannot be built until the child is.
+    children[1].add_mesh(grid(2, 0, 9.0, 1.0)).unwrap();
+    assert_eq!(
+        parent.intersect1(&r, 0).unwrap_err().kind(),
+        ErrorKind::InvalidState
+    );
+    let e = parent.build(&BuildOptions::default()).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidState);
+    assert!(e.message().contains("not built"), "{}", e.message());
+    // The failed build changed nothing: still refusing, still unbuilt-by-staleness.
+    assert!(parent.intersect1(&r, 0).is_err());
+    children[1].build(&BuildOptions::default()).unwrap();
+    parent.build(&BuildOptions::default()).unwrap();
+    check_paths(&parent, &children, &ids, !0, 0);
+    // A dropped child: the parent refuses to trace and to build.
+    let gone = children.remove(0);
+    drop(gone);
+    assert!(parent.intersect1(&r, 0).is_err());
+    assert!(parent.build(&BuildOptions::default()).is_err());
+}
+
+#[test]
+fn bad_instances_are_refused_and_change_nothing() {
+    let children = children(Intersector::default());
+    let (mut parent, _) = parent(&children, Intersector::default());
+    let id = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let n = parent.meshes().len();
+    let refused = |p: &mut Scene, child: &Scene, m: &[f32; 12], kind: ErrorKind, says: &str| {
+        let e = p.add_instance(child, m).unwrap_err();
+        assert_eq!(e.kind(), kind, "{}", e.message());
+        assert!(
+            e.message().contains(says),
+            "{} does not say {says}",
+            e.message()
+        );
+    };
+    let mut nan = id;
+    nan[5] = f32::NAN;
+    refused(
+        &mut parent,
+        &children[0],
+        &nan,
+        ErrorKind::InvalidArgument,
+        "element 5",
+    );
+    let mut flat = id;
+    flat[10] = 0.0;
+    refused(
+        &mut parent,
+        &children[0],
+        &flat,
+        ErrorKind::InvalidArgument,
+        "determinant",
+    );
+    let mut huge = id;
+    huge[0] = 1e-39;
+    huge[5] = 1e-39;
+    refused(
+        &mut parent,
+        &children[0],
+        &huge,
+        ErrorKind::InvalidArgument,
+        "inverse",
+    );
+    refused(
+        &mut parent,
+        &Scene::new(),
+        &id,
+        ErrorKind::InvalidState,
+        "not built",
+    );
+    // One level deep: a scene with instances cannot be instanced.
+    let mut grand = Scene::new();
+    refused(
+        &mut grand,
+        &parent,
+        &id,
+        ErrorKind::InvalidArgument,
+        "one level",
+    );
+    assert_eq!(parent.meshes().len(), n);
+    assert!(parent.is_built(), "a refused instance unbuilt the scene");
+    // An instance id is not a mesh for update_vertices.
+    let e = parent.update_vertices(1, &[[0.0; 3]]).unwrap_err();
+    assert!(e.message().contains("is an instance"), "{}", e.message());
+}
+
+/// Many instances of one scene share it: the instancing scene's memory is its instances'
+/// records and hierarchy, not copies.
+#[test]
+fn a_thousand_instances_share_their_scene() {
+    let child = build_for(vec![uv_sphere(24, [0.0; 3], 0.4)], Intersector::default());
+    let mut s = Scene::new();
+    for k in 0..1000 {
+        let (x, z) = ((k % 40) as f32, (k / 40) as f32);
+        s.add_instance(
+            &child,
+            &[1.0, 0.0, 0.0, x, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, z],
+        )
+        .unwrap();
+    }
+    s.build(&BuildOptions::default()).unwrap();
+    let info = s.info().unwrap();
+    let one = child.info().unwrap().bytes_total;
+    assert_eq!(info.instances, 1000);
+    assert!(
+        info.bytes_total < 1000 * one / 10,
+        "{} vs {}",
+        info.bytes_total,
+        1000 * one
+    );
+    let h = s
+        .intersect1(&Ray::new([13.0, 5.0, 7.0], [0.0, -1.0, 0.0]), 0)
+        .unwrap();
+    assert_eq!((h.inst_id, h.geom_id), (7 * 40 + 13, 0));
+    assert!((h.t - 4.6).abs() < 1e-3, "{}", h.t);
+}
