@@ -772,6 +772,113 @@ static void test_masks_and_filters(void) {
   kdr_scene_destroy(s);
 }
 
+/* Instances (contract v2): a built scene under a transform, hits with inst_id, the rules. */
+static void test_instances(void) {
+  KdrScene *child = NULL, *parent = NULL, *grand = NULL, *empty = NULL;
+  uint32_t own = 0, inst = 0, mirrored = 0, id = 777;
+  /* Up by 5 in z; and mirrored in x (onto x in [4, 5]), up by 7: its winding, so ng, turns over. */
+  const float up5[12] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 5};
+  const float mirror7[12] = {-1, 0, 0, 5, 0, 1, 0, 0, 0, 0, 1, 7};
+  float bad[12];
+  KdrRay r = ray(0.25f, 0.75f, -1.0f, 0.0f, 0.0f, 1.0f);
+  KdrRay far = ray(4.25f, 0.75f, -1.0f, 0.0f, 0.0f, 1.0f);
+  KdrHit hit;
+  KdrTraceArgs args = {KDR_TRACE_DEFAULT, 1u};
+  KdrSceneInfo info;
+  int32_t occ = 7;
+  int k;
+
+  CHECK(KDR_CONTRACT_VERSION == 2);
+  CHECK_OK(kdr_scene_create(&child));
+  CHECK_OK(kdr_scene_create(&parent));
+  CHECK_OK(kdr_scene_add_triangles(child, quad_v, 4, 12, quad_i, 2, &id));
+  id = 777;
+  /* Not built yet. */
+  CHECK_ERR(kdr_scene_add_instance(parent, child, up5, &id), KDR_ERROR_INVALID_STATE, "not built");
+  CHECK_OK(kdr_scene_build(child, NULL));
+  CHECK_ERR(kdr_scene_add_instance(parent, NULL, up5, &id), KDR_ERROR_NULL_POINTER, "child");
+  CHECK_ERR(kdr_scene_add_instance(NULL, child, up5, &id), KDR_ERROR_NULL_POINTER, "scene");
+  CHECK_ERR(kdr_scene_add_instance(parent, child, NULL, &id), KDR_ERROR_NULL_POINTER, "xfm");
+  CHECK_ERR(kdr_scene_add_instance(parent, child, up5, NULL), KDR_ERROR_NULL_POINTER, "out_geom_id");
+  CHECK_ERR(kdr_scene_add_instance(parent, parent, up5, &id), KDR_ERROR_INVALID_ARGUMENT, "itself");
+  for (k = 0; k < 12; k++) bad[k] = up5[k];
+  bad[6] = NAN;
+  CHECK_ERR(kdr_scene_add_instance(parent, child, bad, &id), KDR_ERROR_INVALID_ARGUMENT, "xfm");
+  bad[6] = 0.0f;
+  bad[5] = 0.0f; /* the y row all zero: no inverse */
+  CHECK_ERR(kdr_scene_add_instance(parent, child, bad, &id), KDR_ERROR_INVALID_ARGUMENT, "determinant");
+  CHECK(id == 777);
+
+  CHECK_OK(kdr_scene_add_triangles(parent, quad2_v, 4, 16, quad_i, 2, &own));
+  CHECK_OK(kdr_scene_add_instance(parent, child, up5, &inst));
+  CHECK_OK(kdr_scene_add_instance(parent, child, mirror7, &mirrored));
+  CHECK(own == 0 && inst == 1 && mirrored == 2);
+  CHECK_OK(kdr_scene_build(parent, NULL));
+  CHECK_OK(kdr_scene_get_info(parent, &info));
+  CHECK(info.instances == 2 && info.triangles == 2);
+
+  /* The own quad (z = 2) is nearer than the instance (z = 5). */
+  CHECK_OK(kdr_intersect1(parent, &r, &hit, 0));
+  CHECK(hit.geom_id == own && hit.inst_id == KDR_INVALID_ID && hit.t == 3.0f);
+  /* Hidden by a mask: the instance's quad, with the child's ids. */
+  CHECK_OK(kdr_scene_set_mesh_mask(parent, own, 2u));
+  CHECK_OK(kdr_intersect1_args(parent, &r, &hit, &args));
+  CHECK(hit.inst_id == inst && hit.geom_id == 0 && hit.prim_id == 1 && hit.t == 6.0f);
+  CHECK(hit.ng[2] > 0.0f);
+  /* The mirrored one (z = 7): its normal points down. */
+  CHECK_OK(kdr_intersect1_args(parent, &far, &hit, &args));
+  CHECK(hit.inst_id == mirrored && hit.t == 8.0f && hit.ng[2] < 0.0f);
+  /* The whole instance hidden by its mask. */
+  CHECK_OK(kdr_scene_set_mesh_mask(parent, inst, 2u));
+  CHECK_OK(kdr_intersect1_args(parent, &r, &hit, &args));
+  CHECK(hit.geom_id == KDR_INVALID_ID && hit.inst_id == KDR_INVALID_ID);
+  CHECK_OK(kdr_scene_set_mesh_mask(parent, inst, 0xFFFFFFFFu));
+  {
+    KDR_ALIGNED(64) KdrRayPacket16 p;
+    KDR_ALIGNED(64) KdrHitPacket16 h;
+    int32_t valid[16] = {0};
+    int32_t o[16];
+    KdrRay rs[2];
+    KdrHit hs[2];
+    memset(&p, 0, sizeof p);
+    p.org_x[3] = 0.25f; p.org_y[3] = 0.75f; p.org_z[3] = -1.0f;
+    p.dir_z[3] = 1.0f; p.tfar[3] = INFINITY;
+    valid[3] = 1;
+    CHECK_OK(kdr_intersect16_args(parent, valid, &p, &h, &args));
+    CHECK(h.inst_id[3] == inst && h.t[3] == 6.0f);
+    CHECK_OK(kdr_occluded16_args(parent, valid, &p, o, &args));
+    CHECK(o[3] == 1);
+    rs[0] = r;
+    rs[1] = far;
+    CHECK_OK(kdr_intersect_stream_args(parent, rs, hs, 2, &args));
+    CHECK(hs[0].inst_id == inst && hs[1].inst_id == mirrored);
+  }
+  CHECK_OK(kdr_scene_set_mesh_mask(parent, own, 0xFFFFFFFFu));
+
+  /* One level deep. */
+  CHECK_OK(kdr_scene_create(&grand));
+  CHECK_ERR(kdr_scene_add_instance(grand, parent, up5, &id), KDR_ERROR_INVALID_ARGUMENT, "one level");
+  kdr_scene_destroy(grand);
+  /* An empty built scene instances fine and is never hit. */
+  CHECK_OK(kdr_scene_create(&empty));
+  CHECK_OK(kdr_scene_build(empty, NULL));
+
+  /* The child rebuilt: the parent refuses until it is built again. */
+  CHECK_OK(kdr_scene_build(child, NULL));
+  CHECK_ERR(kdr_intersect1(parent, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "instance");
+  CHECK_ERR(kdr_occluded1(parent, &r, &occ, 0), KDR_ERROR_INVALID_STATE, "instance");
+  CHECK(occ == 7);
+  CHECK_OK(kdr_scene_build(parent, NULL));
+  CHECK_OK(kdr_intersect1(parent, &r, &hit, 0));
+  CHECK(hit.t == 3.0f);
+  /* The child destroyed: refused to trace and to build (the memory stays valid). */
+  kdr_scene_destroy(child);
+  CHECK_ERR(kdr_intersect1(parent, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "instance");
+  CHECK_ERR(kdr_scene_build(parent, NULL), KDR_ERROR_INVALID_STATE, "not built");
+  kdr_scene_destroy(parent);
+  kdr_scene_destroy(empty);
+}
+
 int main(int argc, char **argv) {
   const char *dir = argc > 1 ? argv[1] : ".";
   test_misc();
@@ -782,6 +889,7 @@ int main(int argc, char **argv) {
   test_packets_and_streams();
   test_offset();
   test_masks_and_filters();
+  test_instances();
   printf("%d passed, %d failed\n", passed, failed);
   return failed == 0 ? 0 : 1;
 }

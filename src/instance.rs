@@ -79,7 +79,7 @@ impl Transform {
     pub fn new(m: &[f32; 12]) -> Result<Transform> {
         if let Some(i) = m.iter().position(|x| !x.is_finite()) {
             return Err(Error::invalid_argument(format!(
-                "transform element {i} is {}, not a finite number",
+                "transform (xfm) element {i} is {}, not a finite number",
                 m[i]
             )));
         }
@@ -96,7 +96,7 @@ impl Transform {
         let det = a(0, 0) * adj[0][0] + a(0, 1) * adj[1][0] + a(0, 2) * adj[2][0];
         if det == 0.0 || !det.is_finite() {
             return Err(Error::invalid_argument(format!(
-                "transform has determinant {det}: it has no inverse"
+                "transform (xfm) has determinant {det}: it has no inverse"
             )));
         }
         let mut inv = [0.0f32; 12];
@@ -109,7 +109,7 @@ impl Transform {
         }
         if let Some(i) = inv.iter().position(|x| !x.is_finite()) {
             return Err(Error::invalid_argument(format!(
-                "transform's inverse has element {i} = {}: too close to singular",
+                "transform (xfm) has an inverse with element {i} = {}: too close to singular",
                 inv[i]
             )));
         }

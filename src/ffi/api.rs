@@ -401,6 +401,53 @@ pub unsafe extern "C" fn kdr_scene_get_info(
     })
 }
 
+/// Adds an instance of the built scene `child` under the affine transform `xfm` (an addition of
+/// contract v2): 12 floats, a 3x4 matrix row by row, from `child`'s space to `scene`'s
+/// (`x' = xfm[0] x + xfm[1] y + xfm[2] z + xfm[3]`, then `y'` from `xfm[4..8]`, `z'` from
+/// `xfm[8..12]`). On success `*out_geom_id` gets the instance's id, from the same counter as the
+/// meshes' ids, and `scene` becomes unbuilt; `kdr_scene_build` takes `child`'s build as it is
+/// then. Hits in the instance report it as `inst_id`, with `child`'s `geom_id` and `prim_id`;
+/// `t`, `u`, `v` are those of the world ray, `ng` is transformed to world space. Instances are
+/// one level deep: a `child` that has instances, or `child == scene`, is
+/// `KDR_ERROR_INVALID_ARGUMENT`, and so is an `xfm` with a value that is not finite or without
+/// an inverse; an unbuilt `child` is `KDR_ERROR_INVALID_STATE`. Rules: `child` must be built
+/// before `scene` is, and must outlive it; rebuilding or changing `child` (or destroying it,
+/// which the memory stays valid for) makes `scene`'s trace calls and builds return
+/// `KDR_ERROR_INVALID_STATE` until `scene` is built again with `child` built. `child`'s masks and
+/// filters do not apply in the instance; `scene`'s mask for the instance's id hides all of it.
+///
+/// # Safety
+/// `scene` is NULL or live, used by no other call meanwhile; `child` is NULL or live;
+/// `xfm` is NULL or readable for 12 floats; `out_geom_id` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_add_instance(
+    scene: *mut KdrScene,
+    child: *const KdrScene,
+    xfm: *const f32,
+    out_geom_id: *mut u32,
+) -> KdrStatus {
+    entry("kdr_scene_add_instance", || {
+        non_null(child, "child")?;
+        non_null(xfm, "xfm")?;
+        non_null(out_geom_id, "out_geom_id")?;
+        if std::ptr::eq(scene.cast_const(), child) {
+            return Err(Error::invalid_argument(
+                "child is the scene itself (a scene cannot instance itself)",
+            ));
+        }
+        // SAFETY: the caller's contract on `child` (a different scene from `scene`).
+        let c = unsafe { scene_ref(child) }.map_err(|e| e.context("child"))?;
+        // SAFETY: the caller's contract on `scene`.
+        let (_, s) = unsafe { scene_mut(scene) }?;
+        // SAFETY: non-null, readable for 12 floats by the caller's contract.
+        let m: [f32; 12] = unsafe { xfm.cast::<[f32; 12]>().read_unaligned() };
+        let id = s.add_instance(c, &m)?;
+        // SAFETY: non-null, writable by the caller's contract.
+        unsafe { out_geom_id.write_unaligned(id) };
+        Ok(())
+    })
+}
+
 /// Sets the visibility mask of mesh `geom_id` (an addition to the contract; every bit by
 /// default): the rays of a `*_args` call whose `args->mask` shares no bit with it go through
 /// the mesh as if it were not there, in every path. The calls without `args` trace with every
