@@ -79,13 +79,14 @@ struct Options {
     int bounces = 2;
     int spp = 1;
     bool nee = true;
+    int instances = 0;  // 0: the model itself; N: N instances of it on a grid
     std::string out = "render.png";
 };
 
 const char *kUsage =
     "usage: render [--obj FILE] [--size N] [--frames N] [--threads N] [--mode packet|single|stream]\n"
     "              [--mailbox] [--no-aa] [--intersector triaccel|watertight|moller|projection]\n"
-    "              [--ao K] [--pt [--bounces N] [--spp N] [--no-nee]] [--out FILE.png]\n"
+    "              [--ao K] [--pt [--bounces N] [--spp N] [--no-nee]] [--instances N] [--out FILE.png]\n"
     "  --obj FILE     Wavefront OBJ model (default: built-in procedural room, ~100k triangles)\n"
     "  --size N       image is N x N pixels (default 1024)\n"
     "  --frames N     frames to render and time (default 3)\n"
@@ -103,6 +104,9 @@ const char *kUsage =
     "  --bounces N    with --pt: cosine-weighted diffuse bounces after the primary hit (default 2)\n"
     "  --spp N        with --pt: paths per pixel per frame (default 1)\n"
     "  --no-nee       with --pt: no next-event rays toward the light (the sky lights alone)\n"
+    "  --instances N  trace N instances of the model on a grid (kdr_scene_add_instance, each\n"
+    "                 turned about the vertical) instead of the model, and print the memory they\n"
+    "                 take against N copies of its mesh\n"
     "  --out FILE     PNG to write (default render.png)\n";
 
 [[noreturn]] void fail(const std::string &message, int code = 2) {
@@ -153,6 +157,8 @@ Options parse_args(int argc, char **argv) {
         } else if (a == "--no-nee") {
             o.nee = false;
             nee_set = true;
+        } else if (a == "--instances") {
+            o.instances = parse_int(a, value(), 1, 1000000);
         } else if (a == "--out") {
             o.out = value();
         } else if (a == "--mailbox") {
@@ -761,6 +767,47 @@ int main(int argc, char **argv) {
     KdrSceneInfo info;
     check(kdr_scene_get_info(scene, &info), "kdr_scene_get_info", 1);
     if (setup.bounds.empty()) fail("model " + opt.obj + " has no vertices");
+    KdrScene *model = scene;
+    KdrSceneInfo model_info = info;
+    if (opt.instances > 0) {
+        // N instances on a square grid, each turned about the vertical through the model's centre.
+        KdrScene *world = nullptr;
+        check(kdr_scene_create(&world), "kdr_scene_create", 1);
+        const V3 c = (setup.bounds.lo + setup.bounds.hi) * 0.5f;
+        const V3 ext = setup.bounds.hi - setup.bounds.lo;
+        const float radius = 0.5f * length(ext);
+        const float step = 2.1f * radius;
+        const int side = int(std::ceil(std::sqrt(double(opt.instances))));
+        Bounds world_bounds;
+        for (int k = 0; k < opt.instances; k++) {
+            const float a = 0.7f * float(k);
+            const float co = std::cos(a), si = std::sin(a);
+            const V3 at = c + V3{step * float(k % side), 0.0f, step * float(k / side)};
+            // world = R (p - c) + at, R the turn about y.
+            const float xfm[12] = {co,   0.0f, si, at.x - (co * c.x + si * c.z),
+                                   0.0f, 1.0f, 0.0f, at.y - c.y,
+                                   -si,  0.0f, co, at.z - (-si * c.x + co * c.z)};
+            uint32_t id = 0;
+            check(kdr_scene_add_instance(world, model, xfm, &id), "kdr_scene_add_instance");
+            world_bounds.add(at - V3{radius, radius, radius});
+            world_bounds.add(at + V3{radius, radius, radius});
+        }
+        auto ti = std::chrono::steady_clock::now();
+        check(kdr_scene_build(world, &bo), "cannot build the instancing scene");
+        const double inst_build = seconds_since(ti);
+        KdrSceneInfo wi;
+        check(kdr_scene_get_info(world, &wi), "kdr_scene_get_info", 1);
+        const double copies = double(opt.instances) * double(model_info.bytes_total);
+        const double used = double(wi.bytes_total) + double(model_info.bytes_total);
+        std::printf("instances: %d of the model (%llu triangles each), built in %.2f ms on top of the model's "
+                    "%.3f s; memory %.2f MB (the model %.2f MB + the instances %.3f MB) against %.1f MB for %d "
+                    "copies of the mesh: %.1fx less\n",
+                    opt.instances, (unsigned long long)model_info.triangles, inst_build * 1e3, build_wall,
+                    used / 1e6, double(model_info.bytes_total) / 1e6, double(wi.bytes_total) / 1e6, copies / 1e6,
+                    opt.instances, copies / used);
+        scene = world;
+        setup.bounds = world_bounds;
+    }
 
     // Frame the bounding sphere with a 40 degree field of view, looking from the front, a little
     // above and to the right (y is up, as in most OBJ files).
@@ -881,7 +928,8 @@ int main(int argc, char **argv) {
         std::printf("hit pixels: %llu (%.1f%%)\n", (unsigned long long)last.hit_pixels,
                     100.0 * double(last.hit_pixels) / double(uint64_t(opt.size) * uint64_t(opt.size)));
         std::printf("wrote %s\n", opt.out.c_str());
-        kdr_scene_destroy(scene);
+        if (scene != model) kdr_scene_destroy(scene);
+        kdr_scene_destroy(model);
         return 0;
     }
     std::printf("image: %dx%d, mode %s, mailbox %s, ao %d, %d threads\n", opt.size, opt.size, mode_name(opt.mode),
@@ -895,6 +943,7 @@ int main(int argc, char **argv) {
     std::printf("hit pixels: %llu (%.1f%%)\n", (unsigned long long)last.hit_pixels,
                 100.0 * double(last.hit_pixels) / double(primary));
     std::printf("wrote %s\n", opt.out.c_str());
-    kdr_scene_destroy(scene);
+    if (scene != model) kdr_scene_destroy(scene);
+    kdr_scene_destroy(model);
     return 0;
 }

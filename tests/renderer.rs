@@ -439,6 +439,45 @@ fn packet_single_and_stream_give_identical_images() {
     assert!(packet == mailbox, "mailboxing changes the image");
 }
 
+/// `--instances N`: the model instanced on a grid, the same image from every mode, and the
+/// memory line says how much less than N copies of the mesh it takes.
+#[test]
+fn instances_render_alike_in_every_mode_and_report_their_memory() {
+    let args = ["--size", "62", "--ao", "1", "--instances", "9"];
+    let (packet, out) = render("inst-packet.png", &args);
+    let (single, _) = render(
+        "inst-single.png",
+        &[&args[..], &["--mode", "single"]].concat(),
+    );
+    let (stream, _) = render(
+        "inst-stream.png",
+        &[&args[..], &["--mode", "stream"]].concat(),
+    );
+    assert!(
+        packet == single,
+        "packet and single images of instances differ"
+    );
+    assert!(
+        packet == stream,
+        "packet and stream images of instances differ"
+    );
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("instances: 9 of the model"))
+        .unwrap_or_else(|| panic!("no instances line:\n{out}"));
+    let less: f64 = line
+        .rsplit_once(": ")
+        .and_then(|(_, r)| r.strip_suffix("x less"))
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("no 'N.Nx less' at the end of {line:?}"));
+    assert!(less > 8.0, "{line}");
+    let (one, _) = render("inst-none.png", &["--size", "62", "--ao", "1"]);
+    assert!(
+        one != packet,
+        "9 instances drew the same image as the model"
+    );
+}
+
 /// The first number on the `key` line of the renderer's summary, as a float.
 fn summary_float(stdout: &str, key: &str) -> f64 {
     let line = stdout
