@@ -45,4 +45,9 @@ pub use traverse::hooks::Filter;
 /// The README's Rust examples, run as doctests.
 #[cfg(doctest)]
 #[doc = concat!("```\n", include_str!("../examples/masks.rs"), "\n```")]
-pub struct ReadmeExamples;
+pub struct ReadmeMasks;
+
+/// See [`ReadmeMasks`].
+#[cfg(doctest)]
+#[doc = concat!("```\n", include_str!("../examples/instances.rs"), "\n```")]
+pub struct ReadmeInstances;

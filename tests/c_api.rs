@@ -195,7 +195,9 @@ fn readme_shows_the_examples_verbatim() {
     for (name, lang) in [
         ("examples/minimal.c", "c"),
         ("examples/all_hits.c", "c"),
+        ("examples/instances.c", "c"),
         ("examples/masks.rs", "rust"),
+        ("examples/instances.rs", "rust"),
     ] {
         let file = std::fs::read_to_string(root().join(name)).unwrap();
         let mention = format!("(`{name}`");
@@ -241,6 +243,32 @@ fn all_hits_example_runs() {
         "{text}"
     );
     assert!(!hits.contains("mesh 1"), "{text}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `examples/instances.c` (also shown in the README): three instances, each hit where it is.
+#[test]
+fn instances_example_runs() {
+    let out = out_dir("instances");
+    let cc = compiler(false, &out);
+    let exe = out.join("instances");
+    let mut cmd = cc.to_command();
+    cmd.arg("-std=c99")
+        .args(STRICT)
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(root().join("examples/instances.c"))
+        .arg("-o")
+        .arg(&exe)
+        .arg(staticlib())
+        .args(["-lpthread", "-ldl", "-lm"]);
+    run(cmd, "compiling examples/instances.c");
+    let text = run(Command::new(&exe), "running examples/instances.c");
+    assert_eq!(
+        text,
+        "instance 0: mesh 0 triangle 0 at t=5\ninstance 1: mesh 0 triangle 0 at t=5\n\
+         instance 2: mesh 0 triangle 0 at t=5\n"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 
