@@ -904,6 +904,18 @@ unsafe extern "C" fn record(user: *mut c_void, f: f32) {
                 &mut id,
             ));
             p.reentry.push(kdr_scene_build(s, null()));
+            p.reentry.push(kdr_scene_set_mesh_mask(s, 0, 1));
+            p.reentry
+                .push(kdr_scene_set_mesh_filter(s, 0, None, null_mut()));
+            // Instancing the scene being built, or adding an instance to it.
+            let mut other = null_mut();
+            assert_eq!(kdr_scene_create(&mut other), KDR_OK);
+            let xfm = [1.0f32, 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0.];
+            p.reentry
+                .push(kdr_scene_add_instance(other, s, xfm.as_ptr(), &mut id));
+            p.reentry
+                .push(kdr_scene_add_instance(s, other, xfm.as_ptr(), &mut id));
+            kdr_scene_destroy(other);
             kdr_scene_destroy(s);
         }
     }
@@ -930,7 +942,7 @@ fn progress_is_monotone_ends_at_one_and_reentry_is_refused() {
     );
     assert!(p.fractions.iter().all(|f| (0.0..=1.0).contains(f)));
     assert_eq!(*p.fractions.last().unwrap(), 1.0);
-    assert_eq!(p.reentry, [KDR_ERROR_INVALID_STATE; 3]);
+    assert_eq!(p.reentry, [KDR_ERROR_INVALID_STATE; 7]);
     // The scene survived the destroy attempt, and got no extra mesh.
     assert_eq!(s.info().1.triangles as usize, sphere.triangle_count());
     assert_eq!(

@@ -179,4 +179,32 @@ fuzz_target!(|data: &[u8]| {
         let rebuilt = build(&s, &mut b) == KdrStatus::KDR_OK;
         trace(&s, &mut b, rebuilt || !added);
     }
+    instanced(&s, &mut b);
 });
+
+/// The scene (if built) instanced twice under fuzzed transforms in a scene of its own, traced
+/// through every call (which must agree); then the child rebuilt, after which the instancing
+/// scene must refuse to trace until it is built again.
+fn instanced(s: &Scene, b: &mut Bytes) {
+    let parent = Scene::new();
+    let mut placed = false;
+    for _ in 0..2 {
+        let xfm: [f32; 12] = std::array::from_fn(|_| b.f32());
+        let mut id = 0;
+        // SAFETY: live scenes, 12 floats, a valid out-pointer.
+        let st = no_internal(unsafe { kdr_scene_add_instance(parent.0, s.0, xfm.as_ptr(), &mut id) });
+        placed |= st == KdrStatus::KDR_OK;
+    }
+    if !placed {
+        return;
+    }
+    // SAFETY: live scene, default options.
+    let built = no_internal(unsafe { kdr_scene_build(parent.0, std::ptr::null()) }) == KdrStatus::KDR_OK;
+    trace(&parent, b, built);
+    if built && b.u8() & 1 != 0 {
+        // SAFETY: live scene, default options.
+        if no_internal(unsafe { kdr_scene_build(s.0, std::ptr::null()) }) == KdrStatus::KDR_OK {
+            trace(&parent, b, false);
+        }
+    }
+}
