@@ -211,6 +211,10 @@ pub struct Instances {
 /// Most items in a leaf of the top-level hierarchy.
 const LEAF_ITEMS: usize = 2;
 
+/// Fewer lanes of a packet reaching an instance are traced through it one by one: a packet's
+/// fixed costs outweigh its sharing below this (the threshold mixed-sign packets use).
+const MIN_PACKET_LANES: u32 = crate::traverse::packet::DEFAULT_MIXED_MIN_LANES;
+
 impl Instances {
     /// The instances of `defs`, with the instanced scenes' current builds. An instanced scene
     /// that is not built (or is gone) is [`ErrorKind::InvalidState`]; one that has instances of
@@ -482,7 +486,13 @@ impl Instances {
                 child.set(i, &r);
             }
             let mut h = HitPacket16::default();
-            it.child.intersect16_lanes(&child, reached, mailbox, &mut h);
+            if reached.count_ones() >= MIN_PACKET_LANES {
+                it.child.intersect16_lanes(&child, reached, mailbox, &mut h);
+            } else {
+                for i in bits(reached) {
+                    h.set(i, &it.child.intersect1(&child.get(i), NoHooks));
+                }
+            }
             for i in bits(reached) {
                 let hit = h.get(i);
                 if hit.is_hit() && takes(&hit, it.geom_id, &best.get(i)) {
@@ -512,7 +522,14 @@ impl Instances {
             for i in bits(reached) {
                 child.set(i, &it.transform.ray_to_child(&rays.get(i)));
             }
-            let b = it.child.occluded16_lanes(&child, reached, mailbox);
+            let b = if reached.count_ones() >= MIN_PACKET_LANES {
+                it.child.occluded16_lanes(&child, reached, mailbox)
+            } else {
+                bits(reached)
+                    .filter(|&i| it.child.occluded1(&child.get(i), NoHooks))
+                    .map(|i| 1u32 << i)
+                    .sum()
+            };
             blocked |= b;
             work.active &= !b;
         });
@@ -531,9 +548,15 @@ impl Instances {
             if reached != 0 {
                 let n = self.nodes[node];
                 if n.count == 0 {
-                    stack[sp] = (n.first + 1, reached);
+                    // Nearer child first, as the first lane sees them: the closer hits found
+                    // first shorten the reach for the other.
+                    let (a, b) = (n.first as usize, n.first as usize + 1);
+                    let lane = reached.trailing_zeros() as usize;
+                    let at = |i: usize| work.entry(&self.nodes[i].bounds, lane);
+                    let (near, far) = if at(b) < at(a) { (b, a) } else { (a, b) };
+                    stack[sp] = (far as u32, reached);
                     sp += 1;
-                    node = n.first as usize;
+                    node = near;
                     lanes = reached;
                     continue;
                 }
@@ -579,6 +602,12 @@ impl Work {
             w.reach[i] = reach(i);
         }
         w
+    }
+
+    /// Where lane `i`'s ray enters `b` within its interval (infinity: it does not).
+    fn entry(&self, b: &Aabb, i: usize) -> f32 {
+        b.clip(self.org[i], self.inv[i], self.tnear[i], self.reach[i])
+            .map_or(f32::INFINITY, |(t, _)| t)
     }
 
     /// The lanes of `lanes` whose rays enter `b` within `[tnear, reach]`.

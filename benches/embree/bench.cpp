@@ -22,6 +22,7 @@
 #include <kdray.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cctype>
 #include <cerrno>
@@ -758,6 +759,8 @@ struct Options {
   bool frames = true;           // trace the frames (off: --only-incoherent)
   bool incoherent = true;       // the incoherent workloads (random rays, diffuse bounces)
   int rays = 300000;            // rays per incoherent workload
+  int instances = 0;            // also trace N instances of each model in both libraries
+  bool only_instances = false;  // the instances only (no frames, no incoherent workloads)
   std::string embree_config;
   std::string ppm;  // write images with this prefix
 };
@@ -787,6 +790,11 @@ void usage() {
       "  --only-incoherent    the incoherent workloads only (no frames)\n"
       "  --incoherent         run the incoherent workloads (the default)\n"
       "  --rays N             rays per incoherent workload (default 300000; bounce: a\n"
+      "  --instances N        also trace N instances of each model on a grid, each turned\n"
+      "                       about the vertical (kdr_scene_add_instance, Embree's\n"
+      "                       RTC_GEOMETRY_TYPE_INSTANCE), primary and shadow packets, and\n"
+      "                       the model alone framed by a camera of its own: instancing's cost\n"
+      "  --only-instances     with --instances: that workload only\n"
       "                       round(sqrt(N)) squared image)\n"
       "  --smoke              64x64, 1 round, 1 build, 4096 incoherent rays: seconds, for CI\n"
       "  --lib-cycles         also report TSC cycles per library call (primary packets with and\n"
@@ -861,6 +869,10 @@ Options parse_args(int argc, char **argv) {
       o.incoherent = false;
     } else if (a == "--only-incoherent") {
       o.incoherent = true, o.frames = false;
+    } else if (a == "--instances") {
+      o.instances = to_int(val(), "--instances");
+    } else if (a == "--only-instances") {
+      o.only_instances = true;
     } else if (a == "--rays") {
       o.rays = to_int(val(), "--rays"), rays_set = true;
     } else if (a == "-h" || a == "--help") {
@@ -881,6 +893,7 @@ Options parse_args(int argc, char **argv) {
   if (o.size < 4 || o.size % 4) die("--size must be a positive multiple of 4");
   if (o.rounds < 1 || o.build_rounds < 1 || o.threads < 1) die("--rounds, --build-rounds, --threads must be >= 1");
   if (o.rays < 1) die("--rays must be >= 1");
+  if (o.instances < 0) die("--instances must be >= 0");
   return o;
 }
 
@@ -1520,6 +1533,215 @@ void run_incoherent(const Options &o, const Mesh &m, const std::string &name, co
   rtcReleaseScene(re);
 }
 
+// ------------------------------------------------------------------------------------------------
+// --instances N: N instances of the model on a square grid, each turned about the vertical
+// through the model's centre, in both libraries (kdr_scene_add_instance; Embree's instance
+// geometry over its HIGH scene, in a HIGH top-level scene); primary and shadow packets (16 rays;
+// the shadow rays from the hit point along the library's own normal) over an image framing the
+// grid. The model alone is traced by the same loop with a camera framing it: the cost of the
+// top level and the instance transforms at the libraries' hit rates.
+
+struct InstanceGrid {
+  std::vector<std::array<float, 12>> xfm;  // row-major 3x4, model space to world
+  V3 lo, hi;  // the world box
+};
+
+InstanceGrid instance_grid(const Mesh &m, int n) {
+  InstanceGrid g;
+  V3 c = (m.lo + m.hi) * 0.5f;
+  float r = 0.5f * std::sqrt(dot(m.hi - m.lo, m.hi - m.lo));
+  float step = 2.1f * r;
+  int side = (int)std::ceil(std::sqrt((double)n));
+  g.lo = {INFINITY, INFINITY, INFINITY};
+  g.hi = {-INFINITY, -INFINITY, -INFINITY};
+  for (int k = 0; k < n; ++k) {
+    float a = 0.7f * k, co = std::cos(a), si = std::sin(a);
+    V3 at = c + V3{step * (k % side), 0.0f, step * (k / side)};
+    g.xfm.push_back({co, 0, si, at.x - (co * c.x + si * c.z), 0, 1, 0, at.y - c.y, -si, 0, co,
+                     at.z - (-si * c.x + co * c.z)});
+    g.lo = {std::min(g.lo.x, at.x - r), std::min(g.lo.y, at.y - r), std::min(g.lo.z, at.z - r)};
+    g.hi = {std::max(g.hi.x, at.x + r), std::max(g.hi.y, at.y + r), std::max(g.hi.z, at.z + r)};
+  }
+  return g;
+}
+
+struct PacketRun {
+  double mrays = 0;  // primary + shadow rays per second, millions (median over rounds)
+  size_t hits = 0, shadow = 0, blocked = 0;
+  std::vector<uint32_t> ids;  // per pixel: instance id << 20 ^ prim id, or NONE
+};
+
+// One frame of primary + shadow packets over `v` through `trace(primary?, rays, valid, out)`.
+template <class Trace>
+PacketRun packet_frames(const Options &o, const View &v, Trace trace) {
+  PacketRun run;
+  std::vector<double> rates;
+  int ntiles = (v.size / 4) * (v.size / 4);
+  for (int round = 0; round < o.rounds; ++round) {
+    std::vector<uint32_t> ids((size_t)v.size * v.size, NONE);
+    std::atomic<size_t> hits{0}, shadow{0}, blocked{0};
+    Timing t = run_tiles(o.threads, ntiles, [&](int tile) {
+      int tw = v.size / 4, tx = tile % tw * 4, ty = tile / tw * 4;
+      alignas(64) KdrRayPacket16 rp, sp;
+      alignas(64) KdrHitPacket16 hp;
+      int32_t valid[16], svalid[16], occ[16];
+      for (int i = 0; i < 16; ++i) {
+        V3 o3, d;
+        primary_ray(v, tx + i % 4, ty + i / 4, o3, d);
+        rp.org_x[i] = o3.x, rp.org_y[i] = o3.y, rp.org_z[i] = o3.z;
+        rp.dir_x[i] = d.x, rp.dir_y[i] = d.y, rp.dir_z[i] = d.z;
+        rp.tnear[i] = 0.0f, rp.tfar[i] = INFINITY;
+        valid[i] = -1;
+      }
+      trace(&rp, valid, &hp, nullptr);
+      size_t h = 0, ns = 0, nb = 0;
+      for (int i = 0; i < 16; ++i) {
+        svalid[i] = 0;
+        sp.org_x[i] = sp.org_y[i] = sp.org_z[i] = 0, sp.dir_x[i] = sp.dir_y[i] = 0;
+        sp.dir_z[i] = 1, sp.tnear[i] = 0, sp.tfar[i] = 0;
+        if (hp.geom_id[i] == KDR_INVALID_ID) continue;
+        ++h;
+        ids[(size_t)(ty + i / 4) * v.size + tx + i % 4] = hp.inst_id[i] << 20 ^ hp.prim_id[i];
+        V3 p = V3{rp.org_x[i], rp.org_y[i], rp.org_z[i]} +
+               V3{rp.dir_x[i], rp.dir_y[i], rp.dir_z[i]} * hp.t[i];
+        V3 n = normalize({hp.ng_x[i], hp.ng_y[i], hp.ng_z[i]});
+        V3 l = v.light - p;
+        V3 so = p + n * ((dot(n, l) >= 0 ? 1.0f : -1.0f) * v.eps);
+        V3 d = v.light - so;
+        float len = std::sqrt(dot(d, d));
+        if (!(len > 0) || !finite3(so)) continue;
+        d = d * (1.0f / len);
+        sp.org_x[i] = so.x, sp.org_y[i] = so.y, sp.org_z[i] = so.z;
+        sp.dir_x[i] = d.x, sp.dir_y[i] = d.y, sp.dir_z[i] = d.z;
+        sp.tfar[i] = len * (1.0f - 1e-5f);
+        svalid[i] = -1;
+        ++ns;
+      }
+      if (ns) {
+        trace(&sp, svalid, nullptr, occ);
+        for (int i = 0; i < 16; ++i) nb += svalid[i] && occ[i];
+      }
+      hits += h, shadow += ns, blocked += nb;
+    });
+    rates.push_back(((double)v.size * v.size + shadow.load()) / t.wall * 1e-6);
+    run.hits = hits, run.shadow = shadow, run.blocked = blocked;
+    run.ids = std::move(ids);
+  }
+  run.mrays = median(rates);
+  return run;
+}
+
+void run_instances(const Options &o, const Mesh &m, const std::string &name, const KdrScene *model,
+                   RTCScene emodel, RTCDevice dev) {
+  InstanceGrid g = instance_grid(m, o.instances);
+  // kdray: the instancing scene.
+  KdrScene *ks = nullptr;
+  check_kdr(kdr_scene_create(&ks), "kdr_scene_create");
+  for (auto &x : g.xfm) {
+    uint32_t id;
+    check_kdr(kdr_scene_add_instance(ks, model, x.data(), &id), "kdr_scene_add_instance");
+  }
+  double t0 = now_seconds();
+  check_kdr(kdr_scene_build(ks, nullptr), "kdr_scene_build (instances)");
+  double k_ms = (now_seconds() - t0) * 1e3;
+  KdrSceneInfo ki;
+  check_kdr(kdr_scene_get_info(ks, &ki), "kdr_scene_get_info");
+  // Embree: instances of the HIGH scene, row-major 3x4 as kdray's.
+  t0 = now_seconds();
+  RTCScene es = rtcNewScene(dev);
+  rtcSetSceneBuildQuality(es, RTC_BUILD_QUALITY_HIGH);
+  for (auto &x : g.xfm) {
+    RTCGeometry gi = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_INSTANCE);
+    rtcSetGeometryInstancedScene(gi, emodel);
+    rtcSetGeometryTransform(gi, 0, RTC_FORMAT_FLOAT3X4_ROW_MAJOR, x.data());
+    rtcCommitGeometry(gi);
+    rtcAttachGeometry(es, gi);
+    rtcReleaseGeometry(gi);
+  }
+  rtcCommitScene(es);
+  double e_ms = (now_seconds() - t0) * 1e3;
+  std::printf("instances: %d of %s; build kdray %.2f ms (%.1f KB), Embree %.2f ms (instance setup "
+              "and commit)\n",
+              o.instances, name.c_str(), k_ms, ki.bytes_total / 1e3, e_ms);
+
+  auto kdray_trace = [](const KdrScene *s) {
+    return [s](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+      KdrStatus st = h ? kdr_intersect16(s, valid, r, h, 0) : kdr_occluded16(s, valid, r, occ, 0);
+      if (st != KDR_OK) die(std::string("kdray packet call: ") + kdr_last_error_message());
+    };
+  };
+  // Embree 3 reports an instance hit's Ng in the instanced scene's space: turned into the world
+  // by the instance's rotation (the grid's transforms are rotations and moves), as kdray's is.
+  const auto *xfms = &g.xfm;
+  auto embree_trace = [xfms](RTCScene s) {
+    return [s, xfms](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+      alignas(64) RTCRayHit16 rh;
+      RTCIntersectContext ctx;
+      rtcInitIntersectContext(&ctx);
+      for (int i = 0; i < 16; ++i) {
+        rh.ray.org_x[i] = r->org_x[i], rh.ray.org_y[i] = r->org_y[i], rh.ray.org_z[i] = r->org_z[i];
+        rh.ray.dir_x[i] = r->dir_x[i], rh.ray.dir_y[i] = r->dir_y[i], rh.ray.dir_z[i] = r->dir_z[i];
+        rh.ray.tnear[i] = r->tnear[i], rh.ray.tfar[i] = r->tfar[i];
+        rh.ray.time[i] = 0, rh.ray.mask[i] = 0xFFFFFFFFu, rh.ray.id[i] = 0, rh.ray.flags[i] = 0;
+        rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+      }
+      if (h) {
+        rtcIntersect16(valid, s, &ctx, &rh);
+        for (int i = 0; i < 16; ++i) {
+          h->geom_id[i] = valid[i] ? rh.hit.geomID[i] : KDR_INVALID_ID;
+          h->inst_id[i] = rh.hit.instID[0][i];
+          h->prim_id[i] = rh.hit.primID[i];
+          h->t[i] = rh.ray.tfar[i];
+          float n[3] = {rh.hit.Ng_x[i], rh.hit.Ng_y[i], rh.hit.Ng_z[i]};
+          uint32_t inst = rh.hit.instID[0][i];
+          if (valid[i] && h->geom_id[i] != KDR_INVALID_ID && inst != RTC_INVALID_GEOMETRY_ID) {
+            const float *m = (*xfms)[inst].data();
+            float *out[3] = {h->ng_x, h->ng_y, h->ng_z};
+            for (int k = 0; k < 3; ++k) out[k][i] = m[4 * k] * n[0] + m[4 * k + 1] * n[1] + m[4 * k + 2] * n[2];
+          } else {
+            h->ng_x[i] = n[0], h->ng_y[i] = n[1], h->ng_z[i] = n[2];
+          }
+        }
+      } else {
+        rtcOccluded16(valid, s, &ctx, &rh.ray);
+        for (int i = 0; i < 16; ++i) occ[i] = valid[i] && rh.ray.tfar[i] == -INFINITY;
+      }
+    };
+  };
+  Mesh world;
+  world.lo = g.lo, world.hi = g.hi;
+  View wv = make_view(world, o.size), mv = make_view(m, o.size);
+  PacketRun kw, ew, km, em;
+  for (int rep = 0; rep < 2; ++rep) {  // alternating, each library's rounds in one go
+    kw = packet_frames(o, wv, kdray_trace(ks));
+    ew = packet_frames(o, wv, embree_trace(es));
+    km = packet_frames(o, mv, kdray_trace(model));
+    em = packet_frames(o, mv, embree_trace(emodel));
+  }
+  size_t same = 0, px = kw.ids.size();
+  for (size_t i = 0; i < px; ++i) same += kw.ids[i] == ew.ids[i];
+  auto line = [&](const char *what, const PacketRun &k, const PacketRun &e, size_t pixels) {
+    std::printf("  %-9s kdray %7.2f Mrays/s, Embree %7.2f (ratio %.3f); hits %.1f%% of pixels, "
+                "shadow rays %zu, blocked %zu (Embree %zu)\n",
+                what, k.mrays, e.mrays, k.mrays / e.mrays, 100.0 * k.hits / pixels, k.shadow,
+                k.blocked, e.blocked);
+  };
+  line("instances", kw, ew, px);
+  line("model", km, em, px);
+  std::printf("  kdray instanced / alone %.3f, Embree %.3f; pixels with the same instance and "
+              "triangle as Embree %s\n",
+              kw.mrays / km.mrays, ew.mrays / em.mrays, pct(same, px).c_str());
+  std::printf("RESULT instances scene=%s n=%d threads=%d kdray_mrays=%.3f embree_mrays=%.3f "
+              "ratio=%.4f kdray_model_mrays=%.3f embree_model_mrays=%.3f kdray_over_model=%.4f "
+              "embree_over_model=%.4f hit_fraction=%.4f model_hit_fraction=%.4f kdray_build_ms=%.3f "
+              "embree_build_ms=%.3f kdray_bytes=%llu same_pixels=%zu pixels=%zu\n",
+              name.c_str(), o.instances, o.threads, kw.mrays, ew.mrays, kw.mrays / ew.mrays,
+              km.mrays, em.mrays, kw.mrays / km.mrays, ew.mrays / em.mrays, (double)kw.hits / px,
+              (double)km.hits / px, k_ms, e_ms, (unsigned long long)ki.bytes_total, same, px);
+  kdr_scene_destroy(ks);
+  rtcReleaseScene(es);
+}
+
 void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem) {
   std::string name = basename_of(m.path);
   size_t nt = m.triangles();
@@ -1563,6 +1785,13 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   }
   if (o.obj_check) check_against_add_obj(m, ks, info, view);
   if (o.call_cost) call_cost(name, make_view(m, 1024), ks, high.scene);
+  if (o.instances > 0) run_instances(o, m, name, ks, high.scene, dev);
+  if (o.only_instances) {
+    kdr_scene_destroy(ks);
+    rtcReleaseScene(high.scene);
+    rtcReleaseScene(med.scene);
+    return;
+  }
   if (!o.frames) {
     run_incoherent(o, m, name, ks, high.scene, dev);
     kdr_scene_destroy(ks);
