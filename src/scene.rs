@@ -306,6 +306,16 @@ macro_rules! with_hooks {
     };
 }
 
+/// The instances of `a` (a scene that has some), checked current ([`Instances::check`]).
+fn current_instances(a: &Accel) -> Result<&Instances> {
+    let inst = a
+        .instances
+        .as_ref()
+        .expect("called for a scene with instances");
+    inst.check()?;
+    Ok(inst)
+}
+
 /// `f()`, not inlined into its caller (see [`with_hooks`]).
 #[inline(never)]
 #[cold]
@@ -879,11 +889,7 @@ impl Scene {
         base: usize,
         hits: &mut HitPacket16,
     ) -> Result<()> {
-        let inst = a
-            .instances
-            .as_ref()
-            .expect("called for a scene with instances");
-        inst.check()?;
+        let inst = current_instances(a)?;
         let opts = a.opts(args.flags);
         with_prims!(a, p => {
             let mut h = packet::PacketHits::default();
@@ -907,11 +913,7 @@ impl Scene {
         args: TraceArgs,
         base: usize,
     ) -> Result<u32> {
-        let inst = a
-            .instances
-            .as_ref()
-            .expect("called for a scene with instances");
-        inst.check()?;
+        let inst = current_instances(a)?;
         let opts = a.opts(args.flags);
         let own = with_prims!(a, p => with_hooks!(self, args.mask, true, h => {
             packet::occluded16(&a.structures, p, rays, lanes, opts, h.based(base))

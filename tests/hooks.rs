@@ -43,20 +43,7 @@ fn scene(intersector: Intersector) -> Scene {
 /// mixed signs and streams of single rays are among them).
 fn rays() -> Vec<Ray> {
     let mut rays = camera_rays([-2.0, -1.0, -2.0], [2.0, 3.0, 2.0], 24);
-    let mut rng = Rng::new(9);
-    for _ in 0..256 {
-        let o = [
-            rng.range(-1.5, 1.5),
-            rng.range(-0.5, 2.5),
-            rng.range(-1.5, 1.5),
-        ];
-        let d = [
-            rng.range(-1.0, 1.0),
-            rng.range(-1.0, 1.0),
-            rng.range(-1.0, 1.0),
-        ];
-        rays.push(Ray::new(o, d));
-    }
+    rays.extend(random_rays([-1.5, -0.5, -1.5], [1.5, 2.5, 1.5], 256, 9));
     rays
 }
 

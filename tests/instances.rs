@@ -127,20 +127,7 @@ fn full_key(h: &Hit) -> ((u32, u32, u32, u32, u32), u32) {
 /// Rays over the whole layout: a camera's, and random ones from inside it in every direction.
 fn rays() -> Vec<Ray> {
     let mut rays = camera_rays([-5.0, -4.0, -5.0], [5.0, 5.0, 5.0], 28);
-    let mut rng = Rng::new(3);
-    for _ in 0..400 {
-        let o = [
-            rng.range(-4.0, 4.0),
-            rng.range(-3.5, 4.0),
-            rng.range(-4.0, 4.0),
-        ];
-        let d = [
-            rng.range(-1.0, 1.0),
-            rng.range(-1.0, 1.0),
-            rng.range(-1.0, 1.0),
-        ];
-        rays.push(Ray::new(o, d));
-    }
+    rays.extend(random_rays([-4.0, -3.5, -4.0], [4.0, 4.0, 4.0], 400, 3));
     rays
 }
 

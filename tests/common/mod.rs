@@ -338,6 +338,19 @@ pub fn camera_rays(lo: [f32; 3], hi: [f32; 3], n: usize) -> Vec<Ray> {
     rays
 }
 
+/// `n` rays from uniform points of the box `[lo, hi]` in uniform directions of the cube (every
+/// octant: packets of mixed signs, streams that fall apart into single rays), seed `seed`.
+pub fn random_rays(lo: [f32; 3], hi: [f32; 3], n: usize, seed: u64) -> Vec<Ray> {
+    let mut rng = Rng::new(seed);
+    (0..n)
+        .map(|_| {
+            let o = [0, 1, 2].map(|a| rng.range(lo[a], hi[a]));
+            let d = [0, 1, 2].map(|_| rng.range(-1.0, 1.0));
+            Ray::new(o, d)
+        })
+        .collect()
+}
+
 /// Bounds of a mesh's vertices.
 pub fn bounds(m: &Mesh) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
