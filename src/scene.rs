@@ -1349,3 +1349,14 @@ fn write_back(p: &[impl Primitive], h: &packet::PacketHits, lanes: u32, out: &mu
 fn heap_bytes<T>(v: &Vec<T>) -> usize {
     v.capacity() * std::mem::size_of::<T>()
 }
+
+#[cfg(test)]
+mod size_tests {
+    /// A build ends in `Arc::new(accel)`, an allocation that cannot report failure: it stays below
+    /// the size from which the out-of-memory sweep (`tests/oom.rs`) refuses allocations, which
+    /// every fallible allocation of a build is above.
+    #[test]
+    fn the_shared_build_is_a_small_allocation() {
+        assert!(std::mem::size_of::<super::Accel>() < 1024);
+    }
+}
