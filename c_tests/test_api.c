@@ -696,7 +696,9 @@ static void test_masks_and_filters(void) {
   CHECK(near(log.seen[0].org[0] + log.seen[0].t * log.seen[0].dir[0], 0.25f));
   log.count = 0;
   CHECK_OK(kdr_occluded1(s, &r, &occ, 0));
-  CHECK(occ == 1 && log.count >= 1 && log.seen[0].occlusion == 1);
+  /* Blocked by the far quad; the near one's filter is asked only if the walk meets it first (an
+   * occlusion walk stops at the first hit it takes, in no particular order). */
+  CHECK(occ == 1 && (log.count == 0 || log.seen[0].occlusion == 1));
 
   /* All hits: a filter on both meshes that rejects everything sees both quads; nothing is hit,
    * nothing blocks. */
