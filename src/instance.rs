@@ -482,7 +482,8 @@ impl Instances {
             let mut child = RayPacket16::default();
             for i in bits(reached) {
                 let mut r = it.transform.ray_to_child(&rays.get(i));
-                r.tfar = reach_of(&rays.get(i), &best.get(i));
+                // The lane's reach, kept as its closest hit (the same value `reach_of` gives).
+                r.tfar = work.reach[i];
                 child.set(i, &r);
             }
             let mut h = HitPacket16::default();

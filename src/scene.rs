@@ -924,7 +924,7 @@ impl Scene {
 
     /// Whether the mask of mesh or instance `geom_id` hides it from a call with ray mask `mask`.
     fn hidden(&self, mask: u32, geom_id: u32) -> bool {
-        self.hooks.mask(geom_id) & mask == 0
+        self.hooks.hides(geom_id, mask)
     }
 
     /// 16 occlusion rays; lanes with `valid[i] == false` are neither read nor written.

@@ -56,6 +56,12 @@ impl MeshHooks {
         self.masks.get(geom_id as usize).copied().unwrap_or(!0)
     }
 
+    /// Whether mesh `geom_id`'s mask hides it from rays with mask `ray_mask` (no shared bit).
+    #[inline(always)]
+    pub fn hides(&self, geom_id: u32, ray_mask: u32) -> bool {
+        self.mask(geom_id) & ray_mask == 0
+    }
+
     /// The filter of mesh `geom_id`.
     pub fn filter(&self, geom_id: u32) -> Option<&Filter> {
         self.filters.get(geom_id as usize).and_then(Option::as_ref)
@@ -166,7 +172,7 @@ impl Hooks for Active<'_> {
     const ACTIVE: bool = true;
     #[inline(always)]
     fn hidden(&self, geom_id: u32) -> bool {
-        self.meshes.mask(geom_id) & self.ray_mask == 0
+        self.meshes.hides(geom_id, self.ray_mask)
     }
     #[inline(always)]
     fn filter(&self, geom_id: u32) -> Option<&Filter> {
