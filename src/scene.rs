@@ -9,7 +9,7 @@ use crate::instance::{InstanceDef, Instances, Published, Transform};
 use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
 use crate::kernels::intersector::{Records, records_for, with_records};
-use crate::kernels::{NO_HIT, Primitive};
+use crate::kernels::{Context, NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
 use crate::traverse::hooks::{Filter, Hooks, MeshHooks, NoHooks};
 use crate::traverse::{self, packet, stream};
@@ -257,6 +257,9 @@ pub struct SceneInfo {
 #[derive(Debug)]
 pub(crate) struct Accel {
     pub(crate) prims: Prims,
+    /// The meshes the records were built from (the scene's, shared): what the hit tests read
+    /// beside a record ([`Context`]).
+    pub(crate) meshes: Arc<Vec<Mesh>>,
     pub(crate) structures: Structures,
     pub(crate) options: BuildOptions,
     pub(crate) info: SceneInfo,
@@ -352,8 +355,9 @@ fn hooked<R>(f: impl FnOnce() -> R) -> R {
 /// ```
 #[derive(Debug, Default)]
 pub struct Scene {
-    /// By id; an instance holds its id with an empty mesh.
-    meshes: Vec<Mesh>,
+    /// By id; an instance holds its id with an empty mesh. Shared with the build, whose hit
+    /// tests read the corners of triangles near an edge ([`Accel::meshes`]).
+    meshes: Arc<Vec<Mesh>>,
     /// Shared with the scenes that instance this one (through `published`).
     accel: Option<Arc<Accel>>,
     /// Read at trace time: setting them leaves a built scene built.
@@ -393,12 +397,13 @@ impl Scene {
         if self.meshes.len() >= INVALID_ID as usize {
             return Err(Error::invalid_argument("too many meshes"));
         }
-        self.meshes
+        self.unbuild();
+        let meshes = self.meshes_mut()?;
+        meshes
             .try_reserve(1)
             .map_err(|_| Error::out_of_memory("the mesh list"))?;
-        self.meshes.push(mesh);
-        self.unbuild();
-        Ok(self.meshes.len() as u32 - 1)
+        meshes.push(mesh);
+        Ok(meshes.len() as u32 - 1)
     }
 
     /// Loads every shape of a Wavefront OBJ file (polygons triangulated) as one mesh; returns its
@@ -466,14 +471,29 @@ impl Scene {
                 "geom_id {geom_id} is an instance, not a mesh"
             )));
         }
-        let mesh = self.meshes.get_mut(geom_id as usize).ok_or_else(|| {
+        let mesh = self.meshes.get(geom_id as usize).ok_or_else(|| {
             Error::invalid_argument(format!(
                 "geom_id {geom_id} is not a mesh (the scene has {n})"
             ))
         })?;
-        mesh.set_vertices_strided(vertices, vertex_count, stride)?;
+        mesh.check_vertices_strided(vertices, vertex_count, stride)?;
         self.unbuild();
-        Ok(())
+        self.meshes_mut()?[geom_id as usize].set_vertices_strided(vertices, vertex_count, stride)
+    }
+
+    /// The meshes, to change after [`Scene::unbuild`]: the build shares them no more, unless
+    /// scenes that instance this one still hold it (until they are built again); they are then
+    /// copied. Only that copy can fail (out of memory), leaving the scene unbuilt and its
+    /// meshes as they were.
+    fn meshes_mut(&mut self) -> Result<&mut Vec<Mesh>> {
+        if Arc::get_mut(&mut self.meshes).is_none() {
+            let mut copy = try_vec::<Mesh>(self.meshes.len(), "the mesh list")?;
+            for m in self.meshes.iter() {
+                copy.push(m.try_clone()?);
+            }
+            self.meshes = Arc::new(copy);
+        }
+        Ok(Arc::get_mut(&mut self.meshes).expect("the meshes were just made unique"))
     }
 
     /// Sets the visibility mask of mesh `geom_id` (every bit by default): a ray of a call whose
@@ -696,10 +716,10 @@ impl Scene {
             let spawned = std::thread::Builder::new().spawn_scoped(s, || -> Result<Accel> {
                 let _wake = WakeOnDrop(caller.clone());
                 if options.threads == 0 {
-                    build_accel(meshes, options, &cell)
+                    build_accel(meshes.clone(), options, &cell)
                 } else {
                     let pool = build_pool(options.threads as usize)?;
-                    pool.install(|| build_accel(meshes, options, &cell))
+                    pool.install(|| build_accel(meshes.clone(), options, &cell))
                 }
             });
             let worker = match spawned {
@@ -1144,9 +1164,8 @@ fn check_lengths(rays: usize, out: usize) -> Result<()> {
 impl Accel {
     #[inline(always)]
     pub(crate) fn intersect1<H: Hooks>(&self, ray: &Ray, hooks: H) -> Hit {
-        let aa = self.options.axis_aligned_path;
-        let s = &self.structures;
-        match with_prims!(self, p => traverse::trace1::<_, H, false>(s, p, ray, aa, hooks)) {
+        let (s, cx) = (&self.structures, &self.context());
+        match with_prims!(self, p => traverse::trace1::<_, H, false>(s, p, ray, cx, hooks)) {
             Some((t, u, v, id)) => self.hit_record(t, u, v, id),
             None => Hit::MISS,
         }
@@ -1154,9 +1173,8 @@ impl Accel {
 
     #[inline(always)]
     pub(crate) fn occluded1<H: Hooks>(&self, ray: &Ray, hooks: H) -> bool {
-        let aa = self.options.axis_aligned_path;
-        let s = &self.structures;
-        with_prims!(self, p => traverse::trace1::<_, H, true>(s, p, ray, aa, hooks)).is_some()
+        let (s, cx) = (&self.structures, &self.context());
+        with_prims!(self, p => traverse::trace1::<_, H, true>(s, p, ray, cx, hooks)).is_some()
     }
 
     /// The closest hits of the lanes `lanes` of `rays` into `out` (the others left as they
@@ -1169,7 +1187,7 @@ impl Accel {
         out: &mut HitPacket16,
     ) {
         let opts = packet::Opts {
-            axis_aligned_path: self.options.axis_aligned_path,
+            cx: self.context(),
             mailbox,
         };
         with_prims!(self, p => {
@@ -1182,17 +1200,27 @@ impl Accel {
     /// The lanes of `lanes` blocked, as [`Accel::intersect16_lanes`].
     pub(crate) fn occluded16_lanes(&self, rays: &RayPacket16, lanes: u32, mailbox: bool) -> u32 {
         let opts = packet::Opts {
-            axis_aligned_path: self.options.axis_aligned_path,
+            cx: self.context(),
             mailbox,
         };
         with_prims!(self, p => packet::occluded16(&self.structures, p, rays, lanes, opts, NoHooks))
     }
 
+    /// What the hit tests read beside the records.
+    #[inline(always)]
+    pub(crate) fn context(&self) -> Context<'_> {
+        Context {
+            meshes: &self.meshes,
+            bounds: self.structures.kd.bounds,
+            axis_aligned_path: self.options.axis_aligned_path,
+        }
+    }
+
     /// The traversal switches for a call with `trace_flags` (already checked).
     #[inline]
-    pub(crate) fn opts(&self, trace_flags: u32) -> packet::Opts {
+    pub(crate) fn opts(&self, trace_flags: u32) -> packet::Opts<'_> {
         packet::Opts {
-            axis_aligned_path: self.options.axis_aligned_path,
+            cx: self.context(),
             mailbox: trace_flags & flags::MAILBOX != 0 && trace_flags & flags::NO_MAILBOX == 0,
         }
     }
@@ -1204,7 +1232,11 @@ impl Accel {
     }
 }
 
-fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> Result<Accel> {
+fn build_accel(
+    meshes: Arc<Vec<Mesh>>,
+    options: &BuildOptions,
+    progress: &Progress,
+) -> Result<Accel> {
     let total: usize = meshes.iter().map(|m| m.triangle_count()).sum();
     let mut info = SceneInfo {
         triangles: total as u64,
@@ -1213,7 +1245,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         ..Default::default()
     };
     let (prims, corners): (Prims, _) = records_for!(options.intersector, P => {
-        records::<P>(meshes, total, &mut info).map(|(r, c)| (r.into(), c))?
+        records::<P>(&meshes, total, &mut info).map(|(r, c)| (r.into(), c))?
     });
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
     // The two structures are independent builds over the same triangles.
@@ -1245,7 +1277,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
     info.bytes_nodes = structures.bytes_nodes() as u64;
     info.wide_bvh = options.wide_bvh;
     let mesh_bytes: usize =
-        meshes.iter().map(|m| m.bytes()).sum::<usize>() + std::mem::size_of_val(meshes);
+        meshes.iter().map(|m| m.bytes()).sum::<usize>() + std::mem::size_of_val(&meshes[..]);
     info.bytes_total = info.bytes_triangles
         + info.bytes_nodes
         + info.bytes_references
@@ -1253,6 +1285,7 @@ fn build_accel(meshes: &[Mesh], options: &BuildOptions, progress: &Progress) -> 
         + std::mem::size_of::<Accel>() as u64;
     Ok(Accel {
         prims,
+        meshes,
         structures,
         options: *options,
         info,

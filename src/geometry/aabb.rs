@@ -78,6 +78,14 @@ impl Aabb {
     /// a face of that slab: the ray runs inside the closed slab, which then bounds nothing.
     #[inline]
     pub fn clip(&self, org: Vec3, inv_dir: Vec3, tmin: f32, tmax: f32) -> Option<(f32, f32)> {
+        let (lo, hi) = self.slabs(org, inv_dir, tmin, tmax);
+        (lo <= hi).then_some((lo, hi))
+    }
+
+    /// [`Aabb::clip`]'s interval, empty or not (`lo > hi`, or NaN), for a caller that widens it
+    /// before it decides.
+    #[inline]
+    pub fn slabs(&self, org: Vec3, inv_dir: Vec3, tmin: f32, tmax: f32) -> (f32, f32) {
         let t0 = (self.min - org) * inv_dir;
         let t1 = (self.max - org) * inv_dir;
         let mut lo = tmin;
@@ -89,6 +97,6 @@ impl Aabb {
             lo = lo.max(t0[a].min(t1[a]));
             hi = hi.min(t0[a].max(t1[a]));
         }
-        (lo <= hi).then_some((lo, hi))
+        (lo, hi)
     }
 }

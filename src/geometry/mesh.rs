@@ -85,6 +85,21 @@ impl Mesh {
         vertex_count: usize,
         stride: usize,
     ) -> Result<()> {
+        self.check_vertices_strided(vertices, vertex_count, stride)?;
+        for (i, v) in self.vertices.iter_mut().enumerate() {
+            let b = i * stride;
+            *v = [vertices[b], vertices[b + 1], vertices[b + 2]];
+        }
+        Ok(())
+    }
+
+    /// The errors [`Mesh::set_vertices_strided`] would answer these vertices with, if any.
+    pub fn check_vertices_strided(
+        &self,
+        vertices: &[f32],
+        vertex_count: usize,
+        stride: usize,
+    ) -> Result<()> {
         if stride < 3 {
             return Err(Error::invalid_argument(format!(
                 "vertex stride {stride} floats is below 3 (one xyz)"
@@ -96,12 +111,19 @@ impl Mesh {
                 self.vertices.len()
             )));
         }
-        check_strided(vertices, vertex_count, stride)?;
-        for (i, v) in self.vertices.iter_mut().enumerate() {
-            let b = i * stride;
-            *v = [vertices[b], vertices[b + 1], vertices[b + 2]];
-        }
-        Ok(())
+        check_strided(vertices, vertex_count, stride)
+    }
+
+    /// A copy; out of memory is an error.
+    pub fn try_clone(&self) -> Result<Mesh> {
+        let mut vertices = try_vec(self.vertices.len(), "mesh vertices")?;
+        vertices.extend_from_slice(&self.vertices);
+        let mut triangles = try_vec(self.triangles.len(), "mesh indices")?;
+        triangles.extend_from_slice(&self.triangles);
+        Ok(Mesh {
+            vertices,
+            triangles,
+        })
     }
 
     pub fn vertex_count(&self) -> usize {

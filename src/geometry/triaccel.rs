@@ -19,6 +19,11 @@ pub const CI_W_MASK: u32 = 0b11;
 pub const CI_AXIS_ALIGNED: u32 = 1 << 2;
 /// `ci` bit: `n[w] < 0`; recovers the sign of the geometric normal, which the scaling drops.
 pub const CI_NEG_NW: u32 = 1 << 3;
+/// `ci` bits 16-30: the edge scale, `|e0u| + |e0v| + |e1u| + |e1v|` rounded up to a float with
+/// 7 bits of mantissa, stored as that float's bits 16-30, so that
+/// `f32::from_bits(ci & CI_EDGE_SCALE)` is it. The kernel's bound on the rounding of its edge
+/// terms grows with it (see `kernels::edge`).
+pub const CI_EDGE_SCALE: u32 = 0x7FFF << 16;
 
 /// `(u, v)` for each projection axis `w`, with `u < v`.
 pub const UV_OF_W: [(usize, usize); 3] = [(1, 2), (0, 2), (0, 1)];
@@ -40,7 +45,8 @@ pub struct TriAccel {
     pub e0v: f32,
     pub e1u: f32,
     pub e1v: f32,
-    /// `w` and flags ([`CI_W_MASK`], [`CI_AXIS_ALIGNED`], [`CI_NEG_NW`]).
+    /// `w`, flags ([`CI_W_MASK`], [`CI_AXIS_ALIGNED`], [`CI_NEG_NW`]) and the edge scale
+    /// ([`CI_EDGE_SCALE`]).
     pub ci: u32,
     /// The two padding words of the paper's 40 -> 48 bytes carry the ids.
     pub prim_id: u32,
@@ -73,7 +79,7 @@ impl TriAccel {
         let s = if w == 1 { -1.0 } else { 1.0 };
         let nu = n[u] / nw;
         let nv = n[v] / nw;
-        let rec = TriAccel {
+        let mut rec = TriAccel {
             nu: nu as f32,
             nv: nv as f32,
             pw: p0[w] as f32,
@@ -100,7 +106,18 @@ impl TriAccel {
         // for this kernel: it would report NaN or miss everywhere.
         let edges_ok =
             rec.e0u.abs().max(rec.e0v.abs()) > 0.0 && rec.e1u.abs().max(rec.e1v.abs()) > 0.0;
-        (all_finite && edges_ok).then_some(rec)
+        if !(all_finite && edges_ok) {
+            return None;
+        }
+        rec.ci |= edge_scale_bits(&rec)?;
+        Some(rec)
+    }
+
+    /// The edge scale ([`CI_EDGE_SCALE`]): a power of two at least the sum of the record's
+    /// edge coefficients' magnitudes.
+    #[inline(always)]
+    pub fn edge_scale(&self) -> f32 {
+        f32::from_bits(self.ci & CI_EDGE_SCALE)
     }
 
     /// The projection axis `w` (0, 1 or 2).
@@ -125,5 +142,58 @@ impl TriAccel {
         n[v] = sign * self.nv;
         n[w] = sign;
         n
+    }
+}
+
+/// The [`CI_EDGE_SCALE`] bits of `rec`: the least normal float with 7 bits of mantissa at least
+/// `|e0u| + |e0v| + |e1u| + |e1v|`, its bits 16-30; `None` past the largest finite one (an edge
+/// that thin is degenerate for the kernel's error bound).
+fn edge_scale_bits(rec: &TriAccel) -> Option<u32> {
+    // Exact in f64: four floats' magnitudes.
+    let k = [rec.e0u, rec.e0v, rec.e1u, rec.e1v]
+        .iter()
+        .map(|x| x.abs() as f64)
+        .sum::<f64>()
+        .max(f32::MIN_POSITIVE as f64);
+    // The least float at least k, then its low 16 bits rounded up into bit 16 (past the
+    // largest finite float that is infinity, refused).
+    let mut f = k as f32;
+    if (f as f64) < k {
+        f = f32::from_bits(f.to_bits() + 1);
+    }
+    let bits = (f.to_bits() + 0xFFFF) & CI_EDGE_SCALE;
+    f32::from_bits(bits).is_finite().then_some(bits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_edge_scale_bounds_the_edge_coefficients_within_seven_bits() {
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        for _ in 0..10_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let f = |s: u32| ((x >> s) & 0xFFFF) as f32 / 4096.0 - 8.0;
+            let size = 10f32.powi((x % 9) as i32 - 4);
+            let p = [
+                Vec3::new(f(0), f(16), f(32)) * size,
+                Vec3::new(f(48), f(8), f(24)) * size,
+                Vec3::new(f(40), f(56), f(4)) * size,
+            ];
+            let Some(r) = TriAccel::new(p, 0, 0) else {
+                continue;
+            };
+            let k = [r.e0u, r.e0v, r.e1u, r.e1v]
+                .iter()
+                .map(|c| c.abs() as f64)
+                .sum::<f64>();
+            let s = r.edge_scale() as f64;
+            assert!(s >= k && s <= k * (1.0 + 1.0 / 64.0), "{s} against {k}");
+            // The other bits of ci are untouched.
+            assert_eq!(r.ci & !CI_EDGE_SCALE & !0xF, 0);
+        }
     }
 }

@@ -73,6 +73,21 @@ unsafe impl Lanes for __m256 {
         unsafe { _mm256_cmp_ps::<_CMP_NEQ_OQ>(self, _mm256_setzero_ps()) }
     }
     #[inline(always)]
+    unsafe fn abs(self) -> Self {
+        // SAFETY: AVX under the trait's contract.
+        unsafe { _mm256_andnot_ps(_mm256_set1_ps(-0.0), self) }
+    }
+    #[inline(always)]
+    unsafe fn sign(self) -> Self {
+        // SAFETY: AVX under the trait's contract.
+        unsafe { _mm256_and_ps(self, _mm256_set1_ps(-0.0)) }
+    }
+    #[inline(always)]
+    unsafe fn xor(self, o: Self) -> Self {
+        // SAFETY: AVX under the trait's contract.
+        unsafe { _mm256_xor_ps(self, o) }
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
         // SAFETY: AVX2 under the trait's contract.
         unsafe {

@@ -73,6 +73,30 @@ unsafe impl Lanes for __m512 {
         unsafe { _mm512_cmp_ps_mask::<_CMP_NEQ_OQ>(self, _mm512_setzero_ps()) }
     }
     #[inline(always)]
+    unsafe fn abs(self) -> Self {
+        // SAFETY: AVX-512F under the trait's contract.
+        unsafe { _mm512_abs_ps(self) }
+    }
+    #[inline(always)]
+    unsafe fn sign(self) -> Self {
+        // SAFETY: AVX-512F under the trait's contract (integer logic: the float forms are
+        // AVX-512DQ).
+        unsafe {
+            let s = _mm512_and_si512(_mm512_castps_si512(self), _mm512_set1_epi32(i32::MIN));
+            _mm512_castsi512_ps(s)
+        }
+    }
+    #[inline(always)]
+    unsafe fn xor(self, o: Self) -> Self {
+        // SAFETY: AVX-512F under the trait's contract (integer logic, as above).
+        unsafe {
+            _mm512_castsi512_ps(_mm512_xor_si512(
+                _mm512_castps_si512(self),
+                _mm512_castps_si512(o),
+            ))
+        }
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
         // SAFETY: AVX-512F under the trait's contract (integer logic: the float forms are
         // AVX-512DQ).

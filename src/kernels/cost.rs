@@ -9,14 +9,16 @@
 
 use super::dispatch::{CpuFeatures, Isa, simd_isas};
 use super::intersector::{Intersector, Records, records_for, with_records};
-use super::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use super::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use crate::geometry::{Aabb, Mesh};
 use crate::ray::RayPacket16;
 use glam::Vec3;
 use std::time::Instant;
 
-/// Triangles precomputed into one intersector's records.
+/// Triangles precomputed into one intersector's records, and the mesh of their corners (what
+/// the kernels read beside a record).
 #[doc(hidden)]
-pub struct CostTriangles(Records);
+pub struct CostTriangles(Records, [Mesh; 1]);
 
 fn records<P: Primitive>(tris: &[[Vec3; 3]]) -> Option<Vec<P>> {
     tris.iter()
@@ -29,8 +31,14 @@ impl CostTriangles {
     /// `None` if a triangle is degenerate for the intersector (the measurement must test every
     /// triangle it is given).
     pub fn new(intersector: Intersector, tris: &[[Vec3; 3]]) -> Option<CostTriangles> {
+        let vertices: Vec<[f32; 3]> = tris.iter().flatten().map(|v| v.to_array()).collect();
+        let indices: Vec<[u32; 3]> = (0..tris.len() as u32)
+            .map(|i| [3 * i, 3 * i + 1, 3 * i + 2])
+            .collect();
+        let mesh = Mesh::new(&vertices, &indices).ok()?;
         Some(CostTriangles(
             records_for!(intersector, P => records::<P>(tris)?.into()),
+            [mesh],
         ))
     }
 
@@ -84,7 +92,17 @@ pub fn run(
     passes: u32,
     axis_aligned_path: bool,
 ) -> Option<CostRun> {
-    with_records!(&tris.0, t => run_with(isa, t, rays, passes, axis_aligned_path))
+    let corners: Vec<Vec3> = tris.1[0]
+        .vertices()
+        .iter()
+        .map(|&v| Vec3::from(v))
+        .collect();
+    let cx = Context {
+        meshes: &tris.1,
+        bounds: Aabb::from_points(&corners),
+        axis_aligned_path,
+    };
+    with_records!(&tris.0, t => run_with(isa, t, rays, passes, &cx))
 }
 
 fn run_with<P: Primitive>(
@@ -92,7 +110,7 @@ fn run_with<P: Primitive>(
     t: &[P],
     rays: &RayPacket16,
     passes: u32,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
 ) -> Option<CostRun> {
     if !CpuFeatures::detect().has(isa) {
         return None;
@@ -100,7 +118,7 @@ fn run_with<P: Primitive>(
     let start = Instant::now();
     let c0 = tsc();
     // SAFETY: the CPU has `isa`, checked above.
-    let lane_hits = unsafe { passes_for(isa, t, rays, passes, axis_aligned_path) };
+    let lane_hits = unsafe { passes_for(isa, t, rays, passes, cx) };
     let c1 = tsc();
     Some(CostRun {
         tests: passes as u64 * t.len() as u64,
@@ -117,7 +135,7 @@ unsafe fn passes_of<P: Primitive, L: Lanes, const G: usize>(
     tris: &[P],
     rays: &RayPacket16,
     passes: u32,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
 ) -> u64 {
     // SAFETY: lane operations under the caller's contract; every load reads `L::WIDTH` floats
     // at `g * WIDTH` of a 16-float array, `G * WIDTH == 16`.
@@ -137,12 +155,13 @@ unsafe fn passes_of<P: Primitive, L: Lanes, const G: usize>(
         let mut lane_hits = 0u64;
         for _ in 0..passes {
             // Once per packet, as a traversal does.
-            let pre: [P::RayPre<L>; G] = std::array::from_fn(|g| P::prepare(&lanes[g], all));
+            let pre: [P::RayPre<L>; G] = std::array::from_fn(|g| P::prepare(&lanes[g], all, cx));
             let mut hit: [HitLanes<L>; G] = std::array::from_fn(|g| HitLanes {
                 t: tfar[g],
                 u: L::splat(0.0),
                 v: L::splat(0.0),
                 id: L::ids_splat(NO_HIT),
+                pending: L::mask_from_bits(0),
             });
             for (i, tri) in tris.iter().enumerate() {
                 for g in 0..G {
@@ -152,7 +171,7 @@ unsafe fn passes_of<P: Primitive, L: Lanes, const G: usize>(
                         &pre[g],
                         &mut hit[g],
                         all,
-                        axis_aligned_path,
+                        cx,
                     );
                     lane_hits += L::mask_bits(m).count_ones() as u64;
                 }
@@ -182,11 +201,11 @@ macro_rules! cost_entries {
                     tris: &[P],
                     rays: &RayPacket16,
                     passes: u32,
-                    axis_aligned_path: bool,
+                    cx: &Context<'_>,
                 ) -> u64 {
                     // SAFETY: compiled with the feature, which the caller guarantees.
                     unsafe {
-                        passes_of::<P, $lanes, $groups>(tris, rays, passes, axis_aligned_path)
+                        passes_of::<P, $lanes, $groups>(tris, rays, passes, cx)
                     }
                 }
             })*
@@ -201,14 +220,14 @@ macro_rules! cost_entries {
             tris: &[P],
             rays: &RayPacket16,
             passes: u32,
-            axis_aligned_path: bool,
+            cx: &Context<'_>,
         ) -> u64 {
             // SAFETY: the caller's contract on `isa`; the scalar lanes need no instruction set.
             unsafe {
                 match isa {
                     $(#[cfg(target_arch = "x86_64")]
-                    Isa::$isa => x86::$isa::passes(tris, rays, passes, axis_aligned_path),)*
-                    _ => passes_of::<P, f32, 16>(tris, rays, passes, axis_aligned_path),
+                    Isa::$isa => x86::$isa::passes(tris, rays, passes, cx),)*
+                    _ => passes_of::<P, f32, 16>(tris, rays, passes, cx),
                 }
             }
         }

@@ -8,6 +8,7 @@ pub mod avx2;
 pub mod avx512;
 pub mod cost;
 pub mod dispatch;
+pub mod edge;
 pub(crate) mod intersector;
 pub mod mailbox;
 pub mod moller;
@@ -20,7 +21,7 @@ pub mod triaccel;
 pub mod watertight;
 
 pub use intersector::Intersector;
-pub use primitive::{HitLanes, NO_HIT, Primitive, RayLanes};
+pub use primitive::{Context, HitLanes, NO_HIT, Primitive, RayLanes};
 
 /// A vector of `WIDTH` f32 lanes, with the mask and u32-id vectors of the same width.
 ///
@@ -88,15 +89,12 @@ pub unsafe trait Lanes: Copy {
         unsafe { Self::mask_bits(m) != 0 }
     }
 
-    /// `|self|` (as a select: the kernels need it only outside their inner loops).
-    #[inline(always)]
-    unsafe fn abs(self) -> Self {
-        // SAFETY: forwarded to the implementation under the caller's contract.
-        unsafe {
-            let zero = Self::splat(0.0);
-            Self::select(self.lt(zero), zero.sub(self), self)
-        }
-    }
+    /// `|self|`: the sign bit cleared.
+    unsafe fn abs(self) -> Self;
+    /// `self`'s sign bit alone: `-0.0` where it is set, `+0.0` elsewhere.
+    unsafe fn sign(self) -> Self;
+    /// The bits of `self` XOR those of `o` (with `o` a [`Lanes::sign`]: `self` times that sign).
+    unsafe fn xor(self, o: Self) -> Self;
 }
 
 /// Whether a kernel leaves early because no lane of `m` is left. Only for one lane (a single

@@ -1,8 +1,12 @@
 //! Möller and Trumbore 1997, "Fast, minimum storage ray/triangle intersection": Cramer's rule on
 //! `o + t d = v0 + u e1 + v e2`, with the determinant's only guard its being exactly zero (no
-//! epsilon), branch-free over the lanes like the other tests.
+//! epsilon), branch-free over the lanes like the other tests. The edges are decided on the
+//! Cramer numerators (`det*u`, `det*v`, `det*(1-u-v)`) with a bound on their rounding, as the
+//! paper's test decides its own (module [`edge`]), so that no ray passes between two triangles
+//! that share an edge.
 
-use super::primitive::{EDGE_TOLERANCE, Primitive, accept, corners_axis_aligned};
+use super::edge::{self, RayScale};
+use super::primitive::{Context, Primitive, accept, corners_axis_aligned};
 use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::TriEdges;
 use crate::geometry::triverts::normal_of;
@@ -35,8 +39,15 @@ unsafe fn dot<L: Lanes>(a: &[L; 3], b: &[L; 3]) -> L {
     unsafe { a[0].mul(b[0]).add(a[1].mul(b[1])).add(a[2].mul(b[2])) }
 }
 
+/// The largest component magnitude of `v`.
+#[inline(always)]
+fn max_abs(v: &[f32; 3]) -> f32 {
+    v[0].abs().max(v[1].abs()).max(v[2].abs())
+}
+
 impl Primitive for TriEdges {
-    type RayPre<L: Lanes> = ();
+    /// [`edge::ray_scale`].
+    type RayPre<L: Lanes> = RayScale<L>;
 
     fn new(p: [Vec3; 3], prim_id: u32, geom_id: u32) -> Option<TriEdges> {
         TriEdges::new(p, prim_id, geom_id)
@@ -55,17 +66,54 @@ impl Primitive for TriEdges {
         corners_axis_aligned(&[Vec3::ZERO, Vec3::from(self.e1), Vec3::from(self.e2)])
     }
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>, _: L::Mask) {}
+    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, _: L::Mask, cx: &Context<'_>) -> RayScale<L> {
+        // SAFETY: under the caller's ISA contract.
+        unsafe { edge::ray_scale(ray, &cx.bounds) }
+    }
 
     #[inline(always)]
     unsafe fn intersect<L: Lanes, const ANY: bool>(
         &self,
         id: u32,
         ray: &RayLanes<L>,
-        _: &(),
+        pre: &RayScale<L>,
         hit: &mut HitLanes<L>,
         active: L::Mask,
-        _axis_aligned_path: bool,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // SAFETY: forwarded under the caller's ISA contract.
+        unsafe { self.test::<L, ANY, false>(id, ray, pre, hit, active, cx) }
+    }
+
+    #[inline(always)]
+    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &RayScale<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // SAFETY: forwarded under the caller's ISA contract.
+        unsafe { self.test::<L, ANY, true>(id, ray, pre, hit, active, cx) }
+    }
+}
+
+impl TriEdges {
+    /// The test ([`Primitive::intersect`]; with `EXACT`, [`Primitive::intersect_exact`]).
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    #[inline(always)]
+    unsafe fn test<L: Lanes, const ANY: bool, const EXACT: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &RayScale<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
     ) -> L::Mask {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
@@ -78,22 +126,37 @@ impl Primitive for TriEdges {
             let q = cross(&s, &e1);
             // The original's order: one reciprocal, then u and v as products with it.
             let inv = L::splat(1.0).div(det);
-            let u = dot(&s, &p).mul(inv);
-            let v = dot(d, &q).mul(inv);
-            // The edge tolerance, for the cracks every test without a shear has.
-            let lo = L::splat(-EDGE_TOLERANCE);
-            let inside = L::mask_and(
-                L::mask_and(lo.le(u), lo.le(v)),
-                lo.le(L::splat(1.0).sub(u).sub(v)),
+            let (det_u, det_v) = (dot(&s, &p), dot(d, &q));
+            let det_w = det.sub(det_u).sub(det_v);
+            // The edge terms det*u, det*v, det*(1-u-v) are each within `b` of their exact values
+            // (docs/math.md section 2.4); decided as the paper's test decides its own (module
+            // `edge`): beyond 2b outside misses, beyond b inside hits, the rest from the corners.
+            let (m1, m2) = (max_abs(&self.e1), max_abs(&self.e2));
+            let b = pre
+                .far
+                .mul(L::splat(m1 + m2))
+                .add(pre.near.mul(L::splat(m1 * m2)));
+            let least = edge::least(det_u, det_v, det_w, det.sign());
+            let may = L::splat(0.0).sub(b.add(b)).le(least);
+            let mut m = L::mask_and(active, L::mask_and(may, det.nonzero()));
+            if none_left::<L>(m) {
+                return m;
+            }
+            let unsure = L::mask_andnot(m, b.le(least));
+            m = edge::defer_or_settle::<L, EXACT>(
+                m,
+                unsure,
+                self.prim_id,
+                self.geom_id,
+                ray,
+                hit,
+                cx,
             );
-            // det = 0 gives u = v = NaN or ±inf, which the compares above already refuse; the
-            // explicit test keeps that independent of the sign of an infinite u.
-            let m = L::mask_and(active, L::mask_and(inside, det.nonzero()));
             if none_left::<L>(m) {
                 return m;
             }
             let t = dot(&e2, &q).mul(inv);
-            accept::<L, ANY, false>(m, t, u, v, id, ray, hit)
+            accept::<L, ANY, false>(m, t, det_u.mul(inv), det_v.mul(inv), id, ray, hit)
         }
     }
 }

@@ -4,7 +4,7 @@
 //! [`Lanes`], so each intersector exists in every width and every path from one kernel.
 
 use super::Lanes;
-use crate::geometry::Aabb;
+use crate::geometry::{Aabb, Mesh};
 use glam::Vec3;
 
 /// "No triangle yet" in a [`HitLanes::id`]; triangle indices stay below it, so the signed integer
@@ -29,6 +29,33 @@ pub struct HitLanes<L: Lanes> {
     pub v: L,
     /// Index of the triangle in the scene's record array.
     pub id: L::Ids,
+    /// Lanes that a test left undecided, within the rounding bound of an edge (module
+    /// [`super::edge`]): the caller tests them again, with [`Primitive::intersect_exact`],
+    /// against every triangle it has just tested, and clears this. Deciding them out of the
+    /// test keeps the call of the exact decision out of the walks' innermost loops, where its
+    /// mere presence made the packet walk a quarter slower.
+    pub pending: L::Mask,
+}
+
+/// What a hit test reads beside its record and the rays: the scene's meshes (the corners of a
+/// triangle, for the decision near an edge, [`super::edge`]) and the test's switches.
+#[derive(Clone, Copy, Debug)]
+pub struct Context<'a> {
+    /// The scene's meshes by id, as its records were built from them.
+    pub meshes: &'a [Mesh],
+    /// A box holding every corner of the triangles (the bounds of the per-ray error bounds).
+    pub bounds: Aabb,
+    /// The cheaper path for axis-aligned triangles, in the tests that have one
+    /// (`BuildOptions::axis_aligned_path`).
+    pub axis_aligned_path: bool,
+}
+
+impl Context<'_> {
+    /// The corners of triangle `prim_id` of mesh `geom_id`.
+    #[inline]
+    pub fn corners(&self, geom_id: u32, prim_id: u32) -> [Vec3; 3] {
+        self.meshes[geom_id as usize].triangle(prim_id as usize)
+    }
 }
 
 /// A triangle precomputed for one intersector, and that intersector's hit test.
@@ -54,18 +81,22 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]).
-    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, active: L::Mask) -> Self::RayPre<L>;
+    unsafe fn prepare<L: Lanes>(
+        ray: &RayLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
+    ) -> Self::RayPre<L>;
 
     /// Tests this triangle (index `id`) against the `active` lanes and records closer hits in
     /// `hit`; returns the lanes that hit it within `[tnear, hit.t]`. Ties go to the lower index,
     /// so the reported triangle does not depend on the order a traversal visits triangles in.
     /// With `ANY` (occlusion) nothing is recorded: only the returned lanes matter.
-    /// `axis_aligned_path` enables a cheaper path for axis-aligned triangles where the test has
-    /// one.
     ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]).
-    #[allow(clippy::too_many_arguments)]
+    /// Lanes within the rounding bound of an edge are not decided: they are added to
+    /// `hit.pending` (and not returned), for the caller to test again with
+    /// [`Primitive::intersect_exact`].
     unsafe fn intersect<L: Lanes, const ANY: bool>(
         &self,
         id: u32,
@@ -73,25 +104,39 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
         pre: &Self::RayPre<L>,
         hit: &mut HitLanes<L>,
         active: L::Mask,
-        axis_aligned_path: bool,
+        cx: &Context<'_>,
+    ) -> L::Mask;
+
+    /// As [`Primitive::intersect`], deciding every lane: those within the rounding bound of an
+    /// edge from the triangle's corners ([`super::edge::settle`]). The same hits, bit for bit, as
+    /// `intersect` followed by this for the pending lanes.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &Self::RayPre<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
     ) -> L::Mask;
 }
 
-/// How far, in barycentric units, a ray may pass outside an edge and still hit, in the tests
-/// that do not shear the ray onto vertex-exact edge functions (all but the watertight one): the two
-/// triangles of a shared edge round their edge functions independently, and without a margin both
-/// may reject a ray through the edge (a crack). Larger than the rounding error of the edge terms
-/// of any well-shaped triangle at any distance from the origin, small enough that a ray aimed
-/// that far outside an open edge is as good as on it.
-pub const EDGE_TOLERANCE: f32 = 1e-5;
+/// The hit boxes' margin around a triangle, in units of its size. The tests decide edges by
+/// the signs of their exact edge terms (module [`super::edge`]), so a reported hit lies in its
+/// triangle up to the rounding of its `t`, which the walks' interval slack covers; the margin is
+/// a conservative allowance beyond that, which the structures' placement was tuned with.
+pub const HIT_BOX_MARGIN: f32 = 1e-5;
 
-/// How far outside the box `b` of a triangle a hit test may still report a hit on it: the edge
-/// tolerance in barycentric units (twice over, for a margin), and four ulps of its coordinates
-/// for the rounding of the test and of the box tests of the traversals.
+/// How far outside the box `b` of a triangle a hit test may report a hit on it, with room to
+/// spare: [`HIT_BOX_MARGIN`] of its size twice over, and four ulps of its coordinates for the
+/// rounding of the test and of the box tests of the traversals.
 pub fn hit_margin(b: &Aabb) -> f32 {
     let size = b.extent().max_element();
     let magnitude = b.min.abs().max(b.max.abs()).max_element();
-    2.0 * EDGE_TOLERANCE * size + 4.0 * f32::EPSILON * magnitude
+    2.0 * HIT_BOX_MARGIN * size + 4.0 * f32::EPSILON * magnitude
 }
 
 /// The box within which every hit a test may report on triangle `p` lies: its bounding box
@@ -164,8 +209,8 @@ unsafe fn old<L: Copy, const VOLATILE: bool>(x: &L) -> L {
     }
 }
 
-/// The barycentrics a hit reports: the kernel's `(u, v)` moved onto the triangle where an edge
-/// tolerance or rounding left them a little outside, so that `u >= 0`, `v >= 0` and `u + v <= 1`
+/// The barycentrics a hit reports: the kernel's `(u, v)` moved onto the triangle where rounding
+/// left them a little outside, so that `u >= 0`, `v >= 0` and `u + v <= 1`
 /// (up to an ulp). Applied once per reported hit, in every path alike.
 #[inline]
 pub fn onto_triangle(u: f32, v: f32) -> (f32, f32) {

@@ -2,15 +2,19 @@
 //! first (the one division), then the hit point projected onto the plane perpendicular to the
 //! dominant axis and its barycentrics from two precomputed edge equations. The paper's test
 //! reorders this, aperture before distance, so that rays missing the triangle skip the division.
+//! The barycentrics are decided with a bound on their rounding, as the paper's test decides its
+//! edge terms (module [`edge`]), so that no ray passes between two triangles that share an edge.
 
-use super::primitive::{EDGE_TOLERANCE, Primitive, accept};
+use super::edge::{self, RayScale};
+use super::primitive::{Context, Primitive, accept};
 use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::ProjAccel;
 use crate::geometry::projaccel::UV_OF_K;
 use glam::Vec3;
 
 impl Primitive for ProjAccel {
-    type RayPre<L: Lanes> = ();
+    /// [`edge::ray_scale`].
+    type RayPre<L: Lanes> = RayScale<L>;
 
     fn new(p: [Vec3; 3], prim_id: u32, geom_id: u32) -> Option<ProjAccel> {
         ProjAccel::new(p, prim_id, geom_id)
@@ -28,17 +32,54 @@ impl Primitive for ProjAccel {
         self.n_u == 0.0 && self.n_v == 0.0
     }
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>, _: L::Mask) {}
+    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, _: L::Mask, cx: &Context<'_>) -> RayScale<L> {
+        // SAFETY: under the caller's ISA contract.
+        unsafe { edge::ray_scale(ray, &cx.bounds) }
+    }
 
     #[inline(always)]
     unsafe fn intersect<L: Lanes, const ANY: bool>(
         &self,
         id: u32,
         ray: &RayLanes<L>,
-        _: &(),
+        pre: &RayScale<L>,
         hit: &mut HitLanes<L>,
         active: L::Mask,
-        _axis_aligned_path: bool,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // SAFETY: forwarded under the caller's ISA contract.
+        unsafe { self.test::<L, ANY, false>(id, ray, pre, hit, active, cx) }
+    }
+
+    #[inline(always)]
+    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &RayScale<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // SAFETY: forwarded under the caller's ISA contract.
+        unsafe { self.test::<L, ANY, true>(id, ray, pre, hit, active, cx) }
+    }
+}
+
+impl ProjAccel {
+    /// The test ([`Primitive::intersect`]; with `EXACT`, [`Primitive::intersect_exact`]).
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    #[inline(always)]
+    unsafe fn test<L: Lanes, const ANY: bool, const EXACT: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &RayScale<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
     ) -> L::Mask {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
@@ -66,13 +107,40 @@ impl Primitive for ProjAccel {
             let hv = t.mul(d[v]).sub(av);
             let beta = L::splat(self.b_nu).mul(hu).add(L::splat(self.b_nv).mul(hv));
             let gamma = L::splat(self.c_nu).mul(hu).add(L::splat(self.c_nv).mul(hv));
-            // The edge tolerance, for the cracks every test without a shear has.
-            let lo = L::splat(-EDGE_TOLERANCE);
-            let inside = L::mask_and(
-                L::mask_and(lo.le(beta), lo.le(gamma)),
-                beta.add(gamma).le(L::splat(1.0 + EDGE_TOLERANCE)),
+            // Each barycentric times |nd| is within `b` of its exact value (docs/math.md section
+            // 2.4: the bound grows with t's rounding, which dividing by a small nd magnifies, so
+            // it is kept in units of |nd|); decided as the paper's test decides its edge terms
+            // (module `edge`): beyond 2b outside misses, beyond b inside hits, the rest from the
+            // corners.
+            let nda = nd.abs();
+            let (bw, gw) = (beta.mul(nda), gamma.mul(nda));
+            let ww = nda.sub(bw).sub(gw);
+            let kb =
+                L::splat(self.b_nu.abs() + self.b_nv.abs() + self.c_nu.abs() + self.c_nv.abs());
+            // D |t|, with D = near / EDGE_BOUND.
+            let reach = t.abs().mul(pre.near.mul(L::splat(1.0 / edge::EDGE_BOUND)));
+            let b = pre
+                .near
+                .mul(reach.mul(kb).add(L::splat(1.0)))
+                .add(pre.far.mul(kb));
+            // The least of the three (NaN where any is: `ww` is then NaN, and `min` keeps it).
+            let least = bw.min(gw).min(ww);
+            let may = L::splat(0.0).sub(b.add(b)).le(least);
+            let mut m = L::mask_and(m, may);
+            if none_left::<L>(m) {
+                return m;
+            }
+            let unsure = L::mask_andnot(m, b.le(least));
+            m = edge::defer_or_settle::<L, EXACT>(
+                m,
+                unsure,
+                self.prim_id,
+                self.geom_id,
+                ray,
+                hit,
+                cx,
             );
-            accept::<L, ANY, false>(L::mask_and(m, inside), t, beta, gamma, id, ray, hit)
+            accept::<L, ANY, false>(m, t, beta, gamma, id, ray, hit)
         }
     }
 }

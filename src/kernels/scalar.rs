@@ -62,6 +62,18 @@ unsafe impl Lanes for f32 {
         self.abs() > 0.0
     }
     #[inline(always)]
+    unsafe fn abs(self) -> f32 {
+        f32::abs(self)
+    }
+    #[inline(always)]
+    unsafe fn sign(self) -> f32 {
+        f32::from_bits(self.to_bits() & 0x8000_0000)
+    }
+    #[inline(always)]
+    unsafe fn xor(self, o: f32) -> f32 {
+        f32::from_bits(self.to_bits() ^ o.to_bits())
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: f32, b: f32, c: f32, s: f32) -> bool {
         let (a, b, c, s) = (a.to_bits(), b.to_bits(), c.to_bits(), s.to_bits());
         ((a ^ s) | (b ^ s) | (c ^ s)) >> 31 == 0

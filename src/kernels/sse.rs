@@ -79,6 +79,21 @@ unsafe impl Lanes for __m128 {
         }
     }
     #[inline(always)]
+    unsafe fn abs(self) -> Self {
+        // SAFETY: SSE under the trait's contract.
+        unsafe { _mm_andnot_ps(_mm_set1_ps(-0.0), self) }
+    }
+    #[inline(always)]
+    unsafe fn sign(self) -> Self {
+        // SAFETY: SSE under the trait's contract.
+        unsafe { _mm_and_ps(self, _mm_set1_ps(-0.0)) }
+    }
+    #[inline(always)]
+    unsafe fn xor(self, o: Self) -> Self {
+        // SAFETY: SSE under the trait's contract.
+        unsafe { _mm_xor_ps(self, o) }
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
         // SAFETY: SSE2 under the trait's contract.
         unsafe {

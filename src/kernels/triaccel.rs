@@ -1,7 +1,11 @@
 //! The paper's hit test (section 2 of `docs/math.md`): Plücker/barycentric hybrid, aperture test
 //! before distance test, branch-free over the lanes of a packet. Written once for every width.
+//! Its edge terms carry a bound on their rounding; the rare lanes within it of an edge are
+//! decided from the triangle's corners (module [`edge`]), so that no ray passes between two
+//! triangles that share an edge.
 
-use super::primitive::{EDGE_TOLERANCE, Primitive, accept, corners_axis_aligned};
+use super::edge::{self, RayScale};
+use super::primitive::{Context, Primitive, accept, corners_axis_aligned};
 use super::{Lanes, none_left};
 use crate::geometry::TriAccel;
 use crate::geometry::triaccel::UV_OF_W;
@@ -12,7 +16,8 @@ use glam::Vec3;
 pub use super::primitive::{HitLanes, NO_HIT, RayLanes};
 
 /// Tests triangle `tri` (index `id`) against the `active` lanes and records closer hits in `hit`.
-/// Returns the lanes that hit it within `[tnear, hit.t]`.
+/// Returns the lanes that hit it within `[tnear, hit.t]`. `scale` is the rays'
+/// [`edge::ray_scale`].
 ///
 /// Ties are broken toward the lower record index (the build's order), so the reported triangle
 /// does not depend on the order in which a traversal happens to visit the triangles (single ray
@@ -25,13 +30,15 @@ pub use super::primitive::{HitLanes, NO_HIT, RayLanes};
 /// # Safety
 /// `L`'s instruction set must be available (see [`Lanes`]).
 #[inline(always)]
-pub unsafe fn intersect<L: Lanes, const ANY: bool>(
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
     tri: &TriAccel,
     id: u32,
     ray: &RayLanes<L>,
+    scale: &RayScale<L>,
     hit: &mut HitLanes<L>,
     active: L::Mask,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
 ) -> L::Mask {
     // SAFETY: lane operations under the caller's ISA contract.
     unsafe {
@@ -42,7 +49,7 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
         let pu = L::splat(tri.pu).sub(o[u]);
         let pv = L::splat(tri.pv).sub(o[v]);
         let pw = L::splat(tri.pw).sub(o[w]);
-        let (det, dett) = if axis_aligned_path && tri.is_axis_aligned() {
+        let (det, dett) = if cx.axis_aligned_path && tri.is_axis_aligned() {
             // nu = nv = 0: four multiplies fewer.
             (d[w], pw)
         } else {
@@ -57,20 +64,23 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
         let dv = d[v].mul(dett).sub(pv.mul(det));
         let detu = L::splat(tri.e1v).mul(du).sub(L::splat(tri.e1u).mul(dv));
         let detv = L::splat(tri.e0u).mul(dv).sub(L::splat(tri.e0v).mul(du));
-        // Aperture test, the paper's sign-bit test with an edge tolerance: det*u, det*v and
-        // det*(1-u-v), each moved EDGE_TOLERANCE*det toward det's side, share det's sign. A
-        // ray exactly on an edge then passes (its term is zero, moved to det's side). det = 0 (a
-        // ray in the triangle's plane) would pass on signed zeros alone, so it is excluded
-        // explicitly.
-        // (The third term is taken from det + e, computed while detu and detv are: the same
-        // latency as the paper's det - detu - detv.)
-        let e = det.mul(L::splat(EDGE_TOLERANCE));
-        let det_w = det.add(e).sub(detu).sub(detv);
-        let inside = L::mask_and(
-            L::signs_agree(detu.add(e), detv.add(e), det_w, det),
-            det.nonzero(),
-        );
-        let m = L::mask_and(inside, active);
+        let det_w = det.sub(detu).sub(detv);
+        // Each of det*u, det*v and det*(1-u-v) is within `b` of its exact value (module
+        // `edge`). The paper's aperture test on the sign bits, as the least of the three terms
+        // times det's sign: the lanes where it is above -2b may hit (2b: where det's own sign
+        // is wrong, the terms are within b of zero). det = 0 (a ray in the triangle's plane)
+        // is excluded explicitly.
+        let b = scale.far.mul(L::splat(tri.edge_scale())).add(scale.near);
+        let least = edge::least(detu, detv, det_w, det.sign());
+        let may = L::splat(0.0).sub(b.add(scale.near)).le(least);
+        let mut m = L::mask_and(L::mask_and(may, det.nonzero()), active);
+        if none_left::<L>(m) {
+            return m;
+        }
+        // Those whose terms are all beyond b on det's side hit; the others are decided from
+        // the corners, as the other triangle of their edge decides them.
+        let unsure = L::mask_andnot(m, b.le(least));
+        m = edge::defer_or_settle::<L, EXACT>(m, unsure, tri.prim_id, tri.geom_id, ray, hit, cx);
         if none_left::<L>(m) {
             return m;
         }
@@ -82,7 +92,8 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool>(
 }
 
 impl Primitive for TriAccel {
-    type RayPre<L: Lanes> = ();
+    /// [`edge::ray_scale`].
+    type RayPre<L: Lanes> = RayScale<L>;
 
     fn new(p: [Vec3; 3], prim_id: u32, geom_id: u32) -> Option<TriAccel> {
         let rec = TriAccel::new(p, prim_id, geom_id)?;
@@ -103,19 +114,36 @@ impl Primitive for TriAccel {
         TriAccel::is_axis_aligned(self)
     }
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(_: &RayLanes<L>, _: L::Mask) {}
+    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, _: L::Mask, cx: &Context<'_>) -> RayScale<L> {
+        // SAFETY: under the caller's ISA contract.
+        unsafe { edge::ray_scale(ray, &cx.bounds) }
+    }
 
     #[inline(always)]
     unsafe fn intersect<L: Lanes, const ANY: bool>(
         &self,
         id: u32,
         ray: &RayLanes<L>,
-        _: &(),
+        pre: &RayScale<L>,
         hit: &mut HitLanes<L>,
         active: L::Mask,
-        axis_aligned_path: bool,
+        cx: &Context<'_>,
     ) -> L::Mask {
         // SAFETY: forwarded under the caller's ISA contract.
-        unsafe { intersect::<L, ANY>(self, id, ray, hit, active, axis_aligned_path) }
+        unsafe { intersect::<L, ANY, false>(self, id, ray, pre, hit, active, cx) }
+    }
+
+    #[inline(always)]
+    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &RayScale<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // SAFETY: forwarded under the caller's ISA contract.
+        unsafe { intersect::<L, ANY, true>(self, id, ray, pre, hit, active, cx) }
     }
 }

@@ -11,7 +11,7 @@
 //! Each lane has its own permutation, from its own direction: the packet's lanes run the single
 //! ray's arithmetic, selected per lane, so packets and single rays agree bit for bit.
 
-use super::primitive::{Primitive, accept, corners_axis_aligned};
+use super::primitive::{Context, Primitive, accept, corners_axis_aligned};
 use super::{HitLanes, Lanes, RayLanes, none_left};
 use crate::geometry::TriVerts;
 use crate::geometry::triverts::normal_of;
@@ -160,7 +160,7 @@ impl Primitive for TriVerts {
     }
 
     #[inline(always)]
-    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, active: L::Mask) -> Shear<L> {
+    unsafe fn prepare<L: Lanes>(ray: &RayLanes<L>, active: L::Mask, _: &Context<'_>) -> Shear<L> {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {
             let d = &ray.dir;
@@ -210,6 +210,21 @@ impl Primitive for TriVerts {
     }
 
     #[inline(always)]
+    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
+        &self,
+        id: u32,
+        ray: &RayLanes<L>,
+        pre: &Shear<L>,
+        hit: &mut HitLanes<L>,
+        active: L::Mask,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // The shear decides every edge alike in both triangles: nothing is left pending.
+        // SAFETY: forwarded under the caller's ISA contract.
+        unsafe { self.intersect::<L, ANY>(id, ray, pre, hit, active, cx) }
+    }
+
+    #[inline(always)]
     unsafe fn intersect<L: Lanes, const ANY: bool>(
         &self,
         id: u32,
@@ -217,7 +232,7 @@ impl Primitive for TriVerts {
         sh: &Shear<L>,
         hit: &mut HitLanes<L>,
         active: L::Mask,
-        _axis_aligned_path: bool,
+        _: &Context<'_>,
     ) -> L::Mask {
         // SAFETY: lane operations under the caller's ISA contract.
         unsafe {

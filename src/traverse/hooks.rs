@@ -8,7 +8,7 @@
 //! nothing; [`Active`] hides masked meshes' triangles before their test and runs each hit the
 //! kernel would take through the mesh's filter, lane by lane, before taking it.
 
-use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Candidate;
 use std::sync::Arc;
 
@@ -200,27 +200,29 @@ impl Hooks for Active<'_> {
 /// the record's mesh is hidden, and each lane that would take the hit (closer than its running
 /// hit; with `ANY`, the occlusion form, within its interval) is offered to the mesh's filter, its ray numbered
 /// `lane0 + lane` in the block. Returns the lanes that took it. The hit a filter sees and the
-/// one the ray takes are the kernel's, bit for bit, as without hooks.
+/// one the ray takes are the kernel's, bit for bit, as without hooks. Lanes the kernel leaves
+/// pending (near an edge) are added to `hit.pending`; with `EXACT` it decides them
+/// ([`Primitive::intersect_exact`]), for the caller's second pass over them.
 ///
 /// # Safety
 /// `L`'s instruction set must be available (see [`Lanes`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn test<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
+pub unsafe fn test<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const EXACT: bool>(
     tri: &P,
     id: u32,
     ray: &RayLanes<L>,
     pre: &P::RayPre<L>,
     hit: &mut HitLanes<L>,
     active: L::Mask,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
     hooks: &H,
     lane0: u32,
 ) -> L::Mask {
     // SAFETY: kernel and lane calls under the caller's ISA contract.
     unsafe {
         if !H::ACTIVE {
-            return tri.intersect::<L, ANY>(id, ray, pre, hit, active, axis_aligned_path);
+            return kernel::<P, L, ANY, EXACT>(tri, id, ray, pre, hit, active, cx);
         }
         if hooks.hidden(tri.geom_id()) {
             return L::mask_from_bits(0);
@@ -232,7 +234,8 @@ pub unsafe fn test<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
         if ANY {
             cand.id = L::ids_splat(NO_HIT);
         }
-        let m = tri.intersect::<L, false>(id, ray, pre, &mut cand, active, axis_aligned_path);
+        let m = kernel::<P, L, false, EXACT>(tri, id, ray, pre, &mut cand, active, cx);
+        hit.pending = cand.pending;
         let bits = L::mask_bits(m);
         if bits == 0 {
             return m;
@@ -262,6 +265,30 @@ pub unsafe fn test<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
             hit.id = L::ids_select(k, cand.id, hit.id);
         }
         k
+    }
+}
+
+/// `tri`'s test: [`Primitive::intersect`], or with `EXACT` [`Primitive::intersect_exact`].
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+unsafe fn kernel<P: Primitive, L: Lanes, const ANY: bool, const EXACT: bool>(
+    tri: &P,
+    id: u32,
+    ray: &RayLanes<L>,
+    pre: &P::RayPre<L>,
+    hit: &mut HitLanes<L>,
+    active: L::Mask,
+    cx: &Context<'_>,
+) -> L::Mask {
+    // SAFETY: forwarded under the caller's ISA contract.
+    unsafe {
+        if EXACT {
+            tri.intersect_exact::<L, ANY>(id, ray, pre, hit, active, cx)
+        } else {
+            tri.intersect::<L, ANY>(id, ray, pre, hit, active, cx)
+        }
     }
 }
 

@@ -9,7 +9,7 @@ pub mod stream;
 pub mod wide;
 
 use crate::accel::Structures;
-use crate::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
+use crate::kernels::{Context, HitLanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
 use hooks::Hooks;
 use stats as counters;
@@ -25,12 +25,12 @@ pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
     s: &Structures,
     tris: &[P],
     ray: &Ray,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
     hooks: H,
 ) -> Option<KernelHit> {
     match &s.wide {
-        Some(w) => wide::trace::<P, H, ANY>(w, tris, ray, axis_aligned_path, hooks),
-        None => single::trace::<P, H, ANY>(&s.kd, tris, ray, axis_aligned_path, hooks),
+        Some(w) => wide::trace::<P, H, ANY>(w, tris, ray, cx, hooks),
+        None => single::trace::<P, H, ANY>(&s.kd, tris, ray, cx, hooks),
     }
 }
 
@@ -45,7 +45,7 @@ pub(crate) struct SingleRay<P: Primitive, H: Hooks> {
 
 impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     #[inline(always)]
-    pub fn new(ray: &Ray, hooks: H) -> SingleRay<P, H> {
+    pub fn new(ray: &Ray, hooks: H, cx: &Context<'_>) -> SingleRay<P, H> {
         let lanes = RayLanes {
             org: ray.org,
             dir: ray.dir,
@@ -53,39 +53,71 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
         };
         SingleRay {
             // SAFETY: the scalar lanes need no particular CPU.
-            pre: unsafe { P::prepare(&lanes, true) },
+            pre: unsafe { P::prepare(&lanes, true, cx) },
             lanes,
             hit: HitLanes {
                 t: ray.tfar,
                 u: 0.0,
                 v: 0.0,
                 id: NO_HIT,
+                pending: false,
             },
             hooks,
         }
     }
 
     /// Tests the records `prims` (the scalar kernel, which every path shares), recording closer
-    /// hits. With `ANY`, returns true at the first hit.
+    /// hits. With `ANY`, returns true at the first hit. A ray the kernel leaves pending on one
+    /// of them (near an edge) is tested against them all again, deciding every edge.
     #[inline(always)]
     pub fn test<const ANY: bool>(
         &mut self,
+        prims: impl IntoIterator<Item = u32> + Clone,
+        tris: &[P],
+        cx: &Context<'_>,
+    ) -> bool {
+        if self.pass::<ANY, false>(prims.clone(), tris, cx) {
+            return true;
+        }
+        if self.hit.pending {
+            self.hit.pending = false;
+            return self.retest::<ANY>(prims, tris, cx);
+        }
+        false
+    }
+
+    /// The exact pass of [`SingleRay::test`], out of line: it is rare, and its call of the
+    /// exact decision kept out of the walks' loops.
+    #[inline(never)]
+    #[cold]
+    fn retest<const ANY: bool>(
+        &mut self,
         prims: impl IntoIterator<Item = u32>,
         tris: &[P],
-        aa: bool,
+        cx: &Context<'_>,
+    ) -> bool {
+        self.pass::<ANY, true>(prims, tris, cx)
+    }
+
+    #[inline(always)]
+    fn pass<const ANY: bool, const EXACT: bool>(
+        &mut self,
+        prims: impl IntoIterator<Item = u32>,
+        tris: &[P],
+        cx: &Context<'_>,
     ) -> bool {
         for p in prims {
             counters::bump(|s| s.single_tests += 1);
             // SAFETY: the scalar lanes need no particular CPU.
             let m = unsafe {
-                hooks::test::<P, f32, H, false>(
+                hooks::test::<P, f32, H, false, EXACT>(
                     &tris[p as usize],
                     p,
                     &self.lanes,
                     &self.pre,
                     &mut self.hit,
                     true,
-                    aa,
+                    cx,
                     &self.hooks,
                     0,
                 )

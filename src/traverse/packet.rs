@@ -21,7 +21,7 @@ use crate::accel::Structures;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
 use crate::kernels::mailbox::Mailbox;
-use crate::kernels::{HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::RayPacket16;
 use crate::traverse::hooks::{self, Hooks};
 use crate::traverse::{single, stats};
@@ -29,10 +29,10 @@ use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicU32, Ordering};
 
 /// Per-call switches.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Opts {
-    /// The kernel's axis-aligned path (`BuildOptions::axis_aligned_path`).
-    pub axis_aligned_path: bool,
+#[derive(Clone, Copy, Debug)]
+pub struct Opts<'a> {
+    /// What the kernel reads beside the records.
+    pub cx: Context<'a>,
     /// Inverse mailboxing (on with `flags::MAILBOX`, unless `flags::NO_MAILBOX`).
     pub mailbox: bool,
 }
@@ -126,7 +126,7 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
 /// A whole packet call under one ISA ([`packet16`]): the hits of the lanes `lanes` into the
 /// `PacketHits`, or (with `ANY`) the lanes blocked.
 type Packet16Fn<P, H> =
-    unsafe fn(&Structures, &[P], &RayPacket16, u32, Opts, H, &mut PacketHits) -> u32;
+    unsafe fn(&Structures, &[P], &RayPacket16, u32, Opts<'_>, H, &mut PacketHits) -> u32;
 
 struct PacketFns<P, H> {
     intersect: Packet16Fn<P, H>,
@@ -153,7 +153,7 @@ macro_rules! packet_entries {
                     tris: &[P],
                     rays: &RayPacket16,
                     lanes: u32,
-                    opts: Opts,
+                    opts: Opts<'_>,
                     hooks: H,
                     out: &mut PacketHits,
                 ) -> u32 {
@@ -243,7 +243,7 @@ pub fn intersect16<P: Primitive, H: Hooks>(
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
-    opts: Opts,
+    opts: Opts<'_>,
     hooks: H,
     out: &mut PacketHits,
 ) {
@@ -259,7 +259,7 @@ pub fn occluded16<P: Primitive, H: Hooks>(
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
-    opts: Opts,
+    opts: Opts<'_>,
     hooks: H,
 ) -> u32 {
     let mut out = PacketHits::default();
@@ -279,7 +279,7 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: 
     tris: &[P],
     rays: &RayPacket16,
     lanes: u32,
-    opts: Opts,
+    opts: Opts<'_>,
     hooks: H,
     out: &mut PacketHits,
 ) -> u32 {
@@ -303,8 +303,7 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: 
     while singles != 0 {
         let i = singles.trailing_zeros() as usize;
         singles &= singles - 1;
-        let aa = opts.axis_aligned_path;
-        let h = super::trace1::<P, H, ANY>(s, tris, &rays.get(i), aa, hooks.based(i));
+        let h = super::trace1::<P, H, ANY>(s, tris, &rays.get(i), &opts.cx, hooks.based(i));
         if let Some((t, u, v, id)) = h {
             if ANY {
                 blocked |= 1 << i;
@@ -395,10 +394,12 @@ unsafe fn prepare<L: Lanes, const G: usize>(
                 hi = L::select(slab, fmin(hi, fmax(t0, t1)), hi);
                 signs[a] |= L::sign_bits(d[a]) << at;
             }
+            // Conservative by a few ulps, as single.rs: no cell holding a hit is skipped, and
+            // the interval is widened before it is found empty.
+            let (lo, hi) = (widen(lo, -single::SLACK), widen(hi, single::SLACK));
             ok = L::mask_and(ok, lo.le(hi));
-            // Conservative by a few ulps, as single.rs: no cell holding a hit is skipped.
-            widen(lo, -single::SLACK).store(tmin.as_mut_ptr().add(at));
-            widen(hi, single::SLACK).store(tmax.as_mut_ptr().add(at));
+            lo.store(tmin.as_mut_ptr().add(at));
+            hi.store(tmax.as_mut_ptr().add(at));
             active |= L::mask_bits(ok) << at;
             subnormal |= L::mask_bits(sub) << at;
         }
@@ -434,7 +435,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
     p: &Prepared,
     mut active: u32,
     out: &mut PacketHits,
-    opts: Opts,
+    opts: Opts<'_>,
     hooks: H,
 ) -> u32 {
     debug_assert_eq!(G * L::WIDTH, 16);
@@ -468,6 +469,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
             u: zero,
             v: zero,
             id: L::ids_splat(NO_HIT),
+            pending: L::mask_from_bits(0),
         }; G];
         for g in 0..G {
             rays[g] = ray(g);
@@ -476,7 +478,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
         let mut tmin: [L; G] = groups(&p.tmin);
         let mut tmax: [L; G] = groups(&p.tmax);
         let mut act = masks::<L, G>(active);
-        let mut pre = [P::prepare(&rays[0], act[0]); G];
+        let mut pre = [P::prepare(&rays[0], act[0], &opts.cx); G];
         // Active lanes whose current interval is not empty, kept up to date where the interval
         // changes (push, pop, a lane leaving the packet) instead of per node: descending into
         // one child keeps every interval.
@@ -484,7 +486,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
         let mut tmin_lo = tmin;
         let mut tmax_hi = tmax;
         for g in 0..G {
-            pre[g] = P::prepare(&rays[g], act[g]);
+            pre[g] = P::prepare(&rays[g], act[g], &opts.cx);
             live[g] = L::mask_and(tmin[g].le(tmax[g]), act[g]);
             tmin_lo[g] = widen(tmin[g], -single::SLACK);
             tmax_hi[g] = widen(tmax[g], single::SLACK);
@@ -606,14 +608,14 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
                     let tri = &tris[prim as usize];
                     let mut hits = 0u32;
                     for g in 0..G {
-                        let m = hooks::test::<P, L, H, ANY>(
+                        let m = hooks::test::<P, L, H, ANY, false>(
                             tri,
                             prim,
                             &rays[g],
                             &pre[g],
                             &mut hit[g],
                             tm[g],
-                            opts.axis_aligned_path,
+                            &opts.cx,
                             &hooks,
                             (g * w) as u32,
                         );
@@ -625,6 +627,49 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
                         blocked |= hits;
                         active &= !hits;
                         leaf &= !hits;
+                        if active == 0 {
+                            break 'traverse;
+                        }
+                        act = masks::<L, G>(active);
+                        for g in 0..G {
+                            live[g] = L::mask_and(live[g], act[g]);
+                        }
+                    }
+                }
+                // Lanes a test left pending (near an edge): the leaf again for them, deciding
+                // every edge (tests repeated on a lane give the same hit, so the closest and
+                // its tie-break are those of a single pass).
+                let mut pending = 0u32;
+                for (g, h) in hit.iter_mut().enumerate() {
+                    pending |= L::mask_bits(h.pending) << (g * w);
+                    h.pending = L::mask_from_bits(0);
+                }
+                pending &= leaf;
+                if pending != 0 {
+                    let pm = masks::<L, G>(pending);
+                    let mut hits = 0u32;
+                    for &prim in n.prims(&tree.refs) {
+                        let tri = &tris[prim as usize];
+                        for g in 0..G {
+                            let m = hooks::test::<P, L, H, ANY, true>(
+                                tri,
+                                prim,
+                                &rays[g],
+                                &pre[g],
+                                &mut hit[g],
+                                pm[g],
+                                &opts.cx,
+                                &hooks,
+                                (g * w) as u32,
+                            );
+                            if ANY {
+                                hits |= L::mask_bits(m) << (g * w);
+                            }
+                        }
+                    }
+                    if ANY && hits != 0 {
+                        blocked |= hits;
+                        active &= !hits;
                         if active == 0 {
                             break 'traverse;
                         }

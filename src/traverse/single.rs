@@ -2,7 +2,7 @@
 //! interval ends beyond the closest hit.
 
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
-use crate::kernels::{NO_HIT, Primitive};
+use crate::kernels::{Context, NO_HIT, Primitive};
 use crate::ray::Ray;
 use crate::traverse::{SingleRay, hooks::Hooks, stats};
 use glam::Vec3;
@@ -16,7 +16,7 @@ pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
     ray: &Ray,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
     hooks: H,
 ) -> Option<(f32, f32, f32, u32)> {
     // Read once, a field at a time (`Ray::load`): the caller has likely just written it.
@@ -27,14 +27,18 @@ pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     let org = Vec3::from(ray.org);
     let dir = Vec3::from(ray.dir);
     let inv = dir.recip();
-    // Distances end at T_LIMIT (the ray is valid: tfar is not NaN).
-    let (mut tmin, mut tmax) = tree
+    // Distances end at T_LIMIT (the ray is valid: tfar is not NaN). The interval is widened
+    // before it is found empty: a long ray's box distances round by more than a small scene's
+    // hit margin, and a ray through a triangle at its box's face may compute an empty one.
+    let (tmin, tmax) = tree
         .bounds
-        .clip(org, inv, ray.tnear, ray.tfar.min(T_LIMIT))?;
-    (tmin, tmax) = (widen_down(tmin), widen_up(tmax));
+        .slabs(org, inv, ray.tnear, ray.tfar.min(T_LIMIT));
+    let (mut tmin, mut tmax) = (widen_down(tmin), widen_up(tmax));
+    // Empty (or NaN): a miss.
+    (tmin <= tmax).then_some(())?;
     // The interval widened once more, for the split decisions (see below).
     let (mut tmin_lo, mut tmax_hi) = (widen_down(tmin), widen_up(tmax));
-    let mut r = SingleRay::<P, H>::new(ray, hooks);
+    let mut r = SingleRay::<P, H>::new(ray, hooks, cx);
     // Not zeroed: a ray that meets the scene box would otherwise start with a 780-byte memset.
     let mut stack = [MaybeUninit::<(u32, f32, f32)>::uninit(); MAX_DEPTH_LIMIT as usize + 1];
     let mut sp = 0usize;
@@ -85,7 +89,7 @@ pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
             continue;
         }
         stats::bump(|s| s.single_leaves += 1);
-        if r.test::<ANY>(n.prims(&tree.refs).iter().copied(), tris, axis_aligned_path) {
+        if r.test::<ANY>(n.prims(&tree.refs).iter().copied(), tris, cx) {
             return r.result();
         }
         // Stacked cells start no earlier than the current one ends, less the slack of the

@@ -24,6 +24,9 @@ pub struct TraceStats {
     pub single_leaves: u64,
     /// Ray-triangle tests of single rays.
     pub single_tests: u64,
+    /// Lanes of either path decided from a triangle's corners, within the rounding bound of an
+    /// edge (`kernels::edge`).
+    pub edge_decisions: u64,
 }
 
 /// Whether the counters are compiled in.
@@ -37,7 +40,7 @@ mod imp {
     thread_local! {
         pub static STATS: Cell<TraceStats> = const { Cell::new(TraceStats {
             packets: 0, packet_rays_single: 0, packet_tests: 0, mailbox_skips: 0, packet_nodes: 0,
-            single_rays: 0, single_nodes: 0, single_leaves: 0, single_tests: 0,
+            single_rays: 0, single_nodes: 0, single_leaves: 0, single_tests: 0, edge_decisions: 0,
         }) };
     }
 

@@ -93,7 +93,7 @@ pub fn intersect<P: Primitive, H: Hooks>(
     s: &Structures,
     tris: &[P],
     rays: &[Ray],
-    opts: Opts,
+    opts: Opts<'_>,
     hooks: H,
     emit: &mut dyn FnMut(usize, Option<KernelHit>),
 ) {
@@ -114,8 +114,7 @@ pub fn intersect<P: Primitive, H: Hooks>(
             }
         }
         Run::Single(i) => {
-            let aa = opts.axis_aligned_path;
-            let hit = super::trace1::<P, H, false>(s, tris, &rays[i], aa, hooks.based(i));
+            let hit = super::trace1::<P, H, false>(s, tris, &rays[i], &opts.cx, hooks.based(i));
             emit(i, hit);
         }
     });
@@ -126,7 +125,7 @@ pub fn occluded<P: Primitive, H: Hooks>(
     s: &Structures,
     tris: &[P],
     rays: &[Ray],
-    opts: Opts,
+    opts: Opts<'_>,
     hooks: H,
     emit: &mut dyn FnMut(usize, bool),
 ) {
@@ -145,8 +144,7 @@ pub fn occluded<P: Primitive, H: Hooks>(
             }
         }
         Run::Single(i) => {
-            let aa = opts.axis_aligned_path;
-            let blocked = super::trace1::<P, H, true>(s, tris, &rays[i], aa, hooks.based(i));
+            let blocked = super::trace1::<P, H, true>(s, tris, &rays[i], &opts.cx, hooks.based(i));
             emit(i, blocked.is_some());
         }
     });

@@ -10,7 +10,7 @@
 
 use super::KernelHit;
 use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
-use crate::kernels::{Lanes, Primitive};
+use crate::kernels::{Context, Lanes, Primitive};
 use crate::ray::Ray;
 use crate::traverse::{SingleRay, hooks::Hooks, stats};
 use crate::wide::{Child, MAX_DEPTH, WIDTH, WideBvh, WideNode};
@@ -24,15 +24,15 @@ pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     w: &WideBvh,
     tris: &[P],
     ray: &Ray,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
     hooks: H,
 ) -> Option<KernelHit> {
     // SAFETY: `walk_fn` hands out an ISA's entry point only once dispatch has verified that this
     // CPU has it.
-    unsafe { walk_fn::<P, H, ANY>()(w, tris, ray, axis_aligned_path, hooks) }
+    unsafe { walk_fn::<P, H, ANY>()(w, tris, ray, cx, hooks) }
 }
 
-type WalkFn<P, H> = unsafe fn(&WideBvh, &[P], &Ray, bool, H) -> Option<KernelHit>;
+type WalkFn<P, H> = unsafe fn(&WideBvh, &[P], &Ray, &Context<'_>, H) -> Option<KernelHit>;
 
 /// The walk compiled for each SIMD instruction set (one module per row of
 /// [`simd_isas`]), and [`walk_fn`], the entry point of the ISA in force.
@@ -52,11 +52,11 @@ macro_rules! walk_entries {
                     w: &WideBvh,
                     tris: &[P],
                     ray: &Ray,
-                    aa: bool,
+                    cx: &Context<'_>,
                     hooks: H,
                 ) -> Option<KernelHit> {
                     // SAFETY: compiled with the feature, which the caller guarantees.
-                    unsafe { super::super::walk::<P, $lanes8, H, ANY>(w, tris, ray, aa, hooks) }
+                    unsafe { super::super::walk::<P, $lanes8, H, ANY>(w, tris, ray, cx, hooks) }
                 }
             })*
         }
@@ -119,7 +119,7 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     w: &WideBvh,
     tris: &[P],
     ray: &Ray,
-    axis_aligned_path: bool,
+    cx: &Context<'_>,
     hooks: H,
 ) -> Option<KernelHit> {
     // Read once, a field at a time (`Ray::load`): the caller has likely just written it.
@@ -127,7 +127,7 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     if !ray.is_valid() || w.root.is_empty() {
         return None;
     }
-    let mut r = SingleRay::<P, H>::new(ray, hooks);
+    let mut r = SingleRay::<P, H>::new(ray, hooks, cx);
     let br = BoxRay::new(ray);
     // Not zeroed: most rays use a few entries of it.
     let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
@@ -141,7 +141,7 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
             let records = node.records();
             // Every record's load issued before the first test needs its record.
             prefetch_records(&tris[records.clone()]);
-            if r.test::<ANY>(records.map(|p| p as u32), tris, axis_aligned_path) {
+            if r.test::<ANY>(records.map(|p| p as u32), tris, cx) {
                 return r.result();
             }
         } else {
