@@ -229,6 +229,205 @@ fn seams_of_closed_meshes_leak_only_where_allowed() {
     }
 }
 
+/// Rays from outside, long against the triangles they meet (a camera's): aimed at every vertex
+/// and points of every edge of convex closed meshes, from 10 to 10^4 mean edge lengths away,
+/// each ending a fifth of the radius past its target. A ray that is not blocked there has
+/// passed between the triangles of the near side. No intersector may leak, on any path: the
+/// watertight test by construction, the others through the bound on their edge terms and the
+/// exact decision within it (module `kernels::edge`).
+#[test]
+fn rays_from_outside_through_shared_edges_and_vertices_never_leak() {
+    let mut rng = CaseRng::new(27);
+    let methods = Intersector::ALL;
+    let mut totals = vec![([[0usize; 2]; 3], 0usize); methods.len()];
+    for (offset, scale) in [(0.0, 1.0), (1e3, 1e2), (1e2, 1e-3)] {
+        let c = closed::center_at(offset);
+        for m in [
+            closed::icosphere(4, c, scale),
+            closed::uv_sphere(36, c, scale),
+        ] {
+            for ratio in [10.0, 100.0, 1e3, 1e4] {
+                let probes = m.outside_probes(2, ratio, &mut rng);
+                let rays: Vec<Ray> = probes
+                    .iter()
+                    .map(|p| {
+                        let d = p.ray.dir.map(f64::from);
+                        let len = closed::dot(d, d).sqrt();
+                        Ray {
+                            tfar: (1.0 + 0.2 * m.radius / len) as f32,
+                            ..p.ray
+                        }
+                    })
+                    .collect();
+                for (mi, &method) in methods.iter().enumerate() {
+                    let scene = build(vec![m.mesh()], method);
+                    let what = || {
+                        format!(
+                            "{} {} offset {offset:e} scale {scale:e} ratio {ratio:e}",
+                            method.name(),
+                            m.name
+                        )
+                    };
+                    let leaks = seam_leaks(&scene, &rays, &what);
+                    for (t, l) in totals[mi].0.iter_mut().zip(leaks) {
+                        t[0] += l[0];
+                        t[1] += l[1];
+                    }
+                    totals[mi].1 += rays.len();
+                    let n: usize = leaks.iter().flatten().sum();
+                    assert_eq!(n, 0, "leaked: {leaks:?} of {} ({})", rays.len(), what());
+                }
+            }
+        }
+    }
+    for (method, (t, n)) in methods.iter().zip(totals) {
+        println!(
+            "outside {} {:18} {n} probes per query; leaks intersect/occluded: single {:?} packet \
+             {:?} stream {:?} ({:.3}% of intersect1)",
+            isa(),
+            method.name(),
+            t[0],
+            t[1],
+            t[2],
+            100.0 * t[0][0] as f64 / n as f64
+        );
+    }
+}
+
+/// The tests with a bound on their edge terms (the paper's, Möller-Trumbore, projection) against
+/// the exact side of each edge: on rays near the edges of well-shaped
+/// triangles and slivers (to 1e-9 barycentric inside or outside), from 1 to 10^5 times the
+/// triangle's size away and at distances to 1e4 from the origin, it hits exactly where the
+/// line passes through the triangle by the double-precision triple products
+/// (`kernels::edge::exact_inside`): the bound on its edge terms' rounding holds, and the lanes
+/// within it are decided by those products.
+#[test]
+fn the_bounded_tests_decide_rays_near_edges_as_the_exact_edge_signs_do() {
+    let mut rng = CaseRng::new(2707);
+    let mut checked = 0usize;
+    for trial in 0..400 {
+        let c = closed::mul(rng.unit(), rng.log_range(1e-3, 1e4) * (trial % 2) as f64);
+        let size = rng.log_range(1e-3, 1e3);
+        // A sliver every fourth triangle: one corner pulled toward the opposite edge.
+        let squash = if trial % 4 == 0 {
+            rng.log_range(1e-5, 1e-1)
+        } else {
+            1.0
+        };
+        let mut p = [0; 3].map(|_| closed::add(c, closed::mul(rng.unit(), size)));
+        p[2] = closed::add(
+            closed::mul(closed::add(p[0], p[1]), 0.5 * (1.0 - squash)),
+            closed::mul(p[2], squash),
+        );
+        let tri = p.map(|v| v.map(|x| x as f32));
+        let Ok(mesh) = Mesh::new(&tri, &[[0, 1, 2]]) else {
+            continue;
+        };
+        let method = [
+            Intersector::TriaccelPluecker,
+            Intersector::MollerTrumbore,
+            Intersector::TriaccelProjection,
+        ][trial % 3];
+        let scene = build(vec![mesh], method);
+        if scene.info().unwrap().invalid_triangles > 0 {
+            continue;
+        }
+        let corners = tri.map(glam::Vec3::from);
+        let (normal, _) = closed::normal_and_size(&tri);
+        let mut rays = Vec::new();
+        for _ in 0..256 {
+            // A point near edge k: barycentric s along it, delta across it.
+            let k = (rng.next_u64() % 3) as usize;
+            let s = rng.f64();
+            let delta = rng.log_range(1e-9, 1e-3) * if rng.f64() < 0.5 { -1.0 } else { 1.0 };
+            let mut w = [0.0; 3];
+            w[(k + 1) % 3] = s * (1.0 - delta);
+            w[(k + 2) % 3] = (1.0 - s) * (1.0 - delta);
+            w[k] = delta;
+            let f32c = |i: usize| tri[i].map(f64::from);
+            let target: [f64; 3] =
+                std::array::from_fn(|j| w[0] * f32c(0)[j] + w[1] * f32c(1)[j] + w[2] * f32c(2)[j]);
+            let side = if rng.f64() < 0.5 { 1.0 } else { -1.0 };
+            let dir = closed::normalize(closed::add(
+                closed::mul(normal, side),
+                closed::mul(rng.unit(), 0.9),
+            ));
+            let dist = size * rng.log_range(1.0, 1e5);
+            rays.push(ray_through(
+                closed::add(target, closed::mul(dir, dist)),
+                target,
+            ));
+        }
+        for r in &rays {
+            let hit = scene.intersect1(r, 0).unwrap().is_hit();
+            let exact = kdray::kernels::edge::exact_inside(
+                &corners,
+                glam::Vec3::from(r.org),
+                glam::Vec3::from(r.dir),
+            );
+            assert_eq!(hit, exact, "{} triangle {tri:?} ray {r:?}", method.name());
+            checked += 1;
+        }
+    }
+    println!("{checked} rays near edges decided as the exact edge signs");
+}
+
+/// The ray of the first crack found in the sample renderer's image (issue 27): 9.8e-5
+/// barycentric inside the shared edge 0-2 of two knot triangles, 9 units away against an
+/// altitude of 0.008. The exact answer (rational arithmetic on these floats) is triangle 1.
+#[test]
+fn a_long_ray_through_a_shared_edge_of_the_knot_hits_the_right_triangle() {
+    let v = [
+        [
+            f32::from_bits(0x3f73de8c),
+            f32::from_bits(0x3fb85eed),
+            f32::from_bits(0xbeee6bba),
+        ],
+        [
+            f32::from_bits(0x3f7044be),
+            f32::from_bits(0x3fbb7cfc),
+            f32::from_bits(0xbef4fc82),
+        ],
+        [
+            f32::from_bits(0x3f706ec8),
+            f32::from_bits(0x3fbc0320),
+            f32::from_bits(0xbef16217),
+        ],
+        [
+            f32::from_bits(0x3f740a0d),
+            f32::from_bits(0x3fb8e398),
+            f32::from_bits(0xbeeace2d),
+        ],
+    ];
+    let ray = Ray::new(
+        [
+            f32::from_bits(0x406236a9),
+            f32::from_bits(0x407ff1a1),
+            f32::from_bits(0x40fb592f),
+        ],
+        [
+            f32::from_bits(0xbe920064),
+            f32::from_bits(0xbe8f651a),
+            f32::from_bits(0xbf6aa988),
+        ],
+    );
+    for method in Intersector::ALL {
+        let scene = build(
+            vec![Mesh::new(&v, &[[0, 1, 2], [0, 2, 3]]).unwrap()],
+            method,
+        );
+        for path in PATHS {
+            let h = intersect(&scene, &[ray], path)[0];
+            assert_eq!(h.prim_id, 1, "{} {path:?}: {h:?}", method.name());
+            assert!(
+                (h.t - 9.080328).abs() < 1e-4,
+                "{} {path:?}: {h:?}",
+                method.name()
+            );
+        }
+    }
+}
+
 // ----------------------------------------------------------------------------------------------
 // Single triangles
 

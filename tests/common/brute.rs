@@ -4,8 +4,21 @@
 #![allow(dead_code)]
 
 use kdray::geometry::{ProjAccel, TriAccel, TriEdges, TriVerts};
-use kdray::kernels::{HitLanes, NO_HIT, Primitive, RayLanes};
+use kdray::kernels::{Context, HitLanes, NO_HIT, Primitive, RayLanes};
 use kdray::{Hit, Intersector, Mesh, Ray, Scene};
+
+/// What the kernels read beside a record: the meshes, and a box around all their vertices.
+fn context(meshes: &[Mesh]) -> Context<'_> {
+    let corners: Vec<glam::Vec3> = meshes
+        .iter()
+        .flat_map(|m| m.vertices().iter().map(|&v| glam::Vec3::from(v)))
+        .collect();
+    Context {
+        meshes,
+        bounds: kdray::geometry::Aabb::from_points(&corners),
+        axis_aligned_path: true,
+    }
+}
 
 /// Closest hit by testing every triangle with `P`'s kernel, in `order` (the scene's tie order,
 /// [`Scene::tie_order`]).
@@ -23,16 +36,18 @@ pub fn brute_force_with<P: Primitive>(meshes: &[Mesh], order: &[(u32, u32)], ray
         u: 0.0,
         v: 0.0,
         id: NO_HIT,
+        pending: false,
     };
+    let cx = context(meshes);
     // SAFETY: the scalar lanes need no particular CPU.
-    let pre = unsafe { P::prepare(&lanes, true) };
+    let pre = unsafe { P::prepare(&lanes, true, &cx) };
     let mut recs = Vec::new();
     for &(g, i) in order {
         let rec = P::new(meshes[g as usize].triangle(i as usize), i, g)
             .expect("the scene's order lists valid triangles only");
         let k = recs.len() as u32;
         // SAFETY: the scalar lanes need no particular CPU.
-        unsafe { rec.intersect::<f32, false>(k, &lanes, &pre, &mut hit, true, true) };
+        unsafe { rec.intersect_exact::<f32, false>(k, &lanes, &pre, &mut hit, true, &cx) };
         recs.push(rec);
     }
     if hit.id == NO_HIT {
@@ -105,8 +120,9 @@ fn candidates_with<P: Primitive>(
         dir: ray.dir,
         tnear: ray.tnear,
     };
+    let cx = context(meshes);
     // SAFETY: the scalar lanes need no particular CPU.
-    let pre = unsafe { P::prepare(&lanes, true) };
+    let pre = unsafe { P::prepare(&lanes, true, &cx) };
     let mut out = Vec::new();
     for (k, &(g, i)) in order.iter().enumerate() {
         let rec = P::new(meshes[g as usize].triangle(i as usize), i, g)
@@ -116,9 +132,11 @@ fn candidates_with<P: Primitive>(
             u: 0.0,
             v: 0.0,
             id: NO_HIT,
+            pending: false,
         };
         // SAFETY: the scalar lanes need no particular CPU.
-        if unsafe { rec.intersect::<f32, false>(k as u32, &lanes, &pre, &mut hit, true, true) } {
+        if unsafe { rec.intersect_exact::<f32, false>(k as u32, &lanes, &pre, &mut hit, true, &cx) }
+        {
             let (u, v) = kdray::kernels::primitive::onto_triangle(hit.u, hit.v);
             out.push(KernelCandidate {
                 record: k,

@@ -157,6 +157,70 @@ impl Closed {
     }
 }
 
+/// A ray from outside a closed convex mesh, aimed at a point of its surface.
+#[derive(Clone, Copy, Debug)]
+pub struct OutsideProbe {
+    pub ray: Ray,
+    /// The point aimed at (a vertex or a point of an edge), which the first hit must be near.
+    pub target: [f64; 3],
+}
+
+impl Closed {
+    /// Probes from outside (the mesh must be convex, around its center): rays aimed at every
+    /// vertex, every edge midpoint and `per_edge` random points on every edge, each from its own
+    /// origin `ratio` times the mesh's mean edge length away, on the target's side (within 60
+    /// degrees of its outward direction: not grazing). A ray that gets past the near side has
+    /// slipped through a crack. Sorted by direction octant, as [`Closed::probes`].
+    pub fn outside_probes(
+        &self,
+        per_edge: usize,
+        ratio: f64,
+        rng: &mut CaseRng,
+    ) -> Vec<OutsideProbe> {
+        let edges = self.edges();
+        let vertex = |i: u32| to64(self.vertices[i as usize]);
+        let mean_edge = edges
+            .iter()
+            .map(|&[a, b]| dot(sub(vertex(a), vertex(b)), sub(vertex(a), vertex(b))).sqrt())
+            .sum::<f64>()
+            / edges.len() as f64;
+        let mut targets: Vec<[f64; 3]> = self.vertices.iter().map(|&v| to64(v)).collect();
+        for &[a, b] in &edges {
+            let (pa, pb) = (vertex(a), vertex(b));
+            targets.push(mul(add(pa, pb), 0.5));
+            for _ in 0..per_edge {
+                targets.push(add(pa, mul(sub(pb, pa), rng.f64())));
+            }
+        }
+        let mut rays: Vec<(u32, OutsideProbe)> = targets
+            .iter()
+            .filter_map(|&t| {
+                let out = normalize(sub(t, self.center));
+                // Within 60 degrees of the outward direction: out + 0.8 * a random unit vector
+                // (and the target seen from there is on the near side of the convex mesh).
+                let side = normalize(add(out, mul(rng.unit(), 0.8)));
+                if dot(side, out) < 0.5 {
+                    return None;
+                }
+                let org = to32(add(t, mul(side, ratio * mean_edge)));
+                let dir = to32(sub(t, to64(org)));
+                let oct = (dir[0] < 0.0) as u32
+                    | ((dir[1] < 0.0) as u32) << 1
+                    | ((dir[2] < 0.0) as u32) << 2;
+                (dir != [0.0; 3]).then_some((
+                    oct,
+                    OutsideProbe {
+                        ray: Ray::new(org, dir),
+                        target: t,
+                    },
+                ))
+            })
+            .collect();
+        rays.sort_by_key(|(o, _)| *o);
+        rays.into_iter().map(|(_, r)| r).collect()
+    }
+}
+
 /// Builds a closed mesh from unit-shape vertices (f64) and triangles.
 fn place(
     name: String,
