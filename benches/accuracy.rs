@@ -10,6 +10,9 @@
 //!   and a random point per edge that get out (an 82k-triangle icosphere at the origin through
 //!   single rays and packets; and the stability suite's 30 placements, 0..1e5 from the origin,
 //!   scales 1e-3..1e4, single rays);
+//! - rays from outside: through the same icosphere's vertices and edges from 10 to 10^4 edge
+//!   lengths away (a camera's rays, long against the triangles), single rays; one that is not
+//!   blocked by the near side has slipped through a seam;
 //! - false hits: rays aimed outside a triangle by 0.02 in barycentrics (well-conditioned, far,
 //!   grazing, sliver, tiny, huge cases) that are reported; false misses likewise inside;
 //! - t error in ulps against the f64 reference (median, 99th percentile, max) of hits on rays
@@ -199,6 +202,10 @@ struct Figures {
     /// All 30 placements of the stability suite, single rays.
     seam_all_probes: u64,
     seam_all_leaks: u64,
+    /// Rays from outside the icosphere at the origin (long against its triangles, 10 to 10^4
+    /// edge lengths away) through its vertices and edges, single rays: probes, leaks.
+    long_probes: u64,
+    long_leaks: u64,
     outside_rays: u64,
     false_hits: u64,
     inside_rays: u64,
@@ -218,7 +225,7 @@ impl Figures {
     fn to_line(&self) -> String {
         let s = |a: [f64; 3]| format!("{},{},{}", a[0], a[1], a[2]);
         format!(
-            "ACCURACY\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
+            "ACCURACY\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
             self.isa,
             self.method,
             self.seam_probes,
@@ -226,6 +233,8 @@ impl Figures {
             self.seam_leaks_packet,
             self.seam_all_probes,
             self.seam_all_leaks,
+            self.long_probes,
+            self.long_leaks,
             self.outside_rays,
             self.false_hits,
             self.inside_rays,
@@ -248,7 +257,7 @@ impl Figures {
             let v: Vec<f64> = f[i].split(',').filter_map(|c| c.parse().ok()).collect();
             (v.len() == 3).then(|| [v[0], v[1], v[2]])
         };
-        (f.len() == 18).then_some(())?;
+        (f.len() == 20).then_some(())?;
         Some(Figures {
             isa: f[0].into(),
             method: f[1].into(),
@@ -257,17 +266,19 @@ impl Figures {
             seam_leaks_packet: n(4)?,
             seam_all_probes: n(5)?,
             seam_all_leaks: n(6)?,
-            outside_rays: n(7)?,
-            false_hits: n(8)?,
-            inside_rays: n(9)?,
-            false_misses: n(10)?,
-            t_random: s(11)?,
-            t_far: s(12)?,
-            t_grazing: s(13)?,
-            mrays_packet: x(14)?,
-            mrays_single: x(15)?,
-            cpu_packet: x(16)?,
-            cpu_single: x(17)?,
+            long_probes: n(7)?,
+            long_leaks: n(8)?,
+            outside_rays: n(9)?,
+            false_hits: n(10)?,
+            inside_rays: n(11)?,
+            false_misses: n(12)?,
+            t_random: s(13)?,
+            t_far: s(14)?,
+            t_grazing: s(15)?,
+            mrays_packet: x(16)?,
+            mrays_single: x(17)?,
+            cpu_packet: x(18)?,
+            cpu_single: x(19)?,
         })
     }
 
@@ -321,6 +332,21 @@ fn measure<T: Tracer>(
         .iter()
         .filter(|h| !h.is_hit())
         .count() as u64;
+    // Rays from outside, long against the triangles (a camera's), through the same icosphere's
+    // vertices and edges; a ray that gets past the near side's seams (not blocked within a
+    // fifth of the radius past its target) leaked.
+    for ratio in [10.0, 100.0, 1e3, 1e4] {
+        for p in ico.outside_probes(if smoke { 0 } else { 1 }, ratio, &mut rng) {
+            let d = p.ray.dir.map(f64::from);
+            let len = closed::dot(d, d).sqrt();
+            let r = Ray {
+                tfar: (1.0 + 0.2 * ico.radius / len) as f32,
+                ..p.ray
+            };
+            fig.long_probes += 1;
+            fig.long_leaks += !scene.intersect1(&r).is_hit() as u64;
+        }
+    }
     // The suite's placements.
     let placements = if smoke {
         vec![(1e5, 1e4)]
@@ -636,11 +662,11 @@ fn err3(a: [f64; 3]) -> String {
 
 fn table(figs: &[Figures]) -> String {
     let mut s = String::new();
-    s += "| method | ISA | Mrays/s packets (cpu) | Mrays/s single (cpu) | seam leaks, icosphere at origin, single | packets | seam leaks, 30 placements | false hits | false misses | t error ulps random (median / p99 / max) | far from origin | grazing |\n";
-    s += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    s += "| method | ISA | Mrays/s packets (cpu) | Mrays/s single (cpu) | seam leaks, icosphere at origin, single | packets | seam leaks, 30 placements | leaks, rays from outside (10..10^4 edge lengths) | false hits | false misses | t error ulps random (median / p99 / max) | far from origin | grazing |\n";
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for f in figs {
         s += &format!(
-            "| {} | {} | {:.2} ({:.2}) | {:.2} ({:.2}) | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {:.2} ({:.2}) | {:.2} ({:.2}) | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             f.method,
             f.isa,
             f.mrays_packet,
@@ -650,6 +676,7 @@ fn table(figs: &[Figures]) -> String {
             pct(f.seam_leaks_single, f.seam_probes),
             pct(f.seam_leaks_packet, f.seam_probes),
             pct(f.seam_all_leaks, f.seam_all_probes),
+            pct(f.long_leaks, f.long_probes),
             pct(f.false_hits, f.outside_rays),
             pct(f.false_misses, f.inside_rays),
             err3(f.t_random),
