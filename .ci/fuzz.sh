@@ -12,11 +12,8 @@ shift || true
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || targets=(obj_loader mesh_trace)
 
-if ! command -v cargo-fuzz >/dev/null; then
-  t0=$(date +%s)
-  cargo install cargo-fuzz --locked
-  echo ".ci/fuzz.sh: installed cargo-fuzz in $(( $(date +%s) - t0 )) s"
-fi
+# cargo-fuzz, if missing (.ci/tools.sh says from where).
+bash .ci/tools.sh cargo-fuzz
 export RUSTC_BOOTSTRAP=1
 # rayon's global pool is never joined; fuzz/lsan.supp says which start-up allocations of its
 # threads LeakSanitizer may report at exit, and why. Everything else is still a finding.

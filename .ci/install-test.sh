@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs kdray the two ways the README documents, each into a temporary prefix, and builds
 # against each install as a C or C++ project would:
-#   1. cargo-c: `cargo install cargo-c` (pinned, with libssl-dev and pkg-config), then the README's
+#   1. cargo-c (.ci/tools.sh installs the pinned version when missing), then the README's
 #      `cargo cinstall --release --prefix=...`, staged with --destdir;
 #   2. the script: `bash examples/install.sh --prefix DIR`.
 # For each install: the files are there (libkdray.a; libkdray.so.X.Y.Z with its SONAME and
@@ -118,16 +118,8 @@ check() {
 for route in $routes; do
   case $route in
     cargo-c)
-      # cargo-c follows cargo's own releases and their minimum rustc: pin the last one that builds
-      # with the toolchain here (rustc 1.95). The README gives the same commands.
-      CARGO_C_VERSION=${CARGO_C_VERSION:-0.10.24+cargo-0.98.0}
-      if ! command -v cargo-cinstall >/dev/null; then
-        # Building cargo-c (it embeds cargo) needs OpenSSL's headers and pkg-config.
-        [ -f /usr/include/openssl/ssl.h ] || apt_install libssl-dev
-        t0=$(date +%s)
-        cargo install cargo-c --version "$CARGO_C_VERSION" --locked
-        say "installed cargo-c $CARGO_C_VERSION in $(( $(date +%s) - t0 )) s"
-      fi
+      # The pinned cargo-c, if missing (.ci/tools.sh says which version and how it is built).
+      bash .ci/tools.sh cargo-c
       dest="$work/cargo-c-dest"
       prefix=/usr/local
       t0=$(date +%s)
