@@ -21,26 +21,34 @@ echo "tests/all.sh: kernel ISAs to test: $isas"
 # .ci/run sets); tests/common/mod.rs's scene_file logs each skip here for the summary below.
 skipped="${CARGO_TARGET_DIR:-target}/tmp/kdray-skipped-scenes.txt"
 rm -f "$skipped"
+# Each pass's wall time, for the summary at the end (the first includes compiling the tests).
+passes=()
+pass() {
+  local name=$1 t0
+  shift
+  echo "=== $name ==="
+  t0=$(date +%s)
+  env "$@"
+  passes+=("$(printf '%6d s  %s' "$(( $(date +%s) - t0 ))" "$name")")
+}
 first=1
 for isa in $isas; do
-  echo "=== KDRAY_ISA=$isa ==="
   if [ $first = 1 ]; then
-    KDRAY_ISA=$isa cargo test "$@"
+    pass "KDRAY_ISA=$isa" KDRAY_ISA=$isa cargo test "$@"
     first=0
   else
     # Doc tests do not depend on the ISA; run them once.
-    KDRAY_ISA=$isa cargo test --lib --bins --tests "$@"
+    pass "KDRAY_ISA=$isa" KDRAY_ISA=$isa cargo test --lib --bins --tests "$@"
   fi
 done
 # Every test that builds a scene with the default options builds it with FAST here (the C test
 # program and the renderer too, through kdr_build_options_init): both builds must pass them all.
-echo "=== KDRAY_BUILD_QUALITY=fast ==="
-KDRAY_BUILD_QUALITY=fast cargo test --lib --bins --tests "$@"
+pass "KDRAY_BUILD_QUALITY=fast" KDRAY_BUILD_QUALITY=fast cargo test --lib --bins --tests "$@"
 # And once with the wide BVH for single rays (KDRAY_WIDE_BVH=1), the other structure a scene
 # may be built with: every path must give the same hits with it too.
-echo "=== KDRAY_WIDE_BVH=1 ==="
-KDRAY_WIDE_BVH=1 cargo test --lib --bins --tests "$@"
+pass "KDRAY_WIDE_BVH=1" KDRAY_WIDE_BVH=1 cargo test --lib --bins --tests "$@"
 echo "tests/all.sh: all suites passed for: $isas, on the FAST build and with the wide BVH"
+printf '%s\n' "${passes[@]}"
 if [ -s "$skipped" ]; then
   echo "tests/all.sh: $(wc -l < "$skipped") scene-dependent test runs SKIPPED (not counted above as tested):"
   sort "$skipped" | uniq -c
