@@ -165,7 +165,7 @@ unsafe fn passes_of<P: Primitive, L: Lanes, const G: usize>(
             });
             for (i, tri) in tris.iter().enumerate() {
                 for g in 0..G {
-                    let m = tri.intersect::<L, false>(
+                    let m = tri.intersect::<L, false, false>(
                         i as u32,
                         &lanes[g],
                         &pre[g],

@@ -72,41 +72,7 @@ impl Primitive for TriEdges {
     }
 
     #[inline(always)]
-    unsafe fn intersect<L: Lanes, const ANY: bool>(
-        &self,
-        id: u32,
-        ray: &RayLanes<L>,
-        pre: &RayScale<L>,
-        hit: &mut HitLanes<L>,
-        active: L::Mask,
-        cx: &Context<'_>,
-    ) -> L::Mask {
-        // SAFETY: forwarded under the caller's ISA contract.
-        unsafe { self.test::<L, ANY, false>(id, ray, pre, hit, active, cx) }
-    }
-
-    #[inline(always)]
-    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
-        &self,
-        id: u32,
-        ray: &RayLanes<L>,
-        pre: &RayScale<L>,
-        hit: &mut HitLanes<L>,
-        active: L::Mask,
-        cx: &Context<'_>,
-    ) -> L::Mask {
-        // SAFETY: forwarded under the caller's ISA contract.
-        unsafe { self.test::<L, ANY, true>(id, ray, pre, hit, active, cx) }
-    }
-}
-
-impl TriEdges {
-    /// The test ([`Primitive::intersect`]; with `EXACT`, [`Primitive::intersect_exact`]).
-    ///
-    /// # Safety
-    /// `L`'s instruction set must be available (see [`Lanes`]).
-    #[inline(always)]
-    unsafe fn test<L: Lanes, const ANY: bool, const EXACT: bool>(
+    unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
         &self,
         id: u32,
         ray: &RayLanes<L>,

@@ -30,7 +30,7 @@ pub struct HitLanes<L: Lanes> {
     /// Index of the triangle in the scene's record array.
     pub id: L::Ids,
     /// Lanes that a test left undecided, within the rounding bound of an edge (module
-    /// [`super::edge`]): the caller tests them again, with [`Primitive::intersect_exact`],
+    /// [`super::edge`]): the caller tests them again, with [`Primitive::intersect`]'s `EXACT`,
     /// against every triangle it has just tested, and clears this. Deciding them out of the
     /// test keeps the call of the exact decision out of the walks' innermost loops, where its
     /// mere presence made the packet walk a quarter slower.
@@ -94,26 +94,10 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]).
-    /// Lanes within the rounding bound of an edge are not decided: they are added to
-    /// `hit.pending` (and not returned), for the caller to test again with
-    /// [`Primitive::intersect_exact`].
-    unsafe fn intersect<L: Lanes, const ANY: bool>(
-        &self,
-        id: u32,
-        ray: &RayLanes<L>,
-        pre: &Self::RayPre<L>,
-        hit: &mut HitLanes<L>,
-        active: L::Mask,
-        cx: &Context<'_>,
-    ) -> L::Mask;
-
-    /// As [`Primitive::intersect`], deciding every lane: those within the rounding bound of an
-    /// edge from the triangle's corners ([`super::edge::settle`]). The same hits, bit for bit, as
-    /// `intersect` followed by this for the pending lanes.
-    ///
-    /// # Safety
-    /// `L`'s instruction set must be available (see [`Lanes`]).
-    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
+    /// Lanes within the rounding bound of an edge: with `EXACT`, decided from the triangle's
+    /// corners ([`super::edge::settle`]); without, added to `hit.pending` (and not returned), for
+    /// the caller to test again with `EXACT`. Both give the same hits, bit for bit.
+    unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
         &self,
         id: u32,
         ray: &RayLanes<L>,

@@ -120,7 +120,7 @@ impl Primitive for TriAccel {
     }
 
     #[inline(always)]
-    unsafe fn intersect<L: Lanes, const ANY: bool>(
+    unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
         &self,
         id: u32,
         ray: &RayLanes<L>,
@@ -130,20 +130,6 @@ impl Primitive for TriAccel {
         cx: &Context<'_>,
     ) -> L::Mask {
         // SAFETY: forwarded under the caller's ISA contract.
-        unsafe { intersect::<L, ANY, false>(self, id, ray, pre, hit, active, cx) }
-    }
-
-    #[inline(always)]
-    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
-        &self,
-        id: u32,
-        ray: &RayLanes<L>,
-        pre: &RayScale<L>,
-        hit: &mut HitLanes<L>,
-        active: L::Mask,
-        cx: &Context<'_>,
-    ) -> L::Mask {
-        // SAFETY: forwarded under the caller's ISA contract.
-        unsafe { intersect::<L, ANY, true>(self, id, ray, pre, hit, active, cx) }
+        unsafe { intersect::<L, ANY, EXACT>(self, id, ray, pre, hit, active, cx) }
     }
 }

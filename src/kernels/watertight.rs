@@ -210,22 +210,9 @@ impl Primitive for TriVerts {
     }
 
     #[inline(always)]
-    unsafe fn intersect_exact<L: Lanes, const ANY: bool>(
-        &self,
-        id: u32,
-        ray: &RayLanes<L>,
-        pre: &Shear<L>,
-        hit: &mut HitLanes<L>,
-        active: L::Mask,
-        cx: &Context<'_>,
-    ) -> L::Mask {
-        // The shear decides every edge alike in both triangles: nothing is left pending.
-        // SAFETY: forwarded under the caller's ISA contract.
-        unsafe { self.intersect::<L, ANY>(id, ray, pre, hit, active, cx) }
-    }
-
-    #[inline(always)]
-    unsafe fn intersect<L: Lanes, const ANY: bool>(
+    /// The shear decides every edge alike in both triangles: nothing is left pending, and
+    /// `EXACT` changes nothing.
+    unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
         &self,
         id: u32,
         ray: &RayLanes<L>,

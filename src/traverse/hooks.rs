@@ -202,7 +202,7 @@ impl Hooks for Active<'_> {
 /// `lane0 + lane` in the block. Returns the lanes that took it. The hit a filter sees and the
 /// one the ray takes are the kernel's, bit for bit, as without hooks. Lanes the kernel leaves
 /// pending (near an edge) are added to `hit.pending`; with `EXACT` it decides them
-/// ([`Primitive::intersect_exact`]), for the caller's second pass over them.
+/// ([`Primitive::intersect`]), for the caller's second pass over them.
 ///
 /// # Safety
 /// `L`'s instruction set must be available (see [`Lanes`]).
@@ -222,7 +222,7 @@ pub unsafe fn test<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const EXAC
     // SAFETY: kernel and lane calls under the caller's ISA contract.
     unsafe {
         if !H::ACTIVE {
-            return kernel::<P, L, ANY, EXACT>(tri, id, ray, pre, hit, active, cx);
+            return tri.intersect::<L, ANY, EXACT>(id, ray, pre, hit, active, cx);
         }
         if hooks.hidden(tri.geom_id()) {
             return L::mask_from_bits(0);
@@ -234,7 +234,7 @@ pub unsafe fn test<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const EXAC
         if ANY {
             cand.id = L::ids_splat(NO_HIT);
         }
-        let m = kernel::<P, L, false, EXACT>(tri, id, ray, pre, &mut cand, active, cx);
+        let m = tri.intersect::<L, false, EXACT>(id, ray, pre, &mut cand, active, cx);
         hit.pending = cand.pending;
         let bits = L::mask_bits(m);
         if bits == 0 {
@@ -265,30 +265,6 @@ pub unsafe fn test<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const EXAC
             hit.id = L::ids_select(k, cand.id, hit.id);
         }
         k
-    }
-}
-
-/// `tri`'s test: [`Primitive::intersect`], or with `EXACT` [`Primitive::intersect_exact`].
-///
-/// # Safety
-/// `L`'s instruction set must be available (see [`Lanes`]).
-#[inline(always)]
-unsafe fn kernel<P: Primitive, L: Lanes, const ANY: bool, const EXACT: bool>(
-    tri: &P,
-    id: u32,
-    ray: &RayLanes<L>,
-    pre: &P::RayPre<L>,
-    hit: &mut HitLanes<L>,
-    active: L::Mask,
-    cx: &Context<'_>,
-) -> L::Mask {
-    // SAFETY: forwarded under the caller's ISA contract.
-    unsafe {
-        if EXACT {
-            tri.intersect_exact::<L, ANY>(id, ray, pre, hit, active, cx)
-        } else {
-            tri.intersect::<L, ANY>(id, ray, pre, hit, active, cx)
-        }
     }
 }
 

@@ -47,7 +47,7 @@ pub fn brute_force_with<P: Primitive>(meshes: &[Mesh], order: &[(u32, u32)], ray
             .expect("the scene's order lists valid triangles only");
         let k = recs.len() as u32;
         // SAFETY: the scalar lanes need no particular CPU.
-        unsafe { rec.intersect_exact::<f32, false>(k, &lanes, &pre, &mut hit, true, &cx) };
+        unsafe { rec.intersect::<f32, false, true>(k, &lanes, &pre, &mut hit, true, &cx) };
         recs.push(rec);
     }
     if hit.id == NO_HIT {
@@ -135,7 +135,7 @@ fn candidates_with<P: Primitive>(
             pending: false,
         };
         // SAFETY: the scalar lanes need no particular CPU.
-        if unsafe { rec.intersect_exact::<f32, false>(k as u32, &lanes, &pre, &mut hit, true, &cx) }
+        if unsafe { rec.intersect::<f32, false, true>(k as u32, &lanes, &pre, &mut hit, true, &cx) }
         {
             let (u, v) = kdray::kernels::primitive::onto_triangle(hit.u, hit.v);
             out.push(KernelCandidate {
