@@ -87,8 +87,9 @@ static void test_misc(void) {
   CHECK(KDR_INVALID_ID == 0xFFFFFFFFu);
   CHECK(KDR_OK == 0);
   kdr_scene_destroy(NULL); /* a no-op */
-  kdr_build_options_init(NULL); /* ignored */
+  CHECK_ERR(kdr_build_options_init(NULL), KDR_ERROR_NULL_POINTER, "options");
   CHECK(sizeof(KdrRay) == 32 && sizeof(KdrHit) == 36);
+  CHECK(sizeof(KdrBuildOptions) == 56 && sizeof(KdrSceneInfo) == 136);
   CHECK(sizeof(KdrRayPacket16) == 512 && sizeof(KdrHitPacket16) == 576);
 }
 
@@ -154,6 +155,80 @@ static void test_errors(void) {
   kdr_scene_destroy(s);
 }
 
+/* Contract v3: the structures a scene is built with, and the extensible structs' rule, seen by a
+   caller compiled against a later header (a struct with a field this library does not know). */
+static void test_structures(KdrScene *s, uint32_t id) {
+  const uint32_t sets[3] = {KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH, KDR_STRUCTURE_KD_TREE,
+                            KDR_STRUCTURE_WIDE_BVH};
+  KdrBuildOptions o;
+  KdrSceneInfo info;
+  struct {
+    KdrBuildOptions v3;
+    uint64_t later;
+  } newer;
+  struct {
+    KdrSceneInfo v3;
+    uint64_t later;
+  } newer_info;
+  int k, lane;
+
+  for (k = 0; k < 3; k++) {
+    KdrRay r = ray(0.75f, 0.25f, 1, 0, 0, -1);
+    KdrHit hit, stream[2];
+    KdrRay rays[2];
+    KDR_ALIGNED(64) KdrRayPacket16 packet;
+    KDR_ALIGNED(64) KdrHitPacket16 hits;
+    int32_t valid[16] = {0};
+    kdr_build_options_init(&o);
+    o.structures = sets[k];
+    CHECK_OK(kdr_scene_build(s, &o));
+    CHECK_OK(kdr_scene_get_info(s, &info));
+    CHECK(info.size == sizeof(KdrSceneInfo) && info.structures == sets[k]);
+    CHECK((info.bytes_kd_tree > 0) == ((sets[k] & KDR_STRUCTURE_KD_TREE) != 0));
+    CHECK((info.bytes_wide_bvh > 0) == ((sets[k] & KDR_STRUCTURE_WIDE_BVH) != 0));
+    CHECK(info.bytes_nodes >= info.bytes_wide_bvh);
+    /* Every call serves a scene of either structure, with the same hit. */
+    CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+    CHECK(hit.geom_id == id && hit.t == 1.0f && hit.prim_id == 0);
+    rays[0] = r;
+    rays[1] = ray(0.25f, 0.75f, 1, 0, 0, -1);
+    CHECK_OK(kdr_intersect_stream(s, rays, stream, 2, 0));
+    CHECK(stream[0].prim_id == 0 && stream[1].prim_id == 1);
+    for (lane = 0; lane < 16; lane++) {
+      packet.org_x[lane] = lane % 2 ? 0.25f : 0.75f;
+      packet.org_y[lane] = lane % 2 ? 0.75f : 0.25f;
+      packet.org_z[lane] = 1;
+      packet.dir_x[lane] = packet.dir_y[lane] = 0;
+      packet.dir_z[lane] = -1;
+      packet.tnear[lane] = 0;
+      packet.tfar[lane] = INFINITY;
+      valid[lane] = -1;
+    }
+    CHECK_OK(kdr_intersect16(s, valid, &packet, &hits, 0));
+    CHECK(hits.prim_id[0] == 0 && hits.prim_id[1] == 1 && hits.t[15] == 1.0f);
+  }
+
+  /* A later header's struct: its init zeroes what this library does not know, a build with it
+     takes it, and a field set there is refused, not ignored. */
+  memset(&newer, 0x5A, sizeof newer);
+  CHECK_OK(kdr_build_options_init_sized(&newer.v3, sizeof newer));
+  CHECK(newer.v3.size == sizeof newer && newer.later == 0);
+  kdr_build_options_init(&o);
+  CHECK(memcmp((char *)&o + 4, (char *)&newer.v3 + 4, sizeof o - 4) == 0);
+  CHECK_OK(kdr_scene_build(s, &newer.v3));
+  newer.later = 1;
+  CHECK_ERR(kdr_scene_build(s, &newer.v3), KDR_ERROR_INVALID_ARGUMENT, "byte 56");
+  CHECK_ERR(kdr_build_options_init_sized(&o, 48), KDR_ERROR_INVALID_ARGUMENT, "size");
+  CHECK_ERR(kdr_build_options_init_sized(NULL, sizeof o), KDR_ERROR_NULL_POINTER, "options");
+
+  memset(&newer_info, 0x5A, sizeof newer_info);
+  CHECK_OK(kdr_scene_get_info_sized(s, &newer_info.v3, sizeof newer_info));
+  CHECK(newer_info.v3.size == sizeof(KdrSceneInfo) && newer_info.later == 0);
+  CHECK(newer_info.v3.triangles == 2);
+  CHECK_ERR(kdr_scene_get_info_sized(s, &info, 8), KDR_ERROR_INVALID_ARGUMENT, "size");
+  CHECK_OK(kdr_scene_build(s, NULL));
+}
+
 static void test_options(void) {
   KdrScene *s = NULL;
   KdrBuildOptions o;
@@ -169,6 +244,15 @@ static void test_options(void) {
   CHECK(o.axis_aligned_path == 1 && o.threads == 0);
   CHECK(o.traversal_cost > 0 && o.intersection_cost > 0);
   CHECK(o.progress == NULL && o.progress_user == NULL);
+  CHECK(o.size == sizeof(KdrBuildOptions));
+  {
+    /* Both structures unless the environment asks for one (the suite's kd-tree run). */
+    const char *v = getenv("KDRAY_STRUCTURES");
+    uint32_t want = KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH;
+    if (v != NULL && strcmp(v, "kd") == 0) want = KDR_STRUCTURE_KD_TREE;
+    if (v != NULL && strcmp(v, "wide") == 0) want = KDR_STRUCTURE_WIDE_BVH;
+    CHECK(o.structures == want);
+  }
   {
     /* HIGH unless the environment asks for the other build (the suite's FAST run). */
     const char *q = getenv("KDRAY_BUILD_QUALITY");
@@ -196,6 +280,18 @@ static void test_options(void) {
   kdr_build_options_init(&o);
   o.max_depth = 1000;
   CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "max_depth");
+  kdr_build_options_init(&o);
+  o.structures = 0;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "structures");
+  o.structures = KDR_STRUCTURE_KD_TREE | 4u;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "structures");
+  kdr_build_options_init(&o);
+  o.size = 48; /* not a layout with a size field: never written by kdr_build_options_init */
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "size");
+  o.size = 60;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "size");
+  o.size = 1u << 20;
+  CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "size");
   /* None of those built it. */
   CHECK_ERR(kdr_scene_get_info(s, &info), KDR_ERROR_INVALID_STATE, "built");
 
@@ -272,6 +368,7 @@ static void test_options(void) {
       CHECK(hit.geom_id == id && hit.t == 1.0f && hit.prim_id == 0);
     }
   }
+  test_structures(s, id);
   kdr_scene_destroy(s);
 }
 
@@ -790,7 +887,7 @@ static void test_instances(void) {
   int32_t occ = 7;
   int k;
 
-  CHECK(KDR_CONTRACT_VERSION == 2);
+  CHECK(KDR_CONTRACT_VERSION == 3);
   CHECK_OK(kdr_scene_create(&child));
   CHECK_OK(kdr_scene_create(&parent));
   CHECK_OK(kdr_scene_add_triangles(child, quad_v, 4, 12, quad_i, 2, &id));

@@ -2,8 +2,8 @@
 # Installs kdray like a C library, without cargo-c: builds the release library (cargo build
 # --release, about a minute the first time) and installs, under PREFIX:
 #   LIBDIR/libkdray.a                    static library (Rust's debug info and bitcode stripped)
-#   LIBDIR/libkdray.so.X.Y.Z             shared library, SONAME libkdray.so.0.2 (0.2.x), with the
-#   LIBDIR/libkdray.so.0.2, libkdray.so    links the loader and the linker look for
+#   LIBDIR/libkdray.so.X.Y.Z             shared library, SONAME libkdray.so.0.3 (0.3.x), with the
+#   LIBDIR/libkdray.so.0.3, libkdray.so    links the loader and the linker look for
 #   PREFIX/include/kdray.h
 #   LIBDIR/pkgconfig/kdray.pc            pkg-config --cflags --libs [--static] kdray
 #   LIBDIR/cmake/kdray/kdrayConfig.cmake and kdrayConfigVersion.cmake   find_package(kdray)

@@ -1,11 +1,11 @@
 //! Gives the shared library a SONAME on ELF platforms, so that programs linked against
-//! `target/release/libkdray.so` record `libkdray.so.0.2` (for 0.2.x) rather than the bare file
+//! `target/release/libkdray.so` record `libkdray.so.0.3` (for 0.3.x) rather than the bare file
 //! name. The name follows cargo-c's convention (`libNAME.so.MAJOR`, or `.so.0.MINOR` before 1.0),
 //! so `cargo cinstall`, `examples/install.sh` and a plain `cargo build` all agree.
 //!
 //! A program linked against the build tree's library then asks the loader for
-//! `libkdray.so.0.2`, so that name is made a link to `libkdray.so` beside it
-//! (`target/<profile>/libkdray.so.0.2`), as an install makes it.
+//! `libkdray.so.0.3`, so that name is made a link to `libkdray.so` beside it
+//! (`target/<profile>/libkdray.so.0.3`), as an install makes it.
 //!
 //! Nothing else: rustc already exports only the `#[no_mangle]` functions from a cdylib
 //! (tests/linking.rs checks that only `kdr_*` symbols are exported).

@@ -244,7 +244,7 @@ impl Instances {
                     d.geom_id
                 )));
             }
-            boxes.push(d.transform.box_to_world(&child.structures.kd.bounds));
+            boxes.push(d.transform.box_to_world(&child.structures.bounds));
             items.push(Item {
                 geom_id: d.geom_id,
                 child,

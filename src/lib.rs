@@ -39,7 +39,7 @@ pub use error::{Error, ErrorKind, Result};
 pub use geometry::Mesh;
 pub use offset::offset_ray_origin;
 pub use ray::{Candidate, Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
-pub use scene::{BuildOptions, BuildQuality, Intersector, Scene, SceneInfo};
+pub use scene::{BuildOptions, BuildQuality, Intersector, Scene, SceneInfo, StructureSet};
 pub use traverse::hooks::Filter;
 
 /// The README's Rust examples, run as doctests.

@@ -4,17 +4,19 @@
 
 use crate::accel::{Ordered, Structures};
 use crate::error::{Error, ErrorKind, Result, try_vec};
-use crate::geometry::{Mesh, obj};
+use crate::geometry::{Aabb, Mesh, obj};
 use crate::instance::{InstanceDef, Instances, Published, Transform};
 use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
 use crate::kernels::intersector::{Records, records_for, with_records};
+use crate::kernels::primitive::hit_box;
 use crate::kernels::{Context, NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
 use crate::traverse::hooks::{Filter, Hooks, MeshHooks, NoHooks};
 use crate::traverse::{self, packet, stream};
 use crate::wide::WideBvh;
 use glam::Vec3;
+use rayon::prelude::*;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
@@ -105,33 +107,87 @@ pub struct BuildOptions {
     /// Which build (default [`BuildQuality::High`], or what `KDRAY_BUILD_QUALITY` says: see
     /// [`BuildQuality::from_env`]).
     pub quality: BuildQuality,
-    /// Also build the wide BVH ([`crate::wide`]) for single rays (and the rays packets and
-    /// streams trace one by one): fewer, wider steps per ray, for a path tracer's incoherent
-    /// rays, at 10-12 more bytes per triangle and an eighth more build time. Off by default (or
-    /// what `KDRAY_WIDE_BVH=0|1` says, for running a test suite or program with it): single rays
-    /// then walk the kd-tree. Either way every path reports the same hits bit for bit on the
-    /// rays the tests aim (shared vertices and edges, grazing rays); the fuzz target still finds
-    /// rays with components near `f32::MAX` or zero-length intervals on which the two structures
-    /// differ, which is why it is not the default yet.
+    /// Which acceleration structures the build makes (default [`StructureSet::BOTH`], or what
+    /// `KDRAY_STRUCTURES` says: see [`StructureSet::from_env`]).
+    pub structures: StructureSet,
+}
+
+/// Which acceleration structures a scene is built with (`KdrBuildOptions.structures` in C, a
+/// set of `KDR_STRUCTURE_*` bits): at least one. Every path traces a scene with either alone and
+/// reports the same hits; each structure serves the rays it suits best when the scene has both.
+///
+/// ```
+/// use kdray::StructureSet;
+/// assert_eq!(StructureSet::from_bits(3), Some(StructureSet::BOTH));
+/// assert_eq!(StructureSet::from_bits(0), None);
+/// assert_eq!(StructureSet::WIDE_BVH.bits(), 2);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct StructureSet {
+    /// The SAH kd-tree ([`crate::kdtree`]): what 16-ray packets walk (the paper's traversal).
+    pub kd_tree: bool,
+    /// The wide BVH ([`crate::wide`]): what single rays walk, and the rays that packets and
+    /// streams trace one by one: fewer, wider steps per ray for a path tracer's incoherent rays.
     pub wide_bvh: bool,
 }
 
-/// `KDRAY_WIDE_BVH`: unset, empty or `0` = off, `1` = on; another value is an error that
-/// [`Scene::build`] reports.
-fn wide_bvh_from_env() -> Result<bool> {
-    static CHOICE: std::sync::OnceLock<Result<bool>> = std::sync::OnceLock::new();
-    CHOICE
-        .get_or_init(|| {
-            let var = std::env::var("KDRAY_WIDE_BVH").unwrap_or_default();
-            match var.trim() {
-                "" | "0" => Ok(false),
-                "1" => Ok(true),
-                _ => Err(Error::invalid_argument(format!(
-                    "KDRAY_WIDE_BVH={var} is not 0 or 1"
-                ))),
-            }
-        })
-        .clone()
+impl StructureSet {
+    /// Both structures: packets walk the kd-tree, single rays the wide BVH. The default.
+    pub const BOTH: StructureSet = StructureSet {
+        kd_tree: true,
+        wide_bvh: true,
+    };
+    /// The kd-tree alone: single rays walk it too.
+    pub const KD_TREE: StructureSet = StructureSet {
+        kd_tree: true,
+        wide_bvh: false,
+    };
+    /// The wide BVH alone: packets are traced through it lane by lane.
+    pub const WIDE_BVH: StructureSet = StructureSet {
+        kd_tree: false,
+        wide_bvh: true,
+    };
+
+    /// The C bits: `KDR_STRUCTURE_KD_TREE` (1) and `KDR_STRUCTURE_WIDE_BVH` (2).
+    pub const fn bits(self) -> u32 {
+        self.kd_tree as u32 | (self.wide_bvh as u32) << 1
+    }
+
+    /// The set of C bits `x`; `None` for an empty set or an unknown bit.
+    pub fn from_bits(x: u32) -> Option<StructureSet> {
+        let set = StructureSet {
+            kd_tree: x & 1 != 0,
+            wide_bvh: x & 2 != 0,
+        };
+        (x & !3 == 0 && x != 0).then_some(set)
+    }
+
+    /// The default of this process: [`StructureSet::BOTH`], unless the environment variable
+    /// `KDRAY_STRUCTURES` says `both`, `kd` or `wide` (read once; empty counts as unset; for
+    /// running a whole test suite or program with one structure). Another value is an error,
+    /// which [`Scene::build`] reports.
+    pub fn from_env() -> Result<StructureSet> {
+        static CHOICE: std::sync::OnceLock<Result<StructureSet>> = std::sync::OnceLock::new();
+        CHOICE
+            .get_or_init(|| {
+                let var = std::env::var("KDRAY_STRUCTURES").unwrap_or_default();
+                match var.trim().to_ascii_lowercase().as_str() {
+                    "" | "both" => Ok(StructureSet::BOTH),
+                    "kd" => Ok(StructureSet::KD_TREE),
+                    "wide" => Ok(StructureSet::WIDE_BVH),
+                    _ => Err(Error::invalid_argument(format!(
+                        "KDRAY_STRUCTURES={var} is not one of both, kd, wide"
+                    ))),
+                }
+            })
+            .clone()
+    }
+}
+
+impl Default for StructureSet {
+    fn default() -> Self {
+        StructureSet::BOTH
+    }
 }
 
 impl Default for BuildOptions {
@@ -142,7 +198,7 @@ impl Default for BuildOptions {
             threads: 0,
             kd: KdBuildParams::default(),
             quality: BuildQuality::from_env().unwrap_or_default(),
-            wide_bvh: wide_bvh_from_env().unwrap_or_default(),
+            structures: StructureSet::from_env().unwrap_or_default(),
         }
     }
 }
@@ -153,6 +209,11 @@ pub const MAX_BUILD_THREADS: u32 = 1024;
 impl BuildOptions {
     /// Checks every field; the error ([`ErrorKind::InvalidArgument`]) names the one at fault.
     pub fn validate(&self) -> Result<()> {
+        if !(self.structures.kd_tree || self.structures.wide_bvh) {
+            return Err(Error::invalid_argument(
+                "structures is empty: a scene needs the kd-tree, the wide BVH or both",
+            ));
+        }
         if self.threads > MAX_BUILD_THREADS {
             return Err(Error::invalid_argument(format!(
                 "threads {} exceeds the limit {MAX_BUILD_THREADS}",
@@ -233,21 +294,25 @@ pub struct SceneInfo {
     /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
     /// (the vertices, or a vertex and two edges, and the ids) for WATERTIGHT and MOLLER_TRUMBORE.
     pub bytes_triangles: u64,
-    /// Bytes of the nodes: the kd-tree's (8 each) and, with [`BuildOptions::wide_bvh`], the wide
-    /// BVH's (112 each).
+    /// Bytes of the nodes: the kd-tree's (8 each), the wide BVH's (112 each) and the instances'
+    /// hierarchy's, of the structures the scene has.
     pub bytes_nodes: u64,
-    /// Bytes of the leaves' triangle references.
+    /// Bytes of the kd-tree's leaves' triangle references (0 without a kd-tree).
     pub bytes_references: u64,
     /// All memory the scene holds: the above plus its copies of the meshes.
     pub bytes_total: u64,
     /// Wall-clock time of the last build.
     pub build_seconds: f64,
-    /// SAH cost of the tree, in the build's cost units.
+    /// SAH cost of the kd-tree, in the build's cost units (0 without a kd-tree).
     pub sah_cost: f32,
-    /// The build the tree was made with.
+    /// The build the kd-tree was made with.
     pub quality: BuildQuality,
-    /// Whether the scene has the wide BVH for single rays ([`BuildOptions::wide_bvh`]).
-    pub wide_bvh: bool,
+    /// The structures the scene holds ([`BuildOptions::structures`]).
+    pub structures: StructureSet,
+    /// Bytes of the kd-tree: its nodes and references (0 without one).
+    pub bytes_kd_tree: u64,
+    /// Bytes of the wide BVH's nodes (0 without one).
+    pub bytes_wide_bvh: u64,
     /// Instances ([`Scene::add_instance`]); their scenes' memory is not counted here (it is
     /// shared), their records and the hierarchy over them are (in `bytes_nodes`).
     pub instances: u64,
@@ -701,7 +766,8 @@ impl Scene {
         crate::kernels::dispatch::isa()?;
         // So does a KDRAY_BUILD_QUALITY that names no build.
         BuildQuality::from_env()?;
-        wide_bvh_from_env()?;
+        // And a KDRAY_STRUCTURES that names no structure.
+        StructureSet::from_env()?;
         let start = Instant::now();
         // The instanced scenes' current builds, checked before the long part.
         let instances = Instances::build(&self.instances)?;
@@ -1211,7 +1277,7 @@ impl Accel {
     pub(crate) fn context(&self) -> Context<'_> {
         Context {
             meshes: &self.meshes,
-            bounds: self.structures.kd.bounds,
+            bounds: self.structures.bounds,
             axis_aligned_path: self.options.axis_aligned_path,
         }
     }
@@ -1248,34 +1314,29 @@ fn build_accel(
         records::<P>(&meshes, total, &mut info).map(|(r, c)| (r.into(), c))?
     });
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
-    // The two structures are independent builds over the same triangles.
-    let (tree, wide) = rayon::join(
-        || match options.quality {
-            BuildQuality::High => kdtree::build(&corners, &options.kd, progress),
-            BuildQuality::Fast => kdtree::build_fast(&corners, &options.kd, progress),
-        },
-        || {
-            options
-                .wide_bvh
-                .then(|| WideBvh::build(&corners))
-                .transpose()
-        },
-    );
+    let structures = build_structures(
+        &corners,
+        with_prims!(prims, p => p.len()),
+        options,
+        progress,
+    )?;
     drop(corners);
-    let Ordered { structures, order } =
-        Structures::order(tree?, wide?, with_prims!(prims, p => p.len()))?;
+    let Ordered { structures, order } = structures;
     let mut prims = prims;
     with_records!(&mut prims, p => permute(p, &order)?);
     drop(order);
-    let tree = &structures.kd;
-    info.nodes = tree.nodes.len() as u64;
-    info.leaves = tree.leaves;
-    info.references = tree.references;
-    info.max_depth = tree.max_depth;
-    info.sah_cost = tree.sah_cost;
-    info.bytes_references = tree.bytes_references() as u64;
+    if let Some(tree) = &structures.kd {
+        info.nodes = tree.nodes.len() as u64;
+        info.leaves = tree.leaves;
+        info.references = tree.references;
+        info.max_depth = tree.max_depth;
+        info.sah_cost = tree.sah_cost;
+        info.bytes_references = tree.bytes_references() as u64;
+    }
     info.bytes_nodes = structures.bytes_nodes() as u64;
-    info.wide_bvh = options.wide_bvh;
+    info.structures = options.structures;
+    info.bytes_kd_tree = structures.bytes_kd_tree() as u64;
+    info.bytes_wide_bvh = structures.bytes_wide_bvh() as u64;
     let mesh_bytes: usize =
         meshes.iter().map(|m| m.bytes()).sum::<usize>() + std::mem::size_of_val(&meshes[..]);
     info.bytes_total = info.bytes_triangles
@@ -1291,6 +1352,38 @@ fn build_accel(
         info,
         instances: None,
     })
+}
+
+/// The structures `options` asks for over triangles `corners` (`records` of them), in the record
+/// order they pick. The two are independent builds over the same triangles.
+fn build_structures(
+    corners: &[[Vec3; 3]],
+    records: usize,
+    options: &BuildOptions,
+    progress: &Progress,
+) -> Result<Ordered> {
+    let want = options.structures;
+    let (tree, wide) = rayon::join(
+        || {
+            want.kd_tree
+                .then(|| match options.quality {
+                    BuildQuality::High => kdtree::build(corners, &options.kd, progress),
+                    BuildQuality::Fast => kdtree::build_fast(corners, &options.kd, progress),
+                })
+                .transpose()
+        },
+        || want.wide_bvh.then(|| WideBvh::build(corners)).transpose(),
+    );
+    let (tree, wide) = (tree?, wide?);
+    if !want.kd_tree {
+        // The kd build reports the progress; without it the build is done here.
+        progress.report(1.0);
+    }
+    let bounds = corners
+        .par_chunks(4096)
+        .map(|c| c.iter().fold(Aabb::EMPTY, |a, t| a.union(hit_box(t))))
+        .reduce(|| Aabb::EMPTY, Aabb::union);
+    Structures::order(tree, wide, bounds, records)
 }
 
 /// The records of every valid triangle for test `P`, in scene order (mesh, then triangle), with

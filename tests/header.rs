@@ -127,11 +127,13 @@ fn header_has_the_contract_names() {
         "const char *kdr_version_string(void);",
         "const char *kdr_last_error_message(void);",
         "const char *kdr_isa_name(void);",
-        "void kdr_build_options_init(struct KdrBuildOptions *options);",
+        "enum KdrStatus kdr_build_options_init_sized(struct KdrBuildOptions *options, size_t size);",
+        "static inline KdrStatus kdr_build_options_init(KdrBuildOptions *options) {",
         "enum KdrStatus kdr_scene_create(struct KdrScene **out_scene);",
         "void kdr_scene_destroy(struct KdrScene *scene);",
         "enum KdrStatus kdr_scene_build(struct KdrScene *scene, const struct KdrBuildOptions *options);",
-        "enum KdrStatus kdr_scene_get_info(const struct KdrScene *scene, struct KdrSceneInfo *out_info);",
+        "enum KdrStatus kdr_scene_get_info_sized(const struct KdrScene *scene,",
+        "static inline KdrStatus kdr_scene_get_info(const KdrScene *scene, KdrSceneInfo *out_info) {",
     ] {
         assert!(h.contains(name), "include/kdray.h lacks `{name}`");
     }

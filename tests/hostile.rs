@@ -12,7 +12,9 @@ use common::brute::{brute_force_in, key};
 use common::*;
 use kdray::kdtree::DEFAULT_REFERENCE_BUDGET;
 use kdray::reference::{all_hits, plane_hit};
-use kdray::{BuildOptions, BuildQuality, Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene};
+use kdray::{
+    BuildOptions, BuildQuality, Hit, HitPacket16, Mesh, Ray, RayPacket16, Scene, StructureSet,
+};
 
 /// One convex `n`-gon in the plane z = 0, triangulated as an OBJ loader does: a fan from its
 /// first vertex, `n - 2` slivers sharing that vertex and crossing the whole disc.
@@ -77,8 +79,8 @@ pub fn huge_over_tiny(huge: usize, tiny: usize, rng: &mut Rng) -> Vec<Mesh> {
 
 /// Bytes of the whole scene per triangle at most (`SceneInfo::bytes_total`; the meshes here are
 /// separate triangles or fans: 48 bytes of record and 24 to 48 of mesh copy per triangle), with
-/// the kd-tree alone (`wide_bvh: false`, the default) and with the wide BVH beside it (its nodes
-/// cost 1-12 more; measured at most 153, on the needles).
+/// the kd-tree alone and with the wide BVH (beside it, the default, its nodes cost 1-12 more;
+/// measured at most 153, on the needles).
 const MAX_BYTES_PER_TRIANGLE: f64 = 150.0;
 const MAX_BYTES_PER_TRIANGLE_WIDE: f64 = 160.0;
 
@@ -169,18 +171,18 @@ fn run(name: &str, meshes: Vec<Mesh>, focus: [f32; 3], n_rays: usize, seed: u64)
         scene.add_mesh(m).unwrap();
     }
     for quality in [BuildQuality::High, BuildQuality::Fast] {
-        for wide_bvh in [false, true] {
+        for structures in [
+            StructureSet::KD_TREE,
+            StructureSet::BOTH,
+            StructureSet::WIDE_BVH,
+        ] {
             let opts = BuildOptions {
                 quality,
-                wide_bvh,
+                structures,
                 ..Default::default()
             };
             scene.build(&opts).unwrap();
-            let with = if wide_bvh {
-                "wide BVH"
-            } else {
-                "kd-tree alone"
-            };
+            let with = format!("{structures:?}");
             check_scene(
                 &format!("{name}, {}, {with}", quality.name()),
                 &scene,
@@ -207,7 +209,7 @@ fn check_scene(name: &str, scene: &Scene, rays: &[Ray]) {
         refs <= DEFAULT_REFERENCE_BUDGET as f64,
         "{name}: {refs} references per triangle"
     );
-    let most = if info.wide_bvh {
+    let most = if info.structures.wide_bvh {
         MAX_BYTES_PER_TRIANGLE_WIDE
     } else {
         MAX_BYTES_PER_TRIANGLE

@@ -1,15 +1,24 @@
-//! The wide BVH for single rays (`BuildOptions::wide_bvh`): its walk never loses a hit the kernel
-//! reports. For every ray aimed at a vertex, an edge midpoint or a centroid of every triangle
-//! (plus axis-parallel, grazing and random rays), `intersect1` returns exactly what testing every
-//! triangle with the same kernel returns, and `occluded1` agrees; so do packets and streams,
-//! which walk the kd-tree: every path reports the same hits bit for bit with it too.
+//! The wide BVH for single rays (`BuildOptions::structures`): its walk never loses a hit the
+//! kernel reports. For every ray aimed at a vertex, an edge midpoint or a centroid of every
+//! triangle (plus axis-parallel, grazing and random rays), `intersect1` returns exactly what
+//! testing every triangle with the same kernel returns, and `occluded1` agrees; so do packets and
+//! streams, which walk the kd-tree beside it, or the wide BVH lane by lane where the scene has it
+//! alone: every path reports the same hits bit for bit with either.
 
 mod common;
 use common::brute::{brute_force, key};
 use common::*;
-use kdray::{BuildOptions, BuildQuality, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene};
+use kdray::{
+    BuildOptions, BuildQuality, HitPacket16, Intersector, Mesh, Ray, RayPacket16, Scene,
+    StructureSet,
+};
 
-fn build_wide(meshes: &[Mesh], intersector: Intersector, quality: BuildQuality) -> Scene {
+fn build_wide(
+    meshes: &[Mesh],
+    intersector: Intersector,
+    quality: BuildQuality,
+    structures: StructureSet,
+) -> Scene {
     let mut s = Scene::new();
     for m in meshes {
         s.add_mesh(m.clone()).unwrap();
@@ -17,11 +26,14 @@ fn build_wide(meshes: &[Mesh], intersector: Intersector, quality: BuildQuality) 
     s.build(&BuildOptions {
         intersector,
         quality,
-        wide_bvh: true,
+        structures,
         ..BuildOptions::default()
     })
     .unwrap();
-    assert!(s.info().unwrap().wide_bvh);
+    let info = s.info().unwrap();
+    assert_eq!(info.structures, structures);
+    assert_eq!(info.bytes_kd_tree > 0, structures.kd_tree);
+    assert!(info.bytes_wide_bvh > 0);
     s
 }
 
@@ -100,15 +112,17 @@ fn check(scene: &Scene, rays: &[Ray]) -> usize {
 }
 
 fn check_all(name: &str, meshes: &[Mesh], rays: &[Ray]) {
-    for quality in [BuildQuality::High, BuildQuality::Fast] {
-        for k in Intersector::ALL {
-            let scene = build_wide(meshes, k, quality);
-            let hits = check(&scene, rays);
-            eprintln!(
-                "{name}, {k:?}, {quality:?}: {hits} of {} rays hit",
-                rays.len()
-            );
-            assert!(hits > rays.len() / 4, "{name}: only {hits} hits");
+    for structures in [StructureSet::BOTH, StructureSet::WIDE_BVH] {
+        for quality in [BuildQuality::High, BuildQuality::Fast] {
+            for k in Intersector::ALL {
+                let scene = build_wide(meshes, k, quality, structures);
+                let hits = check(&scene, rays);
+                eprintln!(
+                    "{name}, {k:?}, {quality:?}, {structures:?}: {hits} of {} rays hit",
+                    rays.len()
+                );
+                assert!(hits > rays.len() / 4, "{name}: only {hits} hits");
+            }
         }
     }
 }
@@ -158,50 +172,57 @@ fn bunny_vertices_and_edges() {
     let (lo, hi) = bounds(&meshes[0]);
     let rays = aimed_rays(&meshes, 400, lo[0] - 0.05, hi[0] + 0.05, &mut Rng::new(44));
     for k in [Intersector::TriaccelPluecker, Intersector::Watertight] {
-        let scene = build_wide(&meshes, k, BuildQuality::High);
+        let scene = build_wide(&meshes, k, BuildQuality::High, StructureSet::BOTH);
         let hits = check(&scene, &rays);
         eprintln!("bunny, {k:?}: {hits} of {} rays hit", rays.len());
     }
 }
 
-/// `KDRAY_WIDE_BVH` sets the default of `BuildOptions::wide_bvh` (and so what C callers get from
-/// `kdr_build_options_init`), read once per process: checked in child processes of this test.
+/// `KDRAY_STRUCTURES` sets the default of `BuildOptions::structures` (and so what C callers get
+/// from `kdr_build_options_init`), read once per process: checked in child processes of this test.
 #[test]
-fn the_environment_switches_it_on_and_a_bad_value_fails_the_build() {
-    if std::env::var_os("KDRAY_WIDE_BVH_CHILD").is_some() {
+fn the_environment_chooses_the_structures_and_a_bad_value_fails_the_build() {
+    if std::env::var_os("KDRAY_STRUCTURES_CHILD").is_some() {
         let mut s = Scene::new();
         s.add_mesh(grid(4, 2, 0.0, 1.0)).unwrap();
         match s.build(&BuildOptions::default()) {
-            Ok(()) => println!("child: wide_bvh={}", s.info().unwrap().wide_bvh),
+            Ok(()) => println!("child: {:?}", s.info().unwrap().structures),
             Err(e) => println!("child: {:?} {}", e.kind(), e.message()),
         }
         return;
     }
+    let both = format!("child: {:?}", StructureSet::BOTH);
+    let kd = format!("child: {:?}", StructureSet::KD_TREE);
+    let wide = format!("child: {:?}", StructureSet::WIDE_BVH);
     for (value, want) in [
-        (None, "child: wide_bvh=false"),
-        (Some("1"), "child: wide_bvh=true"),
-        (Some("0"), "child: wide_bvh=false"),
-        (Some(""), "child: wide_bvh=false"),
+        (None, both.as_str()),
+        (Some(""), &both),
+        (Some("both"), &both),
+        (Some("kd"), &kd),
+        (Some("WIDE"), &wide),
         (
             Some("yes"),
-            "child: InvalidArgument KDRAY_WIDE_BVH=yes is not 0 or 1",
+            "child: InvalidArgument KDRAY_STRUCTURES=yes is not one of both, kd, wide",
         ),
     ] {
         let mut child = std::process::Command::new(std::env::current_exe().unwrap());
         child
             .args([
                 "--exact",
-                "the_environment_switches_it_on_and_a_bad_value_fails_the_build",
+                "the_environment_chooses_the_structures_and_a_bad_value_fails_the_build",
                 "--nocapture",
                 "--test-threads=1",
             ])
-            .env("KDRAY_WIDE_BVH_CHILD", "1");
+            .env("KDRAY_STRUCTURES_CHILD", "1");
         match value {
-            Some(v) => child.env("KDRAY_WIDE_BVH", v),
-            None => child.env_remove("KDRAY_WIDE_BVH"),
+            Some(v) => child.env("KDRAY_STRUCTURES", v),
+            None => child.env_remove("KDRAY_STRUCTURES"),
         };
         let out = child.output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(stdout.contains(want), "KDRAY_WIDE_BVH={value:?}: {stdout}");
+        assert!(
+            stdout.contains(want),
+            "KDRAY_STRUCTURES={value:?}: {stdout}"
+        );
     }
 }

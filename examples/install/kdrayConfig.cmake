@@ -1,7 +1,7 @@
 # find_package(kdray) for an installed kdray (examples/install.sh or cargo cinstall).
 #
 # Imported targets, each defined when its library is installed:
-#   kdray::kdray         the shared library, libkdray.so (SONAME libkdray.so.0.2 for 0.2.x)
+#   kdray::kdray         the shared library, libkdray.so (SONAME libkdray.so.0.3 for 0.3.x)
 #   kdray::kdray_static  the static library, libkdray.a, with the system libraries it needs
 #                        (the threads library, libdl, libm, and on Linux librt, libutil, libgcc_s)
 # Both carry the include directory of kdray.h. Also set: kdray_INCLUDE_DIR, kdray_VERSION (from

@@ -1,7 +1,7 @@
 # The version find_package(kdray [VERSION]) compares against; tests/linking.rs checks that it is
 # Cargo.toml's. Compatible: the same major version, and before 1.0 the same minor one (as the
 # SONAME, libkdray.so.0.MINOR, says), not older than the version asked for.
-set(PACKAGE_VERSION "0.2.0")
+set(PACKAGE_VERSION "0.3.0")
 
 set(PACKAGE_VERSION_COMPATIBLE FALSE)
 set(PACKAGE_VERSION_EXACT FALSE)

@@ -5,7 +5,7 @@ use super::{KdrBuildOptions, KdrBuildQuality, KdrScene, KdrSceneInfo, KdrStatus,
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Mesh;
 use crate::ray::{Candidate, Hit, HitPacket16, Ray, RayPacket16, TraceArgs};
-use crate::scene::{BuildOptions, BuildQuality, Intersector, Scene};
+use crate::scene::{BuildOptions, BuildQuality, Intersector, Scene, StructureSet};
 use std::ffi::{CStr, CString, c_char, c_void};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,8 +20,7 @@ pub extern "C" fn kdr_version_string() -> *const c_char {
 /// The message of the last failed `KdrStatus`-returning call on this thread, naming the argument
 /// or element at fault and prefixed with the function's name; "" if that call succeeded. Valid
 /// until the next `KdrStatus`-returning kdray call on this thread. Calls that return no status
-/// (this one, `kdr_version_string`, `kdr_isa_name`, `kdr_build_options_init`,
-/// `kdr_scene_destroy`) leave it as it is. Never NULL.
+/// (this one, `kdr_version_string`, `kdr_isa_name`, `kdr_scene_destroy`) leave it as it is. Never NULL.
 #[unsafe(no_mangle)]
 pub extern "C" fn kdr_last_error_message() -> *const c_char {
     last_error_ptr()
@@ -35,21 +34,27 @@ pub extern "C" fn kdr_isa_name() -> *const c_char {
         .as_ptr()
 }
 
-/// Fills `*options` with the library's defaults (the values documented on each field).
-/// `options == NULL` is ignored. The environment variable `KDRAY_WIDE_BVH=1` (not a field: it
-/// would change the struct's size) makes every build also build the wide BVH that single rays
-/// then walk, for incoherent rays (see the contract, `docs/c-api.md`).
+/// Fills the `size` bytes at `options` with the library's defaults (the values documented on
+/// each field), `options->size` with `size`, and bytes past the fields this library knows with
+/// zeros. Called as `kdr_build_options_init(options)`, the header's inline form, which passes
+/// `sizeof(KdrBuildOptions)`: the size of the caller's struct, whichever header it was compiled
+/// against. A `size` below 56 (the v3 layout), above 1024 or not a multiple of 8 is
+/// `KDR_ERROR_INVALID_ARGUMENT`, and NULL `options` is `KDR_ERROR_NULL_POINTER`; both write
+/// nothing.
 ///
 /// # Safety
-/// `options` is NULL or points to writable memory for one `KdrBuildOptions`.
+/// `options` is NULL or points to `size` writable bytes.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
-    entry_void("kdr_build_options_init", || {
-        if options.is_null() {
-            return Ok(());
-        }
+pub unsafe extern "C" fn kdr_build_options_init_sized(
+    options: *mut KdrBuildOptions,
+    size: usize,
+) -> KdrStatus {
+    entry("kdr_build_options_init_sized", || {
+        non_null(options, "options")?;
+        let size = extensible_size(size, OPTIONS_SIZE_V3, "size")?;
         let d = BuildOptions::default();
         let init = KdrBuildOptions {
+            size: size as u32,
             intersector: d.intersector.into(),
             axis_aligned_path: d.axis_aligned_path as u32,
             threads: d.threads,
@@ -61,14 +66,65 @@ pub unsafe extern "C" fn kdr_build_options_init(options: *mut KdrBuildOptions) {
                 BuildQuality::High => KdrBuildQuality::KDR_BUILD_QUALITY_HIGH,
                 BuildQuality::Fast => KdrBuildQuality::KDR_BUILD_QUALITY_FAST,
             },
+            structures: d.structures.bits(),
             progress: None,
             progress_user: std::ptr::null_mut(),
         };
-        // SAFETY: non-null, and writable for one struct by the caller's contract; C does not
-        // promise Rust's alignment for it, hence unaligned.
-        unsafe { options.write_unaligned(init) };
+        // SAFETY: non-null, and `size` bytes writable by the caller's contract.
+        unsafe { write_extensible(options, size, &init) };
         Ok(())
     })
+}
+
+/// What the header's `kdr_build_options_init` is, for Rust callers of this module.
+///
+/// # Safety
+/// As [`kdr_build_options_init_sized`] with `size_of::<KdrBuildOptions>()`.
+pub unsafe fn kdr_build_options_init(options: *mut KdrBuildOptions) -> KdrStatus {
+    // SAFETY: the caller's contract.
+    unsafe { kdr_build_options_init_sized(options, std::mem::size_of::<KdrBuildOptions>()) }
+}
+
+/// The smallest layouts of the extensible structs: their sizes in contract v3, the first with a
+/// `size` field. Later layouts only grow.
+const OPTIONS_SIZE_V3: usize = 56;
+const INFO_SIZE_V3: usize = 136;
+const _: () = assert!(std::mem::size_of::<KdrBuildOptions>() == OPTIONS_SIZE_V3);
+const _: () = assert!(std::mem::size_of::<KdrSceneInfo>() == INFO_SIZE_V3);
+
+/// The largest `size` an extensible struct may claim: bounds what a garbage size (an options
+/// struct never initialised) makes the library read.
+const EXTENSIBLE_SIZE_MAX: usize = 1024;
+
+/// `size` checked as the size of a caller's extensible struct whose first layout is `v3` bytes.
+fn extensible_size(size: usize, v3: usize, name: &str) -> Result<usize> {
+    if size < v3 || size > EXTENSIBLE_SIZE_MAX || !size.is_multiple_of(8) {
+        return Err(Error::invalid_argument(format!(
+            "{name} {size} is not the size of a struct of contract v3 or later (a multiple of \
+             8 from {v3} to {EXTENSIBLE_SIZE_MAX}); the header's kdr_build_options_init and \
+             kdr_scene_get_info pass sizeof"
+        )));
+    }
+    Ok(size)
+}
+
+/// Writes `value` over the first bytes of the caller's `size`-byte struct at `dst` and zeros
+/// the bytes past it (the fields of later layouts this library does not know).
+///
+/// # Safety
+/// `dst` is non-null and writable for `size` bytes.
+unsafe fn write_extensible<T: Copy>(dst: *mut T, size: usize, value: &T) {
+    let ours = std::mem::size_of::<T>();
+    let dst = dst.cast::<u8>();
+    // SAFETY: `size` writable bytes at `dst` by the caller's contract; `value` is `ours` bytes
+    // and the copy takes at most `size` of them; the two cannot overlap (`value` is the
+    // library's).
+    unsafe {
+        std::ptr::copy_nonoverlapping((value as *const T).cast::<u8>(), dst, ours.min(size));
+        if size > ours {
+            std::ptr::write_bytes(dst.add(ours), 0, size - ours);
+        }
+    }
 }
 
 /// Creates an empty scene into `*out_scene`. Free it with `kdr_scene_destroy`.
@@ -311,6 +367,12 @@ fn build_options(raw: &RawBuildOptions) -> Result<BuildOptions> {
             raw.quality
         ))
     })?;
+    let structures = StructureSet::from_bits(raw.structures).ok_or_else(|| {
+        Error::invalid_argument(format!(
+            "options->structures {:#x} is not a non-empty set of KDR_STRUCTURE_* bits",
+            raw.structures
+        ))
+    })?;
     let defaults = BuildOptions::default();
     let mut kd = defaults.kd;
     kd.traversal_cost = raw.traversal_cost;
@@ -326,13 +388,38 @@ fn build_options(raw: &RawBuildOptions) -> Result<BuildOptions> {
         threads: raw.threads,
         kd,
         quality,
-        // Not in the v1 struct (a field would change its size): the environment's choice.
-        wide_bvh: defaults.wide_bvh,
+        structures,
     };
     options
         .validate()
         .map_err(|e| Error::new(e.kind(), format!("options->{}", e.message())))?;
     Ok(options)
+}
+
+/// The caller's options as this library's layout: its first `size` bytes (checked), which must
+/// be zero past the fields this library knows.
+///
+/// # Safety
+/// `options` is non-null and readable for 4 bytes, and for `size` bytes if that is a valid size.
+unsafe fn read_options(options: *const KdrBuildOptions) -> Result<RawBuildOptions> {
+    // SAFETY: 4 readable bytes by the caller's contract; `size` is first in every layout.
+    let size = unsafe { options.cast::<u32>().read_unaligned() } as usize;
+    let size = extensible_size(size, OPTIONS_SIZE_V3, "options->size")?;
+    let bytes = options.cast::<u8>();
+    let ours = std::mem::size_of::<RawBuildOptions>();
+    for at in ours..size {
+        // SAFETY: `size` readable bytes by the caller's contract.
+        if unsafe { bytes.add(at).read() } != 0 {
+            return Err(Error::invalid_argument(format!(
+                "options->size {size}: byte {at} is set, past the {ours} bytes of the fields \
+                 this library (contract v{}) knows; a newer header's option it cannot honour",
+                super::KDR_CONTRACT_VERSION
+            )));
+        }
+    }
+    // SAFETY: `size >= ours` readable bytes; read as `RawBuildOptions` (same layout as
+    // `KdrBuildOptions`, asserted in mod.rs) so that any enum bits are a valid value.
+    Ok(unsafe { options.cast::<RawBuildOptions>().read_unaligned() })
 }
 
 /// Clears the "being built" flag however the build ends.
@@ -364,9 +451,8 @@ pub unsafe extern "C" fn kdr_scene_build(
         let (opts, progress, user) = if options.is_null() {
             (BuildOptions::default(), None, std::ptr::null_mut())
         } else {
-            // SAFETY: readable by the caller's contract; read as `RawBuildOptions` (same layout,
-            // asserted in mod.rs) so that any `intersector` bits are a valid value.
-            let raw = unsafe { options.cast::<RawBuildOptions>().read_unaligned() };
+            // SAFETY: readable for its `size` by the caller's contract.
+            let raw = unsafe { read_options(options) }?;
             (build_options(&raw)?, raw.progress, raw.progress_user)
         };
         building.store(true, Ordering::Release);
@@ -381,24 +467,39 @@ pub unsafe extern "C" fn kdr_scene_build(
     })
 }
 
-/// Figures of the built scene into `*out_info`. An unbuilt scene is `KDR_ERROR_INVALID_STATE`.
+/// Figures of the built scene into the `size` bytes at `out_info`, its `size` set to the bytes
+/// filled in and bytes past the fields this library knows zeroed. Called as
+/// `kdr_scene_get_info(scene, out_info)`, the header's inline form, which passes
+/// `sizeof(KdrSceneInfo)`. A `size` below 136 (the v3 layout), above 1024 or not a multiple of 8
+/// is `KDR_ERROR_INVALID_ARGUMENT`; an unbuilt scene is `KDR_ERROR_INVALID_STATE`.
 ///
 /// # Safety
-/// `scene` is NULL or live; `out_info` is NULL or writable for one `KdrSceneInfo`.
+/// `scene` is NULL or live; `out_info` is NULL or writable for `size` bytes.
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn kdr_scene_get_info(
+pub unsafe extern "C" fn kdr_scene_get_info_sized(
     scene: *const KdrScene,
     out_info: *mut KdrSceneInfo,
+    size: usize,
 ) -> KdrStatus {
-    entry("kdr_scene_get_info", || {
+    entry("kdr_scene_get_info_sized", || {
         // SAFETY: the caller's contract on `scene`.
         let s = unsafe { scene_ref(scene) }?;
         non_null(out_info, "out_info")?;
+        let size = extensible_size(size, INFO_SIZE_V3, "size")?;
         let info = KdrSceneInfo::from(s.info()?);
-        // SAFETY: non-null, writable by the caller's contract.
-        unsafe { out_info.write_unaligned(info) };
+        // SAFETY: non-null, `size` bytes writable by the caller's contract.
+        unsafe { write_extensible(out_info, size, &info) };
         Ok(())
     })
+}
+
+/// What the header's `kdr_scene_get_info` is, for Rust callers of this module.
+///
+/// # Safety
+/// As [`kdr_scene_get_info_sized`] with `size_of::<KdrSceneInfo>()`.
+pub unsafe fn kdr_scene_get_info(scene: *const KdrScene, out_info: *mut KdrSceneInfo) -> KdrStatus {
+    // SAFETY: the caller's contract.
+    unsafe { kdr_scene_get_info_sized(scene, out_info, std::mem::size_of::<KdrSceneInfo>()) }
 }
 
 /// Adds an instance of the built scene `child` under the affine transform `xfm` (an addition of

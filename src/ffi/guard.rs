@@ -125,7 +125,7 @@ pub(super) fn entry(function: &str, body: impl FnOnce() -> Result<()>) -> KdrSta
     }
 }
 
-/// For the entry points without a status (`kdr_scene_destroy`, `kdr_build_options_init`): an
+/// For the entry points without a status (`kdr_scene_destroy`): an
 /// error or a panic is recorded as the message (there is no status to return, and a panic must
 /// not unwind into C); success leaves the message alone.
 pub(super) fn entry_void(function: &str, body: impl FnOnce() -> Result<()>) {

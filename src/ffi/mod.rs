@@ -1,4 +1,4 @@
-//! The C ABI, contract v1 (`docs/c-api.md`): a thin shell over the safe API in
+//! The C ABI, contract v3 (`docs/c-api.md`): a thin shell over the safe API in
 //! [`crate::scene`]. `include/kdray.h` is generated from this module (and the ray/hit types of
 //! [`crate::ray`], which are shared with the safe API as they are) by cbindgen; `tests/header.rs`
 //! keeps the committed header in step with it.
@@ -17,14 +17,22 @@ use std::ffi::c_void;
 /// Version of the library (and of this header): major part.
 pub const KDR_VERSION_MAJOR: u32 = 0;
 /// Version of the library (and of this header): minor part.
-pub const KDR_VERSION_MINOR: u32 = 2;
+pub const KDR_VERSION_MINOR: u32 = 3;
 /// Version of the library (and of this header): patch part.
 pub const KDR_VERSION_PATCH: u32 = 0;
 
-/// The version of the C contract this header implements: 2 is contract v1 with the additions
-/// `docs/c-api.md` lists, and `KdrHit` / `KdrHitPacket16` grown by `inst_id` (for instances),
-/// which changed their size: code compiled against a v1 header must be recompiled.
-pub const KDR_CONTRACT_VERSION: u32 = 2;
+/// The version of the C contract this header implements: 3 is contract v1 with the additions
+/// `docs/c-api.md` lists; `KdrHit` / `KdrHitPacket16` grew by `inst_id` in v2, and in v3
+/// `KdrBuildOptions` and `KdrSceneInfo` start with a `size` field, so that from v3 on they grow
+/// at the end without breaking code compiled against an older header. Code compiled against a
+/// v1 or v2 header must be recompiled.
+pub const KDR_CONTRACT_VERSION: u32 = 3;
+
+/// `KdrBuildOptions.structures` bit: the SAH kd-tree, which 16-ray packets walk.
+pub const KDR_STRUCTURE_KD_TREE: u32 = 1u32;
+/// `KdrBuildOptions.structures` bit: the wide BVH, which single rays walk (and the rays packets
+/// and streams trace one by one).
+pub const KDR_STRUCTURE_WIDE_BVH: u32 = 2u32;
 
 /// `geom_id` / `prim_id` of a miss.
 pub const KDR_INVALID_ID: u32 = 0xFFFF_FFFFu32;
@@ -45,6 +53,9 @@ const _: () = assert!(KDR_INVALID_ID == crate::ray::INVALID_ID);
 const _: () = assert!(KDR_TRACE_DEFAULT == crate::ray::flags::DEFAULT);
 const _: () = assert!(KDR_TRACE_NO_MAILBOX == crate::ray::flags::NO_MAILBOX);
 const _: () = assert!(KDR_TRACE_MAILBOX == crate::ray::flags::MAILBOX);
+const _: () = assert!(KDR_STRUCTURE_KD_TREE == crate::scene::StructureSet::KD_TREE.bits());
+const _: () = assert!(KDR_STRUCTURE_WIDE_BVH == crate::scene::StructureSet::WIDE_BVH.bits());
+
 // The sizes the C tests check (`c_tests/test_api.c`): no padding in either.
 const _: () = assert!(std::mem::size_of::<crate::ray::TraceArgs>() == 8);
 const _: () = assert!(std::mem::size_of::<crate::ray::Candidate>() == 56);
@@ -141,9 +152,17 @@ pub enum KdrBuildQuality {
 const _: () = assert!(std::mem::size_of::<KdrBuildQuality>() == 4);
 
 /// How to build a scene. Fill with `kdr_build_options_init`, then change what you need.
+///
+/// Extensible (contract v3): later versions add fields at the end only, and `size` says which
+/// layout a caller has. `kdr_scene_build` reads the first `size` bytes; fields past them take
+/// their defaults, and bytes past the fields this library knows must be zero (a caller compiled
+/// against a newer header asking for something this library cannot do is refused, not ignored).
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct KdrBuildOptions {
+    /// `sizeof(KdrBuildOptions)` as the caller's header declares it: set by
+    /// `kdr_build_options_init`; at least 56 (the v3 layout), a multiple of 8, at most 1024.
+    pub size: u32,
     /// The ray/triangle test (default `KDR_INTERSECTOR_TRIACCEL_PLUECKER`).
     pub intersector: KdrIntersector,
     /// 1 = special-case axis-aligned triangles (default), 0 = off; other values are rejected.
@@ -160,8 +179,15 @@ pub struct KdrBuildOptions {
     /// A node with more triangles than this is split even where the cost model would stop;
     /// 0 = library default (which `kdr_build_options_init` fills in).
     pub max_leaf_size: u32,
-    /// Which build (an addition; default `KDR_BUILD_QUALITY_HIGH`, see `KdrBuildQuality`).
+    /// Which kd-tree build (an addition; default `KDR_BUILD_QUALITY_HIGH`, see
+    /// `KdrBuildQuality`).
     pub quality: KdrBuildQuality,
+    /// Which structures to build (contract v3): `KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH`
+    /// (the default: packets walk the kd-tree, single rays the wide BVH), or either alone, to
+    /// save its memory and build time. Every trace call serves a scene of either structure with
+    /// the same hits: without the wide BVH single rays walk the kd-tree; without the kd-tree
+    /// packets are traced lane by lane through the wide BVH. 0 or another bit is rejected.
+    pub structures: u32,
     /// May be NULL. Called during `kdr_scene_build` from the thread that called it, with a
     /// fraction that only grows and ends at exactly 1.
     pub progress: Option<unsafe extern "C" fn(user: *mut c_void, fraction: f32)>,
@@ -169,46 +195,55 @@ pub struct KdrBuildOptions {
     pub progress_user: *mut c_void,
 }
 
-/// Figures of a built scene (`kdr_scene_get_info`).
+/// Figures of a built scene (`kdr_scene_get_info`). Extensible as `KdrBuildOptions` is: later
+/// versions add fields at the end, and `kdr_scene_get_info` fills as many bytes as the caller's
+/// header declares (zeroing any it does not know), setting `size` to the bytes it filled in.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct KdrSceneInfo {
+    /// Bytes of this struct the library filled in (contract v3).
+    pub size: u32,
+    /// The structures the scene holds: `KDR_STRUCTURE_*` bits (contract v3).
+    pub structures: u32,
     /// Triangles as added, including invalid ones.
     pub triangles: u64,
     /// Degenerate or non-finite triangles: kept in the id space, never hit.
     pub invalid_triangles: u64,
     /// Triangles in a plane normal to an axis (the kernel's cheaper path).
     pub axis_aligned_triangles: u64,
-    /// kd-tree nodes, inner and leaves.
+    /// kd-tree nodes, inner and leaves (0 without a kd-tree).
     pub nodes: u64,
     /// kd-tree leaves.
     pub leaves: u64,
-    /// Triangle slots in leaves (a triangle straddling a split counts once per leaf).
+    /// Triangle slots in kd-tree leaves (a triangle straddling a split counts once per leaf).
     pub references: u64,
-    /// Depth of the deepest leaf.
+    /// Depth of the deepest kd-tree leaf.
     pub max_depth: u32,
     /// The `KdrIntersector` the scene was built for.
     pub intersector: u32,
     /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
     /// for WATERTIGHT and MOLLER_TRUMBORE.
     pub bytes_triangles: u64,
-    /// Bytes of the nodes: the kd-tree's, and the wide BVH's where the scene has one
-    /// (`KDRAY_WIDE_BVH=1`).
+    /// Bytes of the nodes: the kd-tree's, the wide BVH's and the instances' hierarchy's.
     pub bytes_nodes: u64,
-    /// Bytes of the leaves' triangle references.
+    /// Bytes of the kd-tree leaves' triangle references.
     pub bytes_references: u64,
     /// All memory the scene holds: the above plus its copies of the meshes.
     pub bytes_total: u64,
     /// Wall-clock time of the last `kdr_scene_build`.
     pub build_seconds: f64,
-    /// SAH cost of the tree.
+    /// SAH cost of the kd-tree (0 without one).
     pub sah_cost: f32,
-    /// The `KdrBuildQuality` the tree was built with (an addition).
+    /// The `KdrBuildQuality` the kd-tree was built with (an addition).
     pub quality: u32,
     /// Instances (`kdr_scene_add_instance`, an addition of contract v2); the instanced scenes'
     /// memory is not counted in this scene's bytes (it is shared), the instances' records and
     /// the hierarchy over them are (in `bytes_nodes`).
     pub instances: u64,
+    /// Bytes of the kd-tree: its nodes and references (contract v3; 0 without one).
+    pub bytes_kd_tree: u64,
+    /// Bytes of the wide BVH's nodes (contract v3; 0 without one).
+    pub bytes_wide_bvh: u64,
 }
 
 impl From<crate::scene::SceneInfo> for KdrSceneInfo {
@@ -231,12 +266,14 @@ impl From<crate::scene::SceneInfo> for KdrSceneInfo {
             build_seconds,
             sah_cost,
             quality,
-            // No C field: one would change the size of the v1 struct. C learns it from the
-            // environment it set (`KDRAY_WIDE_BVH`), and `bytes_nodes` counts its nodes.
-            wide_bvh: _,
+            structures,
+            bytes_kd_tree,
+            bytes_wide_bvh,
             instances,
         } = i;
         KdrSceneInfo {
+            size: std::mem::size_of::<KdrSceneInfo>() as u32,
+            structures: structures.bits(),
             triangles,
             invalid_triangles,
             axis_aligned_triangles,
@@ -253,6 +290,8 @@ impl From<crate::scene::SceneInfo> for KdrSceneInfo {
             sah_cost,
             quality: quality as u32,
             instances,
+            bytes_kd_tree,
+            bytes_wide_bvh,
         }
     }
 }
@@ -275,11 +314,12 @@ const _: fn() = || {
     shareable::<KdrScene>();
 };
 
-/// `KdrBuildOptions` as its bytes may be: `intersector` as a plain integer, so that a value
-/// outside the enum never becomes a Rust enum (which would be undefined behaviour).
+/// `KdrBuildOptions` as its bytes may be: `intersector` and `quality` as plain integers, so that
+/// a value outside the enum never becomes a Rust enum (which would be undefined behaviour).
 #[repr(C)]
 #[derive(Clone, Copy)]
 struct RawBuildOptions {
+    size: u32,
     intersector: u32,
     axis_aligned_path: u32,
     threads: u32,
@@ -288,6 +328,7 @@ struct RawBuildOptions {
     max_depth: u32,
     max_leaf_size: u32,
     quality: u32,
+    structures: u32,
     progress: Option<unsafe extern "C" fn(user: *mut c_void, fraction: f32)>,
     progress_user: *mut c_void,
 }
@@ -296,16 +337,15 @@ const _: () = {
     use std::mem::{align_of, offset_of, size_of};
     assert!(size_of::<RawBuildOptions>() == size_of::<KdrBuildOptions>());
     assert!(align_of::<RawBuildOptions>() == align_of::<KdrBuildOptions>());
-    assert!(
-        offset_of!(RawBuildOptions, max_leaf_size) == offset_of!(KdrBuildOptions, max_leaf_size)
-    );
+    assert!(offset_of!(RawBuildOptions, intersector) == offset_of!(KdrBuildOptions, intersector));
     assert!(offset_of!(RawBuildOptions, quality) == offset_of!(KdrBuildOptions, quality));
-    // `quality` took the padding before the pointers: the struct kept its size and offsets.
-    assert!(offset_of!(KdrBuildOptions, progress) == 32);
+    assert!(offset_of!(RawBuildOptions, structures) == offset_of!(KdrBuildOptions, structures));
     assert!(offset_of!(RawBuildOptions, progress) == offset_of!(KdrBuildOptions, progress));
     assert!(
         offset_of!(RawBuildOptions, progress_user) == offset_of!(KdrBuildOptions, progress_user)
     );
+    // `size` first in both extensible structs, where every later layout keeps it.
+    assert!(offset_of!(KdrBuildOptions, size) == 0 && offset_of!(KdrSceneInfo, size) == 0);
     // The ray and hit types are passed through as the safe API's, without copying: their C
     // layouts are fixed here.
     assert!(size_of::<Ray>() == 32 && align_of::<Ray>() == 4);

@@ -1,5 +1,6 @@
-//! Traversal: single rays (through the kd-tree, or the wide BVH when the scene has one), 16-ray
-//! packets (the kd-tree), and streams that gather rays into packets.
+//! Traversal: single rays (through the wide BVH, or the kd-tree when the scene has no wide BVH),
+//! 16-ray packets (the kd-tree, or lane by lane as single rays without one), and streams that
+//! gather rays into packets.
 
 pub mod hooks;
 pub mod packet;
@@ -18,7 +19,7 @@ use stats as counters;
 pub type KernelHit = (f32, f32, f32, u32);
 
 /// One ray through the structure the scene has for single rays: its wide BVH when it was built
-/// with one ([`crate::BuildOptions::wide_bvh`]), else the kd-tree. With `ANY`, the first hit found.
+/// with one ([`crate::BuildOptions::structures`]), else the kd-tree. With `ANY`, the first hit found.
 /// `hooks` are asked before each hit is taken, the ray numbered lane 0 of their block.
 #[inline]
 pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
@@ -28,9 +29,10 @@ pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
     cx: &Context<'_>,
     hooks: H,
 ) -> Option<KernelHit> {
-    match &s.wide {
-        Some(w) => wide::trace::<P, H, ANY>(w, tris, ray, cx, hooks),
-        None => single::trace::<P, H, ANY>(&s.kd, tris, ray, cx, hooks),
+    match (&s.wide, &s.kd) {
+        (Some(w), _) => wide::trace::<P, H, ANY>(w, tris, ray, cx, hooks),
+        (None, Some(kd)) => single::trace::<P, H, ANY>(kd, tris, ray, cx, hooks),
+        (None, None) => None,
     }
 }
 

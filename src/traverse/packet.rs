@@ -283,9 +283,12 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: 
     hooks: H,
     out: &mut PacketHits,
 ) -> u32 {
+    let Some(kd) = &s.kd else {
+        return by_lane::<P, H, ANY>(s, tris, rays, lanes, opts, hooks, out);
+    };
     let mut p = Prepared::EMPTY;
     // SAFETY: under the caller's ISA contract.
-    unsafe { prepare::<L, G>(&s.kd, rays, lanes, &mut p) };
+    unsafe { prepare::<L, G>(kd, rays, lanes, &mut p) };
     // No closures here: one not inlined would be compiled without this ISA's features.
     let Octants {
         packets,
@@ -297,12 +300,28 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: 
     for &lanes in &packets[..count] {
         // SAFETY: under the caller's ISA contract; `lanes` is a subset of `p.active` sharing
         // one octant.
-        blocked |=
-            unsafe { trace::<P, L, G, H, ANY>(&s.kd, tris, rays, &p, lanes, out, opts, hooks) };
+        blocked |= unsafe { trace::<P, L, G, H, ANY>(kd, tris, rays, &p, lanes, out, opts, hooks) };
     }
-    while singles != 0 {
-        let i = singles.trailing_zeros() as usize;
-        singles &= singles - 1;
+    blocked | by_lane::<P, H, ANY>(s, tris, rays, singles, opts, hooks, out)
+}
+
+/// The lanes `lanes` of `rays` traced one by one through the structure single rays take (the
+/// lanes of small octants, and every lane of a scene without a kd-tree); returns those blocked
+/// (with `ANY`) and writes the others' hits into `out`.
+#[inline(always)]
+fn by_lane<P: Primitive, H: Hooks, const ANY: bool>(
+    s: &Structures,
+    tris: &[P],
+    rays: &RayPacket16,
+    mut lanes: u32,
+    opts: Opts<'_>,
+    hooks: H,
+    out: &mut PacketHits,
+) -> u32 {
+    let mut blocked = 0u32;
+    while lanes != 0 {
+        let i = lanes.trailing_zeros() as usize;
+        lanes &= lanes - 1;
         let h = super::trace1::<P, H, ANY>(s, tris, &rays.get(i), &opts.cx, hooks.based(i));
         if let Some((t, u, v, id)) = h {
             if ANY {
