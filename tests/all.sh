@@ -2,7 +2,8 @@
 # Runs the whole test suite (Rust unit, integration and doc tests, the C test program, the sample
 # renderer's test) once per kernel ISA this CPU can run, forcing the dispatch with KDRAY_ISA; then
 # the unit and integration tests once more on the FAST kd-tree build (KDRAY_BUILD_QUALITY=fast),
-# and once more with the wide BVH (KDRAY_WIDE_BVH=1: single rays through it).
+# and once more with the kd-tree alone (KDRAY_STRUCTURES=kd: single rays through it too, where by
+# default they walk the wide BVH).
 # Usage: bash tests/all.sh [extra cargo test args]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -44,10 +45,11 @@ done
 # Every test that builds a scene with the default options builds it with FAST here (the C test
 # program and the renderer too, through kdr_build_options_init): both builds must pass them all.
 pass "KDRAY_BUILD_QUALITY=fast" KDRAY_BUILD_QUALITY=fast cargo test --lib --bins --tests "$@"
-# And once with the wide BVH for single rays (KDRAY_WIDE_BVH=1), the other structure a scene
-# may be built with: every path must give the same hits with it too.
-pass "KDRAY_WIDE_BVH=1" KDRAY_WIDE_BVH=1 cargo test --lib --bins --tests "$@"
-echo "tests/all.sh: all suites passed for: $isas, on the FAST build and with the wide BVH"
+# And once with the kd-tree alone (KDRAY_STRUCTURES=kd), the paper's structure and the other
+# single-ray walk: every path must give the same hits with it too. (The wide BVH alone, packets
+# traced lane by lane through it, is built by tests/wide_bvh.rs, tests/hostile.rs and the C tests.)
+pass "KDRAY_STRUCTURES=kd" KDRAY_STRUCTURES=kd cargo test --lib --bins --tests "$@"
+echo "tests/all.sh: all suites passed for: $isas, on the FAST build and with the kd-tree alone"
 printf '%s\n' "${passes[@]}"
 if [ -s "$skipped" ]; then
   echo "tests/all.sh: $(wc -l < "$skipped") scene-dependent test runs SKIPPED (not counted above as tested):"

@@ -130,6 +130,8 @@ pub fn build(s: &Scene, b: &mut Bytes) -> KdrStatus {
     if mode & 128 != 0 {
         o.quality = KdrBuildQuality::KDR_BUILD_QUALITY_FAST;
     }
+    // Bits 0-1 (not both zero here): the structures, each set every path must trace alike.
+    o.structures = (mode & 3) as u32;
     // SAFETY: live scene, initialised options, NULL progress.
     let st = no_internal(unsafe { kdr_scene_build(s.0, &o) });
     if st == KdrStatus::KDR_OK {
