@@ -149,6 +149,8 @@ fn own(items: &mut [Item], first: u32, depth: usize) -> Result<(Vec<Bin>, u32)> 
 
 /// Moves a subtree built in its own list to the end of `bins`; returns its root there.
 fn append(bins: &mut Vec<Bin>, (sub, root): (Vec<Bin>, u32)) -> u32 {
+    // Within the room reserved for the whole subtree (see `push`).
+    debug_assert!(bins.capacity() - bins.len() >= sub.len());
     let at = bins.len() as u32;
     bins.extend(sub.iter().map(|b| Bin {
         kind: match b.kind {
@@ -160,7 +162,11 @@ fn append(bins: &mut Vec<Bin>, (sub, root): (Vec<Bin>, u32)) -> u32 {
     root + at
 }
 
+/// Appends a node. Never grows `bins` (an allocation that could not fail softly): each list is
+/// reserved for twice its subtree's triangles, and a subtree of m triangles has at most 2m - 1
+/// nodes.
 fn push(bins: &mut Vec<Bin>, bounds: Aabb, kind: BinKind, first: u32, count: usize) -> u32 {
+    debug_assert!(bins.len() < bins.capacity());
     bins.push(Bin {
         bounds,
         kind,

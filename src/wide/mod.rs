@@ -62,9 +62,14 @@ impl WideBvh {
             });
         };
         let bins = &tree.bins;
-        // About one wide node per six leaves; reserved generously, then trimmed.
-        let mut nodes = try_vec::<WideNode>(bins.len() / 8 + 1, "wide BVH nodes")?;
         let root = &bins[tree.root as usize];
+        // Counted first, so that the nodes are one allocation of their size, which `collapse`
+        // fills without growing it.
+        let count = match root.kind {
+            BinKind::Leaf(_) => 1,
+            BinKind::Inner(..) => count_nodes(bins, tree.root),
+        };
+        let mut nodes = try_vec::<WideNode>(count, "wide BVH nodes")?;
         let root = match root.kind {
             // A scene of one leaf still gets a node: every ray is tested against the scene's
             // box before any triangle, as the kd walks clip it to theirs. A ray far outside
@@ -75,13 +80,7 @@ impl WideBvh {
             }
             BinKind::Inner(..) => collapse(bins, tree.root, &mut nodes),
         };
-        // A copy that cannot be had just keeps the room.
-        if nodes.len() < nodes.capacity()
-            && let Ok(mut exact) = try_vec::<WideNode>(nodes.len(), "wide BVH nodes")
-        {
-            exact.extend_from_slice(&nodes);
-            nodes = exact;
-        }
+        debug_assert_eq!(nodes.len(), count);
         Ok(Built {
             bvh: WideBvh { nodes, root },
             order: tree.order,
@@ -92,13 +91,15 @@ impl WideBvh {
 /// Subtrees of at most this many triangles left below a wide node's slots are made one leaf.
 const SMALL_SUBTREE: usize = 4;
 
-/// The wide node for binary node `i` (an inner node) and its subtree, appended to `nodes` with
-/// its subtrees after it. The inner node of largest surface area (the one a ray most likely
-/// enters) is replaced by its two children until eight slots are used or only leaves remain.
-fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
-    let mut slots: Vec<u32> = vec![i];
-    while slots.len() < WIDTH {
-        let open = slots
+/// The binary nodes in the slots of the wide node for binary node `i` (an inner node), in
+/// order: the first `.1` of `.0`. The inner node of largest surface area (the one a ray most
+/// likely enters) is replaced by its two children until eight slots are used or only leaves
+/// remain.
+fn slots(bins: &[Bin], i: u32) -> ([u32; WIDTH], usize) {
+    let mut slots = [i; WIDTH];
+    let mut used = 1;
+    while used < WIDTH {
+        let open = slots[..used]
             .iter()
             .enumerate()
             .filter(|&(_, &k)| matches!(bins[k as usize].kind, BinKind::Inner(..)))
@@ -111,26 +112,51 @@ fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
         let BinKind::Inner(l, r) = bins[slots[open] as usize].kind else {
             unreachable!()
         };
-        slots.splice(open..open + 1, [l, r]);
+        // The two children take their parent's slot, in order; the slots after it move up one.
+        slots.copy_within(open + 1..used, open + 2);
+        slots[open] = l;
+        slots[open + 1] = r;
+        used += 1;
     }
+    (slots, used)
+}
+
+/// Whether a binary node in a slot is made a wide node of its own; else it is one leaf.
+fn gets_node(bin: &Bin) -> bool {
+    // A node of two or three slots would cost a box test more than testing its few triangles
+    // does.
+    matches!(bin.kind, BinKind::Inner(..)) && bin.count as usize > SMALL_SUBTREE
+}
+
+/// How many wide nodes [`collapse`] makes for binary node `i` (an inner node).
+fn count_nodes(bins: &[Bin], i: u32) -> usize {
+    let (slots, used) = slots(bins, i);
+    1 + slots[..used]
+        .iter()
+        .filter(|&&k| gets_node(&bins[k as usize]))
+        .map(|&k| count_nodes(bins, k))
+        .sum::<usize>()
+}
+
+/// The wide node for binary node `i` (an inner node) and its subtree, appended to `nodes` with
+/// its subtrees after it, within the room reserved for them ([`count_nodes`]).
+fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
+    let (slots, used) = slots(bins, i);
+    debug_assert!(nodes.len() < nodes.capacity());
     let at = nodes.len();
     nodes.push(WideNode::EMPTY);
     let mut boxes = [Aabb::EMPTY; WIDTH];
     let mut children = [Child::EMPTY; WIDTH];
-    for (s, &k) in slots.iter().enumerate() {
+    for (s, &k) in slots[..used].iter().enumerate() {
         let bin = &bins[k as usize];
         boxes[s] = bin.bounds;
         children[s] = match bin.kind {
             BinKind::Leaf(l) => l,
-            // A node of two or three slots would cost a box test more than testing its few
-            // triangles does.
-            BinKind::Inner(..) if bin.count as usize <= SMALL_SUBTREE => {
-                Child::leaf(bin.first, bin.count as usize)
-            }
-            BinKind::Inner(..) => collapse(bins, k, nodes),
+            _ if gets_node(bin) => collapse(bins, k, nodes),
+            _ => Child::leaf(bin.first, bin.count as usize),
         };
     }
-    nodes[at] = WideNode::new(&boxes[..slots.len()], &children[..slots.len()]);
+    nodes[at] = WideNode::new(&boxes[..used], &children[..used]);
     Child::node(at as u32)
 }
 
