@@ -26,6 +26,13 @@ static FAILED: AtomicUsize = AtomicUsize::new(0);
 
 static BACKTRACE: AtomicBool = AtomicBool::new(false);
 
+/// While set, the sizes of the allocations an arming lets pass go to `SIZES`, in order (the
+/// first `SIZES.len()` of them; `RECORDED` counts them all). Atomics: the allocator cannot
+/// allocate to record.
+static RECORD: AtomicBool = AtomicBool::new(false);
+static RECORDED: AtomicUsize = AtomicUsize::new(0);
+static SIZES: [AtomicUsize; 4096] = [const { AtomicUsize::new(0) }; 4096];
+
 thread_local! {
     /// Set while this thread prints a backtrace, whose own allocations must not fail.
     static IN_HOOK: Cell<bool> = const { Cell::new(false) };
@@ -51,6 +58,12 @@ impl Counting {
         let skip = FAIL_SKIP
             .fetch_update(SeqCst, SeqCst, |s| s.checked_sub(1))
             .is_ok();
+        if skip && RECORD.load(SeqCst) {
+            let i = RECORDED.fetch_add(1, SeqCst);
+            if let Some(at) = SIZES.get(i) {
+                at.store(size, SeqCst);
+            }
+        }
         if !skip {
             // One refusal per arming: every allocation site must cope with its own failure,
             // and what runs after it (unwinding, messages) can still allocate.
@@ -127,6 +140,21 @@ impl Drop for Armed {
     }
 }
 
+/// The sizes of the allocations of at least `min` bytes that `build` makes, in order. Deterministic
+/// only with one build thread.
+fn allocations(min: usize, build: impl FnOnce()) -> Vec<usize> {
+    RECORDED.store(0, SeqCst);
+    RECORD.store(true, SeqCst);
+    let armed = arm(min, usize::MAX);
+    build();
+    drop(armed);
+    RECORD.store(false, SeqCst);
+    let n = RECORDED.load(SeqCst);
+    assert_eq!(n, usize::MAX - FAIL_SKIP.load(SeqCst));
+    assert!(n <= SIZES.len(), "{n} allocations, more than SIZES holds");
+    SIZES[..n].iter().map(|a| a.load(SeqCst)).collect()
+}
+
 const N: usize = 20_000;
 
 fn big_soup() -> Mesh {
@@ -189,6 +217,70 @@ fn a_build_that_cannot_allocate_reports_out_of_memory_and_changes_nothing() {
             (after.nodes, after.references, after.bytes_total),
             (info.nodes, info.references, info.bytes_total)
         );
+    }
+}
+
+/// Triangles of the scene of `a_wide_bvh_build_that_cannot_allocate_changes_nothing`: enough
+/// for the wide build to build subtrees in parallel two levels down (from 4096 triangles).
+const WIDE_N: usize = 10_000;
+
+/// Allocations this large (and larger) of the build with the wide BVH of that scene, past the
+/// kd-tree build's: the wide build's arrays (the triangles' boxes, 28 bytes each; the binary
+/// nodes, 88 per triangle, and the lists of the subtrees built in parallel; the leaf order; the
+/// wide nodes), the record order and the records put in it.
+const WIDE_ARRAYS: usize = 4 * WIDE_N;
+
+/// A refused allocation anywhere in the wide BVH's build, in the subtrees built in parallel
+/// too (`every_allocation_of_a_build_may_fail`'s scene is too small for them),
+/// answers `OutOfMemory` and leaves the scene as it was.
+#[test]
+fn a_wide_bvh_build_that_cannot_allocate_changes_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // One build thread: the k-th large allocation is the same one in every rebuild.
+    let wide = BuildOptions {
+        threads: 1,
+        wide_bvh: true,
+        ..BuildOptions::default()
+    };
+    let kd = BuildOptions {
+        wide_bvh: false,
+        ..wide
+    };
+    let mut s = Scene::new();
+    s.add_mesh(soup(WIDE_N, 0.05, &mut Rng::new(6))).unwrap();
+    s.build(&wide).unwrap();
+    let alone = allocations(WIDE_ARRAYS, || s.build(&kd).unwrap());
+    let sizes = allocations(WIDE_ARRAYS, || s.build(&wide).unwrap());
+    // With one build thread the kd-tree is built first, with the same allocations as alone.
+    let shared = alone.iter().zip(&sizes).take_while(|(a, b)| a == b).count();
+    let refuse = shared..sizes.len();
+    println!("refusing allocations {refuse:?} of at least {WIDE_ARRAYS} bytes: {sizes:?}");
+    // At least the boxes, the binary nodes, two subtrees' lists, the leaf order, the wide nodes,
+    // the record order and the records.
+    assert!(refuse.len() >= 8, "{refuse:?} of {sizes:?}");
+    // Built before with the kd-tree alone and with the wide BVH: each stays as it was.
+    for before in [kd, wide] {
+        s.build(&before).unwrap();
+        let (hits_before, info) = (hits(&s), s.info().unwrap());
+        for skip in refuse.clone() {
+            let armed = arm(WIDE_ARRAYS, skip);
+            let e = s.build(&wide).unwrap_err();
+            drop(armed);
+            assert_eq!(
+                FAILED.load(SeqCst),
+                1,
+                "skip {skip}: one allocation refused"
+            );
+            assert_eq!(e.kind(), ErrorKind::OutOfMemory, "skip {skip}: {e}");
+            assert!(s.is_built());
+            assert_eq!(hits(&s), hits_before, "skip {skip}");
+            let after = s.info().unwrap();
+            assert_eq!(
+                (after.nodes, after.bytes_total, after.wide_bvh),
+                (info.nodes, info.bytes_total, before.wide_bvh),
+                "skip {skip}"
+            );
+        }
     }
 }
 
@@ -328,20 +420,38 @@ fn sweep_scene() -> Scene {
     s
 }
 
-fn sweep_options() -> BuildOptions {
-    // One build thread: the same allocations in the same order in every run.
+/// The build a sweep refuses allocations of: the kd-tree alone, or with the wide BVH beside it
+/// (`wide`). One build thread: the same allocations in the same order in every run.
+fn sweep_options(wide: bool) -> BuildOptions {
     BuildOptions {
         threads: 1,
+        wide_bvh: wide,
         ..BuildOptions::default()
     }
 }
 
-/// A sweep's refusals, `KDRAY_OOM_SWEEP="first step count"`: allocation n of a rebuild for n =
-/// first, first + step, ... below count.
-fn sweep_spec(spec: &str) -> (usize, usize, usize) {
-    let v: Vec<usize> = spec.split(' ').map(|x| x.parse().unwrap()).collect();
-    assert!(v.len() == 3 && v[1] > 0, "KDRAY_OOM_SWEEP={spec:?}");
-    (v[0], v[1], v[2])
+fn structures(wide: bool) -> &'static str {
+    if wide { "kd+wide" } else { "kd" }
+}
+
+/// A sweep's refusals, `KDRAY_OOM_SWEEP="structures first step end"`: allocation n of a rebuild
+/// with `structures` ([`structures`]) for n = first, first + step, ... below end.
+fn sweep_spec(spec: &str) -> (bool, usize, usize, usize) {
+    let v: Vec<&str> = spec.split(' ').collect();
+    assert!(v.len() == 4, "KDRAY_OOM_SWEEP={spec:?}");
+    let wide = [false, true]
+        .into_iter()
+        .find(|&w| structures(w) == v[0])
+        .unwrap_or_else(|| panic!("KDRAY_OOM_SWEEP={spec:?}"));
+    let n: Vec<usize> = v[1..].iter().map(|x| x.parse().unwrap()).collect();
+    assert!(n[1] > 0, "KDRAY_OOM_SWEEP={spec:?}");
+    (wide, n[0], n[1], n[2])
+}
+
+/// What a failed build must leave as it was, besides the hits.
+fn figures(s: &Scene) -> (u64, u64, u64, bool) {
+    let i = s.info().unwrap();
+    (i.nodes, i.references, i.bytes_total, i.wide_bvh)
 }
 
 /// Run by `every_allocation_of_a_build_may_fail` in a child process (this test binary again,
@@ -355,22 +465,23 @@ fn sweep_child() {
     let spec = std::env::var("KDRAY_OOM_SWEEP").expect(
         "sweep_child is every_allocation_of_a_build_may_fail's child: KDRAY_OOM_SWEEP unset",
     );
-    let (first, step, count) = sweep_spec(&spec);
+    let (wide, first, step, end) = sweep_spec(&spec);
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut s = sweep_scene();
-    s.build(&sweep_options()).unwrap();
-    let before = hits(&s);
+    s.build(&sweep_options(wide)).unwrap();
+    let (before, held) = (hits(&s), figures(&s));
+    assert_eq!(held.3, wide);
     BACKTRACE.store(true, SeqCst);
-    for n in (first..count).step_by(step) {
+    for n in (first..end).step_by(step) {
         let armed = arm(SWEEP_MIN, n);
-        let r = s.build(&sweep_options());
+        let r = s.build(&sweep_options(wide));
         drop(armed);
         // The n-th allocation was there to refuse: the rebuild makes the allocations the parent
         // counted, in the same order.
         assert_eq!(
             FAILED.load(SeqCst),
             1,
-            "SWEEP {n}: nothing refused (a rebuild made fewer than the {count} allocations counted)"
+            "SWEEP {n}: nothing refused (a rebuild made fewer than the {end} allocations counted)"
         );
         match r {
             Ok(()) => {
@@ -381,48 +492,35 @@ fn sweep_child() {
                 assert_eq!(e.kind(), ErrorKind::OutOfMemory, "{e}");
                 assert!(s.is_built());
                 assert_eq!(hits(&s), before, "a failed build changed the scene");
+                assert_eq!(figures(&s), held, "a failed build changed the scene");
                 println!("SWEEP {n}: out of memory ({e})");
             }
         }
     }
 }
 
-/// Refusals of a sweep by default: every `SAMPLE_STEP`-th allocation (0, 8, 16, ...: 97 of the
-/// 769 at 6f28c2b, about 4 s). `KDRAY_OOM_STEP=1` refuses each one in turn, which `.ci/run` runs
-/// as a step of its own (about 30 s on 2 cores).
+/// Refusals of a sweep by default: every `SAMPLE_STEP`-th allocation (0, 8, 16, ...; 126 in all
+/// at a5aeeec, about 4 s). `KDRAY_OOM_STEP=1` refuses each one in turn, which `.ci/run` runs as a
+/// step of its own (956 refusals, 25 s on 2 busy cores: 21 s of them the kd-tree alone's).
 const SAMPLE_STEP: usize = 8;
 
-/// Refuses, in turn, each allocation of at least `SWEEP_MIN` bytes that a build makes (every
-/// `KDRAY_OOM_STEP`-th, default [`SAMPLE_STEP`]), each in a rebuild of its own: each must end
-/// with `OutOfMemory` and the scene as it was, never an abort. Debug builds also allocate for
-/// their consistency checks (`kdtree::build::check_work`), which give up when refused: there the
-/// build may succeed, with the same tree.
-#[test]
-fn every_allocation_of_a_build_may_fail() {
-    let count = {
-        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-        let mut s = sweep_scene();
-        s.build(&sweep_options()).unwrap();
-        let armed = arm(SWEEP_MIN, usize::MAX);
-        s.build(&sweep_options()).unwrap();
-        drop(armed);
-        usize::MAX - FAIL_SKIP.load(SeqCst)
-    };
-    println!("a build makes {count} allocations of at least {SWEEP_MIN} bytes");
-    // The scene's exact build makes 769 at 6f28c2b, the binned one (KDRAY_BUILD_QUALITY=fast, as
-    // tests/all.sh runs the suite once) 32: far fewer would mean the sweep tests little.
-    let least = match sweep_options().quality {
-        kdray::scene::BuildQuality::High => 300,
-        kdray::scene::BuildQuality::Fast => 20,
-    };
-    assert!(count > least, "only {count} allocations to refuse");
-    let step: usize = std::env::var("KDRAY_OOM_STEP")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(SAMPLE_STEP)
-        .max(1);
-    let want: Vec<usize> = (0..count).step_by(step).collect();
-    let mut seen = vec![None::<bool>; count];
+/// What the refusals of a sweep ended in: how many were refused and how many answered out of
+/// memory; the allocations after whose refusal the build succeeded anyway, and those whose
+/// refusal killed the child.
+struct Tally {
+    refused: usize,
+    answered: usize,
+    built: Vec<usize>,
+    aborted: Vec<usize>,
+}
+
+/// Refuses allocations `first, first + step, ...` below `end` of a rebuild with the kd-tree alone
+/// or with the wide BVH (`wide`), each in a rebuild of its own, in child processes
+/// ([`sweep_child`]).
+fn sweep(wide: bool, first: usize, step: usize, end: usize) -> Tally {
+    let started = std::time::Instant::now();
+    let want: Vec<usize> = (first..end).step_by(step).collect();
+    let mut seen = vec![None::<bool>; end];
     let mut aborted = Vec::new();
     let mut next = 0;
     while next < want.len() {
@@ -434,7 +532,10 @@ fn every_allocation_of_a_build_may_fail() {
                 "--nocapture",
                 "--test-threads=1",
             ])
-            .env("KDRAY_OOM_SWEEP", format!("{} {step} {count}", want[next]))
+            .env(
+                "KDRAY_OOM_SWEEP",
+                format!("{} {} {step} {end}", structures(wide), want[next]),
+            )
             .env("RUST_BACKTRACE", "1")
             .output()
             .unwrap();
@@ -466,37 +567,115 @@ fn every_allocation_of_a_build_may_fail() {
         let n = want[next + done];
         let stderr = String::from_utf8_lossy(&out.stderr);
         let last = stderr.rfind("refused ").unwrap_or(0);
-        println!("SWEEP {n}: {}\n{}", out.status, &stderr[last..]);
+        println!(
+            "SWEEP {} {n}: {}\n{}",
+            structures(wide),
+            out.status,
+            &stderr[last..]
+        );
         aborted.push(n);
         next += done + 1;
     }
-    let built: Vec<usize> = want
-        .iter()
-        .copied()
-        .filter(|&n| seen[n] == Some(false))
-        .collect();
+    let t = Tally {
+        refused: want.len(),
+        answered: want.iter().filter(|&&n| seen[n] == Some(true)).count(),
+        built: want
+            .iter()
+            .copied()
+            .filter(|&n| seen[n] == Some(false))
+            .collect(),
+        aborted,
+    };
     println!(
-        "refused {} of {count} allocations in turn: {} answered out of memory, {} built anyway \
-         (debug checks), {} aborted",
-        want.len(),
-        want.iter().filter(|&&n| seen[n] == Some(true)).count(),
-        built.len(),
-        aborted.len()
+        "{}: refused {} of allocations {first}..{end} (every {step}): {} answered out of \
+         memory, {} built anyway (debug checks), {} aborted; {:.1} s",
+        structures(wide),
+        t.refused,
+        t.answered,
+        t.built.len(),
+        t.aborted.len(),
+        started.elapsed().as_secs_f64()
     );
     assert!(
-        aborted.is_empty(),
-        "builds aborted or failed when allocation {aborted:?} was refused (see above)"
+        t.aborted.is_empty(),
+        "{}: builds aborted or failed when allocation {:?} was refused (see above)",
+        structures(wide),
+        t.aborted
     );
-    // Measured at 6f28c2b with debug assertions (the test profile): 397 of the 769 answer out
-    // of memory, the other 372 are the debug checks'. Without them every refusal must.
+    // Measured at a5aeeec with debug assertions (the test profile): 431 of the kd-tree's 844
+    // answer out of memory, the other 413 are the debug checks'. Without them every refusal
+    // must.
     if !cfg!(debug_assertions) {
         assert!(
-            built.is_empty(),
-            "refusing allocations {built:?} did not fail the build"
+            t.built.is_empty(),
+            "{}: refusing allocations {:?} did not fail the build",
+            structures(wide),
+            t.built
         );
     }
     assert!(
-        built.len() < want.len(),
-        "no refusal failed the build: the sweep refused nothing the build needs"
+        t.built.len() < t.refused,
+        "{}: no refusal failed the build: the sweep refused nothing the build needs",
+        structures(wide)
+    );
+    t
+}
+
+/// Refuses, in turn, each allocation of at least `SWEEP_MIN` bytes that a build makes (every
+/// `KDRAY_OOM_STEP`-th, default [`SAMPLE_STEP`]), each in a rebuild of its own: each must end
+/// with `OutOfMemory` and the scene as it was, never an abort. Both builds: the kd-tree alone,
+/// and with the wide BVH. Debug builds also allocate for their consistency checks
+/// (`kdtree::build::check_work`), which give up when refused: there the build may succeed, with
+/// the same tree.
+#[test]
+fn every_allocation_of_a_build_may_fail() {
+    let counted = |wide: bool| {
+        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let mut s = sweep_scene();
+        s.build(&sweep_options(wide)).unwrap();
+        allocations(SWEEP_MIN, || s.build(&sweep_options(wide)).unwrap())
+    };
+    let (kd, wide) = (counted(false), counted(true));
+    // With one build thread the kd-tree is built before the wide BVH, with the same allocations
+    // as alone: those the two builds share.
+    let shared = kd.iter().zip(&wide).take_while(|(a, b)| a == b).count();
+    println!(
+        "a build makes {} allocations of at least {SWEEP_MIN} bytes with the kd-tree alone, {} \
+         with the wide BVH, the first {shared} of them the same",
+        kd.len(),
+        wide.len()
+    );
+    // The scene's exact kd build makes 844 at a5aeeec, the binned one (KDRAY_BUILD_QUALITY=fast,
+    // as tests/all.sh runs the suite once) 32: far fewer would mean the sweep tests little.
+    let least = match BuildOptions::default().quality {
+        kdray::scene::BuildQuality::High => 300,
+        kdray::scene::BuildQuality::Fast => 20,
+    };
+    assert!(kd.len() > least, "only {} allocations to refuse", kd.len());
+    // Its own arrays (the triangles' boxes, the binary nodes, the leaf order, the wide nodes),
+    // the record order and the records put in it.
+    assert!(
+        wide.len() >= shared + 6,
+        "only {} allocations past the kd-tree's with the wide BVH",
+        wide.len() - shared
+    );
+    let step: usize = std::env::var("KDRAY_OOM_STEP")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(SAMPLE_STEP)
+        .max(1);
+    let t = [
+        sweep(false, 0, step, kd.len()),
+        // The kd-tree's allocations again with the wide BVH beside it: the same sites, refused
+        // again only to see that the finished wide BVH is dropped with the error; a sample.
+        sweep(true, 0, step * SAMPLE_STEP, shared),
+        // The wide BVH's own, few: every one, whatever the step.
+        sweep(true, shared, 1, wide.len()),
+    ];
+    println!(
+        "refused {} allocations in all: {} answered out of memory, {} built anyway",
+        t.iter().map(|t| t.refused).sum::<usize>(),
+        t.iter().map(|t| t.answered).sum::<usize>(),
+        t.iter().map(|t| t.built.len()).sum::<usize>()
     );
 }
