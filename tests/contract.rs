@@ -324,7 +324,7 @@ fn null_pointers_are_named() {
             "kdr_scene_build",
             "scene",
         );
-        let f = "kdr_scene_get_info";
+        let f = "kdr_scene_get_info_sized";
         assert_err(kdr_scene_get_info(null(), &mut info), n, f, "scene");
         assert_err(kdr_scene_get_info(s.0, null_mut()), n, f, "out_info");
         let f = "kdr_intersect1";
@@ -410,7 +410,6 @@ fn destroy_null_is_a_noop_and_leaves_the_message() {
     // SAFETY: NULL is allowed.
     unsafe {
         kdr_scene_destroy(null_mut());
-        kdr_build_options_init(null_mut());
     }
     let _ = (kdr_version_string(), kdr_isa_name());
     assert_eq!(message(), before, "status-less calls leave the message");
@@ -730,7 +729,7 @@ fn unbuilt_scenes_refuse_tracing_until_rebuilt() {
             "kdr_occluded_stream",
             "not built",
         );
-        assert_err(s.info().0, state, "kdr_scene_get_info", "not built");
+        assert_err(s.info().0, state, "kdr_scene_get_info_sized", "not built");
     };
     check_unbuilt(&s);
     assert_ok(s.add(&QUAD_V, 12, &QUAD_I).0);

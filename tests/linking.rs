@@ -102,9 +102,15 @@ fn declared_functions() -> BTreeSet<String> {
     let mut names = BTreeSet::new();
     for line in header.lines() {
         // Declarations are `<type> kdr_name(` at the start of a line (cbindgen's style);
-        // comments and macros do not start that way.
+        // comments and macros do not start that way, nor do the header's own inline functions
+        // (no symbol: they call the `_sized` entry points) and their bodies.
         let t = line.trim_start();
-        if t.starts_with('*') || t.starts_with("/*") || t.starts_with('#') {
+        if t.starts_with('*')
+            || t.starts_with("/*")
+            || t.starts_with('#')
+            || t.starts_with("static inline ")
+            || t.starts_with("return ")
+        {
             continue;
         }
         if let Some(i) = t.find("kdr_")

@@ -9,7 +9,7 @@
 mod common;
 use common::*;
 use kdray::ffi::*;
-use kdray::{BuildOptions, ErrorKind, Mesh, Ray, Scene};
+use kdray::{BuildOptions, ErrorKind, Mesh, Ray, Scene, StructureSet};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Mutex;
@@ -239,11 +239,11 @@ fn a_wide_bvh_build_that_cannot_allocate_changes_nothing() {
     // One build thread: the k-th large allocation is the same one in every rebuild.
     let wide = BuildOptions {
         threads: 1,
-        wide_bvh: true,
+        structures: StructureSet::BOTH,
         ..BuildOptions::default()
     };
     let kd = BuildOptions {
-        wide_bvh: false,
+        structures: StructureSet::KD_TREE,
         ..wide
     };
     let mut s = Scene::new();
@@ -276,8 +276,8 @@ fn a_wide_bvh_build_that_cannot_allocate_changes_nothing() {
             assert_eq!(hits(&s), hits_before, "skip {skip}");
             let after = s.info().unwrap();
             assert_eq!(
-                (after.nodes, after.bytes_total, after.wide_bvh),
-                (info.nodes, info.bytes_total, before.wide_bvh),
+                (after.nodes, after.bytes_total, after.structures),
+                (info.nodes, info.bytes_total, before.structures),
                 "skip {skip}"
             );
         }
@@ -420,26 +420,37 @@ fn sweep_scene() -> Scene {
     s
 }
 
-/// The build a sweep refuses allocations of: the kd-tree alone, or with the wide BVH beside it
-/// (`wide`). One build thread: the same allocations in the same order in every run.
-fn sweep_options(wide: bool) -> BuildOptions {
+/// The build a sweep refuses allocations of: the kd-tree alone, with the wide BVH beside it (the
+/// default), or the wide BVH alone. One build thread: the same allocations in the same order in
+/// every run.
+fn sweep_options(set: StructureSet) -> BuildOptions {
     BuildOptions {
         threads: 1,
-        wide_bvh: wide,
+        structures: set,
         ..BuildOptions::default()
     }
 }
 
-fn structures(wide: bool) -> &'static str {
-    if wide { "kd+wide" } else { "kd" }
+const SETS: [StructureSet; 3] = [
+    StructureSet::KD_TREE,
+    StructureSet::BOTH,
+    StructureSet::WIDE_BVH,
+];
+
+fn structures(set: StructureSet) -> &'static str {
+    match (set.kd_tree, set.wide_bvh) {
+        (true, false) => "kd",
+        (true, true) => "kd+wide",
+        _ => "wide",
+    }
 }
 
 /// A sweep's refusals, `KDRAY_OOM_SWEEP="structures first step end"`: allocation n of a rebuild
 /// with `structures` ([`structures`]) for n = first, first + step, ... below end.
-fn sweep_spec(spec: &str) -> (bool, usize, usize, usize) {
+fn sweep_spec(spec: &str) -> (StructureSet, usize, usize, usize) {
     let v: Vec<&str> = spec.split(' ').collect();
     assert!(v.len() == 4, "KDRAY_OOM_SWEEP={spec:?}");
-    let wide = [false, true]
+    let wide = SETS
         .into_iter()
         .find(|&w| structures(w) == v[0])
         .unwrap_or_else(|| panic!("KDRAY_OOM_SWEEP={spec:?}"));
@@ -449,9 +460,9 @@ fn sweep_spec(spec: &str) -> (bool, usize, usize, usize) {
 }
 
 /// What a failed build must leave as it was, besides the hits.
-fn figures(s: &Scene) -> (u64, u64, u64, bool) {
+fn figures(s: &Scene) -> (u64, u64, u64, StructureSet) {
     let i = s.info().unwrap();
-    (i.nodes, i.references, i.bytes_total, i.wide_bvh)
+    (i.nodes, i.references, i.bytes_total, i.structures)
 }
 
 /// Run by `every_allocation_of_a_build_may_fail` in a child process (this test binary again,
@@ -499,9 +510,9 @@ fn sweep_child() {
     }
 }
 
-/// Refusals of a sweep by default: every `SAMPLE_STEP`-th allocation (0, 8, 16, ...; 126 in all
-/// at a5aeeec, about 4 s). `KDRAY_OOM_STEP=1` refuses each one in turn, which `.ci/run` runs as a
-/// step of its own (956 refusals, 25 s on 2 busy cores: 21 s of them the kd-tree alone's).
+/// Refusals of a sweep by default: every `SAMPLE_STEP`-th allocation (0, 8, 16, ...).
+/// `KDRAY_OOM_STEP=1` refuses each one of the default build in turn, which `.ci/run` runs as a
+/// step of its own (the README gives its time).
 const SAMPLE_STEP: usize = 8;
 
 /// What the refusals of a sweep ended in: how many were refused and how many answered out of
@@ -514,10 +525,9 @@ struct Tally {
     aborted: Vec<usize>,
 }
 
-/// Refuses allocations `first, first + step, ...` below `end` of a rebuild with the kd-tree alone
-/// or with the wide BVH (`wide`), each in a rebuild of its own, in child processes
-/// ([`sweep_child`]).
-fn sweep(wide: bool, first: usize, step: usize, end: usize) -> Tally {
+/// Refuses allocations `first, first + step, ...` below `end` of a rebuild with the structures
+/// `wide`, each in a rebuild of its own, in child processes ([`sweep_child`]).
+fn sweep(wide: StructureSet, first: usize, step: usize, end: usize) -> Tally {
     let started = std::time::Instant::now();
     let want: Vec<usize> = (first..end).step_by(step).collect();
     let mut seen = vec![None::<bool>; end];
@@ -623,19 +633,23 @@ fn sweep(wide: bool, first: usize, step: usize, end: usize) -> Tally {
 
 /// Refuses, in turn, each allocation of at least `SWEEP_MIN` bytes that a build makes (every
 /// `KDRAY_OOM_STEP`-th, default [`SAMPLE_STEP`]), each in a rebuild of its own: each must end
-/// with `OutOfMemory` and the scene as it was, never an abort. Both builds: the kd-tree alone,
-/// and with the wide BVH. Debug builds also allocate for their consistency checks
+/// with `OutOfMemory` and the scene as it was, never an abort. Every choice of structures: the
+/// kd-tree alone, with the wide BVH (the default), and the wide BVH alone. Debug builds also allocate for their consistency checks
 /// (`kdtree::build::check_work`), which give up when refused: there the build may succeed, with
 /// the same tree.
 #[test]
 fn every_allocation_of_a_build_may_fail() {
-    let counted = |wide: bool| {
+    let counted = |wide: StructureSet| {
         let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
         let mut s = sweep_scene();
         s.build(&sweep_options(wide)).unwrap();
         allocations(SWEEP_MIN, || s.build(&sweep_options(wide)).unwrap())
     };
-    let (kd, wide) = (counted(false), counted(true));
+    let (kd, wide, alone) = (
+        counted(StructureSet::KD_TREE),
+        counted(StructureSet::BOTH),
+        counted(StructureSet::WIDE_BVH),
+    );
     // With one build thread the kd-tree is built before the wide BVH, with the same allocations
     // as alone: those the two builds share.
     let shared = kd.iter().zip(&wide).take_while(|(a, b)| a == b).count();
@@ -665,12 +679,15 @@ fn every_allocation_of_a_build_may_fail() {
         .unwrap_or(SAMPLE_STEP)
         .max(1);
     let t = [
-        sweep(false, 0, step, kd.len()),
-        // The kd-tree's allocations again with the wide BVH beside it: the same sites, refused
-        // again only to see that the finished wide BVH is dropped with the error; a sample.
-        sweep(true, 0, step * SAMPLE_STEP, shared),
+        // The default build, both structures: every step-th allocation, the kd-tree's first.
+        sweep(StructureSet::BOTH, 0, step, shared),
         // The wide BVH's own, few: every one, whatever the step.
-        sweep(true, shared, 1, wide.len()),
+        sweep(StructureSet::BOTH, shared, 1, wide.len()),
+        // The kd-tree alone: the same sites as the default's first ones, refused again only to
+        // see that nothing else is held then; a sample.
+        sweep(StructureSet::KD_TREE, 0, step * SAMPLE_STEP, kd.len()),
+        // The wide BVH alone, as few as its own: every one.
+        sweep(StructureSet::WIDE_BVH, 0, 1, alone.len()),
     ];
     println!(
         "refused {} allocations in all: {} answered out of memory, {} built anyway",
