@@ -910,6 +910,11 @@ int main(int argc, char **argv) {
     std::printf("memory: %.1f bytes/triangle (%.1f MB: triangles %.1f, nodes %.1f, references %.1f bytes/triangle)\n",
                 double(info.bytes_total) / tri, double(info.bytes_total) / 1e6, double(info.bytes_triangles) / tri,
                 double(info.bytes_nodes) / tri, double(info.bytes_references) / tri);
+    std::printf("structures: %s%s%s (kd-tree %.1f, wide BVH %.1f bytes/triangle; KDRAY_STRUCTURES chooses)\n",
+                info.structures & KDR_STRUCTURE_KD_TREE ? "kd-tree" : "",
+                info.structures == (KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH) ? " + " : "",
+                info.structures & KDR_STRUCTURE_WIDE_BVH ? "wide BVH" : "", double(info.bytes_kd_tree) / tri,
+                double(info.bytes_wide_bvh) / tri);
     if (opt.pt) {
         std::vector<double> mr = frame_mrays;
         std::sort(mr.begin(), mr.end());
