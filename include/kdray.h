@@ -348,6 +348,14 @@ typedef int32_t (*KdrFilterFn)(void *user, const struct KdrCandidate *candidate)
 /**
  * A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).
  * `dir` need not be normalised: `t` is in units of its length.
+ *
+ * The ray domain: every origin and direction component of magnitude at most 2^63 (`0x1p63f`,
+ * about 9.2e18), the direction's largest component of magnitude at least 2^-63 (`0x1p-63f`,
+ * about 1.1e-19; smaller components beside it, zero or subnormal, are fine), and
+ * `tnear <= tfar` (neither NaN; `tnear == tfar` is an interval of one point, `tnear` may be
+ * negative). A ray outside the domain (NaN and infinite components included) misses on every
+ * path: the call succeeds, the hit has `t` infinite and invalid ids, and occlusion is 0. In
+ * Rust: [`Ray::is_valid`], [`Ray::MAX_COMPONENT`], [`Ray::MIN_DIRECTION`].
  */
 typedef struct KdrRay {
   /**
@@ -359,7 +367,7 @@ typedef struct KdrRay {
    */
   float tnear;
   /**
-   * Direction; any non-zero finite length.
+   * Direction; any length whose largest component lies in `[2^-63, 2^63]`.
    */
   float dir[3];
   /**
@@ -368,6 +376,22 @@ typedef struct KdrRay {
    */
   float tfar;
 } KdrRay;
+/**
+ * Largest magnitude of an origin or direction component in the ray domain: 2^63. The
+ * walks and kernels multiply a ray component by another ray component (the Plücker moment
+ * `org x dir`, the edge bound's `max|dir| * |org - p|`) or by a reciprocal of one: with both
+ * factors at most 2^63 a product is at most 2^126 and a difference of two at most 2^127,
+ * below `f32::MAX` (`docs/math.md`, section 4), so no such term overflows and a hit test
+ * cannot pass by an infinity.
+ */
+#define KdrRay_MAX_COMPONENT 9223372036854775808.0
+/**
+ * Smallest magnitude of the direction's largest component in the ray domain: 2^-63, so
+ * that the reciprocal of that component is at most 2^63 and a direction scaled to it keeps
+ * 24 bits (a subnormal one does not). Smaller components beside it (zero, subnormal) are
+ * in the domain.
+ */
+#define KdrRay_MIN_DIRECTION (1.0 / 9223372036854775808.0)
 
 /**
  * The closest hit of a ray (`KdrHit` in C). On a miss `geom_id` is `INVALID_ID`

@@ -88,6 +88,14 @@ pub struct Candidate {
 
 /// A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).
 /// `dir` need not be normalised: `t` is in units of its length.
+///
+/// The ray domain: every origin and direction component of magnitude at most 2^63 (`0x1p63f`,
+/// about 9.2e18), the direction's largest component of magnitude at least 2^-63 (`0x1p-63f`,
+/// about 1.1e-19; smaller components beside it, zero or subnormal, are fine), and
+/// `tnear <= tfar` (neither NaN; `tnear == tfar` is an interval of one point, `tnear` may be
+/// negative). A ray outside the domain (NaN and infinite components included) misses on every
+/// path: the call succeeds, the hit has `t` infinite and invalid ids, and occlusion is 0. In
+/// Rust: [`Ray::is_valid`], [`Ray::MAX_COMPONENT`], [`Ray::MIN_DIRECTION`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Ray {
@@ -95,7 +103,7 @@ pub struct Ray {
     pub org: [f32; 3],
     /// Start of the interval (inclusive).
     pub tnear: f32,
-    /// Direction; any non-zero finite length.
+    /// Direction; any length whose largest component lies in `[2^-63, 2^63]`.
     pub dir: [f32; 3],
     /// End of the interval (inclusive); +infinity for no limit. Hits beyond about 3.4e38
     /// (`f32::MAX` less 16 ulps) are not reached.
@@ -140,14 +148,34 @@ impl Ray {
         }
     }
 
-    /// The contract's validity rule: finite origin and direction, non-zero direction,
-    /// `tnear <= tfar` (neither NaN). Invalid rays miss (no error).
+    /// Largest magnitude of an origin or direction component in the ray domain: 2^63. The
+    /// walks and kernels multiply a ray component by another ray component (the Plücker moment
+    /// `org x dir`, the edge bound's `max|dir| * |org - p|`) or by a reciprocal of one: with both
+    /// factors at most 2^63 a product is at most 2^126 and a difference of two at most 2^127,
+    /// below `f32::MAX` (`docs/math.md`, section 4), so no such term overflows and a hit test
+    /// cannot pass by an infinity.
+    pub const MAX_COMPONENT: f32 = 9_223_372_036_854_775_808.0;
+
+    /// Smallest magnitude of the direction's largest component in the ray domain: 2^-63, so
+    /// that the reciprocal of that component is at most 2^63 and a direction scaled to it keeps
+    /// 24 bits (a subnormal one does not). Smaller components beside it (zero, subnormal) are
+    /// in the domain.
+    pub const MIN_DIRECTION: f32 = 1.0 / 9_223_372_036_854_775_808.0;
+
+    /// The ray domain (see [`Ray`]): components of `org` and `dir` of magnitude at most
+    /// [`Ray::MAX_COMPONENT`], the largest of `dir` at least [`Ray::MIN_DIRECTION`],
+    /// `tnear <= tfar` (neither NaN). Every path decides it here or, for packets, in
+    /// [`crate::kernels::valid_rays`] from the same constants; a ray outside it misses (no
+    /// error).
     ///
     /// ```
     /// use kdray::Ray;
     /// assert!(Ray::new([0.0; 3], [1.0, 0.0, 0.0]).is_valid());
     /// assert!(!Ray::new([0.0; 3], [0.0; 3]).is_valid());
     /// assert!(!Ray::new([f32::NAN, 0.0, 0.0], [1.0, 0.0, 0.0]).is_valid());
+    /// assert!(Ray::new([Ray::MAX_COMPONENT; 3], [1.0, 1e-40, 0.0]).is_valid());
+    /// assert!(!Ray::new([0.0; 3], [3.4e38, 0.0, 0.0]).is_valid());
+    /// assert!(!Ray::new([0.0; 3], [1e-30, 0.0, 0.0]).is_valid());
     /// let mut empty = Ray::new([0.0; 3], [1.0, 0.0, 0.0]);
     /// empty.tnear = 2.0;
     /// empty.tfar = 1.0;
@@ -155,12 +183,13 @@ impl Ray {
     /// ```
     #[inline]
     pub fn is_valid(&self) -> bool {
-        let finite = self
-            .org
-            .iter()
-            .chain(self.dir.iter())
-            .all(|c| c.is_finite());
-        finite && self.dir != [0.0; 3] && self.tnear <= self.tfar
+        // `<=` is false for NaN, so NaN and infinite components fail here.
+        let small = |c: &f32| c.abs() <= Ray::MAX_COMPONENT;
+        let dm = self.dir[0].abs().max(self.dir[1].abs()).max(self.dir[2].abs());
+        self.org.iter().all(small)
+            && self.dir.iter().all(small)
+            && dm >= Ray::MIN_DIRECTION
+            && self.tnear <= self.tfar
     }
 }
 

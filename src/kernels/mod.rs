@@ -111,6 +111,26 @@ pub unsafe fn none_left<L: Lanes>(m: L::Mask) -> bool {
     L::WIDTH == 1 && unsafe { !L::any(m) }
 }
 
+/// [`Ray::is_valid`](crate::Ray::is_valid) per lane, for the packet walk: the same comparisons
+/// on the same constants. The direction's largest component is found with [`Lanes::max`], whose NaN handling does not
+/// matter: a NaN component already fails its own bound.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+pub unsafe fn valid_rays<L: Lanes>(org: &[L; 3], dir: &[L; 3], tnear: L, tfar: L) -> L::Mask {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        let max = L::splat(crate::Ray::MAX_COMPONENT);
+        let mut ok = tnear.le(tfar);
+        for c in org.iter().chain(dir) {
+            ok = L::mask_and(ok, c.abs().le(max));
+        }
+        let dm = dir[0].abs().max(dir[1].abs()).max(dir[2].abs());
+        L::mask_and(ok, L::splat(crate::Ray::MIN_DIRECTION).le(dm))
+    }
+}
+
 /// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar". When `KDRAY_ISA`
 /// forces a width this CPU lacks (or an unknown one), scenes refuse to build and this says
 /// "scalar".

@@ -21,7 +21,7 @@ use crate::accel::Structures;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
 use crate::kernels::mailbox::Mailbox;
-use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes, valid_rays};
 use crate::ray::RayPacket16;
 use crate::traverse::hooks::{self, Hooks};
 use crate::traverse::{single, stats};
@@ -329,7 +329,8 @@ unsafe fn fmax<L: Lanes>(a: L, b: L) -> L {
     unsafe { L::select(a.eq(a), L::select(a.lt(b), b, a), b) }
 }
 
-/// Checks the lanes `lanes` of `rays` for validity ([`Ray::is_valid`]) and clips them to the
+/// Checks the lanes `lanes` of `rays` for validity ([`valid_rays`], the lane form of
+/// [`Ray::is_valid`](crate::Ray::is_valid)) and clips them to the
 /// scene box with the arithmetic of `Aabb::clip` (same operations, same NaN handling), so
 /// packets start from the intervals single rays start from.
 ///
@@ -360,10 +361,7 @@ unsafe fn prepare<L: Lanes, const G: usize>(
     // SAFETY: lane operations under the caller's ISA contract; loads and stores touch `w`
     // floats at `g * w < 16` of 16-float arrays.
     unsafe {
-        let zero = L::splat(0.0);
         let one = L::splat(1.0);
-        // x - x is 0 for finite x, NaN for infinities and NaN.
-        let finite = |x: L| x.sub(x).eq(zero);
         let min_normal = L::splat(f32::MIN_POSITIVE);
         let is_subnormal = |x: L| L::mask_and(x.nonzero(), x.abs().lt(min_normal));
         for g in 0..G {
@@ -373,15 +371,13 @@ unsafe fn prepare<L: Lanes, const G: usize>(
             let d = [ld(dir[0]), ld(dir[1]), ld(dir[2])];
             let tnear = L::load(rays.tnear.as_ptr().add(at));
             let tfar = L::load(rays.tfar.as_ptr().add(at));
-            let nonzero = L::mask_or(d[0].nonzero(), L::mask_or(d[1].nonzero(), d[2].nonzero()));
-            let mut ok = L::mask_and(tnear.le(tfar), nonzero);
+            let mut ok = valid_rays(&o, &d, tnear, tfar);
             // Distances end at single::T_LIMIT, as in single.rs (invalid lanes, NaN included, are
             // dropped by `ok`).
             let limit = L::splat(single::T_LIMIT);
             let (mut lo, mut hi) = (tnear, L::select(limit.lt(tfar), limit, tfar));
             let mut sub = L::mask_from_bits(0);
             for a in 0..3 {
-                ok = L::mask_and(ok, L::mask_and(finite(o[a]), finite(d[a])));
                 sub = L::mask_or(sub, L::mask_or(is_subnormal(o[a]), is_subnormal(d[a])));
                 let ia = one.div(d[a]);
                 ia.store(inv[a].as_mut_ptr().add(at));
