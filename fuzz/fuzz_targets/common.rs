@@ -155,12 +155,51 @@ pub fn check_budget(s: &Scene) {
     );
 }
 
+/// A ray component: as `Bytes::f32`, except that tags 119-127 (which `Bytes::f32` maps to the
+/// special values again) give the values at and just beyond the edges of the ray domain
+/// (`Ray::is_valid`): the largest magnitude allowed, one ulp under and over it, the smallest
+/// largest direction component, one ulp over and under it, and a tiny and a huge value well
+/// inside, each with a sign from the next byte. Inputs that never use those tags read as before.
+fn component(b: &mut Bytes) -> f32 {
+    let tag = match b.0.first() {
+        Some(&t @ 119..=127) => t,
+        _ => return b.f32(),
+    };
+    b.u8();
+    let (max, min) = (Ray::MAX_COMPONENT, Ray::MIN_DIRECTION);
+    let up = |x: f32| f32::from_bits(x.to_bits() + 1);
+    let down = |x: f32| f32::from_bits(x.to_bits() - 1);
+    let v = match tag {
+        119 => max,
+        120 => down(max),
+        121 => up(max),
+        122 => min,
+        123 => up(min),
+        124 => down(min),
+        125 => 4.0 * min,
+        126 => 0.25 * max,
+        _ => 2.0 * max,
+    };
+    if b.u8() & 1 != 0 { -v } else { v }
+}
+
+/// A ray of fuzzed components (`component`). A `tfar` whose tag byte is 118 is `tnear` itself:
+/// an interval of one point.
 fn ray(b: &mut Bytes) -> Ray {
+    let org = [component(b), component(b), component(b)];
+    let tnear = component(b);
+    let dir = [component(b), component(b), component(b)];
+    let tfar = if b.0.first() == Some(&118) {
+        b.u8();
+        tnear
+    } else {
+        component(b)
+    };
     Ray {
-        org: [b.f32(), b.f32(), b.f32()],
-        tnear: b.f32(),
-        dir: [b.f32(), b.f32(), b.f32()],
-        tfar: b.f32(),
+        org,
+        tnear,
+        dir,
+        tfar,
     }
 }
 

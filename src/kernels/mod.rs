@@ -137,3 +137,111 @@ pub unsafe fn valid_rays<L: Lanes>(org: &[L; 3], dir: &[L; 3], tnear: L, tfar: L
 pub fn isa_name() -> &'static str {
     dispatch::isa_or_scalar().name()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Ray;
+
+    /// Values at and one ulp either side of each edge of the ray domain, and the non-finite ones.
+    fn edge_values() -> Vec<f32> {
+        let up = |x: f32| f32::from_bits(x.to_bits() + 1);
+        let down = |x: f32| f32::from_bits(x.to_bits() - 1);
+        let (max, min) = (Ray::MAX_COMPONENT, Ray::MIN_DIRECTION);
+        let v = [
+            0.0,
+            1.0,
+            1e-40,
+            max,
+            up(max),
+            down(max),
+            min,
+            up(min),
+            down(min),
+            f32::MAX,
+            f32::INFINITY,
+            f32::NAN,
+        ];
+        v.iter().flat_map(|&x| [x, -x]).collect()
+    }
+
+    /// Whether the lane form under lanes `L` decides `r` as `Ray::is_valid` does.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available.
+    unsafe fn agrees<L: Lanes>(r: &Ray) -> bool {
+        // SAFETY: under the caller's contract; every lane holds the same ray.
+        unsafe {
+            let s = |x: f32| L::splat(x);
+            let m = valid_rays(
+                &r.org.map(s),
+                &r.dir.map(s),
+                L::splat(r.tnear),
+                L::splat(r.tfar),
+            );
+            let all = (1u32 << L::WIDTH) - 1;
+            L::mask_bits(m) == if r.is_valid() { all } else { 0 }
+        }
+    }
+
+    #[test]
+    fn the_lane_form_of_the_ray_domain_agrees_with_ray_is_valid() {
+        let vals = edge_values();
+        let mut rays = Vec::new();
+        for &a in &vals {
+            for &b in &vals {
+                // Each edge value in each slot, beside another in the next slot.
+                for slot in 0..8 {
+                    let mut f = [0.25f32, -0.5, 2.0, 0.0, 1.0, 0.5, -0.125, 1.0];
+                    f[slot] = a;
+                    f[(slot + 1) % 8] = b;
+                    rays.push(Ray {
+                        org: [f[0], f[1], f[2]],
+                        tnear: f[3],
+                        dir: [f[4], f[5], f[6]],
+                        tfar: f[7],
+                    });
+                }
+            }
+        }
+        let valid = rays.iter().filter(|r| r.is_valid()).count();
+        assert!(valid > 100 && valid < rays.len() - 100, "{valid} of {}", rays.len());
+        for r in &rays {
+            // SAFETY: the scalar lanes need no particular CPU.
+            assert!(unsafe { agrees::<f32>(r) }, "scalar lanes on {r:?}");
+            #[cfg(target_arch = "x86_64")]
+            {
+                use std::arch::x86_64::*;
+                if is_x86_feature_detected!("sse4.1") {
+                    // SAFETY: checked just above.
+                    assert!(unsafe { agrees::<__m128>(r) }, "sse4.1 lanes on {r:?}");
+                }
+                if is_x86_feature_detected!("avx2") {
+                    // SAFETY: checked just above.
+                    assert!(unsafe { agrees::<__m256>(r) }, "avx2 lanes on {r:?}");
+                }
+                if is_x86_feature_detected!("avx512f") {
+                    // SAFETY: checked just above.
+                    assert!(unsafe { agrees::<__m512>(r) }, "avx512 lanes on {r:?}");
+                }
+            }
+        }
+        // The edges themselves.
+        let up = |x: f32| f32::from_bits(x.to_bits() + 1);
+        let down = |x: f32| f32::from_bits(x.to_bits() - 1);
+        let (max, min) = (Ray::MAX_COMPONENT, Ray::MIN_DIRECTION);
+        assert_eq!(max, 2f32.powi(63));
+        assert_eq!(min, 2f32.powi(-63));
+        let ok = |org: [f32; 3], dir: [f32; 3]| Ray::new(org, dir).is_valid();
+        assert!(ok([max, -max, 0.0], [-max, 0.0, 1e-45]));
+        assert!(!ok([up(max), 0.0, 0.0], [1.0, 0.0, 0.0]));
+        assert!(!ok([0.0; 3], [0.0, -up(max), 0.0]));
+        assert!(ok([0.0; 3], [0.0, 0.0, -min]));
+        assert!(!ok([0.0; 3], [down(min), -down(min), down(min)]));
+        let mut point = Ray::new([0.0; 3], [1.0, 0.0, 0.0]);
+        (point.tnear, point.tfar) = (3.0, 3.0);
+        assert!(point.is_valid());
+        point.tnear = up(3.0);
+        assert!(!point.is_valid());
+    }
+}

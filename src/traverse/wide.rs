@@ -75,33 +75,30 @@ macro_rules! walk_entries {
 }
 simd_isas!(walk_entries);
 
-/// What the box tests need of the ray, per axis: its origin and reciprocal direction, and which
-/// row of a node holds the near planes (minima for a positive direction).
+/// What the box tests need of the ray, per axis: its origin and reciprocal direction, which
+/// row of a node holds the near planes (minima for a positive direction), and whether the
+/// direction's component is zero.
 struct BoxRay {
     org: [f32; 3],
     inv: [f32; 3],
     near_row: [usize; 3],
+    flat: [bool; 3],
 }
 
 impl BoxRay {
     fn new(ray: &Ray) -> BoxRay {
-        // A zero component becomes a tiny one of its sign: the slab then bounds the ray (an
-        // infinite reciprocal would make the planes' distances `inf - inf` in the dequantized
-        // form below, which bounds nothing). It moves the ray by 2^-100 of its distance, far
-        // less than the boxes' margins.
-        let inv = ray.dir.map(|d| {
-            let d = if d == 0.0 {
-                (2f32).powi(-100).copysign(d)
-            } else {
-                d
-            };
-            1.0 / d
-        });
+        // A zero component's slab is decided by where the origin lies, not by distances: an
+        // infinite reciprocal makes them `inf - inf` in the dequantized form below, and a tiny
+        // stand-in component moves the ray by an amount that grows with the distance, off the
+        // boxes of a ray whose long `t` range reaches them (a short direction from far away).
+        let flat = ray.dir.map(|d| d == 0.0);
+        let inv = ray.dir.map(|d| if d == 0.0 { 1.0 } else { 1.0 / d });
         BoxRay {
             org: ray.org,
             inv,
             // 1 / -0 is -inf: the sign bit decides, as it does for the packets.
-            near_row: [0, 1, 2].map(|a| if inv[a].is_sign_negative() { 3 + a } else { a }),
+            near_row: [0, 1, 2].map(|a| if ray.dir[a].is_sign_negative() { 3 + a } else { a }),
+            flat,
         }
     }
 }
@@ -209,6 +206,14 @@ unsafe fn enter<L: Lanes>(n: &WideNode, r: &BoxRay, tnear: f32, tfar: f32) -> En
             for a in 0..3 {
                 let qn = L::load_u8(n.q[r.near_row[a]].as_ptr().add(at));
                 let qf = L::load_u8(n.q[(r.near_row[a] + 3) % 6].as_ptr().add(at));
+                if r.flat[a] {
+                    // The origin between the planes (`q * scale` is exact), or no entry.
+                    let (s, o) = (L::splat(n.scale[a]), L::splat(n.origin[a]));
+                    let org = L::splat(r.org[a]);
+                    let inside = L::mask_and(qn.mul(s).add(o).le(org), org.le(qf.mul(s).add(o)));
+                    lo = L::select(inside, lo, L::splat(f32::INFINITY));
+                    continue;
+                }
                 lo = qn.mul(step[a]).add(base[a]).max(lo);
                 hi = qf.mul(step[a]).add(base[a]).min(hi);
             }
