@@ -185,7 +185,10 @@ impl Ray {
     pub fn is_valid(&self) -> bool {
         // `<=` is false for NaN, so NaN and infinite components fail here.
         let small = |c: &f32| c.abs() <= Ray::MAX_COMPONENT;
-        let dm = self.dir[0].abs().max(self.dir[1].abs()).max(self.dir[2].abs());
+        let dm = self.dir[0]
+            .abs()
+            .max(self.dir[1].abs())
+            .max(self.dir[2].abs());
         self.org.iter().all(small)
             && self.dir.iter().all(small)
             && dm >= Ray::MIN_DIRECTION

@@ -59,7 +59,11 @@ fn every_path(s: &Scene, rays: &[Ray]) -> Vec<Hit> {
         s.occluded16(&valid, &p, &mut occ, 0).unwrap();
         for (i, r) in chunk.iter().enumerate() {
             let h = &single[16 * c + i];
-            assert!(same(&hits.get(i), h), "packet {:?}, single {h:?} on {r:?}", hits.get(i));
+            assert!(
+                same(&hits.get(i), h),
+                "packet {:?}, single {h:?} on {r:?}",
+                hits.get(i)
+            );
             assert_eq!(occ[i], h.is_hit(), "occluded16 on {r:?}");
         }
     }
@@ -83,7 +87,11 @@ fn inside_rays(rng: &mut Rng) -> Vec<Ray> {
         for sign in [1.0f32, -1.0] {
             for i in 0..8 {
                 // A point on the sphere's cross-section through the centre.
-                let mut target = [rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), rng.range(-0.5, 0.5)];
+                let mut target = [
+                    rng.range(-0.5, 0.5),
+                    rng.range(-0.5, 0.5),
+                    rng.range(-0.5, 0.5),
+                ];
                 target[a] = 0.0;
                 let mut org = target;
                 org[a] = sign * if i % 2 == 0 { MAX } else { 3.0 };
@@ -100,13 +108,21 @@ fn inside_rays(rng: &mut Rng) -> Vec<Ray> {
     // Random directions from near the scene, at the largest and smallest lengths.
     for i in 0..64 {
         let d = rng.unit_vector();
-        let target = [rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), rng.range(-0.3, 0.3)];
+        let target = [
+            rng.range(-0.3, 0.3),
+            rng.range(-0.3, 0.3),
+            rng.range(-0.3, 0.3),
+        ];
         let org = [0, 1, 2].map(|a| target[a] - 4.0 * d[a]);
         let m = d.iter().fold(0.0f32, |m, c| m.max(c.abs()));
         let scale = if i % 2 == 0 { MAX / m } else { MIN / m };
         // The largest component exactly at the bound: the scaled direction may round past it.
         let dir = d.map(|c| (c * scale).clamp(-MAX, MAX));
-        let dir = if i % 2 == 0 { dir } else { dir.map(|c| c.abs().max(0.0).copysign(c)) };
+        let dir = if i % 2 == 0 {
+            dir
+        } else {
+            dir.map(|c| c.abs().max(0.0).copysign(c))
+        };
         let mut r = Ray::new(org, dir);
         if i % 2 == 1 && dir.iter().all(|c| c.abs() < MIN) {
             continue;
@@ -134,7 +150,11 @@ fn rays_at_the_edges_of_the_domain_are_traced_alike_on_every_path() {
         let b = every_path(&wide, &rays);
         for (i, r) in rays.iter().enumerate() {
             assert!(a[i].is_hit(), "{intersector:?}: {r:?} misses the sphere");
-            assert_eq!((a[i].geom_id, a[i].prim_id), (b[i].geom_id, b[i].prim_id), "{r:?}");
+            assert_eq!(
+                (a[i].geom_id, a[i].prim_id),
+                (b[i].geom_id, b[i].prim_id),
+                "{r:?}"
+            );
         }
         // Intervals of one point: at each hit's own distance, and where nothing is.
         let mut points = Vec::new();
@@ -148,9 +168,16 @@ fn rays_at_the_edges_of_the_domain_are_traced_alike_on_every_path() {
         let pa = every_path(&kd, &points);
         let pb = every_path(&wide, &points);
         for (i, r) in points.iter().enumerate() {
-            assert_eq!((pa[i].geom_id, pa[i].prim_id), (pb[i].geom_id, pb[i].prim_id), "{r:?}");
+            assert_eq!(
+                (pa[i].geom_id, pa[i].prim_id),
+                (pb[i].geom_id, pb[i].prim_id),
+                "{r:?}"
+            );
             if i % 2 == 1 {
-                assert!(!pa[i].is_hit(), "{intersector:?}: {r:?} hits before the sphere");
+                assert!(
+                    !pa[i].is_hit(),
+                    "{intersector:?}: {r:?} hits before the sphere"
+                );
             }
         }
     }
@@ -192,7 +219,10 @@ fn rays_just_outside_the_domain_miss_on_every_path() {
         for r in &rays {
             assert!(!r.is_valid(), "{r:?} should be outside the domain");
             let h = s.intersect1(r, 0).unwrap();
-            assert!(!h.is_hit() && h.t == f32::INFINITY && h.prim_id == kdray::INVALID_ID, "{r:?}");
+            assert!(
+                !h.is_hit() && h.t == f32::INFINITY && h.prim_id == kdray::INVALID_ID,
+                "{r:?}"
+            );
         }
         let hits = every_path(&s, &rays);
         assert!(hits.iter().all(|h| !h.is_hit()));
@@ -210,7 +240,12 @@ fn an_instance_scaling_a_ray_out_of_the_domain_agrees_on_every_path() {
         let k = 2f32.powi(-40);
         let xfm = [k, 0.0, 0.0, 0.0, 0.0, k, 0.0, 0.0, 0.0, 0.0, k, 0.0];
         parent.add_instance(&child, &xfm).unwrap();
-        parent.build(&BuildOptions { wide_bvh, ..BuildOptions::default() }).unwrap();
+        parent
+            .build(&BuildOptions {
+                wide_bvh,
+                ..BuildOptions::default()
+            })
+            .unwrap();
         let mut rng = Rng::new(30);
         let rays: Vec<Ray> = inside_rays(&mut rng)
             .iter()

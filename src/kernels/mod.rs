@@ -205,7 +205,11 @@ mod tests {
             }
         }
         let valid = rays.iter().filter(|r| r.is_valid()).count();
-        assert!(valid > 100 && valid < rays.len() - 100, "{valid} of {}", rays.len());
+        assert!(
+            valid > 100 && valid < rays.len() - 100,
+            "{valid} of {}",
+            rays.len()
+        );
         for r in &rays {
             // SAFETY: the scalar lanes need no particular CPU.
             assert!(unsafe { agrees::<f32>(r) }, "scalar lanes on {r:?}");

@@ -97,7 +97,13 @@ impl BoxRay {
             org: ray.org,
             inv,
             // 1 / -0 is -inf: the sign bit decides, as it does for the packets.
-            near_row: [0, 1, 2].map(|a| if ray.dir[a].is_sign_negative() { 3 + a } else { a }),
+            near_row: [0, 1, 2].map(|a| {
+                if ray.dir[a].is_sign_negative() {
+                    3 + a
+                } else {
+                    a
+                }
+            }),
             flat,
         }
     }
