@@ -95,7 +95,8 @@ fn inside_rays(rng: &mut Rng) -> Vec<Ray> {
                 target[a] = 0.0;
                 let mut org = target;
                 org[a] = sign * if i % 2 == 0 { MAX } else { 3.0 };
-                let mut dir = [0.0; 3];
+                // Zero components of either sign: -0 picks the other row of planes in a walk.
+                let mut dir = [if i % 4 < 2 { 0.0 } else { -0.0 }; 3];
                 dir[a] = -sign * [MAX, MIN, 1.0, MAX][i / 2];
                 // A subnormal component beside the largest one.
                 if i >= 6 {

@@ -96,9 +96,10 @@ impl BoxRay {
         BoxRay {
             org: ray.org,
             inv,
-            // 1 / -0 is -inf: the sign bit decides, as it does for the packets.
+            // The sign bit decides, as it does for the packets; a zero component's slab reads
+            // the minima as its lower planes whatever its sign (see `enter`).
             near_row: [0, 1, 2].map(|a| {
-                if ray.dir[a].is_sign_negative() {
+                if ray.dir[a].is_sign_negative() && !flat[a] {
                     3 + a
                 } else {
                     a
@@ -213,7 +214,8 @@ unsafe fn enter<L: Lanes>(n: &WideNode, r: &BoxRay, tnear: f32, tfar: f32) -> En
                 let qn = L::load_u8(n.q[r.near_row[a]].as_ptr().add(at));
                 let qf = L::load_u8(n.q[(r.near_row[a] + 3) % 6].as_ptr().add(at));
                 if r.flat[a] {
-                    // The origin between the planes (`q * scale` is exact), or no entry.
+                    // The origin between the planes (`q * scale` is exact), or no entry; `qn`
+                    // holds the minima here.
                     let (s, o) = (L::splat(n.scale[a]), L::splat(n.origin[a]));
                     let org = L::splat(r.org[a]);
                     let inside = L::mask_and(qn.mul(s).add(o).le(org), org.le(qf.mul(s).add(o)));
