@@ -4,7 +4,7 @@
 
 mod common;
 use common::*;
-use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Ray, RayPacket16, Scene};
+use kdray::{BuildOptions, Hit, HitPacket16, Intersector, Ray, RayPacket16, Scene, StructureSet};
 
 const MAX: f32 = Ray::MAX_COMPONENT;
 const MIN: f32 = Ray::MIN_DIRECTION;
@@ -26,18 +26,18 @@ fn down(x: f32) -> f32 {
 }
 
 /// A sphere and a plane of axis-aligned triangles through it, built with `intersector`, with
-/// or without the wide BVH.
-fn scene(intersector: Intersector, wide_bvh: bool) -> Scene {
+/// with the structures `structures`.
+fn scene(intersector: Intersector, structures: StructureSet) -> Scene {
     let mut s = Scene::new();
     s.add_mesh(uv_sphere(12, [0.0; 3], 1.0)).unwrap();
     s.add_mesh(grid(6, 2, 0.125, 3.0)).unwrap();
     s.build(&BuildOptions {
         intersector,
-        wide_bvh,
+        structures,
         ..BuildOptions::default()
     })
     .unwrap();
-    assert_eq!(s.info().unwrap().wide_bvh, wide_bvh);
+    assert_eq!(s.info().unwrap().structures, structures);
     s
 }
 
@@ -145,15 +145,22 @@ fn rays_at_the_edges_of_the_domain_are_traced_alike_on_every_path() {
         assert!(r.is_valid(), "{r:?} should be in the domain");
     }
     for intersector in Intersector::ALL {
-        let kd = scene(intersector, false);
-        let wide = scene(intersector, true);
+        let kd = scene(intersector, StructureSet::KD_TREE);
+        let wide = scene(intersector, StructureSet::BOTH);
+        let alone = scene(intersector, StructureSet::WIDE_BVH);
         let a = every_path(&kd, &rays);
         let b = every_path(&wide, &rays);
+        let c = every_path(&alone, &rays);
         for (i, r) in rays.iter().enumerate() {
             assert!(a[i].is_hit(), "{intersector:?}: {r:?} misses the sphere");
             assert_eq!(
                 (a[i].geom_id, a[i].prim_id),
                 (b[i].geom_id, b[i].prim_id),
+                "{r:?}"
+            );
+            assert_eq!(
+                (b[i].geom_id, b[i].prim_id),
+                (c[i].geom_id, c[i].prim_id),
                 "{r:?}"
             );
         }
@@ -168,6 +175,14 @@ fn rays_at_the_edges_of_the_domain_are_traced_alike_on_every_path() {
         }
         let pa = every_path(&kd, &points);
         let pb = every_path(&wide, &points);
+        let pc = every_path(&alone, &points);
+        for (i, r) in points.iter().enumerate() {
+            assert_eq!(
+                (pb[i].geom_id, pb[i].prim_id),
+                (pc[i].geom_id, pc[i].prim_id),
+                "{r:?}"
+            );
+        }
         for (i, r) in points.iter().enumerate() {
             assert_eq!(
                 (pa[i].geom_id, pa[i].prim_id),
@@ -215,8 +230,12 @@ fn outside_rays(rays: &[Ray]) -> Vec<Ray> {
 fn rays_just_outside_the_domain_miss_on_every_path() {
     let mut rng = Rng::new(29);
     let rays = outside_rays(&inside_rays(&mut rng));
-    for wide_bvh in [false, true] {
-        let s = scene(Intersector::default(), wide_bvh);
+    for structures in [
+        StructureSet::KD_TREE,
+        StructureSet::BOTH,
+        StructureSet::WIDE_BVH,
+    ] {
+        let s = scene(Intersector::default(), structures);
         for r in &rays {
             assert!(!r.is_valid(), "{r:?} should be outside the domain");
             let h = s.intersect1(r, 0).unwrap();
@@ -234,8 +253,12 @@ fn rays_just_outside_the_domain_miss_on_every_path() {
 /// in the instance on every path, as the child scene would answer it.
 #[test]
 fn an_instance_scaling_a_ray_out_of_the_domain_agrees_on_every_path() {
-    for wide_bvh in [false, true] {
-        let child = scene(Intersector::default(), wide_bvh);
+    for structures in [
+        StructureSet::KD_TREE,
+        StructureSet::BOTH,
+        StructureSet::WIDE_BVH,
+    ] {
+        let child = scene(Intersector::default(), structures);
         let mut parent = Scene::new();
         // Scaled down by 2^-40: the child sees directions 2^40 times longer.
         let k = 2f32.powi(-40);
@@ -243,7 +266,7 @@ fn an_instance_scaling_a_ray_out_of_the_domain_agrees_on_every_path() {
         parent.add_instance(&child, &xfm).unwrap();
         parent
             .build(&BuildOptions {
-                wide_bvh,
+                structures,
                 ..BuildOptions::default()
             })
             .unwrap();
