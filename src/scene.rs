@@ -69,14 +69,10 @@ impl BuildQuality {
         static CHOICE: std::sync::OnceLock<Result<BuildQuality>> = std::sync::OnceLock::new();
         CHOICE
             .get_or_init(|| {
-                let var = std::env::var("KDRAY_BUILD_QUALITY").unwrap_or_default();
-                match var.trim().to_ascii_lowercase().as_str() {
-                    "" | "high" => Ok(BuildQuality::High),
-                    "fast" => Ok(BuildQuality::Fast),
-                    _ => Err(Error::invalid_argument(format!(
-                        "KDRAY_BUILD_QUALITY={var} is not one of high, fast"
-                    ))),
-                }
+                env_choice(
+                    "KDRAY_BUILD_QUALITY",
+                    &[("high", BuildQuality::High), ("fast", BuildQuality::Fast)],
+                )
             })
             .clone()
     }
@@ -170,17 +166,37 @@ impl StructureSet {
         static CHOICE: std::sync::OnceLock<Result<StructureSet>> = std::sync::OnceLock::new();
         CHOICE
             .get_or_init(|| {
-                let var = std::env::var("KDRAY_STRUCTURES").unwrap_or_default();
-                match var.trim().to_ascii_lowercase().as_str() {
-                    "" | "both" => Ok(StructureSet::BOTH),
-                    "kd" => Ok(StructureSet::KD_TREE),
-                    "wide" => Ok(StructureSet::WIDE_BVH),
-                    _ => Err(Error::invalid_argument(format!(
-                        "KDRAY_STRUCTURES={var} is not one of both, kd, wide"
-                    ))),
-                }
+                env_choice(
+                    "KDRAY_STRUCTURES",
+                    &[
+                        ("both", StructureSet::BOTH),
+                        ("kd", StructureSet::KD_TREE),
+                        ("wide", StructureSet::WIDE_BVH),
+                    ],
+                )
             })
             .clone()
+    }
+}
+
+/// The value the environment variable `var` names among `choices` (case and surrounding space
+/// ignored), the first choice when it is unset or empty, and an error naming the choices for
+/// anything else.
+fn env_choice<T: Copy>(var: &str, choices: &[(&str, T)]) -> Result<T> {
+    let value = std::env::var(var).unwrap_or_default();
+    let key = value.trim().to_ascii_lowercase();
+    if key.is_empty() {
+        return Ok(choices[0].1);
+    }
+    match choices.iter().find(|(name, _)| *name == key) {
+        Some(&(_, choice)) => Ok(choice),
+        None => {
+            let names: Vec<&str> = choices.iter().map(|(name, _)| *name).collect();
+            Err(Error::invalid_argument(format!(
+                "{var}={value} is not one of {}",
+                names.join(", ")
+            )))
+        }
     }
 }
 
