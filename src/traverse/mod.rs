@@ -14,6 +14,7 @@ use crate::kernels::{Context, HitLanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
 use hooks::Hooks;
 use stats as counters;
+use std::mem::MaybeUninit;
 
 /// A single ray's kernel hit: `(t, u, v, record index)`.
 pub type KernelHit = (f32, f32, f32, u32);
@@ -40,23 +41,25 @@ pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
 /// running hit (from `tfar`, no triangle yet), and the hooks asked before a hit is taken.
 pub(crate) struct SingleRay<P: Primitive, H: Hooks> {
     pub lanes: RayLanes<f32>,
-    pub pre: P::RayPre<f32>,
+    /// The test's per-ray precomputation, made at the first leaf (written once `prepared`): a
+    /// ray that meets no leaf, such as one that misses the scene, never pays for it.
+    pre: MaybeUninit<P::RayPre<f32>>,
+    prepared: bool,
     pub hit: HitLanes<f32>,
     pub hooks: H,
 }
 
 impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     #[inline(always)]
-    pub fn new(ray: &Ray, hooks: H, cx: &Context<'_>) -> SingleRay<P, H> {
-        let lanes = RayLanes {
-            org: ray.org,
-            dir: ray.dir,
-            tnear: ray.tnear,
-        };
+    pub fn new(ray: &Ray, hooks: H) -> SingleRay<P, H> {
         SingleRay {
-            // SAFETY: the scalar lanes need no particular CPU.
-            pre: unsafe { P::prepare(&lanes, true, cx) },
-            lanes,
+            lanes: RayLanes {
+                org: ray.org,
+                dir: ray.dir,
+                tnear: ray.tnear,
+            },
+            pre: MaybeUninit::uninit(),
+            prepared: false,
             hit: HitLanes {
                 t: ray.tfar,
                 u: 0.0,
@@ -78,6 +81,11 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
         tris: &[P],
         cx: &Context<'_>,
     ) -> bool {
+        if !self.prepared {
+            // SAFETY: the scalar lanes need no particular CPU.
+            self.pre.write(unsafe { P::prepare(&self.lanes, true, cx) });
+            self.prepared = true;
+        }
         if self.pass::<ANY, false>(prims.clone(), tris, cx) {
             return true;
         }
@@ -108,6 +116,9 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
         tris: &[P],
         cx: &Context<'_>,
     ) -> bool {
+        // SAFETY: written by `test`, which alone calls `pass` (through `retest` too), before
+        // it does.
+        let pre = unsafe { self.pre.assume_init_ref() };
         for p in prims {
             counters::bump(|s| s.single_tests += 1);
             // SAFETY: the scalar lanes need no particular CPU.
@@ -116,7 +127,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
                     &tris[p as usize],
                     p,
                     &self.lanes,
-                    &self.pre,
+                    pre,
                     &mut self.hit,
                     true,
                     cx,

@@ -38,7 +38,7 @@ pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     (tmin <= tmax).then_some(())?;
     // The interval widened once more, for the split decisions (see below).
     let (mut tmin_lo, mut tmax_hi) = (widen_down(tmin), widen_up(tmax));
-    let mut r = SingleRay::<P, H>::new(ray, hooks, cx);
+    let mut r = SingleRay::<P, H>::new(ray, hooks);
     // Not zeroed: a ray that meets the scene box would otherwise start with a 780-byte memset.
     let mut stack = [MaybeUninit::<(u32, f32, f32)>::uninit(); MAX_DEPTH_LIMIT as usize + 1];
     let mut sp = 0usize;

@@ -131,7 +131,7 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     if !ray.is_valid() || w.root.is_empty() {
         return None;
     }
-    let mut r = SingleRay::<P, H>::new(ray, hooks, cx);
+    let mut r = SingleRay::<P, H>::new(ray, hooks);
     let br = BoxRay::new(ray);
     // Not zeroed: most rays use a few entries of it.
     let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
@@ -240,6 +240,11 @@ const SLACK: f32 = 4.0 * f32::EPSILON;
 
 /// Where the walk goes from a node: the nearest entered child (for occlusion, any), with the
 /// other entered children pushed farthest first; `None` when it enters none.
+///
+/// The order is decided without data-dependent branches where it is cheap to: two children by
+/// a select, three and four by a sorting network over keys that order as the entry distances do
+/// and carry the slot ([`order_key`]), more (rare) by an insertion sort of the same keys. A
+/// mispredicted branch costs as much as the box test of a node.
 #[inline(always)]
 fn order<P, const ANY: bool>(
     w: &WideBvh,
@@ -249,41 +254,72 @@ fn order<P, const ANY: bool>(
     stack: &mut [MaybeUninit<(Child, f32)>; STACK],
     sp: &mut usize,
 ) -> Option<Child> {
-    let mut bits = e.bits;
-    match bits.count_ones() {
-        0 => None,
-        1 => Some(n.child(bits.trailing_zeros() as usize)),
-        count => {
-            // Insertion sort, farthest first, of the (at most eight) entered children.
-            let mut keys = [(0.0f32, Child::EMPTY); WIDTH];
-            let mut k = 0;
-            while bits != 0 {
-                let i = bits.trailing_zeros() as usize;
-                bits &= bits - 1;
-                let key = (e.tmin[i], n.child(i));
-                let mut j = k;
-                if !ANY {
-                    while j > 0 && keys[j - 1].0 < key.0 {
-                        keys[j] = keys[j - 1];
-                        j -= 1;
-                    }
-                }
-                keys[j] = key;
-                k += 1;
+    let bits = e.bits;
+    let count = bits.count_ones() as usize;
+    if count == 0 {
+        return None;
+    }
+    let first = bits.trailing_zeros() as usize;
+    if count == 1 {
+        return Some(n.child(first));
+    }
+    // The entered slots' keys, in slot order.
+    let mut keys = [u64::MAX; WIDTH];
+    let mut rest = bits;
+    for key in keys.iter_mut().take(count) {
+        *key = order_key(
+            e.tmin[rest.trailing_zeros() as usize],
+            rest.trailing_zeros(),
+        );
+        rest &= rest - 1;
+    }
+    if !ANY {
+        let cx = |k: &mut [u64; WIDTH], i: usize, j: usize| {
+            let (a, b) = (k[i], k[j]);
+            k[i] = a.min(b);
+            k[j] = a.max(b);
+        };
+        match count {
+            2 => cx(&mut keys, 0, 1),
+            3 => {
+                cx(&mut keys, 0, 1);
+                cx(&mut keys, 1, 2);
+                cx(&mut keys, 0, 1);
             }
-            for &(d, c) in &keys[..count as usize - 1] {
-                stack[*sp].write((c, d));
-                *sp += 1;
-                // What a stacked child reads first, fetched while the nearer ones are walked.
-                if c.is_node() {
-                    prefetch_node(&w.nodes[c.word as usize]);
-                } else {
-                    prefetch_records(&tris[c.records()]);
-                }
+            4 => {
+                cx(&mut keys, 0, 1);
+                cx(&mut keys, 2, 3);
+                cx(&mut keys, 0, 2);
+                cx(&mut keys, 1, 3);
+                cx(&mut keys, 1, 2);
             }
-            Some(keys[count as usize - 1].1)
+            _ => keys[..count].sort_unstable(),
         }
     }
+    // Nearest first in `keys`: the others pushed from the farthest, the nearest visited.
+    for &key in keys[1..count].iter().rev() {
+        let slot = key as u32 as usize;
+        let c = n.child(slot);
+        stack[*sp].write((c, e.tmin[slot]));
+        *sp += 1;
+        // What a stacked child reads first, fetched while the nearer ones are walked.
+        if c.is_node() {
+            prefetch_node(&w.nodes[c.word as usize]);
+        } else {
+            prefetch_records(&tris[c.records()]);
+        }
+    }
+    Some(n.child(keys[0] as u32 as usize))
+}
+
+/// A key that orders as the entry distance `t` does (the float's bits made an unsigned
+/// integer of the same order: negatives inverted, positives with the sign bit set), with the
+/// slot below it, so that keys never tie and each names its slot.
+#[inline(always)]
+fn order_key(t: f32, slot: u32) -> u64 {
+    let b = t.to_bits();
+    let ordered = if b >> 31 != 0 { !b } else { b | 1 << 31 };
+    (u64::from(ordered) << 32) | u64::from(slot)
 }
 
 /// Starts loading the cache line of `x`.
@@ -320,4 +356,91 @@ fn prefetch_records<P>(records: &[P]) {
 fn prefetch_node(n: &WideNode) {
     prefetch(n);
     prefetch(&n.word[WIDTH - 1]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Order keys order as the distances do, across signs, zeros and infinities.
+    #[test]
+    fn order_keys_order_as_the_distances() {
+        let ts = [
+            f32::NEG_INFINITY,
+            -1e30,
+            -2.5,
+            -f32::MIN_POSITIVE,
+            -0.0,
+            0.0,
+            1e-40,
+            f32::MIN_POSITIVE,
+            0.5,
+            1.0,
+            3e38,
+            f32::INFINITY,
+        ];
+        for (i, &a) in ts.iter().enumerate() {
+            for (j, &b) in ts.iter().enumerate() {
+                let (ka, kb) = (order_key(a, 7), order_key(b, 0));
+                assert_eq!(ka < kb, i < j, "{a} vs {b}");
+                assert_eq!(order_key(a, i as u32) as u32, i as u32);
+            }
+        }
+    }
+
+    /// For every set of entered slots and random distances (ties among them), the walk goes to
+    /// a nearest child and stacks the others farthest first, each with its own distance.
+    #[test]
+    fn children_are_visited_nearest_first_and_stacked_farthest_first() {
+        let mut node = WideNode::EMPTY;
+        for s in 0..WIDTH {
+            node.word[s] = 100 + s as u32;
+            node.kind[s] = 1;
+        }
+        let w = WideBvh {
+            nodes: vec![node],
+            root: Child::node(0),
+        };
+        let tris = [0u8; 128];
+        let mut seed = 1u32;
+        for bits in 0..1u32 << WIDTH {
+            for ties in [false, true] {
+                let mut e = Entered {
+                    bits,
+                    tmin: [0.0; WIDTH],
+                };
+                for t in &mut e.tmin {
+                    seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+                    let x = (seed >> 8) as f32 / (1 << 24) as f32 - 0.25;
+                    *t = if ties { (x * 4.0).round() } else { x };
+                }
+                let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
+                let mut sp = 0;
+                let next = order::<u8, false>(&w, &tris, &node, &e, &mut stack, &mut sp);
+                if bits == 0 {
+                    assert!(next.is_none());
+                    continue;
+                }
+                let next = next.unwrap();
+                let slot = (next.word - 100) as usize;
+                assert!(bits & 1 << slot != 0);
+                // SAFETY: the first `sp` entries were written.
+                let pushed: Vec<(Child, f32)> = stack[..sp]
+                    .iter()
+                    .map(|x| unsafe { x.assume_init() })
+                    .collect();
+                assert_eq!(sp + 1, bits.count_ones() as usize);
+                let mut seen = 1u32 << slot;
+                let mut last = f32::INFINITY;
+                for &(c, d) in &pushed {
+                    let s = (c.word - 100) as usize;
+                    assert_eq!(d, e.tmin[s]);
+                    assert!(d <= last && e.tmin[slot] <= d, "{bits:b} {e:?}", e = e.tmin);
+                    last = d;
+                    seen |= 1 << s;
+                }
+                assert_eq!(seen, bits);
+            }
+        }
+    }
 }
