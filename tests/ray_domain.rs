@@ -137,6 +137,16 @@ fn inside_rays(rng: &mut Rng) -> Vec<Ray> {
     rays
 }
 
+/// The same hit from scenes whose records are in different orders (the kd-tree alone numbers
+/// them in its walk order, a scene with the wide BVH in the wide BVH's leaf order): the same
+/// triangle, or a tie at the same `t`, which each scene gives to its lower record index. At the
+/// domain's edges such ties are common: a ray from 2^63 away with a direction of length 2^63
+/// reaches every triangle of a scene of size 1 at `t` = 1 exactly.
+fn same_or_tie(a: &Hit, b: &Hit) -> bool {
+    a.is_hit() == b.is_hit()
+        && ((a.geom_id, a.prim_id) == (b.geom_id, b.prim_id) || a.t.to_bits() == b.t.to_bits())
+}
+
 #[test]
 fn rays_at_the_edges_of_the_domain_are_traced_alike_on_every_path() {
     let mut rng = Rng::new(28);
@@ -153,10 +163,11 @@ fn rays_at_the_edges_of_the_domain_are_traced_alike_on_every_path() {
         let c = every_path(&alone, &rays);
         for (i, r) in rays.iter().enumerate() {
             assert!(a[i].is_hit(), "{intersector:?}: {r:?} misses the sphere");
-            assert_eq!(
-                (a[i].geom_id, a[i].prim_id),
-                (b[i].geom_id, b[i].prim_id),
-                "{r:?}"
+            assert!(
+                same_or_tie(&a[i], &b[i]),
+                "{r:?}: kd-tree {:?}, both {:?}",
+                a[i],
+                b[i]
             );
             assert_eq!(
                 (b[i].geom_id, b[i].prim_id),
@@ -184,10 +195,11 @@ fn rays_at_the_edges_of_the_domain_are_traced_alike_on_every_path() {
             );
         }
         for (i, r) in points.iter().enumerate() {
-            assert_eq!(
-                (pa[i].geom_id, pa[i].prim_id),
-                (pb[i].geom_id, pb[i].prim_id),
-                "{r:?}"
+            assert!(
+                same_or_tie(&pa[i], &pb[i]),
+                "{r:?}: kd-tree {:?}, both {:?}",
+                pa[i],
+                pb[i]
             );
             if i % 2 == 1 {
                 assert!(
