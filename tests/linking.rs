@@ -176,3 +176,30 @@ fn cmake_package_version_is_cargo_version() {
         path.display()
     );
 }
+
+/// Every `find_package(kdray X.Y ...)` a user copies (examples/cmake, the README) asks for this
+/// version's major.minor: before 1.0 another minor is incompatible (the SONAME's rule), so an
+/// older request fails to configure against the installed package.
+#[test]
+fn find_package_requests_name_the_cargo_version() {
+    let want: String = env!("CARGO_PKG_VERSION")
+        .split('.')
+        .take(2)
+        .collect::<Vec<_>>()
+        .join(".");
+    for file in ["examples/cmake/CMakeLists.txt", "README.md"] {
+        let text = std::fs::read_to_string(root().join(file)).unwrap();
+        let requests: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix("find_package(kdray "))
+            .collect();
+        assert!(
+            !requests.is_empty(),
+            "{file} has no find_package(kdray X.Y ...)"
+        );
+        for r in requests {
+            let version = r.split([' ', ')']).next().unwrap();
+            assert_eq!(version, want, "{file}: find_package(kdray {r}");
+        }
+    }
+}

@@ -16,7 +16,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
-find_package(kdray 0.2 REQUIRED)
+find_package(kdray 0.3 REQUIRED)
 find_package(Threads REQUIRED)
 
 if(KDRAY_STATIC)
