@@ -238,8 +238,9 @@ unsafe fn enter<L: Lanes>(n: &WideNode, r: &BoxRay, tnear: f32, tfar: f32) -> En
 /// Relative slack of the box distances: 4 ulps, more than the rounding of a plane's distance.
 const SLACK: f32 = 4.0 * f32::EPSILON;
 
-/// Where the walk goes from a node: the nearest entered child (for occlusion, any), with the
-/// other entered children pushed farthest first; `None` when it enters none.
+/// Where the walk goes from a node: the nearest entered child (for occlusion, the highest
+/// entered slot), with the other entered children pushed farthest first; `None` when it enters
+/// none.
 ///
 /// The order is decided without data-dependent branches where it is cheap to: two children by
 /// a select, three and four by a sorting network over keys that order as the entry distances do
@@ -263,6 +264,19 @@ fn order<P, const ANY: bool>(
     if count == 1 {
         return Some(n.child(first));
     }
+    if ANY {
+        // Any hit ends the walk, so no order by distance: the highest entered slot visited
+        // first, the others stacked from the lowest (measured: faster for occlusion than the
+        // nearest first, and than the lowest slot first).
+        let last = 31 - bits.leading_zeros() as usize;
+        let mut rest = bits & !(1 << last);
+        while rest != 0 {
+            let slot = rest.trailing_zeros() as usize;
+            rest &= rest - 1;
+            push(w, tris, n.child(slot), e.tmin[slot], stack, sp);
+        }
+        return Some(n.child(last));
+    }
     // The entered slots' keys, in slot order.
     let mut keys = [u64::MAX; WIDTH];
     let mut rest = bits;
@@ -273,43 +287,53 @@ fn order<P, const ANY: bool>(
         );
         rest &= rest - 1;
     }
-    if !ANY {
-        let cx = |k: &mut [u64; WIDTH], i: usize, j: usize| {
-            let (a, b) = (k[i], k[j]);
-            k[i] = a.min(b);
-            k[j] = a.max(b);
-        };
-        match count {
-            2 => cx(&mut keys, 0, 1),
-            3 => {
-                cx(&mut keys, 0, 1);
-                cx(&mut keys, 1, 2);
-                cx(&mut keys, 0, 1);
-            }
-            4 => {
-                cx(&mut keys, 0, 1);
-                cx(&mut keys, 2, 3);
-                cx(&mut keys, 0, 2);
-                cx(&mut keys, 1, 3);
-                cx(&mut keys, 1, 2);
-            }
-            _ => keys[..count].sort_unstable(),
+    let cx = |k: &mut [u64; WIDTH], i: usize, j: usize| {
+        let (a, b) = (k[i], k[j]);
+        k[i] = a.min(b);
+        k[j] = a.max(b);
+    };
+    match count {
+        2 => cx(&mut keys, 0, 1),
+        3 => {
+            cx(&mut keys, 0, 1);
+            cx(&mut keys, 1, 2);
+            cx(&mut keys, 0, 1);
         }
+        4 => {
+            cx(&mut keys, 0, 1);
+            cx(&mut keys, 2, 3);
+            cx(&mut keys, 0, 2);
+            cx(&mut keys, 1, 3);
+            cx(&mut keys, 1, 2);
+        }
+        _ => keys[..count].sort_unstable(),
     }
     // Nearest first in `keys`: the others pushed from the farthest, the nearest visited.
     for &key in keys[1..count].iter().rev() {
         let slot = key as u32 as usize;
-        let c = n.child(slot);
-        stack[*sp].write((c, e.tmin[slot]));
-        *sp += 1;
-        // What a stacked child reads first, fetched while the nearer ones are walked.
-        if c.is_node() {
-            prefetch_node(&w.nodes[c.word as usize]);
-        } else {
-            prefetch_records(&tris[c.records()]);
-        }
+        push(w, tris, n.child(slot), e.tmin[slot], stack, sp);
     }
     Some(n.child(keys[0] as u32 as usize))
+}
+
+/// Stacks child `c`, entered at distance `d`, and starts loading what it reads first, to be
+/// there when the nearer children have been walked.
+#[inline(always)]
+fn push<P>(
+    w: &WideBvh,
+    tris: &[P],
+    c: Child,
+    d: f32,
+    stack: &mut [MaybeUninit<(Child, f32)>; STACK],
+    sp: &mut usize,
+) {
+    stack[*sp].write((c, d));
+    *sp += 1;
+    if c.is_node() {
+        prefetch_node(&w.nodes[c.word as usize]);
+    } else {
+        prefetch_records(&tris[c.records()]);
+    }
 }
 
 /// A key that orders as the entry distance `t` does (the float's bits made an unsigned
@@ -416,6 +440,21 @@ mod tests {
                 }
                 let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
                 let mut sp = 0;
+                // Occlusion: every entered child once, each with its own distance.
+                let mut any_sp = 0;
+                let mut any_stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
+                if let Some(c) =
+                    order::<u8, true>(&w, &tris, &node, &e, &mut any_stack, &mut any_sp)
+                {
+                    let mut seen = 1u32 << (c.word - 100);
+                    for x in &any_stack[..any_sp] {
+                        // SAFETY: the first `any_sp` entries were written.
+                        let (c, d) = unsafe { x.assume_init() };
+                        assert_eq!(d, e.tmin[(c.word - 100) as usize]);
+                        seen |= 1 << (c.word - 100);
+                    }
+                    assert_eq!((seen, any_sp + 1), (bits, bits.count_ones() as usize));
+                }
                 let next = order::<u8, false>(&w, &tris, &node, &e, &mut stack, &mut sp);
                 if bits == 0 {
                     assert!(next.is_none());
