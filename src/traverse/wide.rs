@@ -238,14 +238,14 @@ unsafe fn enter<L: Lanes>(n: &WideNode, r: &BoxRay, tnear: f32, tfar: f32) -> En
 /// Relative slack of the box distances: 4 ulps, more than the rounding of a plane's distance.
 const SLACK: f32 = 4.0 * f32::EPSILON;
 
-/// Where the walk goes from a node: the nearest entered child (for occlusion, the highest
-/// entered slot), with the other entered children pushed farthest first; `None` when it enters
-/// none.
+/// Where the walk goes from a node: the nearest entered child, with the other entered children
+/// pushed farthest first; for occlusion, the highest entered slot, the others pushed unsorted.
+/// `None` when it enters none.
 ///
 /// The order is decided without data-dependent branches where it is cheap to: two children by
 /// a select, three and four by a sorting network over keys that order as the entry distances do
-/// and carry the slot ([`order_key`]), more (rare) by an insertion sort of the same keys. A
-/// mispredicted branch costs as much as the box test of a node.
+/// and carry the slot ([`order_key`]), more (rare) by sorting the same keys. A mispredicted
+/// branch costs as much as the box test of a node.
 #[inline(always)]
 fn order<P, const ANY: bool>(
     w: &WideBvh,
@@ -260,9 +260,8 @@ fn order<P, const ANY: bool>(
     if count == 0 {
         return None;
     }
-    let first = bits.trailing_zeros() as usize;
     if count == 1 {
-        return Some(n.child(first));
+        return Some(n.child(bits.trailing_zeros() as usize));
     }
     if ANY {
         // Any hit ends the walk, so no order by distance: the highest entered slot visited
@@ -281,10 +280,8 @@ fn order<P, const ANY: bool>(
     let mut keys = [u64::MAX; WIDTH];
     let mut rest = bits;
     for key in keys.iter_mut().take(count) {
-        *key = order_key(
-            e.tmin[rest.trailing_zeros() as usize],
-            rest.trailing_zeros(),
-        );
+        let slot = rest.trailing_zeros();
+        *key = order_key(e.tmin[slot as usize], slot);
         rest &= rest - 1;
     }
     let cx = |k: &mut [u64; WIDTH], i: usize, j: usize| {
