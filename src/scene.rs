@@ -1330,9 +1330,11 @@ fn build_accel(
         records::<P>(&meshes, total, &mut info).map(|(r, c)| (r.into(), c))?
     });
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
+    let leaf_block = records_for!(options.intersector, P => P::LEAF_BLOCK);
     let structures = build_structures(
         &corners,
         with_prims!(prims, p => p.len()),
+        leaf_block,
         options,
         progress,
     )?;
@@ -1370,11 +1372,13 @@ fn build_accel(
     })
 }
 
-/// The structures `options` asks for over triangles `corners` (`records` of them), in the record
-/// order they pick. The two are independent builds over the same triangles.
+/// The structures `options` asks for over triangles `corners` (`records` of them, tested
+/// `leaf_block` at a time by single rays), in the record order they pick. The two are
+/// independent builds over the same triangles.
 fn build_structures(
     corners: &[[Vec3; 3]],
     records: usize,
+    leaf_block: usize,
     options: &BuildOptions,
     progress: &Progress,
 ) -> Result<Ordered> {
@@ -1388,7 +1392,11 @@ fn build_structures(
                 })
                 .transpose()
         },
-        || want.wide_bvh.then(|| WideBvh::build(corners)).transpose(),
+        || {
+            want.wide_bvh
+                .then(|| WideBvh::build(corners, leaf_block))
+                .transpose()
+        },
     );
     let (tree, wide) = (tree?, wide?);
     if !want.kd_tree {

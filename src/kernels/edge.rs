@@ -96,10 +96,65 @@ pub unsafe fn defer_or_settle<L: Lanes, const EXACT: bool>(
             }
             m
         } else {
-            hit.pending = L::mask_or(hit.pending, unsure);
-            L::mask_andnot(m, unsure)
+            defer::<L>(m, unsure, hit)
         }
     }
+}
+
+/// The lanes `unsure` (within the bound of an edge) added to `hit.pending` for the caller's
+/// exact pass, and left out of `m`.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+pub unsafe fn defer<L: Lanes>(m: L::Mask, unsure: L::Mask, hit: &mut HitLanes<L>) -> L::Mask {
+    // SAFETY: lane operations under the caller's ISA contract.
+    unsafe {
+        hit.pending = L::mask_or(hit.pending, unsure);
+        L::mask_andnot(m, unsure)
+    }
+}
+
+/// [`settle`] with a triangle per lane: lane `k`'s is triangle `ids[k][1]` of mesh `ids[k][0]`.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+pub unsafe fn settle_lanes<L: Lanes>(
+    m: L::Mask,
+    unsure: L::Mask,
+    ids: &[[u32; 2]; 16],
+    ray: &RayLanes<L>,
+    cx: &Context<'_>,
+) -> L::Mask {
+    // SAFETY: lane operations under the caller's ISA contract; `L::WIDTH <= 16` floats are
+    // stored into arrays of 16.
+    unsafe {
+        let mut lanes = [[0.0f32; 16]; 6];
+        for (a, x) in lanes.iter_mut().zip(ray.org.iter().chain(&ray.dir)) {
+            x.store(a.as_mut_ptr());
+        }
+        let inside = decide_lanes(ids, &lanes, L::mask_bits(unsure), cx);
+        L::mask_or(L::mask_andnot(m, unsure), L::mask_from_bits(inside))
+    }
+}
+
+/// [`decide`] with a triangle per lane (see [`settle_lanes`]).
+#[inline(never)]
+#[cold]
+fn decide_lanes(
+    ids: &[[u32; 2]; 16],
+    lanes: &[[f32; 16]; 6],
+    mut bits: u32,
+    cx: &Context<'_>,
+) -> u32 {
+    let mut inside = 0;
+    while bits != 0 {
+        let k = bits.trailing_zeros() as usize;
+        bits &= bits - 1;
+        inside |= decide(&cx.corners(ids[k][0], ids[k][1]), lanes, 1 << k);
+    }
+    inside
 }
 
 /// Of the lanes `m` that may hit triangle `prim_id` of mesh `geom_id`, those that do: the lanes

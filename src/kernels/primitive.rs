@@ -6,13 +6,14 @@
 use super::Lanes;
 use crate::geometry::{Aabb, Mesh};
 use glam::Vec3;
+use std::mem::MaybeUninit;
 
 /// "No triangle yet" in a [`HitLanes::id`]; triangle indices stay below it, so the signed integer
 /// compares of every ISA order them correctly.
 pub const NO_HIT: u32 = i32::MAX as u32;
 
 /// The rays of one kernel call, `WIDTH` lanes in SoA form.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 pub struct RayLanes<L> {
     pub org: [L; 3],
     pub dir: [L; 3],
@@ -106,6 +107,43 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
         active: L::Mask,
         cx: &Context<'_>,
     ) -> L::Mask;
+
+    /// Records the single-ray walk's test takes at once ([`Primitive::intersect_lanes`]): the
+    /// wide build sizes its leaves by it. One for a test without that form.
+    const LEAF_BLOCK: usize = 1;
+
+    /// One ray against records `tris` (one to `B::WIDTH` of them, consecutive, the first
+    /// numbered `first`), with the arithmetic of [`Primitive::intersect`] for each: the closest
+    /// hit among them (with `ANY`, the first in record order) folded into the ray's running
+    /// `hit`, and `hit.pending` set where one was left near an edge (the caller then tests the
+    /// records again, one at a time, with `EXACT`; with `ANY`, only if none hit). Returns
+    /// whether one of them hit. A test with
+    /// [`Primitive::LEAF_BLOCK`] above one tests them at once, a record per lane of `B`; this
+    /// default tests them one after another.
+    ///
+    /// # Safety
+    /// `B`'s instruction set must be available (see [`Lanes`]).
+    #[inline(always)]
+    unsafe fn intersect_lanes<B: Lanes, const ANY: bool>(
+        tris: &[Self],
+        first: u32,
+        ray: &RayLanes<f32>,
+        pre: &Self::RayPre<f32>,
+        hit: &mut HitLanes<f32>,
+        cx: &Context<'_>,
+    ) -> bool {
+        let mut any = false;
+        for (k, tri) in tris.iter().enumerate() {
+            // SAFETY: the scalar lanes need no particular CPU.
+            any |= unsafe {
+                tri.intersect::<f32, false, false>(first + k as u32, ray, pre, hit, true, cx)
+            };
+            if ANY && any {
+                break;
+            }
+        }
+        any
+    }
 }
 
 /// The hit boxes' margin around a triangle, in units of its size. The tests decide edges by
@@ -156,6 +194,25 @@ pub unsafe fn accept<L: Lanes, const ANY: bool, const HIT_IN_MEMORY: bool>(
     ray: &RayLanes<L>,
     hit: &mut HitLanes<L>,
 ) -> L::Mask {
+    // SAFETY: under the caller's ISA contract.
+    unsafe { accept_ids::<L, ANY, HIT_IN_MEMORY>(m, t, u, v, L::ids_splat(id), ray, hit) }
+}
+
+/// [`accept`] with a record index per lane (`ids`).
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn accept_ids<L: Lanes, const ANY: bool, const HIT_IN_MEMORY: bool>(
+    m: L::Mask,
+    t: L,
+    u: L,
+    v: L,
+    ids: L::Ids,
+    ray: &RayLanes<L>,
+    hit: &mut HitLanes<L>,
+) -> L::Mask {
     // SAFETY: lane operations under the caller's ISA contract; the volatile reads are of the
     // fields of a live `&mut`, aligned for their type.
     unsafe {
@@ -164,7 +221,6 @@ pub unsafe fn accept<L: Lanes, const ANY: bool, const HIT_IN_MEMORY: bool>(
             // full test accepts it against the initial NO_HIT): the tie-break is moot.
             return L::mask_and(m, L::mask_and(ray.tnear.le(t), t.le(hit.t)));
         }
-        let ids = L::ids_splat(id);
         let closer = L::mask_or(
             t.lt(hit.t),
             L::mask_and(t.eq(hit.t), L::ids_lt(ids, hit.id)),
@@ -175,6 +231,60 @@ pub unsafe fn accept<L: Lanes, const ANY: bool, const HIT_IN_MEMORY: bool>(
         hit.v = L::select(m, v, old::<L, HIT_IN_MEMORY>(&hit.v));
         hit.id = L::ids_select(m, ids, hit.id);
         m
+    }
+}
+
+/// The hits `m` of one ray against a record per lane (`lanes`, each started from the ray's
+/// running hit), folded into that running `hit`: the closest, ties to the lower record index
+/// (the lower lane: lanes hold records in order), as testing the records one after another
+/// keeps it; with `ANY`, the lowest lane, which such a loop would have stopped at. Marks `hit`
+/// pending where a lane is. Returns whether any lane hit.
+///
+/// # Safety
+/// `B`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+pub unsafe fn fold_lanes<B: Lanes, const ANY: bool>(
+    m: B::Mask,
+    lanes: &HitLanes<B>,
+    hit: &mut HitLanes<f32>,
+) -> bool {
+    // SAFETY: lane operations under the caller's ISA contract; stores of `B::WIDTH <= 16`
+    // values into arrays of 16, of which only lanes below `B::WIDTH` (set bits of a mask) are
+    // read.
+    unsafe {
+        if B::any(lanes.pending) {
+            hit.pending = true;
+        }
+        let mut bits = B::mask_bits(m);
+        if bits == 0 {
+            return false;
+        }
+        // Not zeroed: only the first `B::WIDTH` values are written, and read.
+        let mut t = MaybeUninit::<[f32; 16]>::uninit();
+        let mut u = MaybeUninit::<[f32; 16]>::uninit();
+        let mut v = MaybeUninit::<[f32; 16]>::uninit();
+        let mut id = MaybeUninit::<[u32; 16]>::uninit();
+        lanes.t.store(t.as_mut_ptr().cast());
+        lanes.u.store(u.as_mut_ptr().cast());
+        lanes.v.store(v.as_mut_ptr().cast());
+        B::ids_store(lanes.id, id.as_mut_ptr().cast());
+        let lane = |x: &MaybeUninit<[f32; 16]>, k: usize| *x.as_ptr().cast::<f32>().add(k);
+        let mut best = bits.trailing_zeros() as usize;
+        if !ANY {
+            bits &= bits - 1;
+            while bits != 0 {
+                let k = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                if lane(&t, k) < lane(&t, best) {
+                    best = k;
+                }
+            }
+        }
+        hit.t = lane(&t, best);
+        hit.u = lane(&u, best);
+        hit.v = lane(&v, best);
+        hit.id = *id.as_ptr().cast::<u32>().add(best);
+        true
     }
 }
 

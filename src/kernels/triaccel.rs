@@ -1,11 +1,14 @@
 //! The paper's hit test (section 2 of `docs/math.md`): Plücker/barycentric hybrid, aperture test
-//! before distance test, branch-free over the lanes of a packet. Written once for every width.
+//! before distance test, branch-free over the lanes of a packet. Written once for every width,
+//! and for both ways of filling the lanes: one triangle against a packet's rays (each record
+//! field broadcast), or one ray against a leaf's triangles (a record per lane, the ray
+//! broadcast), with the same arithmetic per ray and triangle, so both report the same bits.
 //! Its edge terms carry a bound on their rounding; the rare lanes within it of an edge are
 //! decided from the triangle's corners (module [`edge`]), so that no ray passes between two
 //! triangles that share an edge.
 
 use super::edge::{self, RayScale};
-use super::primitive::{Context, Primitive, accept, corners_axis_aligned};
+use super::primitive::{Context, Primitive, accept_ids, corners_axis_aligned, fold_lanes};
 use super::{Lanes, none_left};
 use crate::geometry::TriAccel;
 use crate::geometry::triaccel::UV_OF_W;
@@ -15,9 +18,241 @@ use glam::Vec3;
 // imports them from the module it calls.
 pub use super::primitive::{HitLanes, NO_HIT, RayLanes};
 
-/// Tests triangle `tri` (index `id`) against the `active` lanes and records closer hits in `hit`.
-/// Returns the lanes that hit it within `[tnear, hit.t]`. `scale` is the rays'
-/// [`edge::ray_scale`].
+/// The record fields the test reads, as lanes, and each lane's record index.
+#[derive(Clone, Copy)]
+pub struct Fields<L: Lanes> {
+    pub nu: L,
+    pub nv: L,
+    pub pw: L,
+    pub pu: L,
+    pub pv: L,
+    pub e0u: L,
+    pub e0v: L,
+    pub e1u: L,
+    pub e1v: L,
+    pub edge_scale: L,
+    pub ids: L::Ids,
+}
+
+impl<L: Lanes> Fields<L> {
+    /// Record `tri` (index `id`) in every lane.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    #[inline(always)]
+    pub unsafe fn splat(tri: &TriAccel, id: u32) -> Fields<L> {
+        // SAFETY: lane operations under the caller's ISA contract.
+        unsafe {
+            Fields {
+                nu: L::splat(tri.nu),
+                nv: L::splat(tri.nv),
+                pw: L::splat(tri.pw),
+                pu: L::splat(tri.pu),
+                pv: L::splat(tri.pv),
+                e0u: L::splat(tri.e0u),
+                e0v: L::splat(tri.e0v),
+                e1u: L::splat(tri.e1u),
+                e1v: L::splat(tri.e1v),
+                edge_scale: L::splat(tri.edge_scale()),
+                ids: L::ids_splat(id),
+            }
+        }
+    }
+
+    /// Records `tris` (one to `L::WIDTH` of them, numbered from `first`) in lanes `0..`; the
+    /// lanes past them repeat the last record.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    #[inline(always)]
+    pub unsafe fn gather(tris: &[TriAccel], first: u32) -> Fields<L> {
+        debug_assert!(!tris.is_empty() && tris.len() <= L::WIDTH);
+        // SAFETY: lane operations under the caller's ISA contract; each load reads `L::WIDTH`
+        // of a 16-value array.
+        unsafe {
+            let mut ids = [0u32; 16];
+            for (k, id) in ids.iter_mut().enumerate().take(L::WIDTH) {
+                *id = first + k.min(tris.len() - 1) as u32;
+            }
+            Fields {
+                nu: lanes_of(tris, |t| t.nu),
+                nv: lanes_of(tris, |t| t.nv),
+                pw: lanes_of(tris, |t| t.pw),
+                pu: lanes_of(tris, |t| t.pu),
+                pv: lanes_of(tris, |t| t.pv),
+                e0u: lanes_of(tris, |t| t.e0u),
+                e0v: lanes_of(tris, |t| t.e0v),
+                e1u: lanes_of(tris, |t| t.e1u),
+                e1v: lanes_of(tris, |t| t.e1v),
+                edge_scale: lanes_of(tris, TriAccel::edge_scale),
+                ids: L::ids_load(ids.as_ptr()),
+            }
+        }
+    }
+}
+
+/// Field `f` of each record of `tris` in its lane, the last repeated past them.
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+unsafe fn lanes_of<L: Lanes>(tris: &[TriAccel], f: impl Fn(&TriAccel) -> f32) -> L {
+    let mut x = [0.0f32; 16];
+    for (k, x) in x.iter_mut().enumerate().take(L::WIDTH) {
+        *x = f(&tris[k.min(tris.len() - 1)]);
+    }
+    // SAFETY: `L::WIDTH <= 16` values, under the caller's ISA contract.
+    unsafe { L::load(x.as_ptr()) }
+}
+
+/// Where the lanes' triangles lie: each lane's projection axes `(u, v, w)` (the record's `w`),
+/// and what decides a lane near an edge, from the lane's triangle.
+pub trait Projection<L: Lanes> {
+    /// Every lane's triangle is axis-aligned and the scene takes the cheaper path for those
+    /// (four multiplies fewer, the same bits).
+    fn axis_aligned(&self) -> bool;
+
+    /// Vector `x`'s components on each lane's `u`, `v` and `w` axes.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    unsafe fn uvw(&self, x: &[L; 3]) -> [L; 3];
+
+    /// [`edge::settle`] for the lanes' triangles.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    unsafe fn settle(
+        &self,
+        m: L::Mask,
+        unsure: L::Mask,
+        ray: &RayLanes<L>,
+        cx: &Context<'_>,
+    ) -> L::Mask;
+}
+
+/// One triangle in every lane (a packet's test).
+pub struct OneTriangle {
+    w: usize,
+    axis_aligned: bool,
+    prim_id: u32,
+    geom_id: u32,
+}
+
+impl OneTriangle {
+    #[inline(always)]
+    pub fn new(tri: &TriAccel, cx: &Context<'_>) -> OneTriangle {
+        OneTriangle {
+            w: tri.w(),
+            axis_aligned: cx.axis_aligned_path && tri.is_axis_aligned(),
+            prim_id: tri.prim_id,
+            geom_id: tri.geom_id,
+        }
+    }
+}
+
+impl<L: Lanes> Projection<L> for OneTriangle {
+    #[inline(always)]
+    fn axis_aligned(&self) -> bool {
+        self.axis_aligned
+    }
+    #[inline(always)]
+    unsafe fn uvw(&self, x: &[L; 3]) -> [L; 3] {
+        let (u, v) = UV_OF_W[self.w];
+        [x[u], x[v], x[self.w]]
+    }
+    #[inline(always)]
+    unsafe fn settle(
+        &self,
+        m: L::Mask,
+        unsure: L::Mask,
+        ray: &RayLanes<L>,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // SAFETY: under the caller's ISA contract.
+        unsafe {
+            if L::any(unsure) {
+                return edge::settle::<L>(m, unsure, self.prim_id, self.geom_id, ray, cx);
+            }
+            m
+        }
+    }
+}
+
+/// A triangle per lane (one ray against several records): the axes picked per lane by
+/// selects. Axis-aligned triangles take the general form, which gives them the same bits
+/// (their `nu = nv = 0` terms add zeros).
+pub struct LaneTriangles<'a, L: Lanes> {
+    /// Lanes whose `w` is 0, 1 and 2.
+    w_is: [L::Mask; 3],
+    tris: &'a [TriAccel],
+}
+
+impl<'a, L: Lanes> LaneTriangles<'a, L> {
+    /// The records `tris` as [`Fields::gather`] puts them in lanes.
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available (see [`Lanes`]).
+    #[inline(always)]
+    pub unsafe fn new(tris: &'a [TriAccel]) -> LaneTriangles<'a, L> {
+        // SAFETY: lane operations under the caller's ISA contract; a load of `L::WIDTH` of 16.
+        unsafe {
+            let mut w = [0u32; 16];
+            for (k, w) in w.iter_mut().enumerate().take(L::WIDTH) {
+                *w = tris[k.min(tris.len() - 1)].w() as u32;
+            }
+            let w = L::ids_load(w.as_ptr());
+            LaneTriangles {
+                w_is: [0, 1, 2].map(|a| L::ids_eq(w, L::ids_splat(a))),
+                tris,
+            }
+        }
+    }
+}
+
+impl<L: Lanes> Projection<L> for LaneTriangles<'_, L> {
+    #[inline(always)]
+    fn axis_aligned(&self) -> bool {
+        false
+    }
+    #[inline(always)]
+    unsafe fn uvw(&self, x: &[L; 3]) -> [L; 3] {
+        let [w0, w1, w2] = self.w_is;
+        // UV_OF_W per lane: u is 1 where w = 0, else 0; v is 1 where w = 2, else 2.
+        // SAFETY: lane operations under the caller's ISA contract.
+        unsafe {
+            [
+                L::select(w0, x[1], x[0]),
+                L::select(w2, x[1], x[2]),
+                L::select(w0, x[0], L::select(w1, x[1], x[2])),
+            ]
+        }
+    }
+    #[inline(always)]
+    unsafe fn settle(
+        &self,
+        m: L::Mask,
+        unsure: L::Mask,
+        ray: &RayLanes<L>,
+        cx: &Context<'_>,
+    ) -> L::Mask {
+        // SAFETY: under the caller's ISA contract.
+        unsafe {
+            if L::any(unsure) {
+                let mut ids = [[0u32; 2]; 16];
+                for (k, t) in self.tris.iter().enumerate() {
+                    ids[k] = [t.geom_id, t.prim_id];
+                }
+                return edge::settle_lanes::<L>(m, unsure, &ids, ray, cx);
+            }
+            m
+        }
+    }
+}
+
+/// Tests the triangles of `tri` (placed by `axes`) against the `active` lanes and records closer
+/// hits in `hit`. Returns the lanes that hit their triangle within `[tnear, hit.t]`. `scale` is
+/// the rays' [`edge::ray_scale`].
 ///
 /// Ties are broken toward the lower record index (the build's order), so the reported triangle
 /// does not depend on the order in which a traversal happens to visit the triangles (single ray
@@ -31,9 +266,9 @@ pub use super::primitive::{HitLanes, NO_HIT, RayLanes};
 /// `L`'s instruction set must be available (see [`Lanes`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
-    tri: &TriAccel,
-    id: u32,
+pub unsafe fn intersect<L: Lanes, A: Projection<L>, const ANY: bool, const EXACT: bool>(
+    tri: &Fields<L>,
+    axes: &A,
     ray: &RayLanes<L>,
     scale: &RayScale<L>,
     hit: &mut HitLanes<L>,
@@ -42,35 +277,32 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
 ) -> L::Mask {
     // SAFETY: lane operations under the caller's ISA contract.
     unsafe {
-        let w = tri.w();
-        let (u, v) = UV_OF_W[w];
-        let (o, d) = (&ray.org, &ray.dir);
+        let [ou, ov, ow] = axes.uvw(&ray.org);
+        let [du_, dv_, dw_] = axes.uvw(&ray.dir);
         // The origin seen from the vertex: exact or nearly so at any distance from the origin.
-        let pu = L::splat(tri.pu).sub(o[u]);
-        let pv = L::splat(tri.pv).sub(o[v]);
-        let pw = L::splat(tri.pw).sub(o[w]);
-        let (det, dett) = if cx.axis_aligned_path && tri.is_axis_aligned() {
+        let pu = tri.pu.sub(ou);
+        let pv = tri.pv.sub(ov);
+        let pw = tri.pw.sub(ow);
+        let (det, dett) = if axes.axis_aligned() {
             // nu = nv = 0: four multiplies fewer.
-            (d[w], pw)
+            (dw_, pw)
         } else {
-            let nu = L::splat(tri.nu);
-            let nv = L::splat(tri.nv);
-            let det = d[u].mul(nu).add(d[v].mul(nv)).add(d[w]);
-            let dett = pw.add(pu.mul(nu)).add(pv.mul(nv));
+            let det = du_.mul(tri.nu).add(dv_.mul(tri.nv)).add(dw_);
+            let dett = pw.add(pu.mul(tri.nu)).add(pv.mul(tri.nv));
             (det, dett)
         };
         // det * (hit - p) in the (u, v) plane, without dividing by det.
-        let du = d[u].mul(dett).sub(pu.mul(det));
-        let dv = d[v].mul(dett).sub(pv.mul(det));
-        let detu = L::splat(tri.e1v).mul(du).sub(L::splat(tri.e1u).mul(dv));
-        let detv = L::splat(tri.e0u).mul(dv).sub(L::splat(tri.e0v).mul(du));
+        let du = du_.mul(dett).sub(pu.mul(det));
+        let dv = dv_.mul(dett).sub(pv.mul(det));
+        let detu = tri.e1v.mul(du).sub(tri.e1u.mul(dv));
+        let detv = tri.e0u.mul(dv).sub(tri.e0v.mul(du));
         let det_w = det.sub(detu).sub(detv);
         // Each of det*u, det*v and det*(1-u-v) is within `b` of its exact value (module
         // `edge`). The paper's aperture test on the sign bits, as the least of the three terms
         // times det's sign: the lanes where it is above -2b may hit (2b: where det's own sign
         // is wrong, the terms are within b of zero). det = 0 (a ray in the triangle's plane)
         // is excluded explicitly.
-        let b = scale.far.mul(L::splat(tri.edge_scale())).add(scale.near);
+        let b = scale.far.mul(tri.edge_scale).add(scale.near);
         let least = edge::least(detu, detv, det_w, det.sign());
         let may = L::splat(0.0).sub(b.add(scale.near)).le(least);
         let mut m = L::mask_and(L::mask_and(may, det.nonzero()), active);
@@ -80,14 +312,18 @@ pub unsafe fn intersect<L: Lanes, const ANY: bool, const EXACT: bool>(
         // Those whose terms are all beyond b on det's side hit; the others are decided from
         // the corners, as the other triangle of their edge decides them.
         let unsure = L::mask_andnot(m, b.le(least));
-        m = edge::defer_or_settle::<L, EXACT>(m, unsure, tri.prim_id, tri.geom_id, ray, hit, cx);
+        m = if EXACT {
+            axes.settle(m, unsure, ray, cx)
+        } else {
+            edge::defer::<L>(m, unsure, hit)
+        };
         if none_left::<L>(m) {
             return m;
         }
         // Distance test for the rays through the aperture: the one division.
         let rdet = L::splat(1.0).div(det);
         let t = dett.mul(rdet);
-        accept::<L, ANY, false>(m, t, detu.mul(rdet), detv.mul(rdet), id, ray, hit)
+        accept_ids::<L, ANY, false>(m, t, detu.mul(rdet), detv.mul(rdet), tri.ids, ray, hit)
     }
 }
 
@@ -130,6 +366,249 @@ impl Primitive for TriAccel {
         cx: &Context<'_>,
     ) -> L::Mask {
         // SAFETY: forwarded under the caller's ISA contract.
-        unsafe { intersect::<L, ANY, EXACT>(self, id, ray, pre, hit, active, cx) }
+        unsafe {
+            let axes = OneTriangle::new(self, cx);
+            intersect::<L, _, ANY, EXACT>(
+                &Fields::splat(self, id),
+                &axes,
+                ray,
+                pre,
+                hit,
+                active,
+                cx,
+            )
+        }
+    }
+
+    const LEAF_BLOCK: usize = 4;
+
+    #[inline(always)]
+    unsafe fn intersect_lanes<B: Lanes, const ANY: bool>(
+        tris: &[TriAccel],
+        first: u32,
+        ray: &RayLanes<f32>,
+        pre: &RayScale<f32>,
+        hit: &mut HitLanes<f32>,
+        cx: &Context<'_>,
+    ) -> bool {
+        debug_assert!(tris.len() <= B::WIDTH);
+        // SAFETY: lane operations under the caller's ISA contract.
+        unsafe {
+            let [ox, oy, oz] = ray.org;
+            let [dx, dy, dz] = ray.dir;
+            let rays = RayLanes {
+                org: [B::splat(ox), B::splat(oy), B::splat(oz)],
+                dir: [B::splat(dx), B::splat(dy), B::splat(dz)],
+                tnear: B::splat(ray.tnear),
+            };
+            let scale = RayScale {
+                near: B::splat(pre.near),
+                far: B::splat(pre.far),
+            };
+            // Every lane starts from the ray's running hit; the closest of them is its new one.
+            let mut lanes = HitLanes {
+                t: B::splat(hit.t),
+                u: B::splat(hit.u),
+                v: B::splat(hit.v),
+                id: B::ids_splat(hit.id),
+                pending: B::mask_from_bits(0),
+            };
+            let active = B::mask_from_bits((1 << tris.len()) - 1);
+            let axes = LaneTriangles::<B>::new(tris);
+            let fields = Fields::gather(tris, first);
+            let m = intersect::<B, _, false, false>(
+                &fields, &axes, &rays, &scale, &mut lanes, active, cx,
+            );
+            fold_lanes::<B, ANY>(m, &lanes, hit)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Aabb;
+
+    /// A small xorshift generator: the tests need no crate for it.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f32 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 40) as f32 / (1u64 << 24) as f32
+        }
+    }
+
+    /// Triangles of a jittered grid (shared edges and corners, some in a plane z = const), a
+    /// sliver, coincident and stacked pairs, and rays at their corners, edges and insides from near and far.
+    fn cases(rng: &mut Rng, flat: bool) -> (Vec<TriAccel>, Vec<RayLanes<f32>>, Aabb) {
+        let n = 4;
+        let z = |rng: &mut Rng| if flat { 0.5 } else { rng.next() * 0.3 };
+        let mut v = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                v.push(Vec3::new(
+                    i as f32 + rng.next() * 0.4,
+                    j as f32 + rng.next() * 0.4,
+                    z(rng),
+                ));
+            }
+        }
+        let at = |i: usize, j: usize| v[j * (n + 1) + i];
+        let mut corners = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                corners.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                corners.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+        corners.push([at(0, 0), at(n, n), at(n, n) + Vec3::new(1e-4, 0.0, 0.0)]);
+        // Coincident triangles in consecutive records (hits that tie exactly, away from edges),
+        // and copies a little below (the first record in order hit farther than the next).
+        for k in (0..corners.len()).step_by(5).rev() {
+            let below = Vec3::new(0.0, 0.0, if k % 2 == 0 { 0.0 } else { -0.05 });
+            corners.insert(k, corners[k].map(|p| p + below));
+        }
+        let tris: Vec<TriAccel> = corners
+            .iter()
+            .enumerate()
+            .filter_map(|(k, p)| TriAccel::new(*p, k as u32, 0))
+            .collect();
+        let bounds = corners
+            .iter()
+            .flatten()
+            .fold(Aabb::EMPTY, |b, p| b.union(Aabb::from_points(&[*p])));
+        let mut rays = Vec::new();
+        for p in &corners {
+            for target in [p[0], (p[0] + p[1]) * 0.5, (p[0] + p[1] + p[2]) / 3.0] {
+                for dist in [1.0, 1e3] {
+                    let org = target
+                        + Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() + 0.1) * dist;
+                    rays.push(RayLanes {
+                        org: org.into(),
+                        dir: (target - org).into(),
+                        tnear: 0.0,
+                    });
+                }
+            }
+        }
+        (tris, rays, bounds)
+    }
+
+    /// One ray against one to four consecutive records in the lanes of a block reports what
+    /// testing them one after another with the scalar kernel does, bit for bit: the hit, its
+    /// record, the records left near an edge, and (for occlusion) the first hit in order.
+    #[test]
+    fn a_block_of_records_tests_as_the_records_one_by_one() {
+        let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+        let mut seen = [0usize; 3];
+        for flat in [false, true] {
+            let (tris, rays, bounds) = cases(&mut rng, flat);
+            for axis_aligned_path in [false, true] {
+                let cx = Context {
+                    meshes: &[],
+                    bounds,
+                    axis_aligned_path,
+                };
+                for ray in &rays {
+                    // SAFETY: the scalar lanes need no particular CPU.
+                    let pre = unsafe { TriAccel::prepare::<f32>(ray, true, &cx) };
+                    for first in 0..tris.len() {
+                        let len = 1 + (first * 7 + 3) % 4;
+                        let block = &tris[first..(first + len).min(tris.len())];
+                        let tfar = if first % 3 == 0 { f32::INFINITY } else { 1.0 };
+                        for any in [false, true] {
+                            let start = HitLanes {
+                                t: tfar,
+                                u: 0.0,
+                                v: 0.0,
+                                id: NO_HIT,
+                                pending: false,
+                            };
+                            let (mut one, mut lanes) = (start, start);
+                            let mut hit_one = false;
+                            for (k, tri) in block.iter().enumerate() {
+                                // SAFETY: the scalar lanes need no particular CPU.
+                                hit_one |= unsafe {
+                                    tri.intersect::<f32, false, false>(
+                                        (first + k) as u32,
+                                        ray,
+                                        &pre,
+                                        &mut one,
+                                        true,
+                                        &cx,
+                                    )
+                                };
+                                if any && hit_one {
+                                    break;
+                                }
+                            }
+                            let hit_lanes =
+                                block_test(block, first as u32, ray, &pre, &mut lanes, &cx, any);
+                            // After an occlusion hit, what is pending does not matter: the
+                            // walk ends there.
+                            let bits = |h: &HitLanes<f32>| {
+                                let pending = h.pending && !(any && hit_one);
+                                (h.t.to_bits(), h.u.to_bits(), h.v.to_bits(), h.id, pending)
+                            };
+                            assert_eq!(hit_one, hit_lanes, "{ray:?} at {first}");
+                            assert_eq!(bits(&one), bits(&lanes), "{ray:?} at {first}, any {any}");
+                            seen[0] += hit_one as usize;
+                            seen[1] += one.pending as usize;
+                            seen[2] += (block.len() > 1 && hit_one) as usize;
+                        }
+                    }
+                }
+            }
+        }
+        // The cases reach hits, edges left pending and blocks of several records.
+        assert!(seen.iter().all(|&n| n > 100), "{seen:?}");
+    }
+
+    /// [`TriAccel::intersect_lanes`] in the widest lanes of four this CPU has (SSE4.1), else
+    /// the scalar lanes' one by one.
+    fn block_test(
+        block: &[TriAccel],
+        first: u32,
+        ray: &RayLanes<f32>,
+        pre: &RayScale<f32>,
+        hit: &mut HitLanes<f32>,
+        cx: &Context<'_>,
+        any: bool,
+    ) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if is_x86_feature_detected!("sse4.1") {
+            #[target_feature(enable = "sse4.1")]
+            unsafe fn sse(
+                block: &[TriAccel],
+                first: u32,
+                ray: &RayLanes<f32>,
+                pre: &RayScale<f32>,
+                hit: &mut HitLanes<f32>,
+                cx: &Context<'_>,
+                any: bool,
+            ) -> bool {
+                use std::arch::x86_64::__m128;
+                // SAFETY: compiled with SSE4.1, which the caller checked.
+                unsafe {
+                    if any {
+                        TriAccel::intersect_lanes::<__m128, true>(block, first, ray, pre, hit, cx)
+                    } else {
+                        TriAccel::intersect_lanes::<__m128, false>(block, first, ray, pre, hit, cx)
+                    }
+                }
+            }
+            // SAFETY: checked just above.
+            return unsafe { sse(block, first, ray, pre, hit, cx, any) };
+        }
+        // SAFETY: the scalar lanes need no particular CPU.
+        unsafe {
+            if any {
+                TriAccel::intersect_lanes::<f32, true>(block, first, ray, pre, hit, cx)
+            } else {
+                TriAccel::intersect_lanes::<f32, false>(block, first, ray, pre, hit, cx)
+            }
+        }
     }
 }

@@ -10,7 +10,7 @@ pub mod stream;
 pub mod wide;
 
 use crate::accel::Structures;
-use crate::kernels::{Context, HitLanes, NO_HIT, Primitive, RayLanes};
+use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
 use hooks::Hooks;
 use stats as counters;
@@ -81,11 +81,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
         tris: &[P],
         cx: &Context<'_>,
     ) -> bool {
-        if !self.prepared {
-            // SAFETY: the scalar lanes need no particular CPU.
-            self.pre.write(unsafe { P::prepare(&self.lanes, true, cx) });
-            self.prepared = true;
-        }
+        self.prepare(cx);
         if self.pass::<ANY, false>(prims.clone(), tris, cx) {
             return true;
         }
@@ -94,6 +90,62 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
             return self.retest::<ANY>(prims, tris, cx);
         }
         false
+    }
+
+    /// [`SingleRay::test`] for the run of consecutive records `records` (a wide-BVH leaf): in
+    /// blocks of `B::WIDTH` records tested at once where the intersector has that form
+    /// ([`Primitive::LEAF_BLOCK`]) and no hook needs asking. The same hits.
+    ///
+    /// # Safety
+    /// `B`'s instruction set must be available (see [`crate::kernels::Lanes`]).
+    #[inline(always)]
+    pub unsafe fn test_run<B: Lanes, const ANY: bool>(
+        &mut self,
+        records: std::ops::Range<usize>,
+        tris: &[P],
+        cx: &Context<'_>,
+    ) -> bool {
+        let ids = records.clone().map(|p| p as u32);
+        if H::ACTIVE || B::WIDTH == 1 || P::LEAF_BLOCK == 1 {
+            return self.test::<ANY>(ids, tris, cx);
+        }
+        self.prepare(cx);
+        // SAFETY: written just above.
+        let pre = unsafe { self.pre.assume_init_ref() };
+        let mut first = records.start;
+        for block in tris[records.clone()].chunks(B::WIDTH) {
+            counters::bump(|s| s.single_tests += block.len() as u64);
+            // SAFETY: under the caller's ISA contract.
+            let hit = unsafe {
+                P::intersect_lanes::<B, ANY>(
+                    block,
+                    first as u32,
+                    &self.lanes,
+                    pre,
+                    &mut self.hit,
+                    cx,
+                )
+            };
+            if ANY && hit {
+                return true;
+            }
+            first += block.len();
+        }
+        if self.hit.pending {
+            self.hit.pending = false;
+            return self.retest::<ANY>(ids, tris, cx);
+        }
+        false
+    }
+
+    /// The test's per-ray precomputation, made once, at the first leaf.
+    #[inline(always)]
+    fn prepare(&mut self, cx: &Context<'_>) {
+        if !self.prepared {
+            // SAFETY: the scalar lanes need no particular CPU.
+            self.pre.write(unsafe { P::prepare(&self.lanes, true, cx) });
+            self.prepared = true;
+        }
     }
 
     /// The exact pass of [`SingleRay::test`], out of line: it is rare, and its call of the

@@ -1,9 +1,10 @@
 //! Single-ray traversal of the wide BVH ([`crate::wide`]): at each node the ray is tested
 //! against all eight child boxes at once, the children it enters are visited nearest first (the
 //! others stacked with their entry distance), and the walk ends when no stacked box starts
-//! before the closest hit. A leaf is a run of consecutive records, tested one at a time with the
-//! scalar kernel, the arithmetic every path shares, so single rays, packets and streams report
-//! the same hits.
+//! before the closest hit. A leaf is a run of consecutive records, tested in blocks of four at
+//! once where the intersector has that form (a record per lane, [`Primitive::intersect_lanes`])
+//! and one at a time otherwise, with the arithmetic every path shares, so single rays, packets
+//! and streams report the same hits.
 //!
 //! Written once over [`Lanes`]: the eight boxes are `8 / WIDTH` vectors (AVX2 one, SSE two,
 //! scalar eight); each ISA's entry point is this code compiled with its features.
@@ -55,8 +56,11 @@ macro_rules! walk_entries {
                     cx: &Context<'_>,
                     hooks: H,
                 ) -> Option<KernelHit> {
-                    // SAFETY: compiled with the feature, which the caller guarantees.
-                    unsafe { super::super::walk::<P, $lanes8, H, ANY>(w, tris, ray, cx, hooks) }
+                    // SAFETY: compiled with the feature, which the caller guarantees; each
+                    // of these ISAs has SSE4.1's four lanes, the width of a leaf's blocks.
+                    unsafe {
+                        super::super::walk::<P, $lanes8, __m128, H, ANY>(w, tris, ray, cx, hooks)
+                    }
                 }
             })*
         }
@@ -68,7 +72,7 @@ macro_rules! walk_entries {
             match isa_or_scalar() {
                 $(#[cfg(target_arch = "x86_64")]
                 Isa::$isa => x86::$isa::walk::<P, H, ANY>,)*
-                _ => walk::<P, f32, H, ANY>,
+                _ => walk::<P, f32, f32, H, ANY>,
             }
         }
     };
@@ -114,12 +118,13 @@ impl BoxRay {
 /// collapsed from, and pushes at most seven entries.
 const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 1;
 
-/// The walk (see the module comment).
+/// The walk (see the module comment): the boxes tested in lanes `L`, the leaves' records in
+/// blocks of `B::WIDTH`.
 ///
 /// # Safety
-/// `L`'s instruction set must be available, and `L::WIDTH` must divide [`WIDTH`].
+/// `L`'s and `B`'s instruction sets must be available, and `L::WIDTH` must divide [`WIDTH`].
 #[inline(always)]
-unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
+unsafe fn walk<P: Primitive, L: Lanes, B: Lanes, H: Hooks, const ANY: bool>(
     w: &WideBvh,
     tris: &[P],
     ray: &Ray,
@@ -145,7 +150,8 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
             let records = node.records();
             // Every record's load issued before the first test needs its record.
             prefetch_records(&tris[records.clone()]);
-            if r.test::<ANY>(records.map(|p| p as u32), tris, cx) {
+            // SAFETY: under the caller's ISA contract.
+            if unsafe { r.test_run::<B, ANY>(records, tris, cx) } {
                 return r.result();
             }
         } else {

@@ -7,6 +7,8 @@
 use super::{Child, MAX_LEAF};
 use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
+#[cfg(doc)]
+use crate::kernels::Primitive;
 use crate::kernels::primitive::hit_box;
 use glam::Vec3;
 
@@ -40,6 +42,20 @@ pub(super) struct BinaryTree {
 /// leaves pay (measured against 2, which makes fewer nodes; see the README).
 const STEP_COST: f32 = 1.0;
 
+/// Cost of a leaf test of up to `block` triangles at once, relative to one triangle test, in
+/// the SAH: the single-ray walk tests a leaf in blocks of the intersector's
+/// [`Primitive::LEAF_BLOCK`] (measured against 1.0 and 2.0; see the README).
+const BLOCK_COST: f32 = 1.5;
+
+/// The SAH cost of a leaf of `n` triangles tested `block` at a time (a triangle alone: one).
+fn leaf_cost(n: usize, block: usize) -> f32 {
+    if block == 1 {
+        n as f32
+    } else {
+        n.div_ceil(block) as f32 * BLOCK_COST
+    }
+}
+
 /// Below this depth splits follow the SAH; deeper, the median of the longest axis, so that the
 /// tree stays within [`MAX_DEPTH`] on any input.
 const SAH_DEPTH: usize = 32;
@@ -71,7 +87,7 @@ impl Item {
 }
 
 /// The tree over triangles `corners`, or `None` for none. The same tree for any thread count.
-pub(super) fn build(corners: &[[Vec3; 3]]) -> Result<Option<BinaryTree>> {
+pub(super) fn build(corners: &[[Vec3; 3]], block: usize) -> Result<Option<BinaryTree>> {
     let n = corners.len();
     if n == 0 {
         return Ok(None);
@@ -83,7 +99,7 @@ pub(super) fn build(corners: &[[Vec3; 3]]) -> Result<Option<BinaryTree>> {
     }));
     // A binary tree over n leaves of one or more triangles has at most 2n - 1 nodes.
     let mut bins = try_vec::<Bin>(2 * n, "wide BVH build")?;
-    let root = split(&mut items, 0, 0, &mut bins)?;
+    let root = split(&mut items, 0, 0, block, &mut bins)?;
     let mut order = try_vec::<u32>(n, "wide BVH build")?;
     order.extend(items.iter().map(|it| it.tri));
     Ok(Some(BinaryTree { bins, root, order }))
@@ -91,7 +107,13 @@ pub(super) fn build(corners: &[[Vec3; 3]]) -> Result<Option<BinaryTree>> {
 
 /// The subtree over `items` (triangles `first..` in the final order) at `depth`, appended to
 /// `bins`; returns its root. Reorders `items` into leaf order.
-fn split(items: &mut [Item], first: u32, depth: usize, bins: &mut Vec<Bin>) -> Result<u32> {
+fn split(
+    items: &mut [Item],
+    first: u32,
+    depth: usize,
+    block: usize,
+    bins: &mut Vec<Bin>,
+) -> Result<u32> {
     let n = items.len();
     let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(it.bounds));
     if n == 1 {
@@ -106,12 +128,12 @@ fn split(items: &mut [Item], first: u32, depth: usize, bins: &mut Vec<Bin>) -> R
     let cut = if depth >= SAH_DEPTH {
         None
     } else if n <= SWEEP_MAX {
-        Some(sweep(items, &bounds))
+        Some(sweep(items, &bounds, block))
     } else {
-        binned(items, &bounds)
+        binned(items, &bounds, block)
     };
     let count = match cut {
-        Some(c) if c.cost >= n as f32 && n <= MAX_LEAF => {
+        Some(c) if c.cost >= leaf_cost(n, block) && n <= MAX_LEAF => {
             let leaf = BinKind::Leaf(Child::leaf(first, n));
             return Ok(push(bins, bounds, leaf, first, n));
         }
@@ -129,21 +151,21 @@ fn split(items: &mut [Item], first: u32, depth: usize, bins: &mut Vec<Bin>) -> R
     let hi_first = first + count as u32;
     let (l, h) = if n >= PARALLEL_MIN {
         let (l, h) = rayon::join(
-            || own(lo, first, depth + 1),
-            || own(hi, hi_first, depth + 1),
+            || own(lo, first, depth + 1, block),
+            || own(hi, hi_first, depth + 1, block),
         );
         (append(bins, l?), append(bins, h?))
     } else {
-        let l = split(lo, first, depth + 1, bins)?;
-        (l, split(hi, hi_first, depth + 1, bins)?)
+        let l = split(lo, first, depth + 1, block, bins)?;
+        (l, split(hi, hi_first, depth + 1, block, bins)?)
     };
     Ok(push(bins, bounds, BinKind::Inner(l, h), first, n))
 }
 
 /// A subtree in a list of its own (for a parallel branch): its nodes and its root.
-fn own(items: &mut [Item], first: u32, depth: usize) -> Result<(Vec<Bin>, u32)> {
+fn own(items: &mut [Item], first: u32, depth: usize, block: usize) -> Result<(Vec<Bin>, u32)> {
     let mut bins = try_vec::<Bin>(2 * items.len(), "wide BVH build")?;
-    let root = split(items, first, depth, &mut bins)?;
+    let root = split(items, first, depth, block, &mut bins)?;
     Ok((bins, root))
 }
 
@@ -186,7 +208,7 @@ struct Cut {
 
 /// The cheapest cut by an exact sweep over the items sorted by centroid on each axis in turn;
 /// leaves the items sorted on the axis chosen.
-fn sweep(items: &mut [Item], bounds: &Aabb) -> Cut {
+fn sweep(items: &mut [Item], bounds: &Aabb, block: usize) -> Cut {
     let n = items.len();
     let inv_area = inverse_area(bounds);
     let mut best = (f32::INFINITY, 0, n / 2);
@@ -201,7 +223,8 @@ fn sweep(items: &mut [Item], bounds: &Aabb) -> Cut {
         let mut b = Aabb::EMPTY;
         for k in 1..n {
             b = b.union(items[k - 1].bounds);
-            let cost = STEP_COST + (b.area() * k as f32 + above[k] * (n - k) as f32) * inv_area;
+            let cost = STEP_COST
+                + (b.area() * leaf_cost(k, block) + above[k] * leaf_cost(n - k, block)) * inv_area;
             if cost < best.0 {
                 best = (cost, axis, k);
             }
@@ -227,7 +250,7 @@ fn inverse_area(bounds: &Aabb) -> f32 {
 
 /// The cheapest cut between [`BINS`] bins of the centroids' extent on some axis, applied to the
 /// items (partitioned in place); `None` when the centroids coincide.
-fn binned(items: &mut [Item], bounds: &Aabb) -> Option<Cut> {
+fn binned(items: &mut [Item], bounds: &Aabb, block: usize) -> Option<Cut> {
     let n = items.len();
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
@@ -268,8 +291,9 @@ fn binned(items: &mut [Item], bounds: &Aabb) -> Option<Cut> {
             if below == 0 || below == n {
                 continue;
             }
-            let cost =
-                STEP_COST + (b.area() * below as f32 + above[k] * (n - below) as f32) * inv_area;
+            let cost = STEP_COST
+                + (b.area() * leaf_cost(below, block) + above[k] * leaf_cost(n - below, block))
+                    * inv_area;
             if best.is_none_or(|(c, ..)| cost < c) {
                 best = Some((cost, a, k));
             }

@@ -22,7 +22,7 @@ pub use node::{Child, MAX_LEAF, WIDTH, WideNode};
 use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
 #[cfg(doc)]
-use crate::kernels::primitive::hit_box;
+use crate::kernels::{Primitive, primitive::hit_box};
 use binary::{Bin, BinKind};
 use glam::Vec3;
 
@@ -52,10 +52,11 @@ impl WideBvh {
         self.nodes.capacity() * std::mem::size_of::<WideNode>()
     }
 
-    /// Builds the wide BVH over triangles `corners`. Its leaves name records in the order it
-    /// returns, which the records must then be put in. The same for any thread count.
-    pub fn build(corners: &[[Vec3; 3]]) -> Result<Built> {
-        let Some(tree) = binary::build(corners)? else {
+    /// Builds the wide BVH over triangles `corners`, for a single-ray test of `block` records
+    /// at once ([`Primitive::LEAF_BLOCK`]). Its leaves name records in the order it returns,
+    /// which the records must then be put in. The same for any thread count.
+    pub fn build(corners: &[[Vec3; 3]], block: usize) -> Result<Built> {
+        let Some(tree) = binary::build(corners, block)? else {
             return Ok(Built {
                 bvh: WideBvh::EMPTY,
                 order: Vec::new(),
@@ -209,7 +210,7 @@ mod tests {
     /// Every record in exactly one leaf, whose box holds the triangle's box; the order a
     /// permutation of the triangles.
     fn check(tris: &[[Vec3; 3]]) -> Built {
-        let built = WideBvh::build(tris).unwrap();
+        let built = WideBvh::build(tris, 1).unwrap();
         let mut seen = vec![false; tris.len()];
         for &o in &built.order {
             assert!(!std::mem::replace(&mut seen[o as usize], true));
@@ -237,7 +238,7 @@ mod tests {
         let one = soup(1, 4)[0];
         let built = check(&vec![one; 5000]);
         assert!(built.bvh.nodes.len() < 5000);
-        assert!(WideBvh::build(&[]).unwrap().bvh.root.is_empty());
+        assert!(WideBvh::build(&[], 1).unwrap().bvh.root.is_empty());
     }
 
     #[test]
@@ -248,7 +249,7 @@ mod tests {
                 .num_threads(threads)
                 .build()
                 .unwrap();
-            let b = pool.install(|| WideBvh::build(&tris)).unwrap();
+            let b = pool.install(|| WideBvh::build(&tris, 4)).unwrap();
             (b.bvh.nodes, b.bvh.root, b.order)
         };
         assert_eq!(on(1), on(3));
