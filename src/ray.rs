@@ -138,8 +138,7 @@ impl Ray {
     /// quarter of such a call (`benches/embree.sh --call-cost`).
     #[inline(always)]
     pub(crate) fn load(&self) -> Ray {
-        // `black_box` hides where each reference points, so the loads are not merged.
-        let f = |x: &f32| *std::hint::black_box(x);
+        let f = crate::kernels::read_once::<f32>;
         Ray {
             org: [f(&self.org[0]), f(&self.org[1]), f(&self.org[2])],
             tnear: f(&self.tnear),
@@ -236,8 +235,8 @@ impl Hit {
     /// reach the cache (see [`Ray::load`]).
     #[inline(always)]
     pub(crate) fn load(&self) -> Hit {
-        let f = |x: &f32| *std::hint::black_box(x);
-        let n = |x: &u32| *std::hint::black_box(x);
+        let f = crate::kernels::read_once::<f32>;
+        let n = crate::kernels::read_once::<u32>;
         Hit {
             t: f(&self.t),
             u: f(&self.u),

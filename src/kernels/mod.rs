@@ -131,6 +131,15 @@ pub unsafe fn valid_rays<L: Lanes>(org: &[L; 3], dir: &[L; 3], tnear: L, tfar: L
     }
 }
 
+/// `*x`, read with one load of its own width that the compiler neither merges with its
+/// neighbours' nor splits ([`crate::Ray`]'s and [`crate::Hit`]'s field-at-a-time copies: a
+/// wider load spanning several recent smaller stores waits for them to reach the cache).
+#[inline(always)]
+pub fn read_once<T: Copy>(x: &T) -> T {
+    // SAFETY: a read through a reference, aligned and valid for `T`.
+    unsafe { std::ptr::read_volatile(x) }
+}
+
 /// Name of the kernel set in use: "avx512", "avx2", "sse4.1" or "scalar". When `KDRAY_ISA`
 /// forces a width this CPU lacks (or an unknown one), scenes refuse to build and this says
 /// "scalar".
