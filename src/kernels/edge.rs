@@ -115,48 +115,6 @@ pub unsafe fn defer<L: Lanes>(m: L::Mask, unsure: L::Mask, hit: &mut HitLanes<L>
     }
 }
 
-/// [`settle`] with a triangle per lane: lane `k`'s is triangle `ids[k][1]` of mesh `ids[k][0]`.
-///
-/// # Safety
-/// `L`'s instruction set must be available (see [`Lanes`]).
-#[inline(always)]
-pub unsafe fn settle_lanes<L: Lanes>(
-    m: L::Mask,
-    unsure: L::Mask,
-    ids: &[[u32; 2]; 16],
-    ray: &RayLanes<L>,
-    cx: &Context<'_>,
-) -> L::Mask {
-    // SAFETY: lane operations under the caller's ISA contract; `L::WIDTH <= 16` floats are
-    // stored into arrays of 16.
-    unsafe {
-        let mut lanes = [[0.0f32; 16]; 6];
-        for (a, x) in lanes.iter_mut().zip(ray.org.iter().chain(&ray.dir)) {
-            x.store(a.as_mut_ptr());
-        }
-        let inside = decide_lanes(ids, &lanes, L::mask_bits(unsure), cx);
-        L::mask_or(L::mask_andnot(m, unsure), L::mask_from_bits(inside))
-    }
-}
-
-/// [`decide`] with a triangle per lane (see [`settle_lanes`]).
-#[inline(never)]
-#[cold]
-fn decide_lanes(
-    ids: &[[u32; 2]; 16],
-    lanes: &[[f32; 16]; 6],
-    mut bits: u32,
-    cx: &Context<'_>,
-) -> u32 {
-    let mut inside = 0;
-    while bits != 0 {
-        let k = bits.trailing_zeros() as usize;
-        bits &= bits - 1;
-        inside |= decide(&cx.corners(ids[k][0], ids[k][1]), lanes, 1 << k);
-    }
-    inside
-}
-
 /// Of the lanes `m` that may hit triangle `prim_id` of mesh `geom_id`, those that do: the lanes
 /// of `m` not in `unsure` (decided by the bound), and those of `unsure` whose ray passes
 /// through the triangle by [`exact_inside`].
@@ -172,6 +130,24 @@ pub unsafe fn settle<L: Lanes>(
     ray: &RayLanes<L>,
     cx: &Context<'_>,
 ) -> L::Mask {
+    // SAFETY: under the caller's ISA contract.
+    unsafe { settle_by::<L>(m, unsure, |_| [geom_id, prim_id], ray, cx) }
+}
+
+/// [`settle`] with the triangle of each lane named by `ids`: lane `k`'s is triangle `ids(k)[1]`
+/// of mesh `ids(k)[0]` (one triangle in every lane for a packet's test, one per lane for a
+/// ray against a block of records).
+///
+/// # Safety
+/// `L`'s instruction set must be available (see [`Lanes`]).
+#[inline(always)]
+pub unsafe fn settle_by<L: Lanes>(
+    m: L::Mask,
+    unsure: L::Mask,
+    ids: impl Fn(usize) -> [u32; 2],
+    ray: &RayLanes<L>,
+    cx: &Context<'_>,
+) -> L::Mask {
     // SAFETY: lane operations under the caller's ISA contract; `L::WIDTH <= 16` floats are
     // stored into arrays of 16.
     unsafe {
@@ -179,25 +155,31 @@ pub unsafe fn settle<L: Lanes>(
         for (a, x) in lanes.iter_mut().zip(ray.org.iter().chain(&ray.dir)) {
             x.store(a.as_mut_ptr());
         }
-        let corners = cx.corners(geom_id, prim_id);
-        let inside = decide(&corners, &lanes, L::mask_bits(unsure));
+        let inside = decide(&ids, &lanes, L::mask_bits(unsure), cx);
         L::mask_or(L::mask_andnot(m, unsure), L::mask_from_bits(inside))
     }
 }
 
-/// The lanes of `bits` whose ray (`lanes`: org x, y, z, dir x, y, z) passes through the triangle
-/// `p`. Out of line: it runs for the few lanes near an edge, and holds no lane type.
+/// The lanes of `bits` whose ray (`lanes`: org x, y, z, dir x, y, z) passes through its
+/// triangle (`ids`, as [`settle_by`]'s). Out of line: it runs for the few lanes near an edge,
+/// and holds no lane type.
 #[inline(never)]
 #[cold]
-fn decide(p: &[Vec3; 3], lanes: &[[f32; 16]; 6], mut bits: u32) -> u32 {
+fn decide(
+    ids: &impl Fn(usize) -> [u32; 2],
+    lanes: &[[f32; 16]; 6],
+    mut bits: u32,
+    cx: &Context<'_>,
+) -> u32 {
     let mut inside = 0;
     while bits != 0 {
         let k = bits.trailing_zeros() as usize;
         bits &= bits - 1;
         crate::traverse::stats::bump(|s| s.edge_decisions += 1);
+        let [geom_id, prim_id] = ids(k);
         let org = Vec3::new(lanes[0][k], lanes[1][k], lanes[2][k]);
         let dir = Vec3::new(lanes[3][k], lanes[4][k], lanes[5][k]);
-        if exact_inside(p, org, dir) {
+        if exact_inside(&cx.corners(geom_id, prim_id), org, dir) {
             inside |= 1 << k;
         }
     }

@@ -106,7 +106,7 @@ unsafe fn lanes_of<L: Lanes>(tris: &[TriAccel], f: impl Fn(&TriAccel) -> f32) ->
 }
 
 /// Where the lanes' triangles lie: each lane's projection axes `(u, v, w)` (the record's `w`),
-/// and what decides a lane near an edge, from the lane's triangle.
+/// and which triangle each lane holds (for the decision near an edge).
 pub trait Projection<L: Lanes> {
     /// Every lane's triangle is axis-aligned and the scene takes the cheaper path for those
     /// (four multiplies fewer, the same bits).
@@ -118,17 +118,9 @@ pub trait Projection<L: Lanes> {
     /// `L`'s instruction set must be available (see [`Lanes`]).
     unsafe fn uvw(&self, x: &[L; 3]) -> [L; 3];
 
-    /// [`edge::settle`] for the lanes' triangles.
-    ///
-    /// # Safety
-    /// `L`'s instruction set must be available (see [`Lanes`]).
-    unsafe fn settle(
-        &self,
-        m: L::Mask,
-        unsure: L::Mask,
-        ray: &RayLanes<L>,
-        cx: &Context<'_>,
-    ) -> L::Mask;
+    /// Lane `k`'s triangle: its mesh and its index there (`[geom_id, prim_id]`), for the
+    /// decision near an edge ([`edge::settle_by`]).
+    fn triangle(&self, k: usize) -> [u32; 2];
 }
 
 /// One triangle in every lane (a packet's test).
@@ -162,20 +154,8 @@ impl<L: Lanes> Projection<L> for OneTriangle {
         [x[u], x[v], x[self.w]]
     }
     #[inline(always)]
-    unsafe fn settle(
-        &self,
-        m: L::Mask,
-        unsure: L::Mask,
-        ray: &RayLanes<L>,
-        cx: &Context<'_>,
-    ) -> L::Mask {
-        // SAFETY: under the caller's ISA contract.
-        unsafe {
-            if L::any(unsure) {
-                return edge::settle::<L>(m, unsure, self.prim_id, self.geom_id, ray, cx);
-            }
-            m
-        }
+    fn triangle(&self, _: usize) -> [u32; 2] {
+        [self.geom_id, self.prim_id]
     }
 }
 
@@ -229,24 +209,9 @@ impl<L: Lanes> Projection<L> for LaneTriangles<'_, L> {
         }
     }
     #[inline(always)]
-    unsafe fn settle(
-        &self,
-        m: L::Mask,
-        unsure: L::Mask,
-        ray: &RayLanes<L>,
-        cx: &Context<'_>,
-    ) -> L::Mask {
-        // SAFETY: under the caller's ISA contract.
-        unsafe {
-            if L::any(unsure) {
-                let mut ids = [[0u32; 2]; 16];
-                for (k, t) in self.tris.iter().enumerate() {
-                    ids[k] = [t.geom_id, t.prim_id];
-                }
-                return edge::settle_lanes::<L>(m, unsure, &ids, ray, cx);
-            }
-            m
-        }
+    fn triangle(&self, k: usize) -> [u32; 2] {
+        let t = &self.tris[k];
+        [t.geom_id, t.prim_id]
     }
 }
 
@@ -313,7 +278,11 @@ pub unsafe fn intersect<L: Lanes, A: Projection<L>, const ANY: bool, const EXACT
         // the corners, as the other triangle of their edge decides them.
         let unsure = L::mask_andnot(m, b.le(least));
         m = if EXACT {
-            axes.settle(m, unsure, ray, cx)
+            if L::any(unsure) {
+                edge::settle_by::<L>(m, unsure, |k| axes.triangle(k), ray, cx)
+            } else {
+                m
+            }
         } else {
             edge::defer::<L>(m, unsure, hit)
         };
@@ -544,8 +513,14 @@ mod tests {
                                     break;
                                 }
                             }
-                            let hit_lanes =
-                                block_test(block, first as u32, ray, &pre, &mut lanes, &cx, any);
+                            let call = BlockCall {
+                                block,
+                                first: first as u32,
+                                ray,
+                                pre: &pre,
+                                cx: &cx,
+                            };
+                            let hit_lanes = block_test(&call, &mut lanes, any);
                             // After an occlusion hit, what is pending does not matter: the
                             // walk ends there.
                             let bits = |h: &HitLanes<f32>| {
@@ -566,49 +541,46 @@ mod tests {
         assert!(seen.iter().all(|&n| n > 100), "{seen:?}");
     }
 
-    /// [`TriAccel::intersect_lanes`] in the widest lanes of four this CPU has (SSE4.1), else
-    /// the scalar lanes' one by one.
-    fn block_test(
-        block: &[TriAccel],
+    /// The arguments of one [`TriAccel::intersect_lanes`] call.
+    struct BlockCall<'a> {
+        block: &'a [TriAccel],
         first: u32,
-        ray: &RayLanes<f32>,
-        pre: &RayScale<f32>,
-        hit: &mut HitLanes<f32>,
-        cx: &Context<'_>,
-        any: bool,
-    ) -> bool {
+        ray: &'a RayLanes<f32>,
+        pre: &'a RayScale<f32>,
+        cx: &'a Context<'a>,
+    }
+
+    /// The call in lanes `B`.
+    ///
+    /// # Safety
+    /// `B`'s instruction set must be available.
+    #[inline(always)]
+    unsafe fn run<B: Lanes>(c: &BlockCall<'_>, hit: &mut HitLanes<f32>, any: bool) -> bool {
+        let (b, first, ray, pre, cx) = (c.block, c.first, c.ray, c.pre, c.cx);
+        // Called, not taken as a pointer: each call is inlined into the caller's instruction set.
+        // SAFETY: under the caller's ISA contract.
+        unsafe {
+            if any {
+                TriAccel::intersect_lanes::<B, true>(b, first, ray, pre, hit, cx)
+            } else {
+                TriAccel::intersect_lanes::<B, false>(b, first, ray, pre, hit, cx)
+            }
+        }
+    }
+
+    /// The call in the lanes of four this CPU has (SSE4.1), else in the scalar lanes.
+    fn block_test(c: &BlockCall<'_>, hit: &mut HitLanes<f32>, any: bool) -> bool {
         #[cfg(target_arch = "x86_64")]
         if is_x86_feature_detected!("sse4.1") {
             #[target_feature(enable = "sse4.1")]
-            unsafe fn sse(
-                block: &[TriAccel],
-                first: u32,
-                ray: &RayLanes<f32>,
-                pre: &RayScale<f32>,
-                hit: &mut HitLanes<f32>,
-                cx: &Context<'_>,
-                any: bool,
-            ) -> bool {
-                use std::arch::x86_64::__m128;
+            unsafe fn sse(c: &BlockCall<'_>, hit: &mut HitLanes<f32>, any: bool) -> bool {
                 // SAFETY: compiled with SSE4.1, which the caller checked.
-                unsafe {
-                    if any {
-                        TriAccel::intersect_lanes::<__m128, true>(block, first, ray, pre, hit, cx)
-                    } else {
-                        TriAccel::intersect_lanes::<__m128, false>(block, first, ray, pre, hit, cx)
-                    }
-                }
+                unsafe { run::<std::arch::x86_64::__m128>(c, hit, any) }
             }
             // SAFETY: checked just above.
-            return unsafe { sse(block, first, ray, pre, hit, cx, any) };
+            return unsafe { sse(c, hit, any) };
         }
         // SAFETY: the scalar lanes need no particular CPU.
-        unsafe {
-            if any {
-                TriAccel::intersect_lanes::<f32, true>(block, first, ray, pre, hit, cx)
-            } else {
-                TriAccel::intersect_lanes::<f32, false>(block, first, ray, pre, hit, cx)
-            }
-        }
+        unsafe { run::<f32>(c, hit, any) }
     }
 }
