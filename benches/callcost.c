@@ -1,0 +1,84 @@
+// Cycles and instructions per single-ray call: Bunny, 4,096 calls per batch of one kind of ray.
+//
+//   kind 0: rays that miss the scene's box     kind 1: rays into the image middle
+//   kind 2: incoherent rays (random points of the box, random directions), kdr_intersect1
+//   kind 3: the same rays, kdr_occluded1
+//
+// Build against the release library (cargo build --release) and run, from the repository:
+//   cc -O2 -I include benches/callcost.c target/release/libkdray.a -lpthread -ldl -lm -o callcost
+//   ./callcost "$KDRAY_SCENES/bunny.obj" KIND 4096 40    # TSC cycles per call, min of 40 batches
+// Instructions, repeatably (a noisy machine's timings are not):
+//   valgrind --tool=callgrind --collect-atstart=no --toggle-collect=run_calls
+//     ./callcost "$KDRAY_SCENES/bunny.obj" KIND 4096      (one command)
+// x86-64 only (the TSC).
+#include "kdray.h"
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <x86intrin.h>
+static void check(KdrStatus s, const char *what) {
+  if (s != KDR_OK) { fprintf(stderr, "%s: %d\n", what, (int)s); exit(1); }
+}
+float sink;
+__attribute__((noinline)) void run_calls(const KdrScene *s, int kind, int n) {
+  for (int i = 0; i < n; ++i) {
+    float x = (i % 64) / 64.0f - 0.5f, y = (i / 64 % 64) / 64.0f - 0.5f;
+    // Bunny's box is about [-0.095, 0.061] x [0.033, 0.187] x [-0.062, 0.059].
+    float o[3] = {-0.02f, 0.11f, 0.5f};
+    float d[3] = {x * 0.05f, y * 0.05f, -1.0f};
+    if (kind == 0) { d[0] = -d[0]; d[1] = -d[1]; d[2] = 1.0f; }
+    if (kind >= 2) {
+      // Incoherent: random origins in Bunny's box, random directions.
+      static uint32_t seed = 1;
+      float q[6];
+      for (int k = 0; k < 6; ++k) { seed = seed * 1664525u + 1013904223u; q[k] = (seed >> 8) / 16777216.0f; }
+      o[0] = -0.095f + 0.156f * q[0]; o[1] = 0.033f + 0.154f * q[1]; o[2] = -0.062f + 0.121f * q[2];
+      d[0] = q[3] - 0.5f; d[1] = q[4] - 0.5f; d[2] = q[5] - 0.5f;
+    }
+    KdrRay r = {{o[0], o[1], o[2]}, 0.0f, {d[0], d[1], d[2]}, INFINITY};
+    KdrHit h;
+    if (kind == 3) {
+      int32_t occ;
+      check(kdr_occluded1(s, &r, &occ, KDR_TRACE_DEFAULT), "occluded1");
+      sink += occ;
+    } else {
+      check(kdr_intersect1(s, &r, &h, KDR_TRACE_DEFAULT), "intersect1");
+      sink += h.u;
+    }
+  }
+}
+int main(int argc, char **argv) {
+  if (argc < 2) {
+    fprintf(stderr, "usage: %s BUNNY.OBJ [KIND 0-3] [CALLS] [BATCHES]\n", argv[0]);
+    return 2;
+  }
+  int kind = argc > 2 ? atoi(argv[2]) : 0, n = argc > 3 ? atoi(argv[3]) : 4096;
+  KdrScene *s;
+  check(kdr_scene_create(&s), "create");
+  uint32_t id;
+  if (kdr_scene_add_obj(s, argv[1], &id) != KDR_OK) {
+    fprintf(stderr, "callcost: cannot load %s (the scenes are in $KDRAY_SCENES): %s\n", argv[1],
+            kdr_last_error_message());
+    return 1;
+  }
+  KdrBuildOptions o;
+  check(kdr_build_options_init(&o), "init");
+  check(kdr_scene_build(s, &o), "build");
+  run_calls(s, kind, 64);
+  if (argc > 4) {
+    int batches = atoi(argv[4]);
+    double best = 1e300, sum = 0;
+    for (int b = 0; b < batches; ++b) {
+      unsigned long long c0 = __rdtsc();
+      run_calls(s, kind, n);
+      double c = (double)(__rdtsc() - c0) / n;
+      if (c < best) best = c;
+      sum += c;
+    }
+    printf("kind %d: min %.1f mean %.1f cycles/call\n", kind, best, sum / batches);
+  } else {
+    run_calls(s, kind, n);
+  }
+  printf("%f\n", sink);
+  kdr_scene_destroy(s);
+}
