@@ -93,8 +93,9 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     }
 
     /// [`SingleRay::test`] for the run of consecutive records `records` (a wide-BVH leaf): in
-    /// blocks of `B::WIDTH` records tested at once where the intersector has that form
-    /// ([`Primitive::LEAF_BLOCK`]) and no hook needs asking. The same hits.
+    /// blocks of `B::WIDTH` records ([`Primitive::intersect_lanes`]: at once where the
+    /// intersector has that form, one after another otherwise) where no hook needs asking. The
+    /// same hits.
     ///
     /// # Safety
     /// `B`'s instruction set must be available (see [`crate::kernels::Lanes`]).
@@ -106,7 +107,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
         cx: &Context<'_>,
     ) -> bool {
         let ids = records.clone().map(|p| p as u32);
-        if H::ACTIVE || B::WIDTH == 1 || P::LEAF_BLOCK == 1 {
+        if H::ACTIVE || B::WIDTH == 1 {
             return self.test::<ANY>(ids, tris, cx);
         }
         self.prepare(cx);
