@@ -886,9 +886,19 @@ impl Scene {
     /// assert_eq!(scene.intersect1(&r, 0)?.geom_id, INVALID_ID);
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    #[inline(always)]
     pub fn intersect1(&self, ray: &Ray, args: impl Into<TraceArgs>) -> Result<Hit> {
-        let args = args.into();
+        self.intersect1_compiled(ray, args.into())
+    }
+
+    /// [`Scene::intersect1`] compiled once, here: a caller in another crate calls it
+    /// instead of compiling the kernels into itself again.
+    fn intersect1_compiled(&self, ray: &Ray, args: TraceArgs) -> Result<Hit> {
+        self.intersect1_inline(ray, args)
+    }
+
+    /// The body of [`Scene::intersect1`], inlined into the C entry points.
+    #[inline(always)]
+    pub(crate) fn intersect1_inline(&self, ray: &Ray, args: TraceArgs) -> Result<Hit> {
         let a = self.accel()?;
         check_flags(args.flags)?;
         if let Some(inst) = &a.instances {
@@ -914,9 +924,19 @@ impl Scene {
     /// assert!(!scene.occluded1(&Ray::new([0.9, 0.9, -1.0], [0.0, 0.0, 1.0]), 0)?);
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    #[inline(always)]
     pub fn occluded1(&self, ray: &Ray, args: impl Into<TraceArgs>) -> Result<bool> {
-        let args = args.into();
+        self.occluded1_compiled(ray, args.into())
+    }
+
+    /// [`Scene::occluded1`] compiled once, here: a caller in another crate calls it
+    /// instead of compiling the kernels into itself again.
+    fn occluded1_compiled(&self, ray: &Ray, args: TraceArgs) -> Result<bool> {
+        self.occluded1_inline(ray, args)
+    }
+
+    /// The body of [`Scene::occluded1`], inlined into the C entry points.
+    #[inline(always)]
+    pub(crate) fn occluded1_inline(&self, ray: &Ray, args: TraceArgs) -> Result<bool> {
         let a = self.accel()?;
         check_flags(args.flags)?;
         if let Some(inst) = &a.instances {
@@ -953,7 +973,6 @@ impl Scene {
     /// assert!(hits.get(0).is_hit() && !hits.get(14).is_hit());
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    #[inline(always)]
     pub fn intersect16(
         &self,
         valid: &[bool; 16],
@@ -961,7 +980,30 @@ impl Scene {
         hits: &mut HitPacket16,
         args: impl Into<TraceArgs>,
     ) -> Result<()> {
-        let args = args.into();
+        self.intersect16_compiled(valid, rays, hits, args.into())
+    }
+
+    /// [`Scene::intersect16`] compiled once, here: a caller in another crate calls it
+    /// instead of compiling the kernels into itself again.
+    fn intersect16_compiled(
+        &self,
+        valid: &[bool; 16],
+        rays: &RayPacket16,
+        hits: &mut HitPacket16,
+        args: TraceArgs,
+    ) -> Result<()> {
+        self.intersect16_inline(valid, rays, hits, args)
+    }
+
+    /// The body of [`Scene::intersect16`], inlined into the C entry points.
+    #[inline(always)]
+    pub(crate) fn intersect16_inline(
+        &self,
+        valid: &[bool; 16],
+        rays: &RayPacket16,
+        hits: &mut HitPacket16,
+        args: TraceArgs,
+    ) -> Result<()> {
         let a = self.accel()?;
         check_flags(args.flags)?;
         let lanes = lane_bits(valid);
@@ -1045,7 +1087,6 @@ impl Scene {
     /// assert_eq!(occluded[..2], [true, false]);
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    #[inline(always)]
     pub fn occluded16(
         &self,
         valid: &[bool; 16],
@@ -1053,7 +1094,30 @@ impl Scene {
         occluded: &mut [bool; 16],
         args: impl Into<TraceArgs>,
     ) -> Result<()> {
-        let args = args.into();
+        self.occluded16_compiled(valid, rays, occluded, args.into())
+    }
+
+    /// [`Scene::occluded16`] compiled once, here: a caller in another crate calls it
+    /// instead of compiling the kernels into itself again.
+    fn occluded16_compiled(
+        &self,
+        valid: &[bool; 16],
+        rays: &RayPacket16,
+        occluded: &mut [bool; 16],
+        args: TraceArgs,
+    ) -> Result<()> {
+        self.occluded16_inline(valid, rays, occluded, args)
+    }
+
+    /// The body of [`Scene::occluded16`], inlined into the C entry points.
+    #[inline(always)]
+    pub(crate) fn occluded16_inline(
+        &self,
+        valid: &[bool; 16],
+        rays: &RayPacket16,
+        occluded: &mut [bool; 16],
+        args: TraceArgs,
+    ) -> Result<()> {
         let a = self.accel()?;
         check_flags(args.flags)?;
         let lanes = lane_bits(valid);
@@ -1089,14 +1153,34 @@ impl Scene {
     /// assert!(scene.intersect_stream(&rays, &mut hits[..10], 0).is_err());
     /// # Ok::<(), kdray::Error>(())
     /// ```
-    #[inline(always)]
     pub fn intersect_stream(
         &self,
         rays: &[Ray],
         hits: &mut [Hit],
         args: impl Into<TraceArgs>,
     ) -> Result<()> {
-        let args = args.into();
+        self.intersect_stream_compiled(rays, hits, args.into())
+    }
+
+    /// [`Scene::intersect_stream`] compiled once, here: a caller in another crate calls it
+    /// instead of compiling the kernels into itself again.
+    fn intersect_stream_compiled(
+        &self,
+        rays: &[Ray],
+        hits: &mut [Hit],
+        args: TraceArgs,
+    ) -> Result<()> {
+        self.intersect_stream_inline(rays, hits, args)
+    }
+
+    /// The body of [`Scene::intersect_stream`], inlined into the C entry points.
+    #[inline(always)]
+    pub(crate) fn intersect_stream_inline(
+        &self,
+        rays: &[Ray],
+        hits: &mut [Hit],
+        args: TraceArgs,
+    ) -> Result<()> {
         let a = self.accel()?;
         check_flags(args.flags)?;
         check_lengths(rays.len(), hits.len())?;
@@ -1149,14 +1233,23 @@ impl Scene {
         occluded: &mut [bool],
         args: impl Into<TraceArgs>,
     ) -> Result<()> {
-        self.occluded_stream_from(rays, occluded, args.into(), 0)
+        self.occluded_stream_compiled(rays, occluded, args.into())
+    }
+
+    /// [`Scene::occluded_stream`], compiled here once (as [`Scene::intersect1_compiled`]).
+    fn occluded_stream_compiled(
+        &self,
+        rays: &[Ray],
+        occluded: &mut [bool],
+        args: TraceArgs,
+    ) -> Result<()> {
+        self.occluded_stream_from(rays, occluded, args, 0)
     }
 
     /// As [`Scene::occluded_stream`], for the part of a longer stream that starts at its ray
     /// `first` (the index filters are told is `first + i`).
-    #[doc(hidden)]
     #[inline(always)]
-    pub fn occluded_stream_from(
+    pub(crate) fn occluded_stream_from(
         &self,
         rays: &[Ray],
         occluded: &mut [bool],

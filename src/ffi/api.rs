@@ -708,7 +708,7 @@ unsafe fn intersect1(
         let r = unsafe { ray_in(ray, &mut copy) };
         // Read where it was returned, a field at a time (`Hit::load`): moving it out of the
         // `Result` is a block copy, which would wait for the stores that just wrote it.
-        let h = match s.intersect1(r, args) {
+        let h = match s.intersect1_inline(r, args) {
             Ok(ref h) => h.load(),
             Err(e) => return Err(e),
         };
@@ -774,7 +774,7 @@ unsafe fn occluded1(
         // SAFETY: non-null, readable by the caller's contract.
         let mut copy = Ray::default();
         let r = unsafe { ray_in(ray, &mut copy) };
-        let o = s.occluded1(r, args)?;
+        let o = s.occluded1_inline(r, args)?;
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { occluded.write_unaligned(o as i32) };
         Ok(())
@@ -944,10 +944,10 @@ unsafe fn intersect16(
         };
         if hits.is_aligned() {
             // SAFETY: aligned, writable by the caller's contract, disjoint from `r`.
-            s.intersect16(&mask, r, unsafe { &mut *hits }, args)
+            s.intersect16_inline(&mask, r, unsafe { &mut *hits }, args)
         } else {
             let mut h = HitPacket16::default();
-            s.intersect16(&mask, r, &mut h, args)?;
+            s.intersect16_inline(&mask, r, &mut h, args)?;
             // SAFETY: writable by the caller's contract.
             unsafe { scatter_hits(&h, hits, &mask) };
             Ok(())
@@ -1021,11 +1021,11 @@ unsafe fn occluded16(
         if rays.is_aligned() {
             // SAFETY: aligned, readable by the caller's contract; `occluded` is written only
             // after this borrow ends.
-            s.occluded16(&mask, unsafe { &*rays }, &mut out, args)?;
+            s.occluded16_inline(&mask, unsafe { &*rays }, &mut out, args)?;
         } else {
             // SAFETY: readable by the caller's contract.
             let r = unsafe { gather_rays(rays, &mask) };
-            s.occluded16(&mask, &r, &mut out, args)?;
+            s.occluded16_inline(&mask, &r, &mut out, args)?;
         }
         for i in (0..16).filter(|&i| mask[i]) {
             // SAFETY: lane `i` of 16 writable int32, by the caller's contract.
@@ -1103,7 +1103,7 @@ unsafe fn intersect_stream(
         // SAFETY: checked non-null, aligned, within isize::MAX and disjoint; readable /
         // writable for `count` by the caller's contract.
         let (r, h) = unsafe { (slice(rays, count), slice_mut(hits, count)) };
-        s.intersect_stream(r, h, args)
+        s.intersect_stream_inline(r, h, args)
     })
 }
 
