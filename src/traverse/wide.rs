@@ -79,14 +79,17 @@ macro_rules! walk_entries {
 }
 simd_isas!(walk_entries);
 
-/// What the box tests need of the ray, per axis: its origin and reciprocal direction, which
-/// row of a node holds the near planes (minima for a positive direction), and whether the
-/// direction's component is zero.
+/// What the box tests need of the ray, per axis: its origin and reciprocal direction, where
+/// in a node's planes (`q`, row after row) its near and far planes are (the minima are near
+/// for a positive direction), and whether the direction's component is zero.
 struct BoxRay {
     org: [f32; 3],
     inv: [f32; 3],
-    near_row: [usize; 3],
+    near: [usize; 3],
+    far: [usize; 3],
     flat: [bool; 3],
+    /// Any of `flat`: the walk then tests its boxes with the zero components' form.
+    any_flat: bool,
 }
 
 impl BoxRay {
@@ -97,19 +100,22 @@ impl BoxRay {
         // boxes of a ray whose long `t` range reaches them (a short direction from far away).
         let flat = ray.dir.map(|d| d == 0.0);
         let inv = ray.dir.map(|d| if d == 0.0 { 1.0 } else { 1.0 / d });
+        // The sign bit decides, as it does for the packets; a zero component's slab reads
+        // the minima as its lower planes whatever its sign (see `enter`).
+        let near_row = [0, 1, 2].map(|a| {
+            if ray.dir[a].is_sign_negative() && !flat[a] {
+                3 + a
+            } else {
+                a
+            }
+        });
         BoxRay {
             org: ray.org,
             inv,
-            // The sign bit decides, as it does for the packets; a zero component's slab reads
-            // the minima as its lower planes whatever its sign (see `enter`).
-            near_row: [0, 1, 2].map(|a| {
-                if ray.dir[a].is_sign_negative() && !flat[a] {
-                    3 + a
-                } else {
-                    a
-                }
-            }),
+            near: near_row.map(|r| r * WIDTH),
+            far: near_row.map(|r| (r + 3) % 6 * WIDTH),
             flat,
+            any_flat: flat.contains(&true),
         }
     }
 }
@@ -157,7 +163,15 @@ unsafe fn walk<P: Primitive, L: Lanes, B: Lanes, H: Hooks, const ANY: bool>(
         } else {
             let n = &w.nodes[node.word as usize];
             // SAFETY: under the caller's ISA contract.
-            let mut entered = unsafe { enter::<L>(n, &br, ray.tnear, r.hit.t) };
+            // The form without zero components is the one nearly every ray takes: its three
+            // slabs unrolled, without a test per axis.
+            let mut entered = unsafe {
+                if br.any_flat {
+                    enter::<L, true>(n, &br, ray.tnear, r.hit.t)
+                } else {
+                    enter::<L, false>(n, &br, ray.tnear, r.hit.t)
+                }
+            };
             // A slab whose distances are NaN bounds nothing (see `enter`), so an unused slot's
             // empty box may pass where all three are: a subnormal direction component (an
             // infinite reciprocal), or overflow far from the origin.
@@ -198,16 +212,26 @@ struct Entered {
 /// subnormal direction component, whose reciprocal is infinite) bounds nothing: `max` and `min`
 /// keep their second operand where the first is NaN.
 ///
+/// `FLAT`: whether the ray has zero direction components ([`BoxRay::any_flat`]).
+///
 /// # Safety
 /// `L`'s instruction set must be available, and `L::WIDTH` must divide [`WIDTH`].
 #[inline(always)]
-unsafe fn enter<L: Lanes>(n: &WideNode, r: &BoxRay, tnear: f32, tfar: f32) -> Entered {
+unsafe fn enter<L: Lanes, const FLAT: bool>(
+    n: &WideNode,
+    r: &BoxRay,
+    tnear: f32,
+    tfar: f32,
+) -> Entered {
     let mut e = Entered {
         bits: 0,
         tmin: [0.0; WIDTH],
     };
+    // The six rows of planes, one after another.
+    let q = n.q.as_ptr() as *const u8;
     // SAFETY: lane operations under the caller's ISA contract; every load and store is of
-    // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row.
+    // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row (`near` and `far`
+    // are row starts in `q`).
     unsafe {
         let step = [0, 1, 2].map(|a| L::splat(n.scale[a] * r.inv[a]));
         let base = [0, 1, 2].map(|a| L::splat((n.origin[a] - r.org[a]) * r.inv[a]));
@@ -217,9 +241,9 @@ unsafe fn enter<L: Lanes>(n: &WideNode, r: &BoxRay, tnear: f32, tfar: f32) -> En
             let mut lo = near;
             let mut hi = far;
             for a in 0..3 {
-                let qn = L::load_u8(n.q[r.near_row[a]].as_ptr().add(at));
-                let qf = L::load_u8(n.q[(r.near_row[a] + 3) % 6].as_ptr().add(at));
-                if r.flat[a] {
+                let qn = L::load_u8(q.add(r.near[a] + at));
+                let qf = L::load_u8(q.add(r.far[a] + at));
+                if FLAT && r.flat[a] {
                     // The origin between the planes (`q * scale` is exact), or no entry; `qn`
                     // holds the minima here.
                     let (s, o) = (L::splat(n.scale[a]), L::splat(n.origin[a]));
