@@ -5,6 +5,7 @@
 
 use crate::error::{Error, Result};
 use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU8, Ordering};
 
 /// A kernel width.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -42,8 +43,8 @@ macro_rules! simd_isas {
     ($m:ident) => {
         $m! {
             [Sse41, "sse4.1", __m128, 4, __m128]
-            [Avx2, "avx2", __m256, 2, __m256]
-            [Avx512, "avx512f", __m512, 1, __m256]
+            [Avx2, "avx2,popcnt,bmi1,lzcnt", __m256, 2, __m256]
+            [Avx512, "avx512f,popcnt,bmi1,lzcnt", __m512, 1, __m256]
         }
     };
 }
@@ -69,10 +70,15 @@ impl CpuFeatures {
     pub fn detect() -> CpuFeatures {
         #[cfg(target_arch = "x86_64")]
         {
+            // The bit counts the walks use on each child mask: every CPU with AVX2 has them,
+            // and the AVX2 and AVX-512 entry points are compiled with them.
+            let bits = is_x86_feature_detected!("popcnt")
+                && is_x86_feature_detected!("bmi1")
+                && is_x86_feature_detected!("lzcnt");
             CpuFeatures {
                 sse41: is_x86_feature_detected!("sse4.1"),
-                avx2: is_x86_feature_detected!("avx2"),
-                avx512f: is_x86_feature_detected!("avx512f"),
+                avx2: is_x86_feature_detected!("avx2") && bits,
+                avx512f: is_x86_feature_detected!("avx512f") && bits,
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
@@ -109,8 +115,8 @@ pub fn choose(value: Option<&str>, cpu: CpuFeatures) -> Result<Isa> {
     let (isa, lacks) = match value.trim().to_ascii_lowercase().as_str() {
         "scalar" => (Isa::Scalar, ""),
         "sse" | "sse4.1" | "sse41" => (Isa::Sse41, "SSE4.1"),
-        "avx2" => (Isa::Avx2, "AVX2"),
-        "avx512" | "avx-512" | "avx512f" => (Isa::Avx512, "AVX-512F"),
+        "avx2" => (Isa::Avx2, "AVX2 (with POPCNT, BMI1, LZCNT)"),
+        "avx512" | "avx-512" | "avx512f" => (Isa::Avx512, "AVX-512F (with POPCNT, BMI1, LZCNT)"),
         _ => {
             return Err(Error::invalid_argument(format!(
                 "KDRAY_ISA={value} is not one of scalar, sse, avx2, avx512"
@@ -130,22 +136,35 @@ static CHOICE: OnceLock<Result<Isa>> = OnceLock::new();
 /// The width in force for this process: chosen on first use from `KDRAY_ISA` and the CPU, then
 /// cached. An empty `KDRAY_ISA` counts as unset.
 pub fn isa() -> Result<Isa> {
-    CHOICE
-        .get_or_init(|| {
-            let var = std::env::var("KDRAY_ISA").ok();
-            let value = var.as_deref().filter(|v| !v.trim().is_empty());
-            choose(value, CpuFeatures::detect())
-        })
-        .clone()
+    let choice = CHOICE.get_or_init(|| {
+        let var = std::env::var("KDRAY_ISA").ok();
+        let value = var.as_deref().filter(|v| !v.trim().is_empty());
+        choose(value, CpuFeatures::detect())
+    });
+    let used = *choice.as_ref().unwrap_or(&Isa::Scalar);
+    let index = Isa::ALL.iter().position(|&i| i == used).unwrap_or(0);
+    CHOSEN.store(index as u8, Ordering::Relaxed);
+    choice.clone()
 }
 
 /// The width trace calls use. Scenes only build when [`isa`] succeeded, so the fallback to
-/// scalar is never taken by a traced scene; it keeps this infallible.
-#[inline]
+/// scalar is never taken by a traced scene; it keeps this infallible. One relaxed load of the
+/// choice's index in [`Isa::ALL`] once it is made: every single-ray call asks.
+#[inline(always)]
 pub fn isa_or_scalar() -> Isa {
-    match CHOICE.get() {
-        Some(Ok(i)) => *i,
-        Some(Err(_)) => Isa::Scalar,
-        None => isa().unwrap_or(Isa::Scalar),
+    match Isa::ALL.get(CHOSEN.load(Ordering::Relaxed) as usize) {
+        Some(&i) => i,
+        None => first_isa_or_scalar(),
     }
 }
+
+/// [`isa_or_scalar`] before the choice is made: makes it.
+#[cold]
+#[inline(never)]
+fn first_isa_or_scalar() -> Isa {
+    isa().unwrap_or(Isa::Scalar)
+}
+
+/// The index in [`Isa::ALL`] of the width [`isa`] chose ([`Isa::Scalar`] when it refused), or
+/// `u8::MAX` before it is chosen.
+static CHOSEN: AtomicU8 = AtomicU8::new(u8::MAX);

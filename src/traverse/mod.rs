@@ -22,7 +22,9 @@ pub type KernelHit = (f32, f32, f32, u32);
 /// One ray through the structure the scene has for single rays: its wide BVH when it was built
 /// with one ([`crate::BuildOptions::structures`]), else the kd-tree. With `ANY`, the first hit found.
 /// `hooks` are asked before each hit is taken, the ray numbered lane 0 of their block.
-#[inline]
+///
+/// Inlined: the call goes from the entry point straight to the walk of the ISA in force.
+#[inline(always)]
 pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
     s: &Structures,
     tris: &[P],

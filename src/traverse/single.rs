@@ -11,7 +11,10 @@ use std::mem::MaybeUninit;
 /// A single ray's closest hit: `(t, u, v, record index)`, or `None`.
 /// With `ANY`, stops at the first hit found (occlusion); `t`, `u`, `v` are then that hit's.
 /// An invalid ray ([`Ray::is_valid`]) misses. `hooks` are asked before each hit is taken.
-#[inline]
+///
+/// Not inlined: its stack frame (the kd stack) would be set up by every single-ray call,
+/// whichever structure it walks.
+#[inline(never)]
 pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     tree: &KdTree,
     tris: &[P],
