@@ -24,8 +24,16 @@ command -v c++ >/dev/null || { echo "embree.sh: needs a C++17 compiler (apt-get 
 # KDRAY_PROFILE=profiling: the same optimised code with line tables, for perf and cachegrind
 # (the release profile has no debug info).
 profile=${KDRAY_PROFILE:-release}
-cargo build --profile "$profile" --quiet
 lib="target/$profile/libkdray.a"
+# KDRAY_EMBREE_PREBUILT=1 (CI's smoke runs from inside the paper bench): link the library already
+# built there instead of building it again. A release build there would replace the bench
+# builds' library of the same file name (target/release/deps) and make the next bench compile
+# kdray again; smoke figures mean nothing, so an older build of the same tree serves.
+if [ "${KDRAY_EMBREE_PREBUILT:-0}" = 1 ] && [ -f "$lib" ]; then
+  echo "embree.sh: KDRAY_EMBREE_PREBUILT=1: linking the existing $lib" >&2
+else
+  cargo build --profile "$profile" --quiet
+fi
 
 out="$root/target/$profile/embree-bench"
 # Rebuild only when the source, the header or the library changed.
