@@ -43,6 +43,7 @@ macro_rules! simd_isas {
     ($m:ident) => {
         $m! {
             [Sse41, "sse4.1", __m128, 4, __m128]
+            // POPCNT, BMI1 and LZCNT with the wide sets: `CpuFeatures::detect` requires them too.
             [Avx2, "avx2,popcnt,bmi1,lzcnt", __m256, 2, __m256]
             [Avx512, "avx512f,popcnt,bmi1,lzcnt", __m512, 1, __m256]
         }
@@ -136,15 +137,17 @@ static CHOICE: OnceLock<Result<Isa>> = OnceLock::new();
 /// The width in force for this process: chosen on first use from `KDRAY_ISA` and the CPU, then
 /// cached. An empty `KDRAY_ISA` counts as unset.
 pub fn isa() -> Result<Isa> {
-    let choice = CHOICE.get_or_init(|| {
-        let var = std::env::var("KDRAY_ISA").ok();
-        let value = var.as_deref().filter(|v| !v.trim().is_empty());
-        choose(value, CpuFeatures::detect())
-    });
-    let used = *choice.as_ref().unwrap_or(&Isa::Scalar);
-    let index = Isa::ALL.iter().position(|&i| i == used).unwrap_or(0);
-    CHOSEN.store(index as u8, Ordering::Relaxed);
-    choice.clone()
+    CHOICE
+        .get_or_init(|| {
+            let var = std::env::var("KDRAY_ISA").ok();
+            let value = var.as_deref().filter(|v| !v.trim().is_empty());
+            let choice = choose(value, CpuFeatures::detect());
+            let used = *choice.as_ref().unwrap_or(&Isa::Scalar);
+            let index = Isa::ALL.iter().position(|&i| i == used).unwrap_or(0);
+            CHOSEN.store(index as u8, Ordering::Relaxed);
+            choice
+        })
+        .clone()
 }
 
 /// The width trace calls use. Scenes only build when [`isa`] succeeded, so the fallback to
