@@ -1,12 +1,14 @@
 //! AVX2: `__m256`, 8 lanes; a 16-ray packet is two register groups. Masks are all-ones/all-zeros
-//! float lanes. No FMA on purpose: fused rounding would make the lanes differ from the scalar
-//! kernel, and single rays, packets and streams must report the same t, u, v.
+//! float lanes. No FMA in the hit tests, on purpose: fused rounding would make the lanes differ
+//! from the scalar kernel, and single rays, packets and streams must report the same t, u, v. The
+//! box tests use it ([`Lanes::mul_add_box`]): their slack covers either rounding.
 
 use super::Lanes;
 use std::arch::x86_64::*;
 
 // SAFETY: every method is an AVX/AVX2 intrinsic; the trait's contract makes callers run them
-// only inside `#[target_feature(enable = "avx2")]` code on a CPU that has it.
+// only inside code compiled with the AVX2 set's features (`dispatch::simd_isas`: AVX2 and FMA
+// among them) on a CPU that has them.
 unsafe impl Lanes for __m256 {
     const WIDTH: usize = 8;
     type Mask = __m256;
@@ -106,6 +108,12 @@ unsafe impl Lanes for __m256 {
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         // SAFETY: AVX under the trait's contract.
         unsafe { _mm256_blendv_ps(b, a, m) }
+    }
+    #[inline(always)]
+    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
+        // SAFETY: FMA, part of the AVX2 set's features (see `dispatch`), under the trait's
+        // contract.
+        unsafe { _mm256_fmadd_ps(self, a, b) }
     }
     #[inline(always)]
     unsafe fn min(self, o: Self) -> Self {

@@ -1,6 +1,6 @@
 //! AVX-512F: `__m512`, 16 lanes; a whole 16-ray packet in one register group, one kernel call
 //! per triangle. Masks are `__mmask16` bit masks, so movemask and blends cost nothing extra.
-//! No FMA on purpose (see `avx2.rs`).
+//! No FMA in the hit tests, on purpose (see `avx2.rs`).
 
 use super::Lanes;
 use std::arch::x86_64::*;
@@ -119,6 +119,11 @@ unsafe impl Lanes for __m512 {
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         // SAFETY: AVX-512F under the trait's contract.
         unsafe { _mm512_mask_blend_ps(m, b, a) }
+    }
+    #[inline(always)]
+    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
+        // SAFETY: AVX-512F (which has FMA) under the trait's contract.
+        unsafe { _mm512_fmadd_ps(self, a, b) }
     }
     #[inline(always)]
     unsafe fn min(self, o: Self) -> Self {

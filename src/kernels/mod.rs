@@ -64,6 +64,10 @@ pub unsafe trait Lanes: Copy {
     unsafe fn min(self, o: Self) -> Self;
     /// `self > o ? self : o`: `o` where either is NaN (`maxps`).
     unsafe fn max(self, o: Self) -> Self;
+    /// `self * a + b`, rounded once (FMA) where the instruction set has it, twice elsewhere:
+    /// for the box tests, whose slack covers either rounding. Never in a hit test, whose t, u, v
+    /// must have the same bits on every width.
+    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self;
 
     unsafe fn mask_and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     unsafe fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
@@ -95,6 +99,22 @@ pub unsafe trait Lanes: Copy {
     unsafe fn sign(self) -> Self;
     /// The bits of `self` XOR those of `o` (with `o` a [`Lanes::sign`]: `self` times that sign).
     unsafe fn xor(self, o: Self) -> Self;
+}
+
+/// The high bit of each of eight bytes, byte 0 in bit 0.
+#[inline(always)]
+pub fn high_bits(b: &[u8; 8]) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE2 is part of x86_64; the load reads the eight bytes of `b`.
+    unsafe {
+        use std::arch::x86_64::{__m128i, _mm_loadl_epi64, _mm_movemask_epi8};
+        (_mm_movemask_epi8(_mm_loadl_epi64(b.as_ptr() as *const __m128i)) & 0xFF) as u32
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let high = (u64::from_le_bytes(*b) >> 7) & 0x0101_0101_0101_0101;
+        (high.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32
+    }
 }
 
 /// Whether a kernel leaves early because no lane of `m` is left. Only for one lane (a single

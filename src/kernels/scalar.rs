@@ -87,6 +87,10 @@ unsafe impl Lanes for f32 {
         if self < o { self } else { o }
     }
     #[inline(always)]
+    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
+        self * a + b
+    }
+    #[inline(always)]
     unsafe fn max(self, o: Self) -> Self {
         if self > o { self } else { o }
     }

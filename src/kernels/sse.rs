@@ -111,6 +111,11 @@ unsafe impl Lanes for __m128 {
         unsafe { _mm_blendv_ps(b, a, m) }
     }
     #[inline(always)]
+    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
+        // SAFETY: SSE under the trait's contract (SSE4.1 has no FMA).
+        unsafe { _mm_add_ps(_mm_mul_ps(self, a), b) }
+    }
+    #[inline(always)]
     unsafe fn min(self, o: Self) -> Self {
         // SAFETY: SSE under the trait's contract.
         unsafe { _mm_min_ps(self, o) }

@@ -16,6 +16,7 @@ use crate::ray::Ray;
 use crate::traverse::{SingleRay, hooks::Hooks, stats};
 use crate::wide::{Child, MAX_DEPTH, WIDTH, WideBvh, WideNode};
 use std::mem::MaybeUninit;
+use std::ops::Range;
 
 /// A single ray's closest hit, or `None`. With `ANY`, stops at the first hit found (occlusion);
 /// `t`, `u`, `v` are then that hit's. An invalid ray ([`Ray::is_valid`]) misses. `hooks` are
@@ -56,11 +57,25 @@ macro_rules! walk_entries {
                     cx: &Context<'_>,
                     hooks: H,
                 ) -> Option<KernelHit> {
+                    // SAFETY: compiled with the feature, which the caller guarantees.
+                    unsafe {
+                        super::super::walk::<P, $lanes8, H, ANY>(w, tris, ray, cx, hooks, leaf::<P, H, ANY>)
+                    }
+                }
+
+                /// # Safety
+                #[doc = concat!("`", $feature, "` must be available.")]
+                #[target_feature(enable = $feature)]
+                #[inline(never)]
+                unsafe fn leaf<P: Primitive, H: Hooks, const ANY: bool>(
+                    r: &mut SingleRay<P, H>,
+                    records: Range<usize>,
+                    tris: &[P],
+                    cx: &Context<'_>,
+                ) -> bool {
                     // SAFETY: compiled with the feature, which the caller guarantees; each
                     // of these ISAs has SSE4.1's four lanes, the width of a leaf's blocks.
-                    unsafe {
-                        super::super::walk::<P, $lanes8, __m128, H, ANY>(w, tris, ray, cx, hooks)
-                    }
+                    unsafe { super::super::test_leaf::<P, __m128, H, ANY>(r, records, tris, cx) }
                 }
             })*
         }
@@ -72,7 +87,10 @@ macro_rules! walk_entries {
             match isa_or_scalar() {
                 $(#[cfg(target_arch = "x86_64")]
                 Isa::$isa => x86::$isa::walk::<P, H, ANY>,)*
-                _ => walk::<P, f32, f32, H, ANY>,
+                _ => |w, tris, ray, cx, hooks| {
+                    // SAFETY: the scalar lanes need no particular CPU.
+                    unsafe { walk::<P, f32, H, ANY>(w, tris, ray, cx, hooks, scalar_leaf::<P, H, ANY>) }
+                },
             }
         }
     };
@@ -81,41 +99,54 @@ simd_isas!(walk_entries);
 
 /// What the box tests need of the ray, per axis: its origin and reciprocal direction, where
 /// in a node's planes (`q`, row after row) its near and far planes are (the minima are near
-/// for a positive direction), and whether the direction's component is zero.
+/// for a positive direction), and which direction components are zero.
 struct BoxRay {
     org: [f32; 3],
     inv: [f32; 3],
-    near: [usize; 3],
-    far: [usize; 3],
-    flat: [bool; 3],
-    /// Any of `flat`: the walk then tests its boxes with the zero components' form.
-    any_flat: bool,
+    /// The byte offsets in `q` of the near planes' rows (x, y, z), then the far planes'.
+    rows: &'static [usize; 6],
+    /// A bit per zero direction component (x in bit 0): the walk then tests its boxes with
+    /// the zero components' form.
+    flat: u32,
 }
 
+/// [`BoxRay::rows`] for each set of negative direction components (x in bit 0).
+static ROWS: [[usize; 6]; 8] = {
+    let mut rows = [[0; 6]; 8];
+    let mut neg = 0;
+    while neg < 8 {
+        let mut a = 0;
+        while a < 3 {
+            let n = neg >> a & 1;
+            rows[neg][a] = (a + 3 * n) * WIDTH;
+            rows[neg][3 + a] = (a + 3 - 3 * n) * WIDTH;
+            a += 1;
+        }
+        neg += 1;
+    }
+    rows
+};
+
 impl BoxRay {
+    #[inline(always)]
     fn new(ray: &Ray) -> BoxRay {
         // A zero component's slab is decided by where the origin lies, not by distances: an
         // infinite reciprocal makes them `inf - inf` in the dequantized form below, and a tiny
         // stand-in component moves the ray by an amount that grows with the distance, off the
         // boxes of a ray whose long `t` range reaches them (a short direction from far away).
-        let flat = ray.dir.map(|d| d == 0.0);
-        let inv = ray.dir.map(|d| if d == 0.0 { 1.0 } else { 1.0 / d });
+        let d = ray.dir;
+        let bits =
+            |f: fn(f32) -> bool| f(d[0]) as u32 | (f(d[1]) as u32) << 1 | (f(d[2]) as u32) << 2;
+        let flat = bits(|c| c == 0.0);
         // The sign bit decides, as it does for the packets; a zero component's slab reads
-        // the minima as its lower planes whatever its sign (see `enter`).
-        let near_row = [0, 1, 2].map(|a| {
-            if ray.dir[a].is_sign_negative() && !flat[a] {
-                3 + a
-            } else {
-                a
-            }
-        });
+        // the minima as its lower planes whatever its sign (see `enter`). Bits, not branches:
+        // the signs of a path tracer's rays are not predictable.
+        let neg = bits(|c| c.to_bits() >> 31 != 0) & !flat;
         BoxRay {
             org: ray.org,
-            inv,
-            near: near_row.map(|r| r * WIDTH),
-            far: near_row.map(|r| (r + 3) % 6 * WIDTH),
+            inv: d.map(|c| if c == 0.0 { 1.0 } else { 1.0 / c }),
+            rows: &ROWS[neg as usize],
             flat,
-            any_flat: flat.contains(&true),
         }
     }
 }
@@ -124,18 +155,51 @@ impl BoxRay {
 /// collapsed from, and pushes at most seven entries.
 const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 1;
 
-/// The walk (see the module comment): the boxes tested in lanes `L`, the leaves' records in
-/// blocks of `B::WIDTH`.
+/// A leaf's test, out of line: the walk's loop over nodes keeps its registers.
+type LeafFn<P, H> = unsafe fn(&mut SingleRay<P, H>, Range<usize>, &[P], &Context<'_>) -> bool;
+
+/// The records `records` of a leaf tested in blocks of `B::WIDTH`; true when an occlusion
+/// walk (`ANY`) is done.
 ///
 /// # Safety
-/// `L`'s and `B`'s instruction sets must be available, and `L::WIDTH` must divide [`WIDTH`].
+/// `B`'s instruction set must be available.
 #[inline(always)]
-unsafe fn walk<P: Primitive, L: Lanes, B: Lanes, H: Hooks, const ANY: bool>(
+unsafe fn test_leaf<P: Primitive, B: Lanes, H: Hooks, const ANY: bool>(
+    r: &mut SingleRay<P, H>,
+    records: Range<usize>,
+    tris: &[P],
+    cx: &Context<'_>,
+) -> bool {
+    // Every record's load issued before the first test needs its record.
+    prefetch_records(&tris[records.clone()]);
+    // SAFETY: under the caller's ISA contract.
+    unsafe { r.test_run::<B, ANY>(records, tris, cx) }
+}
+
+/// [`test_leaf`] in scalar lanes.
+#[inline(never)]
+fn scalar_leaf<P: Primitive, H: Hooks, const ANY: bool>(
+    r: &mut SingleRay<P, H>,
+    records: Range<usize>,
+    tris: &[P],
+    cx: &Context<'_>,
+) -> bool {
+    // SAFETY: the scalar lanes need no particular CPU.
+    unsafe { test_leaf::<P, f32, H, ANY>(r, records, tris, cx) }
+}
+
+/// The walk (see the module comment): the boxes tested in lanes `L`, each leaf by `leaf`.
+///
+/// # Safety
+/// `L`'s instruction set and `leaf`'s must be available, and `L::WIDTH` must divide [`WIDTH`].
+#[inline(always)]
+unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     w: &WideBvh,
     tris: &[P],
     ray: &Ray,
     cx: &Context<'_>,
     hooks: H,
+    leaf: LeafFn<P, H>,
 ) -> Option<KernelHit> {
     // Read once, a field at a time (`Ray::load`): the caller has likely just written it.
     let ray = &ray.load();
@@ -153,11 +217,8 @@ unsafe fn walk<P: Primitive, L: Lanes, B: Lanes, H: Hooks, const ANY: bool>(
         stats::bump(|s| s.single_nodes += 1);
         if !node.is_node() {
             stats::bump(|s| s.single_leaves += 1);
-            let records = node.records();
-            // Every record's load issued before the first test needs its record.
-            prefetch_records(&tris[records.clone()]);
             // SAFETY: under the caller's ISA contract.
-            if unsafe { r.test_run::<B, ANY>(records, tris, cx) } {
+            if unsafe { leaf(&mut r, node.records(), tris, cx) } {
                 return r.result();
             }
         } else {
@@ -166,7 +227,7 @@ unsafe fn walk<P: Primitive, L: Lanes, B: Lanes, H: Hooks, const ANY: bool>(
             // The form without zero components is the one nearly every ray takes: its three
             // slabs unrolled, without a test per axis.
             let mut entered = unsafe {
-                if br.any_flat {
+                if br.flat != 0 {
                     enter::<L, true>(n, &br, ray.tnear, r.hit.t)
                 } else {
                     enter::<L, false>(n, &br, ray.tnear, r.hit.t)
@@ -175,7 +236,7 @@ unsafe fn walk<P: Primitive, L: Lanes, B: Lanes, H: Hooks, const ANY: bool>(
             // A slab whose distances are NaN bounds nothing (see `enter`), so an unused slot's
             // empty box may pass where all three are: a subnormal direction component (an
             // infinite reciprocal), or overflow far from the origin.
-            entered.bits &= n.used_slots();
+            entered.bits &= !n.unused_slots();
             if let Some(next) = order::<P, ANY>(w, tris, n, &entered, &mut stack, &mut sp) {
                 node = next;
                 continue;
@@ -212,7 +273,7 @@ struct Entered {
 /// subnormal direction component, whose reciprocal is infinite) bounds nothing: `max` and `min`
 /// keep their second operand where the first is NaN.
 ///
-/// `FLAT`: whether the ray has zero direction components ([`BoxRay::any_flat`]).
+/// `FLAT`: whether the ray has zero direction components ([`BoxRay::flat`]).
 ///
 /// # Safety
 /// `L`'s instruction set must be available, and `L::WIDTH` must divide [`WIDTH`].
@@ -230,7 +291,7 @@ unsafe fn enter<L: Lanes, const FLAT: bool>(
     // The six rows of planes, one after another.
     let q = n.q.as_ptr() as *const u8;
     // SAFETY: lane operations under the caller's ISA contract; every load and store is of
-    // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row (`near` and `far`
+    // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row (`rows`
     // are row starts in `q`).
     unsafe {
         let step = [0, 1, 2].map(|a| L::splat(n.scale[a] * r.inv[a]));
@@ -241,9 +302,9 @@ unsafe fn enter<L: Lanes, const FLAT: bool>(
             let mut lo = near;
             let mut hi = far;
             for a in 0..3 {
-                let qn = L::load_u8(q.add(r.near[a] + at));
-                let qf = L::load_u8(q.add(r.far[a] + at));
-                if FLAT && r.flat[a] {
+                let qn = L::load_u8(q.add(r.rows[a] + at));
+                let qf = L::load_u8(q.add(r.rows[3 + a] + at));
+                if FLAT && r.flat >> a & 1 != 0 {
                     // The origin between the planes (`q * scale` is exact), or no entry; `qn`
                     // holds the minima here.
                     let (s, o) = (L::splat(n.scale[a]), L::splat(n.origin[a]));
@@ -252,8 +313,8 @@ unsafe fn enter<L: Lanes, const FLAT: bool>(
                     lo = L::select(inside, lo, L::splat(f32::INFINITY));
                     continue;
                 }
-                lo = qn.mul(step[a]).add(base[a]).max(lo);
-                hi = qf.mul(step[a]).add(base[a]).min(hi);
+                lo = qn.mul_add_box(step[a], base[a]).max(lo);
+                hi = qf.mul_add_box(step[a], base[a]).min(hi);
             }
             // Toward -inf and +inf for the usual signs (an end of the other sign is left as is).
             lo = lo.mul(down).min(lo);

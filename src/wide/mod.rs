@@ -256,7 +256,7 @@ mod tests {
     }
 
     #[test]
-    fn used_slots_are_the_slots_not_empty() {
+    fn unused_slots_are_the_empty_slots() {
         for pattern in 0..256u32 {
             let mut n = WideNode::EMPTY;
             for s in 0..WIDTH {
@@ -265,7 +265,7 @@ mod tests {
                     n.kind[s] = [0, 1, 2, 0x7F, 0x80 - 1][s % 5];
                 }
             }
-            assert_eq!(n.used_slots(), pattern);
+            assert_eq!(n.unused_slots(), !pattern & 0xFF);
         }
     }
 

@@ -67,16 +67,12 @@ impl WideNode {
         n
     }
 
-    /// A bit per slot in use (slot 0 in bit 0): a handful of integer operations on the eight
-    /// kind bytes at once, cheap enough for every node a ray visits.
+    /// A bit per unused slot (slot 0 in bit 0): the high bits of the kind bytes, set for an
+    /// unused slot's `0xFF` alone (a leaf holds at most [`MAX_LEAF`] = 127 records), gathered
+    /// with one movemask (two instructions), cheap enough for every node a ray visits.
     #[inline(always)]
-    pub fn used_slots(&self) -> u32 {
-        const LOW7: u64 = 0x7F7F_7F7F_7F7F_7F7F;
-        // Unused slots' bytes (0xFF) become 0; every other byte gets its high bit set.
-        let x = !u64::from_le_bytes(self.kind);
-        let high = (((x & LOW7) + LOW7) | x) & !LOW7;
-        // The eight high bits gathered into one byte.
-        ((high >> 7).wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32
+    pub fn unused_slots(&self) -> u32 {
+        crate::kernels::high_bits(&self.kind)
     }
 
     #[inline(always)]
@@ -110,6 +106,8 @@ pub struct Child {
 
 /// Most records a leaf holds.
 pub const MAX_LEAF: usize = 127;
+// A kind byte's high bit marks an unused slot alone (`WideNode::unused_slots`).
+const _: () = assert!(MAX_LEAF < 0x80);
 
 impl Child {
     const INNER: u8 = 0;
