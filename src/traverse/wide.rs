@@ -170,8 +170,7 @@ unsafe fn test_leaf<P: Primitive, B: Lanes, H: Hooks, const ANY: bool>(
     tris: &[P],
     cx: &Context<'_>,
 ) -> bool {
-    // Every record's load issued before the first test needs its record.
-    prefetch_records(&tris[records.clone()]);
+    // Not prefetched here: the block's loads are independent and issued at once.
     // SAFETY: under the caller's ISA contract.
     unsafe { r.test_run::<B, ANY>(records, tris, cx) }
 }
@@ -456,10 +455,12 @@ fn prefetch_line(p: *const u8) {
 /// Starts loading every cache line of `records` (consecutive in memory).
 #[inline(always)]
 fn prefetch_records<P>(records: &[P]) {
-    let start = records.as_ptr() as *const u8;
-    let lines = (start as usize % 64 + std::mem::size_of_val(records)).div_ceil(64);
-    for line in 0..lines {
-        prefetch_line(start.wrapping_add(64 * line));
+    let start = records.as_ptr() as usize;
+    let end = start + std::mem::size_of_val(records);
+    let mut line = start & !63;
+    while line < end {
+        prefetch_line(line as *const u8);
+        line += 64;
     }
 }
 
