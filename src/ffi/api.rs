@@ -4,7 +4,7 @@ use super::guard::{FilterCall, array, entry, entry_void, last_error_ptr, non_nul
 use super::{KdrBuildOptions, KdrBuildQuality, KdrScene, KdrSceneInfo, KdrStatus, RawBuildOptions};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Mesh;
-use crate::ray::{Candidate, Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs};
+use crate::ray::{Candidate, Hit, HitPacket16, Ray, RayPacket16, TraceArgs};
 use crate::scene::{BuildOptions, BuildQuality, Intersector, Scene, StructureSet};
 use std::ffi::{CStr, CString, c_char, c_void};
 use std::sync::OnceLock;
@@ -709,12 +709,7 @@ unsafe fn intersect1(
         // Read where it was returned, a field at a time (`Hit::load`): moving it out of the
         // `Result` is a block copy, which would wait for the stores that just wrote it.
         let h = match s.intersect1_inline(r, args) {
-            Ok(ref h) if h.is_hit() => h.load(),
-            Ok(_) => {
-                // SAFETY: non-null, writable by the caller's contract.
-                unsafe { write_miss(hit) };
-                return Ok(());
-            }
+            Ok(ref h) => h.load(),
             Err(e) => return Err(e),
         };
         // SAFETY: non-null, writable by the caller's contract.
@@ -814,22 +809,6 @@ unsafe fn ray_in(ray: *const Ray, copy: &mut Ray) -> &Ray {
         // SAFETY: readable by the caller's contract; every bit pattern is a Ray.
         *copy = unsafe { ray.read_unaligned() };
         copy
-    }
-}
-
-/// What a miss defines of `*hit` (the contract leaves `u`, `v` and `ng` unspecified): `t`
-/// infinite, the ids `KDR_INVALID_ID`.
-///
-/// # Safety
-/// `hit` is non-null and writable for one `KdrHit` (any alignment).
-#[inline(always)]
-unsafe fn write_miss(hit: *mut Hit) {
-    // SAFETY: fields of the caller's writable `KdrHit`, written unaligned.
-    unsafe {
-        std::ptr::addr_of_mut!((*hit).t).write_unaligned(f32::INFINITY);
-        std::ptr::addr_of_mut!((*hit).prim_id).write_unaligned(INVALID_ID);
-        std::ptr::addr_of_mut!((*hit).geom_id).write_unaligned(INVALID_ID);
-        std::ptr::addr_of_mut!((*hit).inst_id).write_unaligned(INVALID_ID);
     }
 }
 

@@ -110,6 +110,29 @@ unsafe impl Lanes for __m256 {
         unsafe { _mm256_blendv_ps(b, a, m) }
     }
     #[inline(always)]
+    unsafe fn node_factors(head: *const f32, org: &[f32; 4], inv: &[f32; 4]) -> [[Self; 3]; 2] {
+        // SAFETY: the caller passes seven readable floats at `head` and the ray's four-lane
+        // vectors; SSE and AVX2 under the trait's contract. The three axes at once in four SSE
+        // lanes (the fourth a byte row read as a float, unused), the same roundings as the
+        // scalar products, each lane then broadcast.
+        unsafe {
+            let inv = _mm_loadu_ps(inv.as_ptr());
+            let step = _mm_mul_ps(_mm_loadu_ps(head.add(3)), inv);
+            let base = _mm_mul_ps(
+                _mm_sub_ps(_mm_loadu_ps(head), _mm_loadu_ps(org.as_ptr())),
+                inv,
+            );
+            let lanes = |v: __m128| {
+                [
+                    _mm256_broadcastss_ps(v),
+                    _mm256_broadcastss_ps(_mm_movehdup_ps(v)),
+                    _mm256_broadcastss_ps(_mm_movehl_ps(v, v)),
+                ]
+            };
+            [lanes(step), lanes(base)]
+        }
+    }
+    #[inline(always)]
     unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
         // SAFETY: FMA, part of the AVX2 set's features (see `dispatch`), under the trait's
         // contract.

@@ -99,6 +99,24 @@ pub unsafe trait Lanes: Copy {
     unsafe fn sign(self) -> Self;
     /// The bits of `self` XOR those of `o` (with `o` a [`Lanes::sign`]: `self` times that sign).
     unsafe fn xor(self, o: Self) -> Self;
+
+    /// A wide node's per-axis factors of its plane distances, each splatted:
+    /// `[scale[a] * inv[a], (origin[a] - org[a]) * inv[a]]` for axes 0..3, where `head` points
+    /// at the node's `origin` followed by its `scale` (readable for 7 floats: a width may load
+    /// four at `head + 3`), and `org`, `inv` are the ray's (the fourth lane unused). Each lane
+    /// rounded as that scalar expression is; the default computes them an axis at a time, a
+    /// width may compute the three at once.
+    #[inline(always)]
+    unsafe fn node_factors(head: *const f32, org: &[f32; 4], inv: &[f32; 4]) -> [[Self; 3]; 2] {
+        // SAFETY: the caller passes six readable floats; lane operations under its contract.
+        unsafe {
+            let h = |i: usize| *head.add(i);
+            [
+                [0, 1, 2].map(|a| Self::splat(h(3 + a) * inv[a])),
+                [0, 1, 2].map(|a| Self::splat((h(a) - org[a]) * inv[a])),
+            ]
+        }
+    }
 }
 
 /// The high bit of each of eight bytes, byte 0 in bit 0.

@@ -101,8 +101,10 @@ simd_isas!(walk_entries);
 /// in a node's planes (`q`, row after row) its near and far planes are (the minima are near
 /// for a positive direction), and which direction components are zero.
 struct BoxRay {
-    org: [f32; 3],
-    inv: [f32; 3],
+    /// The origin and reciprocal direction, a fourth lane after each (unused) so that a node's
+    /// factors for the three axes can be computed at once ([`Lanes::node_factors`]).
+    org: [f32; 4],
+    inv: [f32; 4],
     /// The byte offsets in `q` of the near planes' rows (x, y, z), then the far planes'.
     rows: &'static [usize; 6],
     /// A bit per zero direction component (x in bit 0): the walk then tests its boxes with
@@ -143,8 +145,8 @@ impl BoxRay {
         // the signs of a path tracer's rays are not predictable.
         let neg = bits(|c| c.to_bits() >> 31 != 0) & !flat;
         BoxRay {
-            org: ray.org,
-            inv: d.map(|c| if c == 0.0 { 1.0 } else { 1.0 / c }),
+            org: [ray.org[0], ray.org[1], ray.org[2], 0.0],
+            inv: [d[0], d[1], d[2], 1.0].map(|c| if c == 0.0 { 1.0 } else { 1.0 / c }),
             rows: &ROWS[neg as usize],
             flat,
         }
@@ -290,11 +292,11 @@ unsafe fn enter<L: Lanes, const FLAT: bool>(
     // The six rows of planes, one after another.
     let q = n.q.as_ptr() as *const u8;
     // SAFETY: lane operations under the caller's ISA contract; every load and store is of
-    // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row (`rows`
-    // are row starts in `q`).
+    // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row (`rows` holds row
+    // starts in `q`); `origin` is followed by `scale` and the rows in the `repr(C)` node, seven
+    // readable floats.
     unsafe {
-        let step = [0, 1, 2].map(|a| L::splat(n.scale[a] * r.inv[a]));
-        let base = [0, 1, 2].map(|a| L::splat((n.origin[a] - r.org[a]) * r.inv[a]));
+        let [step, base] = L::node_factors(n.origin.as_ptr(), &r.org, &r.inv);
         let (near, far) = (L::splat(tnear), L::splat(tfar));
         let (down, up) = (L::splat(1.0 - SLACK), L::splat(1.0 + SLACK));
         for at in (0..WIDTH).step_by(L::WIDTH) {
