@@ -231,6 +231,64 @@ mod tests {
         }
     }
 
+    /// Every width's wide-node factors ([`Lanes::node_factors`]) have the bits of the scalar
+    /// products they stand for, in every lane, over magnitudes from tiny to huge.
+    #[test]
+    fn node_factors_round_as_the_scalar_products() {
+        /// # Safety
+        /// `L`'s instruction set must be available.
+        unsafe fn agrees<L: Lanes>(head: &[f32; 7], org: &[f32; 4], inv: &[f32; 4]) -> bool {
+            // SAFETY: seven readable floats; the caller's ISA contract.
+            let [step, base] = unsafe { L::node_factors(head.as_ptr(), org, inv) };
+            let bits = |v: L| {
+                let mut out = [0f32; 16];
+                // SAFETY: at most 16 lanes; the caller's ISA contract.
+                unsafe { v.store(out.as_mut_ptr()) };
+                out[..L::WIDTH]
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            (0..3).all(|a| {
+                let s = (head[3 + a] * inv[a]).to_bits();
+                let b = ((head[a] - org[a]) * inv[a]).to_bits();
+                bits(step[a]).iter().all(|&x| x == s) && bits(base[a]).iter().all(|&x| x == b)
+            })
+        }
+        let mut seed = 7u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            // Signed values of exponents -40..40.
+            let m = (seed >> 9) as f32 / (1 << 23) as f32 + 1.0;
+            let e = (seed % 81) as i32 - 40;
+            let sign = if seed & 256 != 0 { -1.0 } else { 1.0 };
+            sign * m * 2f32.powi(e)
+        };
+        for _ in 0..10_000 {
+            let head: [f32; 7] = std::array::from_fn(|_| rnd());
+            let org = [rnd(), rnd(), rnd(), 0.0];
+            let inv = [rnd(), rnd(), rnd(), 1.0];
+            // SAFETY: the scalar lanes need no particular CPU.
+            assert!(unsafe { agrees::<f32>(&head, &org, &inv) });
+            #[cfg(target_arch = "x86_64")]
+            {
+                use std::arch::x86_64::*;
+                if is_x86_feature_detected!("sse4.1") {
+                    // SAFETY: checked just above.
+                    assert!(unsafe { agrees::<__m128>(&head, &org, &inv) });
+                }
+                if is_x86_feature_detected!("avx2") {
+                    // SAFETY: checked just above.
+                    assert!(unsafe { agrees::<__m256>(&head, &org, &inv) }, "{head:?}");
+                }
+                if is_x86_feature_detected!("avx512f") {
+                    // SAFETY: checked just above.
+                    assert!(unsafe { agrees::<__m512>(&head, &org, &inv) });
+                }
+            }
+        }
+    }
+
     #[test]
     fn the_lane_form_of_the_ray_domain_agrees_with_ray_is_valid() {
         let vals = edge_values();
