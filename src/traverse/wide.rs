@@ -368,6 +368,15 @@ fn order<P, const ANY: bool>(
         }
         return Some(n.child(last));
     }
+    if count == 2 {
+        // The commonest case after one, with its two keys and a select: no loop.
+        let a = bits.trailing_zeros() as usize;
+        let b = (bits & (bits - 1)).trailing_zeros() as usize;
+        let key = |s: usize| order_key(e.tmin[s], s as u32);
+        let (near, far) = if key(b) < key(a) { (b, a) } else { (a, b) };
+        push(w, tris, n.child(far), e.tmin[far], stack, sp);
+        return Some(n.child(near));
+    }
     // The entered slots' keys, in slot order.
     let mut keys = [u64::MAX; WIDTH];
     let mut rest = bits;
@@ -382,7 +391,6 @@ fn order<P, const ANY: bool>(
         k[j] = a.max(b);
     };
     match count {
-        2 => cx(&mut keys, 0, 1),
         3 => {
             cx(&mut keys, 0, 1);
             cx(&mut keys, 1, 2);
