@@ -75,7 +75,7 @@ macro_rules! walk_entries {
                 ) -> bool {
                     // SAFETY: compiled with the feature, which the caller guarantees; each
                     // of these ISAs has SSE4.1's four lanes, the width of a leaf's blocks.
-                    unsafe { super::super::test_leaf::<P, __m128, H, ANY>(r, records, tris, cx) }
+                    unsafe { r.test_run::<__m128, ANY>(records, tris, cx) }
                 }
             })*
         }
@@ -160,24 +160,9 @@ const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 1;
 /// A leaf's test, out of line: the walk's loop over nodes keeps its registers.
 type LeafFn<P, H> = unsafe fn(&mut SingleRay<P, H>, Range<usize>, &[P], &Context<'_>) -> bool;
 
-/// The records `records` of a leaf tested in blocks of `B::WIDTH`; true when an occlusion
-/// walk (`ANY`) is done.
-///
-/// # Safety
-/// `B`'s instruction set must be available.
-#[inline(always)]
-unsafe fn test_leaf<P: Primitive, B: Lanes, H: Hooks, const ANY: bool>(
-    r: &mut SingleRay<P, H>,
-    records: Range<usize>,
-    tris: &[P],
-    cx: &Context<'_>,
-) -> bool {
-    // Not prefetched here: the block's loads are independent and issued at once.
-    // SAFETY: under the caller's ISA contract.
-    unsafe { r.test_run::<B, ANY>(records, tris, cx) }
-}
-
-/// [`test_leaf`] in scalar lanes.
+/// A leaf's test in scalar lanes ([`SingleRay::test_run`]; the SIMD entry points have their
+/// own, in four lanes). Its records are not prefetched again here: the block's loads are
+/// independent and issue at once.
 #[inline(never)]
 fn scalar_leaf<P: Primitive, H: Hooks, const ANY: bool>(
     r: &mut SingleRay<P, H>,
@@ -186,7 +171,7 @@ fn scalar_leaf<P: Primitive, H: Hooks, const ANY: bool>(
     cx: &Context<'_>,
 ) -> bool {
     // SAFETY: the scalar lanes need no particular CPU.
-    unsafe { test_leaf::<P, f32, H, ANY>(r, records, tris, cx) }
+    unsafe { r.test_run::<f32, ANY>(records, tris, cx) }
 }
 
 /// The walk (see the module comment): the boxes tested in lanes `L`, each leaf by `leaf`.
