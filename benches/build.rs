@@ -84,7 +84,7 @@ fn bench_scene(name: &str, meshes: Vec<Mesh>, runs: u32, threads: u32, quality: 
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     for m in meshes {
-        for p in m.vertices() {
+        for p in m.vertices().unwrap() {
             for a in 0..3 {
                 lo[a] = lo[a].min(p[a]);
                 hi[a] = hi[a].max(p[a]);

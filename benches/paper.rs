@@ -323,8 +323,9 @@ fn scene_counts(cfg: Cfg) {
     let aa = |m: &Mesh| {
         let n = m
             .triangles()
+            .unwrap()
             .iter()
-            .filter(|t| common::is_axis_aligned(t.map(|i| m.vertices()[i as usize])))
+            .filter(|t| common::is_axis_aligned(t.map(|i| m.vertices().unwrap()[i as usize])))
             .count();
         100.0 * n as f64 / m.triangle_count() as f64
     };
@@ -456,8 +457,8 @@ fn table3(cfg: Cfg) {
             common::trace_tile(scene, view, t, flags::DEFAULT, |_, h| {
                 if h.is_hit() {
                     hits += 1;
-                    let tri = mesh.triangles()[h.prim_id as usize];
-                    if common::is_axis_aligned(tri.map(|i| mesh.vertices()[i as usize])) {
+                    let tri = mesh.triangles().unwrap()[h.prim_id as usize];
+                    if common::is_axis_aligned(tri.map(|i| mesh.vertices().unwrap()[i as usize])) {
                         aa += 1;
                     }
                 }

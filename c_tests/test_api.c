@@ -978,6 +978,174 @@ static void test_instances(void) {
   kdr_scene_destroy(empty);
 }
 
+/* A wavy grid of n x n quads at stride 16 (a padding float per vertex), in malloc'd arrays. */
+enum { GRID = 12, GRID_V = (GRID + 1) * (GRID + 1), GRID_T = 2 * GRID * GRID };
+
+static void grid(float *v, uint32_t *idx, float z) {
+  int x, y;
+  for (y = 0; y <= GRID; y++)
+    for (x = 0; x <= GRID; x++) {
+      float *p = v + 4 * (y * (GRID + 1) + x);
+      p[0] = (float)x / GRID;
+      p[1] = (float)y / GRID;
+      p[2] = z + 0.05f * sinf(7.0f * p[0]) * cosf(5.0f * p[1]);
+      p[3] = -9.0f;
+    }
+  for (y = 0; y < GRID; y++)
+    for (x = 0; x < GRID; x++) {
+      uint32_t a = (uint32_t)(y * (GRID + 1) + x), b = a + 1, c = a + GRID + 2, d = a + GRID + 1;
+      uint32_t *t = idx + 6 * (y * GRID + x);
+      t[0] = a; t[1] = b; t[2] = c; t[3] = a; t[4] = c; t[5] = d;
+    }
+}
+
+/* Bit for bit the same hit. */
+static int identical(const KdrHit *a, const KdrHit *b) {
+  return memcmp(&a->t, &b->t, 4) == 0 && memcmp(&a->u, &b->u, 4) == 0 &&
+         memcmp(&a->v, &b->v, 4) == 0 && a->prim_id == b->prim_id && a->geom_id == b->geom_id;
+}
+
+/* Rays over the grid, through its vertices and edges too (x, y on the 1/GRID lattice). */
+static KdrRay grid_ray(int i) {
+  float x = (float)(i % 13) / GRID, y = (float)((i * 7) % 13) / GRID;
+  if (i % 3 == 1) { x += 0.37f / GRID; y += 0.11f / GRID; }
+  return i % 2 ? ray(x, y, 2, 0.01f, -0.02f, -1) : ray(x, y, -1, 0, 0.005f, 1);
+}
+
+/* Whether the two scenes give the same hits to rays one at a time, in packets and in streams. */
+static int same_hits(const KdrScene *a, const KdrScene *b) {
+  enum { N = 64 };
+  KdrRay rays[N];
+  KdrHit ha[N], hb[N];
+  KdrRayPacket16 p;
+  KdrHitPacket16 pa, pb;
+  int32_t valid[16], oa, ob;
+  int i, same = 1;
+  for (i = 0; i < N; i++) rays[i] = grid_ray(i);
+  for (i = 0; i < N; i++) {
+    if (kdr_intersect1(a, &rays[i], &ha[i], 0) != KDR_OK) return 0;
+    if (kdr_intersect1(b, &rays[i], &hb[i], 0) != KDR_OK) return 0;
+    same &= identical(&ha[i], &hb[i]);
+    if (kdr_occluded1(a, &rays[i], &oa, 0) != KDR_OK) return 0;
+    if (kdr_occluded1(b, &rays[i], &ob, 0) != KDR_OK) return 0;
+    same &= oa == ob;
+  }
+  for (i = 0; i < 16; i++) {
+    valid[i] = -1;
+    set_lane(&p, i, &rays[i]);
+  }
+  if (kdr_intersect16(a, valid, &p, &pa, 0) != KDR_OK) return 0;
+  if (kdr_intersect16(b, valid, &p, &pb, 0) != KDR_OK) return 0;
+  same &= memcmp(&pa, &pb, sizeof pa) == 0;
+  if (kdr_intersect_stream(a, rays, ha, N, 0) != KDR_OK) return 0;
+  if (kdr_intersect_stream(b, rays, hb, N, 0) != KDR_OK) return 0;
+  for (i = 0; i < N; i++) same &= identical(&ha[i], &hb[i]);
+  return same;
+}
+
+/* kdr_scene_add_shared_triangles: the caller's arrays read in place, never copied, with the
+   hits of a copy on every path; moved through kdr_scene_update_vertices (the same array, then
+   another); indices checked again at each build; the bad inputs of kdr_scene_add_triangles. */
+static void test_shared_buffers(void) {
+  float *v = (float *)malloc(sizeof(float) * 4 * GRID_V);
+  float *w = (float *)malloc(sizeof(float) * 4 * GRID_V);
+  uint32_t *idx = (uint32_t *)malloc(sizeof(uint32_t) * 3 * GRID_T);
+  uint32_t kept;
+  KdrScene *copy = NULL, *shared = NULL;
+  KdrSceneInfo ci, si;
+  uint32_t cid = 99, sid = 99, bad = 77;
+  KdrRay r = ray(0.5f, 0.5f, 3, 0, 0, -1);
+  KdrHit hit;
+  int k;
+  grid(v, idx, 0.0f);
+  CHECK_OK(kdr_scene_create(&copy));
+  CHECK_OK(kdr_scene_create(&shared));
+  CHECK_OK(kdr_scene_add_triangles(copy, v, GRID_V, 16, idx, GRID_T, &cid));
+  CHECK_OK(kdr_scene_add_shared_triangles(shared, v, GRID_V, 16, idx, GRID_T, &sid));
+  CHECK(cid == 0 && sid == 0);
+
+  /* Every structure set: the same hits as the copy, and no mesh bytes. */
+  for (k = 1; k <= 3; k++) {
+    KdrBuildOptions o;
+    kdr_build_options_init(&o);
+    o.structures = (uint32_t)k;
+    CHECK_OK(kdr_scene_build(copy, &o));
+    CHECK_OK(kdr_scene_build(shared, &o));
+    CHECK(same_hits(copy, shared));
+    CHECK_OK(kdr_scene_get_info(copy, &ci));
+    CHECK_OK(kdr_scene_get_info(shared, &si));
+    CHECK(ci.triangles == GRID_T && si.triangles == GRID_T);
+    CHECK(ci.bytes_total - si.bytes_total == 12 * (uint64_t)(GRID_V + GRID_T));
+  }
+
+  /* The caller moves its vertices up by 1 and says so: the shared scene follows. */
+  for (k = 0; k < GRID_V; k++) v[4 * k + 2] += 1.0f;
+  CHECK_OK(kdr_scene_update_vertices(shared, sid, v, GRID_V, 16));
+  CHECK_ERR(kdr_intersect1(shared, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "built");
+  CHECK_OK(kdr_scene_update_vertices(copy, cid, v, GRID_V, 16));
+  CHECK_OK(kdr_scene_build(shared, NULL));
+  CHECK_OK(kdr_scene_build(copy, NULL));
+  CHECK_OK(kdr_intersect1(shared, &r, &hit, 0));
+  CHECK(hit.geom_id == sid && hit.t > 1.9f && hit.t < 2.1f);
+  CHECK(same_hits(copy, shared));
+
+  /* ... then onto another array (tightly packed): the old one is freed and never read again. */
+  for (k = 0; k < GRID_V; k++) {
+    w[3 * k] = v[4 * k];
+    w[3 * k + 1] = v[4 * k + 1];
+    w[3 * k + 2] = v[4 * k + 2] + 0.5f;
+  }
+  free(v);
+  v = NULL;
+  CHECK_ERR(kdr_scene_update_vertices(shared, sid, w, GRID_V - 1, 12), KDR_ERROR_INVALID_ARGUMENT,
+            "vertices");
+  CHECK_OK(kdr_scene_update_vertices(shared, sid, w, GRID_V, 12));
+  CHECK_OK(kdr_scene_update_vertices(copy, cid, w, GRID_V, 12));
+  CHECK_OK(kdr_scene_build(shared, NULL));
+  CHECK_OK(kdr_scene_build(copy, NULL));
+  CHECK_OK(kdr_intersect1(shared, &r, &hit, 0));
+  CHECK(hit.t > 1.4f && hit.t < 1.6f);
+  CHECK(same_hits(copy, shared));
+
+  /* Indices are checked when the mesh is added, and again at each build. */
+  kept = idx[4];
+  idx[4] = GRID_V; /* in triangle 1 */
+  CHECK_ERR(kdr_scene_add_shared_triangles(shared, w, GRID_V, 12, idx, GRID_T, &bad),
+            KDR_ERROR_INVALID_GEOMETRY, "triangle 1 ");
+  CHECK_ERR(kdr_scene_build(shared, NULL), KDR_ERROR_INVALID_GEOMETRY, "triangle 1 ");
+  CHECK(strstr(kdr_last_error_message(), "mesh 0") != NULL);
+  CHECK_OK(kdr_scene_get_info(shared, &si)); /* a failed build: the scene stays as built */
+  idx[4] = kept;
+  CHECK_OK(kdr_scene_build(shared, NULL));
+  CHECK(same_hits(copy, shared));
+
+  /* The bad inputs of kdr_scene_add_triangles, answered the same way; the id untouched. */
+  CHECK_ERR(kdr_scene_add_shared_triangles(shared, NULL, GRID_V, 12, idx, GRID_T, &bad),
+            KDR_ERROR_NULL_POINTER, "vertices");
+  CHECK_ERR(kdr_scene_add_shared_triangles(shared, w, GRID_V, 12, NULL, GRID_T, &bad),
+            KDR_ERROR_NULL_POINTER, "indices");
+  CHECK_ERR(kdr_scene_add_shared_triangles(shared, w, GRID_V, 8, idx, GRID_T, &bad),
+            KDR_ERROR_INVALID_ARGUMENT, "vertex_stride");
+  CHECK_ERR(kdr_scene_add_shared_triangles(shared, w, GRID_V, 14, idx, GRID_T, &bad),
+            KDR_ERROR_INVALID_ARGUMENT, "vertex_stride");
+  CHECK_ERR(kdr_scene_add_shared_triangles(shared, (const float *)((const char *)w + 1), GRID_V,
+                                           12, idx, GRID_T, &bad),
+            KDR_ERROR_INVALID_ARGUMENT, "vertices");
+  CHECK_ERR(kdr_scene_add_shared_triangles(shared, w, GRID_V, 12, idx, GRID_T, NULL),
+            KDR_ERROR_NULL_POINTER, "out_geom_id");
+  CHECK_ERR(kdr_scene_add_shared_triangles(NULL, w, GRID_V, 12, idx, GRID_T, &bad),
+            KDR_ERROR_NULL_POINTER, "scene");
+  CHECK(bad == 77);
+  CHECK_OK(kdr_scene_add_shared_triangles(shared, NULL, 0, 12, NULL, 0, &bad));
+  CHECK(bad == 1);
+
+  /* Destroyed first, then the arrays freed: nothing reads them after (valgrind). */
+  kdr_scene_destroy(shared);
+  kdr_scene_destroy(copy);
+  free(w);
+  free(idx);
+}
+
 int main(int argc, char **argv) {
   const char *dir = argc > 1 ? argv[1] : ".";
   test_misc();
@@ -989,6 +1157,7 @@ int main(int argc, char **argv) {
   test_offset();
   test_masks_and_filters();
   test_instances();
+  test_shared_buffers();
   printf("%d passed, %d failed\n", passed, failed);
   return failed == 0 ? 0 : 1;
 }

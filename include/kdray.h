@@ -611,11 +611,36 @@ enum KdrStatus kdr_scene_add_triangles(struct KdrScene *scene,
                                        uint32_t *out_geom_id);
 
 /**
+ * Adds a triangle mesh over the caller's arrays, which stay the caller's: kdray reads them
+ * where they are (when it builds, and when a hit test decides a ray near an edge from the
+ * triangle's corners) and never copies them (an addition to the contract). The arguments and
+ * their checks are those of `kdr_scene_add_triangles`; the indices are checked again at each
+ * `kdr_scene_build`. The caller keeps both arrays alive, and does not change them while the
+ * scene (or one instancing it) may build or trace, until `kdr_scene_destroy` of those scenes.
+ * To move the vertices: change them, then `kdr_scene_update_vertices` (with the same array or
+ * another), then build.
+ *
+ * # Safety
+ * As `kdr_scene_add_triangles`, and the arrays stay readable and unchanged as above: a freed
+ * or rewritten array is the caller's bug (undefined behaviour), as with Embree's shared buffers.
+ */
+enum KdrStatus kdr_scene_add_shared_triangles(struct KdrScene *scene,
+                                              const float *vertices,
+                                              size_t vertex_count,
+                                              size_t vertex_stride,
+                                              const uint32_t *indices,
+                                              size_t triangle_count,
+                                              uint32_t *out_geom_id);
+
+/**
  * Replaces the vertex positions of mesh `geom_id` in place, for animation (an addition to the
  * contract): `vertex_count` points laid out as `kdr_scene_add_triangles` takes them, exactly as
  * many as the mesh has; its triangles stay. The scene becomes unbuilt until the next
  * `kdr_scene_build` (`KDR_BUILD_QUALITY_FAST` builds fastest). An unknown `geom_id` or another
- * vertex count is `KDR_ERROR_INVALID_ARGUMENT`; on any error nothing changes.
+ * vertex count is `KDR_ERROR_INVALID_ARGUMENT`; on any error nothing changes. For a mesh of
+ * `kdr_scene_add_shared_triangles` nothing is copied: the mesh reads its vertices from
+ * `vertices` from now on (the array it had, whose contents the caller changed, or another,
+ * under the same rules), with its indices as they were.
  *
  * # Safety
  * `scene` is NULL or live; `vertices` is NULL or readable for `(vertex_count - 1) *

@@ -36,7 +36,7 @@ pub mod traverse;
 pub mod wide;
 
 pub use error::{Error, ErrorKind, Result};
-pub use geometry::Mesh;
+pub use geometry::{Mesh, MeshBuffers};
 pub use offset::offset_ray_origin;
 pub use ray::{Candidate, Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
 pub use scene::{BuildOptions, BuildQuality, Intersector, Scene, SceneInfo, StructureSet};

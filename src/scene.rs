@@ -4,7 +4,7 @@
 
 use crate::accel::{Ordered, Structures};
 use crate::error::{Error, ErrorKind, Result, try_vec};
-use crate::geometry::{Aabb, Mesh, obj};
+use crate::geometry::{Aabb, Mesh, MeshBuffers, obj};
 use crate::instance::{InstanceDef, Instances, Published, Transform};
 use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
@@ -546,20 +546,54 @@ impl Scene {
         vertex_count: usize,
         stride: usize,
     ) -> Result<()> {
+        self.triangle_mesh(geom_id)?
+            .check_vertices_strided(vertices, vertex_count, stride)?;
+        self.unbuild();
+        self.meshes_mut()?[geom_id as usize].set_vertices_strided(vertices, vertex_count, stride)
+    }
+
+    /// Makes mesh `geom_id` read `buffers` ([`Mesh::shared`]): after the caller changed the
+    /// contents of its shared buffers (pass them again), or to move the mesh onto others (an
+    /// animation's next frame in another array, or a copied mesh onto the caller's buffers).
+    /// They must have as many vertices and triangles as the mesh; their indices are checked.
+    /// The scene becomes unbuilt until the next [`Scene::build`]. On error
+    /// ([`ErrorKind::InvalidArgument`]: an unknown id, other counts;
+    /// [`ErrorKind::InvalidGeometry`]: an index out of range) nothing changes.
+    pub fn set_shared_buffers(
+        &mut self,
+        geom_id: u32,
+        buffers: Arc<dyn MeshBuffers>,
+    ) -> Result<()> {
+        let mesh = self.triangle_mesh(geom_id)?;
+        let counts = |v: usize, t: usize| format!("{v} vertices and {t} triangles");
+        let (had, has) = (
+            counts(mesh.vertex_count(), mesh.triangle_count()),
+            counts(buffers.vertex_count(), buffers.triangle_count()),
+        );
+        if had != has {
+            return Err(Error::invalid_argument(format!(
+                "mesh {geom_id} has {had}; the buffers have {has}"
+            )));
+        }
+        let shared = Mesh::shared(buffers)?;
+        self.unbuild();
+        self.meshes_mut()?[geom_id as usize] = shared;
+        Ok(())
+    }
+
+    /// Mesh `geom_id`, or the error naming an id that is an instance or no mesh.
+    fn triangle_mesh(&self, geom_id: u32) -> Result<&Mesh> {
         let n = self.meshes.len();
         if self.is_instance(geom_id) {
             return Err(Error::invalid_argument(format!(
                 "geom_id {geom_id} is an instance, not a mesh"
             )));
         }
-        let mesh = self.meshes.get(geom_id as usize).ok_or_else(|| {
+        self.meshes.get(geom_id as usize).ok_or_else(|| {
             Error::invalid_argument(format!(
                 "geom_id {geom_id} is not a mesh (the scene has {n})"
             ))
-        })?;
-        mesh.check_vertices_strided(vertices, vertex_count, stride)?;
-        self.unbuild();
-        self.meshes_mut()?[geom_id as usize].set_vertices_strided(vertices, vertex_count, stride)
+        })
     }
 
     /// The meshes, to change after [`Scene::unbuild`]: the build shares them no more, unless
@@ -1513,6 +1547,8 @@ fn records<P: Primitive>(
     let mut recs = try_vec::<P>(total, "triangle records")?;
     let mut corners = try_vec::<[Vec3; 3]>(total, "triangle corners")?;
     for (g, mesh) in meshes.iter().enumerate() {
+        mesh.check_indices()
+            .map_err(|e| e.context(&format!("mesh {g} (shared buffers)")))?;
         for i in 0..mesh.triangle_count() {
             let p = mesh.triangle(i);
             match P::new(p, i as u32, g as u32) {

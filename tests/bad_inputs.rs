@@ -80,9 +80,27 @@ impl Quad {
         i: *const u32,
         tc: usize,
     ) -> KdrStatus {
+        // SAFETY: the caller's.
+        unsafe { self.add_with(kdr_scene_add_triangles, v, vc, stride, i, tc) }
+    }
+
+    /// As [`Quad::add`], through `add` (`kdr_scene_add_triangles` or
+    /// `kdr_scene_add_shared_triangles`).
+    ///
+    /// # Safety
+    /// As `add`, for the arguments given.
+    unsafe fn add_with(
+        &self,
+        add: AddFn,
+        v: *const f32,
+        vc: usize,
+        stride: usize,
+        i: *const u32,
+        tc: usize,
+    ) -> KdrStatus {
         let mut id = 777;
         // SAFETY: the caller's.
-        let st = unsafe { kdr_scene_add_triangles(self.0, v, vc, stride, i, tc, &mut id) };
+        let st = unsafe { add(self.0, v, vc, stride, i, tc, &mut id) };
         if st != KDR_OK {
             assert_eq!(id, 777, "a failed call wrote out_geom_id");
         }
@@ -97,129 +115,156 @@ impl Drop for Quad {
     }
 }
 
-const ADD: &str = "kdr_scene_add_triangles";
+/// A call that adds a mesh from strided vertices and indices.
+type AddFn = unsafe extern "C" fn(
+    *mut KdrScene,
+    *const f32,
+    usize,
+    usize,
+    *const u32,
+    usize,
+    *mut u32,
+) -> KdrStatus;
+
+/// The two, which take and check the same arguments: the copying call and the shared-buffer one.
+const ADDS: [(AddFn, &str); 2] = [
+    (kdr_scene_add_triangles, "kdr_scene_add_triangles"),
+    (
+        kdr_scene_add_shared_triangles,
+        "kdr_scene_add_shared_triangles",
+    ),
+];
 
 #[test]
 fn add_triangles_counts_that_overflow_or_lack_their_buffer() {
-    let q = Quad::new();
-    let (v, i) = (QUAD_V.as_ptr(), QUAD_I.as_ptr());
-    // SAFETY (every call below): each is refused before anything is read, or reads only the quad.
-    unsafe {
-        // (vertex_count - 1) * stride + 12 overflows.
-        let st = q.add(v, usize::MAX, 12, i, 2);
-        assert_err(
-            st,
-            KDR_ERROR_INVALID_ARGUMENT,
-            ADD,
-            &["vertex_count", "overflows"],
-        );
-        // Two vertices a huge stride apart: the second lies past the address space.
-        let st = q.add(v, 2, usize::MAX & !3, i, 0);
-        assert_err(
-            st,
-            KDR_ERROR_INVALID_ARGUMENT,
-            ADD,
-            &["vertices", "address space"],
-        );
-        // 3 * triangle_count overflows.
-        let st = q.add(v, 4, 12, i, usize::MAX);
-        assert_err(
-            st,
-            KDR_ERROR_INVALID_ARGUMENT,
-            ADD,
-            &["triangle_count", "overflows"],
-        );
-        let st = q.add(v, 4, 12, i, usize::MAX / 3 + 1);
-        assert_err(st, KDR_ERROR_INVALID_ARGUMENT, ADD, &["triangle_count"]);
-        // Counts that fit usize but not the address space, for either array.
-        let st = q.add(v, usize::MAX / 8, 4096, i, 2);
-        assert_eq!(st, KDR_ERROR_INVALID_ARGUMENT, "{}", message());
-        let st = q.add(v, isize::MAX as usize / 4, 12, i, 2);
-        assert_err(
-            st,
-            KDR_ERROR_INVALID_ARGUMENT,
-            ADD,
-            &["vertices", "address space"],
-        );
-        let st = q.add(v, 4, 12, i, isize::MAX as usize / 8);
-        assert_err(
-            st,
-            KDR_ERROR_INVALID_ARGUMENT,
-            ADD,
-            &["indices", "address space"],
-        );
-        // A count with a NULL buffer, at every size.
-        for n in [1, 4, 1 << 40] {
-            let st = q.add(null(), n, 12, i, 0);
-            assert_err(st, KDR_ERROR_NULL_POINTER, ADD, &["vertices is NULL"]);
-            let st = q.add(v, 4, 12, null(), n);
-            assert_err(st, KDR_ERROR_NULL_POINTER, ADD, &["indices is NULL"]);
+    for (f, name) in ADDS {
+        let q = Quad::new();
+        let (v, i) = (QUAD_V.as_ptr(), QUAD_I.as_ptr());
+        // SAFETY (every call below): each is refused before anything is read, or reads only the quad.
+        unsafe {
+            // (vertex_count - 1) * stride + 12 overflows.
+            let st = q.add_with(f, v, usize::MAX, 12, i, 2);
+            assert_err(
+                st,
+                KDR_ERROR_INVALID_ARGUMENT,
+                name,
+                &["vertex_count", "overflows"],
+            );
+            // Two vertices a huge stride apart: the second lies past the address space.
+            let st = q.add_with(f, v, 2, usize::MAX & !3, i, 0);
+            assert_err(
+                st,
+                KDR_ERROR_INVALID_ARGUMENT,
+                name,
+                &["vertices", "address space"],
+            );
+            // 3 * triangle_count overflows.
+            let st = q.add_with(f, v, 4, 12, i, usize::MAX);
+            assert_err(
+                st,
+                KDR_ERROR_INVALID_ARGUMENT,
+                name,
+                &["triangle_count", "overflows"],
+            );
+            let st = q.add_with(f, v, 4, 12, i, usize::MAX / 3 + 1);
+            assert_err(st, KDR_ERROR_INVALID_ARGUMENT, name, &["triangle_count"]);
+            // Counts that fit usize but not the address space, for either array.
+            let st = q.add_with(f, v, usize::MAX / 8, 4096, i, 2);
+            assert_eq!(st, KDR_ERROR_INVALID_ARGUMENT, "{}", message());
+            let st = q.add_with(f, v, isize::MAX as usize / 4, 12, i, 2);
+            assert_err(
+                st,
+                KDR_ERROR_INVALID_ARGUMENT,
+                name,
+                &["vertices", "address space"],
+            );
+            let st = q.add_with(f, v, 4, 12, i, isize::MAX as usize / 8);
+            assert_err(
+                st,
+                KDR_ERROR_INVALID_ARGUMENT,
+                name,
+                &["indices", "address space"],
+            );
+            // A count with a NULL buffer, at every size.
+            for n in [1, 4, 1 << 40] {
+                let st = q.add_with(f, null(), n, 12, i, 0);
+                assert_err(st, KDR_ERROR_NULL_POINTER, name, &["vertices is NULL"]);
+                let st = q.add_with(f, v, 4, 12, null(), n);
+                assert_err(st, KDR_ERROR_NULL_POINTER, name, &["indices is NULL"]);
+            }
         }
+        q.assert_unchanged();
     }
-    q.assert_unchanged();
 }
 
 #[test]
 fn add_triangles_misaligned_buffers_and_huge_strides() {
-    let q = Quad::new();
-    let bytes = [0u8; 64];
-    // One byte past a 4-aligned address: never a valid `float *` / `uint32_t *`.
-    let odd = bytes
-        .as_ptr()
-        .wrapping_add(1 + bytes.as_ptr().align_offset(4));
-    // SAFETY: misaligned pointers are refused before they are read.
-    unsafe {
-        let st = q.add(odd.cast(), 1, 12, QUAD_I.as_ptr(), 0);
-        assert_err(
-            st,
-            KDR_ERROR_INVALID_ARGUMENT,
-            ADD,
-            &["vertices", "not aligned"],
-        );
-        let st = q.add(QUAD_V.as_ptr(), 4, 12, odd.cast(), 1);
-        assert_err(
-            st,
-            KDR_ERROR_INVALID_ARGUMENT,
-            ADD,
-            &["indices", "not aligned"],
-        );
-        // Strides 1 to 3 bytes off a multiple of 4 above 12, and far above 12.
-        for s in [17, 18, 19, 4097, usize::MAX] {
-            let st = q.add(QUAD_V.as_ptr(), 4, s, QUAD_I.as_ptr(), 2);
-            assert_err(st, KDR_ERROR_INVALID_ARGUMENT, ADD, &["vertex_stride"]);
+    for (f, name) in ADDS {
+        let q = Quad::new();
+        let bytes = [0u8; 64];
+        // One byte past a 4-aligned address: never a valid `float *` / `uint32_t *`.
+        let odd = bytes
+            .as_ptr()
+            .wrapping_add(1 + bytes.as_ptr().align_offset(4));
+        // SAFETY: misaligned pointers are refused before they are read.
+        unsafe {
+            let st = q.add_with(f, odd.cast(), 1, 12, QUAD_I.as_ptr(), 0);
+            assert_err(
+                st,
+                KDR_ERROR_INVALID_ARGUMENT,
+                name,
+                &["vertices", "not aligned"],
+            );
+            let st = q.add_with(f, QUAD_V.as_ptr(), 4, 12, odd.cast(), 1);
+            assert_err(
+                st,
+                KDR_ERROR_INVALID_ARGUMENT,
+                name,
+                &["indices", "not aligned"],
+            );
+            // Strides 1 to 3 bytes off a multiple of 4 above 12, and far above 12.
+            for s in [17, 18, 19, 4097, usize::MAX] {
+                let st = q.add_with(f, QUAD_V.as_ptr(), 4, s, QUAD_I.as_ptr(), 2);
+                assert_err(st, KDR_ERROR_INVALID_ARGUMENT, name, &["vertex_stride"]);
+            }
         }
+        q.assert_unchanged();
+        // A huge stride is fine for a single vertex: nothing past it is read.
+        let p = [1.0f32, 2.0, 3.0];
+        // SAFETY: one vertex of 12 bytes; no index.
+        assert_eq!(
+            unsafe { q.add_with(f, p.as_ptr(), 1, 1 << 40, null(), 0) },
+            KDR_OK
+        );
     }
-    q.assert_unchanged();
-    // A huge stride is fine for a single vertex: nothing past it is read.
-    let p = [1.0f32, 2.0, 3.0];
-    // SAFETY: one vertex of 12 bytes; no index.
-    assert_eq!(unsafe { q.add(p.as_ptr(), 1, 1 << 40, null(), 0) }, KDR_OK);
 }
 
 #[test]
 fn add_triangles_indices_at_and_past_the_end() {
-    let q = Quad::new();
-    for (idx, vc, words) in [
-        (
-            [0u32, 1, 4],
-            4,
-            "index 4 of triangle 0 is out of range (vertex_count 4)",
-        ),
-        ([0, u32::MAX, 1], 4, "index 4294967295 of triangle 0"),
-        (
-            [0, 0, 0],
-            0,
-            "index 0 of triangle 0 is out of range (vertex_count 0)",
-        ),
-    ] {
-        // SAFETY: `vc` of the quad's vertices (NULL allowed for none); one triangle.
-        let st = unsafe {
-            let v = if vc == 0 { null() } else { QUAD_V.as_ptr() };
-            q.add(v, vc, 12, idx.as_ptr(), 1)
-        };
-        assert_err(st, KDR_ERROR_INVALID_GEOMETRY, ADD, &[words]);
+    for (f, name) in ADDS {
+        let q = Quad::new();
+        for (idx, vc, words) in [
+            (
+                [0u32, 1, 4],
+                4,
+                "index 4 of triangle 0 is out of range (vertex_count 4)",
+            ),
+            ([0, u32::MAX, 1], 4, "index 4294967295 of triangle 0"),
+            (
+                [0, 0, 0],
+                0,
+                "index 0 of triangle 0 is out of range (vertex_count 0)",
+            ),
+        ] {
+            // SAFETY: `vc` of the quad's vertices (NULL allowed for none); one triangle.
+            let st = unsafe {
+                let v = if vc == 0 { null() } else { QUAD_V.as_ptr() };
+                q.add_with(f, v, vc, 12, idx.as_ptr(), 1)
+            };
+            assert_err(st, KDR_ERROR_INVALID_GEOMETRY, name, &[words]);
+        }
+        q.assert_unchanged();
     }
-    q.assert_unchanged();
 }
 
 /// A fuzz finding (fuzz/regressions/mesh_trace/rebuild_after_failed_add.bin; the harness's
@@ -918,6 +963,15 @@ fn a_filter_cannot_change_a_scene() {
                 &mut id,
             ));
             t.messages.push(message());
+            calls.push(kdr_scene_add_shared_triangles(
+                s,
+                QUAD_V.as_ptr(),
+                4,
+                12,
+                QUAD_I.as_ptr(),
+                2,
+                &mut id,
+            ));
             calls.push(kdr_scene_update_vertices(s, 0, QUAD_V.as_ptr(), 4, 12));
             calls.push(kdr_scene_build(s, null()));
             calls.push(kdr_scene_set_mesh_mask(s, 0, 0));
@@ -952,8 +1006,8 @@ fn a_filter_cannot_change_a_scene() {
         assert_eq!(kdr_scene_set_mesh_filter(q.0, 0, None, null_mut()), KDR_OK);
     }
     let state = KDR_ERROR_INVALID_STATE;
-    assert_eq!(tries.statuses[..5], [state; 5], "{:?}", tries.messages);
-    assert_eq!(tries.statuses[5], KDR_OK, "tracing from a filter");
+    assert_eq!(tries.statuses[..6], [state; 6], "{:?}", tries.messages);
+    assert_eq!(tries.statuses[6], KDR_OK, "tracing from a filter");
     assert!(
         tries.messages[0].contains("intersection filter"),
         "{:?}",

@@ -233,7 +233,10 @@ fn the_c_abi_is_bit_identical_across_threads() {
         let s = Owned(p);
         for m in meshes {
             let mut id = 0;
-            let (v, i) = (m.vertices().as_flattened(), m.triangles().as_flattened());
+            let (v, i) = (
+                m.vertices().unwrap().as_flattened(),
+                m.triangles().unwrap().as_flattened(),
+            );
             // SAFETY: live scene; `v` holds vertex_count packed xyz, `i` whole triangles.
             let st = unsafe {
                 kdr_scene_add_triangles(

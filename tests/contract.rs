@@ -74,9 +74,9 @@ impl S {
     }
     fn add_mesh(&self, m: &kdray::Mesh) -> u32 {
         let (st, id) = self.add(
-            m.vertices().as_flattened(),
+            m.vertices().unwrap().as_flattened(),
             12,
-            m.triangles().as_flattened(),
+            m.triangles().unwrap().as_flattened(),
         );
         assert_ok(st);
         id
@@ -1312,15 +1312,16 @@ fn a_real_scene_loads_and_hits_through_the_c_api() {
     assert_eq!(i.triangles, 69_451);
     let mesh = kdray::geometry::obj::load_obj(&path).unwrap();
     let mut rng = Rng::new(5);
-    let (lo, hi) = mesh
-        .vertices()
-        .iter()
-        .fold(([f32::MAX; 3], [f32::MIN; 3]), |(lo, hi), v| {
-            (
-                std::array::from_fn(|k| lo[k].min(v[k])),
-                std::array::from_fn(|k| hi[k].max(v[k])),
-            )
-        });
+    let (lo, hi) =
+        mesh.vertices()
+            .unwrap()
+            .iter()
+            .fold(([f32::MAX; 3], [f32::MIN; 3]), |(lo, hi), v| {
+                (
+                    std::array::from_fn(|k| lo[k].min(v[k])),
+                    std::array::from_fn(|k| hi[k].max(v[k])),
+                )
+            });
     let c: [f32; 3] = std::array::from_fn(|k| 0.5 * (lo[k] + hi[k]));
     let (mut hits, mut ties) = (0, 0);
     for _ in 0..200 {

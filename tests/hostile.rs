@@ -303,6 +303,7 @@ fn several_fans_meeting_at_one_point() {
     let tilt = |m: &Mesh, k: usize| {
         let v: Vec<[f32; 3]> = m
             .vertices()
+            .unwrap()
             .iter()
             .map(|p| match k {
                 0 => *p,
@@ -311,7 +312,7 @@ fn several_fans_meeting_at_one_point() {
                 _ => [p[0], 0.5 * p[1], 0.8 * p[1] + 0.1 * p[0]],
             })
             .collect();
-        Mesh::new(&v, m.triangles()).unwrap()
+        Mesh::new(&v, m.triangles().unwrap()).unwrap()
     };
     let fan = disc_fan(5_000);
     let meshes = (0..4).map(|k| tilt(&fan, k)).collect();

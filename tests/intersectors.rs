@@ -156,8 +156,8 @@ fn watertight_does_not_leak_at_vertices_and_edges() {
     ] {
         let m = uv_sphere(24, c, r);
         let mut rays = Vec::new();
-        let v = m.vertices();
-        for t in m.triangles() {
+        let v = m.vertices().unwrap();
+        for t in m.triangles().unwrap() {
             for e in 0..3 {
                 let (a, b) = (v[t[e] as usize], v[t[(e + 1) % 3] as usize]);
                 for p in [a, [0, 1, 2].map(|i| 0.5 * (a[i] + b[i]))] {

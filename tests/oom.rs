@@ -292,7 +292,10 @@ fn the_c_abi_reports_out_of_memory_and_changes_nothing() {
     // SAFETY: a valid out-pointer.
     assert_eq!(unsafe { kdr_scene_create(&mut p) }, KdrStatus::KDR_OK);
     let mut id = 0;
-    let (v, i) = (m.vertices().as_flattened(), m.triangles().as_flattened());
+    let (v, i) = (
+        m.vertices().unwrap().as_flattened(),
+        m.triangles().unwrap().as_flattened(),
+    );
     // SAFETY: live scene; `v` holds vertex_count packed xyz, `i` whole triangles.
     let st = unsafe {
         kdr_scene_add_triangles(

@@ -658,7 +658,7 @@ fn scene_box(scene: &Scene) -> ([f32; 3], f32) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     for m in scene.meshes() {
-        for v in m.vertices() {
+        for v in m.vertices().unwrap() {
             for k in 0..3 {
                 lo[k] = lo[k].min(v[k]);
                 hi[k] = hi[k].max(v[k]);
@@ -677,7 +677,7 @@ fn check_real(name: &str, aap: bool, intersector: Intersector, seed: u64) {
     let mut rng = Rng::new(seed);
     let (c, r) = scene_box(&scene);
     // Views centred on the box and on two vertices (sparse scenes can be empty at the centre).
-    let v = scene.meshes()[0].vertices();
+    let v = scene.meshes()[0].vertices().unwrap();
     let mut tiles = camera_tiles(c, 0.75 * r, 64, 4);
     tiles.extend(camera_tiles(v[v.len() / 3], 0.3 * r, 64, 4));
     tiles.extend(camera_tiles(v[2 * v.len() / 3], 0.3 * r, 64, 4));

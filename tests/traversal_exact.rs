@@ -163,8 +163,18 @@ fn bunny_vertices_and_edges_lose_nothing_in_the_tree() {
     let (lo, hi) = bounds(m);
     let eye = [0.5 * (lo[0] + hi[0]), hi[1] + 0.1, hi[2] + 0.3];
     let mut rays = Vec::new();
-    for (k, t) in m.triangles().iter().step_by(97).take(240).enumerate() {
-        let (a, b) = (m.vertices()[t[0] as usize], m.vertices()[t[1] as usize]);
+    for (k, t) in m
+        .triangles()
+        .unwrap()
+        .iter()
+        .step_by(97)
+        .take(240)
+        .enumerate()
+    {
+        let (a, b) = (
+            m.vertices().unwrap()[t[0] as usize],
+            m.vertices().unwrap()[t[1] as usize],
+        );
         let target = if k % 2 == 0 {
             a
         } else {

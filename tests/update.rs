@@ -10,6 +10,7 @@ use kdray::{BuildOptions, BuildQuality, ErrorKind, HitPacket16, Mesh, Ray, RayPa
 /// The sphere's vertices moved by a wave at time `t`.
 fn wave(base: &Mesh, t: f32) -> Vec<[f32; 3]> {
     base.vertices()
+        .unwrap()
         .iter()
         .map(|p| {
             let s = 1.0 + 0.2 * (4.0 * p[2] + t).sin();
@@ -47,7 +48,7 @@ fn updated_scene_traces_as_a_fresh_one() {
             let mut fresh = Scene::new();
             fresh.add_mesh(floor.clone()).unwrap();
             fresh
-                .add_mesh(Mesh::new(&v, base.triangles()).unwrap())
+                .add_mesh(Mesh::new(&v, base.triangles().unwrap()).unwrap())
                 .unwrap();
             fresh.build(&opts).unwrap();
             assert_eq!(scene.info().unwrap().nodes, fresh.info().unwrap().nodes);
@@ -80,7 +81,7 @@ fn a_failed_update_changes_nothing() {
     let m = uv_sphere(6, [0.0; 3], 1.0);
     let id = scene.add_mesh(m.clone()).unwrap();
     scene.build(&BuildOptions::default()).unwrap();
-    let before = scene.meshes()[0].vertices().to_vec();
+    let before = scene.meshes()[0].vertices().unwrap().to_vec();
     let moved: Vec<[f32; 3]> = before.iter().map(|p| [p[0] + 1.0, p[1], p[2]]).collect();
     let e = scene.update_vertices(id, &moved[1..]).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::InvalidArgument);
@@ -93,7 +94,7 @@ fn a_failed_update_changes_nothing() {
     assert!(e.message().contains("buffer"), "{}", e.message());
     // Still built, still the old vertices.
     assert!(scene.is_built());
-    assert_eq!(scene.meshes()[0].vertices(), &before[..]);
+    assert_eq!(scene.meshes()[0].vertices().unwrap(), &before[..]);
     // Strided input: every fourth float is padding.
     let padded: Vec<f32> = moved
         .iter()
@@ -102,5 +103,5 @@ fn a_failed_update_changes_nothing() {
     scene
         .update_vertices_strided(id, &padded, moved.len(), 4)
         .unwrap();
-    assert_eq!(scene.meshes()[0].vertices(), &moved[..]);
+    assert_eq!(scene.meshes()[0].vertices().unwrap(), &moved[..]);
 }

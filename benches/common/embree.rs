@@ -355,7 +355,7 @@ impl Embree {
             (a.set_scene_build_quality)(scene, quality);
         }
         for m in meshes {
-            let (v, t) = (m.vertices(), m.triangles());
+            let (v, t) = (m.vertices().unwrap(), m.triangles().unwrap());
             // SAFETY: a live device and the triangle geometry type.
             let g = unsafe { (a.new_geometry)(self.device, GEOMETRY_TYPE_TRIANGLE) };
             assert!(!g.is_null(), "rtcNewGeometry failed");

@@ -85,7 +85,7 @@ pub fn bounds(scene: &Scene) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
     for m in scene.meshes() {
-        for v in m.vertices() {
+        for v in m.vertices().unwrap() {
             for k in 0..3 {
                 lo[k] = lo[k].min(v[k]);
                 hi[k] = hi[k].max(v[k]);

@@ -206,8 +206,8 @@ pub fn knot_tube(n_along: u32, n_around: u32) -> Mesh {
 /// the detail is real geometry rather than flat facets.
 pub fn subdivide(mesh: &Mesh, levels: u32, amp: f32) -> Mesh {
     use std::collections::HashMap;
-    let mut v: Vec<[f32; 3]> = mesh.vertices().to_vec();
-    let mut t: Vec<[u32; 3]> = mesh.triangles().to_vec();
+    let mut v: Vec<[f32; 3]> = mesh.vertices().unwrap().to_vec();
+    let mut t: Vec<[u32; 3]> = mesh.triangles().unwrap().to_vec();
     let original = v.len();
     for _ in 0..levels {
         let mut mid: HashMap<(u32, u32), u32> = HashMap::with_capacity(t.len() * 2);
@@ -623,10 +623,10 @@ fn shelf_side(b: &mut Builder, rng: &mut Rng, x0: f32, y0: f32, z0: f32, books: 
 pub fn write_obj(mesh: &Mesh, path: &Path) {
     let f = std::fs::File::create(path).unwrap();
     let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-    for p in mesh.vertices() {
+    for p in mesh.vertices().unwrap() {
         writeln!(w, "v {} {} {}", p[0], p[1], p[2]).unwrap();
     }
-    for t in mesh.triangles() {
+    for t in mesh.triangles().unwrap() {
         writeln!(w, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1).unwrap();
     }
 }

@@ -752,6 +752,7 @@ struct Options {
   bool medium = true;  // also trace the MEDIUM-quality Embree scene
   bool single = true;  // also trace single rays (off: packets only, for the growth bench)
   bool obj_check = true;
+  bool memory_table = true;     // bytes per triangle of every structure set, copied and shared
   bool kdray_variants = false;  // also trace kdray with mailboxing and without the axis-aligned path
   bool kdray_other_build = false;  // also trace kdray on a tree of the other build quality
   bool lib_cycles = false;      // time each library call with the TSC
@@ -778,6 +779,7 @@ void usage() {
       "  --only-embree-build  build Embree scenes only (high and medium) and report time and\n"
       "                       memory; --rounds builds each (for the build-scaling bench)\n"
       "  --no-medium          do not trace Embree's MEDIUM-quality scene\n"
+      "  --no-memory-table    skip the bytes per triangle of every structure set, copied and shared\n"
       "  --no-single          trace packets only (no single-ray contestants)\n"
       "  --kdray-other-build  also trace kdray on a scene built with the other quality\n"
       "                       (FAST, or HIGH under KDRAY_BUILD_QUALITY=fast): ratio per round\n"
@@ -845,6 +847,8 @@ Options parse_args(int argc, char **argv) {
       o.only_embree_build = true;
     } else if (a == "--no-single") {
       o.single = false;
+    } else if (a == "--no-memory-table") {
+      o.memory_table = false;
     } else if (a == "--no-medium") {
       o.medium = false;
     } else if (a == "--kdray-variants") {
@@ -1742,6 +1746,49 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
   rtcReleaseScene(es);
 }
 
+// Bytes per triangle of a kdray scene for each structure set, with its copy of the mesh and with
+// the caller's buffers shared (kdr_scene_add_shared_triangles), beside Embree HIGH's with its
+// copy and without it (what rtcSetSharedGeometryBuffer leaves: the BVH alone).
+void memory_table(const Mesh &m, const std::string &name, const EmbreeBuild &high) {
+  double nt = (double)std::max<size_t>(1, m.triangles());
+  struct Set {
+    uint32_t bits;
+    const char *name;
+  };
+  const Set sets[3] = {{KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH, "both"},
+                       {KDR_STRUCTURE_KD_TREE, "kd"},
+                       {KDR_STRUCTURE_WIDE_BVH, "wide"}};
+  std::printf("memory, bytes per triangle (Embree HIGH %.1f with its copy, %.1f shared)\n",
+              high.bytes / nt, (high.bytes - high.buffer_bytes) / nt);
+  for (const Set &set : sets) {
+    double per[2];
+    for (int shared = 0; shared < 2; ++shared) {
+      KdrScene *s = nullptr;
+      check_kdr(kdr_scene_create(&s), "kdr_scene_create");
+      uint32_t gid = 0;
+      auto add = shared ? kdr_scene_add_shared_triangles : kdr_scene_add_triangles;
+      check_kdr(add(s, m.vertices.data(), m.vertices.size() / 3, 12, m.indices.data(),
+                    m.triangles(), &gid),
+                "adding the mesh");
+      KdrBuildOptions bo;
+      kdr_build_options_init(&bo);
+      bo.structures = set.bits;
+      check_kdr(kdr_scene_build(s, &bo), "kdr_scene_build");
+      KdrSceneInfo info;
+      check_kdr(kdr_scene_get_info(s, &info), "kdr_scene_get_info");
+      per[shared] = info.bytes_total / nt;
+      std::printf("RESULT memory lib=kdray scene=%s structures=%s buffers=%s bytes=%llu "
+                  "bytes_per_tri=%.2f\n",
+                  name.c_str(), set.name, shared ? "shared" : "copied",
+                  (unsigned long long)info.bytes_total, per[shared]);
+      kdr_scene_destroy(s);
+    }
+    std::printf("  kdray %-4s       %.1f with its copy, %.1f shared\n", set.name, per[0], per[1]);
+  }
+  std::printf("RESULT memory lib=embree quality=high scene=%s bytes_per_tri=%.2f shared_bytes_per_tri=%.2f\n",
+              name.c_str(), high.bytes / nt, (high.bytes - high.buffer_bytes) / nt);
+}
+
 void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem) {
   std::string name = basename_of(m.path);
   size_t nt = m.triangles();
@@ -1784,6 +1831,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
                 (unsigned long long)info.references, info.max_depth, build_ms.size());
   }
   if (o.obj_check) check_against_add_obj(m, ks, info, view);
+  if (o.memory_table) memory_table(m, name, high);
   if (o.call_cost) call_cost(name, make_view(m, 1024), ks, high.scene);
   if (o.instances > 0) run_instances(o, m, name, ks, high.scene, dev);
   if (o.only_instances) {

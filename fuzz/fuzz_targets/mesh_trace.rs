@@ -1,9 +1,11 @@
 //! Mesh input through `kdr_scene_add_triangles` with arbitrary vertices, indices, strides and
 //! counts (including counts whose byte size overflows, which must be refused before anything is
 //! read), several meshes per scene, then a build with arbitrary options and rays of arbitrary
-//! values (NaN, infinities, denormals, 1e38). Some meshes are hostile shapes made from a few bytes
-//! (fans, needles through one point, coincident triangles: issue 16), whose build must stay
-//! within the reference budget.
+//! values (NaN, infinities, denormals, 1e38). Some meshes are added with
+//! `kdr_scene_add_shared_triangles` instead (the same checks; the scene then reads the arrays in
+//! place, which stay alive until it is destroyed). Some meshes are hostile shapes made from a
+//! few bytes (fans, needles through one point, coincident triangles: issue 16), whose build must
+//! stay within the reference budget.
 #![no_main]
 
 #[path = "common.rs"]
@@ -62,15 +64,33 @@ fn hostile(b: &mut Bytes) -> (Vec<f32>, Vec<u32>) {
     (flat, idx)
 }
 
-/// Whether the mesh was added.
-fn add_mesh(s: &Scene, b: &mut Bytes, next_id: &mut u32) -> bool {
-    if b.0.first().is_some_and(|&m| m >= 240) {
+/// The arrays of meshes added with `kdr_scene_add_shared_triangles`, which the scenes read in
+/// place: kept until every scene is destroyed.
+type Kept = Vec<(Vec<f32>, Vec<u32>)>;
+
+/// A call that adds a mesh from strided vertices and indices.
+type AddFn =
+    unsafe extern "C" fn(*mut KdrScene, *const f32, usize, usize, *const u32, usize, *mut u32) -> KdrStatus;
+
+/// The copying call, or the shared-buffer one (which takes and checks the same arguments).
+fn add_fn(shared: bool) -> AddFn {
+    if shared {
+        kdr_scene_add_shared_triangles
+    } else {
+        kdr_scene_add_triangles
+    }
+}
+
+/// Whether the mesh was added. Its arrays go to `kept` (a shared mesh reads them later).
+fn add_mesh(s: &Scene, b: &mut Bytes, next_id: &mut u32, kept: &mut Kept) -> bool {
+    if let Some(&m) = b.0.first().filter(|&&m| m >= 240) {
         b.u8();
         let (vertices, indices) = hostile(b);
         let mut id = 777;
-        // SAFETY: live scene; the buffers hold the counts at 12 bytes per vertex.
+        // SAFETY: live scene; the buffers hold the counts at 12 bytes per vertex, and are kept
+        // alive and unchanged until the scenes are destroyed.
         let st = no_internal(unsafe {
-            kdr_scene_add_triangles(
+            add_fn(m >= 248)(
                 s.0,
                 vertices.as_ptr(),
                 vertices.len() / 3,
@@ -80,6 +100,7 @@ fn add_mesh(s: &Scene, b: &mut Bytes, next_id: &mut u32) -> bool {
                 &mut id,
             )
         });
+        kept.push((vertices, indices));
         if st == KdrStatus::KDR_OK {
             assert_eq!(id, *next_id, "mesh ids are 0, 1, 2, ... in call order");
             *next_id += 1;
@@ -149,9 +170,11 @@ fn add_mesh(s: &Scene, b: &mut Bytes, next_id: &mut u32) -> bool {
     };
     let mut id = 777;
     // SAFETY: live scene; where the counts are small, the buffers hold them at this stride
-    // (floats_per_vertex * 4 >= stride_arg); huge counts overflow and are refused unread.
-    let st =
-        no_internal(unsafe { kdr_scene_add_triangles(s.0, vp, vc, stride_arg, ip, tc, &mut id) });
+    // (floats_per_vertex * 4 >= stride_arg); huge counts overflow and are refused unread. The
+    // buffers are kept alive and unchanged until the scenes are destroyed.
+    let add = add_fn(mode & 16 != 0);
+    let st = no_internal(unsafe { add(s.0, vp, vc, stride_arg, ip, tc, &mut id) });
+    kept.push((vertices, indices));
     if st == KdrStatus::KDR_OK {
         assert_eq!(id, *next_id, "mesh ids are 0, 1, 2, ... in call order");
         *next_id += 1;
@@ -164,18 +187,20 @@ fn add_mesh(s: &Scene, b: &mut Bytes, next_id: &mut u32) -> bool {
 
 fuzz_target!(|data: &[u8]| {
     let mut b = Bytes(data);
+    // Declared before the scene: dropped after it.
+    let mut kept = Kept::new();
     let s = Scene::new();
     let meshes = 1 + b.u8() % 3;
     let mut next_id = 0;
     for _ in 0..meshes {
-        add_mesh(&s, &mut b, &mut next_id);
+        add_mesh(&s, &mut b, &mut next_id, &mut kept);
     }
     let built = build(&s, &mut b) == KdrStatus::KDR_OK;
     trace(&s, &mut b, built);
     if built && b.u8() & 1 != 0 {
         // Adding to a built scene unbuilds it; tracing it is then an error until rebuilt.
         // A failed add changes nothing, and a failed build leaves a built scene built.
-        let added = add_mesh(&s, &mut b, &mut next_id);
+        let added = add_mesh(&s, &mut b, &mut next_id, &mut kept);
         let rebuilt = build(&s, &mut b) == KdrStatus::KDR_OK;
         trace(&s, &mut b, rebuilt || !added);
     }

@@ -1,14 +1,16 @@
 //! The entry points, in the contract's order.
 
+use super::buffers::CallerBuffers;
 use super::guard::{FilterCall, array, entry, entry_void, last_error_ptr, non_null, overlap};
 use super::{KdrBuildOptions, KdrBuildQuality, KdrScene, KdrSceneInfo, KdrStatus, RawBuildOptions};
 use crate::error::{Error, ErrorKind, Result};
 use crate::geometry::Mesh;
 use crate::ray::{Candidate, Hit, HitPacket16, Ray, RayPacket16, TraceArgs};
 use crate::scene::{BuildOptions, BuildQuality, Intersector, Scene, StructureSet};
+use std::any::Any;
 use std::ffi::{CStr, CString, c_char, c_void};
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 /// The library's version, "MAJOR.MINOR.PATCH" (the `KDR_VERSION_*` constants of the header it was
 /// built with). Static; never NULL.
@@ -237,18 +239,19 @@ pub unsafe extern "C" fn kdr_scene_add_triangles(
         // SAFETY: the caller's contract on `scene`.
         let (_, s) = unsafe { scene_mut(scene) }?;
         non_null(out_geom_id, "out_geom_id")?;
-        let (stride, floats) = strided_vertices(vertex_count, vertex_stride)?;
-        let index_count = triangle_count.checked_mul(3).ok_or_else(|| {
-            Error::invalid_argument(format!("triangle_count {triangle_count} overflows"))
-        })?;
-        array(vertices, floats, "vertices")?;
-        array(indices, index_count, "indices")?;
-        // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked above);
-        // readable for that length by the caller's contract.
-        let v = unsafe { slice(vertices, floats) };
+        let a = mesh_arrays(
+            vertices,
+            vertex_count,
+            vertex_stride,
+            indices,
+            triangle_count,
+        )?;
+        // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked by
+        // `mesh_arrays`); readable for that length by the caller's contract.
+        let v = unsafe { slice(a.vertices, floats_of(&a)) };
         // SAFETY: as for `v`.
-        let i = unsafe { slice(indices, index_count) };
-        let mesh = Mesh::from_strided(v, vertex_count, stride, i)?;
+        let i = unsafe { slice(a.indices, 3 * a.triangle_count) };
+        let mesh = Mesh::from_strided(v, vertex_count, a.stride, i)?;
         let id = s.add_mesh(mesh)?;
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { out_geom_id.write_unaligned(id) };
@@ -256,11 +259,87 @@ pub unsafe extern "C" fn kdr_scene_add_triangles(
     })
 }
 
+/// Adds a triangle mesh over the caller's arrays, which stay the caller's: kdray reads them
+/// where they are (when it builds, and when a hit test decides a ray near an edge from the
+/// triangle's corners) and never copies them (an addition to the contract). The arguments and
+/// their checks are those of `kdr_scene_add_triangles`; the indices are checked again at each
+/// `kdr_scene_build`. The caller keeps both arrays alive, and does not change them while the
+/// scene (or one instancing it) may build or trace, until `kdr_scene_destroy` of those scenes.
+/// To move the vertices: change them, then `kdr_scene_update_vertices` (with the same array or
+/// another), then build.
+///
+/// # Safety
+/// As `kdr_scene_add_triangles`, and the arrays stay readable and unchanged as above: a freed
+/// or rewritten array is the caller's bug (undefined behaviour), as with Embree's shared buffers.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn kdr_scene_add_shared_triangles(
+    scene: *mut KdrScene,
+    vertices: *const f32,
+    vertex_count: usize,
+    vertex_stride: usize,
+    indices: *const u32,
+    triangle_count: usize,
+    out_geom_id: *mut u32,
+) -> KdrStatus {
+    entry("kdr_scene_add_shared_triangles", || {
+        // SAFETY: the caller's contract on `scene`.
+        let (_, s) = unsafe { scene_mut(scene) }?;
+        non_null(out_geom_id, "out_geom_id")?;
+        let a = mesh_arrays(
+            vertices,
+            vertex_count,
+            vertex_stride,
+            indices,
+            triangle_count,
+        )?;
+        let mesh = Mesh::shared(Arc::new(a))?;
+        let id = s.add_mesh(mesh)?;
+        // SAFETY: non-null, writable by the caller's contract.
+        unsafe { out_geom_id.write_unaligned(id) };
+        Ok(())
+    })
+}
+
+/// The mesh arrays of `kdr_scene_add_triangles` and `kdr_scene_add_shared_triangles`, checked
+/// (stride, counts, NULL, alignment, size) but not read.
+fn mesh_arrays(
+    vertices: *const f32,
+    vertex_count: usize,
+    vertex_stride: usize,
+    indices: *const u32,
+    triangle_count: usize,
+) -> Result<CallerBuffers> {
+    let (stride, floats) = strided_vertices(vertex_count, vertex_stride)?;
+    let index_count = triangle_count.checked_mul(3).ok_or_else(|| {
+        Error::invalid_argument(format!("triangle_count {triangle_count} overflows"))
+    })?;
+    array(vertices, floats, "vertices")?;
+    array(indices, index_count, "indices")?;
+    Ok(CallerBuffers {
+        vertices,
+        vertex_count,
+        stride,
+        indices,
+        triangle_count,
+    })
+}
+
+/// The floats `a`'s vertices span.
+fn floats_of(a: &CallerBuffers) -> usize {
+    match a.vertex_count {
+        0 => 0,
+        n => (n - 1) * a.stride + 3,
+    }
+}
+
 /// Replaces the vertex positions of mesh `geom_id` in place, for animation (an addition to the
 /// contract): `vertex_count` points laid out as `kdr_scene_add_triangles` takes them, exactly as
 /// many as the mesh has; its triangles stay. The scene becomes unbuilt until the next
 /// `kdr_scene_build` (`KDR_BUILD_QUALITY_FAST` builds fastest). An unknown `geom_id` or another
-/// vertex count is `KDR_ERROR_INVALID_ARGUMENT`; on any error nothing changes.
+/// vertex count is `KDR_ERROR_INVALID_ARGUMENT`; on any error nothing changes. For a mesh of
+/// `kdr_scene_add_shared_triangles` nothing is copied: the mesh reads its vertices from
+/// `vertices` from now on (the array it had, whose contents the caller changed, or another,
+/// under the same rules), with its indices as they were.
 ///
 /// # Safety
 /// `scene` is NULL or live; `vertices` is NULL or readable for `(vertex_count - 1) *
@@ -278,6 +357,27 @@ pub unsafe extern "C" fn kdr_scene_update_vertices(
         let (_, s) = unsafe { scene_mut(scene) }?;
         let (stride, floats) = strided_vertices(vertex_count, vertex_stride)?;
         array(vertices, floats, "vertices")?;
+        let shared = s
+            .meshes()
+            .get(geom_id as usize)
+            .and_then(|m| m.shared_buffers());
+        if let Some(b) = shared {
+            // The mesh reads the caller's arrays: it now reads these vertices (the same
+            // array changed, or another) with the indices it had.
+            let Some(b) = (b.as_ref() as &dyn Any).downcast_ref::<CallerBuffers>() else {
+                return Err(Error::invalid_argument(format!(
+                    "mesh {geom_id} reads buffers given through the Rust API"
+                )));
+            };
+            let moved = CallerBuffers {
+                vertices,
+                vertex_count,
+                stride,
+                indices: b.indices,
+                triangle_count: b.triangle_count,
+            };
+            return s.set_shared_buffers(geom_id, Arc::new(moved));
+        }
         // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked above);
         // readable for that length by the caller's contract.
         let v = unsafe { slice(vertices, floats) };

@@ -7,6 +7,7 @@
 //! (`guard.rs`); mesh and option validation stays in the safe API.
 
 mod api;
+mod buffers;
 mod guard;
 
 pub use api::*;

@@ -10,7 +10,7 @@ pub mod triaccel;
 pub mod triverts;
 
 pub use aabb::Aabb;
-pub use mesh::Mesh;
+pub use mesh::{Mesh, MeshBuffers};
 pub use projaccel::ProjAccel;
 pub use triaccel::TriAccel;
 pub use triverts::{TriEdges, TriVerts};

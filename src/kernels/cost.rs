@@ -94,6 +94,7 @@ pub fn run(
 ) -> Option<CostRun> {
     let corners: Vec<Vec3> = tris.1[0]
         .vertices()
+        .expect("the cost scene's mesh is a copy")
         .iter()
         .map(|&v| Vec3::from(v))
         .collect();

@@ -11,7 +11,7 @@ use kdray::{Hit, Intersector, Mesh, Ray, Scene};
 fn context(meshes: &[Mesh]) -> Context<'_> {
     let corners: Vec<glam::Vec3> = meshes
         .iter()
-        .flat_map(|m| m.vertices().iter().map(|&v| glam::Vec3::from(v)))
+        .flat_map(|m| (0..m.vertex_count()).map(|i| glam::Vec3::from(m.vertex(i))))
         .collect();
     Context {
         meshes,

@@ -355,7 +355,7 @@ pub fn random_rays(lo: [f32; 3], hi: [f32; 3], n: usize, seed: u64) -> Vec<Ray> 
 pub fn bounds(m: &Mesh) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
-    for v in m.vertices() {
+    for v in m.vertices().unwrap() {
         for a in 0..3 {
             lo[a] = lo[a].min(v[a]);
             hi[a] = hi[a].max(v[a]);
@@ -375,8 +375,13 @@ pub fn triangle_list(tris: &[[[f32; 3]; 3]]) -> Mesh {
 
 /// A mesh scaled by `s` about the origin.
 pub fn scaled(m: &Mesh, s: f32) -> Mesh {
-    let v: Vec<[f32; 3]> = m.vertices().iter().map(|p| p.map(|c| c * s)).collect();
-    Mesh::new(&v, m.triangles()).unwrap()
+    let v: Vec<[f32; 3]> = m
+        .vertices()
+        .unwrap()
+        .iter()
+        .map(|p| p.map(|c| c * s))
+        .collect();
+    Mesh::new(&v, m.triangles().unwrap()).unwrap()
 }
 
 /// The valid triangles of `meshes`, in scene order: what the kd-tree build receives.
