@@ -226,13 +226,13 @@ const WIDE_N: usize = 10_000;
 
 /// Allocations this large (and larger) of the build with the wide BVH of that scene, past the
 /// kd-tree build's: the wide build's arrays (the triangles' boxes, 28 bytes each; the binary
-/// nodes, 88 per triangle, and the lists of the subtrees built in parallel; the leaf order; the
-/// wide nodes), the record order and the records put in it.
+/// nodes, 88 per triangle, which the subtrees built in parallel fill in place; the leaf order;
+/// the wide nodes), the record order and the records put in it.
 const WIDE_ARRAYS: usize = 4 * WIDE_N;
 
-/// A refused allocation anywhere in the wide BVH's build, in the subtrees built in parallel
-/// too (`every_allocation_of_a_build_may_fail`'s scene is too small for them),
-/// answers `OutOfMemory` and leaves the scene as it was.
+/// A refused allocation anywhere in the wide BVH's build (of a scene large enough for subtrees
+/// built in parallel, unlike `every_allocation_of_a_build_may_fail`'s) answers `OutOfMemory`
+/// and leaves the scene as it was.
 #[test]
 fn a_wide_bvh_build_that_cannot_allocate_changes_nothing() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -255,9 +255,9 @@ fn a_wide_bvh_build_that_cannot_allocate_changes_nothing() {
     let shared = alone.iter().zip(&sizes).take_while(|(a, b)| a == b).count();
     let refuse = shared..sizes.len();
     println!("refusing allocations {refuse:?} of at least {WIDE_ARRAYS} bytes: {sizes:?}");
-    // At least the boxes, the binary nodes, two subtrees' lists, the leaf order, the wide nodes,
-    // the record order and the records.
-    assert!(refuse.len() >= 8, "{refuse:?} of {sizes:?}");
+    // At least the boxes, the binary nodes, the leaf order, the wide nodes, the record order and
+    // the records.
+    assert!(refuse.len() >= 6, "{refuse:?} of {sizes:?}");
     // Built before with the kd-tree alone and with the wide BVH: each stays as it was.
     for before in [kd, wide] {
         s.build(&before).unwrap();

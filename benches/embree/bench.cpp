@@ -669,6 +669,90 @@ struct EmbreeFrames {
 };
 
 // ------------------------------------------------------------------------------------------------
+// The heap, counted: this program's malloc family wraps glibc's (which it interposes for every
+// library it links, kdray's Rust allocations included) and, while `heap::on`, keeps the bytes
+// held and their peak. kdray's peak during a build is read with it. (Embree's is read with its
+// own memory monitor, which also sees the memory it maps itself.)
+
+extern "C" {
+void *__libc_malloc(size_t);
+void __libc_free(void *);
+void *__libc_calloc(size_t, size_t);
+void *__libc_realloc(void *, size_t);
+void *__libc_memalign(size_t, size_t);
+size_t malloc_usable_size(void *);
+}
+
+namespace heap {
+std::atomic<bool> on{false};
+std::atomic<long long> current{0}, peak{0};
+
+void note(long long delta) {
+  if (!on.load(std::memory_order_relaxed)) return;
+  long long c = current.fetch_add(delta, std::memory_order_relaxed) + delta;
+  long long p = peak.load(std::memory_order_relaxed);
+  while (c > p && !peak.compare_exchange_weak(p, c, std::memory_order_relaxed)) {
+  }
+}
+
+long long size(void *p) { return p ? (long long)malloc_usable_size(p) : 0; }
+
+// Counting from zero from now on.
+void start() {
+  current.store(0);
+  peak.store(0);
+  on.store(true);
+}
+
+void stop() { on.store(false); }
+}  // namespace heap
+
+extern "C" void *malloc(size_t n) {
+  void *p = __libc_malloc(n);
+  heap::note(heap::size(p));
+  return p;
+}
+
+extern "C" void free(void *p) {
+  heap::note(-heap::size(p));
+  __libc_free(p);
+}
+
+extern "C" void *calloc(size_t n, size_t k) {
+  void *p = __libc_calloc(n, k);
+  heap::note(heap::size(p));
+  return p;
+}
+
+extern "C" void *realloc(void *old, size_t n) {
+  long long before = heap::size(old);
+  void *p = __libc_realloc(old, n);
+  // A failed realloc keeps the old block.
+  if (p || n == 0) heap::note(heap::size(p) - before);
+  return p;
+}
+
+extern "C" int posix_memalign(void **out, size_t align, size_t n) {
+  void *p = __libc_memalign(align, n);
+  if (!p) return ENOMEM;
+  heap::note(heap::size(p));
+  *out = p;
+  return 0;
+}
+
+extern "C" void *aligned_alloc(size_t align, size_t n) {
+  void *p = __libc_memalign(align, n);
+  heap::note(heap::size(p));
+  return p;
+}
+
+extern "C" void *memalign(size_t align, size_t n) {
+  void *p = __libc_memalign(align, n);
+  heap::note(heap::size(p));
+  return p;
+}
+
+// ------------------------------------------------------------------------------------------------
 // Embree device with a memory monitor
 
 struct EmbreeMemory {
@@ -1761,9 +1845,10 @@ void memory_table(const Mesh &m, const std::string &name, const EmbreeBuild &hig
   std::printf("memory, bytes per triangle (Embree HIGH %.1f with its copy, %.1f shared)\n",
               high.bytes / nt, (high.bytes - high.buffer_bytes) / nt);
   for (const Set &set : sets) {
-    double per[2];
+    double per[2], peak[2];
     for (int shared = 0; shared < 2; ++shared) {
       KdrScene *s = nullptr;
+      heap::start();
       check_kdr(kdr_scene_create(&s), "kdr_scene_create");
       uint32_t gid = 0;
       auto add = shared ? kdr_scene_add_shared_triangles : kdr_scene_add_triangles;
@@ -1774,19 +1859,27 @@ void memory_table(const Mesh &m, const std::string &name, const EmbreeBuild &hig
       kdr_build_options_init(&bo);
       bo.structures = set.bits;
       check_kdr(kdr_scene_build(s, &bo), "kdr_scene_build");
+      long long held = heap::current.load();
+      heap::stop();
       KdrSceneInfo info;
       check_kdr(kdr_scene_get_info(s, &info), "kdr_scene_get_info");
       per[shared] = info.bytes_total / nt;
+      peak[shared] = heap::peak.load() / nt;
       std::printf("RESULT memory lib=kdray scene=%s structures=%s buffers=%s bytes=%llu "
-                  "bytes_per_tri=%.2f\n",
+                  "bytes_per_tri=%.2f heap_bytes=%lld peak_bytes=%lld peak_bytes_per_tri=%.2f\n",
                   name.c_str(), set.name, shared ? "shared" : "copied",
-                  (unsigned long long)info.bytes_total, per[shared]);
+                  (unsigned long long)info.bytes_total, per[shared], held, heap::peak.load(),
+                  peak[shared]);
       kdr_scene_destroy(s);
     }
-    std::printf("  kdray %-4s       %.1f with its copy, %.1f shared\n", set.name, per[0], per[1]);
+    std::printf("  kdray %-4s       %.1f with its copy, %.1f shared; peak during the build %.1f / %.1f\n",
+                set.name, per[0], per[1], peak[0], peak[1]);
   }
-  std::printf("RESULT memory lib=embree quality=high scene=%s bytes_per_tri=%.2f shared_bytes_per_tri=%.2f\n",
-              name.c_str(), high.bytes / nt, (high.bytes - high.buffer_bytes) / nt);
+  std::printf("  Embree HIGH      peak during the build %.1f (its memory monitor)\n",
+              high.peak_extra / nt);
+  std::printf("RESULT memory lib=embree quality=high scene=%s bytes_per_tri=%.2f shared_bytes_per_tri=%.2f peak_bytes_per_tri=%.2f\n",
+              name.c_str(), high.bytes / nt, (high.bytes - high.buffer_bytes) / nt,
+              high.peak_extra / nt);
 }
 
 void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem) {

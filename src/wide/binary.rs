@@ -22,6 +22,17 @@ pub(super) struct Bin {
     pub count: u32,
 }
 
+impl Bin {
+    /// A slot no node was put in (a subtree of leaves of several triangles uses fewer than
+    /// the slots it was given); nothing refers to it.
+    const UNUSED: Bin = Bin {
+        bounds: Aabb::EMPTY,
+        kind: BinKind::Leaf(Child::EMPTY),
+        first: 0,
+        count: 0,
+    };
+}
+
 #[derive(Clone, Copy, Debug)]
 pub(super) enum BinKind {
     /// The indices of the two children in the `Bin` list.
@@ -97,33 +108,41 @@ pub(super) fn build(corners: &[[Vec3; 3]], block: usize) -> Result<Option<Binary
         bounds: hit_box(p),
         tri: i as u32,
     }));
-    // A binary tree over n leaves of one or more triangles has at most 2n - 1 nodes.
-    let mut bins = try_vec::<Bin>(2 * n, "wide BVH build")?;
-    let root = split(&mut items, 0, 0, block, &mut bins)?;
+    // A binary tree over n triangles has at most 2n - 1 nodes: one list of that many slots,
+    // which parallel branches fill in place (see `split`), unused slots left as they are.
+    let mut bins = try_vec::<Bin>(2 * n - 1, "wide BVH build")?;
+    bins.resize(2 * n - 1, Bin::UNUSED);
+    let root = split(&mut items, 0, 0, block, &mut bins, 0);
     let mut order = try_vec::<u32>(n, "wide BVH build")?;
     order.extend(items.iter().map(|it| it.tri));
     Ok(Some(BinaryTree { bins, root, order }))
 }
 
-/// The subtree over `items` (triangles `first..` in the final order) at `depth`, appended to
-/// `bins`; returns its root. Reorders `items` into leaf order.
+/// The subtree over `items` (triangles `first..` in the final order) at `depth`, in `slots`
+/// (`2 * items.len() - 1` of them, the first numbered `at` in the whole list): its root in the
+/// first, the subtree below of the first `c` items in the next `2c - 1`, the other in the rest,
+/// so that the two are built at once without a list of their own or a copy. Returns its root,
+/// `at`. Reorders `items` into leaf order.
 fn split(
     items: &mut [Item],
     first: u32,
     depth: usize,
     block: usize,
-    bins: &mut Vec<Bin>,
-) -> Result<u32> {
+    slots: &mut [Bin],
+    at: u32,
+) -> u32 {
     let n = items.len();
+    debug_assert_eq!(slots.len(), 2 * n - 1);
     let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(it.bounds));
+    let node = |kind| Bin {
+        bounds,
+        kind,
+        first,
+        count: n as u32,
+    };
     if n == 1 {
-        return Ok(push(
-            bins,
-            bounds,
-            BinKind::Leaf(Child::leaf(first, 1)),
-            first,
-            1,
-        ));
+        slots[0] = node(BinKind::Leaf(Child::leaf(first, 1)));
+        return at;
     }
     let cut = if depth >= SAH_DEPTH {
         None
@@ -134,8 +153,8 @@ fn split(
     };
     let count = match cut {
         Some(c) if c.cost >= leaf_cost(n, block) && n <= MAX_LEAF => {
-            let leaf = BinKind::Leaf(Child::leaf(first, n));
-            return Ok(push(bins, bounds, leaf, first, n));
+            slots[0] = node(BinKind::Leaf(Child::leaf(first, n)));
+            return at;
         }
         Some(c) => c.count,
         // Too deep, or every centroid in one place: the median of the longest axis.
@@ -148,54 +167,23 @@ fn split(
         }
     };
     let (lo, hi) = items.split_at_mut(count);
+    let (root, below) = slots.split_first_mut().expect("2n - 1 >= 1 slots");
+    let (lo_slots, hi_slots) = below.split_at_mut(2 * count - 1);
+    let (lo_at, hi_at) = (at + 1, at + 2 * count as u32);
     let hi_first = first + count as u32;
     let (l, h) = if n >= PARALLEL_MIN {
-        let (l, h) = rayon::join(
-            || own(lo, first, depth + 1, block),
-            || own(hi, hi_first, depth + 1, block),
-        );
-        (append(bins, l?), append(bins, h?))
+        rayon::join(
+            || split(lo, first, depth + 1, block, lo_slots, lo_at),
+            || split(hi, hi_first, depth + 1, block, hi_slots, hi_at),
+        )
     } else {
-        let l = split(lo, first, depth + 1, block, bins)?;
-        (l, split(hi, hi_first, depth + 1, block, bins)?)
+        (
+            split(lo, first, depth + 1, block, lo_slots, lo_at),
+            split(hi, hi_first, depth + 1, block, hi_slots, hi_at),
+        )
     };
-    Ok(push(bins, bounds, BinKind::Inner(l, h), first, n))
-}
-
-/// A subtree in a list of its own (for a parallel branch): its nodes and its root.
-fn own(items: &mut [Item], first: u32, depth: usize, block: usize) -> Result<(Vec<Bin>, u32)> {
-    let mut bins = try_vec::<Bin>(2 * items.len(), "wide BVH build")?;
-    let root = split(items, first, depth, block, &mut bins)?;
-    Ok((bins, root))
-}
-
-/// Moves a subtree built in its own list to the end of `bins`; returns its root there.
-fn append(bins: &mut Vec<Bin>, (sub, root): (Vec<Bin>, u32)) -> u32 {
-    // Within the room reserved for the whole subtree (see `push`).
-    debug_assert!(bins.capacity() - bins.len() >= sub.len());
-    let at = bins.len() as u32;
-    bins.extend(sub.iter().map(|b| Bin {
-        kind: match b.kind {
-            BinKind::Inner(l, h) => BinKind::Inner(l + at, h + at),
-            leaf => leaf,
-        },
-        ..*b
-    }));
-    root + at
-}
-
-/// Appends a node. Never grows `bins` (an allocation that could not fail softly): each list is
-/// reserved for twice its subtree's triangles, and a subtree of m triangles has at most 2m - 1
-/// nodes.
-fn push(bins: &mut Vec<Bin>, bounds: Aabb, kind: BinKind, first: u32, count: usize) -> u32 {
-    debug_assert!(bins.len() < bins.capacity());
-    bins.push(Bin {
-        bounds,
-        kind,
-        first,
-        count: count as u32,
-    });
-    (bins.len() - 1) as u32
+    *root = node(BinKind::Inner(l, h));
+    at
 }
 
 /// A split of a node's items, applied to them: the first `count` go below. `cost` in triangle
