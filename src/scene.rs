@@ -1453,23 +1453,11 @@ fn build_accel(
         quality: options.quality,
         ..Default::default()
     };
-    let (prims, corners): (Prims, _) = records_for!(options.intersector, P => {
-        records::<P>(&meshes, total, &mut info).map(|(r, c)| (r.into(), c))?
+    let (prims, structures): (Prims, _) = records_for!(options.intersector, P => {
+        let (r, s) = records_and_structures::<P>(&meshes, total, options, progress, &mut info)?;
+        (r.into(), s)
     });
     info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
-    let leaf_block = records_for!(options.intersector, P => P::LEAF_BLOCK);
-    let structures = build_structures(
-        &corners,
-        with_prims!(prims, p => p.len()),
-        leaf_block,
-        options,
-        progress,
-    )?;
-    drop(corners);
-    let Ordered { structures, order } = structures;
-    let mut prims = prims;
-    with_records!(&mut prims, p => permute(p, &order)?);
-    drop(order);
     if let Some(tree) = &structures.kd {
         info.nodes = tree.nodes.len() as u64;
         info.leaves = tree.leaves;
@@ -1537,15 +1525,53 @@ fn build_structures(
     Structures::order(tree, wide, bounds, records)
 }
 
-/// The records of every valid triangle for test `P`, in scene order (mesh, then triangle), with
-/// their corners for the kd-tree build; counts invalid and axis-aligned triangles into `info`.
-fn records<P: Primitive>(
+/// The records of every valid triangle for test `P` and the structures over them, the records
+/// in the order the structures index them. The records are made after the structures are built
+/// (their validity decided before, by the same test), so that they are not held during the
+/// build, and in that order, without a copy to reorder them.
+fn records_and_structures<P: Primitive>(
+    meshes: &[Mesh],
+    total: usize,
+    options: &BuildOptions,
+    progress: &Progress,
+    info: &mut SceneInfo,
+) -> Result<(Vec<P>, Structures)> {
+    let valid = valid_triangles::<P>(meshes, total, info)?;
+    let built = build_structures(
+        &valid.corners,
+        valid.corners.len(),
+        P::LEAF_BLOCK,
+        options,
+        progress,
+    )?;
+    let ValidTriangles { corners, ids } = valid;
+    drop(corners);
+    let Ordered { structures, order } = built;
+    let mut recs = try_vec::<P>(order.len(), "triangle records")?;
+    recs.extend(order.iter().map(|&k| {
+        let [g, i] = ids[k as usize];
+        P::new(meshes[g as usize].triangle(i as usize), i, g)
+            .expect("the triangle was valid when the structures were built")
+    }));
+    Ok((recs, structures))
+}
+
+/// The triangles of a scene that test `P` can hit, in scene order (mesh, then triangle): their
+/// corners, for the builds, and their ids (`[geom_id, prim_id]`), to make their records from.
+struct ValidTriangles {
+    corners: Vec<[Vec3; 3]>,
+    ids: Vec<[u32; 2]>,
+}
+
+/// [`ValidTriangles`] of `meshes` (`total` triangles in all); counts invalid and axis-aligned
+/// triangles into `info`. A shared mesh's indices are checked here, at each build.
+fn valid_triangles<P: Primitive>(
     meshes: &[Mesh],
     total: usize,
     info: &mut SceneInfo,
-) -> Result<(Vec<P>, Vec<[Vec3; 3]>)> {
-    let mut recs = try_vec::<P>(total, "triangle records")?;
+) -> Result<ValidTriangles> {
     let mut corners = try_vec::<[Vec3; 3]>(total, "triangle corners")?;
+    let mut ids = try_vec::<[u32; 2]>(total, "triangle ids")?;
     for (g, mesh) in meshes.iter().enumerate() {
         mesh.check_indices()
             .map_err(|e| e.context(&format!("mesh {g} (shared buffers)")))?;
@@ -1554,31 +1580,14 @@ fn records<P: Primitive>(
             match P::new(p, i as u32, g as u32) {
                 Some(rec) => {
                     info.axis_aligned_triangles += rec.is_axis_aligned() as u64;
-                    recs.push(rec);
                     corners.push(p);
+                    ids.push([g as u32, i as u32]);
                 }
                 None => info.invalid_triangles += 1,
             }
         }
     }
-    if recs.len() < recs.capacity() {
-        // Invalid triangles left room unused. `shrink_to_fit` would abort the process if its
-        // reallocation failed; a copy that cannot be had just keeps the room.
-        if let Ok(mut exact) = try_vec::<P>(recs.len(), "triangle records") {
-            exact.extend_from_slice(&recs);
-            recs = exact;
-        }
-    }
-    Ok((recs, corners))
-}
-
-/// Puts `recs` in the order `order` (`order[new] = old`, a permutation).
-fn permute<P: Copy>(recs: &mut Vec<P>, order: &[u32]) -> Result<()> {
-    debug_assert_eq!(recs.len(), order.len());
-    let mut out = try_vec::<P>(recs.len(), "triangle records")?;
-    out.extend(order.iter().map(|&old| recs[old as usize]));
-    *recs = out;
-    Ok(())
+    Ok(ValidTriangles { corners, ids })
 }
 
 /// The user-facing hit from the kernel's `(t, u, v, record index)`.
