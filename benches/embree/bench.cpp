@@ -1833,7 +1833,8 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
 // Bytes per triangle of a kdray scene for each structure set, with its copy of the mesh and with
 // the caller's buffers shared (kdr_scene_add_shared_triangles), beside Embree HIGH's with its
 // copy and without it (what rtcSetSharedGeometryBuffer leaves: the BVH alone).
-void memory_table(const Mesh &m, const std::string &name, const EmbreeBuild &high) {
+void memory_table(const Options &o, const Mesh &m, const std::string &name,
+                  const EmbreeBuild &high) {
   double nt = (double)std::max<size_t>(1, m.triangles());
   struct Set {
     uint32_t bits;
@@ -1858,6 +1859,7 @@ void memory_table(const Mesh &m, const std::string &name, const EmbreeBuild &hig
       KdrBuildOptions bo;
       kdr_build_options_init(&bo);
       bo.structures = set.bits;
+      bo.threads = (uint32_t)o.build_threads;
       check_kdr(kdr_scene_build(s, &bo), "kdr_scene_build");
       long long held = heap::current.load();
       heap::stop();
@@ -1924,7 +1926,7 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
                 (unsigned long long)info.references, info.max_depth, build_ms.size());
   }
   if (o.obj_check) check_against_add_obj(m, ks, info, view);
-  if (o.memory_table) memory_table(m, name, high);
+  if (o.memory_table) memory_table(o, m, name, high);
   if (o.call_cost) call_cost(name, make_view(m, 1024), ks, high.scene);
   if (o.instances > 0) run_instances(o, m, name, ks, high.scene, dev);
   if (o.only_instances) {
