@@ -226,7 +226,7 @@ const WIDE_N: usize = 10_000;
 
 /// Allocations this large (and larger) of the build with the wide BVH of that scene, past the
 /// kd-tree build's: the wide build's arrays (the triangles' boxes, 28 bytes each; the binary
-/// nodes, 88 per triangle, which the subtrees built in parallel fill in place; the leaf order;
+/// nodes, 72 per triangle, which the subtrees built in parallel fill in place; the leaf order;
 /// the wide nodes), the record order and the records put in it.
 const WIDE_ARRAYS: usize = 4 * WIDE_N;
 

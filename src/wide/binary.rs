@@ -13,13 +13,22 @@ use crate::kernels::primitive::hit_box;
 use glam::Vec3;
 
 /// A node of the binary tree, with its box and its triangles: a subtree holds a run of
-/// consecutive records, `first..first + count`, so any subtree can also be made one leaf.
+/// consecutive records, `first..first + count`, so any subtree can also be made one leaf. Its
+/// children are where [`split`] puts them (see [`kind`]), so it names neither.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Bin {
     pub bounds: Aabb,
-    pub kind: BinKind,
     pub first: u32,
     pub count: u32,
+    pub leaf: bool,
+}
+
+/// What binary node `i` of `bins` is.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum BinKind {
+    /// The indices of the two children in the `Bin` list.
+    Inner(u32, u32),
+    Leaf(Child),
 }
 
 impl Bin {
@@ -27,17 +36,21 @@ impl Bin {
     /// the slots it was given); nothing refers to it.
     const UNUSED: Bin = Bin {
         bounds: Aabb::EMPTY,
-        kind: BinKind::Leaf(Child::EMPTY),
         first: 0,
         count: 0,
+        leaf: true,
     };
 }
 
-#[derive(Clone, Copy, Debug)]
-pub(super) enum BinKind {
-    /// The indices of the two children in the `Bin` list.
-    Inner(u32, u32),
-    Leaf(Child),
+/// What node `i` of `bins` is: a leaf of its triangles, or an inner node whose first child
+/// follows it and whose second follows the first child's `2c - 1` slots (`c` its count).
+pub(super) fn kind(bins: &[Bin], i: u32) -> BinKind {
+    let b = &bins[i as usize];
+    if b.leaf {
+        return BinKind::Leaf(Child::leaf(b.first, b.count as usize));
+    }
+    let lo = i + 1;
+    BinKind::Inner(lo, lo + 2 * bins[lo as usize].count - 1)
 }
 
 /// The tree over a scene's triangles: its nodes (root `root`) and the triangles in leaf order,
@@ -134,14 +147,14 @@ fn split(
     let n = items.len();
     debug_assert_eq!(slots.len(), 2 * n - 1);
     let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(it.bounds));
-    let node = |kind| Bin {
+    let node = |leaf| Bin {
         bounds,
-        kind,
         first,
         count: n as u32,
+        leaf,
     };
     if n == 1 {
-        slots[0] = node(BinKind::Leaf(Child::leaf(first, 1)));
+        slots[0] = node(true);
         return at;
     }
     let cut = if depth >= SAH_DEPTH {
@@ -153,7 +166,7 @@ fn split(
     };
     let count = match cut {
         Some(c) if c.cost >= leaf_cost(n, block) && n <= MAX_LEAF => {
-            slots[0] = node(BinKind::Leaf(Child::leaf(first, n)));
+            slots[0] = node(true);
             return at;
         }
         Some(c) => c.count,
@@ -171,18 +184,16 @@ fn split(
     let (lo_slots, hi_slots) = below.split_at_mut(2 * count - 1);
     let (lo_at, hi_at) = (at + 1, at + 2 * count as u32);
     let hi_first = first + count as u32;
-    let (l, h) = if n >= PARALLEL_MIN {
+    if n >= PARALLEL_MIN {
         rayon::join(
             || split(lo, first, depth + 1, block, lo_slots, lo_at),
             || split(hi, hi_first, depth + 1, block, hi_slots, hi_at),
-        )
+        );
     } else {
-        (
-            split(lo, first, depth + 1, block, lo_slots, lo_at),
-            split(hi, hi_first, depth + 1, block, hi_slots, hi_at),
-        )
-    };
-    *root = node(BinKind::Inner(l, h));
+        split(lo, first, depth + 1, block, lo_slots, lo_at);
+        split(hi, hi_first, depth + 1, block, hi_slots, hi_at);
+    }
+    *root = node(false);
     at
 }
 

@@ -23,7 +23,7 @@ use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
 #[cfg(doc)]
 use crate::kernels::{Primitive, primitive::hit_box};
-use binary::{Bin, BinKind};
+use binary::{Bin, BinKind, kind};
 use glam::Vec3;
 
 /// The wide nodes over a scene's records.
@@ -66,12 +66,12 @@ impl WideBvh {
         let root = &bins[tree.root as usize];
         // Counted first, so that the nodes are one allocation of their size, which `collapse`
         // fills without growing it.
-        let count = match root.kind {
+        let count = match kind(bins, tree.root) {
             BinKind::Leaf(_) => 1,
             BinKind::Inner(..) => count_nodes(bins, tree.root),
         };
         let mut nodes = try_vec::<WideNode>(count, "wide BVH nodes")?;
-        let root = match root.kind {
+        let root = match kind(bins, tree.root) {
             // A scene of one leaf still gets a node: every ray is tested against the scene's
             // box before any triangle, as the kd walks clip it to theirs. A ray far outside
             // (huge coordinates) can pass a hit test by overflow, and the paths must agree.
@@ -103,14 +103,14 @@ fn slots(bins: &[Bin], i: u32) -> ([u32; WIDTH], usize) {
         let open = slots[..used]
             .iter()
             .enumerate()
-            .filter(|&(_, &k)| matches!(bins[k as usize].kind, BinKind::Inner(..)))
+            .filter(|&(_, &k)| !bins[k as usize].leaf)
             .max_by(|a, b| {
                 let area = |k: u32| bins[k as usize].bounds.area();
                 area(*a.1).total_cmp(&area(*b.1))
             })
             .map(|(at, _)| at);
         let Some(open) = open else { break };
-        let BinKind::Inner(l, r) = bins[slots[open] as usize].kind else {
+        let BinKind::Inner(l, r) = kind(bins, slots[open]) else {
             unreachable!()
         };
         // The two children take their parent's slot, in order; the slots after it move up one.
@@ -126,7 +126,7 @@ fn slots(bins: &[Bin], i: u32) -> ([u32; WIDTH], usize) {
 fn gets_node(bin: &Bin) -> bool {
     // A node of two or three slots would cost a box test more than testing its few triangles
     // does.
-    matches!(bin.kind, BinKind::Inner(..)) && bin.count as usize > SMALL_SUBTREE
+    !bin.leaf && bin.count as usize > SMALL_SUBTREE
 }
 
 /// How many wide nodes [`collapse`] makes for binary node `i` (an inner node).
@@ -151,7 +151,7 @@ fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
     for (s, &k) in slots[..used].iter().enumerate() {
         let bin = &bins[k as usize];
         boxes[s] = bin.bounds;
-        children[s] = match bin.kind {
+        children[s] = match kind(bins, k) {
             BinKind::Leaf(l) => l,
             _ if gets_node(bin) => collapse(bins, k, nodes),
             _ => Child::leaf(bin.first, bin.count as usize),
