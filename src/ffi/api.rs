@@ -235,28 +235,23 @@ pub unsafe extern "C" fn kdr_scene_add_triangles(
     triangle_count: usize,
     out_geom_id: *mut u32,
 ) -> KdrStatus {
-    entry("kdr_scene_add_triangles", || {
-        // SAFETY: the caller's contract on `scene`.
-        let (_, s) = unsafe { scene_mut(scene) }?;
-        non_null(out_geom_id, "out_geom_id")?;
-        let a = mesh_arrays(
-            vertices,
-            vertex_count,
-            vertex_stride,
-            indices,
-            triangle_count,
-        )?;
+    let copy = |a: CallerBuffers| {
         // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked by
-        // `mesh_arrays`); readable for that length by the caller's contract.
+        // `add_mesh`); readable for that length by the caller's contract.
         let v = unsafe { slice(a.vertices, floats_of(&a)) };
         // SAFETY: as for `v`.
         let i = unsafe { slice(a.indices, 3 * a.triangle_count) };
-        let mesh = Mesh::from_strided(v, vertex_count, a.stride, i)?;
-        let id = s.add_mesh(mesh)?;
-        // SAFETY: non-null, writable by the caller's contract.
-        unsafe { out_geom_id.write_unaligned(id) };
-        Ok(())
-    })
+        Mesh::from_strided(v, a.vertex_count, a.stride, i)
+    };
+    let args = MeshArgs {
+        vertices,
+        vertex_count,
+        vertex_stride,
+        indices,
+        triangle_count,
+    };
+    // SAFETY: the caller's contract.
+    unsafe { add_mesh("kdr_scene_add_triangles", scene, args, out_geom_id, copy) }
 }
 
 /// Adds a triangle mesh over the caller's arrays, which stay the caller's: kdray reads them
@@ -281,19 +276,52 @@ pub unsafe extern "C" fn kdr_scene_add_shared_triangles(
     triangle_count: usize,
     out_geom_id: *mut u32,
 ) -> KdrStatus {
-    entry("kdr_scene_add_shared_triangles", || {
+    let args = MeshArgs {
+        vertices,
+        vertex_count,
+        vertex_stride,
+        indices,
+        triangle_count,
+    };
+    let share = |a| Mesh::shared(Arc::new(a));
+    // SAFETY: the caller's contract.
+    unsafe {
+        add_mesh(
+            "kdr_scene_add_shared_triangles",
+            scene,
+            args,
+            out_geom_id,
+            share,
+        )
+    }
+}
+
+/// The arrays of a mesh as the adding calls take them.
+struct MeshArgs {
+    vertices: *const f32,
+    vertex_count: usize,
+    vertex_stride: usize,
+    indices: *const u32,
+    triangle_count: usize,
+}
+
+/// What `kdr_scene_add_triangles` and `kdr_scene_add_shared_triangles` do (`function`): the
+/// arrays checked ([`mesh_arrays`]), the mesh `make` makes of them added, its id written.
+///
+/// # Safety
+/// As `kdr_scene_add_triangles`.
+unsafe fn add_mesh(
+    function: &str,
+    scene: *mut KdrScene,
+    args: MeshArgs,
+    out_geom_id: *mut u32,
+    make: impl FnOnce(CallerBuffers) -> Result<Mesh>,
+) -> KdrStatus {
+    entry(function, || {
         // SAFETY: the caller's contract on `scene`.
         let (_, s) = unsafe { scene_mut(scene) }?;
         non_null(out_geom_id, "out_geom_id")?;
-        let a = mesh_arrays(
-            vertices,
-            vertex_count,
-            vertex_stride,
-            indices,
-            triangle_count,
-        )?;
-        let mesh = Mesh::shared(Arc::new(a))?;
-        let id = s.add_mesh(mesh)?;
+        let id = s.add_mesh(make(mesh_arrays(args)?)?)?;
         // SAFETY: non-null, writable by the caller's contract.
         unsafe { out_geom_id.write_unaligned(id) };
         Ok(())
@@ -302,13 +330,14 @@ pub unsafe extern "C" fn kdr_scene_add_shared_triangles(
 
 /// The mesh arrays of `kdr_scene_add_triangles` and `kdr_scene_add_shared_triangles`, checked
 /// (stride, counts, NULL, alignment, size) but not read.
-fn mesh_arrays(
-    vertices: *const f32,
-    vertex_count: usize,
-    vertex_stride: usize,
-    indices: *const u32,
-    triangle_count: usize,
-) -> Result<CallerBuffers> {
+fn mesh_arrays(args: MeshArgs) -> Result<CallerBuffers> {
+    let MeshArgs {
+        vertices,
+        vertex_count,
+        vertex_stride,
+        indices,
+        triangle_count,
+    } = args;
     let (stride, floats) = strided_vertices(vertex_count, vertex_stride)?;
     let index_count = triangle_count.checked_mul(3).ok_or_else(|| {
         Error::invalid_argument(format!("triangle_count {triangle_count} overflows"))
