@@ -514,7 +514,9 @@ impl Scene {
     /// Replaces the vertex positions of mesh `geom_id` in place (an animation frame): as many
     /// vertices as the mesh has, its triangles unchanged. The scene becomes unbuilt until the
     /// next [`Scene::build`] (with [`BuildQuality::Fast`] for a rebuild every frame). On error
-    /// ([`ErrorKind::InvalidArgument`]: an unknown id, another vertex count) nothing changes.
+    /// ([`ErrorKind::InvalidArgument`]: an unknown id, another vertex count, a mesh of shared
+    /// buffers, whose vertices are the caller's: see [`Scene::set_shared_buffers`]) nothing
+    /// changes.
     ///
     /// ```
     /// use kdray::{BuildOptions, Mesh, Ray, Scene};
