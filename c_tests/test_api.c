@@ -978,7 +978,7 @@ static void test_instances(void) {
   kdr_scene_destroy(empty);
 }
 
-/* A wavy grid of n x n quads at stride 16 (a padding float per vertex), in malloc'd arrays. */
+/* A bumpy grid of n x n quads at stride 16 (a padding float per vertex), in malloc'd arrays. */
 enum { GRID = 12, GRID_V = (GRID + 1) * (GRID + 1), GRID_T = 2 * GRID * GRID };
 
 static void grid(float *v, uint32_t *idx, float z) {
@@ -988,7 +988,7 @@ static void grid(float *v, uint32_t *idx, float z) {
       float *p = v + 4 * (y * (GRID + 1) + x);
       p[0] = (float)x / GRID;
       p[1] = (float)y / GRID;
-      p[2] = z + 0.05f * sinf(7.0f * p[0]) * cosf(5.0f * p[1]);
+      p[2] = z + 0.01f * (float)((x * 7 + y * 13) % 5); /* bumps; no libm: see install-test */
       p[3] = -9.0f;
     }
   for (y = 0; y < GRID; y++)
