@@ -1550,7 +1550,8 @@ fn records_and_structures<P: Primitive>(
     drop(corners);
     let Ordered { structures, order } = built;
     let mut recs = try_vec::<P>(order.len(), "triangle records")?;
-    recs.extend(order.iter().map(|&k| {
+    // In parallel, into the room just reserved (an indexed extend allocates nothing more).
+    recs.par_extend(order.par_iter().map(|&k| {
         let [g, i] = ids[k as usize];
         P::new(meshes[g as usize].triangle(i as usize), i, g)
             .expect("the triangle was valid when the structures were built")
