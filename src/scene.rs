@@ -1547,13 +1547,14 @@ fn records_and_structures<P: Primitive>(
         progress,
     )?;
     let ValidTriangles { corners, ids } = valid;
-    drop(corners);
     let Ordered { structures, order } = built;
     let mut recs = try_vec::<P>(order.len(), "triangle records")?;
-    // In parallel, into the room just reserved (an indexed extend allocates nothing more).
-    recs.par_extend(order.par_iter().map(|&k| {
+    // From the corners the builds read (one cache line each, where the mesh's are an index and
+    // three vertices away). Not in parallel: rayon's queues would grow and keep memory that is
+    // not the scene's, and the pass is a small part of a build.
+    recs.extend(order.iter().map(|&k| {
         let [g, i] = ids[k as usize];
-        P::new(meshes[g as usize].triangle(i as usize), i, g)
+        P::new(corners[k as usize], i, g)
             .expect("the triangle was valid when the structures were built")
     }));
     Ok((recs, structures))
