@@ -238,7 +238,7 @@ pub unsafe extern "C" fn kdr_scene_add_triangles(
     let copy = |a: CallerBuffers| {
         // SAFETY: non-null, aligned and within isize::MAX bytes when non-empty (checked by
         // `add_mesh`); readable for that length by the caller's contract.
-        let v = unsafe { slice(a.vertices, floats_of(&a)) };
+        let v = unsafe { slice(a.vertices, a.floats) };
         // SAFETY: as for `v`.
         let i = unsafe { slice(a.indices, 3 * a.triangle_count) };
         Mesh::from_strided(v, a.vertex_count, a.stride, i)
@@ -348,17 +348,10 @@ fn mesh_arrays(args: MeshArgs) -> Result<CallerBuffers> {
         vertices,
         vertex_count,
         stride,
+        floats,
         indices,
         triangle_count,
     })
-}
-
-/// The floats `a`'s vertices span.
-fn floats_of(a: &CallerBuffers) -> usize {
-    match a.vertex_count {
-        0 => 0,
-        n => (n - 1) * a.stride + 3,
-    }
 }
 
 /// Replaces the vertex positions of mesh `geom_id` in place, for animation (an addition to the
@@ -402,6 +395,7 @@ pub unsafe extern "C" fn kdr_scene_update_vertices(
                 vertices,
                 vertex_count,
                 stride,
+                floats,
                 indices: b.indices,
                 triangle_count: b.triangle_count,
             };

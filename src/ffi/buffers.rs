@@ -9,6 +9,8 @@ pub(super) struct CallerBuffers {
     pub vertex_count: usize,
     /// In floats (the C stride, in bytes, is a multiple of 4).
     pub stride: usize,
+    /// The floats the vertices span: `(vertex_count - 1) * stride + 3`, or 0.
+    pub floats: usize,
     pub indices: *const u32,
     pub triangle_count: usize,
 }
