@@ -752,7 +752,7 @@ static void test_masks_and_filters(void) {
   Log log;
   int k;
 
-  CHECK(sizeof(KdrTraceArgs) == 8 && sizeof(KdrCandidate) == 56);
+  CHECK(sizeof(KdrTraceArgs) == 8 && sizeof(KdrCandidate) == 64);
   CHECK_OK(kdr_scene_create(&s));
   CHECK_OK(kdr_scene_add_triangles(s, quad_v, 4, 12, quad_i, 2, &a));
   CHECK_OK(kdr_scene_add_triangles(s, quad2_v, 4, 16, quad_i, 2, &b));
@@ -885,9 +885,10 @@ static void test_instances(void) {
   KdrTraceArgs args = {KDR_TRACE_DEFAULT, 1u};
   KdrSceneInfo info;
   int32_t occ = 7;
+  Log log;
   int k;
 
-  CHECK(KDR_CONTRACT_VERSION == 3);
+  CHECK(KDR_CONTRACT_VERSION == 4);
   CHECK_OK(kdr_scene_create(&child));
   CHECK_OK(kdr_scene_create(&parent));
   CHECK_OK(kdr_scene_add_triangles(child, quad_v, 4, 12, quad_i, 2, &id));
@@ -970,6 +971,32 @@ static void test_instances(void) {
   CHECK_OK(kdr_scene_build(parent, NULL));
   CHECK_OK(kdr_intersect1(parent, &r, &hit, 0));
   CHECK(hit.t == 3.0f);
+  /* [v4] The child's filter applies in its instances, told the instance and the ray in the
+     child's space; setting it is a change of the child. */
+  memset(&log, 0, sizeof log);
+  log.accept = 1;
+  log.reject_prim = 1;
+  CHECK_OK(kdr_scene_set_mesh_filter(child, 0, record, &log));
+  CHECK_ERR(kdr_intersect1(parent, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "instance");
+  CHECK_OK(kdr_scene_build(parent, NULL));
+  CHECK_OK(kdr_scene_set_mesh_mask(parent, own, 2u));
+  CHECK_OK(kdr_intersect1_args(parent, &r, &hit, &args));
+  CHECK(hit.geom_id == KDR_INVALID_ID); /* prim 1, the only triangle r crosses, rejected */
+  CHECK(log.count == 1 && log.seen[0].inst_id == inst && log.seen[0].geom_id == 0);
+  CHECK(log.seen[0].prim_id == 1 && log.seen[0].t == 6.0f && log.seen[0].ray_index == 0);
+  CHECK(log.seen[0].org[0] == 0.25f && log.seen[0].org[2] == -6.0f);
+  /* Traced in the child itself, the same filter is told no instance. */
+  CHECK_OK(kdr_intersect1(child, &r, &hit, 0));
+  CHECK(hit.geom_id == KDR_INVALID_ID && log.count == 2 && log.seen[1].inst_id == KDR_INVALID_ID);
+  /* A mask on the child's mesh hides it in the instances too. */
+  log.reject_prim = KDR_INVALID_ID;
+  CHECK_OK(kdr_intersect1_args(parent, &r, &hit, &args));
+  CHECK(hit.inst_id == inst && hit.t == 6.0f);
+  CHECK_OK(kdr_scene_set_mesh_mask(child, 0, 2u));
+  CHECK_OK(kdr_scene_build(parent, NULL));
+  CHECK_OK(kdr_intersect1_args(parent, &r, &hit, &args));
+  CHECK(hit.geom_id == KDR_INVALID_ID);
+  CHECK_OK(kdr_scene_set_mesh_mask(parent, own, 0xFFFFFFFFu));
   /* The child destroyed: refused to trace and to build (the memory stays valid). */
   kdr_scene_destroy(child);
   CHECK_ERR(kdr_intersect1(parent, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "instance");

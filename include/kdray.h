@@ -3,8 +3,9 @@
 
 /*
  * kdray: ray-triangle kernels (TriAccel, Shevtsov et al. 2007) over an SAH kd-tree and a wide BVH,
- * C contract v3 (KDR_CONTRACT_VERSION: v1 with additions; KdrHit and KdrHitPacket16 have inst_id
- * since v2; KdrBuildOptions and KdrSceneInfo start with a size field since v3, and grow at the end).
+ * C contract v4 (KDR_CONTRACT_VERSION: v1 with additions; KdrHit and KdrHitPacket16 have inst_id
+ * since v2; KdrBuildOptions and KdrSceneInfo start with a size field since v3, and grow at the end;
+ * masks and filters apply inside instances since v4, and KdrCandidate ends with inst_id).
  *
  * Conventions: every fallible call returns a KdrStatus (KDR_OK = 0) and passes results through
  * out-pointers; a failed call changes nothing and kdr_last_error_message() names the argument
@@ -48,13 +49,15 @@
 #define KDR_VERSION_PATCH 0
 
 /**
- * The version of the C contract this header implements: 3 is contract v1 with the additions
+ * The version of the C contract this header implements: 4 is contract v1 with the additions
  * `docs/c-api.md` lists; `KdrHit` / `KdrHitPacket16` grew by `inst_id` in v2, and in v3
  * `KdrBuildOptions` and `KdrSceneInfo` start with a `size` field, so that from v3 on they grow
- * at the end without breaking code compiled against an older header. Code compiled against a
- * v1 or v2 header must be recompiled.
+ * at the end without breaking code compiled against an older header. In v4 the instanced
+ * scene's masks and filters apply inside its instances, and `KdrCandidate` grew at its end by
+ * `inst_id` (the instance a candidate is seen in): code compiled against a v3 header runs
+ * unchanged. Code compiled against a v1 or v2 header must be recompiled.
  */
-#define KDR_CONTRACT_VERSION 3
+#define KDR_CONTRACT_VERSION 4
 
 /**
  * `KdrBuildOptions.structures` bit: the SAH kd-tree, which 16-ray packets walk.
@@ -381,6 +384,12 @@ typedef struct KdrCandidate {
    * stream.
    */
   uint64_t ray_index;
+  /**
+   * The instance the triangle is seen in ([`INVALID_ID`] for the traced scene's own meshes):
+   * in an instance, `org` and `dir` are the ray moved into the instanced scene's space (`t`,
+   * `u`, `v` are the same in both), and the filter is the instanced scene's mesh's.
+   */
+  uint32_t inst_id;
 } KdrCandidate;
 
 /**
@@ -706,8 +715,11 @@ enum KdrStatus kdr_scene_get_info_sized(const struct KdrScene *scene,
  * an inverse; an unbuilt `child` is `KDR_ERROR_INVALID_STATE`. Rules: `child` must be built
  * before `scene` is, and must outlive it; rebuilding or changing `child` (or destroying it,
  * which the memory stays valid for) makes `scene`'s trace calls and builds return
- * `KDR_ERROR_INVALID_STATE` until `scene` is built again with `child` built. `child`'s masks and
- * filters do not apply in the instance; `scene`'s mask for the instance's id hides all of it.
+ * `KDR_ERROR_INVALID_STATE` until `scene` is built again with `child` built (setting a mask or a
+ * filter on `child` is such a change). `child`'s masks and filters apply in the instance
+ * (contract v4): a ray's mask is tested against `scene`'s mask for the instance's id, which
+ * hides all of it, and against the mask of each of `child`'s meshes; `child`'s filters see the
+ * candidates in the instance with its id as `inst_id`, the ray in `child`'s space.
  *
  * # Safety
  * `scene` is NULL or live, used by no other call meanwhile; `child` is NULL or live;

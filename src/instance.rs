@@ -18,7 +18,7 @@ use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::Aabb;
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16};
 use crate::scene::Accel;
-use crate::traverse::hooks::NoHooks;
+use crate::traverse::hooks::{Hooks, MeshHooks, NoHooks};
 use glam::Vec3;
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -28,16 +28,24 @@ use std::sync::{Arc, Mutex};
 /// check saw this value need not look at its instances.
 static EPOCH: AtomicU64 = AtomicU64::new(1);
 
+/// A built scene as the scenes that instance it trace it: its build and its meshes' masks and
+/// filters (which apply inside its instances).
+#[derive(Clone, Debug)]
+pub(crate) struct Snapshot {
+    pub accel: Arc<Accel>,
+    pub hooks: Arc<MeshHooks>,
+}
+
 /// A scene's current build, as the scenes that instance it see it.
 #[derive(Debug, Default)]
 pub struct Published {
     generation: AtomicU64,
-    build: Mutex<Option<Arc<Accel>>>,
+    build: Mutex<Option<Snapshot>>,
 }
 
 impl Published {
     /// Publishes `build` (`None`: the scene is unbuilt or gone) as a new generation.
-    pub(crate) fn publish(self: &Arc<Self>, build: Option<Arc<Accel>>) {
+    pub(crate) fn publish(self: &Arc<Self>, build: Option<Snapshot>) {
         *self.build.lock().unwrap_or_else(|e| e.into_inner()) = build;
         self.generation.fetch_add(1, Ordering::Release);
         // Only scenes that somebody instances need to wake the instancing scenes' checks.
@@ -47,7 +55,7 @@ impl Published {
     }
 
     /// The current build and its generation.
-    fn current(&self) -> (Option<Arc<Accel>>, u64) {
+    fn current(&self) -> (Option<Snapshot>, u64) {
         let b = self.build.lock().unwrap_or_else(|e| e.into_inner());
         (b.clone(), self.generation.load(Ordering::Acquire))
     }
@@ -185,6 +193,9 @@ pub struct InstanceDef {
 struct Item {
     geom_id: u32,
     child: Arc<Accel>,
+    /// The instanced scene's masks and filters, as they were when it was built or they last
+    /// changed (a change publishes a new generation: the instancing scene must be built again).
+    hooks: Arc<MeshHooks>,
     link: Arc<Published>,
     generation: u64,
     transform: Transform,
@@ -215,6 +226,21 @@ const LEAF_ITEMS: usize = 2;
 /// fixed costs outweigh its sharing below this (the threshold mixed-sign packets use).
 const MIN_PACKET_LANES: u32 = crate::traverse::packet::DEFAULT_MIXED_MIN_LANES;
 
+/// `$body` with `$h` bound to the hooks rays of mask `$mask` (occlusion rays or not) meet inside
+/// instance `$it`: its scene's masks and filters, told the instance's id. Without any, the
+/// child's traversal compiled without hooks, as for the scene itself.
+macro_rules! in_child {
+    ($it:expr, $mask:expr, $occlusion:expr, $h:ident => $body:expr) => {
+        match $it.hooks.for_instance($mask, $occlusion, $it.geom_id) {
+            None => {
+                let $h = NoHooks;
+                $body
+            }
+            Some($h) => $body,
+        }
+    };
+}
+
 impl Instances {
     /// The instances of `defs`, with the instanced scenes' current builds. An instanced scene
     /// that is not built (or is gone) is [`ErrorKind::InvalidState`]; one that has instances of
@@ -228,7 +254,11 @@ impl Instances {
         let mut boxes = try_vec::<Aabb>(defs.len(), "the instance boxes")?;
         for d in defs {
             let (build, generation) = d.child.current();
-            let Some(child) = build else {
+            let Some(Snapshot {
+                accel: child,
+                hooks,
+            }) = build
+            else {
                 return Err(Error::new(
                     ErrorKind::InvalidState,
                     format!(
@@ -248,6 +278,7 @@ impl Instances {
             items.push(Item {
                 geom_id: d.geom_id,
                 child,
+                hooks,
                 link: d.child.clone(),
                 generation,
                 transform: d.transform,
@@ -315,9 +346,10 @@ impl Instances {
         Ok(())
     }
 
-    /// The closest hit of `ray` in the instances, into `best` (which holds the scene's own hit,
-    /// or a miss) when closer; instances `hidden` (by their id) from the ray are skipped.
-    pub fn intersect1(&self, ray: &Ray, best: &mut Hit, hidden: &dyn Fn(u32) -> bool) {
+    /// The closest hit of `ray` (ray mask `mask`) in the instances, into `best` (which holds
+    /// the scene's own hit, or a miss) when closer; instances `hidden` (by their id) from the
+    /// ray are skipped.
+    pub fn intersect1(&self, ray: &Ray, mask: u32, best: &mut Hit, hidden: &dyn Fn(u32) -> bool) {
         if !ray.is_valid() {
             return;
         }
@@ -328,7 +360,7 @@ impl Instances {
             }
             let mut r = it.transform.ray_to_child(ray);
             r.tfar = reach.get();
-            let h = it.child.intersect1(&r, NoHooks);
+            let h = in_child!(it, mask, false, hk => it.child.intersect1(&r, hk));
             if h.is_hit() && takes(&h, it.geom_id, best) {
                 *best = world_hit(&h, it);
                 reach.set(h.t);
@@ -337,14 +369,17 @@ impl Instances {
         });
     }
 
-    /// Whether anything in the instances not `hidden` from `ray` blocks it.
-    pub fn occluded1(&self, ray: &Ray, hidden: &dyn Fn(u32) -> bool) -> bool {
+    /// Whether anything in the instances not `hidden` from `ray` (ray mask `mask`) blocks it.
+    pub fn occluded1(&self, ray: &Ray, mask: u32, hidden: &dyn Fn(u32) -> bool) -> bool {
         if !ray.is_valid() {
             return false;
         }
         let reach = Cell::new(ray.tfar);
         self.walk(ray, &reach, &mut |it| {
-            !hidden(it.geom_id) && it.child.occluded1(&it.transform.ray_to_child(ray), NoHooks)
+            !hidden(it.geom_id) && {
+                let r = it.transform.ray_to_child(ray);
+                in_child!(it, mask, true, hk => it.child.occluded1(&r, hk))
+            }
         })
     }
 
@@ -460,6 +495,17 @@ fn split(nodes: &mut Vec<Node>, at: usize, boxes: &[Aabb], order: &mut [u32], of
     split(nodes, first + 1, boxes, hi, offset + mid as u32);
 }
 
+/// What the packet forms are told of a call's rays besides the rays.
+#[derive(Clone, Copy)]
+pub struct LaneRays<'a> {
+    /// The rays' visibility mask.
+    pub mask: u32,
+    /// The call's index of lane 0 (what filters are told, plus the lane).
+    pub base: usize,
+    /// Whether the instance of an id is hidden from the rays (by the instancing scene's mask).
+    pub hidden: &'a dyn Fn(u32) -> bool,
+}
+
 /// The packet forms, lane by lane at the top level and as packets in each instanced scene.
 impl Instances {
     /// The closest hits of the lanes `lanes` of `rays` in the instances, into `best` (the
@@ -471,8 +517,9 @@ impl Instances {
         lanes: u32,
         mailbox: bool,
         best: &mut HitPacket16,
-        hidden: &dyn Fn(u32) -> bool,
+        lane_rays: LaneRays<'_>,
     ) {
+        let LaneRays { mask, base, hidden } = lane_rays;
         let valid = valid_lanes(rays, lanes);
         let mut work = Work::new(rays, valid, |i| reach_of(&rays.get(i), &best.get(i)));
         self.walk16(&mut work, &mut |it, reached, work| {
@@ -487,13 +534,16 @@ impl Instances {
                 child.set(i, &r);
             }
             let mut h = HitPacket16::default();
-            if reached.count_ones() >= MIN_PACKET_LANES {
-                it.child.intersect16_lanes(&child, reached, mailbox, &mut h);
-            } else {
-                for i in bits(reached) {
-                    h.set(i, &it.child.intersect1(&child.get(i), NoHooks));
+            in_child!(it, mask, false, hk => {
+                if reached.count_ones() >= MIN_PACKET_LANES {
+                    it.child
+                        .intersect16_lanes(&child, reached, mailbox, hk.based(base), &mut h);
+                } else {
+                    for i in bits(reached) {
+                        h.set(i, &it.child.intersect1(&child.get(i), hk.based(base + i)));
+                    }
                 }
-            }
+            });
             for i in bits(reached) {
                 let hit = h.get(i);
                 if hit.is_hit() && takes(&hit, it.geom_id, &best.get(i)) {
@@ -510,8 +560,9 @@ impl Instances {
         rays: &RayPacket16,
         lanes: u32,
         mailbox: bool,
-        hidden: &dyn Fn(u32) -> bool,
+        lane_rays: LaneRays<'_>,
     ) -> u32 {
+        let LaneRays { mask, base, hidden } = lane_rays;
         let valid = valid_lanes(rays, lanes);
         let mut work = Work::new(rays, valid, |i| rays.tfar[i]);
         let mut blocked = 0u32;
@@ -523,14 +574,17 @@ impl Instances {
             for i in bits(reached) {
                 child.set(i, &it.transform.ray_to_child(&rays.get(i)));
             }
-            let b = if reached.count_ones() >= MIN_PACKET_LANES {
-                it.child.occluded16_lanes(&child, reached, mailbox)
-            } else {
-                bits(reached)
-                    .filter(|&i| it.child.occluded1(&child.get(i), NoHooks))
-                    .map(|i| 1u32 << i)
-                    .sum()
-            };
+            let b = in_child!(it, mask, true, hk => {
+                if reached.count_ones() >= MIN_PACKET_LANES {
+                    it.child
+                        .occluded16_lanes(&child, reached, mailbox, hk.based(base))
+                } else {
+                    bits(reached)
+                        .filter(|&i| it.child.occluded1(&child.get(i), hk.based(base + i)))
+                        .map(|i| 1u32 << i)
+                        .sum()
+                }
+            });
             blocked |= b;
             work.active &= !b;
         });

@@ -84,6 +84,10 @@ pub struct Candidate {
     /// Which ray of the call: 0 for a single ray, the lane (0-15) of a packet, the index in a
     /// stream.
     pub ray_index: u64,
+    /// The instance the triangle is seen in ([`INVALID_ID`] for the traced scene's own meshes):
+    /// in an instance, `org` and `dir` are the ray moved into the instanced scene's space (`t`,
+    /// `u`, `v` are the same in both), and the filter is the instanced scene's mesh's.
+    pub inst_id: u32,
 }
 
 /// A ray `org + t*dir`, `t` in the closed interval `[tnear, tfar]` (`KdrRay` in C).

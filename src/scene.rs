@@ -5,7 +5,7 @@
 use crate::accel::{Ordered, Structures};
 use crate::error::{Error, ErrorKind, Result, try_vec};
 use crate::geometry::{Aabb, Mesh, MeshBuffers, obj};
-use crate::instance::{InstanceDef, Instances, Published, Transform};
+use crate::instance::{InstanceDef, Instances, LaneRays, Published, Snapshot, Transform};
 use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
 use crate::kernels::intersector::{Records, records_for, with_records};
@@ -441,8 +441,9 @@ pub struct Scene {
     meshes: Arc<Vec<Mesh>>,
     /// Shared with the scenes that instance this one (through `published`).
     accel: Option<Arc<Accel>>,
-    /// Read at trace time: setting them leaves a built scene built.
-    hooks: MeshHooks,
+    /// Read at trace time: setting them leaves a built scene built. Shared with the scenes that
+    /// instance this one (through `published`), inside whose instances they apply.
+    hooks: Arc<MeshHooks>,
     /// The instances, by increasing id.
     instances: Vec<InstanceDef>,
     /// The build as the scenes that instance this one see it.
@@ -615,7 +616,8 @@ impl Scene {
 
     /// Sets the visibility mask of mesh `geom_id` (every bit by default): a ray of a call whose
     /// mask ([`TraceArgs::mask`]) shares no bit with it goes through the mesh as if it were not
-    /// there, in every path. A built scene stays built. An unknown id is
+    /// there, in every path, inside the scene's instances too. A built scene stays built; the
+    /// scenes that instance it must be built again. An unknown id is
     /// [`ErrorKind::InvalidArgument`].
     ///
     /// ```
@@ -634,7 +636,9 @@ impl Scene {
     /// ```
     pub fn set_mesh_mask(&mut self, geom_id: u32, mask: u32) -> Result<()> {
         self.check_mesh(geom_id)?;
-        self.hooks.set_mask(geom_id, mask)
+        Arc::make_mut(&mut self.hooks).set_mask(geom_id, mask)?;
+        self.republish();
+        Ok(())
     }
 
     /// The visibility mask of mesh `geom_id` ([`Scene::set_mesh_mask`]).
@@ -652,8 +656,9 @@ impl Scene {
     /// so far: a filter that rejects every hit sees every triangle the ray crosses (all hits
     /// along a ray), possibly one more than once (a triangle in several cells of the kd-tree).
     /// It runs on the tracing thread, from any number of threads at once, and may trace the
-    /// scene but not change it. A built scene stays built. An unknown id is
-    /// [`ErrorKind::InvalidArgument`].
+    /// scene but not change it. A built scene stays built; the scenes that instance it, in
+    /// whose instances the filter runs too (told the instance as `inst_id`), must be built
+    /// again. An unknown id is [`ErrorKind::InvalidArgument`].
     ///
     /// ```
     /// use kdray::{BuildOptions, Mesh, Ray, Scene};
@@ -680,10 +685,24 @@ impl Scene {
         if self.is_instance(geom_id) && filter.is_some() {
             return Err(Error::invalid_argument(format!(
                 "geom_id {geom_id} is an instance: filters are set on the meshes of the scene it \
-                 instances, and apply to rays traced in that scene itself"
+                 instances, and apply inside its instances"
             )));
         }
-        self.hooks.set_filter(geom_id, filter)
+        Arc::make_mut(&mut self.hooks).set_filter(geom_id, filter)?;
+        self.republish();
+        Ok(())
+    }
+
+    /// Publishes the build again with the current masks and filters: the scenes that instance
+    /// this one trace them inside their instances, and are built again to take them (as after
+    /// any change of this scene).
+    fn republish(&self) {
+        if let Some(accel) = &self.accel {
+            self.published.publish(Some(Snapshot {
+                accel: accel.clone(),
+                hooks: self.hooks.clone(),
+            }));
+        }
     }
 
     /// Adds an instance of the built scene `child` under the affine transform `transform` (3x4,
@@ -695,9 +714,13 @@ impl Scene {
     /// ([`ErrorKind::InvalidArgument`]), and so is a transform with a value that is not finite
     /// or without an inverse; an unbuilt child is [`ErrorKind::InvalidState`]. Rebuilding,
     /// changing or dropping the child later makes this scene's trace calls and build fail with
-    /// [`ErrorKind::InvalidState`] until it is built again (with a child that is built). The
-    /// child's masks and filters do not apply in the instance; this scene's mask for the
-    /// instance's id hides the whole instance. On error nothing changes.
+    /// [`ErrorKind::InvalidState`] until it is built again (with a child that is built); setting
+    /// a mask or a filter on the child is such a change. The child's masks and filters apply in
+    /// the instance: a ray's mask is tested against this scene's mask for the instance's id
+    /// (which hides the whole instance) and against the mask of each of the child's meshes, and
+    /// the child's filters see the candidates in the instance with its id as
+    /// [`Candidate::inst_id`](crate::Candidate::inst_id), the ray moved into the child's space.
+    /// On error nothing changes.
     ///
     /// ```
     /// use kdray::{BuildOptions, Mesh, Ray, Scene};
@@ -872,9 +895,8 @@ impl Scene {
             accel.info.bytes_total += i.bytes() as u64;
             accel.info.bytes_nodes += i.bytes() as u64;
         }
-        let accel = Arc::new(accel);
-        self.accel = Some(accel.clone());
-        self.published.publish(Some(accel));
+        self.accel = Some(Arc::new(accel));
+        self.republish();
         Ok(())
     }
 
@@ -941,7 +963,7 @@ impl Scene {
             return hooked(|| {
                 inst.check()?;
                 let mut best = with_hooks!(self, args.mask, false, h => a.intersect1(ray, h));
-                inst.intersect1(ray, &mut best, &|g| self.hidden(args.mask, g));
+                inst.intersect1(ray, args.mask, &mut best, &|g| self.hidden(args.mask, g));
                 Ok(best)
             });
         }
@@ -979,7 +1001,7 @@ impl Scene {
             return hooked(|| {
                 inst.check()?;
                 Ok(with_hooks!(self, args.mask, true, h => a.occluded1(ray, h))
-                    || inst.occluded1(ray, &|g| self.hidden(args.mask, g)))
+                    || inst.occluded1(ray, args.mask, &|g| self.hidden(args.mask, g)))
             });
         }
         Ok(with_hooks!(self, args.mask, true, h => a.occluded1(ray, h)))
@@ -1078,9 +1100,13 @@ impl Scene {
             });
             write_back(p, &h, lanes, hits);
         });
-        inst.intersect16(rays, lanes, opts.mailbox, hits, &|g| {
-            self.hidden(args.mask, g)
-        });
+        let hidden = |g| self.hidden(args.mask, g);
+        let lane_rays = LaneRays {
+            mask: args.mask,
+            base,
+            hidden: &hidden,
+        };
+        inst.intersect16(rays, lanes, opts.mailbox, hits, lane_rays);
         Ok(())
     }
 
@@ -1099,7 +1125,12 @@ impl Scene {
             packet::occluded16(&a.structures, p, rays, lanes, opts, h.based(base))
         }));
         let hidden = |g| self.hidden(args.mask, g);
-        Ok(own | inst.occluded16(rays, lanes & !own, opts.mailbox, &hidden))
+        let lane_rays = LaneRays {
+            mask: args.mask,
+            base,
+            hidden: &hidden,
+        };
+        Ok(own | inst.occluded16(rays, lanes & !own, opts.mailbox, lane_rays))
     }
 
     /// Whether the mask of mesh or instance `geom_id` hides it from a call with ray mask `mask`.
@@ -1389,12 +1420,13 @@ impl Accel {
     }
 
     /// The closest hits of the lanes `lanes` of `rays` into `out` (the others left as they
-    /// are), without hooks: an instanced scene traced from the scene that instances it.
-    pub(crate) fn intersect16_lanes(
+    /// are), with `hooks`: an instanced scene traced from the scene that instances it.
+    pub(crate) fn intersect16_lanes<H: Hooks>(
         &self,
         rays: &RayPacket16,
         lanes: u32,
         mailbox: bool,
+        hooks: H,
         out: &mut HitPacket16,
     ) {
         let opts = packet::Opts {
@@ -1403,18 +1435,24 @@ impl Accel {
         };
         with_prims!(self, p => {
             let mut h = packet::PacketHits::default();
-            packet::intersect16(&self.structures, p, rays, lanes, opts, NoHooks, &mut h);
+            packet::intersect16(&self.structures, p, rays, lanes, opts, hooks, &mut h);
             write_back(p, &h, lanes, out);
         });
     }
 
     /// The lanes of `lanes` blocked, as [`Accel::intersect16_lanes`].
-    pub(crate) fn occluded16_lanes(&self, rays: &RayPacket16, lanes: u32, mailbox: bool) -> u32 {
+    pub(crate) fn occluded16_lanes<H: Hooks>(
+        &self,
+        rays: &RayPacket16,
+        lanes: u32,
+        mailbox: bool,
+        hooks: H,
+    ) -> u32 {
         let opts = packet::Opts {
             cx: self.context(),
             mailbox,
         };
-        with_prims!(self, p => packet::occluded16(&self.structures, p, rays, lanes, opts, NoHooks))
+        with_prims!(self, p => packet::occluded16(&self.structures, p, rays, lanes, opts, hooks))
     }
 
     /// What the hit tests read beside the records.

@@ -4,16 +4,20 @@
 //! (ties: own triangles, then the lower instance id). Transforms that translate, scale
 //! unevenly, rotate and mirror. Then the rules: masks hide whole instances, instances are one
 //! level deep, bad transforms and unbuilt scenes are refused, and a changed instanced scene
-//! makes the instancing scene refuse to trace until it is built again.
+//! makes the instancing scene refuse to trace until it is built again. The instanced scenes'
+//! masks and filters apply inside the instances: against a brute force over every kernel hit
+//! with the same masks and an alpha-style filter that differs per instance.
 
 mod common;
-use common::brute::{brute_force_in, key};
+use common::brute::{KernelCandidate, brute_force_in, candidates_in, closest_key, key};
 use common::*;
 use kdray::instance::Transform;
 use kdray::{
-    BuildOptions, ErrorKind, Hit, HitPacket16, INVALID_ID, Intersector, Ray, RayPacket16, Scene,
-    TraceArgs,
+    BuildOptions, Candidate, ErrorKind, Filter, Hit, HitPacket16, INVALID_ID, Intersector, Ray,
+    RayPacket16, Scene, TraceArgs,
 };
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// A 3x4 row-major transform: rotation by `angle` about the unit `axis`, then scaled by `s`
 /// per axis, then moved by `t`.
@@ -385,4 +389,241 @@ fn a_thousand_instances_share_their_scene() {
         .unwrap();
     assert_eq!((h.inst_id, h.geom_id), (7 * 40 + 13, 0));
     assert!((h.t - 4.6).abs() < 1e-3, "{}", h.t);
+}
+
+/// The filters' decision: an alpha cut-out in the instanced scene's space (stripes across x,
+/// shifted by the instance, so that each instance shows a different pattern) on child 0's
+/// sphere, and every third triangle of child 1's soup gone (which third: by instance).
+fn alpha(
+    child: usize,
+    inst: u32,
+    geom_id: u32,
+    prim_id: u32,
+    org: [f32; 3],
+    dir: [f32; 3],
+    t: f32,
+) -> bool {
+    match (child, geom_id) {
+        (0, 0) => {
+            let x = org[0] + t * dir[0];
+            ((x * 4.0).floor() as i64 + inst as i64).rem_euclid(3) != 0
+        }
+        (1, 0) => !(prim_id + inst).is_multiple_of(3),
+        _ => true,
+    }
+}
+
+/// Child 1's soup (mesh 0) is seen by rays with mask bit 1 only.
+const SOUP_MASK: u32 = 0b10;
+
+/// The children of [`children`] with [`alpha`] as their filters and [`SOUP_MASK`] on child 1's
+/// soup.
+fn hooked_children(intersector: Intersector) -> Vec<Scene> {
+    let mut children = children(intersector);
+    for (c, geom) in [(0usize, 0u32), (1, 0)] {
+        let f: Filter = Arc::new(move |k: &Candidate| {
+            assert_ne!(k.inst_id, INVALID_ID, "traced only through instances here");
+            alpha(c, k.inst_id, k.geom_id, k.prim_id, k.org, k.dir, k.t)
+        });
+        children[c].set_mesh_filter(geom, Some(f)).unwrap();
+    }
+    children[1].set_mesh_mask(0, SOUP_MASK).unwrap();
+    children
+}
+
+/// A hit as the tests compare them: [`key`] and the instance.
+type FullKey = ((u32, u32, u32, u32, u32), u32);
+
+/// What [`hooked_reference`] expects of a ray.
+#[derive(Clone, Copy)]
+struct Expected {
+    hit: FullKey,
+    blocked: bool,
+}
+
+/// The brute force with the children's masks and filters: every kernel hit in every instance,
+/// kept when its mesh's mask meets `mask` and [`alpha`] takes it; the closest (ties as
+/// documented), and whether any is kept (occlusion).
+fn hooked_reference(
+    parent: &Scene,
+    children: &[Scene],
+    ids: &[u32],
+    ray: &Ray,
+    mask: u32,
+) -> Expected {
+    let own = brute_force_in(parent, &parent.tie_order().unwrap(), ray);
+    let mut best = full_key(&own);
+    let mut any = own.is_hit();
+    let t_of = |k: &FullKey| f32::from_bits(k.0.2);
+    for (k, (c, m)) in layout().iter().enumerate() {
+        if !ray.is_valid() {
+            continue;
+        }
+        let r = Transform::new(m).unwrap().ray_to_child(ray);
+        let child = &children[*c];
+        let cands = candidates_in(child, &child.tie_order().unwrap(), &r);
+        let keep = |h: &KernelCandidate| {
+            child.mesh_mask(h.geom_id).unwrap() & mask != 0
+                && alpha(*c, ids[k], h.geom_id, h.prim_id, r.org, r.dir, h.t)
+        };
+        any |= cands.iter().any(keep);
+        let h = (closest_key(&cands, keep), ids[k]);
+        if h.0.0 == u32::MAX {
+            continue;
+        }
+        let takes = best.0.0 == u32::MAX
+            || t_of(&h) < t_of(&best)
+            || (t_of(&h) == t_of(&best) && best.1 != INVALID_ID && h.1 < best.1);
+        if takes {
+            best = h;
+        }
+    }
+    if best.0.0 == u32::MAX {
+        best = full_key(&Hit::MISS);
+    }
+    Expected {
+        hit: best,
+        blocked: any,
+    }
+}
+
+/// Every path against [`hooked_reference`] with ray mask `mask`; returns how many rays the
+/// filters or masks changed the hit of (against the same scene without them).
+fn check_hooked_paths(
+    parent: &Scene,
+    children: &[Scene],
+    plain: &[Scene],
+    ids: &[u32],
+    mask: u32,
+) -> usize {
+    let rays = rays();
+    let args = TraceArgs::default().with_mask(mask);
+    let want: Vec<_> = rays
+        .iter()
+        .map(|r| hooked_reference(parent, children, ids, r, mask))
+        .collect();
+    let mut hits = vec![Hit::MISS; rays.len()];
+    parent.intersect_stream(&rays, &mut hits, args).unwrap();
+    let mut occ = vec![false; rays.len()];
+    parent.occluded_stream(&rays, &mut occ, args).unwrap();
+    let mut changed = 0;
+    for (c, chunk) in rays.chunks(16).enumerate() {
+        let (p, valid) = RayPacket16::from_rays(chunk);
+        let mut ph = HitPacket16::default();
+        parent.intersect16(&valid, &p, &mut ph, args).unwrap();
+        let mut po = [false; 16];
+        parent.occluded16(&valid, &p, &mut po, args).unwrap();
+        for (i, r) in chunk.iter().enumerate() {
+            let k = 16 * c + i;
+            let Expected { hit: w, blocked } = want[k];
+            let single = parent.intersect1(r, args).unwrap();
+            assert_eq!(full_key(&single), w, "intersect1 {r:?}");
+            assert_eq!(full_key(&ph.get(i)), w, "intersect16 lane {i} {r:?}");
+            assert_eq!(full_key(&hits[k]), w, "stream {r:?}");
+            assert_eq!(
+                parent.occluded1(r, args).unwrap(),
+                blocked,
+                "occluded1 {r:?}"
+            );
+            assert_eq!(po[i], blocked, "occluded16 {r:?}");
+            assert_eq!(occ[k], blocked, "occluded stream {r:?}");
+            changed += (w != full_key(&reference(parent, plain, ids, r, 0))) as usize;
+        }
+    }
+    changed
+}
+
+#[test]
+fn masks_and_filters_apply_inside_instances_in_every_path() {
+    for intersector in [Intersector::TriaccelPluecker, Intersector::Watertight] {
+        let plain = children(intersector);
+        let children = hooked_children(intersector);
+        let (parent, ids) = parent(&children, intersector);
+        let n = rays().len();
+        // Every mask bit: the filters alone; bit 0 only: the soup hidden as well.
+        let filtered = check_hooked_paths(&parent, &children, &plain, &ids, !0);
+        let masked = check_hooked_paths(&parent, &children, &plain, &ids, 0b01);
+        assert!(
+            filtered > n / 50,
+            "{filtered} of {n} rays changed by the filters"
+        );
+        assert!(
+            masked > filtered,
+            "{masked} vs {filtered}: the soup's mask hid nothing"
+        );
+    }
+}
+
+/// What the filters of the next test saw: how often they ran, how many candidates did not carry
+/// the ray their index names (moved into the instance's space), and the rays of the call.
+#[derive(Default)]
+struct Seen {
+    calls: AtomicUsize,
+    wrong: AtomicUsize,
+    traced: std::sync::Mutex<Vec<Ray>>,
+}
+
+/// Inside an instance a filter is told the instance, its ray in the instanced scene's space and
+/// its index in the call, on every path; setting a filter or a mask on the instanced scene is a
+/// change of it, which the instancing scene must be built again for.
+#[test]
+fn filters_inside_instances_see_the_instance_and_the_ray_in_its_space() {
+    let mut children = children(Intersector::default());
+    let rays = Arc::new(rays());
+    let layout = layout();
+    let (mut parent, ids) = parent(&children, Intersector::default());
+    let seen = Arc::new(Seen::default());
+    let first = ids[0];
+    for child in &mut children {
+        let (seen, layout) = (seen.clone(), layout.clone());
+        let f: Filter = Arc::new(move |c: &Candidate| {
+            seen.calls.fetch_add(1, Ordering::Relaxed);
+            let k = (c.inst_id - first) as usize;
+            let r = seen.traced.lock().unwrap()[c.ray_index as usize];
+            let want = Transform::new(&layout[k].1).unwrap().ray_to_child(&r);
+            if (c.org, c.dir) != (want.org, want.dir) {
+                seen.wrong.fetch_add(1, Ordering::Relaxed);
+            }
+            true
+        });
+        child.set_mesh_filter(0, Some(f)).unwrap();
+    }
+    // The change: the parent refuses until built again.
+    let e = parent.intersect1(&rays[0], 0).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidState);
+    parent.build(&BuildOptions::default()).unwrap();
+    *seen.traced.lock().unwrap() = rays.to_vec();
+    let mut hits = vec![Hit::MISS; rays.len()];
+    parent.intersect_stream(&rays, &mut hits, 0).unwrap();
+    let mut occ = vec![false; rays.len()];
+    parent.occluded_stream(&rays, &mut occ, 0).unwrap();
+    let streamed = seen.calls.load(Ordering::Relaxed);
+    assert!(streamed > rays.len() / 8, "{streamed} filter calls");
+    for chunk in rays.chunks(16) {
+        *seen.traced.lock().unwrap() = chunk.to_vec();
+        let (p, valid) = RayPacket16::from_rays(chunk);
+        parent
+            .intersect16(&valid, &p, &mut HitPacket16::default(), 0)
+            .unwrap();
+        parent.occluded16(&valid, &p, &mut [false; 16], 0).unwrap();
+        for r in chunk {
+            *seen.traced.lock().unwrap() = vec![*r];
+            parent.intersect1(r, 0).unwrap();
+            parent.occluded1(r, 0).unwrap();
+        }
+    }
+    assert!(seen.calls.load(Ordering::Relaxed) > 2 * streamed);
+    assert_eq!(
+        seen.wrong.load(Ordering::Relaxed),
+        0,
+        "candidates with another ray than their index's"
+    );
+    // A mask set on a child is a change too.
+    children[1].set_mesh_mask(1, 0b10).unwrap();
+    assert_eq!(
+        parent.occluded1(&rays[0], 0).unwrap_err().kind(),
+        ErrorKind::InvalidState
+    );
+    parent.build(&BuildOptions::default()).unwrap();
+    assert!(parent.occluded1(&rays[0], 0).is_ok());
 }

@@ -637,8 +637,11 @@ pub unsafe fn kdr_scene_get_info(scene: *const KdrScene, out_info: *mut KdrScene
 /// an inverse; an unbuilt `child` is `KDR_ERROR_INVALID_STATE`. Rules: `child` must be built
 /// before `scene` is, and must outlive it; rebuilding or changing `child` (or destroying it,
 /// which the memory stays valid for) makes `scene`'s trace calls and builds return
-/// `KDR_ERROR_INVALID_STATE` until `scene` is built again with `child` built. `child`'s masks and
-/// filters do not apply in the instance; `scene`'s mask for the instance's id hides all of it.
+/// `KDR_ERROR_INVALID_STATE` until `scene` is built again with `child` built (setting a mask or a
+/// filter on `child` is such a change). `child`'s masks and filters apply in the instance
+/// (contract v4): a ray's mask is tested against `scene`'s mask for the instance's id, which
+/// hides all of it, and against the mask of each of `child`'s meshes; `child`'s filters see the
+/// candidates in the instance with its id as `inst_id`, the ray in `child`'s space.
 ///
 /// # Safety
 /// `scene` is NULL or live, used by no other call meanwhile; `child` is NULL or live;

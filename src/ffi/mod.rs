@@ -1,4 +1,4 @@
-//! The C ABI, contract v3 (`docs/c-api.md`): a thin shell over the safe API in
+//! The C ABI, contract v4 (`docs/c-api.md`): a thin shell over the safe API in
 //! [`crate::scene`]. `include/kdray.h` is generated from this module (and the ray/hit types of
 //! [`crate::ray`], which are shared with the safe API as they are) by cbindgen; `tests/header.rs`
 //! keeps the committed header in step with it.
@@ -22,12 +22,14 @@ pub const KDR_VERSION_MINOR: u32 = 3;
 /// Version of the library (and of this header): patch part.
 pub const KDR_VERSION_PATCH: u32 = 0;
 
-/// The version of the C contract this header implements: 3 is contract v1 with the additions
+/// The version of the C contract this header implements: 4 is contract v1 with the additions
 /// `docs/c-api.md` lists; `KdrHit` / `KdrHitPacket16` grew by `inst_id` in v2, and in v3
 /// `KdrBuildOptions` and `KdrSceneInfo` start with a `size` field, so that from v3 on they grow
-/// at the end without breaking code compiled against an older header. Code compiled against a
-/// v1 or v2 header must be recompiled.
-pub const KDR_CONTRACT_VERSION: u32 = 3;
+/// at the end without breaking code compiled against an older header. In v4 the instanced
+/// scene's masks and filters apply inside its instances, and `KdrCandidate` grew at its end by
+/// `inst_id` (the instance a candidate is seen in): code compiled against a v3 header runs
+/// unchanged. Code compiled against a v1 or v2 header must be recompiled.
+pub const KDR_CONTRACT_VERSION: u32 = 4;
 
 /// `KdrBuildOptions.structures` bit: the SAH kd-tree, which 16-ray packets walk.
 pub const KDR_STRUCTURE_KD_TREE: u32 = 1u32;
@@ -57,9 +59,10 @@ const _: () = assert!(KDR_TRACE_MAILBOX == crate::ray::flags::MAILBOX);
 const _: () = assert!(KDR_STRUCTURE_KD_TREE == crate::scene::StructureSet::KD_TREE.bits());
 const _: () = assert!(KDR_STRUCTURE_WIDE_BVH == crate::scene::StructureSet::WIDE_BVH.bits());
 
-// The sizes the C tests check (`c_tests/test_api.c`): no padding in either.
+// The sizes the C tests check (`c_tests/test_api.c`): no padding in `TraceArgs`; `Candidate`'s
+// fields end at 60 bytes (v4's `inst_id` after the 56 of v3), padded to its 8-byte alignment.
 const _: () = assert!(std::mem::size_of::<crate::ray::TraceArgs>() == 8);
-const _: () = assert!(std::mem::size_of::<crate::ray::Candidate>() == 56);
+const _: () = assert!(std::mem::size_of::<crate::ray::Candidate>() == 64);
 // The limit documented on `KdrBuildOptions.threads`.
 const _: () = assert!(crate::scene::MAX_BUILD_THREADS == 1024);
 

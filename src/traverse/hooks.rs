@@ -9,7 +9,7 @@
 //! kernel would take through the mesh's filter, lane by lane, before taking it.
 
 use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
-use crate::ray::Candidate;
+use crate::ray::{Candidate, INVALID_ID};
 use std::sync::Arc;
 
 /// An intersection filter: `true` takes the candidate hit (for occlusion: the ray is blocked),
@@ -92,6 +92,13 @@ impl MeshHooks {
     /// no mesh is hidden from the rays (the traversal then runs without hooks).
     #[inline(always)]
     pub fn for_call(&self, ray_mask: u32, occlusion: bool) -> Option<Active<'_>> {
+        self.for_instance(ray_mask, occlusion, INVALID_ID)
+    }
+
+    /// [`MeshHooks::for_call`] for rays traced in instance `inst_id` of this scene (what the
+    /// filters are told; [`INVALID_ID`]: the scene traced itself).
+    #[inline(always)]
+    pub fn for_instance(&self, ray_mask: u32, occlusion: bool, inst_id: u32) -> Option<Active<'_>> {
         if self.plain && ray_mask != 0 {
             return None;
         }
@@ -100,6 +107,7 @@ impl MeshHooks {
             ray_mask,
             base: 0,
             occlusion,
+            inst_id,
         })
     }
 }
@@ -129,6 +137,8 @@ pub trait Hooks: Copy {
     fn based(self, base: usize) -> Self;
     /// Whether the call is an occlusion query (what the filter is told).
     fn occlusion(&self) -> bool;
+    /// The instance the rays are traced in ([`INVALID_ID`]: the traced scene itself).
+    fn inst_id(&self) -> u32;
 }
 
 /// No masks, no filters.
@@ -157,6 +167,10 @@ impl Hooks for NoHooks {
     fn occlusion(&self) -> bool {
         false
     }
+    #[inline(always)]
+    fn inst_id(&self) -> u32 {
+        INVALID_ID
+    }
 }
 
 /// A scene's masks and filters, for a call with one ray mask.
@@ -166,6 +180,7 @@ pub struct Active<'a> {
     ray_mask: u32,
     base: u64,
     occlusion: bool,
+    inst_id: u32,
 }
 
 impl Hooks for Active<'_> {
@@ -192,6 +207,10 @@ impl Hooks for Active<'_> {
     #[inline(always)]
     fn occlusion(&self) -> bool {
         self.occlusion
+    }
+    #[inline(always)]
+    fn inst_id(&self) -> u32 {
+        self.inst_id
     }
 }
 
@@ -324,6 +343,7 @@ fn offer<H: Hooks>(
             geom_id: ids.geom_id,
             ray_index: hooks.ray_index(lane0 + k as u32),
             occlusion: hooks.occlusion() as u32,
+            inst_id: hooks.inst_id(),
         };
         if f(&c) {
             kept |= 1 << k;
