@@ -222,9 +222,31 @@ pub struct Instances {
 /// Most items in a leaf of the top-level hierarchy.
 const LEAF_ITEMS: usize = 2;
 
-/// Fewer lanes of a packet reaching an instance are traced through it one by one: a packet's
-/// fixed costs outweigh its sharing below this (the threshold mixed-sign packets use).
+/// The lanes of a packet reaching an instance are traced through it one by one where its scene
+/// has a wide BVH: its single-ray walk rejects a ray that crosses the instance's box but misses
+/// its triangles in a node or two, where the kd-tree's packet walk steps through cells that are
+/// not tight (measured on the bench's instanced grid, at a glance and close up, against packets
+/// from 8 and 12 lanes up; see the README). Without one, packets of at least this many lanes go
+/// through the kd-tree as packets (the threshold mixed-sign packets use), fewer one by one.
 const MIN_PACKET_LANES: u32 = crate::traverse::packet::DEFAULT_MIXED_MIN_LANES;
+
+impl Item {
+    /// Lane `i`'s hit `h` in this instance, taken into `best` where it beats the lane's hit
+    /// there (its reach then shortened to it).
+    #[inline]
+    fn offer(&self, h: &Hit, i: usize, best: &mut HitPacket16, work: &mut Work) {
+        if h.is_hit() && takes(h, self.geom_id, &best.get(i)) {
+            best.set(i, &world_hit(h, self));
+            work.shorten(i, h.t);
+        }
+    }
+
+    /// Whether the packet lanes `reached` are traced through the instance as a packet.
+    #[inline]
+    fn as_packet(&self, reached: u32) -> bool {
+        self.child.structures.wide.is_none() && reached.count_ones() >= MIN_PACKET_LANES
+    }
+}
 
 /// `$body` with `$h` bound to the hooks rays of mask `$mask` (occlusion rays or not) meet inside
 /// instance `$it`: its scene's masks and filters, told the instance's id. Without any, the
@@ -526,31 +548,30 @@ impl Instances {
             if hidden(it.geom_id) {
                 return;
             }
-            let mut child = RayPacket16::default();
-            for i in bits(reached) {
-                let mut r = it.transform.ray_to_child(&rays.get(i));
-                // The lane's reach, kept as its closest hit (the same value `reach_of` gives).
-                r.tfar = work.reach[i];
-                child.set(i, &r);
-            }
-            let mut h = HitPacket16::default();
             in_child!(it, mask, false, hk => {
-                if reached.count_ones() >= MIN_PACKET_LANES {
+                if it.as_packet(reached) {
+                    let mut child = RayPacket16::default();
+                    for i in bits(reached) {
+                        let mut r = it.transform.ray_to_child(&rays.get(i));
+                        // The lane's reach, kept as its closest hit (the value `reach_of` gives).
+                        r.tfar = work.reach[i];
+                        child.set(i, &r);
+                    }
+                    let mut h = HitPacket16::default();
                     it.child
                         .intersect16_lanes(&child, reached, mailbox, hk.based(base), &mut h);
+                    for i in bits(reached) {
+                        it.offer(&h.get(i), i, best, work);
+                    }
                 } else {
                     for i in bits(reached) {
-                        h.set(i, &it.child.intersect1(&child.get(i), hk.based(base + i)));
+                        let mut r = it.transform.ray_to_child(&rays.get(i));
+                        r.tfar = work.reach[i];
+                        let h = it.child.intersect1(&r, hk.based(base + i));
+                        it.offer(&h, i, best, work);
                     }
                 }
             });
-            for i in bits(reached) {
-                let hit = h.get(i);
-                if hit.is_hit() && takes(&hit, it.geom_id, &best.get(i)) {
-                    best.set(i, &world_hit(&hit, it));
-                    work.reach[i] = hit.t;
-                }
-            }
         });
     }
 
@@ -570,17 +591,20 @@ impl Instances {
             if hidden(it.geom_id) {
                 return;
             }
-            let mut child = RayPacket16::default();
-            for i in bits(reached) {
-                child.set(i, &it.transform.ray_to_child(&rays.get(i)));
-            }
             let b = in_child!(it, mask, true, hk => {
-                if reached.count_ones() >= MIN_PACKET_LANES {
+                if it.as_packet(reached) {
+                    let mut child = RayPacket16::default();
+                    for i in bits(reached) {
+                        child.set(i, &it.transform.ray_to_child(&rays.get(i)));
+                    }
                     it.child
                         .occluded16_lanes(&child, reached, mailbox, hk.based(base))
                 } else {
                     bits(reached)
-                        .filter(|&i| it.child.occluded1(&child.get(i), hk.based(base + i)))
+                        .filter(|&i| {
+                            let r = it.transform.ray_to_child(&rays.get(i));
+                            it.child.occluded1(&r, hk.based(base + i))
+                        })
                         .map(|i| 1u32 << i)
                         .sum()
                 }
@@ -591,91 +615,194 @@ impl Instances {
         blocked
     }
 
-    /// The packet walk: at each node the lanes (of `work.active`) whose rays enter its box
-    /// within their reach; `visit` gets each item with the lanes that reached its leaf, and may
-    /// shorten their reach or retire lanes.
+    /// The packet walk: the lanes (of `work.active`) whose rays enter a node's box within their
+    /// reach go on below it; `visit` gets each item with the lanes that reached its leaf, and
+    /// may shorten their reach ([`Work::shorten`]) or retire lanes. Both children of a node are
+    /// tested when it is visited, the nearer (as the lowest lane entering either sees them)
+    /// visited first; the other is stacked with its lanes and tested again when taken from the
+    /// stack only if a reach was shortened meanwhile.
     fn walk16(&self, work: &mut Work, visit: &mut dyn FnMut(&Item, u32, &mut Work)) {
-        let mut stack = [(0u32, 0u32); 64];
+        let mut stack = [Stacked::default(); 64];
         let mut sp = 0;
-        let (mut node, mut lanes) = (0usize, work.active);
+        let mut node = 0usize;
+        let mut lanes = work.enter(&self.nodes[0].bounds, work.active).bits;
+        if lanes == 0 {
+            return;
+        }
         loop {
-            let reached = work.enter(&self.nodes[node].bounds, lanes & work.active);
-            if reached != 0 {
-                let n = self.nodes[node];
-                if n.count == 0 {
-                    // Nearer child first, as the first lane sees them: the closer hits found
-                    // first shorten the reach for the other.
-                    let (a, b) = (n.first as usize, n.first as usize + 1);
-                    let lane = reached.trailing_zeros() as usize;
-                    let at = |i: usize| work.entry(&self.nodes[i].bounds, lane);
-                    let (near, far) = if at(b) < at(a) { (b, a) } else { (a, b) };
-                    stack[sp] = (far as u32, reached);
-                    sp += 1;
-                    node = near;
-                    lanes = reached;
-                    continue;
+            let n = self.nodes[node];
+            if n.count == 0 {
+                let (a, b) = (n.first as usize, n.first as usize + 1);
+                let ea = work.enter(&self.nodes[a].bounds, lanes);
+                let eb = work.enter(&self.nodes[b].bounds, lanes);
+                let first = (ea.bits | eb.bits).trailing_zeros() as usize;
+                let ((near, nl), (far, fl)) = if first < 16 && eb.at(first) < ea.at(first) {
+                    ((b, eb.bits), (a, ea.bits))
+                } else {
+                    ((a, ea.bits), (b, eb.bits))
+                };
+                match (nl != 0, fl != 0) {
+                    (true, far_too) => {
+                        if far_too {
+                            stack[sp] = Stacked {
+                                node: far as u32,
+                                lanes: fl,
+                                shortened: work.shortened,
+                            };
+                            sp += 1;
+                        }
+                        (node, lanes) = (near, nl);
+                        continue;
+                    }
+                    (false, true) => {
+                        (node, lanes) = (far, fl);
+                        continue;
+                    }
+                    (false, false) => {}
                 }
+            } else {
                 for it in &self.items[n.first as usize..(n.first + n.count) as usize] {
-                    let l = reached & work.active;
+                    let l = lanes & work.active;
                     if l != 0 {
                         visit(it, l, work);
                     }
                 }
             }
-            if sp == 0 || work.active == 0 {
-                return;
+            loop {
+                if sp == 0 || work.active == 0 {
+                    return;
+                }
+                sp -= 1;
+                let s = stack[sp];
+                let mut l = s.lanes & work.active;
+                if l != 0 && s.shortened != work.shortened {
+                    l = work.enter(&self.nodes[s.node as usize].bounds, l).bits;
+                }
+                if l != 0 {
+                    (node, lanes) = (s.node as usize, l);
+                    break;
+                }
             }
-            sp -= 1;
-            (node, lanes) = (stack[sp].0 as usize, stack[sp].1);
         }
     }
 }
 
-/// A packet's lanes at the top level: origins, reciprocal directions, intervals.
+/// A node of the top level left for later, with the lanes that entered it then.
+#[derive(Clone, Copy, Default)]
+struct Stacked {
+    node: u32,
+    lanes: u32,
+    /// [`Work::shortened`] when it was stacked.
+    shortened: u32,
+}
+
+/// The lanes of a packet that enter a box, and where each enters it.
+struct Entered16 {
+    bits: u32,
+    lo: [f32; 16],
+}
+
+impl Entered16 {
+    /// Where lane `i` enters the box; infinity if it does not.
+    #[inline]
+    fn at(&self, i: usize) -> f32 {
+        if self.bits >> i & 1 != 0 {
+            self.lo[i]
+        } else {
+            f32::INFINITY
+        }
+    }
+}
+
+/// A packet's lanes at the top level: origins, reciprocal directions, intervals, each axis a
+/// row of 16 lanes, so that a box is tested against all of them in a loop the compiler turns
+/// into vector instructions.
 struct Work {
-    org: [Vec3; 16],
-    inv: [Vec3; 16],
+    org: [[f32; 16]; 3],
+    inv: [[f32; 16]; 3],
     tnear: [f32; 16],
     reach: [f32; 16],
     active: u32,
+    /// Counts the reaches shortened ([`Work::shorten`]).
+    shortened: u32,
+    /// Whether a lane's direction has a component of infinite reciprocal ([`Work::enter_in`]).
+    flat: bool,
 }
 
 impl Work {
     fn new(rays: &RayPacket16, active: u32, reach: impl Fn(usize) -> f32) -> Work {
         let mut w = Work {
-            org: [Vec3::ZERO; 16],
-            inv: [Vec3::ZERO; 16],
+            org: [[0.0; 16]; 3],
+            inv: [[0.0; 16]; 3],
             tnear: [0.0; 16],
             reach: [0.0; 16],
             active,
+            shortened: 0,
+            flat: false,
         };
         for i in bits(active) {
             let r = rays.get(i);
-            w.org[i] = Vec3::from(r.org);
-            w.inv[i] = Vec3::from(r.dir).recip();
+            for a in 0..3 {
+                w.org[a][i] = r.org[a];
+                w.inv[a][i] = 1.0 / r.dir[a];
+            }
             w.tnear[i] = r.tnear;
             w.reach[i] = reach(i);
         }
+        w.flat = w.inv.iter().flatten().any(|c| c.is_infinite());
         w
     }
 
-    /// Where lane `i`'s ray enters `b` within its interval (infinity: it does not).
-    fn entry(&self, b: &Aabb, i: usize) -> f32 {
-        b.clip(self.org[i], self.inv[i], self.tnear[i], self.reach[i])
-            .map_or(f32::INFINITY, |(t, _)| t)
+    /// Lane `i`'s reach shortened to `t` (a closer hit).
+    #[inline]
+    fn shorten(&mut self, i: usize, t: f32) {
+        self.reach[i] = t;
+        self.shortened = self.shortened.wrapping_add(1);
     }
 
-    /// The lanes of `lanes` whose rays enter `b` within `[tnear, reach]`.
-    fn enter(&self, b: &Aabb, lanes: u32) -> u32 {
-        let mut out = 0;
-        for i in bits(lanes) {
-            if b.clip(self.org[i], self.inv[i], self.tnear[i], self.reach[i])
-                .is_some()
-            {
-                out |= 1 << i;
+    /// The lanes of `lanes` whose rays enter `b` within `[tnear, reach]`: [`Aabb::clip`]'s
+    /// slab test (a slab whose distance is NaN bounds nothing), for all 16 lanes at once and
+    /// without branches (lanes not asked about are tested too, and ignored).
+    #[inline]
+    fn enter(&self, b: &Aabb, lanes: u32) -> Entered16 {
+        if self.flat {
+            self.enter_in::<true>(b, lanes)
+        } else {
+            self.enter_in::<false>(b, lanes)
+        }
+    }
+
+    /// [`Work::enter`]; `FLAT`: whether a lane's direction has a zero (or subnormal) component,
+    /// whose infinite reciprocal makes a distance NaN where the origin lies on a slab's plane.
+    #[inline(always)]
+    fn enter_in<const FLAT: bool>(&self, b: &Aabb, lanes: u32) -> Entered16 {
+        let mut lo = self.tnear;
+        let mut hi = self.reach;
+        for a in 0..3 {
+            let (org, inv) = (&self.org[a], &self.inv[a]);
+            for i in 0..16 {
+                let t0 = (b.min[a] - org[i]) * inv[i];
+                let t1 = (b.max[a] - org[i]) * inv[i];
+                // Selects on values, every lane stored: the loop stays one of vector selects.
+                let (near, far) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
+                let (l, h) = (lo[i], hi[i]);
+                let (near, far) = if !FLAT || (!t0.is_nan() && !t1.is_nan()) {
+                    (near, far)
+                } else {
+                    (l, h)
+                };
+                lo[i] = if near > l { near } else { l };
+                hi[i] = if far < h { far } else { h };
             }
         }
-        out
+        let mut inside = 0u32;
+        for i in 0..16 {
+            inside |= ((lo[i] <= hi[i]) as u32) << i;
+        }
+        Entered16 {
+            bits: inside & lanes,
+            lo,
+        }
     }
 }
 
@@ -696,4 +823,58 @@ fn bits(mut b: u32) -> impl Iterator<Item = usize> {
             i
         })
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The 16-lane slab test decides every lane as [`Aabb::clip`] does, rays in a face's plane
+    /// (a zero direction component, the origin on the plane: NaN distances) included.
+    #[test]
+    fn the_packet_box_test_is_the_scalar_clip() {
+        let b = Aabb {
+            min: Vec3::new(0.0, -1.0, 2.0),
+            max: Vec3::new(1.0, 0.5, 4.0),
+        };
+        let coords = [-1.0f32, 0.0, 0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0];
+        let dirs = [-1.0f32, -0.0, 0.0, 0.5, 1.0];
+        let mut seed = 9u32;
+        let mut pick = |n: usize| {
+            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
+            (seed >> 8) as usize % n
+        };
+        let (mut flat, mut entered) = (0, 0);
+        for _ in 0..400 {
+            let mut rays = RayPacket16::default();
+            for i in 0..16 {
+                let org = [0; 3].map(|_| coords[pick(coords.len())]);
+                let mut dir = [0; 3].map(|_| dirs[pick(dirs.len())]);
+                if dir.iter().all(|&c| c == 0.0) {
+                    dir[pick(3)] = 1.0;
+                }
+                rays.set(i, &Ray::new(org, dir));
+                rays.tfar[i] = [f32::INFINITY, 1.5, 0.0][pick(3)];
+            }
+            let lanes = pick(1 << 16) as u32;
+            let w = Work::new(&rays, lanes, |i| rays.tfar[i]);
+            flat += w.flat as usize;
+            let e = w.enter(&b, lanes);
+            for i in bits(lanes) {
+                let r = rays.get(i);
+                let want = b.clip(
+                    Vec3::from(r.org),
+                    Vec3::from(r.dir).recip(),
+                    r.tnear,
+                    r.tfar,
+                );
+                assert_eq!(e.bits >> i & 1 != 0, want.is_some(), "{r:?}");
+                if let Some((t, _)) = want {
+                    assert_eq!(e.at(i), t, "{r:?}");
+                    entered += 1;
+                }
+            }
+        }
+        assert!(flat > 300 && entered > 200, "{flat} {entered}");
+    }
 }

@@ -132,6 +132,29 @@ fn full_key(h: &Hit) -> ((u32, u32, u32, u32, u32), u32) {
 fn rays() -> Vec<Ray> {
     let mut rays = camera_rays([-5.0, -4.0, -5.0], [5.0, 5.0, 5.0], 28);
     rays.extend(random_rays([-4.0, -3.5, -4.0], [4.0, 4.0, 4.0], 400, 3));
+    // Along the axes and the planes between them (zero direction components: the slab tests'
+    // infinite reciprocals), from origins on a lattice that the instances' boxes share planes
+    // with.
+    let dirs = [
+        [1.0, 0.0, 0.0],
+        [0.0, -1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.6, 0.0, -0.8],
+    ];
+    for k in 0..96 {
+        let c = |m: i32| ((k * m % 17) as f32 - 8.0) * 0.5;
+        let org = [c(3), c(5), c(7)];
+        let dir = dirs[k as usize % 4];
+        rays.push(Ray::new(org, dir));
+        rays.push(Ray::new(
+            [
+                org[0] - 6.0 * dir[0],
+                org[1] - 6.0 * dir[1],
+                org[2] - 6.0 * dir[2],
+            ],
+            dir,
+        ));
+    }
     rays
 }
 

@@ -1632,6 +1632,7 @@ void run_incoherent(const Options &o, const Mesh &m, const std::string &name, co
 struct InstanceGrid {
   std::vector<std::array<float, 12>> xfm;  // row-major 3x4, model space to world
   V3 lo, hi;  // the world box
+  V3 near_lo, near_hi;  // the box of the last instance, the grid's corner nearest the camera
 };
 
 InstanceGrid instance_grid(const Mesh &m, int n) {
@@ -1649,6 +1650,7 @@ InstanceGrid instance_grid(const Mesh &m, int n) {
                      at.z - (-si * c.x + co * c.z)});
     g.lo = {std::min(g.lo.x, at.x - r), std::min(g.lo.y, at.y - r), std::min(g.lo.z, at.z - r)};
     g.hi = {std::max(g.hi.x, at.x + r), std::max(g.hi.y, at.y + r), std::max(g.hi.z, at.z + r)};
+    g.near_lo = at - V3{r, r, r}, g.near_hi = at + V3{r, r, r};
   }
   return g;
 }
@@ -1796,13 +1798,19 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
       }
     };
   };
-  Mesh world;
+  // The grid at a glance; close up, the corner instance nearest the camera framed as the model
+  // alone is (the same screen coverage; the rays that miss it go on into the grid behind it);
+  // the model alone.
+  Mesh world, corner;
   world.lo = g.lo, world.hi = g.hi;
-  View wv = make_view(world, o.size), mv = make_view(m, o.size);
-  PacketRun kw, ew, km, em;
+  corner.lo = g.near_lo, corner.hi = g.near_hi;
+  View wv = make_view(world, o.size), cv = make_view(corner, o.size), mv = make_view(m, o.size);
+  PacketRun kw, ew, kc, ec, km, em;
   for (int rep = 0; rep < 2; ++rep) {  // alternating, each library's rounds in one go
     kw = packet_frames(o, wv, kdray_trace(ks));
     ew = packet_frames(o, wv, embree_trace(es));
+    kc = packet_frames(o, cv, kdray_trace(ks));
+    ec = packet_frames(o, cv, embree_trace(es));
     km = packet_frames(o, mv, kdray_trace(model));
     em = packet_frames(o, mv, embree_trace(emodel));
   }
@@ -1814,18 +1822,24 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
                 what, k.mrays, e.mrays, k.mrays / e.mrays, 100.0 * k.hits / pixels, k.shadow,
                 k.blocked, e.blocked);
   };
+  size_t close_same = 0;
+  for (size_t i = 0; i < px; ++i) close_same += kc.ids[i] == ec.ids[i];
   line("instances", kw, ew, px);
+  line("close-up", kc, ec, px);
   line("model", km, em, px);
-  std::printf("  kdray instanced / alone %.3f, Embree %.3f; pixels with the same instance and "
-              "triangle as Embree %s\n",
-              kw.mrays / km.mrays, ew.mrays / em.mrays, pct(same, px).c_str());
+  std::printf("  kdray instanced / alone %.3f (close-up %.3f), Embree %.3f (%.3f); pixels with the "
+              "same instance and triangle as Embree %s (close-up %s)\n",
+              kw.mrays / km.mrays, kc.mrays / km.mrays, ew.mrays / em.mrays, ec.mrays / em.mrays,
+              pct(same, px).c_str(), pct(close_same, px).c_str());
   std::printf("RESULT instances scene=%s n=%d threads=%d kdray_mrays=%.3f embree_mrays=%.3f "
               "ratio=%.4f kdray_model_mrays=%.3f embree_model_mrays=%.3f kdray_over_model=%.4f "
               "embree_over_model=%.4f hit_fraction=%.4f model_hit_fraction=%.4f kdray_build_ms=%.3f "
-              "embree_build_ms=%.3f kdray_bytes=%llu same_pixels=%zu pixels=%zu\n",
+              "embree_build_ms=%.3f kdray_bytes=%llu same_pixels=%zu pixels=%zu kdray_close_mrays=%.3f "
+              "embree_close_mrays=%.3f close_ratio=%.4f close_hit_fraction=%.4f\n",
               name.c_str(), o.instances, o.threads, kw.mrays, ew.mrays, kw.mrays / ew.mrays,
               km.mrays, em.mrays, kw.mrays / km.mrays, ew.mrays / em.mrays, (double)kw.hits / px,
-              (double)km.hits / px, k_ms, e_ms, (unsigned long long)ki.bytes_total, same, px);
+              (double)km.hits / px, k_ms, e_ms, (unsigned long long)ki.bytes_total, same, px,
+              kc.mrays, ec.mrays, kc.mrays / ec.mrays, (double)kc.hits / px);
   kdr_scene_destroy(ks);
   rtcReleaseScene(es);
 }
