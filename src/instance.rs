@@ -143,6 +143,29 @@ impl Transform {
         }
     }
 
+    /// [`Transform::ray_to_child`] for the origins and directions of all 16 lanes of a packet
+    /// (the same arithmetic, in rows the compiler makes vector instructions of).
+    #[inline]
+    fn rows_to_child(&self, rays: &RayPacket16) -> ChildRows {
+        let m = &self.to_child;
+        let (o, d) = (
+            [&rays.org_x, &rays.org_y, &rays.org_z],
+            [&rays.dir_x, &rays.dir_y, &rays.dir_z],
+        );
+        let mut c = ChildRows {
+            org: [[0.0; 16]; 3],
+            dir: [[0.0; 16]; 3],
+        };
+        for k in 0..3 {
+            let (a, b, e, t) = (m[4 * k], m[4 * k + 1], m[4 * k + 2], m[4 * k + 3]);
+            for i in 0..16 {
+                c.org[k][i] = a * o[0][i] + b * o[1][i] + e * o[2][i] + t;
+                c.dir[k][i] = a * d[0][i] + b * d[1][i] + e * d[2][i];
+            }
+        }
+        c
+    }
+
     /// A geometric normal of the instanced scene in world space, along the cross product of the
     /// transformed triangle's edges as every `ng` is: by the inverse transpose, turned over by a
     /// mirroring transform (its length unspecified, as every `ng`'s).
@@ -543,19 +566,26 @@ impl Instances {
     ) {
         let LaneRays { mask, base, hidden } = lane_rays;
         let valid = valid_lanes(rays, lanes);
-        let mut work = Work::new(rays, valid, |i| reach_of(&rays.get(i), &best.get(i)));
+        let mut reach = rays.tfar;
+        for (i, r) in reach.iter_mut().enumerate() {
+            if best.geom_id[i] != INVALID_ID && best.t[i] < *r {
+                // The lane's closest hit so far, as `reach_of` makes of it.
+                *r = best.t[i];
+            }
+        }
+        let mut work = Work::new(rays, valid, reach);
         self.walk16(&mut work, &mut |it, reached, work| {
             if hidden(it.geom_id) {
                 return;
             }
             in_child!(it, mask, false, hk => {
+                let rows = it.transform.rows_to_child(rays);
+                // Each lane's interval ends at its reach, kept as its closest hit (the value
+                // `reach_of` gives).
                 if it.as_packet(reached) {
                     let mut child = RayPacket16::default();
                     for i in bits(reached) {
-                        let mut r = it.transform.ray_to_child(&rays.get(i));
-                        // The lane's reach, kept as its closest hit (the value `reach_of` gives).
-                        r.tfar = work.reach[i];
-                        child.set(i, &r);
+                        child.set(i, &rows.ray(i, rays.tnear[i], work.reach[i]));
                     }
                     let mut h = HitPacket16::default();
                     it.child
@@ -565,8 +595,7 @@ impl Instances {
                     }
                 } else {
                     for i in bits(reached) {
-                        let mut r = it.transform.ray_to_child(&rays.get(i));
-                        r.tfar = work.reach[i];
+                        let r = rows.ray(i, rays.tnear[i], work.reach[i]);
                         let h = it.child.intersect1(&r, hk.based(base + i));
                         it.offer(&h, i, best, work);
                     }
@@ -585,24 +614,25 @@ impl Instances {
     ) -> u32 {
         let LaneRays { mask, base, hidden } = lane_rays;
         let valid = valid_lanes(rays, lanes);
-        let mut work = Work::new(rays, valid, |i| rays.tfar[i]);
+        let mut work = Work::new(rays, valid, rays.tfar);
         let mut blocked = 0u32;
         self.walk16(&mut work, &mut |it, reached, work| {
             if hidden(it.geom_id) {
                 return;
             }
+            let rows = it.transform.rows_to_child(rays);
             let b = in_child!(it, mask, true, hk => {
                 if it.as_packet(reached) {
                     let mut child = RayPacket16::default();
                     for i in bits(reached) {
-                        child.set(i, &it.transform.ray_to_child(&rays.get(i)));
+                        child.set(i, &rows.ray(i, rays.tnear[i], rays.tfar[i]));
                     }
                     it.child
                         .occluded16_lanes(&child, reached, mailbox, hk.based(base))
                 } else {
                     bits(reached)
                         .filter(|&i| {
-                            let r = it.transform.ray_to_child(&rays.get(i));
+                            let r = rows.ray(i, rays.tnear[i], rays.tfar[i]);
                             it.child.occluded1(&r, hk.based(base + i))
                         })
                         .map(|i| 1u32 << i)
@@ -714,6 +744,25 @@ impl Entered16 {
     }
 }
 
+/// A packet's origins and directions moved into an instance's space, row by row.
+struct ChildRows {
+    org: [[f32; 16]; 3],
+    dir: [[f32; 16]; 3],
+}
+
+impl ChildRows {
+    /// Lane `i`'s ray in the instance's space, its interval `[tnear, tfar]`.
+    #[inline]
+    fn ray(&self, i: usize, tnear: f32, tfar: f32) -> Ray {
+        Ray {
+            org: [self.org[0][i], self.org[1][i], self.org[2][i]],
+            tnear,
+            dir: [self.dir[0][i], self.dir[1][i], self.dir[2][i]],
+            tfar,
+        }
+    }
+}
+
 /// A packet's lanes at the top level: origins, reciprocal directions, intervals, each axis a
 /// row of 16 lanes, so that a box is tested against all of them in a loop the compiler turns
 /// into vector instructions.
@@ -730,27 +779,29 @@ struct Work {
 }
 
 impl Work {
-    fn new(rays: &RayPacket16, active: u32, reach: impl Fn(usize) -> f32) -> Work {
-        let mut w = Work {
-            org: [[0.0; 16]; 3],
-            inv: [[0.0; 16]; 3],
-            tnear: [0.0; 16],
-            reach: [0.0; 16],
+    /// The lanes `active` of `rays`, each reaching as far as `reach` says (a row): every
+    /// lane's values computed, row by row, the others' ignored.
+    fn new(rays: &RayPacket16, active: u32, reach: [f32; 16]) -> Work {
+        let dir = [&rays.dir_x, &rays.dir_y, &rays.dir_z];
+        let mut inv = [[0.0; 16]; 3];
+        let mut infinite = 0u32;
+        for (inv, dir) in inv.iter_mut().zip(dir) {
+            for (r, d) in inv.iter_mut().zip(dir) {
+                *r = 1.0 / d;
+            }
+            for (i, r) in inv.iter().enumerate() {
+                infinite |= (r.is_infinite() as u32) << i;
+            }
+        }
+        Work {
+            org: [rays.org_x, rays.org_y, rays.org_z],
+            inv,
+            tnear: rays.tnear,
+            reach,
             active,
             shortened: 0,
-            flat: false,
-        };
-        for i in bits(active) {
-            let r = rays.get(i);
-            for a in 0..3 {
-                w.org[a][i] = r.org[a];
-                w.inv[a][i] = 1.0 / r.dir[a];
-            }
-            w.tnear[i] = r.tnear;
-            w.reach[i] = reach(i);
+            flat: infinite & active != 0,
         }
-        w.flat = w.inv.iter().flatten().any(|c| c.is_infinite());
-        w
     }
 
     /// Lane `i`'s reach shortened to `t` (a closer hit).
@@ -857,7 +908,7 @@ mod tests {
                 rays.tfar[i] = [f32::INFINITY, 1.5, 0.0][pick(3)];
             }
             let lanes = pick(1 << 16) as u32;
-            let w = Work::new(&rays, lanes, |i| rays.tfar[i]);
+            let w = Work::new(&rays, lanes, rays.tfar);
             flat += w.flat as usize;
             let e = w.enter(&b, lanes);
             for i in bits(lanes) {
@@ -876,5 +927,31 @@ mod tests {
             }
         }
         assert!(flat > 300 && entered > 200, "{flat} {entered}");
+    }
+
+    /// A packet's rows moved into an instance's space are each lane's ray moved alone, bit for
+    /// bit.
+    #[test]
+    fn rows_move_as_their_rays_do() {
+        let t = Transform::new(&[
+            0.3, -1.7, 0.2, 5.0, 1.1, 0.4, -0.9, -2.5, 0.05, 0.6, 2.2, 1e3,
+        ])
+        .unwrap();
+        let mut rays = RayPacket16::default();
+        for i in 0..16 {
+            let f = i as f32;
+            rays.set(
+                i,
+                &Ray::new(
+                    [f * 0.37 - 3.0, 1e4 / (f + 1.0), -f * f],
+                    [f.sin(), f.cos(), 0.3],
+                ),
+            );
+        }
+        let rows = t.rows_to_child(&rays);
+        for i in 0..16 {
+            let r = rays.get(i);
+            assert_eq!(rows.ray(i, r.tnear, r.tfar), t.ray_to_child(&r));
+        }
     }
 }
