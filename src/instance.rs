@@ -430,41 +430,78 @@ impl Instances {
 
     /// The items whose boxes `ray` enters within `[tnear, reach]`, nearer subtrees first, to
     /// `visit` until it returns true (then true); `reach` is read at every box (the closest hit
-    /// so far). Only the box test prunes: every item reached is visited.
+    /// so far). Only the box test prunes: every item reached is visited. Both children of a node
+    /// are tested when it is visited; the farther is stacked with its entry distance, and
+    /// skipped when taken from the stack if the reach has come closer than that since.
     fn walk(&self, ray: &Ray, reach: &Cell<f32>, visit: &mut dyn FnMut(&Item) -> bool) -> bool {
-        let org = Vec3::from(ray.org);
         let inv = Vec3::from(ray.dir).recip();
-        let enter = |n: &Node| {
-            n.bounds
-                .clip(org, inv, ray.tnear, reach.get())
-                .map(|(t, _)| t)
-        };
-        let mut stack = [0u32; 64];
+        if inv.is_finite() {
+            self.walk_in::<false>(ray, inv, reach, visit)
+        } else {
+            self.walk_in::<true>(ray, inv, reach, visit)
+        }
+    }
+
+    /// [`Instances::walk`]; `FLAT`: whether a component of `inv` is infinite ([`slab`]).
+    #[inline(always)]
+    fn walk_in<const FLAT: bool>(
+        &self,
+        ray: &Ray,
+        inv: Vec3,
+        reach: &Cell<f32>,
+        visit: &mut dyn FnMut(&Item) -> bool,
+    ) -> bool {
+        let org = Vec3::from(ray.org);
+        let enter =
+            |i: usize| enter1::<FLAT>(&self.nodes[i].bounds, org, inv, ray.tnear, reach.get());
+        let mut stack = [(0u32, 0f32); 64];
         let mut sp = 0;
         let mut node = 0usize;
+        if enter(node).is_none() {
+            return false;
+        }
         loop {
             let n = &self.nodes[node];
-            if enter(n).is_some() {
-                if n.count == 0 {
-                    let (a, b) = (n.first as usize, n.first as usize + 1);
-                    let at = |i: usize| enter(&self.nodes[i]).unwrap_or(f32::INFINITY);
-                    let (near, far) = if at(b) < at(a) { (b, a) } else { (a, b) };
-                    stack[sp] = far as u32;
-                    sp += 1;
-                    node = near;
-                    continue;
+            if n.count == 0 {
+                let (a, b) = (n.first as usize, n.first as usize + 1);
+                match (enter(a), enter(b)) {
+                    (Some(ta), Some(tb)) => {
+                        let (near, far, t) = if tb < ta { (b, a, ta) } else { (a, b, tb) };
+                        stack[sp] = (far as u32, t);
+                        sp += 1;
+                        node = near;
+                        continue;
+                    }
+                    (Some(_), None) => {
+                        node = a;
+                        continue;
+                    }
+                    (None, Some(_)) => {
+                        node = b;
+                        continue;
+                    }
+                    (None, None) => {}
                 }
+            } else {
                 for it in &self.items[n.first as usize..(n.first + n.count) as usize] {
                     if visit(it) {
                         return true;
                     }
                 }
             }
-            if sp == 0 {
-                return false;
+            loop {
+                if sp == 0 {
+                    return false;
+                }
+                sp -= 1;
+                let (k, t) = stack[sp];
+                // Entered at `t` within the reach it had then: still entered within the
+                // current one exactly when `t` is within it.
+                if t <= reach.get() {
+                    node = k as usize;
+                    break;
+                }
             }
-            sp -= 1;
-            node = stack[sp] as usize;
         }
     }
 }
@@ -726,6 +763,42 @@ struct Stacked {
     shortened: u32,
 }
 
+/// The interval `(lo, hi)` of a ray (origin `org` and reciprocal direction `inv` on one axis)
+/// clipped to the slab `(min, max)` of a box, as [`Aabb::clip`] clips it: a slab whose distance
+/// is NaN bounds nothing. `FLAT`: whether that can happen (an infinite `inv`). Selects on
+/// values, no branches.
+#[inline(always)]
+fn slab<const FLAT: bool>(
+    (lo, hi): (f32, f32),
+    (min, max): (f32, f32),
+    org: f32,
+    inv: f32,
+) -> (f32, f32) {
+    let t0 = (min - org) * inv;
+    let t1 = (max - org) * inv;
+    let (near, far) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
+    let (near, far) = if !FLAT || (!t0.is_nan() && !t1.is_nan()) {
+        (near, far)
+    } else {
+        (lo, hi)
+    };
+    (
+        if near > lo { near } else { lo },
+        if far < hi { far } else { hi },
+    )
+}
+
+/// Where a single ray enters `b` within `[tnear, reach]`, as [`Aabb::clip`] decides it
+/// ([`slab`] per axis).
+#[inline(always)]
+fn enter1<const FLAT: bool>(b: &Aabb, org: Vec3, inv: Vec3, tnear: f32, reach: f32) -> Option<f32> {
+    let mut i = (tnear, reach);
+    for a in 0..3 {
+        i = slab::<FLAT>(i, (b.min[a], b.max[a]), org[a], inv[a]);
+    }
+    (i.0 <= i.1).then_some(i.0)
+}
+
 /// The lanes of a packet that enter a box, and where each enters it.
 struct Entered16 {
     bits: u32,
@@ -832,18 +905,8 @@ impl Work {
         for a in 0..3 {
             let (org, inv) = (&self.org[a], &self.inv[a]);
             for i in 0..16 {
-                let t0 = (b.min[a] - org[i]) * inv[i];
-                let t1 = (b.max[a] - org[i]) * inv[i];
-                // Selects on values, every lane stored: the loop stays one of vector selects.
-                let (near, far) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
-                let (l, h) = (lo[i], hi[i]);
-                let (near, far) = if !FLAT || (!t0.is_nan() && !t1.is_nan()) {
-                    (near, far)
-                } else {
-                    (l, h)
-                };
-                lo[i] = if near > l { near } else { l };
-                hi[i] = if far < h { far } else { h };
+                // Every lane stored: the loop stays one of vector selects.
+                (lo[i], hi[i]) = slab::<FLAT>((lo[i], hi[i]), (b.min[a], b.max[a]), org[i], inv[i]);
             }
         }
         let mut inside = 0u32;
@@ -880,8 +943,9 @@ fn bits(mut b: u32) -> impl Iterator<Item = usize> {
 mod tests {
     use super::*;
 
-    /// The 16-lane slab test decides every lane as [`Aabb::clip`] does, rays in a face's plane
-    /// (a zero direction component, the origin on the plane: NaN distances) included.
+    /// The 16-lane slab test and the single-ray one decide every ray as [`Aabb::clip`] does,
+    /// rays in a face's plane (a zero direction component, the origin on the plane: NaN
+    /// distances) included.
     #[test]
     fn the_packet_box_test_is_the_scalar_clip() {
         let b = Aabb {
@@ -913,13 +977,15 @@ mod tests {
             let e = w.enter(&b, lanes);
             for i in bits(lanes) {
                 let r = rays.get(i);
-                let want = b.clip(
-                    Vec3::from(r.org),
-                    Vec3::from(r.dir).recip(),
-                    r.tnear,
-                    r.tfar,
-                );
+                let (org, inv) = (Vec3::from(r.org), Vec3::from(r.dir).recip());
+                let want = b.clip(org, inv, r.tnear, r.tfar);
                 assert_eq!(e.bits >> i & 1 != 0, want.is_some(), "{r:?}");
+                // The single-ray form, in both of its forms where the ray allows.
+                let t = want.map(|(t, _)| t);
+                assert_eq!(enter1::<true>(&b, org, inv, r.tnear, r.tfar), t, "{r:?}");
+                if inv.is_finite() {
+                    assert_eq!(enter1::<false>(&b, org, inv, r.tnear, r.tfar), t, "{r:?}");
+                }
                 if let Some((t, _)) = want {
                     assert_eq!(e.at(i), t, "{r:?}");
                     entered += 1;

@@ -1801,11 +1801,60 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
   // The grid at a glance; close up, the corner instance nearest the camera framed as the model
   // alone is (the same screen coverage; the rays that miss it go on into the grid behind it);
   // the model alone.
+  // The same frames with a call per ray (kdr_intersect1 / kdr_occluded1 against rtcIntersect1 /
+  // rtcOccluded1): the single-ray path through the instances.
+  auto kdray_single = [](const KdrScene *s) {
+    return [s](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+      for (int i = 0; i < 16; ++i) {
+        if (!valid[i]) continue;
+        KdrRay ray = {{r->org_x[i], r->org_y[i], r->org_z[i]}, r->tnear[i],
+                      {r->dir_x[i], r->dir_y[i], r->dir_z[i]}, r->tfar[i]};
+        KdrHit hit;
+        KdrStatus st = h ? kdr_intersect1(s, &ray, &hit, 0) : kdr_occluded1(s, &ray, &occ[i], 0);
+        if (st != KDR_OK) die(std::string("kdray single-ray call: ") + kdr_last_error_message());
+        if (!h) continue;
+        h->t[i] = hit.t, h->u[i] = hit.u, h->v[i] = hit.v;
+        h->ng_x[i] = hit.ng[0], h->ng_y[i] = hit.ng[1], h->ng_z[i] = hit.ng[2];
+        h->geom_id[i] = hit.geom_id, h->prim_id[i] = hit.prim_id, h->inst_id[i] = hit.inst_id;
+      }
+    };
+  };
+  auto embree_single = [xfms](RTCScene s) {
+    return [s, xfms](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+      RTCIntersectContext ctx;
+      rtcInitIntersectContext(&ctx);
+      for (int i = 0; i < 16; ++i) {
+        if (!valid[i]) continue;
+        RTCRayHit rh;
+        rh.ray.org_x = r->org_x[i], rh.ray.org_y = r->org_y[i], rh.ray.org_z = r->org_z[i];
+        rh.ray.dir_x = r->dir_x[i], rh.ray.dir_y = r->dir_y[i], rh.ray.dir_z = r->dir_z[i];
+        rh.ray.tnear = r->tnear[i], rh.ray.tfar = r->tfar[i];
+        rh.ray.time = 0, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
+        if (!h) {
+          rtcOccluded1(s, &ctx, &rh.ray);
+          occ[i] = rh.ray.tfar == -INFINITY;
+          continue;
+        }
+        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        rtcIntersect1(s, &ctx, &rh);
+        h->geom_id[i] = rh.hit.geomID, h->prim_id[i] = rh.hit.primID;
+        h->inst_id[i] = rh.hit.instID[0], h->t[i] = rh.ray.tfar;
+        float n[3] = {rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z};
+        uint32_t inst = rh.hit.instID[0];
+        if (rh.hit.geomID != RTC_INVALID_GEOMETRY_ID && inst != RTC_INVALID_GEOMETRY_ID) {
+          const float *m = (*xfms)[inst].data();
+          for (int k = 0; k < 3; ++k) n[k] = m[4 * k] * rh.hit.Ng_x + m[4 * k + 1] * rh.hit.Ng_y +
+                                             m[4 * k + 2] * rh.hit.Ng_z;
+        }
+        h->ng_x[i] = n[0], h->ng_y[i] = n[1], h->ng_z[i] = n[2];
+      }
+    };
+  };
   Mesh world, corner;
   world.lo = g.lo, world.hi = g.hi;
   corner.lo = g.near_lo, corner.hi = g.near_hi;
   View wv = make_view(world, o.size), cv = make_view(corner, o.size), mv = make_view(m, o.size);
-  PacketRun kw, ew, kc, ec, km, em;
+  PacketRun kw, ew, kc, ec, km, em, ksw, esw, ksc, esc;
   for (int rep = 0; rep < 2; ++rep) {  // alternating, each library's rounds in one go
     kw = packet_frames(o, wv, kdray_trace(ks));
     ew = packet_frames(o, wv, embree_trace(es));
@@ -1813,6 +1862,12 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
     ec = packet_frames(o, cv, embree_trace(es));
     km = packet_frames(o, mv, kdray_trace(model));
     em = packet_frames(o, mv, embree_trace(emodel));
+    if (o.single) {
+      ksw = packet_frames(o, wv, kdray_single(ks));
+      esw = packet_frames(o, wv, embree_single(es));
+      ksc = packet_frames(o, cv, kdray_single(ks));
+      esc = packet_frames(o, cv, embree_single(es));
+    }
   }
   size_t same = 0, px = kw.ids.size();
   for (size_t i = 0; i < px; ++i) same += kw.ids[i] == ew.ids[i];
@@ -1827,6 +1882,10 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
   line("instances", kw, ew, px);
   line("close-up", kc, ec, px);
   line("model", km, em, px);
+  if (o.single) {
+    line("single", ksw, esw, px);
+    line("single cu", ksc, esc, px);
+  }
   std::printf("  kdray instanced / alone %.3f (close-up %.3f), Embree %.3f (%.3f); pixels with the "
               "same instance and triangle as Embree %s (close-up %s)\n",
               kw.mrays / km.mrays, kc.mrays / km.mrays, ew.mrays / em.mrays, ec.mrays / em.mrays,
@@ -1835,11 +1894,13 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
               "ratio=%.4f kdray_model_mrays=%.3f embree_model_mrays=%.3f kdray_over_model=%.4f "
               "embree_over_model=%.4f hit_fraction=%.4f model_hit_fraction=%.4f kdray_build_ms=%.3f "
               "embree_build_ms=%.3f kdray_bytes=%llu same_pixels=%zu pixels=%zu kdray_close_mrays=%.3f "
-              "embree_close_mrays=%.3f close_ratio=%.4f close_hit_fraction=%.4f\n",
+              "embree_close_mrays=%.3f close_ratio=%.4f close_hit_fraction=%.4f "
+              "single_ratio=%.4f single_close_ratio=%.4f\n",
               name.c_str(), o.instances, o.threads, kw.mrays, ew.mrays, kw.mrays / ew.mrays,
               km.mrays, em.mrays, kw.mrays / km.mrays, ew.mrays / em.mrays, (double)kw.hits / px,
               (double)km.hits / px, k_ms, e_ms, (unsigned long long)ki.bytes_total, same, px,
-              kc.mrays, ec.mrays, kc.mrays / ec.mrays, (double)kc.hits / px);
+              kc.mrays, ec.mrays, kc.mrays / ec.mrays, (double)kc.hits / px,
+              o.single ? ksw.mrays / esw.mrays : 0.0, o.single ? ksc.mrays / esc.mrays : 0.0);
   kdr_scene_destroy(ks);
   rtcReleaseScene(es);
 }
