@@ -158,49 +158,82 @@ fn rays() -> Vec<Ray> {
     rays
 }
 
-/// Every path against the reference, with ray mask `mask` (bit 0 of `hidden`: the own mesh is
-/// hidden, bit k + 1: instance k).
-fn check_paths(parent: &Scene, children: &[Scene], ids: &[u32], mask: u32, hidden: u32) {
-    let rays = rays();
-    let args = TraceArgs::default().with_mask(mask);
-    let want: Vec<Hit> = rays
-        .iter()
-        .map(|r| reference(parent, children, ids, r, hidden))
-        .collect();
-    let mut hits = vec![Hit::MISS; rays.len()];
-    parent.intersect_stream(&rays, &mut hits, args).unwrap();
-    let mut occ = vec![false; rays.len()];
-    parent.occluded_stream(&rays, &mut occ, args).unwrap();
-    let mut instanced = 0;
-    for (c, chunk) in rays.chunks(16).enumerate() {
+/// Every path's answers for `rays`: closest hits and occlusion, one ray at a time, in packets of
+/// 16 and as a stream.
+struct Traced {
+    single: Vec<Hit>,
+    packet: Vec<Hit>,
+    stream: Vec<Hit>,
+    occluded1: Vec<bool>,
+    occluded16: Vec<bool>,
+    occluded_stream: Vec<bool>,
+}
+
+fn trace_paths(parent: &Scene, rays: &[Ray], args: TraceArgs) -> Traced {
+    let n = rays.len();
+    let mut t = Traced {
+        single: rays
+            .iter()
+            .map(|r| parent.intersect1(r, args).unwrap())
+            .collect(),
+        packet: Vec::with_capacity(n),
+        stream: vec![Hit::MISS; n],
+        occluded1: rays
+            .iter()
+            .map(|r| parent.occluded1(r, args).unwrap())
+            .collect(),
+        occluded16: Vec::with_capacity(n),
+        occluded_stream: vec![false; n],
+    };
+    parent.intersect_stream(rays, &mut t.stream, args).unwrap();
+    parent
+        .occluded_stream(rays, &mut t.occluded_stream, args)
+        .unwrap();
+    for chunk in rays.chunks(16) {
         let (p, valid) = RayPacket16::from_rays(chunk);
         let mut ph = HitPacket16::default();
         parent.intersect16(&valid, &p, &mut ph, args).unwrap();
         let mut po = [false; 16];
         parent.occluded16(&valid, &p, &mut po, args).unwrap();
-        for (i, r) in chunk.iter().enumerate() {
-            let k = 16 * c + i;
-            let w = full_key(&want[k]);
-            let single = parent.intersect1(r, args).unwrap();
-            assert_eq!(
-                full_key(&single),
-                w,
-                "intersect1 {r:?}: {single:?} vs {:?}",
-                want[k]
-            );
-            assert_eq!(full_key(&ph.get(i)), w, "intersect16 lane {i} {r:?}");
-            assert_eq!(full_key(&hits[k]), w, "stream {r:?}");
-            assert_eq!(single.ng, want[k].ng, "normal {r:?}");
-            let blocked = want[k].is_hit();
-            assert_eq!(
-                parent.occluded1(r, args).unwrap(),
-                blocked,
-                "occluded1 {r:?}"
-            );
-            assert_eq!(po[i], blocked, "occluded16 {r:?}");
-            assert_eq!(occ[k], blocked, "occluded stream {r:?}");
-            instanced += (want[k].is_hit() && want[k].inst_id != INVALID_ID) as usize;
-        }
+        t.packet.extend((0..chunk.len()).map(|i| ph.get(i)));
+        t.occluded16.extend(&po[..chunk.len()]);
+    }
+    t
+}
+
+impl Traced {
+    /// Every path gave ray `k` the hit `want` and the occlusion `blocked`.
+    fn check(&self, k: usize, r: &Ray, want: FullKey, blocked: bool) {
+        assert_eq!(
+            full_key(&self.single[k]),
+            want,
+            "intersect1 {r:?}: {:?}",
+            self.single[k]
+        );
+        assert_eq!(
+            full_key(&self.packet[k]),
+            want,
+            "intersect16 lane {} {r:?}",
+            k % 16
+        );
+        assert_eq!(full_key(&self.stream[k]), want, "stream {r:?}");
+        assert_eq!(self.occluded1[k], blocked, "occluded1 {r:?}");
+        assert_eq!(self.occluded16[k], blocked, "occluded16 {r:?}");
+        assert_eq!(self.occluded_stream[k], blocked, "occluded stream {r:?}");
+    }
+}
+
+/// Every path against the reference, with ray mask `mask` (bit 0 of `hidden`: the own mesh is
+/// hidden, bit k + 1: instance k).
+fn check_paths(parent: &Scene, children: &[Scene], ids: &[u32], mask: u32, hidden: u32) {
+    let rays = rays();
+    let traced = trace_paths(parent, &rays, TraceArgs::default().with_mask(mask));
+    let mut instanced = 0;
+    for (k, r) in rays.iter().enumerate() {
+        let want = reference(parent, children, ids, r, hidden);
+        traced.check(k, r, full_key(&want), want.is_hit());
+        assert_eq!(traced.single[k].ng, want.ng, "normal {r:?}");
+        instanced += (want.is_hit() && want.inst_id != INVALID_ID) as usize;
     }
     assert!(
         instanced > rays.len() / 8,
@@ -520,38 +553,12 @@ fn check_hooked_paths(
     mask: u32,
 ) -> usize {
     let rays = rays();
-    let args = TraceArgs::default().with_mask(mask);
-    let want: Vec<_> = rays
-        .iter()
-        .map(|r| hooked_reference(parent, children, ids, r, mask))
-        .collect();
-    let mut hits = vec![Hit::MISS; rays.len()];
-    parent.intersect_stream(&rays, &mut hits, args).unwrap();
-    let mut occ = vec![false; rays.len()];
-    parent.occluded_stream(&rays, &mut occ, args).unwrap();
+    let traced = trace_paths(parent, &rays, TraceArgs::default().with_mask(mask));
     let mut changed = 0;
-    for (c, chunk) in rays.chunks(16).enumerate() {
-        let (p, valid) = RayPacket16::from_rays(chunk);
-        let mut ph = HitPacket16::default();
-        parent.intersect16(&valid, &p, &mut ph, args).unwrap();
-        let mut po = [false; 16];
-        parent.occluded16(&valid, &p, &mut po, args).unwrap();
-        for (i, r) in chunk.iter().enumerate() {
-            let k = 16 * c + i;
-            let Expected { hit: w, blocked } = want[k];
-            let single = parent.intersect1(r, args).unwrap();
-            assert_eq!(full_key(&single), w, "intersect1 {r:?}");
-            assert_eq!(full_key(&ph.get(i)), w, "intersect16 lane {i} {r:?}");
-            assert_eq!(full_key(&hits[k]), w, "stream {r:?}");
-            assert_eq!(
-                parent.occluded1(r, args).unwrap(),
-                blocked,
-                "occluded1 {r:?}"
-            );
-            assert_eq!(po[i], blocked, "occluded16 {r:?}");
-            assert_eq!(occ[k], blocked, "occluded stream {r:?}");
-            changed += (w != full_key(&reference(parent, plain, ids, r, 0))) as usize;
-        }
+    for (k, r) in rays.iter().enumerate() {
+        let Expected { hit, blocked } = hooked_reference(parent, children, ids, r, mask);
+        traced.check(k, r, hit, blocked);
+        changed += (hit != full_key(&reference(parent, plain, ids, r, 0))) as usize;
     }
     changed
 }
