@@ -603,11 +603,12 @@ impl Instances {
     ) {
         let LaneRays { mask, base, hidden } = lane_rays;
         let valid = valid_lanes(rays, lanes);
+        // The active lanes' closest hits so far, as `reach_of` makes of them; the other lanes of
+        // `best` are the caller's, possibly never written, and not read.
         let mut reach = rays.tfar;
-        for (i, r) in reach.iter_mut().enumerate() {
-            if best.geom_id[i] != INVALID_ID && best.t[i] < *r {
-                // The lane's closest hit so far, as `reach_of` makes of it.
-                *r = best.t[i];
+        for i in bits(valid) {
+            if best.geom_id[i] != INVALID_ID && best.t[i] < reach[i] {
+                reach[i] = best.t[i];
             }
         }
         let mut work = Work::new(rays, valid, reach);
@@ -853,7 +854,8 @@ struct Work {
 
 impl Work {
     /// The lanes `active` of `rays`, each reaching as far as `reach` says (a row): every
-    /// lane's values computed, row by row, the others' ignored.
+    /// lane's values computed, row by row, without a branch on any (an inactive lane's may be
+    /// memory the caller never wrote), and the inactive lanes' ignored.
     fn new(rays: &RayPacket16, active: u32, reach: [f32; 16]) -> Work {
         let dir = [&rays.dir_x, &rays.dir_y, &rays.dir_z];
         let mut inv = [[0.0; 16]; 3];
