@@ -1721,6 +1721,51 @@ PacketRun packet_frames(const Options &o, const View &v, Trace trace) {
   return run;
 }
 
+// Diffuse bounces through the instanced scene (single rays, issue 31): from each kdray primary
+// hit of view `v`, one cosine-weighted ray about kdray's world normal (the hit's ng, which kdray
+// turns into world space); from each bounce hit facing the light, a shadow ray toward it.
+RaySet instance_bounce_rays(const View &v, const KdrScene *ks, RTCScene es) {
+  RaySet s;
+  s.workload = "instanced-bounce";
+  s.ks = ks, s.es = es;
+  auto bounce_from = [&](V3 o, V3 d, const KdrHit &h, Rng &rng, bool shadow) {
+    V3 n = normalize({h.ng[0], h.ng[1], h.ng[2]});
+    if (dot(n, d) > 0) n = n * -1.0f;
+    V3 p = o + d * h.t, so = p + n * v.eps;
+    if (!finite3(so)) return;
+    if (!shadow) {
+      V3 bd = cosine_direction(n, rng);
+      if (finite3(bd)) s.rays.push_back({{so.x, so.y, so.z}, 0.0f, {bd.x, bd.y, bd.z}, INFINITY});
+      return;
+    }
+    V3 l = v.light - so;
+    float len = std::sqrt(dot(l, l));
+    if (!(len > 0) || dot(n, l) <= 0) return;
+    l = l * (1.0f / len);
+    s.occ_rays.push_back({{so.x, so.y, so.z}, 0.0f, {l.x, l.y, l.z}, len * (1.0f - 1e-5f)});
+  };
+  for (int py = 0; py < v.size; ++py)
+    for (int px = 0; px < v.size; ++px) {
+      V3 o, d;
+      primary_ray(v, px, py, o, d);
+      KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+      KdrHit h;
+      check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+      if (h.geom_id == KDR_INVALID_ID) continue;
+      Rng rng(((uint64_t)py << 32 | (uint32_t)px) * 0x2545F4914F6CDD1Dull + 31);
+      bounce_from(o, d, h, rng, false);
+    }
+  for (const KdrRay &r : std::vector<KdrRay>(s.rays)) {
+    KdrHit h;
+    check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+    if (h.geom_id == KDR_INVALID_ID) continue;
+    Rng rng(0);
+    bounce_from({r.org[0], r.org[1], r.org[2]}, {r.dir[0], r.dir[1], r.dir[2]}, h, rng, true);
+  }
+  fill_embree(s);
+  return s;
+}
+
 void run_instances(const Options &o, const Mesh &m, const std::string &name, const KdrScene *model,
                    RTCScene emodel, RTCDevice dev) {
   InstanceGrid g = instance_grid(m, o.instances);
@@ -1901,6 +1946,16 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
               (double)km.hits / px, k_ms, e_ms, (unsigned long long)ki.bytes_total, same, px,
               kc.mrays, ec.mrays, kc.mrays / ec.mrays, (double)kc.hits / px,
               o.single ? ksw.mrays / esw.mrays : 0.0, o.single ? ksc.mrays / esc.mrays : 0.0);
+  if (o.single) {
+    // Diffuse bounces through the instanced scene, from the close-up's primary hits (a view of
+    // the size the incoherent workloads use).
+    View bv = make_view(corner, std::max(4, (int)std::lround(std::sqrt((double)o.rays)) / 4 * 4));
+    RaySet b = instance_bounce_rays(bv, ks, es);
+    std::printf("  instanced bounces: %zu bounce rays from the close-up's primary hits, %zu shadow rays "
+                "from their hits toward the light\n",
+                b.rays.size(), b.occ_rays.size());
+    measure_rays(o, name + "-instanced", (size_t)o.instances * m.triangles(), b);
+  }
   kdr_scene_destroy(ks);
   rtcReleaseScene(es);
 }
