@@ -1458,6 +1458,15 @@ struct BounceInfo {
   size_t pixels = 0, primary_hits = 0, primary_diff = 0, bounce_hits = 0;
 };
 
+// kdray's hit for the primary ray of pixel (px, py) of `v`, whose origin and direction go to `o`, `d`.
+KdrHit kdray_primary(const View &v, int px, int py, const KdrScene *ks, V3 &o, V3 &d) {
+  primary_ray(v, px, py, o, d);
+  KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
+  KdrHit h;
+  check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+  return h;
+}
+
 RaySet bounce_rays(const Mesh &m, const Mesh &room, const View &v, const KdrScene *ks, RTCScene es,
                    BounceInfo &info) {
   RaySet s;
@@ -1470,10 +1479,7 @@ RaySet bounce_rays(const Mesh &m, const Mesh &room, const View &v, const KdrScen
   for (int py = 0; py < v.size; ++py) {
     for (int px = 0; px < v.size; ++px) {
       V3 o, d;
-      primary_ray(v, px, py, o, d);
-      KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
-      KdrHit h;
-      check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+      KdrHit h = kdray_primary(v, px, py, ks, o, d);
       alignas(16) RTCRayHit rh;
       set_ray_hit(rh, o, d);
       rtcIntersect1(es, &ctx, &rh);
@@ -1747,10 +1753,7 @@ RaySet instance_bounce_rays(const View &v, const KdrScene *ks, RTCScene es) {
   for (int py = 0; py < v.size; ++py)
     for (int px = 0; px < v.size; ++px) {
       V3 o, d;
-      primary_ray(v, px, py, o, d);
-      KdrRay r{{o.x, o.y, o.z}, 0.0f, {d.x, d.y, d.z}, INFINITY};
-      KdrHit h;
-      check_kdr(kdr_intersect1(ks, &r, &h, KDR_TRACE_DEFAULT), "kdr_intersect1");
+      KdrHit h = kdray_primary(v, px, py, ks, o, d);
       if (h.geom_id == KDR_INVALID_ID) continue;
       Rng rng(((uint64_t)py << 32 | (uint32_t)px) * 0x2545F4914F6CDD1Dull + 31);
       bounce_from(o, d, h, rng, false);
