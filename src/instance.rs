@@ -434,26 +434,14 @@ impl Instances {
     /// are tested when it is visited; the farther is stacked with its entry distance, and
     /// skipped when taken from the stack if the reach has come closer than that since.
     fn walk(&self, ray: &Ray, reach: &Cell<f32>, visit: &mut dyn FnMut(&Item) -> bool) -> bool {
-        let inv = Vec3::from(ray.dir).recip();
-        if inv.is_finite() {
-            self.walk_in::<false>(ray, inv, reach, visit)
-        } else {
-            self.walk_in::<true>(ray, inv, reach, visit)
-        }
-    }
-
-    /// [`Instances::walk`]; `FLAT`: whether a component of `inv` is infinite ([`slab`]).
-    #[inline(always)]
-    fn walk_in<const FLAT: bool>(
-        &self,
-        ray: &Ray,
-        inv: Vec3,
-        reach: &Cell<f32>,
-        visit: &mut dyn FnMut(&Item) -> bool,
-    ) -> bool {
         let org = Vec3::from(ray.org);
-        let enter =
-            |i: usize| enter1::<FLAT>(&self.nodes[i].bounds, org, inv, ray.tnear, reach.get());
+        let inv = Vec3::from(ray.dir).recip();
+        let enter = |i: usize| {
+            self.nodes[i]
+                .bounds
+                .clip(org, inv, ray.tnear, reach.get())
+                .map(|(t, _)| t)
+        };
         let mut stack = [(0u32, 0f32); 64];
         let mut sp = 0;
         let mut node = 0usize;
@@ -764,42 +752,6 @@ struct Stacked {
     shortened: u32,
 }
 
-/// The interval `(lo, hi)` of a ray (origin `org` and reciprocal direction `inv` on one axis)
-/// clipped to the slab `(min, max)` of a box, as [`Aabb::clip`] clips it: a slab whose distance
-/// is NaN bounds nothing. `FLAT`: whether that can happen (an infinite `inv`). Selects on
-/// values, no branches.
-#[inline(always)]
-fn slab<const FLAT: bool>(
-    (lo, hi): (f32, f32),
-    (min, max): (f32, f32),
-    org: f32,
-    inv: f32,
-) -> (f32, f32) {
-    let t0 = (min - org) * inv;
-    let t1 = (max - org) * inv;
-    let (near, far) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
-    let (near, far) = if !FLAT || (!t0.is_nan() && !t1.is_nan()) {
-        (near, far)
-    } else {
-        (lo, hi)
-    };
-    (
-        if near > lo { near } else { lo },
-        if far < hi { far } else { hi },
-    )
-}
-
-/// Where a single ray enters `b` within `[tnear, reach]`, as [`Aabb::clip`] decides it
-/// ([`slab`] per axis).
-#[inline(always)]
-fn enter1<const FLAT: bool>(b: &Aabb, org: Vec3, inv: Vec3, tnear: f32, reach: f32) -> Option<f32> {
-    let mut i = (tnear, reach);
-    for a in 0..3 {
-        i = slab::<FLAT>(i, (b.min[a], b.max[a]), org[a], inv[a]);
-    }
-    (i.0 <= i.1).then_some(i.0)
-}
-
 /// The lanes of a packet that enter a box, and where each enters it.
 struct Entered16 {
     bits: u32,
@@ -908,7 +860,8 @@ impl Work {
             let (org, inv) = (&self.org[a], &self.inv[a]);
             for i in 0..16 {
                 // Every lane stored: the loop stays one of vector selects.
-                (lo[i], hi[i]) = slab::<FLAT>((lo[i], hi[i]), (b.min[a], b.max[a]), org[i], inv[i]);
+                (lo[i], hi[i]) =
+                    Aabb::slab::<FLAT>((lo[i], hi[i]), (b.min[a], b.max[a]), org[i], inv[i]);
             }
         }
         let mut inside = 0u32;
@@ -945,9 +898,24 @@ fn bits(mut b: u32) -> impl Iterator<Item = usize> {
 mod tests {
     use super::*;
 
-    /// The 16-lane slab test and the single-ray one decide every ray as [`Aabb::clip`] does,
-    /// rays in a face's plane (a zero direction component, the origin on the plane: NaN
-    /// distances) included.
+    /// The slab test written with branches, axis by axis, a NaN slab skipped: the reference.
+    fn reference_clip(b: &Aabb, org: Vec3, inv: Vec3, tmin: f32, tmax: f32) -> Option<(f32, f32)> {
+        let t0 = (b.min - org) * inv;
+        let t1 = (b.max - org) * inv;
+        let (mut lo, mut hi) = (tmin, tmax);
+        for a in 0..3 {
+            if t0[a].is_nan() || t1[a].is_nan() {
+                continue;
+            }
+            lo = lo.max(t0[a].min(t1[a]));
+            hi = hi.min(t0[a].max(t1[a]));
+        }
+        (lo <= hi).then_some((lo, hi))
+    }
+
+    /// The 16-lane slab test and the single-ray one ([`Aabb::clip`], in both of its forms)
+    /// decide every ray as the reference does, rays in a face's plane (a zero direction
+    /// component, the origin on the plane: NaN distances) included.
     #[test]
     fn the_packet_box_test_is_the_scalar_clip() {
         let b = Aabb {
@@ -980,13 +948,16 @@ mod tests {
             for i in bits(lanes) {
                 let r = rays.get(i);
                 let (org, inv) = (Vec3::from(r.org), Vec3::from(r.dir).recip());
-                let want = b.clip(org, inv, r.tnear, r.tfar);
+                let want = reference_clip(&b, org, inv, r.tnear, r.tfar);
                 assert_eq!(e.bits >> i & 1 != 0, want.is_some(), "{r:?}");
                 // The single-ray form, in both of its forms where the ray allows.
-                let t = want.map(|(t, _)| t);
-                assert_eq!(enter1::<true>(&b, org, inv, r.tnear, r.tfar), t, "{r:?}");
+                assert_eq!(b.clip(org, inv, r.tnear, r.tfar), want, "{r:?}");
                 if inv.is_finite() {
-                    assert_eq!(enter1::<false>(&b, org, inv, r.tnear, r.tfar), t, "{r:?}");
+                    let mut k = (r.tnear, r.tfar);
+                    for a in 0..3 {
+                        k = Aabb::slab::<false>(k, (b.min[a], b.max[a]), org[a], inv[a]);
+                    }
+                    assert_eq!((k.0 <= k.1).then_some(k), want, "{r:?}");
                 }
                 if let Some((t, _)) = want {
                     assert_eq!(e.at(i), t, "{r:?}");

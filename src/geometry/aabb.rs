@@ -86,17 +86,36 @@ impl Aabb {
     /// before it decides.
     #[inline]
     pub fn slabs(&self, org: Vec3, inv_dir: Vec3, tmin: f32, tmax: f32) -> (f32, f32) {
-        let t0 = (self.min - org) * inv_dir;
-        let t1 = (self.max - org) * inv_dir;
-        let mut lo = tmin;
-        let mut hi = tmax;
+        let mut i = (tmin, tmax);
         for a in 0..3 {
-            if t0[a].is_nan() || t1[a].is_nan() {
-                continue;
-            }
-            lo = lo.max(t0[a].min(t1[a]));
-            hi = hi.min(t0[a].max(t1[a]));
+            i = Aabb::slab::<true>(i, (self.min[a], self.max[a]), org[a], inv_dir[a]);
         }
-        (lo, hi)
+        i
+    }
+
+    /// One axis of [`Aabb::slabs`]: the interval `(lo, hi)` (neither NaN) of a ray with origin
+    /// `org` and reciprocal direction `inv` on that axis, clipped to the slab `(min, max)`; a
+    /// slab whose distance is NaN bounds nothing. `FLAT`: whether that can happen (`inv`
+    /// infinite); without it the NaN test is left out. Selects on values, no branches, so that
+    /// a loop of it over lanes is one of vector instructions.
+    #[inline(always)]
+    pub fn slab<const FLAT: bool>(
+        (lo, hi): (f32, f32),
+        (min, max): (f32, f32),
+        org: f32,
+        inv: f32,
+    ) -> (f32, f32) {
+        let t0 = (min - org) * inv;
+        let t1 = (max - org) * inv;
+        let (near, far) = if t0 < t1 { (t0, t1) } else { (t1, t0) };
+        let (near, far) = if !FLAT || (!t0.is_nan() && !t1.is_nan()) {
+            (near, far)
+        } else {
+            (lo, hi)
+        };
+        (
+            if near > lo { near } else { lo },
+            if far < hi { far } else { hi },
+        )
     }
 }
