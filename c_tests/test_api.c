@@ -275,7 +275,7 @@ static void test_options(void) {
   o.axis_aligned_path = 2;
   CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "axis_aligned_path");
   kdr_build_options_init(&o);
-  o.quality = (KdrBuildQuality)2;
+  o.quality = (KdrBuildQuality)3;
   CHECK_ERR(kdr_scene_build(s, &o), KDR_ERROR_INVALID_ARGUMENT, "quality");
   kdr_build_options_init(&o);
   o.max_depth = 1000;
@@ -347,7 +347,18 @@ static void test_options(void) {
     CHECK_OK(kdr_scene_build(s, &o));
     CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
     CHECK(hit.geom_id == id && hit.t == 1.0f && hit.prim_id == 0);
+    /* Back, refit [v5]: the build before's shape, its boxes made again. */
     CHECK_OK(kdr_scene_update_vertices(s, id, quad_v, 4, 12));
+    o.quality = KDR_BUILD_QUALITY_REFIT;
+    CHECK_OK(kdr_scene_build(s, &o));
+    CHECK_OK(kdr_scene_get_info(s, &info));
+    CHECK(info.quality == KDR_BUILD_QUALITY_REFIT);
+    CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
+    CHECK(hit.geom_id == id && hit.t == 2.0f && hit.prim_id == 0);
+    /* Nothing moved since: a refit has nothing to refit and builds as FAST. */
+    CHECK_OK(kdr_scene_build(s, &o));
+    CHECK_OK(kdr_scene_get_info(s, &info));
+    CHECK(info.quality == KDR_BUILD_QUALITY_FAST);
     CHECK_OK(kdr_scene_build(s, NULL));
   }
 
@@ -888,7 +899,7 @@ static void test_instances(void) {
   Log log;
   int k;
 
-  CHECK(KDR_CONTRACT_VERSION == 4);
+  CHECK(KDR_CONTRACT_VERSION == 5);
   CHECK_OK(kdr_scene_create(&child));
   CHECK_OK(kdr_scene_create(&parent));
   CHECK_OK(kdr_scene_add_triangles(child, quad_v, 4, 12, quad_i, 2, &id));
@@ -1116,7 +1127,8 @@ static void test_shared_buffers(void) {
   CHECK(hit.geom_id == sid && hit.t > 1.9f && hit.t < 2.1f);
   CHECK(same_hits(copy, shared));
 
-  /* ... then onto another array (tightly packed): the old one is freed and never read again. */
+  /* ... then onto another array (tightly packed): the old one is freed and never read again.
+     Refit [v5]: both scenes keep their builds' shapes, the same in both. */
   for (k = 0; k < GRID_V; k++) {
     w[3 * k] = v[4 * k];
     w[3 * k + 1] = v[4 * k + 1];
@@ -1128,8 +1140,15 @@ static void test_shared_buffers(void) {
             "vertices");
   CHECK_OK(kdr_scene_update_vertices(shared, sid, w, GRID_V, 12));
   CHECK_OK(kdr_scene_update_vertices(copy, cid, w, GRID_V, 12));
-  CHECK_OK(kdr_scene_build(shared, NULL));
-  CHECK_OK(kdr_scene_build(copy, NULL));
+  {
+    KdrBuildOptions o;
+    kdr_build_options_init(&o);
+    o.quality = KDR_BUILD_QUALITY_REFIT;
+    CHECK_OK(kdr_scene_build(shared, &o));
+    CHECK_OK(kdr_scene_build(copy, &o));
+  }
+  CHECK_OK(kdr_scene_get_info(shared, &si));
+  CHECK(si.quality == KDR_BUILD_QUALITY_REFIT);
   CHECK_OK(kdr_intersect1(shared, &r, &hit, 0));
   CHECK(hit.t > 1.4f && hit.t < 1.6f);
   CHECK(same_hits(copy, shared));

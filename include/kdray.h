@@ -3,9 +3,10 @@
 
 /*
  * kdray: ray-triangle kernels (TriAccel, Shevtsov et al. 2007) over an SAH kd-tree and a wide BVH,
- * C contract v4 (KDR_CONTRACT_VERSION: v1 with additions; KdrHit and KdrHitPacket16 have inst_id
+ * C contract v5 (KDR_CONTRACT_VERSION: v1 with additions; KdrHit and KdrHitPacket16 have inst_id
  * since v2; KdrBuildOptions and KdrSceneInfo start with a size field since v3, and grow at the end;
- * masks and filters apply inside instances since v4, and KdrCandidate ends with inst_id).
+ * masks and filters apply inside instances since v4, and KdrCandidate ends with inst_id;
+ * KDR_BUILD_QUALITY_REFIT since v5).
  *
  * Conventions: every fallible call returns a KdrStatus (KDR_OK = 0) and passes results through
  * out-pointers; a failed call changes nothing and kdr_last_error_message() names the argument
@@ -49,15 +50,16 @@
 #define KDR_VERSION_PATCH 0
 
 /**
- * The version of the C contract this header implements: 4 is contract v1 with the additions
+ * The version of the C contract this header implements: 5 is contract v1 with the additions
  * `docs/c-api.md` lists; `KdrHit` / `KdrHitPacket16` grew by `inst_id` in v2, and in v3
  * `KdrBuildOptions` and `KdrSceneInfo` start with a `size` field, so that from v3 on they grow
  * at the end without breaking code compiled against an older header. In v4 the instanced
  * scene's masks and filters apply inside its instances, and `KdrCandidate` grew at its end by
  * `inst_id` (the instance a candidate is seen in): code compiled against a v3 header runs
- * unchanged. Code compiled against a v1 or v2 header must be recompiled.
+ * unchanged. v5 adds `KDR_BUILD_QUALITY_REFIT` (a v4 library refuses it as an unknown
+ * quality). Code compiled against a v1 or v2 header must be recompiled.
  */
-#define KDR_CONTRACT_VERSION 4
+#define KDR_CONTRACT_VERSION 5
 
 /**
  * `KdrBuildOptions.structures` bit: the SAH kd-tree, which 16-ray packets walk.
@@ -167,9 +169,10 @@ typedef enum KdrIntersector {
 /**
  * Which kd-tree build (`KdrBuildOptions.quality`, an addition to the contract). Both make the
  * same kind of tree, which every path and intersector traces, and both are bounded on any input
- * (at most 12 references per triangle). A value outside this list is rejected with
- * `KDR_ERROR_INVALID_ARGUMENT`. The environment variable `KDRAY_BUILD_QUALITY=high|fast`
- * changes the default that `kdr_build_options_init` (and NULL options) give.
+ * (at most 12 references per triangle); REFIT [v5] keeps the shape of the build before. A
+ * value outside this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`. The environment
+ * variable `KDRAY_BUILD_QUALITY=high|fast|refit` changes the default that
+ * `kdr_build_options_init` (and NULL options) give.
  */
 typedef enum KdrBuildQuality {
   /**
@@ -182,6 +185,17 @@ typedef enum KdrBuildQuality {
    * times faster to build, its trees trace a little slower.
    */
   KDR_BUILD_QUALITY_FAST = 1,
+  /**
+   * [v5] After `kdr_scene_update_vertices`: the wide BVH of the build before refit (its boxes
+   * made again over the moved triangles, its shape kept) and the kd-tree, where the scene has
+   * one, built again as FAST. Several times faster than a build; the refit tree traces slower
+   * the further the triangles moved, so build afresh now and then. Where there is nothing to
+   * refit (no build before; meshes or instances added since; other intersector or structures;
+   * no wide BVH; a triangle that could be hit and no longer can, or the other way round) the
+   * build is a FAST one, which `KdrSceneInfo.quality` then says. The hits are those of any
+   * build.
+   */
+  KDR_BUILD_QUALITY_REFIT = 2,
 } KdrBuildQuality;
 
 /**
@@ -330,7 +344,8 @@ typedef struct KdrSceneInfo {
    */
   float sah_cost;
   /**
-   * The `KdrBuildQuality` the kd-tree was built with (an addition).
+   * The `KdrBuildQuality` the scene was built with (an addition): HIGH or FAST, or REFIT
+   * [v5] where the build refit the one before (a REFIT with nothing to refit says FAST).
    */
   uint32_t quality;
   /**

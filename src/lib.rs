@@ -22,6 +22,7 @@
 //! (single rays, packets, streams), [`scene`] (this API), and `ffi` (the C boundary).
 
 pub mod accel;
+mod build;
 pub mod error;
 pub mod ffi;
 pub mod geometry;

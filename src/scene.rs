@@ -2,21 +2,18 @@
 //! intersector and a kd-tree, then traced from any number of threads. The C ABI (`ffi`) is a thin
 //! shell over this.
 
-use crate::accel::{Ordered, Structures};
+use crate::accel::Structures;
+use crate::build;
 use crate::error::{Error, ErrorKind, Result, try_vec};
-use crate::geometry::{Aabb, Mesh, MeshBuffers, obj};
+use crate::geometry::{Mesh, MeshBuffers, obj};
 use crate::instance::{InstanceDef, Instances, LaneRays, Published, Snapshot, Transform};
 use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
-use crate::kernels::intersector::{Records, records_for, with_records};
-use crate::kernels::primitive::hit_box;
+use crate::kernels::intersector::{Records, with_records};
 use crate::kernels::{Context, NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
 use crate::traverse::hooks::{Filter, Hooks, MeshHooks, NoHooks};
 use crate::traverse::{self, packet, stream};
-use crate::wide::WideBvh;
-use glam::Vec3;
-use rayon::prelude::*;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
@@ -35,6 +32,18 @@ pub enum BuildQuality {
     /// exact sweep below, straddlers clipped against the new plane only), parallel from the
     /// root: for scenes rebuilt every frame.
     Fast = 1,
+    /// After the vertices moved ([`Scene::update_vertices`], [`Scene::set_shared_buffers`]):
+    /// the wide BVH of the build before refit, its boxes made again over the moved triangles
+    /// and its shape kept (Embree's `RTC_BUILD_QUALITY_REFIT`), and the kd-tree, where the
+    /// scene holds one, built again with [`BuildQuality::Fast`] (a kd-tree's planes cannot
+    /// follow its triangles). Several times faster than a build; the refit tree traces slower
+    /// the further the triangles moved from where its build saw them, so build afresh now and
+    /// then. Where there is nothing to refit (no build before, meshes or instances added since,
+    /// other intersector or structures, no wide BVH, a triangle that could be hit and no
+    /// longer can or the other way round) the build is a [`BuildQuality::Fast`] one, which
+    /// [`SceneInfo::quality`] then says. The hits are those of any build: every path finds the
+    /// closest hit the kernel reports.
+    Refit = 2,
 }
 
 impl BuildQuality {
@@ -43,13 +52,22 @@ impl BuildQuality {
     /// ```
     /// use kdray::BuildQuality;
     /// assert_eq!(BuildQuality::from_u32(1), Some(BuildQuality::Fast));
-    /// assert_eq!(BuildQuality::from_u32(2), None);
+    /// assert_eq!(BuildQuality::from_u32(3), None);
     /// ```
     pub fn from_u32(x: u32) -> Option<BuildQuality> {
         match x {
             0 => Some(BuildQuality::High),
             1 => Some(BuildQuality::Fast),
+            2 => Some(BuildQuality::Refit),
             _ => None,
+        }
+    }
+
+    /// The build made where there is nothing to refit: [`BuildQuality::Fast`] for a refit.
+    pub(crate) fn afresh(self) -> BuildQuality {
+        match self {
+            BuildQuality::Refit => BuildQuality::Fast,
+            q => q,
         }
     }
 
@@ -58,11 +76,12 @@ impl BuildQuality {
         match self {
             BuildQuality::High => "HIGH",
             BuildQuality::Fast => "FAST",
+            BuildQuality::Refit => "REFIT",
         }
     }
 
     /// The default quality of this process: [`BuildQuality::High`], unless the environment
-    /// variable `KDRAY_BUILD_QUALITY` says `high` or `fast` (read once; empty counts as unset;
+    /// variable `KDRAY_BUILD_QUALITY` says `high`, `fast` or `refit` (read once; empty counts as unset;
     /// for running a whole test suite or program with the other build). Another value is an
     /// error, which [`Scene::build`] reports.
     pub fn from_env() -> Result<BuildQuality> {
@@ -71,7 +90,11 @@ impl BuildQuality {
             .get_or_init(|| {
                 env_choice(
                     "KDRAY_BUILD_QUALITY",
-                    &[("high", BuildQuality::High), ("fast", BuildQuality::Fast)],
+                    &[
+                        ("high", BuildQuality::High),
+                        ("fast", BuildQuality::Fast),
+                        ("refit", BuildQuality::Refit),
+                    ],
                 )
             })
             .clone()
@@ -321,7 +344,9 @@ pub struct SceneInfo {
     pub build_seconds: f64,
     /// SAH cost of the kd-tree, in the build's cost units (0 without a kd-tree).
     pub sah_cost: f32,
-    /// The build the kd-tree was made with.
+    /// The build the scene got: [`BuildQuality::High`] or [`BuildQuality::Fast`], or
+    /// [`BuildQuality::Refit`] where it refit the build before (a refit with nothing to refit
+    /// says `Fast`).
     pub quality: BuildQuality,
     /// The structures the scene holds ([`BuildOptions::structures`]).
     pub structures: StructureSet,
@@ -351,19 +376,12 @@ pub(crate) struct Accel {
 /// The scene's per-triangle records: one array, of the chosen intersector's type.
 pub(crate) type Prims = Records;
 
-/// `$body` with `$p` bound to the records of `$x` (an [`Accel`] or [`Prims`]), instantiated
+/// `$body` with `$p` bound to the records of `$x` (an [`Accel`]), instantiated
 /// for each record type: one match per call, then the generic traversal of that intersector.
 macro_rules! with_prims {
     ($x:expr, $p:ident => $body:expr) => {
         with_records!($x.prims_ref(), $p => $body)
     };
-}
-
-impl Prims {
-    #[inline(always)]
-    fn prims_ref(&self) -> &Prims {
-        self
-    }
 }
 
 impl Accel {
@@ -448,6 +466,9 @@ pub struct Scene {
     instances: Vec<InstanceDef>,
     /// The build as the scenes that instance this one see it.
     published: Arc<Published>,
+    /// The build before the vertices moved (only they, since), without its meshes: what a
+    /// [`BuildQuality::Refit`] starts from.
+    previous: Option<Arc<Accel>>,
 }
 
 impl Drop for Scene {
@@ -551,7 +572,7 @@ impl Scene {
     ) -> Result<()> {
         self.triangle_mesh(geom_id)?
             .check_vertices_strided(vertices, vertex_count, stride)?;
-        self.unbuild();
+        self.unbuild_moved();
         self.meshes_mut()?[geom_id as usize].set_vertices_strided(vertices, vertex_count, stride)
     }
 
@@ -579,7 +600,7 @@ impl Scene {
             )));
         }
         let shared = Mesh::shared(buffers)?;
-        self.unbuild();
+        self.unbuild_moved();
         self.meshes_mut()?[geom_id as usize] = shared;
         Ok(())
     }
@@ -776,9 +797,24 @@ impl Scene {
 
     /// No build any more: what a change of the meshes or instances makes of the scene.
     fn unbuild(&mut self) {
+        self.previous = None;
         if self.accel.take().is_some() {
             self.published.publish(None);
         }
+    }
+
+    /// No build any more, after vertices moved: the build is kept for a refit
+    /// ([`BuildQuality::Refit`]), without its hold on the meshes, so that changing them copies
+    /// nothing (unless a scene that instances this one holds the build too).
+    fn unbuild_moved(&mut self) {
+        let Some(mut accel) = self.accel.take() else {
+            return;
+        };
+        self.published.publish(None);
+        if let Some(a) = Arc::get_mut(&mut accel) {
+            a.meshes = Arc::default();
+        }
+        self.previous = Some(accel);
     }
 
     fn check_mesh(&self, geom_id: u32) -> Result<()> {
@@ -848,6 +884,13 @@ impl Scene {
         let instances = Instances::build(&self.instances)?;
         let cell = Progress::new();
         let meshes = &self.meshes;
+        // Only a refit reads the build before the vertices moved, and gives it back if it fails.
+        let refit = options.quality == BuildQuality::Refit;
+        let previous = &mut self.previous;
+        let mut job = || match refit {
+            true => build::refit_or_build(previous, meshes.clone(), options, &cell),
+            false => build::build_accel(meshes.clone(), options, &cell),
+        };
         // The build runs on its own thread (and rayon's pool below it) so that the callback is
         // only ever called here, on the caller's thread, as the C contract promises.
         let caller = std::thread::current();
@@ -857,10 +900,10 @@ impl Scene {
             let spawned = std::thread::Builder::new().spawn_scoped(s, || -> Result<Accel> {
                 let _wake = WakeOnDrop(caller.clone());
                 if options.threads == 0 {
-                    build_accel(meshes.clone(), options, &cell)
+                    job()
                 } else {
                     let pool = build_pool(options.threads as usize)?;
-                    pool.install(|| build_accel(meshes.clone(), options, &cell))
+                    pool.install(job)
                 }
             });
             let worker = match spawned {
@@ -888,6 +931,8 @@ impl Scene {
             Err(panic) => std::panic::resume_unwind(panic),
         };
         progress(1.0);
+        // A build replaces the one before the vertices moved.
+        self.previous = None;
         accel.info.build_seconds = start.elapsed().as_secs_f64();
         accel.instances = instances;
         if let Some(i) = &accel.instances {
@@ -1481,157 +1526,6 @@ impl Accel {
     }
 }
 
-fn build_accel(
-    meshes: Arc<Vec<Mesh>>,
-    options: &BuildOptions,
-    progress: &Progress,
-) -> Result<Accel> {
-    let total: usize = meshes.iter().map(|m| m.triangle_count()).sum();
-    let mut info = SceneInfo {
-        triangles: total as u64,
-        intersector: options.intersector,
-        quality: options.quality,
-        ..Default::default()
-    };
-    let (prims, structures): (Prims, _) = records_for!(options.intersector, P => {
-        let (r, s) = records_and_structures::<P>(&meshes, total, options, progress, &mut info)?;
-        (r.into(), s)
-    });
-    info.bytes_triangles = with_prims!(prims, p => heap_bytes(p)) as u64;
-    if let Some(tree) = &structures.kd {
-        info.nodes = tree.nodes.len() as u64;
-        info.leaves = tree.leaves;
-        info.references = tree.references;
-        info.max_depth = tree.max_depth;
-        info.sah_cost = tree.sah_cost;
-        info.bytes_references = tree.bytes_references() as u64;
-    }
-    info.bytes_nodes = structures.bytes_nodes() as u64;
-    info.structures = options.structures;
-    info.bytes_kd_tree = structures.bytes_kd_tree() as u64;
-    info.bytes_wide_bvh = structures.bytes_wide_bvh() as u64;
-    let mesh_bytes: usize =
-        meshes.iter().map(|m| m.bytes()).sum::<usize>() + std::mem::size_of_val(&meshes[..]);
-    info.bytes_total = info.bytes_triangles
-        + info.bytes_nodes
-        + info.bytes_references
-        + mesh_bytes as u64
-        + std::mem::size_of::<Accel>() as u64;
-    Ok(Accel {
-        prims,
-        meshes,
-        structures,
-        options: *options,
-        info,
-        instances: None,
-    })
-}
-
-/// The structures `options` asks for over triangles `corners` (`records` of them, tested
-/// `leaf_block` at a time by single rays), in the record order they pick. The two are
-/// independent builds over the same triangles.
-fn build_structures(
-    corners: &[[Vec3; 3]],
-    records: usize,
-    leaf_block: usize,
-    options: &BuildOptions,
-    progress: &Progress,
-) -> Result<Ordered> {
-    let want = options.structures;
-    let (tree, wide) = rayon::join(
-        || {
-            want.kd_tree
-                .then(|| match options.quality {
-                    BuildQuality::High => kdtree::build(corners, &options.kd, progress),
-                    BuildQuality::Fast => kdtree::build_fast(corners, &options.kd, progress),
-                })
-                .transpose()
-        },
-        || {
-            want.wide_bvh
-                .then(|| WideBvh::build(corners, leaf_block))
-                .transpose()
-        },
-    );
-    let (tree, wide) = (tree?, wide?);
-    if !want.kd_tree {
-        // The kd build reports the progress; without it the build is done here.
-        progress.report(1.0);
-    }
-    let bounds = corners
-        .par_chunks(4096)
-        .map(|c| c.iter().fold(Aabb::EMPTY, |a, t| a.union(hit_box(t))))
-        .reduce(|| Aabb::EMPTY, Aabb::union);
-    Structures::order(tree, wide, bounds, records)
-}
-
-/// The records of every valid triangle for test `P` and the structures over them, the records
-/// in the order the structures index them. The records are made after the structures are built
-/// (their validity decided before, by the same test), so that they are not held during the
-/// build, and in that order, without a copy to reorder them.
-fn records_and_structures<P: Primitive>(
-    meshes: &[Mesh],
-    total: usize,
-    options: &BuildOptions,
-    progress: &Progress,
-    info: &mut SceneInfo,
-) -> Result<(Vec<P>, Structures)> {
-    let valid = valid_triangles::<P>(meshes, total, info)?;
-    let built = build_structures(
-        &valid.corners,
-        valid.corners.len(),
-        P::LEAF_BLOCK,
-        options,
-        progress,
-    )?;
-    let ValidTriangles { corners, ids } = valid;
-    let Ordered { structures, order } = built;
-    let mut recs = try_vec::<P>(order.len(), "triangle records")?;
-    // From the corners the builds read (one cache line each, where the mesh's are an index and
-    // three vertices away). Not in parallel: rayon's queues would grow and keep memory that is
-    // not the scene's, and the pass is a small part of a build.
-    recs.extend(order.iter().map(|&k| {
-        let [g, i] = ids[k as usize];
-        P::new(corners[k as usize], i, g)
-            .expect("the triangle was valid when the structures were built")
-    }));
-    Ok((recs, structures))
-}
-
-/// The triangles of a scene that test `P` can hit, in scene order (mesh, then triangle): their
-/// corners, for the builds, and their ids (`[geom_id, prim_id]`), to make their records from.
-struct ValidTriangles {
-    corners: Vec<[Vec3; 3]>,
-    ids: Vec<[u32; 2]>,
-}
-
-/// [`ValidTriangles`] of `meshes` (`total` triangles in all); counts invalid and axis-aligned
-/// triangles into `info`. A shared mesh's indices are checked here, at each build.
-fn valid_triangles<P: Primitive>(
-    meshes: &[Mesh],
-    total: usize,
-    info: &mut SceneInfo,
-) -> Result<ValidTriangles> {
-    let mut corners = try_vec::<[Vec3; 3]>(total, "triangle corners")?;
-    let mut ids = try_vec::<[u32; 2]>(total, "triangle ids")?;
-    for (g, mesh) in meshes.iter().enumerate() {
-        mesh.check_indices()
-            .map_err(|e| e.context(&format!("mesh {g} (shared buffers)")))?;
-        for i in 0..mesh.triangle_count() {
-            let p = mesh.triangle(i);
-            match P::new(p, i as u32, g as u32) {
-                Some(rec) => {
-                    info.axis_aligned_triangles += rec.is_axis_aligned() as u64;
-                    corners.push(p);
-                    ids.push([g as u32, i as u32]);
-                }
-                None => info.invalid_triangles += 1,
-            }
-        }
-    }
-    Ok(ValidTriangles { corners, ids })
-}
-
 /// The user-facing hit from the kernel's `(t, u, v, record index)`.
 #[inline(always)]
 fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
@@ -1673,11 +1567,6 @@ fn write_back(p: &[impl Primitive], h: &packet::PacketHits, lanes: u32, out: &mu
         };
         out.set(i, &hit);
     }
-}
-
-/// What a vector holds on the heap.
-fn heap_bytes<T>(v: &Vec<T>) -> usize {
-    v.capacity() * std::mem::size_of::<T>()
 }
 
 #[cfg(test)]

@@ -63,7 +63,7 @@ fn check_tree(t: &KdTree, n: usize, max_depth: u32) -> (Vec<u32>, Vec<(u32, usiz
 fn build_q(q: BuildQuality, tris: &[[Vec3; 3]], p: &KdBuildParams, progress: &Progress) -> KdTree {
     match q {
         BuildQuality::High => kdtree::build(tris, p, progress).unwrap(),
-        BuildQuality::Fast => kdtree::build_fast(tris, p, progress).unwrap(),
+        BuildQuality::Fast | BuildQuality::Refit => kdtree::build_fast(tris, p, progress).unwrap(),
     }
 }
 

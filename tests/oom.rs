@@ -9,7 +9,7 @@
 mod common;
 use common::*;
 use kdray::ffi::*;
-use kdray::{BuildOptions, ErrorKind, Mesh, Ray, Scene, StructureSet};
+use kdray::{BuildOptions, BuildQuality, ErrorKind, Mesh, Ray, Scene, StructureSet};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Mutex;
@@ -281,6 +281,68 @@ fn a_wide_bvh_build_that_cannot_allocate_changes_nothing() {
                 "skip {skip}"
             );
         }
+    }
+}
+
+/// A refused allocation anywhere in a refit ([`BuildQuality::Refit`]) answers `OutOfMemory`
+/// and leaves the scene unbuilt, as the move left it, with the build before kept: the next
+/// refit refits it, to the hits of a twin scene whose refits all succeeded.
+#[test]
+fn a_refit_that_cannot_allocate_keeps_the_build_to_refit() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let opts = BuildOptions {
+        threads: 1,
+        structures: StructureSet::BOTH,
+        ..BuildOptions::default()
+    };
+    let refit = BuildOptions {
+        quality: BuildQuality::Refit,
+        ..opts
+    };
+    let mesh = soup(WIDE_N, 0.05, &mut Rng::new(7));
+    let moved = |f: u32| -> Vec<[f32; 3]> {
+        let d = 0.01 * f as f32;
+        mesh.vertices()
+            .unwrap()
+            .iter()
+            .map(|p| [p[0] + d * p[1].sin(), p[1], p[2] + d])
+            .collect()
+    };
+    let (mut s, mut twin) = (Scene::new(), Scene::new());
+    for x in [&mut s, &mut twin] {
+        x.add_mesh(mesh.clone()).unwrap();
+        x.build(&opts).unwrap();
+        x.update_vertices(0, &moved(1)).unwrap();
+    }
+    twin.build(&refit).unwrap();
+    let sizes = allocations(WIDE_ARRAYS, || s.build(&refit).unwrap());
+    assert_eq!(s.info().unwrap().quality, BuildQuality::Refit);
+    println!("a refit's allocations of at least {WIDE_ARRAYS} bytes: {sizes:?}");
+    // The corners, and the kd-tree's arrays.
+    assert!(sizes.len() >= 3, "{sizes:?}");
+    for skip in 0..sizes.len() {
+        let f = skip as u32 + 2;
+        s.update_vertices(0, &moved(f)).unwrap();
+        let armed = arm(WIDE_ARRAYS, skip);
+        let e = s.build(&refit).unwrap_err();
+        drop(armed);
+        assert_eq!(
+            FAILED.load(SeqCst),
+            1,
+            "skip {skip}: one allocation refused"
+        );
+        assert_eq!(e.kind(), ErrorKind::OutOfMemory, "skip {skip}: {e}");
+        assert!(!s.is_built());
+        s.build(&refit).unwrap();
+        assert_eq!(
+            s.info().unwrap().quality,
+            BuildQuality::Refit,
+            "skip {skip}"
+        );
+        twin.update_vertices(0, &moved(f)).unwrap();
+        twin.build(&refit).unwrap();
+        assert_eq!(hits(&s), hits(&twin), "skip {skip}");
+        assert_eq!(s.tie_order().unwrap(), twin.tie_order().unwrap());
     }
 }
 
@@ -665,8 +727,8 @@ fn every_allocation_of_a_build_may_fail() {
     // The scene's exact kd build makes 844 at a5aeeec, the binned one (KDRAY_BUILD_QUALITY=fast,
     // as tests/all.sh runs the suite once) 32: far fewer would mean the sweep tests little.
     let least = match BuildOptions::default().quality {
-        kdray::scene::BuildQuality::High => 300,
-        kdray::scene::BuildQuality::Fast => 20,
+        BuildQuality::High => 300,
+        BuildQuality::Fast | BuildQuality::Refit => 20,
     };
     assert!(kd.len() > least, "only {} allocations to refuse", kd.len());
     // Its own arrays (the triangles' boxes, the binary nodes, the leaf order, the wide nodes),

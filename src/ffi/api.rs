@@ -67,6 +67,7 @@ pub unsafe extern "C" fn kdr_build_options_init_sized(
             quality: match d.quality {
                 BuildQuality::High => KdrBuildQuality::KDR_BUILD_QUALITY_HIGH,
                 BuildQuality::Fast => KdrBuildQuality::KDR_BUILD_QUALITY_FAST,
+                BuildQuality::Refit => KdrBuildQuality::KDR_BUILD_QUALITY_REFIT,
             },
             structures: d.structures.bits(),
             progress: None,

@@ -22,14 +22,15 @@ pub const KDR_VERSION_MINOR: u32 = 3;
 /// Version of the library (and of this header): patch part.
 pub const KDR_VERSION_PATCH: u32 = 0;
 
-/// The version of the C contract this header implements: 4 is contract v1 with the additions
+/// The version of the C contract this header implements: 5 is contract v1 with the additions
 /// `docs/c-api.md` lists; `KdrHit` / `KdrHitPacket16` grew by `inst_id` in v2, and in v3
 /// `KdrBuildOptions` and `KdrSceneInfo` start with a `size` field, so that from v3 on they grow
 /// at the end without breaking code compiled against an older header. In v4 the instanced
 /// scene's masks and filters apply inside its instances, and `KdrCandidate` grew at its end by
 /// `inst_id` (the instance a candidate is seen in): code compiled against a v3 header runs
-/// unchanged. Code compiled against a v1 or v2 header must be recompiled.
-pub const KDR_CONTRACT_VERSION: u32 = 4;
+/// unchanged. v5 adds `KDR_BUILD_QUALITY_REFIT` (a v4 library refuses it as an unknown
+/// quality). Code compiled against a v1 or v2 header must be recompiled.
+pub const KDR_CONTRACT_VERSION: u32 = 5;
 
 /// `KdrBuildOptions.structures` bit: the SAH kd-tree, which 16-ray packets walk.
 pub const KDR_STRUCTURE_KD_TREE: u32 = 1u32;
@@ -138,9 +139,10 @@ crate::kernels::intersector::intersectors!(kdr_intersector_from_table!());
 
 /// Which kd-tree build (`KdrBuildOptions.quality`, an addition to the contract). Both make the
 /// same kind of tree, which every path and intersector traces, and both are bounded on any input
-/// (at most 12 references per triangle). A value outside this list is rejected with
-/// `KDR_ERROR_INVALID_ARGUMENT`. The environment variable `KDRAY_BUILD_QUALITY=high|fast`
-/// changes the default that `kdr_build_options_init` (and NULL options) give.
+/// (at most 12 references per triangle); REFIT [v5] keeps the shape of the build before. A
+/// value outside this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`. The environment
+/// variable `KDRAY_BUILD_QUALITY=high|fast|refit` changes the default that
+/// `kdr_build_options_init` (and NULL options) give.
 #[repr(C)]
 #[allow(non_camel_case_types)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -151,6 +153,15 @@ pub enum KdrBuildQuality {
     /// A binned SAH build, parallel from the root, for scenes rebuilt every frame: several
     /// times faster to build, its trees trace a little slower.
     KDR_BUILD_QUALITY_FAST = 1,
+    /// [v5] After `kdr_scene_update_vertices`: the wide BVH of the build before refit (its boxes
+    /// made again over the moved triangles, its shape kept) and the kd-tree, where the scene has
+    /// one, built again as FAST. Several times faster than a build; the refit tree traces slower
+    /// the further the triangles moved, so build afresh now and then. Where there is nothing to
+    /// refit (no build before; meshes or instances added since; other intersector or structures;
+    /// no wide BVH; a triangle that could be hit and no longer can, or the other way round) the
+    /// build is a FAST one, which `KdrSceneInfo.quality` then says. The hits are those of any
+    /// build.
+    KDR_BUILD_QUALITY_REFIT = 2,
 }
 
 const _: () = assert!(std::mem::size_of::<KdrBuildQuality>() == 4);
@@ -238,7 +249,8 @@ pub struct KdrSceneInfo {
     pub build_seconds: f64,
     /// SAH cost of the kd-tree (0 without one).
     pub sah_cost: f32,
-    /// The `KdrBuildQuality` the kd-tree was built with (an addition).
+    /// The `KdrBuildQuality` the scene was built with (an addition): HIGH or FAST, or REFIT
+    /// [v5] where the build refit the one before (a REFIT with nothing to refit says FAST).
     pub quality: u32,
     /// Instances (`kdr_scene_add_instance`, an addition of contract v2); the instanced scenes'
     /// memory is not counted in this scene's bytes (it is shared), the instances' records and

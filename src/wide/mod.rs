@@ -15,6 +15,7 @@
 
 mod binary;
 pub mod node;
+mod refit;
 
 pub use binary::MAX_DEPTH;
 pub use node::{Child, MAX_LEAF, WIDTH, WideNode};
