@@ -846,6 +846,8 @@ struct Options {
   int rays = 300000;            // rays per incoherent workload
   int instances = 0;            // also trace N instances of each model in both libraries
   bool only_instances = false;  // the instances only (no frames, no incoherent workloads)
+  bool refit = false;           // also the animation workload: refit vs Embree's refit
+  bool only_refit = false;      // that workload only
   std::string embree_config;
   std::string ppm;  // write images with this prefix
 };
@@ -881,6 +883,11 @@ void usage() {
       "                       RTC_GEOMETRY_TYPE_INSTANCE), primary and shadow packets, and\n"
       "                       the model alone framed by a camera of its own: instancing's cost\n"
       "  --only-instances     with --instances: that workload only\n"
+      "  --refit              also animate each model (every vertex moved by up to 5% of its\n"
+      "                       size, --build-rounds frames, at least 3): kdray's REFIT and FAST\n"
+      "                       rebuilds beside Embree's refit, then the last frame traced\n"
+      "                       through each beside a fresh HIGH build\n"
+      "  --only-refit         that workload only\n"
       "                       round(sqrt(N)) squared image)\n"
       "  --smoke              64x64, 1 round, 1 build, 4096 incoherent rays: seconds, for CI\n"
       "  --lib-cycles         also report TSC cycles per library call (primary packets with and\n"
@@ -961,6 +968,10 @@ Options parse_args(int argc, char **argv) {
       o.instances = to_int(val(), "--instances");
     } else if (a == "--only-instances") {
       o.only_instances = true;
+    } else if (a == "--refit") {
+      o.refit = true;
+    } else if (a == "--only-refit") {
+      o.refit = o.only_refit = true;
     } else if (a == "--rays") {
       o.rays = to_int(val(), "--rays"), rays_set = true;
     } else if (a == "-h" || a == "--help") {
@@ -1769,6 +1780,102 @@ RaySet instance_bounce_rays(const View &v, const KdrScene *ks, RTCScene es) {
   return s;
 }
 
+// Packet and single-ray tracers for packet_frames: kdray's kdr_intersect16 / kdr_occluded16 and
+// kdr_intersect1 / kdr_occluded1, Embree's rtcIntersect16 / rtcOccluded16 and rtcIntersect1 /
+// rtcOccluded1. `xfms`: the instances' transforms of an instancing scene, else nullptr.
+using Xfms = std::vector<std::array<float, 12>>;
+
+auto kdray_trace(const KdrScene *s) {
+  return [s](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+    KdrStatus st = h ? kdr_intersect16(s, valid, r, h, 0) : kdr_occluded16(s, valid, r, occ, 0);
+    if (st != KDR_OK) die(std::string("kdray packet call: ") + kdr_last_error_message());
+  };
+}
+// Embree 3 reports an instance hit's Ng in the instanced scene's space: turned into the world
+// by the instance's rotation (the grid's transforms are rotations and moves), as kdray's is.
+auto embree_trace(RTCScene s, const Xfms *xfms) {
+  return [s, xfms](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+    alignas(64) RTCRayHit16 rh;
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    for (int i = 0; i < 16; ++i) {
+      rh.ray.org_x[i] = r->org_x[i], rh.ray.org_y[i] = r->org_y[i], rh.ray.org_z[i] = r->org_z[i];
+      rh.ray.dir_x[i] = r->dir_x[i], rh.ray.dir_y[i] = r->dir_y[i], rh.ray.dir_z[i] = r->dir_z[i];
+      rh.ray.tnear[i] = r->tnear[i], rh.ray.tfar[i] = r->tfar[i];
+      rh.ray.time[i] = 0, rh.ray.mask[i] = 0xFFFFFFFFu, rh.ray.id[i] = 0, rh.ray.flags[i] = 0;
+      rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    }
+    if (h) {
+      rtcIntersect16(valid, s, &ctx, &rh);
+      for (int i = 0; i < 16; ++i) {
+        h->geom_id[i] = valid[i] ? rh.hit.geomID[i] : KDR_INVALID_ID;
+        h->inst_id[i] = rh.hit.instID[0][i];
+        h->prim_id[i] = rh.hit.primID[i];
+        h->t[i] = rh.ray.tfar[i];
+        float n[3] = {rh.hit.Ng_x[i], rh.hit.Ng_y[i], rh.hit.Ng_z[i]};
+        uint32_t inst = rh.hit.instID[0][i];
+        if (valid[i] && h->geom_id[i] != KDR_INVALID_ID && xfms && inst != RTC_INVALID_GEOMETRY_ID) {
+          const float *m = (*xfms)[inst].data();
+          float *out[3] = {h->ng_x, h->ng_y, h->ng_z};
+          for (int k = 0; k < 3; ++k) out[k][i] = m[4 * k] * n[0] + m[4 * k + 1] * n[1] + m[4 * k + 2] * n[2];
+        } else {
+          h->ng_x[i] = n[0], h->ng_y[i] = n[1], h->ng_z[i] = n[2];
+        }
+      }
+    } else {
+      rtcOccluded16(valid, s, &ctx, &rh.ray);
+      for (int i = 0; i < 16; ++i) occ[i] = valid[i] && rh.ray.tfar[i] == -INFINITY;
+    }
+  };
+}
+auto kdray_single(const KdrScene *s) {
+  return [s](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+    for (int i = 0; i < 16; ++i) {
+      if (!valid[i]) continue;
+      KdrRay ray = {{r->org_x[i], r->org_y[i], r->org_z[i]}, r->tnear[i],
+                    {r->dir_x[i], r->dir_y[i], r->dir_z[i]}, r->tfar[i]};
+      KdrHit hit;
+      KdrStatus st = h ? kdr_intersect1(s, &ray, &hit, 0) : kdr_occluded1(s, &ray, &occ[i], 0);
+      if (st != KDR_OK) die(std::string("kdray single-ray call: ") + kdr_last_error_message());
+      if (!h) continue;
+      h->t[i] = hit.t, h->u[i] = hit.u, h->v[i] = hit.v;
+      h->ng_x[i] = hit.ng[0], h->ng_y[i] = hit.ng[1], h->ng_z[i] = hit.ng[2];
+      h->geom_id[i] = hit.geom_id, h->prim_id[i] = hit.prim_id, h->inst_id[i] = hit.inst_id;
+    }
+  };
+}
+auto embree_single(RTCScene s, const Xfms *xfms) {
+  return [s, xfms](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
+    RTCIntersectContext ctx;
+    rtcInitIntersectContext(&ctx);
+    for (int i = 0; i < 16; ++i) {
+      if (!valid[i]) continue;
+      RTCRayHit rh;
+      rh.ray.org_x = r->org_x[i], rh.ray.org_y = r->org_y[i], rh.ray.org_z = r->org_z[i];
+      rh.ray.dir_x = r->dir_x[i], rh.ray.dir_y = r->dir_y[i], rh.ray.dir_z = r->dir_z[i];
+      rh.ray.tnear = r->tnear[i], rh.ray.tfar = r->tfar[i];
+      rh.ray.time = 0, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
+      if (!h) {
+        rtcOccluded1(s, &ctx, &rh.ray);
+        occ[i] = rh.ray.tfar == -INFINITY;
+        continue;
+      }
+      rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+      rtcIntersect1(s, &ctx, &rh);
+      h->geom_id[i] = rh.hit.geomID, h->prim_id[i] = rh.hit.primID;
+      h->inst_id[i] = rh.hit.instID[0], h->t[i] = rh.ray.tfar;
+      float n[3] = {rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z};
+      uint32_t inst = rh.hit.instID[0];
+      if (rh.hit.geomID != RTC_INVALID_GEOMETRY_ID && xfms && inst != RTC_INVALID_GEOMETRY_ID) {
+        const float *m = (*xfms)[inst].data();
+        for (int k = 0; k < 3; ++k) n[k] = m[4 * k] * rh.hit.Ng_x + m[4 * k + 1] * rh.hit.Ng_y +
+                                           m[4 * k + 2] * rh.hit.Ng_z;
+      }
+      h->ng_x[i] = n[0], h->ng_y[i] = n[1], h->ng_z[i] = n[2];
+    }
+  };
+}
+
 void run_instances(const Options &o, const Mesh &m, const std::string &name, const KdrScene *model,
                    RTCScene emodel, RTCDevice dev) {
   InstanceGrid g = instance_grid(m, o.instances);
@@ -1802,102 +1909,11 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
               "and commit)\n",
               o.instances, name.c_str(), k_ms, ki.bytes_total / 1e3, e_ms);
 
-  auto kdray_trace = [](const KdrScene *s) {
-    return [s](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
-      KdrStatus st = h ? kdr_intersect16(s, valid, r, h, 0) : kdr_occluded16(s, valid, r, occ, 0);
-      if (st != KDR_OK) die(std::string("kdray packet call: ") + kdr_last_error_message());
-    };
-  };
-  // Embree 3 reports an instance hit's Ng in the instanced scene's space: turned into the world
-  // by the instance's rotation (the grid's transforms are rotations and moves), as kdray's is.
-  const auto *xfms = &g.xfm;
-  auto embree_trace = [xfms](RTCScene s) {
-    return [s, xfms](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
-      alignas(64) RTCRayHit16 rh;
-      RTCIntersectContext ctx;
-      rtcInitIntersectContext(&ctx);
-      for (int i = 0; i < 16; ++i) {
-        rh.ray.org_x[i] = r->org_x[i], rh.ray.org_y[i] = r->org_y[i], rh.ray.org_z[i] = r->org_z[i];
-        rh.ray.dir_x[i] = r->dir_x[i], rh.ray.dir_y[i] = r->dir_y[i], rh.ray.dir_z[i] = r->dir_z[i];
-        rh.ray.tnear[i] = r->tnear[i], rh.ray.tfar[i] = r->tfar[i];
-        rh.ray.time[i] = 0, rh.ray.mask[i] = 0xFFFFFFFFu, rh.ray.id[i] = 0, rh.ray.flags[i] = 0;
-        rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
-      }
-      if (h) {
-        rtcIntersect16(valid, s, &ctx, &rh);
-        for (int i = 0; i < 16; ++i) {
-          h->geom_id[i] = valid[i] ? rh.hit.geomID[i] : KDR_INVALID_ID;
-          h->inst_id[i] = rh.hit.instID[0][i];
-          h->prim_id[i] = rh.hit.primID[i];
-          h->t[i] = rh.ray.tfar[i];
-          float n[3] = {rh.hit.Ng_x[i], rh.hit.Ng_y[i], rh.hit.Ng_z[i]};
-          uint32_t inst = rh.hit.instID[0][i];
-          if (valid[i] && h->geom_id[i] != KDR_INVALID_ID && inst != RTC_INVALID_GEOMETRY_ID) {
-            const float *m = (*xfms)[inst].data();
-            float *out[3] = {h->ng_x, h->ng_y, h->ng_z};
-            for (int k = 0; k < 3; ++k) out[k][i] = m[4 * k] * n[0] + m[4 * k + 1] * n[1] + m[4 * k + 2] * n[2];
-          } else {
-            h->ng_x[i] = n[0], h->ng_y[i] = n[1], h->ng_z[i] = n[2];
-          }
-        }
-      } else {
-        rtcOccluded16(valid, s, &ctx, &rh.ray);
-        for (int i = 0; i < 16; ++i) occ[i] = valid[i] && rh.ray.tfar[i] == -INFINITY;
-      }
-    };
-  };
   // The grid at a glance; close up, the corner instance nearest the camera framed as the model
   // alone is (the same screen coverage; the rays that miss it go on into the grid behind it);
-  // the model alone.
-  // The same frames with a call per ray (kdr_intersect1 / kdr_occluded1 against rtcIntersect1 /
-  // rtcOccluded1): the single-ray path through the instances.
-  auto kdray_single = [](const KdrScene *s) {
-    return [s](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
-      for (int i = 0; i < 16; ++i) {
-        if (!valid[i]) continue;
-        KdrRay ray = {{r->org_x[i], r->org_y[i], r->org_z[i]}, r->tnear[i],
-                      {r->dir_x[i], r->dir_y[i], r->dir_z[i]}, r->tfar[i]};
-        KdrHit hit;
-        KdrStatus st = h ? kdr_intersect1(s, &ray, &hit, 0) : kdr_occluded1(s, &ray, &occ[i], 0);
-        if (st != KDR_OK) die(std::string("kdray single-ray call: ") + kdr_last_error_message());
-        if (!h) continue;
-        h->t[i] = hit.t, h->u[i] = hit.u, h->v[i] = hit.v;
-        h->ng_x[i] = hit.ng[0], h->ng_y[i] = hit.ng[1], h->ng_z[i] = hit.ng[2];
-        h->geom_id[i] = hit.geom_id, h->prim_id[i] = hit.prim_id, h->inst_id[i] = hit.inst_id;
-      }
-    };
-  };
-  auto embree_single = [xfms](RTCScene s) {
-    return [s, xfms](KdrRayPacket16 *r, int32_t *valid, KdrHitPacket16 *h, int32_t *occ) {
-      RTCIntersectContext ctx;
-      rtcInitIntersectContext(&ctx);
-      for (int i = 0; i < 16; ++i) {
-        if (!valid[i]) continue;
-        RTCRayHit rh;
-        rh.ray.org_x = r->org_x[i], rh.ray.org_y = r->org_y[i], rh.ray.org_z = r->org_z[i];
-        rh.ray.dir_x = r->dir_x[i], rh.ray.dir_y = r->dir_y[i], rh.ray.dir_z = r->dir_z[i];
-        rh.ray.tnear = r->tnear[i], rh.ray.tfar = r->tfar[i];
-        rh.ray.time = 0, rh.ray.mask = 0xFFFFFFFFu, rh.ray.id = 0, rh.ray.flags = 0;
-        if (!h) {
-          rtcOccluded1(s, &ctx, &rh.ray);
-          occ[i] = rh.ray.tfar == -INFINITY;
-          continue;
-        }
-        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID, rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-        rtcIntersect1(s, &ctx, &rh);
-        h->geom_id[i] = rh.hit.geomID, h->prim_id[i] = rh.hit.primID;
-        h->inst_id[i] = rh.hit.instID[0], h->t[i] = rh.ray.tfar;
-        float n[3] = {rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z};
-        uint32_t inst = rh.hit.instID[0];
-        if (rh.hit.geomID != RTC_INVALID_GEOMETRY_ID && inst != RTC_INVALID_GEOMETRY_ID) {
-          const float *m = (*xfms)[inst].data();
-          for (int k = 0; k < 3; ++k) n[k] = m[4 * k] * rh.hit.Ng_x + m[4 * k + 1] * rh.hit.Ng_y +
-                                             m[4 * k + 2] * rh.hit.Ng_z;
-        }
-        h->ng_x[i] = n[0], h->ng_y[i] = n[1], h->ng_z[i] = n[2];
-      }
-    };
-  };
+  // the model alone. The same frames with a call per ray (kdr_intersect1 / kdr_occluded1 against
+  // rtcIntersect1 / rtcOccluded1): the single-ray path through the instances.
+  const Xfms *xfms = &g.xfm;
   Mesh world, corner;
   world.lo = g.lo, world.hi = g.hi;
   corner.lo = g.near_lo, corner.hi = g.near_hi;
@@ -1905,16 +1921,16 @@ void run_instances(const Options &o, const Mesh &m, const std::string &name, con
   PacketRun kw, ew, kc, ec, km, em, ksw, esw, ksc, esc;
   for (int rep = 0; rep < 2; ++rep) {  // alternating, each library's rounds in one go
     kw = packet_frames(o, wv, kdray_trace(ks));
-    ew = packet_frames(o, wv, embree_trace(es));
+    ew = packet_frames(o, wv, embree_trace(es, xfms));
     kc = packet_frames(o, cv, kdray_trace(ks));
-    ec = packet_frames(o, cv, embree_trace(es));
+    ec = packet_frames(o, cv, embree_trace(es, xfms));
     km = packet_frames(o, mv, kdray_trace(model));
-    em = packet_frames(o, mv, embree_trace(emodel));
+    em = packet_frames(o, mv, embree_trace(emodel, nullptr));
     if (o.single) {
       ksw = packet_frames(o, wv, kdray_single(ks));
-      esw = packet_frames(o, wv, embree_single(es));
+      esw = packet_frames(o, wv, embree_single(es, xfms));
       ksc = packet_frames(o, cv, kdray_single(ks));
-      esc = packet_frames(o, cv, embree_single(es));
+      esc = packet_frames(o, cv, embree_single(es, xfms));
     }
   }
   size_t same = 0, px = kw.ids.size();
@@ -2017,6 +2033,153 @@ void memory_table(const Options &o, const Mesh &m, const std::string &name,
               high.peak_extra / nt);
 }
 
+// --refit: animation (issue 32). Frame f moves every vertex by up to 5% of the model's size (a
+// wave whose phase changes each frame), then each contestant brings its structures up to date:
+// kdray's KDR_BUILD_QUALITY_REFIT with both structures (the wide BVH refit, the kd-tree built
+// again as FAST) and with the wide BVH alone (refit only), and a FAST build of both; Embree's
+// refit (scene quality LOW, the geometry's RTC_BUILD_QUALITY_REFIT: its two-level BVH refits the
+// geometry's; the vertex buffer written, rtcUpdateGeometryBuffer, rtcCommitGeometry,
+// rtcCommitScene). The times include writing the vertices (kdray copies them in
+// kdr_scene_update_vertices, Embree's buffer is written in place). Then the last frame is traced
+// (primary + shadow packets, and single rays) through each refit scene beside a fresh HIGH build
+// of the same positions: what refitting costs the trace.
+std::vector<float> deformed(const Mesh &m, int frame) {
+  V3 ext = m.hi - m.lo;
+  float size = std::sqrt(dot(ext, ext));
+  float a = 0.05f * size / std::sqrt(3.0f), k = 6.2831853f * 2.0f / size, ph = 0.7f * frame;
+  std::vector<float> v = m.vertices;
+  for (size_t i = 0; i + 2 < v.size(); i += 3) {
+    float x = v[i], y = v[i + 1], z = v[i + 2];
+    v[i] = x + a * std::sin(k * y + ph);
+    v[i + 1] = y + a * std::sin(k * z + 2 * ph);
+    v[i + 2] = z + a * std::sin(k * x + 3 * ph);
+  }
+  return v;
+}
+
+KdrScene *kdray_scene_of(const Mesh &m, uint32_t structures, KdrBuildQuality q, int threads) {
+  KdrScene *s = nullptr;
+  check_kdr(kdr_scene_create(&s), "kdr_scene_create");
+  uint32_t gid = 0;
+  check_kdr(kdr_scene_add_triangles(s, m.vertices.data(), m.vertices.size() / 3, 12, m.indices.data(),
+                                    m.triangles(), &gid),
+            "kdr_scene_add_triangles");
+  KdrBuildOptions bo;
+  kdr_build_options_init(&bo);
+  bo.structures = structures, bo.quality = q, bo.threads = (uint32_t)threads;
+  check_kdr(kdr_scene_build(s, &bo), "kdr_scene_build");
+  return s;
+}
+
+void run_refit(const Options &o, const Mesh &m, const std::string &name, RTCDevice dev) {
+  const int frames = std::max(3, o.build_rounds);
+  size_t nv = m.vertices.size() / 3;
+  std::vector<std::vector<float>> pos;
+  for (int f = 0; f < frames; ++f) pos.push_back(deformed(m, f + 1));
+  struct Animated {
+    const char *name;
+    uint32_t structures;
+    KdrBuildQuality q;
+    KdrScene *scene = nullptr;
+    std::vector<double> ms;
+  };
+  Animated ks[] = {{"refit", KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_REFIT},
+                   {"refit-wide", KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_REFIT},
+                   {"fast", KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_FAST}};
+  for (Animated &k : ks) k.scene = kdray_scene_of(m, k.structures, KDR_BUILD_QUALITY_HIGH, o.build_threads);
+  RTCScene er = rtcNewScene(dev);
+  rtcSetSceneBuildQuality(er, RTC_BUILD_QUALITY_LOW);
+  RTCGeometry eg = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
+  rtcSetGeometryBuildQuality(eg, RTC_BUILD_QUALITY_REFIT);
+  void *vb = rtcSetNewGeometryBuffer(eg, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv);
+  std::memcpy(vb, m.vertices.data(), nv * 3 * sizeof(float));
+  void *ib = rtcSetNewGeometryBuffer(eg, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
+                                     m.triangles());
+  std::memcpy(ib, m.indices.data(), m.triangles() * 3 * sizeof(uint32_t));
+  rtcCommitGeometry(eg);
+  rtcAttachGeometry(er, eg);
+  rtcCommitScene(er);
+  std::vector<double> ems;
+  for (int f = 0; f < frames; ++f) {  // the contestants alternate frame by frame
+    for (Animated &k : ks) {
+      KdrBuildOptions bo;
+      kdr_build_options_init(&bo);
+      bo.structures = k.structures, bo.quality = k.q, bo.threads = (uint32_t)o.build_threads;
+      double t0 = now_seconds();
+      check_kdr(kdr_scene_update_vertices(k.scene, 0, pos[f].data(), nv, 12), "kdr_scene_update_vertices");
+      check_kdr(kdr_scene_build(k.scene, &bo), "kdr_scene_build");
+      k.ms.push_back((now_seconds() - t0) * 1e3);
+      KdrSceneInfo info;
+      check_kdr(kdr_scene_get_info(k.scene, &info), "kdr_scene_get_info");
+      if (info.quality != (uint32_t)k.q) die(std::string("kdray ") + k.name + ": the build was not a " + k.name);
+    }
+    double t0 = now_seconds();
+    std::memcpy(rtcGetGeometryBufferData(eg, RTC_BUFFER_TYPE_VERTEX, 0), pos[f].data(), nv * 3 * sizeof(float));
+    rtcUpdateGeometryBuffer(eg, RTC_BUFFER_TYPE_VERTEX, 0);
+    rtcCommitGeometry(eg);
+    rtcCommitScene(er);
+    ems.push_back((now_seconds() - t0) * 1e3);
+  }
+  std::printf("refit (%d frames, every vertex moved by up to 5%% of the model's size; ms per frame, median "
+              "[min..max], vertex upload included)\n",
+              frames);
+  Spread e = spread_of(ems);
+  std::printf("  embree refit     %s ms\n", fmt_spread(e, 2).c_str());
+  std::printf("RESULT refit lib=embree kind=refit scene=%s tris=%zu ms=%.3f ms_min=%.3f frames=%d\n",
+              name.c_str(), m.triangles(), e.med, e.lo, frames);
+  for (Animated &k : ks) {
+    Spread sp = spread_of(k.ms);
+    std::printf("  kdray %-10s %s ms (%.2fx Embree's refit)\n", k.name, fmt_spread(sp, 2).c_str(), sp.med / e.med);
+    std::printf("RESULT refit lib=kdray kind=%s scene=%s tris=%zu ms=%.3f ms_min=%.3f ratio=%.3f frames=%d\n",
+                k.name, name.c_str(), m.triangles(), sp.med, sp.lo, sp.med / e.med, frames);
+  }
+  // The last frame traced: each refit scene beside a fresh HIGH build of the same positions.
+  Mesh last = m;
+  last.vertices = pos.back();
+  KdrScene *kh = kdray_scene_of(last, KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_HIGH,
+                                o.build_threads);
+  RTCScene eh = rtcNewScene(dev);
+  rtcSetSceneBuildQuality(eh, RTC_BUILD_QUALITY_HIGH);
+  attach_mesh(dev, eh, last);
+  rtcCommitScene(eh);
+  View v = make_view(m, o.size);
+  PacketRun kp, khp, ep, ehp, k1, kh1, kw1, e1, eh1;
+  for (int rep = 0; rep < 2; ++rep) {  // alternating, each contestant's rounds in one go
+    kp = packet_frames(o, v, kdray_trace(ks[0].scene));
+    khp = packet_frames(o, v, kdray_trace(kh));
+    ep = packet_frames(o, v, embree_trace(er, nullptr));
+    ehp = packet_frames(o, v, embree_trace(eh, nullptr));
+    if (o.single) {
+      k1 = packet_frames(o, v, kdray_single(ks[0].scene));
+      kw1 = packet_frames(o, v, kdray_single(ks[1].scene));
+      kh1 = packet_frames(o, v, kdray_single(kh));
+      e1 = packet_frames(o, v, embree_single(er, nullptr));
+      eh1 = packet_frames(o, v, embree_single(eh, nullptr));
+    }
+  }
+  std::printf("  traced after the last frame, Mrays/s (primary + shadow), refit / fresh HIGH:\n");
+  std::printf("    packets      kdray %.1f / %.1f (%.2f), embree %.1f / %.1f (%.2f); kdray / embree refit %.2f\n",
+              kp.mrays, khp.mrays, kp.mrays / khp.mrays, ep.mrays, ehp.mrays, ep.mrays / ehp.mrays,
+              kp.mrays / ep.mrays);
+  std::printf("RESULT refit-trace scene=%s path=packets kdray_refit=%.3f kdray_high=%.3f embree_refit=%.3f "
+              "embree_high=%.3f\n",
+              name.c_str(), kp.mrays, khp.mrays, ep.mrays, ehp.mrays);
+  if (o.single) {
+    std::printf("    single rays  kdray %.1f (wide alone %.1f) / %.1f (%.2f), embree %.1f / %.1f (%.2f); kdray / embree "
+                "refit %.2f\n",
+                k1.mrays, kw1.mrays, kh1.mrays, k1.mrays / kh1.mrays, e1.mrays, eh1.mrays, e1.mrays / eh1.mrays,
+                k1.mrays / e1.mrays);
+    std::printf("RESULT refit-trace scene=%s path=single kdray_refit=%.3f kdray_refit_wide=%.3f kdray_high=%.3f "
+                "embree_refit=%.3f embree_high=%.3f\n",
+                name.c_str(), k1.mrays, kw1.mrays, kh1.mrays, e1.mrays, eh1.mrays);
+  }
+  for (Animated &k : ks) kdr_scene_destroy(k.scene);
+  kdr_scene_destroy(kh);
+  rtcReleaseGeometry(eg);
+  rtcReleaseScene(er);
+  rtcReleaseScene(eh);
+}
+
 void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem) {
   std::string name = basename_of(m.path);
   size_t nt = m.triangles();
@@ -2062,7 +2225,8 @@ void run_scene(const Options &o, const Mesh &m, RTCDevice dev, EmbreeMemory &mem
   if (o.memory_table) memory_table(o, m, name, high);
   if (o.call_cost) call_cost(name, make_view(m, 1024), ks, high.scene);
   if (o.instances > 0) run_instances(o, m, name, ks, high.scene, dev);
-  if (o.only_instances) {
+  if (o.refit) run_refit(o, m, name, dev);
+  if (o.only_instances || o.only_refit) {
     kdr_scene_destroy(ks);
     rtcReleaseScene(high.scene);
     rtcReleaseScene(med.scene);
