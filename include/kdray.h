@@ -169,8 +169,8 @@ typedef enum KdrIntersector {
 /**
  * Which kd-tree build (`KdrBuildOptions.quality`, an addition to the contract). Both make the
  * same kind of tree, which every path and intersector traces, and both are bounded on any input
- * (at most 12 references per triangle); REFIT [v5] keeps the shape of the build before. A
- * value outside this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`. The environment
+ * (at most 12 references per triangle); REFIT (contract v5) keeps the shape of the build
+ * before. A value outside this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`. The environment
  * variable `KDRAY_BUILD_QUALITY=high|fast|refit` changes the default that
  * `kdr_build_options_init` (and NULL options) give.
  */
@@ -186,14 +186,15 @@ typedef enum KdrBuildQuality {
    */
   KDR_BUILD_QUALITY_FAST = 1,
   /**
-   * [v5] After `kdr_scene_update_vertices`: the wide BVH of the build before refit (its boxes
-   * made again over the moved triangles, its shape kept) and the kd-tree, where the scene has
-   * one, built again as FAST. Several times faster than a build; the refit tree traces slower
-   * the further the triangles moved, so build afresh now and then. Where there is nothing to
-   * refit (no build before; meshes or instances added since; other intersector or structures;
-   * no wide BVH; a triangle that could be hit and no longer can, or the other way round) the
-   * build is a FAST one, which `KdrSceneInfo.quality` then says. The hits are those of any
-   * build.
+   * (Contract v5.) After `kdr_scene_update_vertices`: the wide BVH of the build before
+   * refit (its boxes made again over the moved triangles, its shape kept) and the kd-tree,
+   * where the scene has one, built again as FAST: faster than a FAST build, several times
+   * with the wide BVH alone. The refit tree traces slower the further the triangles moved,
+   * so build afresh now and then.
+   * Where there is nothing to refit (no build before; meshes or instances added since; other
+   * intersector or structures; no wide BVH; a triangle that could be hit and no longer can,
+   * or the other way round) the build is a FAST one, which `KdrSceneInfo.quality` then says.
+   * The hits are those of any build.
    */
   KDR_BUILD_QUALITY_REFIT = 2,
 } KdrBuildQuality;
@@ -345,7 +346,8 @@ typedef struct KdrSceneInfo {
   float sah_cost;
   /**
    * The `KdrBuildQuality` the scene was built with (an addition): HIGH or FAST, or REFIT
-   * [v5] where the build refit the one before (a REFIT with nothing to refit says FAST).
+   * (contract v5) where the build refit the one before (a REFIT with nothing to refit says
+   * FAST).
    */
   uint32_t quality;
   /**

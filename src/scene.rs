@@ -36,9 +36,9 @@ pub enum BuildQuality {
     /// the wide BVH of the build before refit, its boxes made again over the moved triangles
     /// and its shape kept (Embree's `RTC_BUILD_QUALITY_REFIT`), and the kd-tree, where the
     /// scene holds one, built again with [`BuildQuality::Fast`] (a kd-tree's planes cannot
-    /// follow its triangles). Several times faster than a build; the refit tree traces slower
-    /// the further the triangles moved from where its build saw them, so build afresh now and
-    /// then. Where there is nothing to refit (no build before, meshes or instances added since,
+    /// follow its triangles): faster than a FAST build, several times with the wide BVH alone.
+    /// The refit tree traces slower the further the triangles moved from where its build saw
+    /// them, so build afresh now and then. Where there is nothing to refit (no build before, meshes or instances added since,
     /// other intersector or structures, no wide BVH, a triangle that could be hit and no
     /// longer can or the other way round) the build is a [`BuildQuality::Fast`] one, which
     /// [`SceneInfo::quality`] then says. The hits are those of any build: every path finds the
@@ -81,8 +81,8 @@ impl BuildQuality {
     }
 
     /// The default quality of this process: [`BuildQuality::High`], unless the environment
-    /// variable `KDRAY_BUILD_QUALITY` says `high`, `fast` or `refit` (read once; empty counts as unset;
-    /// for running a whole test suite or program with the other build). Another value is an
+    /// variable `KDRAY_BUILD_QUALITY` says `high`, `fast` or `refit` (read once; empty counts as
+    /// unset; for running a whole test suite or program with the other build). Another value is an
     /// error, which [`Scene::build`] reports.
     pub fn from_env() -> Result<BuildQuality> {
         static CHOICE: std::sync::OnceLock<Result<BuildQuality>> = std::sync::OnceLock::new();
@@ -535,7 +535,8 @@ impl Scene {
 
     /// Replaces the vertex positions of mesh `geom_id` in place (an animation frame): as many
     /// vertices as the mesh has, its triangles unchanged. The scene becomes unbuilt until the
-    /// next [`Scene::build`] (with [`BuildQuality::Fast`] for a rebuild every frame). On error
+    /// next [`Scene::build`] (with [`BuildQuality::Refit`] or [`BuildQuality::Fast`] for a
+    /// rebuild every frame). On error
     /// ([`ErrorKind::InvalidArgument`]: an unknown id, another vertex count, a mesh of shared
     /// buffers, whose vertices are the caller's: see [`Scene::set_shared_buffers`]) nothing
     /// changes.
