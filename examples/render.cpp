@@ -80,13 +80,17 @@ struct Options {
     int spp = 1;
     bool nee = true;
     int instances = 0;  // 0: the model itself; N: N instances of it on a grid
+    bool animate = false;  // the knot moves every frame: vertices updated, the scene rebuilt
+    KdrBuildQuality animate_build = KDR_BUILD_QUALITY_REFIT;
+    uint32_t structures = KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH;
     std::string out = "render.png";
 };
 
 const char *kUsage =
     "usage: render [--obj FILE] [--size N] [--frames N] [--threads N] [--mode packet|single|stream]\n"
     "              [--mailbox] [--no-aa] [--intersector triaccel|watertight|moller|projection]\n"
-    "              [--ao K] [--pt [--bounces N] [--spp N] [--no-nee]] [--instances N] [--out FILE.png]\n"
+    "              [--ao K] [--pt [--bounces N] [--spp N] [--no-nee]] [--instances N]\n"
+    "              [--animate [refit|fast|high]] [--structures both|kd|wide] [--out FILE.png]\n"
     "  --obj FILE     Wavefront OBJ model (default: built-in procedural room, ~100k triangles)\n"
     "  --size N       image is N x N pixels (default 1024)\n"
     "  --frames N     frames to render and time (default 3)\n"
@@ -107,6 +111,11 @@ const char *kUsage =
     "  --instances N  trace N instances of the model on a grid (kdr_scene_add_instance, each\n"
     "                 turned about the vertical) instead of the model, and print the memory they\n"
     "                 take against N copies of its mesh\n"
+    "  --animate B    the built-in scene's knot writhes: before each frame its vertices move\n"
+    "                 (kdr_scene_update_vertices) and the scene is built again with build B:\n"
+    "                 refit (KDR_BUILD_QUALITY_REFIT, the default), fast or high; prints the\n"
+    "                 build and trace time of every frame\n"
+    "  --structures S both (default), kd or wide: the structures the scene is built with\n"
     "  --out FILE     PNG to write (default render.png)\n";
 
 [[noreturn]] void fail(const std::string &message, int code = 2) {
@@ -159,6 +168,21 @@ Options parse_args(int argc, char **argv) {
             nee_set = true;
         } else if (a == "--instances") {
             o.instances = parse_int(a, value(), 1, 1000000);
+        } else if (a == "--animate") {
+            o.animate = true;
+            if (i + 1 < argc && argv[i + 1][0] != '-') {
+                std::string b = argv[++i];
+                if (b == "refit") o.animate_build = KDR_BUILD_QUALITY_REFIT;
+                else if (b == "fast") o.animate_build = KDR_BUILD_QUALITY_FAST;
+                else if (b == "high") o.animate_build = KDR_BUILD_QUALITY_HIGH;
+                else fail("--animate expects refit, fast or high, got '" + b + "'");
+            }
+        } else if (a == "--structures") {
+            std::string m = value();
+            if (m == "both") o.structures = KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH;
+            else if (m == "kd") o.structures = KDR_STRUCTURE_KD_TREE;
+            else if (m == "wide") o.structures = KDR_STRUCTURE_WIDE_BVH;
+            else fail("--structures expects both, kd or wide, got '" + m + "'");
         } else if (a == "--out") {
             o.out = value();
         } else if (a == "--mailbox") {
@@ -189,6 +213,7 @@ Options parse_args(int argc, char **argv) {
     if (o.pt && o.ao > 0) fail("--ao does not apply to --pt (its bounces are the ambient light)");
     if (!o.pt && (bounces_set || spp_set || nee_set)) fail("--bounces, --spp and --no-nee apply to --pt only");
     if (o.pt && !mode_set) o.mode = Mode::Single;  // a path tracer's rays: one at a time
+    if (o.animate && !o.obj.empty()) fail("--animate moves the built-in scene's knot; it does not apply to --obj");
     return o;
 }
 
@@ -265,6 +290,8 @@ struct SceneSetup {
     Bounds bounds;
     std::vector<V3> albedo;  // by geom_id
     uint32_t meshes = 0;
+    MeshData knot;  // the built-in scene's knot, as built (what --animate moves)
+    uint32_t knot_id = 0;
 };
 
 void check(KdrStatus s, const std::string &what, int code = 2) {
@@ -291,8 +318,26 @@ SceneSetup builtin_scene(KdrScene *scene) {
     add_mesh(scene, s, grid({-2, 0, -2}, {4, 0, 0}, {0, 0, 4}, w), {0.75f, 0.72f, 0.66f});    // floor
     add_mesh(scene, s, grid({-2, 0, -2}, {0, 2.5f, 0}, {4, 0, 0}, w), {0.55f, 0.65f, 0.80f}); // back
     add_mesh(scene, s, grid({-2, 0, -2}, {0, 0, 4}, {0, 2.5f, 0}, w), {0.80f, 0.45f, 0.40f}); // left
-    add_mesh(scene, s, torus_knot({0, 1.15f, -0.3f}, 0.3f, 0.13f, 480, 100), {0.90f, 0.75f, 0.35f});
+    s.knot = torus_knot({0, 1.15f, -0.3f}, 0.3f, 0.13f, 480, 100);
+    s.knot_id = s.meshes;
+    add_mesh(scene, s, s.knot, {0.90f, 0.75f, 0.35f});
     return s;
+}
+
+// --animate: the knot at time t, writhing about its centre by up to about a tube's width (every
+// vertex moved, the triangles kept, so that a refit applies).
+std::vector<float> writhe(const MeshData &knot, float t) {
+    std::vector<float> v = knot.vertices;
+    const V3 c{0, 1.15f, -0.3f};
+    for (size_t i = 0; i + 2 < v.size(); i += 3) {
+        V3 p = V3{v[i], v[i + 1], v[i + 2]} - c;
+        float a = 0.35f * std::sin(2.0f * t + 3.0f * p.y), co = std::cos(a), si = std::sin(a);
+        float s = 1.0f + 0.12f * std::sin(3.0f * t + 5.0f * p.x);
+        v[i] = c.x + s * (co * p.x + si * p.z);
+        v[i + 1] = c.y + s * p.y;
+        v[i + 2] = c.z + s * (-si * p.x + co * p.z);
+    }
+    return v;
 }
 
 // Bounds from the file's own `v` lines: the library loads the model, but the camera needs its
@@ -760,6 +805,7 @@ int main(int argc, char **argv) {
     bo.intersector = opt.intersector;
     bo.axis_aligned_path = opt.axis_aligned_path ? 1u : 0u;
     bo.threads = uint32_t(opt.threads);
+    bo.structures = opt.structures;
     auto t0 = std::chrono::steady_clock::now();
     check(kdr_scene_build(scene, &bo), std::string("cannot build the scene (intersector ") +
                                            intersector_name(opt.intersector) + ")");
@@ -807,6 +853,12 @@ int main(int argc, char **argv) {
                     opt.instances, copies / used);
         scene = world;
         setup.bounds = world_bounds;
+    }
+    // --animate writhes the knot within this box: its bounds grow by the scaling's 12%.
+    if (opt.animate) {
+        const V3 c = (setup.bounds.lo + setup.bounds.hi) * 0.5f, h = (setup.bounds.hi - setup.bounds.lo) * 0.5f;
+        setup.bounds.add(c - h * 1.12f);
+        setup.bounds.add(c + h * 1.12f);
     }
 
     // Frame the bounding sphere with a 40 degree field of view, looking from the front, a little
@@ -856,7 +908,22 @@ int main(int argc, char **argv) {
     std::vector<double> frame_seconds, frame_mrays;
     Counters last;
     double total_seconds = 0;
+    std::vector<double> animate_ms;
     for (int frame = 0; frame < opt.frames; frame++) {
+        double build_ms = 0;
+        if (opt.animate) {
+            // The knot's next pose: its vertices replaced, the model built again (a refit by
+            // default), and the instancing scene, if any, after it.
+            auto tb = std::chrono::steady_clock::now();
+            std::vector<float> v = writhe(setup.knot, 0.4f * float(frame + 1));
+            check(kdr_scene_update_vertices(model, setup.knot_id, v.data(), v.size() / 3, 12), "kdr_scene_update_vertices");
+            KdrBuildOptions ab = bo;
+            ab.quality = opt.animate_build;
+            check(kdr_scene_build(model, &ab), "cannot rebuild the animated scene");
+            if (scene != model) check(kdr_scene_build(scene, &bo), "cannot rebuild the instancing scene");
+            build_ms = seconds_since(tb) * 1e3;
+            animate_ms.push_back(build_ms);
+        }
         Counters c;
         std::mutex m;
         std::atomic<int> next_block{0};
@@ -876,7 +943,18 @@ int main(int argc, char **argv) {
         last = c;
         uint64_t rays = primary + c.bounce_rays + c.shadow_rays + c.ao_rays;
         frame_mrays.push_back(double(rays) / dt * 1e-6);
-        std::printf("frame %d/%d: %.1f ms, %.2f Mrays/s\n", frame + 1, opt.frames, dt * 1e3, double(rays) / dt * 1e-6);
+        if (opt.animate) {
+            KdrSceneInfo ai;
+            check(kdr_scene_get_info(model, &ai), "kdr_scene_get_info", 1);
+            const char *q = ai.quality == KDR_BUILD_QUALITY_REFIT ? "refit"
+                            : ai.quality == KDR_BUILD_QUALITY_FAST ? "fast"
+                                                                    : "high";
+            std::printf("frame %d/%d: update + build (%s) %.2f ms, trace %.1f ms, %.2f Mrays/s\n", frame + 1,
+                        opt.frames, q, build_ms, dt * 1e3, double(rays) / dt * 1e-6);
+        } else {
+            std::printf("frame %d/%d: %.1f ms, %.2f Mrays/s\n", frame + 1, opt.frames, dt * 1e3,
+                        double(rays) / dt * 1e-6);
+        }
         std::fflush(stdout);
     }
 
@@ -907,6 +985,19 @@ int main(int argc, char **argv) {
     std::printf("build: %.3f s (library: %.3f s), intersector %s, axis-aligned path %s, %llu nodes, max depth %u\n",
                 build_wall, info.build_seconds, intersector_name(opt.intersector), opt.axis_aligned_path ? "on" : "off",
                 (unsigned long long)info.nodes, info.max_depth);
+    if (opt.animate) {
+        std::vector<double> a = animate_ms;
+        std::sort(a.begin(), a.end());
+        double med = a[a.size() / 2];
+        if (a.size() % 2 == 0) med = 0.5 * (med + a[a.size() / 2 - 1]);
+        std::printf("animation: the knot's %zu vertices moved every frame; update + rebuild (%s) %.2f ms per frame "
+                    "(median), trace time below\n",
+                    setup.knot.vertices.size() / 3,
+                    opt.animate_build == KDR_BUILD_QUALITY_REFIT  ? "refit"
+                    : opt.animate_build == KDR_BUILD_QUALITY_FAST ? "fast"
+                                                                  : "high",
+                    med);
+    }
     std::printf("memory: %.1f bytes/triangle (%.1f MB: triangles %.1f, nodes %.1f, references %.1f bytes/triangle)\n",
                 double(info.bytes_total) / tri, double(info.bytes_total) / 1e6, double(info.bytes_triangles) / tri,
                 double(info.bytes_nodes) / tri, double(info.bytes_references) / tri);

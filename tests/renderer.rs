@@ -685,3 +685,36 @@ fn the_default_scene_renders_the_same_with_the_default_and_the_watertight_test()
         &shadow[..shadow.len().min(10)]
     );
 }
+
+/// `--animate`: the knot moves before every frame, the scene refit (by default) or rebuilt; the
+/// last frame's image is the same whichever build and structures made it, and every frame
+/// reports its build and trace time.
+#[test]
+fn animated_frames_refit_and_render_as_a_fresh_build_does() {
+    let args = ["--size", "62", "--frames", "3", "--ao", "1"];
+    let (refit, out) = render("anim-refit.png", &[&args[..], &["--animate"]].concat());
+    let (fast, _) = render(
+        "anim-fast.png",
+        &[&args[..], &["--animate", "fast"]].concat(),
+    );
+    let (wide, wide_out) = render(
+        "anim-wide.png",
+        &[&args[..], &["--animate", "refit", "--structures", "wide"]].concat(),
+    );
+    let (still, _) = render("anim-still.png", &args);
+    for f in 1..=3 {
+        let line = format!("frame {f}/3: update + build (refit)");
+        assert!(out.contains(&line), "no '{line}':\n{out}");
+        assert!(wide_out.contains(&line), "no '{line}':\n{wide_out}");
+    }
+    assert!(
+        out.contains("animation: the knot's 48000 vertices"),
+        "{out}"
+    );
+    assert!(refit == fast, "refit and FAST images differ");
+    assert!(refit == wide, "the wide BVH's refit gives another image");
+    assert!(refit != still, "the knot did not move");
+    let e = run(&["--animate", "--obj", "x.obj"]);
+    assert!(!e.status.success());
+    assert!(String::from_utf8_lossy(&e.stderr).contains("--animate"));
+}
