@@ -271,9 +271,17 @@ fn refit(
 ) -> Result<bool> {
     check_indices(meshes)?;
     let count = with_records!(&accel.prims, p => p.len());
-    let mut corners = try_vec::<[Vec3; 3]>(count, "triangle corners")?;
-    corners.resize(count, [Vec3::ZERO; 3]);
-    let moved = with_records!(&mut accel.prims, p => remake_records(p, meshes, &mut corners));
+    // The kd-tree's build reads the corners in record order; without it nothing per triangle
+    // is allocated: the boxes read the moved triangles from the meshes.
+    let want_kd = options.structures.kd_tree;
+    let mut corners = Vec::new();
+    if want_kd {
+        corners = try_vec::<[Vec3; 3]>(count, "triangle corners")?;
+        corners.resize(count, [Vec3::ZERO; 3]);
+    }
+    let moved = with_records!(&mut accel.prims, p => {
+        remake_records(p, meshes, want_kd.then_some(&mut corners[..]))
+    });
     let Some(axis_aligned) = moved else {
         return Ok(false);
     };
@@ -287,14 +295,17 @@ fn refit(
         .wide
         .as_mut()
         .expect("refit needs a wide BVH");
-    let leaf_box = |records: std::ops::Range<usize>| {
-        corners[records]
-            .iter()
-            .fold(Aabb::EMPTY, |a, t| a.union(hit_box(t)))
-    };
-    accel.structures.bounds = wide.refit(&leaf_box);
+    accel.structures.bounds = with_records!(&accel.prims, p => {
+        let corners_of = |r: usize| match want_kd {
+            true => corners[r],
+            false => meshes[p[r].geom_id() as usize].triangle(p[r].prim_id() as usize),
+        };
+        wide.refit(&|records: std::ops::Range<usize>| {
+            records.fold(Aabb::EMPTY, |a, r| a.union(hit_box(&corners_of(r))))
+        })
+    });
     // Over the corners in record order: its references are record indices as they are.
-    accel.structures.kd = if options.structures.kd_tree {
+    accel.structures.kd = if want_kd {
         Some(kdtree::build_fast(&corners, &options.kd, progress)?)
     } else {
         None
@@ -314,28 +325,40 @@ fn refit(
     Ok(true)
 }
 
-/// Each record of `recs` made again from its triangle in `meshes`, and the triangle's corners
-/// into `corners` at the record's index; the count of axis-aligned triangles. `None` if a
-/// triangle can be hit no more.
+/// Each record of `recs` made again from its triangle in `meshes` (and, if asked, the
+/// triangle's corners into `corners` at the record's index); the count of axis-aligned
+/// triangles. `None` if a triangle can be hit no more.
 fn remake_records<P: Primitive>(
     recs: &mut [P],
     meshes: &[Mesh],
-    corners: &mut [[Vec3; 3]],
+    corners: Option<&mut [[Vec3; 3]]>,
 ) -> Option<u64> {
     const CHUNK: usize = 4096;
-    recs.par_chunks_mut(CHUNK)
-        .zip(corners.par_chunks_mut(CHUNK))
-        .map(|(recs, corners)| {
-            let mut axis_aligned = 0;
-            for (rec, c) in recs.iter_mut().zip(corners) {
-                let (g, i) = (rec.geom_id(), rec.prim_id());
-                *c = meshes[g as usize].triangle(i as usize);
-                *rec = P::new(*c, i, g)?;
-                axis_aligned += rec.is_axis_aligned() as u64;
+    let remake = |recs: &mut [P], mut corners: Option<&mut [[Vec3; 3]]>| {
+        let mut axis_aligned = 0;
+        for (k, rec) in recs.iter_mut().enumerate() {
+            let (g, i) = (rec.geom_id(), rec.prim_id());
+            let c = meshes[g as usize].triangle(i as usize);
+            *rec = P::new(c, i, g)?;
+            if let Some(out) = corners.as_deref_mut() {
+                out[k] = c;
             }
-            Some(axis_aligned)
-        })
-        .try_reduce(|| 0, |a, b| Some(a + b))
+            axis_aligned += rec.is_axis_aligned() as u64;
+        }
+        Some(axis_aligned)
+    };
+    let sum = |a: u64, b: u64| Some(a + b);
+    match corners {
+        Some(c) => recs
+            .par_chunks_mut(CHUNK)
+            .zip(c.par_chunks_mut(CHUNK))
+            .map(|(r, c)| remake(r, Some(c)))
+            .try_reduce(|| 0, sum),
+        None => recs
+            .par_chunks_mut(CHUNK)
+            .map(|r| remake(r, None))
+            .try_reduce(|| 0, sum),
+    }
 }
 
 /// How many triangles of `meshes` test `P` (that of `_recs`) can hit.

@@ -346,6 +346,37 @@ fn a_refit_that_cannot_allocate_keeps_the_build_to_refit() {
     }
 }
 
+/// A refit of the wide BVH alone reuses the build before's records and nodes in place: it makes
+/// no allocation of 1 KiB or more (issue 32: rebuilds after a vertex update allocate nothing the
+/// first build did not), so an animation refit every frame does not touch the allocator.
+#[test]
+fn a_refit_of_the_wide_bvh_alone_allocates_nothing_large() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let opts = BuildOptions {
+        threads: 1,
+        structures: StructureSet::WIDE_BVH,
+        ..BuildOptions::default()
+    };
+    let refit = BuildOptions {
+        quality: BuildQuality::Refit,
+        ..opts
+    };
+    let mesh = soup(WIDE_N, 0.05, &mut Rng::new(8));
+    let moved: Vec<[f32; 3]> = mesh
+        .vertices()
+        .unwrap()
+        .iter()
+        .map(|p| [p[0] + 0.01 * p[1].sin(), p[1], p[2]])
+        .collect();
+    let mut s = Scene::new();
+    s.add_mesh(mesh).unwrap();
+    s.build(&opts).unwrap();
+    s.update_vertices(0, &moved).unwrap();
+    let sizes = allocations(SWEEP_MIN, || s.build(&refit).unwrap());
+    assert_eq!(s.info().unwrap().quality, BuildQuality::Refit);
+    assert!(sizes.is_empty(), "a refit allocated {sizes:?}");
+}
+
 #[test]
 fn the_c_abi_reports_out_of_memory_and_changes_nothing() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
