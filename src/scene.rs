@@ -885,8 +885,12 @@ impl Scene {
         let instances = Instances::build(&self.instances)?;
         let cell = Progress::new();
         let meshes = &self.meshes;
-        // Only a refit reads the build before the vertices moved, and gives it back if it fails.
+        // Only a refit reads the build before the vertices moved, and gives it back if it fails;
+        // another build lets it go first, so that it does not add to the build's peak.
         let refit = options.quality == BuildQuality::Refit;
+        if !refit {
+            self.previous = None;
+        }
         let previous = &mut self.previous;
         let mut job = || match refit {
             true => build::refit_or_build(previous, meshes.clone(), options, &cell),
