@@ -662,7 +662,9 @@ enum KdrStatus kdr_scene_add_shared_triangles(struct KdrScene *scene,
  * Replaces the vertex positions of mesh `geom_id` in place, for animation (an addition to the
  * contract): `vertex_count` points laid out as `kdr_scene_add_triangles` takes them, exactly as
  * many as the mesh has; its triangles stay. The scene becomes unbuilt until the next
- * `kdr_scene_build` (`KDR_BUILD_QUALITY_FAST` builds fastest). An unknown `geom_id` or another
+ * `kdr_scene_build`: `KDR_BUILD_QUALITY_REFIT` (contract v5) refits the build before, which the
+ * scene keeps until then, and builds fastest (a build of another quality lets the kept one go
+ * first; FAST is the fastest of those). An unknown `geom_id` or another
  * vertex count is `KDR_ERROR_INVALID_ARGUMENT`; on any error nothing changes. For a mesh of
  * `kdr_scene_add_shared_triangles` nothing is copied: the mesh reads its vertices from
  * `vertices` from now on (the array it had, whose contents the caller changed, or another,

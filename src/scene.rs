@@ -536,7 +536,8 @@ impl Scene {
     /// Replaces the vertex positions of mesh `geom_id` in place (an animation frame): as many
     /// vertices as the mesh has, its triangles unchanged. The scene becomes unbuilt until the
     /// next [`Scene::build`] (with [`BuildQuality::Refit`] or [`BuildQuality::Fast`] for a
-    /// rebuild every frame). On error
+    /// rebuild every frame); until then it keeps the memory of its last build for a refit (a
+    /// build of another quality lets it go first). On error
     /// ([`ErrorKind::InvalidArgument`]: an unknown id, another vertex count, a mesh of shared
     /// buffers, whose vertices are the caller's: see [`Scene::set_shared_buffers`]) nothing
     /// changes.
