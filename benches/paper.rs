@@ -646,6 +646,14 @@ struct Point {
     // Mrays per thread-CPU-second x threads (Embree bench): less sensitive to other load.
     kd_cpu_c: Option<f64>,
     em_cpu: Option<f64>,
+    // Animation (the Embree bench's --refit), seconds per frame: vertices updated, then
+    // kdray's FAST build, its REFIT with both structures and with the wide BVH alone, and
+    // Embree's refit; and Embree's MEDIUM build.
+    kd_fast: Option<f64>,
+    kd_refit: Option<f64>,
+    kd_refit_wide: Option<f64>,
+    em_refit: Option<f64>,
+    em_medium: Option<f64>,
 }
 
 fn growth(cfg: Cfg) {
@@ -749,6 +757,23 @@ fn growth(cfg: Cfg) {
             mr(p.kd_mrays),
         );
     }
+    println!();
+    println!(
+        "| triangles | kdray FAST rebuild | kdray REFIT (both) | kdray REFIT (wide BVH alone) | Embree refit | Embree MEDIUM build |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let ms1 = |x: Option<f64>| x.map_or("-".into(), |x| format!("{:.1}", 1e3 * x));
+    for p in &points {
+        println!(
+            "| {} | {} | {} | {} | {} | {} |",
+            p.tris,
+            ms1(p.kd_fast),
+            ms1(p.kd_refit),
+            ms1(p.kd_refit_wide),
+            ms1(p.em_refit),
+            ms1(p.em_medium)
+        );
+    }
     // Growth exponents: time ~ N^k; N log N over this range fits k a little above 1.
     let fit_from = |from: u64, f: &dyn Fn(&Point) -> Option<f64>| {
         let pts: Vec<(f64, f64)> = points
@@ -816,11 +841,12 @@ fn chart_dir(cfg: Cfg) -> PathBuf {
 fn save(points: &[Point], path: &std::path::Path) {
     let m = |s: Option<Spread>| s.map_or(f64::NAN, |s| s.median);
     let mut t = String::from(
-        "tris\tkd_build_s\tkd_bytes\tem_build_s\tem_bytes\tkd_mrays_c\tem_mrays\tkd_mrays\tkd_cpu_c\tem_cpu\n",
+        "tris\tkd_build_s\tkd_bytes\tem_build_s\tem_bytes\tkd_mrays_c\tem_mrays\tkd_mrays\tkd_cpu_c\tem_cpu\tkd_fast_s\tkd_refit_s\tkd_refit_wide_s\tem_refit_s\tem_medium_s\n",
     );
+    let o = |x: Option<f64>| x.unwrap_or(f64::NAN);
     for p in points {
         t += &format!(
-            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\n",
+            "{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\n",
             p.tris,
             m(p.kd_build),
             p.kd_bytes,
@@ -829,8 +855,13 @@ fn save(points: &[Point], path: &std::path::Path) {
             m(p.kd_mrays_c),
             m(p.em_mrays),
             m(p.kd_mrays),
-            p.kd_cpu_c.unwrap_or(f64::NAN),
-            p.em_cpu.unwrap_or(f64::NAN)
+            o(p.kd_cpu_c),
+            o(p.em_cpu),
+            o(p.kd_fast),
+            o(p.kd_refit),
+            o(p.kd_refit_wide),
+            o(p.em_refit),
+            o(p.em_medium)
         );
     }
     std::fs::write(path, t).unwrap();
@@ -862,7 +893,8 @@ fn redraw(cfg: Cfg) {
                 .split('\t')
                 .map(|x| x.parse().unwrap_or(f64::NAN))
                 .collect();
-            f.resize(10, f64::NAN);
+            f.resize(15, f64::NAN);
+            let opt = |x: f64| (!x.is_nan()).then_some(x);
             Point {
                 tris: f[0] as u64,
                 kd_build: one(f[1]),
@@ -873,8 +905,13 @@ fn redraw(cfg: Cfg) {
                 em_mrays: one(f[6]),
                 kd_mrays: one(f[7]),
                 kd_build_c: None,
-                kd_cpu_c: (!f[8].is_nan()).then_some(f[8]),
-                em_cpu: (!f[9].is_nan()).then_some(f[9]),
+                kd_cpu_c: opt(f[8]),
+                em_cpu: opt(f[9]),
+                kd_fast: opt(f[10]),
+                kd_refit: opt(f[11]),
+                kd_refit_wide: opt(f[12]),
+                em_refit: opt(f[13]),
+                em_medium: opt(f[14]),
             }
         })
         .collect();
@@ -889,7 +926,7 @@ fn embree_side(cfg: Cfg, objs: &[PathBuf], points: &mut [Point]) {
     let mut cmd = std::process::Command::new("bash");
     cmd.arg(&script)
         .args(["--obj", &list.join(",")])
-        .args(["--no-medium", "--no-obj-check", "--no-single"])
+        .args(["--no-medium", "--no-obj-check", "--no-single", "--refit"])
         .args(["--rounds", &rounds, "--size", &cfg.size.to_string()])
         .args(["--build-rounds", if cfg.smoke { "1" } else { "3" }]);
     println!("  Embree side: {cmd:?}");
@@ -933,8 +970,22 @@ fn embree_side(cfg: Cfg, objs: &[PathBuf], points: &mut [Point]) {
         if line.starts_with("RESULT build ") && is("lib", "embree") && is("quality", "high") {
             p.em_build = spread("commit_ms", "commit_ms_min", "commit_ms_max", 1e-3);
             p.em_bytes = num("bytes_per_tri").unwrap_or(0.0);
+        } else if line.starts_with("RESULT build ")
+            && is("lib", "embree")
+            && is("quality", "medium")
+        {
+            p.em_medium = num("commit_ms").map(|x| x * 1e-3);
         } else if line.starts_with("RESULT build ") && is("lib", "kdray") {
             p.kd_build_c = num("build_ms").map(|x| x * 1e-3);
+        } else if line.starts_with("RESULT refit ") {
+            let frame = num("ms").map(|x| x * 1e-3);
+            match (kv.get("lib").copied(), kv.get("kind").copied()) {
+                (Some("embree"), Some("refit")) => p.em_refit = frame,
+                (Some("kdray"), Some("refit")) => p.kd_refit = frame,
+                (Some("kdray"), Some("refit-wide")) => p.kd_refit_wide = frame,
+                (Some("kdray"), Some("fast")) => p.kd_fast = frame,
+                _ => {}
+            }
         } else if line.starts_with("RESULT trace ") && is("mode", "packet") {
             p.kd_mrays_c = spread("kdray_mrays", "kdray_min", "kdray_max", 1.0);
             p.em_mrays = spread(
@@ -974,6 +1025,11 @@ fn points_for_charts(points: &[Point]) -> charts::Data {
         em_cpu: col(&|p| p.em_cpu),
         kd_bytes: col(&|p| Some(p.kd_bytes)),
         em_bytes: col(&|p| (p.em_bytes > 0.0).then_some(p.em_bytes)),
+        kd_fast: col(&|p| p.kd_fast.map(|s| 1e3 * s)),
+        kd_refit: col(&|p| p.kd_refit.map(|s| 1e3 * s)),
+        kd_refit_wide: col(&|p| p.kd_refit_wide.map(|s| 1e3 * s)),
+        em_refit: col(&|p| p.em_refit.map(|s| 1e3 * s)),
+        em_medium: col(&|p| p.em_medium.map(|s| 1e3 * s)),
     }
 }
 

@@ -16,6 +16,13 @@ pub struct Data {
     pub em_cpu: Vec<(f64, f64)>,
     pub kd_bytes: Vec<(f64, f64)>,
     pub em_bytes: Vec<(f64, f64)>,
+    /// An animation frame's update and rebuild, ms: kdray FAST, REFIT (both structures),
+    /// REFIT (the wide BVH alone), Embree's refit; and Embree's MEDIUM build.
+    pub kd_fast: Vec<(f64, f64)>,
+    pub kd_refit: Vec<(f64, f64)>,
+    pub kd_refit_wide: Vec<(f64, f64)>,
+    pub em_refit: Vec<(f64, f64)>,
+    pub em_medium: Vec<(f64, f64)>,
 }
 
 const FONTS: &[&str] = &[
@@ -58,8 +65,29 @@ pub fn draw(d: &Data, dir: &Path) {
             .collect()
     };
     let build_series = vec![
-        ("kdray build (SAH kd-tree)", RED, d.kd_build.clone()),
-        ("Embree 3 build (BVH, HIGH)", BLUE, d.em_build.clone()),
+        ("kdray build (HIGH)", RED, d.kd_build.clone()),
+        ("Embree 3 build (HIGH)", BLUE, d.em_build.clone()),
+        (
+            "kdray FAST rebuild",
+            RGBColor(230, 120, 40),
+            d.kd_fast.clone(),
+        ),
+        (
+            "Embree 3 MEDIUM build",
+            RGBColor(60, 150, 220),
+            d.em_medium.clone(),
+        ),
+        (
+            "kdray REFIT (wide BVH refit + kd-tree FAST)",
+            RGBColor(200, 60, 160),
+            d.kd_refit.clone(),
+        ),
+        (
+            "kdray REFIT (wide BVH alone)",
+            RGBColor(140, 30, 110),
+            d.kd_refit_wide.clone(),
+        ),
+        ("Embree 3 refit", RGBColor(20, 40, 140), d.em_refit.clone()),
         (
             "N log N (through kdray's largest)",
             RGBColor(150, 150, 150),
@@ -105,7 +133,7 @@ pub fn draw(d: &Data, dir: &Path) {
     for (path, title, ylabel, series, note, log_y) in [
         (
             &build,
-            "Build time vs triangles (bumpy tori, all cores)",
+            "Build time vs triangles (bumpy tori, all cores; animation frames: update + rebuild)",
             "build time, ms",
             &build_series,
             bytes_note.as_str(),
