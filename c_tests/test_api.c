@@ -344,12 +344,15 @@ static void test_options(void) {
     CHECK_ERR(kdr_intersect1(s, &r, &hit, 0), KDR_ERROR_INVALID_STATE, "built");
     kdr_build_options_init(&o);
     o.quality = KDR_BUILD_QUALITY_FAST;
+    o.structures = KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH;
     CHECK_OK(kdr_scene_build(s, &o));
     CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
     CHECK(hit.geom_id == id && hit.t == 1.0f && hit.prim_id == 0);
-    /* Back, refit [v5]: the build before's shape, its boxes made again. */
+    /* Back, refit [v5]: the build before's shape, its boxes made again (both structures, as
+       KDRAY_STRUCTURES=kd would leave nothing to refit). */
     CHECK_OK(kdr_scene_update_vertices(s, id, quad_v, 4, 12));
     o.quality = KDR_BUILD_QUALITY_REFIT;
+    o.structures = KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH;
     CHECK_OK(kdr_scene_build(s, &o));
     CHECK_OK(kdr_scene_get_info(s, &info));
     CHECK(info.quality == KDR_BUILD_QUALITY_REFIT);
@@ -1148,7 +1151,9 @@ static void test_shared_buffers(void) {
     CHECK_OK(kdr_scene_build(copy, &o));
   }
   CHECK_OK(kdr_scene_get_info(shared, &si));
-  CHECK(si.quality == KDR_BUILD_QUALITY_REFIT);
+  /* A refit where the build before has a wide BVH (not under KDRAY_STRUCTURES=kd). */
+  CHECK(si.quality == ((si.structures & KDR_STRUCTURE_WIDE_BVH) ? KDR_BUILD_QUALITY_REFIT
+                                                                : KDR_BUILD_QUALITY_FAST));
   CHECK_OK(kdr_intersect1(shared, &r, &hit, 0));
   CHECK(hit.t > 1.4f && hit.t < 1.6f);
   CHECK(same_hits(copy, shared));

@@ -692,10 +692,15 @@ fn the_default_scene_renders_the_same_with_the_default_and_the_watertight_test()
 #[test]
 fn animated_frames_refit_and_render_as_a_fresh_build_does() {
     let args = ["--size", "62", "--frames", "3", "--ao", "1"];
-    let (refit, out) = render("anim-refit.png", &[&args[..], &["--animate"]].concat());
+    // Both structures whatever KDRAY_STRUCTURES says: the kd-tree alone has nothing to refit.
+    let both = ["--structures", "both"];
+    let (refit, out) = render(
+        "anim-refit.png",
+        &[&args[..], &both, &["--animate"]].concat(),
+    );
     let (fast, _) = render(
         "anim-fast.png",
-        &[&args[..], &["--animate", "fast"]].concat(),
+        &[&args[..], &both, &["--animate", "fast"]].concat(),
     );
     let (wide, wide_out) = render(
         "anim-wide.png",

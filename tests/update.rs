@@ -151,6 +151,15 @@ fn assert_brute_force_on_every_path(scene: &Scene, rays: &[Ray], what: &str) -> 
     want.iter().filter(|h| h.is_hit()).count()
 }
 
+/// The default build with both structures, whatever `KDRAY_STRUCTURES` says: the structures a
+/// refit needs (the kd-tree alone has nothing to refit).
+fn both() -> BuildOptions {
+    BuildOptions {
+        structures: StructureSet::BOTH,
+        ..Default::default()
+    }
+}
+
 /// A sphere large enough for the refit to split its subtrees over threads, a floor and a soup
 /// of slivers through both.
 fn animated() -> Vec<Mesh> {
@@ -251,7 +260,7 @@ fn a_refit_with_nothing_to_refit_builds_afresh() {
     let rays = rays_through(-1.6, 1.6);
     let refit = BuildOptions {
         quality: BuildQuality::Refit,
-        ..Default::default()
+        ..both()
     };
     let quality = |s: &Scene| s.info().unwrap().quality;
     let mut scene = Scene::new();
@@ -292,7 +301,7 @@ fn a_refit_with_nothing_to_refit_builds_afresh() {
         assert_brute_force_on_every_path(&scene, &rays, &format!("{structures:?}"));
     }
     // Another intersector.
-    scene.build(&BuildOptions::default()).unwrap();
+    scene.build(&both()).unwrap();
     scene.update_vertices(0, &frame(&meshes[0], 1)).unwrap();
     scene
         .build(&BuildOptions {
@@ -309,7 +318,7 @@ fn a_refit_builds_afresh_when_triangles_become_hittable_or_not() {
     let rays = rays_through(-1.6, 1.6);
     let refit = BuildOptions {
         quality: BuildQuality::Refit,
-        ..Default::default()
+        ..both()
     };
     let sphere = uv_sphere(12, [0.0; 3], 1.0);
     let v = sphere.vertices().unwrap().to_vec();
@@ -325,7 +334,7 @@ fn a_refit_builds_afresh_when_triangles_become_hittable_or_not() {
     let invalid_of = |s: &Scene| s.info().unwrap().invalid_triangles;
     let mut scene = Scene::new();
     let id = scene.add_mesh(sphere.clone()).unwrap();
-    scene.build(&BuildOptions::default()).unwrap();
+    scene.build(&both()).unwrap();
     assert_eq!(invalid_of(&scene), 0);
     // Triangles lose their area: a build afresh, which counts them invalid.
     scene.update_vertices(id, &flat).unwrap();
@@ -354,12 +363,12 @@ fn a_refit_of_an_instanced_scene_leaves_the_instancing_scene_as_it_was_until_reb
     let rays = rays_through(-3.0, 3.0);
     let refit = BuildOptions {
         quality: BuildQuality::Refit,
-        ..Default::default()
+        ..both()
     };
     let sphere = uv_sphere(24, [0.0; 3], 1.0);
     let mut child = Scene::new();
     let id = child.add_mesh(sphere.clone()).unwrap();
-    child.build(&BuildOptions::default()).unwrap();
+    child.build(&both()).unwrap();
     let mut parent = Scene::new();
     let moved = [1.0, 0.0, 0.0, 1.5, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0];
     parent.add_instance(&child, &moved).unwrap();
