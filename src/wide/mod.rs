@@ -166,7 +166,8 @@ fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
 mod tests {
     use super::*;
 
-    fn soup(n: usize, seed: u32) -> Vec<[Vec3; 3]> {
+    /// `n` random small triangles in a 10-wide cube (also for the refit's tests).
+    pub(super) fn soup(n: usize, seed: u32) -> Vec<[Vec3; 3]> {
         let mut s = seed;
         let mut rnd = || {
             s = s.wrapping_mul(1664525).wrapping_add(1013904223);

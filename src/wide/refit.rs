@@ -115,23 +115,10 @@ fn split_subtrees<'a>(
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::soup;
     use super::*;
     use crate::kernels::primitive::hit_box;
     use glam::Vec3;
-
-    fn soup(n: usize, seed: u32) -> Vec<[Vec3; 3]> {
-        let mut s = seed;
-        let mut rnd = || {
-            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-            (s >> 8) as f32 / (1 << 24) as f32
-        };
-        (0..n)
-            .map(|_| {
-                let c = Vec3::new(rnd(), rnd(), rnd()) * 10.0;
-                [0, 1, 2].map(|_| c + Vec3::new(rnd(), rnd(), rnd()) * 0.5)
-            })
-            .collect()
-    }
 
     /// The boxes of `records` of `tris` (numbered in `order`), as the build takes them.
     fn boxes_of<'a>(
