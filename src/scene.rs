@@ -18,9 +18,11 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Which kd-tree build a scene gets (`KdrBuildQuality` in C). Both make the same kind of tree
-/// (same nodes, every path and intersector traces it), bounded on any input by the reference
-/// budget ([`KdBuildParams::reference_budget`]).
+/// Which build a scene gets (`KdrBuildQuality` in C): the kd-tree's exact or binned build, or
+/// after the vertices moved a refit of the build before. HIGH and FAST make the same kind of
+/// tree (same nodes, every path and intersector traces it), bounded on any input by the
+/// reference budget ([`KdBuildParams::reference_budget`]); the wide BVH, where the scene has one,
+/// is built the same way by both.
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum BuildQuality {
