@@ -2,7 +2,7 @@
 //! the structures over them, built from scratch, or refit after the vertices moved.
 
 use crate::accel::{Ordered, Structures};
-use crate::error::{Result, try_vec};
+use crate::error::{Result, try_copy, try_vec};
 use crate::geometry::{Aabb, Mesh};
 use crate::kdtree::{self, Progress};
 use crate::kernels::Primitive;
@@ -230,10 +230,10 @@ pub(crate) fn refit_or_build(
 /// A copy of what a refit changes of a build another scene holds too (it instances this one):
 /// the records and the wide BVH (the kd-tree is built again).
 fn copy_for_refit(shared: &Accel) -> Result<Accel> {
-    let prims: Prims = with_records!(&shared.prims, p => copy_of(p, "triangle records")?.into());
+    let prims: Prims = with_records!(&shared.prims, p => try_copy(p, "triangle records")?.into());
     let wide = match &shared.structures.wide {
         Some(w) => Some(WideBvh {
-            nodes: copy_of(&w.nodes, "wide BVH nodes")?,
+            nodes: try_copy(&w.nodes, "wide BVH nodes")?,
             root: w.root,
         }),
         None => None,
@@ -250,12 +250,6 @@ fn copy_for_refit(shared: &Accel) -> Result<Accel> {
         info: shared.info,
         instances: None,
     })
-}
-
-fn copy_of<T: Copy>(v: &[T], what: &str) -> Result<Vec<T>> {
-    let mut copy = try_vec::<T>(v.len(), what)?;
-    copy.extend_from_slice(v);
-    Ok(copy)
 }
 
 /// `accel` refit to the moved `meshes`: each record made again in its place, the wide BVH's
@@ -286,7 +280,7 @@ fn refit(
         return Ok(false);
     };
     if accel.info.invalid_triangles != 0
-        && with_records!(&accel.prims, p => valid_count(p, meshes)) != count
+        && records_for!(options.intersector, P => valid_count::<P>(meshes)) != count
     {
         return Ok(false);
     }
@@ -361,8 +355,8 @@ fn remake_records<P: Primitive>(
     }
 }
 
-/// How many triangles of `meshes` test `P` (that of `_recs`) can hit.
-fn valid_count<P: Primitive>(_recs: &[P], meshes: &[Mesh]) -> usize {
+/// How many triangles of `meshes` test `P` can hit.
+fn valid_count<P: Primitive>(meshes: &[Mesh]) -> usize {
     meshes
         .iter()
         .map(|m| {

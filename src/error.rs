@@ -81,3 +81,10 @@ pub(crate) fn try_vec<T>(len: usize, what: &str) -> Result<Vec<T>> {
         .map_err(|_| Error::out_of_memory(what))?;
     Ok(v)
 }
+
+/// A copy of `v` in an allocation of its length, out of memory an error ([`try_vec`]).
+pub(crate) fn try_copy<T: Copy>(v: &[T], what: &str) -> Result<Vec<T>> {
+    let mut copy = try_vec(v.len(), what)?;
+    copy.extend_from_slice(v);
+    Ok(copy)
+}

@@ -895,9 +895,12 @@ impl Scene {
             self.previous = None;
         }
         let previous = &mut self.previous;
-        let mut job = || match refit {
-            true => build::refit_or_build(previous, meshes.clone(), options, &cell),
-            false => build::build_accel(meshes.clone(), options, &cell),
+        let mut job = || {
+            if refit {
+                build::refit_or_build(previous, meshes.clone(), options, &cell)
+            } else {
+                build::build_accel(meshes.clone(), options, &cell)
+            }
         };
         // The build runs on its own thread (and rayon's pool below it) so that the callback is
         // only ever called here, on the caller's thread, as the C contract promises.

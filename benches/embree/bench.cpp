@@ -781,6 +781,20 @@ struct EmbreeBuild {
   long long peak_extra = 0;  // peak during commit above the level before the scene existed
 };
 
+// A triangle geometry holding its own copy of `m`'s vertices and indices (rtcSetNewGeometryBuffer),
+// with build quality `q` (used by a LOW-quality scene's two-level BVH), committed.
+RTCGeometry mesh_geometry(RTCDevice dev, const Mesh &m, RTCBuildQuality q = RTC_BUILD_QUALITY_MEDIUM) {
+  RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
+  rtcSetGeometryBuildQuality(g, q);
+  size_t nv = m.vertices.size() / 3, nt = m.triangles();
+  void *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv);
+  std::memcpy(vb, m.vertices.data(), nv * 3 * sizeof(float));
+  void *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nt);
+  std::memcpy(ib, m.indices.data(), nt * 3 * sizeof(uint32_t));
+  rtcCommitGeometry(g);
+  return g;
+}
+
 // Builds `rounds` times from scratch (keeping the last scene): Embree keeps its own copy of the
 // vertices and indices (rtcSetNewGeometryBuffer), like kdray does, so memory compares like with like.
 EmbreeBuild embree_build(RTCDevice dev, EmbreeMemory &mem, const Mesh &m, RTCBuildQuality q,
@@ -794,15 +808,7 @@ EmbreeBuild embree_build(RTCDevice dev, EmbreeMemory &mem, const Mesh &m, RTCBui
     RTCScene s = rtcNewScene(dev);
     rtcSetSceneFlags(s, RTC_SCENE_FLAG_NONE);
     rtcSetSceneBuildQuality(s, q);
-    RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
-    size_t nv = m.vertices.size() / 3, nt = m.triangles();
-    void *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
-                                       3 * sizeof(float), nv);
-    std::memcpy(vb, m.vertices.data(), nv * 3 * sizeof(float));
-    void *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
-                                       3 * sizeof(uint32_t), nt);
-    std::memcpy(ib, m.indices.data(), nt * 3 * sizeof(uint32_t));
-    rtcCommitGeometry(g);
+    RTCGeometry g = mesh_geometry(dev, m);
     unsigned gid = rtcAttachGeometry(s, g);
     rtcReleaseGeometry(g);
     if (gid != 0) die("Embree gave geometry id " + std::to_string(gid) + ", expected 0");
@@ -1572,13 +1578,7 @@ void measure_rays(const Options &o, const std::string &name, size_t nt, const Ra
 
 // An Embree triangle geometry with its own copy of the mesh, attached to `s`.
 unsigned attach_mesh(RTCDevice dev, RTCScene s, const Mesh &m) {
-  RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
-  size_t nv = m.vertices.size() / 3, nt = m.triangles();
-  void *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv);
-  std::memcpy(vb, m.vertices.data(), nv * 3 * sizeof(float));
-  void *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nt);
-  std::memcpy(ib, m.indices.data(), nt * 3 * sizeof(uint32_t));
-  rtcCommitGeometry(g);
+  RTCGeometry g = mesh_geometry(dev, m);
   unsigned gid = rtcAttachGeometry(s, g);
   rtcReleaseGeometry(g);
   return gid;
@@ -2083,20 +2083,14 @@ void run_refit(const Options &o, const Mesh &m, const std::string &name, RTCDevi
     KdrScene *scene = nullptr;
     std::vector<double> ms;
   };
-  Animated ks[] = {{"refit", KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_REFIT},
-                   {"refit-wide", KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_REFIT},
-                   {"fast", KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_FAST}};
+  const uint32_t both = KDR_STRUCTURE_KD_TREE | KDR_STRUCTURE_WIDE_BVH;
+  Animated ks[] = {{"refit", both, KDR_BUILD_QUALITY_REFIT, nullptr, {}},
+                   {"refit-wide", KDR_STRUCTURE_WIDE_BVH, KDR_BUILD_QUALITY_REFIT, nullptr, {}},
+                   {"fast", both, KDR_BUILD_QUALITY_FAST, nullptr, {}}};
   for (Animated &k : ks) k.scene = kdray_scene_of(m, k.structures, KDR_BUILD_QUALITY_HIGH, o.build_threads);
   RTCScene er = rtcNewScene(dev);
   rtcSetSceneBuildQuality(er, RTC_BUILD_QUALITY_LOW);
-  RTCGeometry eg = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
-  rtcSetGeometryBuildQuality(eg, RTC_BUILD_QUALITY_REFIT);
-  void *vb = rtcSetNewGeometryBuffer(eg, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv);
-  std::memcpy(vb, m.vertices.data(), nv * 3 * sizeof(float));
-  void *ib = rtcSetNewGeometryBuffer(eg, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
-                                     m.triangles());
-  std::memcpy(ib, m.indices.data(), m.triangles() * 3 * sizeof(uint32_t));
-  rtcCommitGeometry(eg);
+  RTCGeometry eg = mesh_geometry(dev, m, RTC_BUILD_QUALITY_REFIT);
   rtcAttachGeometry(er, eg);
   rtcCommitScene(er);
   std::vector<double> ems;

@@ -7,7 +7,7 @@
 //! contain a few, and renderers index hits by the position of a triangle in their own buffer, so
 //! they keep their id and are only never hit.
 
-use crate::error::{Error, Result, try_vec};
+use crate::error::{Error, Result, try_copy, try_vec};
 use glam::Vec3;
 use std::any::Any;
 use std::sync::Arc;
@@ -259,16 +259,10 @@ impl Mesh {
             Storage::Owned {
                 vertices,
                 triangles,
-            } => {
-                let mut v = try_vec(vertices.len(), "mesh vertices")?;
-                v.extend_from_slice(vertices);
-                let mut t = try_vec(triangles.len(), "mesh indices")?;
-                t.extend_from_slice(triangles);
-                Storage::Owned {
-                    vertices: v,
-                    triangles: t,
-                }
-            }
+            } => Storage::Owned {
+                vertices: try_copy(vertices, "mesh vertices")?,
+                triangles: try_copy(triangles, "mesh indices")?,
+            },
             shared => shared.clone(),
         };
         Ok(Mesh { storage })

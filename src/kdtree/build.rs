@@ -21,7 +21,7 @@ use super::clip::clipped_hit_box;
 use super::event::{self, END, MAX_TRIANGLES, PLANAR, SENTINEL, START};
 use super::node::MAX_NODE_INDEX;
 use super::{KdNode, KdTree, MAX_DEPTH_LIMIT, Progress};
-use crate::error::{Error, ErrorKind, Result, try_vec};
+use crate::error::{Error, ErrorKind, Result, try_copy, try_vec};
 use crate::geometry::Aabb;
 use crate::kernels::primitive::hit_box;
 use glam::Vec3;
@@ -388,9 +388,7 @@ fn exact<T: Copy>(v: Vec<T>, what: &str) -> Result<Vec<T>> {
     if v.capacity() == v.len() {
         return Ok(v);
     }
-    let mut e = try_vec(v.len(), what)?;
-    e.extend_from_slice(&v);
-    Ok(e)
+    try_copy(&v, what)
 }
 
 /// The root's sorted events on `axis`, from the triangles' boxes.

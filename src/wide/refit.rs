@@ -89,22 +89,16 @@ fn split_subtrees<'a>(
     children: &[Child],
 ) -> [Option<Subtree<'a>>; WIDTH] {
     let mut out: [Option<Subtree<'a>>; WIDTH] = Default::default();
-    let mut starts = [usize::MAX; WIDTH];
-    for (s, c) in children.iter().enumerate() {
-        if c.is_node() {
-            starts[s] = c.word as usize;
-        }
-    }
-    for s in 0..children.len() {
-        if starts[s] == usize::MAX {
-            continue;
-        }
-        debug_assert_eq!(starts[s], base, "children are stored in slot order");
-        let end = starts[s + 1..children.len()]
-            .iter()
-            .copied()
-            .find(|&k| k != usize::MAX)
-            .unwrap_or(base + below.len());
+    let mut nodes = children
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.is_node())
+        .peekable();
+    while let Some((s, c)) = nodes.next() {
+        debug_assert_eq!(c.word as usize, base, "children are stored in slot order");
+        let end = nodes
+            .peek()
+            .map_or(base + below.len(), |(_, next)| next.word as usize);
         let (mine, rest) = std::mem::take(&mut below).split_at_mut(end - base);
         out[s] = Some(Subtree { nodes: mine, base });
         below = rest;
