@@ -735,8 +735,10 @@ fn sweep(wide: StructureSet, first: usize, step: usize, end: usize) -> Tally {
 /// the same tree.
 #[test]
 fn every_allocation_of_a_build_may_fail() {
+    // Held throughout, the sweep included: reading the children's output allocates in this
+    // process, which the tests that count the allocator's live bytes would see.
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let counted = |wide: StructureSet| {
-        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
         let mut s = sweep_scene();
         s.build(&sweep_options(wide)).unwrap();
         allocations(SWEEP_MIN, || s.build(&sweep_options(wide)).unwrap())
