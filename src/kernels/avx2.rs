@@ -1,7 +1,6 @@
 //! AVX2: `__m256`, 8 lanes; a 16-ray packet is two register groups. Masks are all-ones/all-zeros
-//! float lanes. No FMA in the hit tests, on purpose: fused rounding would make the lanes differ
-//! from the scalar kernel, and single rays, packets and streams must report the same t, u, v. The
-//! box tests use it ([`Lanes::mul_add_box`]): their slack covers either rounding.
+//! float lanes. No FMA, on purpose: fused rounding would make the lanes differ from the scalar
+//! kernel, and single rays, packets and streams must report the same t, u, v.
 
 use super::Lanes;
 use std::arch::x86_64::*;
@@ -23,11 +22,6 @@ unsafe impl Lanes for __m256 {
     unsafe fn load(p: *const f32) -> Self {
         // SAFETY: the caller passes 8 readable floats.
         unsafe { _mm256_loadu_ps(p) }
-    }
-    #[inline(always)]
-    unsafe fn load_u8(p: *const u8) -> Self {
-        // SAFETY: the caller passes 8 readable bytes; AVX2 under the trait's contract.
-        unsafe { _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(p as *const __m128i))) }
     }
     #[inline(always)]
     unsafe fn store(self, p: *mut f32) {
@@ -108,35 +102,6 @@ unsafe impl Lanes for __m256 {
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         // SAFETY: AVX under the trait's contract.
         unsafe { _mm256_blendv_ps(b, a, m) }
-    }
-    #[inline(always)]
-    unsafe fn node_factors(head: *const f32, org: &[f32; 4], inv: &[f32; 4]) -> [[Self; 3]; 2] {
-        // SAFETY: the caller passes seven readable floats at `head` and the ray's four-lane
-        // vectors; SSE and AVX2 under the trait's contract. The three axes at once in four SSE
-        // lanes (the fourth a byte row read as a float, unused), the same roundings as the
-        // scalar products, each lane then broadcast.
-        unsafe {
-            let inv = _mm_loadu_ps(inv.as_ptr());
-            let step = _mm_mul_ps(_mm_loadu_ps(head.add(3)), inv);
-            let base = _mm_mul_ps(
-                _mm_sub_ps(_mm_loadu_ps(head), _mm_loadu_ps(org.as_ptr())),
-                inv,
-            );
-            let lanes = |v: __m128| {
-                [
-                    _mm256_broadcastss_ps(v),
-                    _mm256_broadcastss_ps(_mm_movehdup_ps(v)),
-                    _mm256_broadcastss_ps(_mm_movehl_ps(v, v)),
-                ]
-            };
-            [lanes(step), lanes(base)]
-        }
-    }
-    #[inline(always)]
-    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
-        // SAFETY: FMA, part of the AVX2 set's features (see `dispatch`), under the trait's
-        // contract.
-        unsafe { _mm256_fmadd_ps(self, a, b) }
     }
     #[inline(always)]
     unsafe fn min(self, o: Self) -> Self {

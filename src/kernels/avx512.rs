@@ -23,11 +23,6 @@ unsafe impl Lanes for __m512 {
         unsafe { _mm512_loadu_ps(p) }
     }
     #[inline(always)]
-    unsafe fn load_u8(p: *const u8) -> Self {
-        // SAFETY: the caller passes 16 readable bytes; AVX-512F under the trait's contract.
-        unsafe { _mm512_cvtepi32_ps(_mm512_cvtepu8_epi32(_mm_loadu_si128(p as *const __m128i))) }
-    }
-    #[inline(always)]
     unsafe fn store(self, p: *mut f32) {
         // SAFETY: the caller passes 16 writable floats.
         unsafe { _mm512_storeu_ps(p, self) }
@@ -119,11 +114,6 @@ unsafe impl Lanes for __m512 {
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         // SAFETY: AVX-512F under the trait's contract.
         unsafe { _mm512_mask_blend_ps(m, b, a) }
-    }
-    #[inline(always)]
-    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
-        // SAFETY: AVX-512F (which has FMA) under the trait's contract.
-        unsafe { _mm512_fmadd_ps(self, a, b) }
     }
     #[inline(always)]
     unsafe fn min(self, o: Self) -> Self {

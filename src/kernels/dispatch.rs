@@ -71,9 +71,9 @@ impl CpuFeatures {
     pub fn detect() -> CpuFeatures {
         #[cfg(target_arch = "x86_64")]
         {
-            // The box tests' fused multiply-adds and the bit counts the walks use on each child
-            // mask: every CPU with AVX2 has them, and the AVX2 and AVX-512 entry points are
-            // compiled with them.
+            // The bit counts the walks use on each child mask, and FMA, which the contract names
+            // as part of the sets (docs/c-api.md; no kernel fuses a rounding): every CPU with
+            // AVX2 has them, and the AVX2 and AVX-512 entry points are compiled with them.
             let bits = is_x86_feature_detected!("fma")
                 && is_x86_feature_detected!("popcnt")
                 && is_x86_feature_detected!("bmi1")

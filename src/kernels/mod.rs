@@ -40,8 +40,6 @@ pub unsafe trait Lanes: Copy {
     /// Loads `WIDTH` floats (no alignment required).
     unsafe fn load(p: *const f32) -> Self;
     unsafe fn store(self, p: *mut f32);
-    /// Loads `WIDTH` bytes as floats `0.0..=255.0` (no alignment required).
-    unsafe fn load_u8(p: *const u8) -> Self;
     unsafe fn add(self, o: Self) -> Self;
     unsafe fn sub(self, o: Self) -> Self;
     unsafe fn mul(self, o: Self) -> Self;
@@ -64,11 +62,6 @@ pub unsafe trait Lanes: Copy {
     unsafe fn min(self, o: Self) -> Self;
     /// `self > o ? self : o`: `o` where either is NaN (`maxps`).
     unsafe fn max(self, o: Self) -> Self;
-    /// `self * a + b`, rounded once (FMA) where the instruction set has it, twice elsewhere:
-    /// for the box tests, whose slack covers either rounding. Never in a hit test, whose t, u, v
-    /// must have the same bits on every width.
-    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self;
-
     unsafe fn mask_and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     unsafe fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     /// `a AND NOT b`.
@@ -99,24 +92,6 @@ pub unsafe trait Lanes: Copy {
     unsafe fn sign(self) -> Self;
     /// The bits of `self` XOR those of `o` (with `o` a [`Lanes::sign`]: `self` times that sign).
     unsafe fn xor(self, o: Self) -> Self;
-
-    /// A wide node's per-axis factors of its plane distances, each splatted:
-    /// `[scale[a] * inv[a], (origin[a] - org[a]) * inv[a]]` for axes 0..3, where `head` points
-    /// at the node's `origin` followed by its `scale` (readable for 7 floats: a width may load
-    /// four at `head + 3`), and `org`, `inv` are the ray's (the fourth lane unused). Each lane
-    /// rounded as that scalar expression is; the default computes them an axis at a time, a
-    /// width may compute the three at once.
-    #[inline(always)]
-    unsafe fn node_factors(head: *const f32, org: &[f32; 4], inv: &[f32; 4]) -> [[Self; 3]; 2] {
-        // SAFETY: the caller passes six readable floats; lane operations under its contract.
-        unsafe {
-            let h = |i: usize| *head.add(i);
-            [
-                [0, 1, 2].map(|a| Self::splat(h(3 + a) * inv[a])),
-                [0, 1, 2].map(|a| Self::splat((h(a) - org[a]) * inv[a])),
-            ]
-        }
-    }
 }
 
 /// The high bit of each of eight bytes, byte 0 in bit 0.
@@ -228,64 +203,6 @@ mod tests {
             );
             let all = (1u32 << L::WIDTH) - 1;
             L::mask_bits(m) == if r.is_valid() { all } else { 0 }
-        }
-    }
-
-    /// Every width's wide-node factors ([`Lanes::node_factors`]) have the bits of the scalar
-    /// products they stand for, in every lane, over magnitudes from tiny to huge.
-    #[test]
-    fn node_factors_round_as_the_scalar_products() {
-        /// # Safety
-        /// `L`'s instruction set must be available.
-        unsafe fn agrees<L: Lanes>(head: &[f32; 7], org: &[f32; 4], inv: &[f32; 4]) -> bool {
-            // SAFETY: seven readable floats; the caller's ISA contract.
-            let [step, base] = unsafe { L::node_factors(head.as_ptr(), org, inv) };
-            let bits = |v: L| {
-                let mut out = [0f32; 16];
-                // SAFETY: at most 16 lanes; the caller's ISA contract.
-                unsafe { v.store(out.as_mut_ptr()) };
-                out[..L::WIDTH]
-                    .iter()
-                    .map(|x| x.to_bits())
-                    .collect::<Vec<_>>()
-            };
-            (0..3).all(|a| {
-                let s = (head[3 + a] * inv[a]).to_bits();
-                let b = ((head[a] - org[a]) * inv[a]).to_bits();
-                bits(step[a]).iter().all(|&x| x == s) && bits(base[a]).iter().all(|&x| x == b)
-            })
-        }
-        let mut seed = 7u32;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
-            // Signed values of exponents -40..40.
-            let m = (seed >> 9) as f32 / (1 << 23) as f32 + 1.0;
-            let e = (seed % 81) as i32 - 40;
-            let sign = if seed & 256 != 0 { -1.0 } else { 1.0 };
-            sign * m * 2f32.powi(e)
-        };
-        for _ in 0..10_000 {
-            let head: [f32; 7] = std::array::from_fn(|_| rnd());
-            let org = [rnd(), rnd(), rnd(), 0.0];
-            let inv = [rnd(), rnd(), rnd(), 1.0];
-            // SAFETY: the scalar lanes need no particular CPU.
-            assert!(unsafe { agrees::<f32>(&head, &org, &inv) });
-            #[cfg(target_arch = "x86_64")]
-            {
-                use std::arch::x86_64::*;
-                if is_x86_feature_detected!("sse4.1") {
-                    // SAFETY: checked just above.
-                    assert!(unsafe { agrees::<__m128>(&head, &org, &inv) });
-                }
-                if is_x86_feature_detected!("avx2") {
-                    // SAFETY: checked just above.
-                    assert!(unsafe { agrees::<__m256>(&head, &org, &inv) }, "{head:?}");
-                }
-                if is_x86_feature_detected!("avx512f") {
-                    // SAFETY: checked just above.
-                    assert!(unsafe { agrees::<__m512>(&head, &org, &inv) });
-                }
-            }
         }
     }
 

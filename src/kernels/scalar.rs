@@ -18,11 +18,6 @@ unsafe impl Lanes for f32 {
         unsafe { p.read_unaligned() }
     }
     #[inline(always)]
-    unsafe fn load_u8(p: *const u8) -> Self {
-        // SAFETY: the caller passes a readable pointer.
-        unsafe { *p as f32 }
-    }
-    #[inline(always)]
     unsafe fn store(self, p: *mut f32) {
         // SAFETY: the caller passes a writable pointer.
         unsafe { p.write_unaligned(self) }
@@ -85,10 +80,6 @@ unsafe impl Lanes for f32 {
     #[inline(always)]
     unsafe fn min(self, o: Self) -> Self {
         if self < o { self } else { o }
-    }
-    #[inline(always)]
-    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
-        self * a + b
     }
     #[inline(always)]
     unsafe fn max(self, o: Self) -> Self {

@@ -22,14 +22,6 @@ unsafe impl Lanes for __m128 {
         unsafe { _mm_loadu_ps(p) }
     }
     #[inline(always)]
-    unsafe fn load_u8(p: *const u8) -> Self {
-        // SAFETY: the caller passes 4 readable bytes; SSE4.1 under the trait's contract.
-        unsafe {
-            let b = _mm_cvtsi32_si128((p as *const i32).read_unaligned());
-            _mm_cvtepi32_ps(_mm_cvtepu8_epi32(b))
-        }
-    }
-    #[inline(always)]
     unsafe fn store(self, p: *mut f32) {
         // SAFETY: the caller passes 4 writable floats.
         unsafe { _mm_storeu_ps(p, self) }
@@ -109,11 +101,6 @@ unsafe impl Lanes for __m128 {
     unsafe fn select(m: Self::Mask, a: Self, b: Self) -> Self {
         // SAFETY: SSE4.1 under the trait's contract.
         unsafe { _mm_blendv_ps(b, a, m) }
-    }
-    #[inline(always)]
-    unsafe fn mul_add_box(self, a: Self, b: Self) -> Self {
-        // SAFETY: SSE under the trait's contract (SSE4.1 has no FMA).
-        unsafe { _mm_add_ps(_mm_mul_ps(self, a), b) }
     }
     #[inline(always)]
     unsafe fn min(self, o: Self) -> Self {

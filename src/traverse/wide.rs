@@ -101,10 +101,9 @@ simd_isas!(walk_entries);
 /// in a node's planes (`q`, row after row) its near and far planes are (the minima are near
 /// for a positive direction), and which direction components are zero.
 struct BoxRay {
-    /// The origin and reciprocal direction, a fourth lane after each (unused) so that a node's
-    /// factors for the three axes can be computed at once ([`Lanes::node_factors`]).
-    org: [f32; 4],
-    inv: [f32; 4],
+    /// The origin and reciprocal direction.
+    org: [f32; 3],
+    inv: [f32; 3],
     /// The byte offsets in `q` of the near planes' rows (x, y, z), then the far planes'.
     rows: &'static [usize; 6],
     /// A bit per zero direction component (x in bit 0): the walk then tests its boxes with
@@ -133,7 +132,7 @@ impl BoxRay {
     #[inline(always)]
     fn new(ray: &Ray) -> BoxRay {
         // A zero component's slab is decided by where the origin lies, not by distances: an
-        // infinite reciprocal makes them `inf - inf` in the dequantized form below, and a tiny
+        // infinite reciprocal makes them `0 * inf` on a plane through the origin, and a tiny
         // stand-in component moves the ray by an amount that grows with the distance, off the
         // boxes of a ray whose long `t` range reaches them (a short direction from far away).
         let d = ray.dir;
@@ -145,8 +144,8 @@ impl BoxRay {
         // the signs of a path tracer's rays are not predictable.
         let neg = bits(|c| c.to_bits() >> 31 != 0) & !flat;
         BoxRay {
-            org: [ray.org[0], ray.org[1], ray.org[2], 0.0],
-            inv: [d[0], d[1], d[2], 1.0].map(|c| if c == 0.0 { 1.0 } else { 1.0 / c }),
+            org: ray.org,
+            inv: d.map(|c| if c == 0.0 { 1.0 } else { 1.0 / c }),
             rows: &ROWS[neg as usize],
             flat,
         }
@@ -253,11 +252,13 @@ struct Entered {
 }
 
 /// The slab test of the ray against the node's eight boxes, within `[tnear, tfar]`. A plane at
-/// `origin + q * scale` is at distance `q * (scale * inv) + (origin - org) * inv`: one multiply
-/// and one add per plane and lane, the rest once per node. The interval is widened by a few ulps
-/// (as the kd walk's is) for the rounding of that form. A slab whose distance is NaN (a
-/// subnormal direction component, whose reciprocal is infinite) bounds nothing: `max` and `min`
-/// keep their second operand where the first is NaN.
+/// `p` is at distance `(p - org) * inv`: a subtraction and a multiply per plane and lane, each
+/// rounded once, so the distance is within 2 ulps of the exact one (the subtraction is exact
+/// where `p` and `org` are close), and the interval, widened by 4 ulps (as the kd walk's is),
+/// holds the exact one. A fused `p * inv - org * inv` would save an operation and lose that
+/// bound where the origin is far from the world's and near the plane. A slab whose distance is
+/// NaN (a subnormal direction component, whose reciprocal is infinite, on a plane through the
+/// origin) bounds nothing: `max` and `min` keep their second operand where the first is NaN.
 ///
 /// `FLAT`: whether the ray has zero direction components ([`BoxRay::flat`]).
 ///
@@ -275,32 +276,29 @@ unsafe fn enter<L: Lanes, const FLAT: bool>(
         tmin: [0.0; WIDTH],
     };
     // The six rows of planes, one after another.
-    let q = n.q.as_ptr() as *const u8;
+    let p = n.planes.as_ptr() as *const f32;
     // SAFETY: lane operations under the caller's ISA contract; every load and store is of
     // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row (`rows` holds row
-    // starts in `q`); `origin` is followed by `scale` and the rows in the `repr(C)` node, seven
-    // readable floats.
+    // starts in `planes`, in floats).
     unsafe {
-        let [step, base] = L::node_factors(n.origin.as_ptr(), &r.org, &r.inv);
         let (near, far) = (L::splat(tnear), L::splat(tfar));
         let (down, up) = (L::splat(1.0 - SLACK), L::splat(1.0 + SLACK));
         for at in (0..WIDTH).step_by(L::WIDTH) {
             let mut lo = near;
             let mut hi = far;
             for a in 0..3 {
-                let qn = L::load_u8(q.add(r.rows[a] + at));
-                let qf = L::load_u8(q.add(r.rows[3 + a] + at));
+                let org = L::splat(r.org[a]);
+                let pn = L::load(p.add(r.rows[a] + at));
+                let pf = L::load(p.add(r.rows[3 + a] + at));
                 if FLAT && r.flat >> a & 1 != 0 {
-                    // The origin between the planes (`q * scale` is exact), or no entry; `qn`
-                    // holds the minima here.
-                    let (s, o) = (L::splat(n.scale[a]), L::splat(n.origin[a]));
-                    let org = L::splat(r.org[a]);
-                    let inside = L::mask_and(qn.mul(s).add(o).le(org), org.le(qf.mul(s).add(o)));
+                    // The origin between the planes, or no entry; `pn` holds the minima here.
+                    let inside = L::mask_and(pn.le(org), org.le(pf));
                     lo = L::select(inside, lo, L::splat(f32::INFINITY));
                     continue;
                 }
-                lo = qn.mul_add_box(step[a], base[a]).max(lo);
-                hi = qf.mul_add_box(step[a], base[a]).min(hi);
+                let inv = L::splat(r.inv[a]);
+                lo = pn.sub(org).mul(inv).max(lo);
+                hi = pf.sub(org).mul(inv).min(hi);
             }
             // Toward -inf and +inf for the usual signs (an end of the other sign is left as is).
             lo = lo.mul(down).min(lo);

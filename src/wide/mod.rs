@@ -90,8 +90,11 @@ impl WideBvh {
     }
 }
 
-/// Subtrees of at most this many triangles left below a wide node's slots are made one leaf.
-const SMALL_SUBTREE: usize = 4;
+/// Subtrees of at most this many triangles left below a wide node's slots are made one leaf
+/// (three blocks of four): a node of two or three such leaves costs its 256 bytes and a box test
+/// where testing the leaves' triangles costs about as much (measured against 4 and 8; see the
+/// README).
+const SMALL_SUBTREE: usize = 12;
 
 /// The binary nodes in the slots of the wide node for binary node `i` (an inner node), in
 /// order: the first `.1` of `.0`. The inner node of largest surface area (the one a ray most
@@ -125,8 +128,6 @@ fn slots(bins: &[Bin], i: u32) -> ([u32; WIDTH], usize) {
 
 /// Whether a binary node in a slot is made a wide node of its own; else it is one leaf.
 fn gets_node(bin: &Bin) -> bool {
-    // A node of two or three slots would cost a box test more than testing its few triangles
-    // does.
     !bin.leaf && bin.count as usize > SMALL_SUBTREE
 }
 
@@ -272,7 +273,7 @@ mod tests {
     }
 
     #[test]
-    fn quantized_boxes_hold_the_boxes_they_stand_for() {
+    fn node_boxes_are_the_boxes_they_stand_for() {
         let mut s = 5u32;
         let mut rnd = || {
             s = s.wrapping_mul(1664525).wrapping_add(1013904223);
@@ -291,7 +292,7 @@ mod tests {
                 for (k, b) in boxes.iter().enumerate() {
                     let (lo, hi) = n.child_bounds(k);
                     for a in 0..3 {
-                        assert!(lo[a] <= b.min[a] as f64 && b.max[a] as f64 <= hi[a]);
+                        assert!(lo[a] == b.min[a] as f64 && b.max[a] as f64 == hi[a]);
                     }
                 }
             }

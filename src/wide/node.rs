@@ -1,4 +1,4 @@
-//! The 8-wide node: the boxes of up to eight children in SoA rows of bytes, so that one ray tests
+//! The 8-wide node: the boxes of up to eight children in SoA rows of floats, so that one ray tests
 //! all of them with a handful of vector instructions, and what each child is.
 
 use crate::geometry::Aabb;
@@ -6,31 +6,33 @@ use crate::geometry::Aabb;
 /// Children per node: one AVX2 register of lanes (two SSE registers, eight scalar steps).
 pub const WIDTH: usize = 8;
 
-/// A node of eight child slots, its children's boxes quantized to bytes against the node's
-/// own box (Ylitie, Karras and Laine 2017): on axis `a`, child `s` spans
-/// `origin[a] + q[a][s] * scale[a]` to `origin[a] + q[3 + a][s] * scale[a]`, each `scale` a power
-/// of two, each plane rounded outward so that the box holds the child's. An unused slot has the
-/// empty box (minima 1, maxima 0), which no ray enters. Slot `s` is
-/// `Child { word: word[s], kind: kind[s] }`.
-#[repr(C, align(16))]
+/// A node of eight child slots, its children's boxes as float planes in SoA rows: row `a` holds
+/// the minima on axis `a` of the eight children, row `3 + a` their maxima, each the child's box
+/// exactly. An unused slot has the empty box (minima `+inf`, maxima `-inf`), which no ray
+/// enters. Slot `s` is `Child { word: word[s], kind: kind[s] }`. Four cache lines: floats, not
+/// bytes against the node's box (112 bytes), because a plane then needs no conversion and no
+/// per-node factors before its distance, which shortens the chain of dependent operations from
+/// one node's load to the next (measured; see the README).
+#[repr(C, align(64))]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WideNode {
-    pub origin: [f32; 3],
-    pub scale: [f32; 3],
-    pub q: [[u8; WIDTH]; 6],
+    pub planes: [[f32; WIDTH]; 6],
     pub kind: [u8; WIDTH],
     pub word: [u32; WIDTH],
 }
 
-const _: () = assert!(std::mem::size_of::<WideNode>() == 112);
+const _: () = assert!(std::mem::size_of::<WideNode>() == 256);
 
 impl WideNode {
     /// A node with every slot unused.
     pub const EMPTY: WideNode = WideNode {
-        origin: [0.0; 3],
-        scale: [1.0; 3],
-        q: [
-            [1; WIDTH], [1; WIDTH], [1; WIDTH], [0; WIDTH], [0; WIDTH], [0; WIDTH],
+        planes: [
+            [f32::INFINITY; WIDTH],
+            [f32::INFINITY; WIDTH],
+            [f32::INFINITY; WIDTH],
+            [f32::NEG_INFINITY; WIDTH],
+            [f32::NEG_INFINITY; WIDTH],
+            [f32::NEG_INFINITY; WIDTH],
         ],
         kind: [Child::EMPTY.kind; WIDTH],
         word: [0; WIDTH],
@@ -40,24 +42,10 @@ impl WideNode {
     pub fn new(boxes: &[Aabb], children: &[Child]) -> WideNode {
         debug_assert!(boxes.len() <= WIDTH && boxes.len() == children.len());
         let mut n = WideNode::EMPTY;
-        let all = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
-        for a in 0..3 {
-            let origin = all.min[a];
-            let extent = all.max[a] as f64 - origin as f64;
-            // The smallest power of two that spans the extent in 255 steps.
-            let mut scale = (extent / 255.0).max(f64::from(f32::MIN_POSITIVE));
-            scale = 2f64.powi(scale.log2().ceil() as i32);
-            while 255.0 * scale < extent {
-                scale *= 2.0;
-            }
-            n.origin[a] = origin;
-            n.scale[a] = scale as f32;
-            for (s, b) in boxes.iter().enumerate() {
-                // Exact in f64: a difference of floats divided by a power of two.
-                let lo = ((b.min[a] as f64 - origin as f64) / scale).floor();
-                let hi = ((b.max[a] as f64 - origin as f64) / scale).ceil();
-                n.q[a][s] = lo.clamp(0.0, 255.0) as u8;
-                n.q[3 + a][s] = hi.clamp(0.0, 255.0) as u8;
+        for (s, b) in boxes.iter().enumerate() {
+            for a in 0..3 {
+                n.planes[a][s] = b.min[a];
+                n.planes[3 + a][s] = b.max[a];
             }
         }
         for (s, &c) in children.iter().enumerate() {
@@ -83,14 +71,10 @@ impl WideNode {
         }
     }
 
-    /// The box of slot `s` as the walk sees it (exactly, in f64), for tests.
+    /// The box of slot `s` as the walk sees it (in f64), for tests.
     pub fn child_bounds(&self, s: usize) -> ([f64; 3], [f64; 3]) {
-        let at =
-            |a: usize, r: usize| self.origin[a] as f64 + self.q[r][s] as f64 * self.scale[a] as f64;
-        (
-            [at(0, 0), at(1, 1), at(2, 2)],
-            [at(0, 3), at(1, 4), at(2, 5)],
-        )
+        let at = |r: usize| self.planes[r][s] as f64;
+        ([at(0), at(1), at(2)], [at(3), at(4), at(5)])
     }
 }
 
