@@ -13,9 +13,9 @@ if [ "$(uname -m)" = "x86_64" ] && [ -r /proc/cpuinfo ]; then
   flags=$(grep -m1 '^flags' /proc/cpuinfo)
   has() { for f in "$@"; do [[ " $flags " == *" $f "* ]] || return 1; done; }
   has sse4_1 && isas="$isas sse"
-  # The AVX2 and AVX-512 sets include FMA, POPCNT, BMI1 and LZCNT (cpuinfo's abm), as dispatch
+  # The AVX2 and AVX-512 sets include POPCNT, BMI1 and LZCNT (cpuinfo's abm), as dispatch
   # requires them.
-  wide="fma popcnt bmi1 abm"
+  wide="popcnt bmi1 abm"
   has avx2 $wide && isas="$isas avx2"
   has avx512f avx512bw avx512dq avx512vl $wide && isas="$isas avx512"
 fi

@@ -6,7 +6,7 @@ use super::Lanes;
 use std::arch::x86_64::*;
 
 // SAFETY: every method is an AVX/AVX2 intrinsic; the trait's contract makes callers run them
-// only inside code compiled with the AVX2 set's features (`dispatch::simd_isas`: AVX2 and FMA
+// only inside code compiled with the AVX2 set's features (`dispatch::simd_isas`: AVX2
 // among them) on a CPU that has them.
 unsafe impl Lanes for __m256 {
     const WIDTH: usize = 8;

@@ -43,9 +43,9 @@ macro_rules! simd_isas {
     ($m:ident) => {
         $m! {
             [Sse41, "sse4.1", __m128, 4, __m128]
-            // FMA, POPCNT, BMI1 and LZCNT with the wide sets: `CpuFeatures::detect` requires them too.
-            [Avx2, "avx2,fma,popcnt,bmi1,lzcnt", __m256, 2, __m256]
-            [Avx512, "avx512f,fma,popcnt,bmi1,lzcnt", __m512, 1, __m256]
+            // POPCNT, BMI1 and LZCNT with the wide sets: `CpuFeatures::detect` requires them too.
+            [Avx2, "avx2,popcnt,bmi1,lzcnt", __m256, 2, __m256]
+            [Avx512, "avx512f,popcnt,bmi1,lzcnt", __m512, 1, __m256]
         }
     };
 }
@@ -71,11 +71,9 @@ impl CpuFeatures {
     pub fn detect() -> CpuFeatures {
         #[cfg(target_arch = "x86_64")]
         {
-            // The bit counts the walks use on each child mask, and FMA, which the contract names
-            // as part of the sets (docs/c-api.md; no kernel fuses a rounding): every CPU with
-            // AVX2 has them, and the AVX2 and AVX-512 entry points are compiled with them.
-            let bits = is_x86_feature_detected!("fma")
-                && is_x86_feature_detected!("popcnt")
+            // The bit counts the walks use on each child mask: every CPU with AVX2 has them, and
+            // the AVX2 and AVX-512 entry points are compiled with them.
+            let bits = is_x86_feature_detected!("popcnt")
                 && is_x86_feature_detected!("bmi1")
                 && is_x86_feature_detected!("lzcnt");
             CpuFeatures {
@@ -118,10 +116,8 @@ pub fn choose(value: Option<&str>, cpu: CpuFeatures) -> Result<Isa> {
     let (isa, lacks) = match value.trim().to_ascii_lowercase().as_str() {
         "scalar" => (Isa::Scalar, ""),
         "sse" | "sse4.1" | "sse41" => (Isa::Sse41, "SSE4.1"),
-        "avx2" => (Isa::Avx2, "AVX2 (with FMA, POPCNT, BMI1, LZCNT)"),
-        "avx512" | "avx-512" | "avx512f" => {
-            (Isa::Avx512, "AVX-512F (with FMA, POPCNT, BMI1, LZCNT)")
-        }
+        "avx2" => (Isa::Avx2, "AVX2 (with POPCNT, BMI1, LZCNT)"),
+        "avx512" | "avx-512" | "avx512f" => (Isa::Avx512, "AVX-512F (with POPCNT, BMI1, LZCNT)"),
         _ => {
             return Err(Error::invalid_argument(format!(
                 "KDRAY_ISA={value} is not one of scalar, sse, avx2, avx512"

@@ -98,13 +98,14 @@ macro_rules! walk_entries {
 simd_isas!(walk_entries);
 
 /// What the box tests need of the ray, per axis: its origin and reciprocal direction, where
-/// in a node's planes (`q`, row after row) its near and far planes are (the minima are near
+/// in a node's planes (`planes`, row after row) its near and far planes are (the minima are near
 /// for a positive direction), and which direction components are zero.
 struct BoxRay {
     /// The origin and reciprocal direction.
     org: [f32; 3],
     inv: [f32; 3],
-    /// The byte offsets in `q` of the near planes' rows (x, y, z), then the far planes'.
+    /// The offsets in `planes` (in floats) of the near planes' rows (x, y, z), then the far
+    /// planes'.
     rows: &'static [usize; 6],
     /// A bit per zero direction component (x in bit 0): the walk then tests its boxes with
     /// the zero components' form.
