@@ -229,7 +229,9 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
             }
         }
         // The nearest stacked box that starts no later than the closest hit (inclusive: a tie
-        // of lower index may lie there).
+        // of lower index may lie there), within the slack that the box test allows the far
+        // end (`enter`): a box is entered, whether visited at once or stacked, on the same terms.
+        let reach = (r.hit.t * (1.0 + SLACK)).max(r.hit.t);
         loop {
             if sp == 0 {
                 return r.result();
@@ -237,7 +239,7 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
             sp -= 1;
             // SAFETY: every entry below `sp` was written by a push.
             let (c, d) = unsafe { stack[sp].assume_init() };
-            if d <= r.hit.t {
+            if d <= reach {
                 node = c;
                 break;
             }
@@ -563,6 +565,52 @@ mod tests {
                 }
                 assert_eq!(seen, bits);
             }
+        }
+    }
+
+    /// A stacked child whose box starts beyond the closest hit by less than the box test's
+    /// slack is still visited, as it would be were it the nearest child: here it holds a tie of
+    /// lower record index (two copies of one triangle), which must win. The box is drawn
+    /// tighter than a build would draw it, so that its entry lands in that slack.
+    #[test]
+    fn a_box_within_the_slack_beyond_the_hit_is_visited_stacked_too() {
+        use crate::geometry::{Aabb, TriAccel};
+        use crate::traverse::hooks::NoHooks;
+        use glam::Vec3;
+        let corners = [
+            Vec3::new(-1.0, -1.0, 2.0),
+            Vec3::new(1.0, -1.0, 2.0),
+            Vec3::new(0.0, 1.0, 2.0),
+        ];
+        let tris: Vec<TriAccel> = (0..2)
+            .map(|prim| TriAccel::new(corners, prim, 0).unwrap())
+            .collect();
+        let slab = |z0: f32| Aabb {
+            min: Vec3::new(-1.0, -1.0, z0),
+            max: Vec3::new(1.0, 1.0, 3.0),
+        };
+        // Record 1 in a box entered at 1; record 0 in one entered 6 ulps beyond the hit at 2,
+        // which the slack widens back to 2 ulps beyond it, less than the 4 the far end gets.
+        let late = 2.0 + 6.0 * 2.0 * f32::EPSILON;
+        let node = WideNode::new(
+            &[slab(1.0), slab(late)],
+            &[Child::leaf(1, 1), Child::leaf(0, 1)],
+        );
+        let w = WideBvh {
+            nodes: vec![node],
+            root: Child::node(0),
+        };
+        let cx = Context {
+            meshes: &[],
+            bounds: Aabb::from_points(&corners),
+            axis_aligned_path: false,
+        };
+        for dir in [[0.0, 0.0, 1.0], [1e-3, 2e-3, 1.0]] {
+            let ray = Ray::new([0.0; 3], dir);
+            let hit = trace::<TriAccel, NoHooks, false>(&w, &tris, &ray, &cx, NoHooks);
+            let (t, _, _, id) = hit.expect("a hit");
+            assert_eq!(id, 0, "the lower record of the tie, at t = {t}");
+            assert!(t < late * (1.0 - SLACK), "{t}: not a test of the slack");
         }
     }
 }
