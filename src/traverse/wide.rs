@@ -355,11 +355,15 @@ fn order<P, const ANY: bool>(
         return Some(n.child(last));
     }
     if count == 2 {
-        // The commonest case after one, with its two keys and a select: no loop.
+        // The commonest case after one: the two distances compared as floats (no keys; a
+        // tie visits the lower slot first) and a select, no loop.
         let a = bits.trailing_zeros() as usize;
         let b = (bits & (bits - 1)).trailing_zeros() as usize;
-        let key = |s: usize| order_key(e.tmin[s], s as u32);
-        let (near, far) = if key(b) < key(a) { (b, a) } else { (a, b) };
+        let (near, far) = if e.tmin[b] < e.tmin[a] {
+            (b, a)
+        } else {
+            (a, b)
+        };
         push(w, tris, n.child(far), e.tmin[far], stack, sp);
         return Some(n.child(near));
     }
