@@ -101,9 +101,9 @@ simd_isas!(walk_entries);
 /// in a node's planes (`planes`, row after row) its near and far planes are (the minima are near
 /// for a positive direction), and which direction components are zero.
 struct BoxRay {
-    /// The origin and reciprocal direction.
+    /// The origin and the negated reciprocal direction (see [`enter`]).
     org: [f32; 3],
-    inv: [f32; 3],
+    ninv: [f32; 3],
     /// The offsets in `planes` (in floats) of the near planes' rows (x, y, z), then the far
     /// planes'.
     rows: &'static [usize; 6],
@@ -146,7 +146,7 @@ impl BoxRay {
         let neg = bits(|c| c.to_bits() >> 31 != 0) & !flat;
         BoxRay {
             org: ray.org,
-            inv: d.map(|c| if c == 0.0 { 1.0 } else { 1.0 / c }),
+            ninv: d.map(|c| if c == 0.0 { -1.0 } else { -1.0 / c }),
             rows: &ROWS[neg as usize],
             flat,
         }
@@ -192,8 +192,34 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     if !ray.is_valid() || w.root.is_empty() {
         return None;
     }
-    let mut r = SingleRay::<P, H>::new(ray, hooks);
     let br = BoxRay::new(ray);
+    // The form without zero components is the one nearly every ray takes: its three slabs
+    // unrolled, without a test per axis, and the choice of form made once, not per node.
+    // SAFETY: under the caller's ISA contract.
+    unsafe {
+        if br.flat != 0 {
+            walk_from::<P, L, H, ANY, true>(w, tris, ray, &br, cx, hooks, leaf)
+        } else {
+            walk_from::<P, L, H, ANY, false>(w, tris, ray, &br, cx, hooks, leaf)
+        }
+    }
+}
+
+/// The walk of a valid ray from the root, its boxes tested in the form `FLAT` ([`enter`]).
+///
+/// # Safety
+/// As [`walk`].
+#[inline(always)]
+unsafe fn walk_from<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const FLAT: bool>(
+    w: &WideBvh,
+    tris: &[P],
+    ray: &Ray,
+    br: &BoxRay,
+    cx: &Context<'_>,
+    hooks: H,
+    leaf: LeafFn<P, H>,
+) -> Option<KernelHit> {
+    let mut r = SingleRay::<P, H>::new(ray, hooks);
     // Not zeroed: most rays use a few entries of it.
     let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
     let mut sp = 0usize;
@@ -210,15 +236,7 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
         } else {
             let n = &w.nodes[node.word as usize];
             // SAFETY: under the caller's ISA contract.
-            // The form without zero components is the one nearly every ray takes: its three
-            // slabs unrolled, without a test per axis.
-            let mut entered = unsafe {
-                if br.flat != 0 {
-                    enter::<L, true>(n, &br, ray.tnear, r.hit.t)
-                } else {
-                    enter::<L, false>(n, &br, ray.tnear, r.hit.t)
-                }
-            };
+            let mut entered = unsafe { enter::<L, FLAT>(n, br, ray.tnear, r.hit.t) };
             // A slab whose distances are NaN bounds nothing (see `enter`), so an unused slot's
             // empty box may pass where all three are: a subnormal direction component (an
             // infinite reciprocal), or overflow far from the origin.
@@ -259,7 +277,9 @@ struct Entered {
 /// rounded once, so the distance is within 2 ulps of the exact one (the subtraction is exact
 /// where `p` and `org` are close), and the interval, widened by 4 ulps (as the kd walk's is),
 /// holds the exact one. A fused `p * inv - org * inv` would save an operation and lose that
-/// bound where the origin is far from the world's and near the plane. A slab whose distance is
+/// bound where the origin is far from the world's and near the plane. It is computed as
+/// `(org - p) * -inv`, the same value (negation is exact; a zero distance may come out `-0`),
+/// so that the plane is read by the subtraction itself, not loaded first. A slab whose distance is
 /// NaN (a subnormal direction component, whose reciprocal is infinite, on a plane through the
 /// origin) bounds nothing: `max` and `min` keep their second operand where the first is NaN.
 ///
@@ -299,9 +319,9 @@ unsafe fn enter<L: Lanes, const FLAT: bool>(
                     lo = L::select(inside, lo, L::splat(f32::INFINITY));
                     continue;
                 }
-                let inv = L::splat(r.inv[a]);
-                lo = pn.sub(org).mul(inv).max(lo);
-                hi = pf.sub(org).mul(inv).min(hi);
+                let ninv = L::splat(r.ninv[a]);
+                lo = org.sub(pn).mul(ninv).max(lo);
+                hi = org.sub(pf).mul(ninv).min(hi);
             }
             // Toward -inf and +inf for the usual signs (an end of the other sign is left as is).
             lo = lo.mul(down).min(lo);
@@ -452,17 +472,22 @@ fn prefetch_line(p: *const u8) {
     let _ = p;
 }
 
-/// Starts loading every cache line of `records` (consecutive in memory).
+/// Starts loading the cache lines of `records` (consecutive in memory): the first
+/// [`PREFETCH_LINES`] and the last, without a loop (whose exit, at a leaf's own length, is a
+/// branch the predictor misses). A prefetch past the records' end never faults.
 #[inline(always)]
 fn prefetch_records<P>(records: &[P]) {
     let start = records.as_ptr() as usize;
     let end = start + std::mem::size_of_val(records);
-    let mut line = start & !63;
-    while line < end {
-        prefetch_line(line as *const u8);
-        line += 64;
+    for k in 0..PREFETCH_LINES {
+        prefetch_line((start + 64 * k) as *const u8);
     }
+    prefetch_line(end.wrapping_sub(1) as *const u8);
 }
+
+/// Lines of a stacked leaf's records prefetched from its start: a leaf averages about five
+/// records of 48 bytes.
+const PREFETCH_LINES: usize = 4;
 
 /// Starts loading both cache lines of a node.
 #[inline(always)]

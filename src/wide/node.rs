@@ -63,8 +63,11 @@ impl WideNode {
         crate::kernels::high_bits(&self.kind)
     }
 
+    /// Slot `s` (taken modulo [`WIDTH`]: the walks name slots by bit positions of an 8-bit
+    /// mask, and the mask keeps the lookup free of a bounds branch).
     #[inline(always)]
     pub fn child(&self, s: usize) -> Child {
+        let s = s % WIDTH;
         Child {
             word: self.word[s],
             kind: self.kind[s],
