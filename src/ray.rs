@@ -234,24 +234,6 @@ impl Hit {
         inst_id: INVALID_ID,
     };
 
-    /// A copy read a field at a time, for handing a hit just computed on to the caller: its
-    /// fields were written one by one, and a block copy's wider loads would wait for them to
-    /// reach the cache (see [`Ray::load`]).
-    #[inline(always)]
-    pub(crate) fn load(&self) -> Hit {
-        let f = crate::kernels::read_once::<f32>;
-        let n = crate::kernels::read_once::<u32>;
-        Hit {
-            t: f(&self.t),
-            u: f(&self.u),
-            v: f(&self.v),
-            ng: [f(&self.ng[0]), f(&self.ng[1]), f(&self.ng[2])],
-            prim_id: n(&self.prim_id),
-            geom_id: n(&self.geom_id),
-            inst_id: n(&self.inst_id),
-        }
-    }
-
     /// Whether a triangle was hit (`geom_id != INVALID_ID`).
     ///
     /// ```

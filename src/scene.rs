@@ -1007,23 +1007,35 @@ impl Scene {
     /// [`Scene::intersect1`] compiled once, here: a caller in another crate calls it
     /// instead of compiling the kernels into itself again.
     fn intersect1_compiled(&self, ray: &Ray, args: TraceArgs) -> Result<Hit> {
-        self.intersect1_inline(ray, args)
+        let mut hit = Hit::MISS;
+        self.intersect1_inline(ray, args, |h| hit = h)?;
+        Ok(hit)
     }
 
-    /// The body of [`Scene::intersect1`], inlined into the C entry points.
+    /// The body of [`Scene::intersect1`], inlined into the C entry points: the hit is handed
+    /// to `out` where it is made (a miss, or a record's hit), so that a C caller's is written
+    /// from registers, not assembled on the stack and copied.
     #[inline(always)]
-    pub(crate) fn intersect1_inline(&self, ray: &Ray, args: TraceArgs) -> Result<Hit> {
+    pub(crate) fn intersect1_inline(
+        &self,
+        ray: &Ray,
+        args: TraceArgs,
+        out: impl FnOnce(Hit),
+    ) -> Result<()> {
         let a = self.accel()?;
         check_flags(args.flags)?;
         if let Some(inst) = &a.instances {
             return hooked(|| {
                 inst.check()?;
-                let mut best = with_hooks!(self, args.mask, false, h => a.intersect1(ray, h));
+                let mut best = Hit::MISS;
+                with_hooks!(self, args.mask, false, h => best = a.intersect1(ray, h));
                 inst.intersect1(ray, args.mask, &mut best, &|g| self.hidden(args.mask, g));
-                Ok(best)
+                out(best);
+                Ok(())
             });
         }
-        Ok(with_hooks!(self, args.mask, false, h => a.intersect1(ray, h)))
+        with_hooks!(self, args.mask, false, h => a.intersect1_to(ray, h, out));
+        Ok(())
     }
 
     /// Whether anything lies on the ray within `[tnear, tfar]` (any hit, the cheaper query for
@@ -1462,10 +1474,18 @@ fn check_lengths(rays: usize, out: usize) -> Result<()> {
 impl Accel {
     #[inline(always)]
     pub(crate) fn intersect1<H: Hooks>(&self, ray: &Ray, hooks: H) -> Hit {
+        let mut hit = Hit::MISS;
+        self.intersect1_to(ray, hooks, |h| hit = h);
+        hit
+    }
+
+    /// The closest hit on `ray`, handed to `out` (see [`Scene::intersect1_inline`]).
+    #[inline(always)]
+    pub(crate) fn intersect1_to<H: Hooks>(&self, ray: &Ray, hooks: H, out: impl FnOnce(Hit)) {
         let (s, cx) = (&self.structures, &self.context());
         match with_prims!(self, p => traverse::trace1::<_, H, false>(s, p, ray, cx, hooks)) {
-            Some((t, u, v, id)) => self.hit_record(t, u, v, id),
-            None => Hit::MISS,
+            Some((t, u, v, id)) => out(self.hit_record(t, u, v, id)),
+            None => out(Hit::MISS),
         }
     }
 
@@ -1531,7 +1551,7 @@ impl Accel {
     }
 
     /// The user-facing hit from the kernel's `(t, u, v, record index)`.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn hit_record(&self, t: f32, u: f32, v: f32, id: u32) -> Hit {
         with_prims!(self, p => record(p, t, u, v, id))
     }

@@ -835,15 +835,8 @@ unsafe fn intersect1(
         // SAFETY: non-null, readable by the caller's contract.
         let mut copy = Ray::default();
         let r = unsafe { ray_in(ray, &mut copy) };
-        // Read where it was returned, a field at a time (`Hit::load`): moving it out of the
-        // `Result` is a block copy, which would wait for the stores that just wrote it.
-        let h = match s.intersect1_inline(r, args) {
-            Ok(ref h) => h.load(),
-            Err(e) => return Err(e),
-        };
         // SAFETY: non-null, writable by the caller's contract.
-        unsafe { hit.write_unaligned(h) };
-        Ok(())
+        s.intersect1_inline(r, args, |h| unsafe { hit.write_unaligned(h) })
     })
 }
 

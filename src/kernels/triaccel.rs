@@ -312,6 +312,7 @@ impl Primitive for TriAccel {
     fn geom_id(&self) -> u32 {
         self.geom_id
     }
+    #[inline(always)]
     fn normal(&self) -> [f32; 3] {
         TriAccel::normal(self)
     }
