@@ -1,4 +1,5 @@
-// Cycles and instructions per single-ray call: Bunny, 4,096 calls per batch of one kind of ray.
+// Cycles and instructions per single-ray call: Bunny, 4,096 calls per batch of one kind of ray
+// (benches/callcost_rays.h; benches/callcost_embree.cpp makes the same calls into Embree).
 //
 //   kind 0: rays that miss the scene's box     kind 1: rays into the image middle
 //   kind 2: incoherent rays (random points of the box, random directions), kdr_intersect1
@@ -12,6 +13,7 @@
 //     ./callcost "$KDRAY_SCENES/bunny.obj" KIND 4096      (one command)
 // x86-64 only (the TSC).
 #include "kdray.h"
+#include "callcost_rays.h"
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -22,19 +24,8 @@ static void check(KdrStatus s, const char *what) {
 float sink;
 __attribute__((noinline)) void run_calls(const KdrScene *s, int kind, int n) {
   for (int i = 0; i < n; ++i) {
-    float x = (i % 64) / 64.0f - 0.5f, y = (i / 64 % 64) / 64.0f - 0.5f;
-    // Bunny's box is about [-0.095, 0.061] x [0.033, 0.187] x [-0.062, 0.059].
-    float o[3] = {-0.02f, 0.11f, 0.5f};
-    float d[3] = {x * 0.05f, y * 0.05f, -1.0f};
-    if (kind == 0) { d[0] = -d[0]; d[1] = -d[1]; d[2] = 1.0f; }
-    if (kind >= 2) {
-      // Incoherent: random origins in Bunny's box, random directions.
-      static uint32_t seed = 1;
-      float q[6];
-      for (int k = 0; k < 6; ++k) { seed = seed * 1664525u + 1013904223u; q[k] = (seed >> 8) / 16777216.0f; }
-      o[0] = -0.095f + 0.156f * q[0]; o[1] = 0.033f + 0.154f * q[1]; o[2] = -0.062f + 0.121f * q[2];
-      d[0] = q[3] - 0.5f; d[1] = q[4] - 0.5f; d[2] = q[5] - 0.5f;
-    }
+    float o[3], d[3];
+    callcost_ray(kind, i, o, d);
     KdrRay r = {{o[0], o[1], o[2]}, 0.0f, {d[0], d[1], d[2]}, INFINITY};
     KdrHit h;
     if (kind == 3) {
