@@ -122,7 +122,8 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     /// default tests them one after another.
     ///
     /// # Safety
-    /// `B`'s instruction set must be available (see [`Lanes`]).
+    /// `B`'s instruction set must be available (see [`Lanes`]), and `tris` must hold one to
+    /// `B::WIDTH` records.
     #[inline(always)]
     unsafe fn intersect_lanes<B: Lanes, const ANY: bool>(
         tris: &[Self],

@@ -63,7 +63,7 @@ impl<L: Lanes> Fields<L> {
     /// lanes past them repeat the last record.
     ///
     /// # Safety
-    /// `L`'s instruction set must be available (see [`Lanes`]).
+    /// `L`'s instruction set must be available (see [`Lanes`]), and `tris` must not be empty.
     #[inline(always)]
     pub unsafe fn gather(tris: &[TriAccel], first: u32) -> Fields<L> {
         debug_assert!(!tris.is_empty() && tris.len() <= L::WIDTH);
@@ -94,15 +94,28 @@ impl<L: Lanes> Fields<L> {
 /// Field `f` of each record of `tris` in its lane, the last repeated past them.
 ///
 /// # Safety
-/// `L`'s instruction set must be available (see [`Lanes`]).
+/// `L`'s instruction set must be available (see [`Lanes`]), and `tris` must not be empty.
 #[inline(always)]
 unsafe fn lanes_of<L: Lanes>(tris: &[TriAccel], f: impl Fn(&TriAccel) -> f32) -> L {
     let mut x = [0.0f32; 16];
     for (k, x) in x.iter_mut().enumerate().take(L::WIDTH) {
-        *x = f(&tris[k.min(tris.len() - 1)]);
+        // SAFETY: `tris` is not empty (the caller's contract).
+        *x = f(unsafe { lane_record(tris, k) });
     }
     // SAFETY: `L::WIDTH <= 16` values, under the caller's ISA contract.
     unsafe { L::load(x.as_ptr()) }
+}
+
+/// The record in lane `k` of a block of records: its own, the last repeated past them. Read
+/// without a bounds check, which the gather of a block would otherwise make three times.
+///
+/// # Safety
+/// `tris` must not be empty.
+#[inline(always)]
+unsafe fn lane_record(tris: &[TriAccel], k: usize) -> &TriAccel {
+    debug_assert!(!tris.is_empty());
+    // SAFETY: `k.min(len - 1) < len` for a non-empty `tris` (the caller's contract).
+    unsafe { tris.get_unchecked(k.min(tris.len() - 1)) }
 }
 
 /// Where the lanes' triangles lie: each lane's projection axes `(u, v, w)` (the record's `w`),
@@ -172,14 +185,15 @@ impl<'a, L: Lanes> LaneTriangles<'a, L> {
     /// The records `tris` as [`Fields::gather`] puts them in lanes.
     ///
     /// # Safety
-    /// `L`'s instruction set must be available (see [`Lanes`]).
+    /// `L`'s instruction set must be available (see [`Lanes`]), and `tris` must not be empty.
     #[inline(always)]
     pub unsafe fn new(tris: &'a [TriAccel]) -> LaneTriangles<'a, L> {
-        // SAFETY: lane operations under the caller's ISA contract; a load of `L::WIDTH` of 16.
+        // SAFETY: lane operations under the caller's ISA contract; a load of `L::WIDTH` of 16;
+        // `tris` is not empty (the caller's contract).
         unsafe {
             let mut w = [0u32; 16];
             for (k, w) in w.iter_mut().enumerate().take(L::WIDTH) {
-                *w = tris[k.min(tris.len() - 1)].w() as u32;
+                *w = lane_record(tris, k).w() as u32;
             }
             let w = L::ids_load(w.as_ptr());
             LaneTriangles {
@@ -361,8 +375,9 @@ impl Primitive for TriAccel {
         hit: &mut HitLanes<f32>,
         cx: &Context<'_>,
     ) -> bool {
-        debug_assert!(tris.len() <= B::WIDTH);
-        // SAFETY: lane operations under the caller's ISA contract.
+        debug_assert!(!tris.is_empty() && tris.len() <= B::WIDTH);
+        // SAFETY: lane operations under the caller's ISA contract, which also gives the one to
+        // `B::WIDTH` records that the gather needs.
         unsafe {
             let [ox, oy, oz] = ray.org;
             let [dx, dy, dz] = ray.dir;

@@ -118,7 +118,8 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
         let mut first = records.start;
         for block in tris[records.clone()].chunks(B::WIDTH) {
             counters::bump(|s| s.single_tests += block.len() as u64);
-            // SAFETY: under the caller's ISA contract.
+            // SAFETY: under the caller's ISA contract; `chunks` makes blocks of one to
+            // `B::WIDTH` records.
             let hit = unsafe {
                 P::intersect_lanes::<B, ANY>(
                     block,

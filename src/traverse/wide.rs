@@ -436,10 +436,12 @@ fn push<P>(
 ) {
     stack[*sp].write((c, d));
     *sp += 1;
+    // Addresses only, computed without bounds checks: a prefetch reads nothing.
     if c.is_node() {
-        prefetch_node(&w.nodes[c.word as usize]);
+        prefetch_node(w.nodes.as_ptr().wrapping_add(c.word as usize));
     } else {
-        prefetch_records(&tris[c.records()]);
+        let r = c.records();
+        prefetch_records(tris.as_ptr().wrapping_add(r.start), r.len());
     }
 }
 
@@ -451,12 +453,6 @@ fn order_key(t: f32, slot: u32) -> u64 {
     let b = t.to_bits();
     let ordered = if b >> 31 != 0 { !b } else { b | 1 << 31 };
     (u64::from(ordered) << 32) | u64::from(slot)
-}
-
-/// Starts loading the cache line of `x`.
-#[inline(always)]
-fn prefetch<T>(x: &T) {
-    prefetch_line(x as *const T as *const u8);
 }
 
 /// Starts loading the cache line at `p` (any address: a prefetch never faults).
@@ -472,13 +468,13 @@ fn prefetch_line(p: *const u8) {
     let _ = p;
 }
 
-/// Starts loading the cache lines of `records` (consecutive in memory): the first
-/// [`PREFETCH_LINES`] and the last, without a loop (whose exit, at a leaf's own length, is a
-/// branch the predictor misses). A prefetch past the records' end never faults.
+/// Starts loading the cache lines of the `count` records from `first` (consecutive in memory):
+/// the first [`PREFETCH_LINES`] and the last, without a loop (whose exit, at a leaf's own
+/// length, is a branch the predictor misses). A prefetch past the records' end never faults.
 #[inline(always)]
-fn prefetch_records<P>(records: &[P]) {
-    let start = records.as_ptr() as usize;
-    let end = start + std::mem::size_of_val(records);
+fn prefetch_records<P>(first: *const P, count: usize) {
+    let start = first as usize;
+    let end = start + count * std::mem::size_of::<P>();
     for k in 0..PREFETCH_LINES {
         prefetch_line((start + 64 * k) as *const u8);
     }
@@ -489,11 +485,13 @@ fn prefetch_records<P>(records: &[P]) {
 /// records of 48 bytes.
 const PREFETCH_LINES: usize = 4;
 
-/// Starts loading both cache lines of a node.
+/// Starts loading the first and the last cache line of the node at `n` (its first planes, and its
+/// kinds and words).
 #[inline(always)]
-fn prefetch_node(n: &WideNode) {
-    prefetch(n);
-    prefetch(&n.word[WIDTH - 1]);
+fn prefetch_node(n: *const WideNode) {
+    let p = n as *const u8;
+    prefetch_line(p);
+    prefetch_line(p.wrapping_add(std::mem::offset_of!(WideNode, word) + 4 * (WIDTH - 1)));
 }
 
 #[cfg(test)]
