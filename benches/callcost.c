@@ -17,7 +17,6 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
-#include <x86intrin.h>
 static void check(KdrStatus s, const char *what) {
   if (s != KDR_OK) { fprintf(stderr, "%s: %d\n", what, (int)s); exit(1); }
 }
@@ -38,6 +37,7 @@ __attribute__((noinline)) void run_calls(const KdrScene *s, int kind, int n) {
     }
   }
 }
+static void run_void(void *s, int kind, int n) { run_calls((const KdrScene *)s, kind, n); }
 int main(int argc, char **argv) {
   if (argc < 2) {
     fprintf(stderr, "usage: %s BUNNY.OBJ [KIND 0-3] [CALLS] [BATCHES]\n", argv[0]);
@@ -57,16 +57,7 @@ int main(int argc, char **argv) {
   check(kdr_scene_build(s, &o), "build");
   run_calls(s, kind, 64);
   if (argc > 4) {
-    int batches = atoi(argv[4]);
-    double best = 1e300, sum = 0;
-    for (int b = 0; b < batches; ++b) {
-      unsigned long long c0 = __rdtsc();
-      run_calls(s, kind, n);
-      double c = (double)(__rdtsc() - c0) / n;
-      if (c < best) best = c;
-      sum += c;
-    }
-    printf("kind %d: min %.1f mean %.1f cycles/call\n", kind, best, sum / batches);
+    callcost_time(run_void, s, kind, n, atoi(argv[4]));
   } else {
     run_calls(s, kind, n);
   }

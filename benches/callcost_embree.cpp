@@ -12,7 +12,6 @@
 // The OBJ reader takes vertices and triangles (`f a b c`, with or without `/t/n` parts), enough
 // for bunny.obj. x86-64 only (the TSC).
 #include <embree3/rtcore.h>
-#include <x86intrin.h>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -63,6 +62,8 @@ static bool read_obj(const char *path, std::vector<float> &v, std::vector<unsign
   return !tri.empty();
 }
 
+static void run_void(void *s, int kind, int n) { run_calls(static_cast<RTCScene>(s), kind, n); }
+
 int main(int argc, char **argv) {
   if (argc < 2) {
     std::fprintf(stderr, "usage: %s BUNNY.OBJ [KIND 0-3] [CALLS] [BATCHES]\n", argv[0]);
@@ -90,16 +91,7 @@ int main(int argc, char **argv) {
   rtcCommitScene(s);
   run_calls(s, kind, 64);
   if (argc > 4) {
-    int batches = std::atoi(argv[4]);
-    double best = 1e300, sum = 0;
-    for (int b = 0; b < batches; ++b) {
-      unsigned long long c0 = __rdtsc();
-      run_calls(s, kind, n);
-      double c = (double)(__rdtsc() - c0) / n;
-      if (c < best) best = c;
-      sum += c;
-    }
-    std::printf("kind %d: min %.1f mean %.1f cycles/call\n", kind, best, sum / batches);
+    callcost_time(run_void, s, kind, n, std::atoi(argv[4]));
   } else {
     run_calls(s, kind, n);
   }
