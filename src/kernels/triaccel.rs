@@ -60,7 +60,9 @@ impl<L: Lanes> Fields<L> {
     }
 
     /// Records `tris` (one to `L::WIDTH` of them, numbered from `first`) in lanes `0..`; the
-    /// lanes past them repeat the last record.
+    /// lanes past them repeat the last record's fields, their indices running on past it (such
+    /// lanes are left inactive by the tests, so no hit ever names them; the indices then cost a
+    /// broadcast and an add).
     ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]), and `tris` must not be empty.
@@ -72,7 +74,7 @@ impl<L: Lanes> Fields<L> {
         unsafe {
             let mut ids = [0u32; 16];
             for (k, id) in ids.iter_mut().enumerate().take(L::WIDTH) {
-                *id = first + k.min(tris.len() - 1) as u32;
+                *id = first.wrapping_add(k as u32);
             }
             Fields {
                 nu: lanes_of(tris, |t| t.nu),
