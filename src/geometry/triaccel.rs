@@ -133,30 +133,24 @@ impl TriAccel {
 
     /// Geometric normal, in the direction of `cross(v1 - v0, v2 - v0)`, scaled to `|n[w]| = 1`.
     ///
-    /// Components chosen by masks on `w` (as [`UV_OF_W`] places `u` and `v`), neither written at
-    /// indices nor branched on: the normal stays in registers on its way into a hit, and `w`,
+    /// Each component chosen by masks (`w`'s, then [`UV_OF_W`]'s `u`), neither written at an
+    /// index nor branched on: the normal stays in registers on its way into a hit, and `w`,
     /// which varies from hit to hit, is no branch to mispredict.
     #[inline(always)]
     pub fn normal(&self) -> [f32; 3] {
         let w = self.w();
+        let (u, _) = UV_OF_W[w];
         let sign = if self.ci & CI_NEG_NW != 0 {
             -1.0f32
         } else {
             1.0
         };
-        let (s, nu, nv) = (
-            sign.to_bits(),
-            (sign * self.nu).to_bits(),
-            (sign * self.nv).to_bits(),
-        );
-        let is = |a: usize| 0u32.wrapping_sub((w == a) as u32);
-        let pick = |m: u32, a: u32, b: u32| f32::from_bits(a & m | b & !m);
-        // w = 0: (s, nu, nv); w = 1: (nu, s, nv); w = 2: (nu, nv, s).
-        [
-            pick(is(0), s, nu),
-            pick(is(0), nu, pick(is(1), s, nv).to_bits()),
-            pick(is(2), s, nv),
-        ]
+        let (s, nu, nv) = (sign, sign * self.nu, sign * self.nv);
+        let pick = |yes: bool, a: f32, b: f32| {
+            let m = 0u32.wrapping_sub(yes as u32);
+            f32::from_bits(a.to_bits() & m | b.to_bits() & !m)
+        };
+        [0, 1, 2].map(|c| pick(c == w, s, pick(c == u, nu, nv)))
     }
 }
 
