@@ -94,22 +94,6 @@ pub unsafe trait Lanes: Copy {
     unsafe fn xor(self, o: Self) -> Self;
 }
 
-/// The high bit of each of eight bytes, byte 0 in bit 0.
-#[inline(always)]
-pub fn high_bits(b: &[u8; 8]) -> u32 {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: SSE2 is part of x86_64; the load reads the eight bytes of `b`.
-    unsafe {
-        use std::arch::x86_64::{__m128i, _mm_loadl_epi64, _mm_movemask_epi8};
-        (_mm_movemask_epi8(_mm_loadl_epi64(b.as_ptr() as *const __m128i)) & 0xFF) as u32
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let high = (u64::from_le_bytes(*b) >> 7) & 0x0101_0101_0101_0101;
-        (high.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u32
-    }
-}
-
 /// Whether a kernel leaves early because no lane of `m` is left. Only for one lane (a single
 /// ray), where the branch is well predicted and saves the rest of the test. Wider lanes run the
 /// test to its end branch-free, as the paper's kernel does: whether any of 16 lanes is left

@@ -97,19 +97,28 @@ macro_rules! walk_entries {
 }
 simd_isas!(walk_entries);
 
-/// What the box tests need of the ray, per axis: its origin and reciprocal direction, where
-/// in a node's planes (`planes`, row after row) its near and far planes are (the minima are near
-/// for a positive direction), and which direction components are zero.
+/// What the box tests need of the ray, per axis: its origin and the reciprocals its near and
+/// far planes' distances are taken with, where in a node's planes (`planes`, row after row) its
+/// near and far planes are (the minima are near for a positive direction), and which direction
+/// components are zero.
 struct BoxRay {
-    /// The origin and the negated reciprocal direction (see [`enter`]).
     org: [f32; 3],
-    ninv: [f32; 3],
+    /// The negated reciprocal direction (see [`enter`]), for the near planes and the far ones:
+    /// for a [`BoxRay::plain`] ray rounded by the slack toward a nearer entry and a farther exit
+    /// ([`SLACK`]), else the same value twice.
+    near_ninv: [f32; 3],
+    far_ninv: [f32; 3],
+    /// The start of the ray's interval, widened by the slack for a plain ray.
+    tnear: f32,
     /// The offsets in `planes` (in floats) of the near planes' rows (x, y, z), then the far
     /// planes'.
     rows: &'static [usize; 6],
     /// A bit per zero direction component (x in bit 0): the walk then tests its boxes with
     /// the zero components' form.
     flat: u32,
+    /// No zero direction component and `tnear >= 0`, as nearly every ray: its boxes are tested
+    /// in the short form ([`enter`]).
+    plain: bool,
 }
 
 /// [`BoxRay::rows`] for each set of negative direction components (x in bit 0).
@@ -144,18 +153,69 @@ impl BoxRay {
         // the minima as its lower planes whatever its sign (see `enter`). Bits, not branches:
         // the signs of a path tracer's rays are not predictable.
         let neg = bits(|c| c.to_bits() >> 31 != 0) & !flat;
+        // A zero component's reciprocal (infinite) is never read.
+        let ninv = d.map(|c| -1.0 / c);
+        let plain = flat == 0 && ray.tnear >= 0.0;
+        let down = if plain { 1.0 - SLACK } else { 1.0 };
+        let up = if plain { 1.0 + SLACK } else { 1.0 };
         BoxRay {
             org: ray.org,
-            ninv: d.map(|c| if c == 0.0 { -1.0 } else { -1.0 / c }),
+            near_ninv: ninv.map(|c| c * down),
+            far_ninv: ninv.map(|c| c * up),
+            // Toward zero for a plain ray, whose `tnear` is not negative.
+            tnear: ray.tnear * down,
             rows: &ROWS[neg as usize],
             flat,
+            plain,
+        }
+    }
+}
+
+/// A ray's box-test operands in lanes, for its closest hit so far. Set up again after each
+/// leaf: the leaf's call keeps no vector registers, and between two leaves the walk makes no
+/// call, so there they stay in registers.
+struct BoxLanes<L> {
+    org: [L; 3],
+    near_ninv: [L; 3],
+    far_ninv: [L; 3],
+    tnear: L,
+    /// The closest hit, widened by the slack for a plain ray.
+    tfar: L,
+    /// The farthest entry distance at which a box is entered: the closest hit widened by the
+    /// slack (what the exit is compared with, as a plain ray's `tfar`).
+    reach: f32,
+    /// [`BoxRay::rows`].
+    rows: &'static [usize; 6],
+}
+
+impl<L: Lanes> BoxLanes<L> {
+    /// `PLAIN`: [`BoxRay::plain`].
+    ///
+    /// # Safety
+    /// `L`'s instruction set must be available.
+    #[inline(always)]
+    unsafe fn new<const PLAIN: bool>(r: &BoxRay, t: f32) -> BoxLanes<L> {
+        let widened = t * (1.0 + SLACK);
+        // Not `f32::max`: `t` is never NaN, and this is one instruction.
+        let reach = if widened > t { widened } else { t };
+        // SAFETY: under the caller's ISA contract.
+        unsafe {
+            BoxLanes {
+                org: r.org.map(|c| L::splat(c)),
+                near_ninv: r.near_ninv.map(|c| L::splat(c)),
+                far_ninv: r.far_ninv.map(|c| L::splat(c)),
+                tnear: L::splat(r.tnear),
+                tfar: L::splat(if PLAIN { reach } else { t }),
+                reach,
+                rows: r.rows,
+            }
         }
     }
 }
 
 /// Deepest stack: every wide level consumes at least one level of the binary tree it was
-/// collapsed from, and pushes at most seven entries.
-const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 1;
+/// collapsed from, and pushes at most seven entries; and the root, stacked first.
+const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 2;
 
 /// A leaf's test, out of line: the walk's loop over nodes keeps its registers.
 type LeafFn<P, H> = unsafe fn(&mut SingleRay<P, H>, Range<usize>, &[P], &Context<'_>) -> bool;
@@ -193,11 +253,11 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
         return None;
     }
     let br = BoxRay::new(ray);
-    // The form without zero components is the one nearly every ray takes: its three slabs
-    // unrolled, without a test per axis, and the choice of form made once, not per node.
+    // The plain form is the one nearly every ray takes: its three slabs unrolled, without a
+    // test per axis or a widening per node, and the choice of form made once, not per node.
     // SAFETY: under the caller's ISA contract.
     unsafe {
-        if br.flat != 0 {
+        if br.plain {
             walk_from::<P, L, H, ANY, true>(w, tris, ray, &br, cx, hooks, leaf)
         } else {
             walk_from::<P, L, H, ANY, false>(w, tris, ray, &br, cx, hooks, leaf)
@@ -205,12 +265,12 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     }
 }
 
-/// The walk of a valid ray from the root, its boxes tested in the form `FLAT` ([`enter`]).
+/// The walk of a valid ray from the root, its boxes tested in the form `PLAIN` ([`enter`]).
 ///
 /// # Safety
 /// As [`walk`].
 #[inline(always)]
-unsafe fn walk_from<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const FLAT: bool>(
+unsafe fn walk_from<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const PLAIN: bool>(
     w: &WideBvh,
     tris: &[P],
     ray: &Ray,
@@ -220,49 +280,57 @@ unsafe fn walk_from<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const FLA
     leaf: LeafFn<P, H>,
 ) -> Option<KernelHit> {
     let mut r = SingleRay::<P, H>::new(ray, hooks);
-    // Not zeroed: most rays use a few entries of it.
+    // Not zeroed: most rays use a few entries of it. The root is its first entry: every
+    // descent, the first too, starts with a pop.
     let mut stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
-    let mut sp = 0usize;
-    let mut node = w.root;
+    stack[0].write((w.root, f32::NEG_INFINITY));
+    let mut sp = 1usize;
     stats::bump(|s| s.single_rays += 1);
     loop {
-        stats::bump(|s| s.single_nodes += 1);
-        if !node.is_node() {
-            stats::bump(|s| s.single_leaves += 1);
-            // SAFETY: under the caller's ISA contract.
-            if unsafe { leaf(&mut r, node.records(), tris, cx) } {
-                return r.result();
-            }
-        } else {
+        // SAFETY: under the caller's ISA contract.
+        let k = unsafe { BoxLanes::<L>::new::<PLAIN>(br, r.hit.t) };
+        let Some(mut node) = pop(&stack, &mut sp, k.reach) else {
+            return r.result();
+        };
+        while node.is_node() {
+            stats::bump(|s| s.single_nodes += 1);
             let n = &w.nodes[node.word as usize];
             // SAFETY: under the caller's ISA contract.
-            let mut entered = unsafe { enter::<L, FLAT>(n, br, ray.tnear, r.hit.t) };
-            // A slab whose distances are NaN bounds nothing (see `enter`), so an unused slot's
-            // empty box may pass where all three are: a subnormal direction component (an
-            // infinite reciprocal), or overflow far from the origin.
-            entered.bits &= !n.unused_slots();
-            if let Some(next) = order::<P, ANY>(w, tris, n, &entered, &mut stack, &mut sp) {
-                node = next;
-                continue;
-            }
+            let entered = unsafe { enter::<L, PLAIN>(n, br, &k) };
+            node = match order::<P, ANY>(w, tris, n, &entered, &mut stack, &mut sp) {
+                Some(next) => next,
+                None => match pop(&stack, &mut sp, k.reach) {
+                    Some(c) => c,
+                    None => return r.result(),
+                },
+            };
         }
-        // The nearest stacked box that starts no later than the closest hit (inclusive: a tie
-        // of lower index may lie there), within the slack that the box test allows the far
-        // end (`enter`): a box is entered, whether visited at once or stacked, on the same terms.
-        let reach = (r.hit.t * (1.0 + SLACK)).max(r.hit.t);
-        loop {
-            if sp == 0 {
-                return r.result();
-            }
-            sp -= 1;
-            // SAFETY: every entry below `sp` was written by a push.
-            let (c, d) = unsafe { stack[sp].assume_init() };
-            if d <= reach {
-                node = c;
-                break;
-            }
+        stats::bump(|s| {
+            s.single_nodes += 1;
+            s.single_leaves += 1;
+        });
+        // SAFETY: under the caller's ISA contract.
+        if unsafe { leaf(&mut r, node.records(), tris, cx) } {
+            return r.result();
         }
     }
+}
+
+/// The nearest stacked box that starts no later than `reach`, the closest hit widened by the
+/// slack that the box test allows the far end (inclusive: a tie of lower index may lie there),
+/// so that a box is entered, whether visited at once or stacked, on the same terms; `None` when
+/// none is left.
+#[inline(always)]
+fn pop(stack: &[MaybeUninit<(Child, f32)>; STACK], sp: &mut usize, reach: f32) -> Option<Child> {
+    while *sp > 0 {
+        *sp -= 1;
+        // SAFETY: every entry below `sp` was written by a push.
+        let (c, d) = unsafe { stack[*sp].assume_init() };
+        if d <= reach {
+            return Some(c);
+        }
+    }
+    None
 }
 
 /// The children of a node a ray enters within `[tnear, tfar]`: a bit per slot, and each slot's
@@ -283,17 +351,20 @@ struct Entered {
 /// NaN (a subnormal direction component, whose reciprocal is infinite, on a plane through the
 /// origin) bounds nothing: `max` and `min` keep their second operand where the first is NaN.
 ///
-/// `FLAT`: whether the ray has zero direction components ([`BoxRay::flat`]).
+/// `PLAIN` ([`BoxRay::plain`]): the widening is in the reciprocals and the interval's ends, set
+/// up once per ray, not per node. It moves a positive distance the right way and a negative one
+/// the wrong way, which is harmless there: a near plane's negative distance is below `tnear >= 0`
+/// anyway, and a far plane's is negative only where the exact one is (the subtraction's sign is
+/// exact), so the box lies behind the origin and is missed with or without the widening. Else
+/// (zero components, or a negative `tnear`) the interval is widened after the slabs, per node.
+///
+/// An unused slot's empty box is never entered: its planes are infinite, so each distance is an
+/// infinity (never NaN: the reciprocals are never zero in the ray domain), the entry `+inf`.
 ///
 /// # Safety
 /// `L`'s instruction set must be available, and `L::WIDTH` must divide [`WIDTH`].
 #[inline(always)]
-unsafe fn enter<L: Lanes, const FLAT: bool>(
-    n: &WideNode,
-    r: &BoxRay,
-    tnear: f32,
-    tfar: f32,
-) -> Entered {
+unsafe fn enter<L: Lanes, const PLAIN: bool>(n: &WideNode, r: &BoxRay, k: &BoxLanes<L>) -> Entered {
     let mut e = Entered {
         bits: 0,
         tmin: [0.0; WIDTH],
@@ -304,28 +375,27 @@ unsafe fn enter<L: Lanes, const FLAT: bool>(
     // `L::WIDTH` values at `at + L::WIDTH <= WIDTH` of a `WIDTH`-value row (`rows` holds row
     // starts in `planes`, in floats).
     unsafe {
-        let (near, far) = (L::splat(tnear), L::splat(tfar));
-        let (down, up) = (L::splat(1.0 - SLACK), L::splat(1.0 + SLACK));
         for at in (0..WIDTH).step_by(L::WIDTH) {
-            let mut lo = near;
-            let mut hi = far;
+            let mut lo = k.tnear;
+            let mut hi = k.tfar;
             for a in 0..3 {
-                let org = L::splat(r.org[a]);
-                let pn = L::load(p.add(r.rows[a] + at));
-                let pf = L::load(p.add(r.rows[3 + a] + at));
-                if FLAT && r.flat >> a & 1 != 0 {
+                let pn = L::load(p.add(k.rows[a] + at));
+                let pf = L::load(p.add(k.rows[3 + a] + at));
+                if !PLAIN && r.flat >> a & 1 != 0 {
                     // The origin between the planes, or no entry; `pn` holds the minima here.
-                    let inside = L::mask_and(pn.le(org), org.le(pf));
+                    let inside = L::mask_and(pn.le(k.org[a]), k.org[a].le(pf));
                     lo = L::select(inside, lo, L::splat(f32::INFINITY));
                     continue;
                 }
-                let ninv = L::splat(r.ninv[a]);
-                lo = org.sub(pn).mul(ninv).max(lo);
-                hi = org.sub(pf).mul(ninv).min(hi);
+                lo = k.org[a].sub(pn).mul(k.near_ninv[a]).max(lo);
+                hi = k.org[a].sub(pf).mul(k.far_ninv[a]).min(hi);
             }
-            // Toward -inf and +inf for the usual signs (an end of the other sign is left as is).
-            lo = lo.mul(down).min(lo);
-            hi = hi.mul(up).max(hi);
+            if !PLAIN {
+                // Toward -inf and +inf for the usual signs (an end of the other sign is left
+                // as is).
+                lo = lo.mul(L::splat(1.0 - SLACK)).min(lo);
+                hi = hi.mul(L::splat(1.0 + SLACK)).max(hi);
+            }
             e.bits |= L::mask_bits(lo.le(hi)) << at;
             lo.store(e.tmin.as_mut_ptr().add(at));
         }
@@ -593,6 +663,65 @@ mod tests {
                 assert_eq!(seen, bits);
             }
         }
+    }
+
+    /// An unused slot's empty box is entered by no ray of the domain, in either form of the box
+    /// test: direction components from zero and subnormal to the domain's largest, origins at
+    /// its edges, `t` ranges that start below zero and end at infinity.
+    #[test]
+    fn no_ray_enters_an_unused_slot() {
+        let mut node = WideNode::new(
+            &[crate::geometry::Aabb {
+                min: glam::Vec3::splat(-1.0),
+                max: glam::Vec3::splat(1.0),
+            }],
+            &[Child::leaf(0, 1)],
+        );
+        node.word[0] = 0;
+        let big = Ray::MAX_COMPONENT;
+        let dirs = [0.0, 1e-45, 1e-38, Ray::MIN_DIRECTION, 1e-3, 1.0, 3e9, big];
+        let orgs = [0.0, 1e-45, 0.5, 1.0, 1e30, big];
+        let ts = [
+            (0.0, f32::INFINITY),
+            (-f32::INFINITY, f32::INFINITY),
+            (-1e30, 0.0),
+            (1.0, 1e30),
+            (0.0, 0.0),
+        ];
+        let signed = |v: &[f32]| -> Vec<f32> { v.iter().flat_map(|&c| [c, -c]).collect() };
+        let (dirs, orgs) = (signed(&dirs), signed(&orgs));
+        let mut tested = [0usize; 2];
+        let mut rng = 0x2545_F491u32;
+        let mut pick = |v: &[f32]| {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            v[rng as usize % v.len()]
+        };
+        for _ in 0..200_000 {
+            let (tnear, tfar) = ts[pick(&[0.0, 1.0, 2.0, 3.0, 4.0]) as usize];
+            let ray = Ray {
+                org: [pick(&orgs), pick(&orgs), pick(&orgs)],
+                tnear,
+                dir: [pick(&dirs), pick(&dirs), pick(&dirs)],
+                tfar,
+            };
+            if !ray.is_valid() {
+                continue;
+            }
+            let br = BoxRay::new(&ray);
+            // SAFETY: the scalar lanes need no particular CPU, and one divides eight.
+            let bits = unsafe {
+                if br.plain {
+                    enter::<f32, true>(&node, &br, &BoxLanes::new::<true>(&br, tfar)).bits
+                } else {
+                    enter::<f32, false>(&node, &br, &BoxLanes::new::<false>(&br, tfar)).bits
+                }
+            };
+            assert_eq!(bits & !1, 0, "{ray:?}");
+            tested[br.plain as usize] += 1;
+        }
+        assert!(tested.iter().all(|&n| n > 1000), "{tested:?}");
     }
 
     /// A stacked child whose box starts beyond the closest hit by less than the box test's

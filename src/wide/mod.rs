@@ -259,20 +259,6 @@ mod tests {
     }
 
     #[test]
-    fn unused_slots_are_the_empty_slots() {
-        for pattern in 0..256u32 {
-            let mut n = WideNode::EMPTY;
-            for s in 0..WIDTH {
-                if pattern >> s & 1 == 1 {
-                    // Every kind a used slot can have: a node (0) and counts 1..=MAX_LEAF.
-                    n.kind[s] = [0, 1, 2, 0x7F, 0x80 - 1][s % 5];
-                }
-            }
-            assert_eq!(n.unused_slots(), !pattern & 0xFF);
-        }
-    }
-
-    #[test]
     fn node_boxes_are_the_boxes_they_stand_for() {
         let mut s = 5u32;
         let mut rnd = || {

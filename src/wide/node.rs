@@ -55,14 +55,6 @@ impl WideNode {
         n
     }
 
-    /// A bit per unused slot (slot 0 in bit 0): the high bits of the kind bytes, set for an
-    /// unused slot's `0xFF` alone (a leaf holds at most [`MAX_LEAF`] = 127 records), gathered
-    /// with one movemask (two instructions), cheap enough for every node a ray visits.
-    #[inline(always)]
-    pub fn unused_slots(&self) -> u32 {
-        crate::kernels::high_bits(&self.kind)
-    }
-
     /// Slot `s` (taken modulo [`WIDTH`]: the walks name slots by bit positions of an 8-bit
     /// mask, and the mask keeps the lookup free of a bounds branch).
     #[inline(always)]
@@ -93,8 +85,8 @@ pub struct Child {
 
 /// Most records a leaf holds.
 pub const MAX_LEAF: usize = 127;
-// A kind byte's high bit marks an unused slot alone (`WideNode::unused_slots`).
-const _: () = assert!(MAX_LEAF < 0x80);
+// A leaf's count never reads as a node's kind or an unused slot's.
+const _: () = assert!(MAX_LEAF < Child::NONE as usize);
 
 impl Child {
     const INNER: u8 = 0;
