@@ -9,6 +9,7 @@ use crate::ray::{Candidate, Hit, HitPacket16, Ray, RayPacket16, TraceArgs};
 use crate::scene::{BuildOptions, BuildQuality, Intersector, Scene, StructureSet};
 use std::any::Any;
 use std::ffi::{CStr, CString, c_char, c_void};
+use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
 
@@ -833,7 +834,7 @@ unsafe fn intersect1(
         non_null(ray, "ray")?;
         non_null(hit, "hit")?;
         // SAFETY: non-null, readable by the caller's contract.
-        let mut copy = Ray::default();
+        let mut copy = MaybeUninit::uninit();
         let r = unsafe { ray_in(ray, &mut copy) };
         // SAFETY: non-null, writable by the caller's contract.
         s.intersect1_inline(r, args, |h| unsafe { hit.write_unaligned(h) })
@@ -894,7 +895,7 @@ unsafe fn occluded1(
         non_null(ray, "ray")?;
         non_null(occluded, "occluded")?;
         // SAFETY: non-null, readable by the caller's contract.
-        let mut copy = Ray::default();
+        let mut copy = MaybeUninit::uninit();
         let r = unsafe { ray_in(ray, &mut copy) };
         let o = s.occluded1_inline(r, args)?;
         // SAFETY: non-null, writable by the caller's contract.
@@ -922,15 +923,14 @@ unsafe fn trace_args(args: *const TraceArgs) -> TraceArgs {
 ///
 /// # Safety
 /// `ray` is non-null and readable for one `Ray`.
-unsafe fn ray_in(ray: *const Ray, copy: &mut Ray) -> &Ray {
+unsafe fn ray_in(ray: *const Ray, copy: &mut MaybeUninit<Ray>) -> &Ray {
     if ray.is_aligned() {
         // SAFETY: aligned, readable by the caller's contract; every bit pattern is a Ray, and
         // the caller does not write it during the call.
         unsafe { &*ray }
     } else {
         // SAFETY: readable by the caller's contract; every bit pattern is a Ray.
-        *copy = unsafe { ray.read_unaligned() };
-        copy
+        copy.write(unsafe { ray.read_unaligned() })
     }
 }
 

@@ -110,19 +110,30 @@ pub(super) fn entry(function: &str, body: impl FnOnce() -> Result<()>) -> KdrSta
             clear_last_error();
             KdrStatus::KDR_OK
         }
-        Ok(Err(e)) => {
-            let e = e.context(function);
-            set_last_error(Some(e.message().to_owned()));
-            status_of(e.kind())
-        }
-        Err(payload) => {
-            set_last_error(Some(format!(
-                "{function}: internal error (panic): {}",
-                panic_message(&*payload)
-            )));
-            KdrStatus::KDR_ERROR_INTERNAL
-        }
+        Ok(Err(e)) => failed(function, e),
+        Err(payload) => panicked(function, payload),
     }
+}
+
+/// An entry point's error recorded and mapped to its status: out of line, so that the calls'
+/// common path does not set up the message's pieces.
+#[cold]
+#[inline(never)]
+fn failed(function: &str, e: Error) -> KdrStatus {
+    let e = e.context(function);
+    set_last_error(Some(e.message().to_owned()));
+    status_of(e.kind())
+}
+
+/// An entry point's panic recorded as `KDR_ERROR_INTERNAL`.
+#[cold]
+#[inline(never)]
+fn panicked(function: &str, payload: Box<dyn std::any::Any + Send>) -> KdrStatus {
+    set_last_error(Some(format!(
+        "{function}: internal error (panic): {}",
+        panic_message(&*payload)
+    )));
+    KdrStatus::KDR_ERROR_INTERNAL
 }
 
 /// For the entry points without a status (`kdr_scene_destroy`): an
@@ -140,15 +151,20 @@ pub(super) fn entry_void(function: &str, body: impl FnOnce() -> Result<()>) {
 }
 
 /// `NULL` -> `KDR_ERROR_NULL_POINTER` naming the argument.
+#[inline(always)]
 pub(super) fn non_null<T>(p: *const T, name: &str) -> Result<()> {
     if p.is_null() {
-        Err(Error::new(
-            ErrorKind::NullPointer,
-            format!("{name} is NULL"),
-        ))
+        Err(null_error(name))
     } else {
         Ok(())
     }
+}
+
+/// [`non_null`]'s error, out of line.
+#[cold]
+#[inline(never)]
+fn null_error(name: &str) -> Error {
+    Error::new(ErrorKind::NullPointer, format!("{name} is NULL"))
 }
 
 /// Array arguments become Rust slices, which need their element type's alignment.
