@@ -670,14 +670,13 @@ mod tests {
     /// its edges, `t` ranges that start below zero and end at infinity.
     #[test]
     fn no_ray_enters_an_unused_slot() {
-        let mut node = WideNode::new(
+        let node = WideNode::new(
             &[crate::geometry::Aabb {
                 min: glam::Vec3::splat(-1.0),
                 max: glam::Vec3::splat(1.0),
             }],
             &[Child::leaf(0, 1)],
         );
-        node.word[0] = 0;
         let big = Ray::MAX_COMPONENT;
         let dirs = [0.0, 1e-45, 1e-38, Ray::MIN_DIRECTION, 1e-3, 1.0, 3e9, big];
         let orgs = [0.0, 1e-45, 0.5, 1.0, 1e30, big];
@@ -691,19 +690,19 @@ mod tests {
         let signed = |v: &[f32]| -> Vec<f32> { v.iter().flat_map(|&c| [c, -c]).collect() };
         let (dirs, orgs) = (signed(&dirs), signed(&orgs));
         let mut tested = [0usize; 2];
+        fn pick<T: Copy>(rng: &mut u32, v: &[T]) -> T {
+            *rng ^= *rng << 13;
+            *rng ^= *rng >> 17;
+            *rng ^= *rng << 5;
+            v[*rng as usize % v.len()]
+        }
         let mut rng = 0x2545_F491u32;
-        let mut pick = |v: &[f32]| {
-            rng ^= rng << 13;
-            rng ^= rng >> 17;
-            rng ^= rng << 5;
-            v[rng as usize % v.len()]
-        };
         for _ in 0..200_000 {
-            let (tnear, tfar) = ts[pick(&[0.0, 1.0, 2.0, 3.0, 4.0]) as usize];
+            let (tnear, tfar) = pick(&mut rng, &ts);
             let ray = Ray {
-                org: [pick(&orgs), pick(&orgs), pick(&orgs)],
+                org: [0; 3].map(|_| pick(&mut rng, &orgs)),
                 tnear,
-                dir: [pick(&dirs), pick(&dirs), pick(&dirs)],
+                dir: [0; 3].map(|_| pick(&mut rng, &dirs)),
                 tfar,
             };
             if !ray.is_valid() {
