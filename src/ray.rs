@@ -188,10 +188,9 @@ impl Ray {
     pub fn is_valid(&self) -> bool {
         // `<=` is false for NaN, so NaN and infinite components fail here.
         let small = |c: &f32| c.abs() <= Ray::MAX_COMPONENT;
-        let dm = self.dir[0]
-            .abs()
-            .max(self.dir[1].abs())
-            .max(self.dir[2].abs());
+        // Not `f32::max`, whose NaN rule costs instructions: the components are finite here.
+        let max = |a: f32, b: f32| if a > b { a } else { b };
+        let dm = max(max(self.dir[0].abs(), self.dir[1].abs()), self.dir[2].abs());
         self.org.iter().all(small)
             && self.dir.iter().all(small)
             && dm >= Ray::MIN_DIRECTION
