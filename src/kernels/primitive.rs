@@ -116,8 +116,8 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     /// numbered `first`), with the arithmetic of [`Primitive::intersect`] for each: the closest
     /// hit among them (with `ANY`, the first in record order) folded into the ray's running
     /// `hit`, and `hit.pending` set where one was left near an edge (the caller then tests the
-    /// records again, one at a time, with `EXACT`; with `ANY`, only if none hit). Returns
-    /// whether one of them hit. A test with
+    /// records again with `EXACT`, which decides such lanes from the corners; with `ANY`, only
+    /// if none hit). Returns whether one of them hit. A test with
     /// [`Primitive::LEAF_BLOCK`] above one tests them at once, a record per lane of `B`; this
     /// default tests them one after another.
     ///
@@ -125,7 +125,7 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     /// `B`'s instruction set must be available (see [`Lanes`]), and `tris` must hold one to
     /// `B::WIDTH` records.
     #[inline(always)]
-    unsafe fn intersect_lanes<B: Lanes, const ANY: bool>(
+    unsafe fn intersect_lanes<B: Lanes, const ANY: bool, const EXACT: bool>(
         tris: &[Self],
         first: u32,
         ray: &RayLanes<f32>,
@@ -137,7 +137,7 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
         for (k, tri) in tris.iter().enumerate() {
             // SAFETY: the scalar lanes need no particular CPU.
             any |= unsafe {
-                tri.intersect::<f32, false, false>(first + k as u32, ray, pre, hit, true, cx)
+                tri.intersect::<f32, false, EXACT>(first + k as u32, ray, pre, hit, true, cx)
             };
             if ANY && any {
                 break;

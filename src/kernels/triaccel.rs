@@ -369,7 +369,7 @@ impl Primitive for TriAccel {
     const LEAF_BLOCK: usize = 4;
 
     #[inline(always)]
-    unsafe fn intersect_lanes<B: Lanes, const ANY: bool>(
+    unsafe fn intersect_lanes<B: Lanes, const ANY: bool, const EXACT: bool>(
         tris: &[TriAccel],
         first: u32,
         ray: &RayLanes<f32>,
@@ -403,7 +403,7 @@ impl Primitive for TriAccel {
             let active = B::mask_from_bits((1 << tris.len()) - 1);
             let axes = LaneTriangles::<B>::new(tris);
             let fields = Fields::gather(tris, first);
-            let m = intersect::<B, _, false, false>(
+            let m = intersect::<B, _, false, EXACT>(
                 &fields, &axes, &rays, &scale, &mut lanes, active, cx,
             );
             fold_lanes::<B, ANY>(m, &lanes, hit)
@@ -579,9 +579,9 @@ mod tests {
         // SAFETY: under the caller's ISA contract.
         unsafe {
             if any {
-                TriAccel::intersect_lanes::<B, true>(b, first, ray, pre, hit, cx)
+                TriAccel::intersect_lanes::<B, true, false>(b, first, ray, pre, hit, cx)
             } else {
-                TriAccel::intersect_lanes::<B, false>(b, first, ray, pre, hit, cx)
+                TriAccel::intersect_lanes::<B, false, false>(b, first, ray, pre, hit, cx)
             }
         }
     }

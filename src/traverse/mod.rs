@@ -39,6 +39,11 @@ pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
     }
 }
 
+/// [`SingleRay::exact_run`] compiled for an instruction set, which [`SingleRay::test_run`] calls
+/// for a ray left near an edge.
+pub(crate) type ExactRun<P, H> =
+    unsafe fn(&mut SingleRay<P, H>, std::ops::Range<usize>, &[P], &Context<'_>) -> bool;
+
 /// A single ray as the kernels see it: one lane, the test's per-ray precomputation, and the
 /// running hit (from `tfar`, no triangle yet), and the hooks asked before a hit is taken.
 pub(crate) struct SingleRay<P: Primitive, H: Hooks> {
@@ -96,32 +101,73 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
 
     /// [`SingleRay::test`] for the run of consecutive records `records` (a wide-BVH leaf): in
     /// blocks of `B::WIDTH` records ([`Primitive::intersect_lanes`]: at once where the
-    /// intersector has that form, one after another otherwise) where no hook needs asking. The
-    /// same hits.
+    /// intersector has that form, one after another otherwise) where no hook needs asking. A
+    /// ray left near an edge is tested against the run again by `exact`, which is
+    /// [`SingleRay::exact_run`] compiled out of line for `B`'s instruction set. The same hits.
     ///
     /// # Safety
-    /// `B`'s instruction set must be available (see [`crate::kernels::Lanes`]).
+    /// `B`'s instruction set must be available (see [`crate::kernels::Lanes`]), and `exact`'s.
     #[inline(always)]
     pub unsafe fn test_run<B: Lanes, const ANY: bool>(
         &mut self,
         records: std::ops::Range<usize>,
         tris: &[P],
         cx: &Context<'_>,
+        exact: ExactRun<P, H>,
     ) -> bool {
-        let ids = records.clone().map(|p| p as u32);
         if H::ACTIVE || B::WIDTH == 1 {
-            return self.test::<ANY>(ids, tris, cx);
+            return self.test::<ANY>(records.map(|p| p as u32), tris, cx);
         }
         self.prepare(cx);
-        // SAFETY: written just above.
+        // SAFETY: under the caller's ISA contract.
+        if unsafe { self.blocks::<B, ANY, false>(records.clone(), tris, cx) } {
+            return true;
+        }
+        if self.hit.pending {
+            self.hit.pending = false;
+            // SAFETY: under the caller's ISA contract.
+            return unsafe { exact(self, records, tris, cx) };
+        }
+        false
+    }
+
+    /// The exact pass of [`SingleRay::test_run`]: the run's blocks again with `EXACT`, which
+    /// decides the lanes near an edge from the triangles' corners.
+    ///
+    /// # Safety
+    /// `B`'s instruction set must be available (see [`crate::kernels::Lanes`]), and the ray
+    /// prepared ([`SingleRay::test_run`] has).
+    #[inline(always)]
+    pub unsafe fn exact_run<B: Lanes, const ANY: bool>(
+        &mut self,
+        records: std::ops::Range<usize>,
+        tris: &[P],
+        cx: &Context<'_>,
+    ) -> bool {
+        // SAFETY: under the caller's ISA contract.
+        unsafe { self.blocks::<B, ANY, true>(records, tris, cx) }
+    }
+
+    /// The blocks of [`SingleRay::test_run`]; with `ANY`, true at the first hit.
+    ///
+    /// # Safety
+    /// As [`SingleRay::exact_run`].
+    #[inline(always)]
+    unsafe fn blocks<B: Lanes, const ANY: bool, const EXACT: bool>(
+        &mut self,
+        records: std::ops::Range<usize>,
+        tris: &[P],
+        cx: &Context<'_>,
+    ) -> bool {
+        // SAFETY: written by `prepare`, which the callers made before.
         let pre = unsafe { self.pre.assume_init_ref() };
         let mut first = records.start;
-        for block in tris[records.clone()].chunks(B::WIDTH) {
+        for block in tris[records].chunks(B::WIDTH) {
             counters::bump(|s| s.single_tests += block.len() as u64);
             // SAFETY: under the caller's ISA contract; `chunks` makes blocks of one to
             // `B::WIDTH` records.
             let hit = unsafe {
-                P::intersect_lanes::<B, ANY>(
+                P::intersect_lanes::<B, ANY, EXACT>(
                     block,
                     first as u32,
                     &self.lanes,
@@ -134,10 +180,6 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
                 return true;
             }
             first += block.len();
-        }
-        if self.hit.pending {
-            self.hit.pending = false;
-            return self.retest::<ANY>(ids, tris, cx);
         }
         false
     }

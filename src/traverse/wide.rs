@@ -75,7 +75,24 @@ macro_rules! walk_entries {
                 ) -> bool {
                     // SAFETY: compiled with the feature, which the caller guarantees; each
                     // of these ISAs has SSE4.1's four lanes, the width of a leaf's blocks.
-                    unsafe { r.test_run::<__m128, ANY>(records, tris, cx) }
+                    unsafe { r.test_run::<__m128, ANY>(records, tris, cx, exact::<P, H, ANY>) }
+                }
+
+                /// The exact pass of a leaf ([`SingleRay::exact_run`]), out of line: rare.
+                ///
+                /// # Safety
+                #[doc = concat!("`", $feature, "` must be available.")]
+                #[target_feature(enable = $feature)]
+                #[inline(never)]
+                #[cold]
+                unsafe fn exact<P: Primitive, H: Hooks, const ANY: bool>(
+                    r: &mut SingleRay<P, H>,
+                    records: Range<usize>,
+                    tris: &[P],
+                    cx: &Context<'_>,
+                ) -> bool {
+                    // SAFETY: as `leaf`.
+                    unsafe { r.exact_run::<__m128, ANY>(records, tris, cx) }
                 }
             })*
         }
@@ -230,8 +247,9 @@ fn scalar_leaf<P: Primitive, H: Hooks, const ANY: bool>(
     tris: &[P],
     cx: &Context<'_>,
 ) -> bool {
-    // SAFETY: the scalar lanes need no particular CPU.
-    unsafe { r.test_run::<f32, ANY>(records, tris, cx) }
+    // SAFETY: the scalar lanes need no particular CPU (and their exact pass is the one
+    // record at a time of `SingleRay::test`, which `test_run` takes for them).
+    unsafe { r.test_run::<f32, ANY>(records, tris, cx, SingleRay::exact_run::<f32, ANY>) }
 }
 
 /// The walk (see the module comment): the boxes tested in lanes `L`, each leaf by `leaf`.
