@@ -2,6 +2,8 @@
 //! fast kd-tree construction for interactive ray tracing of dynamic scenes"), with the hybrid
 //! others use near the leaves. Same nodes, references and cost model as the exact build
 //! ([`super::build`]), so every traversal path and intersector works on its trees unchanged.
+//! The HIGH build's upper levels are this build too: there nodes of at most
+//! [`super::build::EXACT_SUBTREE`] triangles are handed to the exact algorithm instead.
 //!
 //! - A node of more than [`EXACT_BELOW`] triangles counts, per axis, where its triangles' boxes
 //!   start and end in [`BINS`] bins (fewer in smaller nodes) over the extent they occupy, and
@@ -26,8 +28,8 @@
 //! ([`super::KdBuildParams::reference_budget`]) bounds it as it bounds the exact build.
 
 use super::build::{
-    Candidates, Ctx, Out, SHARE_TOTAL, Split, area64, check_count, children, emit_leaf, finish,
-    root_budget, split_budget, sweep,
+    Candidates, Ctx, Out, SHARE_TOTAL, Split, area64, check_count, children, emit_leaf,
+    exact_subtree, finish, root_budget, split_budget, sweep,
 };
 use super::clip::split_boxes;
 use super::event;
@@ -87,13 +89,25 @@ pub fn build_fast(
     params: &KdBuildParams,
     progress: &Progress,
 ) -> Result<KdTree> {
+    build_binned(tris, params, progress, 0)
+}
+
+/// The binned build, nodes of at most `exact_subtree` triangles (0: none) built by the exact
+/// algorithm ([`exact_subtree`]): the exact build's upper levels.
+pub(super) fn build_binned(
+    tris: &[[Vec3; 3]],
+    params: &KdBuildParams,
+    progress: &Progress,
+    exact_subtree: usize,
+) -> Result<KdTree> {
     if tris.is_empty() {
         progress.report(1.0);
         return Ok(KdTree::empty());
     }
+    check_count(tris.len())?;
+    let mut ctx = Ctx::new(tris, params, progress);
+    ctx.exact_subtree = exact_subtree;
     let n = tris.len();
-    check_count(n)?;
-    let ctx = Ctx::new(tris, params, progress);
     let mut prims = try_vec::<Prim>(n, "kd-tree triangle lists")?;
     prims.par_extend(tris.par_iter().enumerate().map(|(i, t)| Prim {
         b: hit_box(t),
@@ -123,7 +137,11 @@ fn node(ctx: &Ctx, s: Set, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> {
         share: s.share,
         budget: s.budget,
     };
-    if n <= PAR_SUBTREE {
+    if n <= ctx.exact_subtree {
+        return hand_off(ctx, s, depth, out);
+    }
+    // The exact build's upper levels stay here down to its subtrees.
+    if n <= PAR_SUBTREE && ctx.exact_subtree == 0 {
         let mut stack = try_vec::<Prim>(3 * n + 64, "kd-tree triangle lists")?;
         stack.extend_from_slice(&s.prims);
         drop(s);
@@ -144,6 +162,17 @@ fn node(ctx: &Ctx, s: Set, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> {
     let here = ctx.costs.kt * area64(&meta.vox);
     let (c, sub) = children(ctx, l, r, depth, true, out, node)?;
     Ok((KdNode::inner(split.axis, split.pos, c as u32), here + sub))
+}
+
+/// The subtree of `s` built by the exact algorithm, from its triangles in ascending order.
+fn hand_off(ctx: &Ctx, mut s: Set, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> {
+    s.prims.sort_unstable_by_key(|p| p.id);
+    let mut boxes = try_vec::<Aabb>(s.prims.len(), "kd-tree straddlers")?;
+    boxes.extend(s.prims.iter().map(|p| p.b));
+    let ids = ids(&s.prims)?;
+    let (vox, share, budget) = (s.vox, s.share, s.budget);
+    drop(s);
+    exact_subtree(ctx, vox, ids, &boxes, share, budget, depth, out)
 }
 
 fn ids(prims: &[Prim]) -> Result<Vec<u32>> {

@@ -95,6 +95,12 @@ impl Default for KdBuildParams {
     }
 }
 
+/// Nodes of more triangles than this are split by the binned build's SAH (in parallel chunks
+/// from the root), smaller ones by the exact algorithm below: the sorted sweeps and splits of
+/// the upper levels cost a quarter to a third of an exact build for trees within 1% of its SAH
+/// cost (the README's "Build quality").
+pub(super) const EXACT_SUBTREE: usize = 1024;
+
 /// Nodes with more events than this sweep and split their three axes in parallel and build
 /// their two subtrees in parallel; below it, the rayon overhead would outweigh the work.
 const PAR_EVENTS: usize = 4096;
@@ -122,6 +128,9 @@ pub(super) struct Ctx<'a> {
     pub(super) costs: Costs,
     pub(super) max_depth: u32,
     pub(super) max_leaf_size: usize,
+    /// Nodes of at most this many triangles that the binned build reaches are built by the
+    /// exact algorithm ([`exact_subtree`]); 0 = never (the FAST build).
+    pub(super) exact_subtree: usize,
     progress: &'a Progress,
     done: AtomicU64,
 }
@@ -248,8 +257,12 @@ pub(super) fn too_large() -> Error {
     )
 }
 
-/// Builds a kd-tree over `tris` (all valid); leaves reference them by index.
+/// Builds a kd-tree over `tris` (all valid) by the SAH with perfect splits, the upper levels
+/// of a large scene binned; leaves reference them by index.
 pub fn build(tris: &[[Vec3; 3]], params: &KdBuildParams, progress: &Progress) -> Result<KdTree> {
+    if tris.len() > EXACT_SUBTREE {
+        return super::binned::build_binned(tris, params, progress, EXACT_SUBTREE);
+    }
     if tris.is_empty() {
         progress.report(1.0);
         return Ok(KdTree::empty());
@@ -349,6 +362,7 @@ impl<'a> Ctx<'a> {
             },
             max_depth,
             max_leaf_size: params.max_leaf_size.max(1) as usize,
+            exact_subtree: 0,
             progress,
             done: AtomicU64::new(0),
         }
@@ -459,6 +473,59 @@ fn node(ctx: &Ctx, w: Work, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> 
     let (l, r) = split_work(ctx, w, &split, par)?;
     let (c, sub) = children(ctx, l, r, depth, par, out, node)?;
     Ok((KdNode::inner(split.axis, split.pos, c as u32), here + sub))
+}
+
+/// Builds with the exact algorithm the subtree of a node another build reached: `prims`
+/// (global ids, ascending) in `vox`, each clipped again to the voxel from its triangle (perfect
+/// splits from here down; `boxes[i]` where rounding loses it), its events made and sorted.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn exact_subtree(
+    ctx: &Ctx,
+    vox: Aabb,
+    prims: Vec<u32>,
+    boxes: &[Aabb],
+    share: u64,
+    budget: u64,
+    depth: u32,
+    out: &mut Out,
+) -> Result<(KdNode, f64)> {
+    let n = prims.len();
+    let mut clipped = try_vec::<Aabb>(n, "kd-tree straddlers")?;
+    clipped.extend(prims.iter().zip(boxes).map(|(&g, b)| {
+        let tri = &ctx.tris[g as usize];
+        // A triangle whose hit box lies in the voxel is its own clip (most of them).
+        let hb = hit_box(tri);
+        if hb.min.cmpge(vox.min).all() && hb.max.cmple(vox.max).all() {
+            hb
+        } else {
+            clipped_hit_box(tri, &vox).unwrap_or(*b)
+        }
+    }));
+    let mut flat = try_vec::<u8>(n, "kd-tree triangle lists")?;
+    flat.extend(clipped.iter().map(|b| {
+        (0..3)
+            .map(|a| ((b.min[a] == b.max[a]) as u8) << a)
+            .sum::<u8>()
+    }));
+    let axis_events = |a: usize| -> Result<Vec<u64>> {
+        let mut v = try_vec::<u64>(2 * n, "kd-tree split events")?;
+        for (i, b) in clipped.iter().enumerate() {
+            event::push_box(&mut v, b.min[a], b.max[a], i as u32);
+        }
+        v.sort_unstable();
+        Ok(v)
+    };
+    let [e0, e1, e2] = par3(2 * n > PAR_EVENTS, axis_events);
+    drop(clipped);
+    let w = Work {
+        vox,
+        prims,
+        flat,
+        ev: [e0?, e1?, e2?],
+        share,
+        budget,
+    };
+    node(ctx, w, depth, out)
 }
 
 /// A function building the subtree of a `W` at a depth: its root node and cost, the rest
@@ -579,27 +646,33 @@ pub(super) fn sweep(
     let mut out = Candidates::default();
     let mut best = f64::INFINITY;
     let mut best_red = f64::INFINITY;
-    let (mut nl, mut nr) = (0usize, n);
+    // Counts as u32 (a node holds fewer than 2^30 triangles, its children at most twice as
+    // many): their conversion to f64 is one instruction, a usize's is not.
+    let n = n as u32;
+    let max_refs = max_refs.min(2 * n as usize) as u32;
+    let (mut nl, mut nr) = (0u32, n);
     let mut i = 0;
     let len = ev.len();
     while i < len {
         let key = event::pos_key(ev[i]);
-        let mut cnt = [0usize; 4];
+        let (mut pe, mut pp, mut ps) = (0u32, 0u32, 0u32);
         while i < len && event::pos_key(ev[i]) == key {
-            cnt[event::kind(ev[i]) as usize] += 1;
+            let k = event::kind(ev[i]);
+            pe += (k == END) as u32;
+            pp += (k == PLANAR) as u32;
+            ps += (k == START) as u32;
             i += 1;
         }
-        let (pe, pp, ps) = (cnt[END as usize], cnt[PLANAR as usize], cnt[START as usize]);
         nr -= pe + pp;
         let pos = event::key_pos(key);
         let wl = pos as f64 - lo;
         let wr = hi - pos as f64;
         let al = ab + apb * wl;
         let ar = ab + apb * wr;
-        let mut eval = |planar_left: bool, l: usize, r: usize| {
+        let mut eval = |planar_left: bool, l: u32, r: u32| {
             let mut cost = c.kt + scale * (al * l as f64 + ar * r as f64);
             // One rarely taken branch for the special cases.
-            if l == 0 || r == 0 || wl <= 0.0 || wr <= 0.0 || l + r > max_refs {
+            if (l == 0) | (r == 0) | (wl <= 0.0) | (wr <= 0.0) | (l + r > max_refs) {
                 if l + r > max_refs {
                     return;
                 }
@@ -622,7 +695,7 @@ pub(super) fn sweep(
                 best = cost;
                 out.best = Some(s);
             }
-            if want_reducing && l < n && r < n && cost < best_red {
+            if want_reducing & (l < n) & (r < n) & (cost < best_red) {
                 best_red = cost;
                 out.reducing = Some(s);
             }
@@ -900,5 +973,69 @@ fn check_work(w: &Work) {
                 || (s.0 == 0 && s.1 == 0 && s.2 == 1);
             assert!(ok, "triangle {t} axis {a}: {s:?}");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bumpy sphere of `2 n^2` triangles (a mesh with dense and sparse parts).
+    fn bumpy_sphere(n: usize) -> Vec<[Vec3; 3]> {
+        let p = |i: usize, j: usize| {
+            let (th, ph) = (
+                std::f32::consts::PI * i as f32 / n as f32,
+                std::f32::consts::TAU * j as f32 / n as f32,
+            );
+            let r = 1.0 + 0.2 * (5.0 * th).sin() * (7.0 * ph).cos();
+            r * Vec3::new(th.sin() * ph.cos(), th.cos(), th.sin() * ph.sin())
+        };
+        let mut t = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                let (a, b, c, d) = (p(i, j), p(i + 1, j), p(i + 1, j + 1), p(i, j + 1));
+                t.push([a, b, c]);
+                t.push([a, c, d]);
+            }
+        }
+        t.retain(|t| (t[1] - t[0]).cross(t[2] - t[0]).length() > 1e-9);
+        t
+    }
+
+    /// The exact algorithm from the root, whatever the scene's size.
+    fn exact_from_root(tris: &[[Vec3; 3]]) -> KdTree {
+        super::super::binned::build_binned(
+            tris,
+            &KdBuildParams::default(),
+            &Progress::new(),
+            usize::MAX,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_small_scene_is_built_by_the_exact_algorithm_alone() {
+        let tris = bumpy_sphere(20);
+        assert!(tris.len() <= EXACT_SUBTREE);
+        let a = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
+        let b = exact_from_root(&tris);
+        assert_eq!(a.nodes, b.nodes);
+        assert_eq!(a.refs, b.refs);
+        assert_eq!(a.sah_cost.to_bits(), b.sah_cost.to_bits());
+    }
+
+    #[test]
+    fn binned_upper_levels_cost_within_a_percent_of_the_exact_tree() {
+        let tris = bumpy_sphere(100);
+        assert!(tris.len() > 8 * EXACT_SUBTREE);
+        let a = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
+        let b = exact_from_root(&tris);
+        assert!(
+            a.sah_cost <= 1.01 * b.sah_cost,
+            "{} against {}",
+            a.sah_cost,
+            b.sah_cost
+        );
+        assert!(a.references <= b.references + b.references / 50);
     }
 }
