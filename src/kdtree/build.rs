@@ -17,7 +17,7 @@
 //! high), and parallel subtrees are laid out exactly as a sequential build would lay them out.
 //! The tree is therefore the same whatever the thread count.
 
-use super::clip::clipped_hit_box;
+use super::clip::{clipped_hit_box, split_clipped_hit_boxes};
 use super::event::{self, END, MAX_TRIANGLES, PLANAR, SENTINEL, START};
 use super::node::MAX_NODE_INDEX;
 use super::{KdNode, KdTree, MAX_DEPTH_LIMIT, Progress};
@@ -789,8 +789,9 @@ fn split_work(ctx: &Ctx, w: Work, s: &Split, par: bool) -> Result<(Work, Work)> 
         // In exact arithmetic a straddler always overlaps both children; if rounding loses it,
         // fall back to its hit box (never drop a triangle).
         let tb = hit_box(tri);
-        b.0 = clipped_hit_box(tri, &vl).unwrap_or_else(|| tb.intersection(vl));
-        b.1 = clipped_hit_box(tri, &vr).unwrap_or_else(|| tb.intersection(vr));
+        let (l, r) = split_clipped_hit_boxes(tri, &w.vox, k, s.pos);
+        b.0 = l.unwrap_or_else(|| tb.intersection(vl));
+        b.1 = r.unwrap_or_else(|| tb.intersection(vr));
         debug_assert!(!b.0.is_empty() && !b.1.is_empty());
     };
     if strad.len() > PAR_CLIPS {

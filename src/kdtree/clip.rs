@@ -11,8 +11,64 @@ use crate::kernels::primitive::hit_box;
 use crate::kernels::primitive::hit_margin;
 use glam::{DVec3, Vec3};
 
-/// Up to 3 + 6 vertices: each plane adds at most one.
-const MAX_VERTS: usize = 9;
+/// Up to 3 + 6 vertices (each plane adds at most one), and one for a split plane.
+const MAX_VERTS: usize = 10;
+
+/// A convex polygon in f64: `v[..n]`.
+struct Polygon {
+    v: [DVec3; MAX_VERTS],
+    n: usize,
+}
+
+impl Polygon {
+    /// `tri` clipped to `vox` (only the planes its box crosses), or `None` when (in f64)
+    /// nothing of it lies inside.
+    fn clipped(tri: &[Vec3; 3], vox: &Aabb) -> Option<Polygon> {
+        let tbox = Aabb::from_points(tri);
+        let mut a = Polygon {
+            v: [DVec3::ZERO; MAX_VERTS],
+            n: 3,
+        };
+        for (d, s) in a.v.iter_mut().zip(tri) {
+            *d = s.as_dvec3();
+        }
+        let mut b = Polygon {
+            v: [DVec3::ZERO; MAX_VERTS],
+            n: 0,
+        };
+        for axis in 0..3 {
+            // Only the planes the triangle's box crosses can cut it.
+            if tbox.min[axis] < vox.min[axis] {
+                b.n = clip_plane(&a.v[..a.n], &mut b.v, axis, vox.min[axis] as f64, true);
+                std::mem::swap(&mut a, &mut b);
+            }
+            if tbox.max[axis] > vox.max[axis] {
+                b.n = clip_plane(&a.v[..a.n], &mut b.v, axis, vox.max[axis] as f64, false);
+                std::mem::swap(&mut a, &mut b);
+            }
+            if a.n == 0 {
+                return None;
+            }
+        }
+        Some(a)
+    }
+
+    /// Its box rounded outward to f32, cut to `vox`; `None` when that is empty.
+    fn boxed(&self, vox: &Aabb) -> Option<Aabb> {
+        let v = &self.v[..self.n];
+        let (mut lo, mut hi) = (v[0], v[0]);
+        for p in &v[1..] {
+            lo = lo.min(*p);
+            hi = hi.max(*p);
+        }
+        let out = Aabb {
+            min: Vec3::new(down(lo.x), down(lo.y), down(lo.z)),
+            max: Vec3::new(up(hi.x), up(hi.y), up(hi.z)),
+        }
+        .intersection(*vox);
+        (!out.is_empty()).then_some(out)
+    }
+}
 
 /// The box of `tri` clipped to `vox`, or `None` when (in f64) nothing of it lies inside.
 pub(super) fn clipped_box(tri: &[Vec3; 3], vox: &Aabb) -> Option<Aabb> {
@@ -20,37 +76,42 @@ pub(super) fn clipped_box(tri: &[Vec3; 3], vox: &Aabb) -> Option<Aabb> {
     if vox.min.cmple(tbox.min).all() && tbox.max.cmple(vox.max).all() {
         return Some(tbox);
     }
-    let mut a = [DVec3::ZERO; MAX_VERTS];
-    let mut b = [DVec3::ZERO; MAX_VERTS];
-    for (d, s) in a.iter_mut().zip(tri) {
-        *d = s.as_dvec3();
-    }
-    let mut n = 3;
-    for axis in 0..3 {
-        // Only the planes the triangle's box crosses can cut it.
-        if tbox.min[axis] < vox.min[axis] {
-            n = clip_plane(&a[..n], &mut b, axis, vox.min[axis] as f64, true);
-            std::mem::swap(&mut a, &mut b);
+    Polygon::clipped(tri, vox)?.boxed(vox)
+}
+
+/// [`clipped_hit_box`] in each child of `vox` split by the plane `p[axis] = c` (below, above):
+/// the triangle is clipped to the parent's planes once, then to each child's split plane.
+pub(super) fn split_clipped_hit_boxes(
+    tri: &[Vec3; 3],
+    vox: &Aabb,
+    axis: usize,
+    c: f32,
+) -> (Option<Aabb>, Option<Aabb>) {
+    let m = hit_margin(&Aabb::from_points(tri));
+    let Some(p) = Polygon::clipped(tri, &vox.grown(m)) else {
+        return (None, None);
+    };
+    let child = |keep_above: bool| {
+        let mut v = *vox;
+        if keep_above {
+            v.min[axis] = c;
+        } else {
+            v.max[axis] = c;
         }
-        if tbox.max[axis] > vox.max[axis] {
-            n = clip_plane(&a[..n], &mut b, axis, vox.max[axis] as f64, false);
-            std::mem::swap(&mut a, &mut b);
-        }
-        if n == 0 {
+        let g = v.grown(m);
+        let plane = if keep_above { g.min[axis] } else { g.max[axis] };
+        let mut h = Polygon {
+            v: [DVec3::ZERO; MAX_VERTS],
+            n: 0,
+        };
+        h.n = clip_plane(&p.v[..p.n], &mut h.v, axis, plane as f64, keep_above);
+        if h.n == 0 {
             return None;
         }
-    }
-    let (mut lo, mut hi) = (a[0], a[0]);
-    for p in &a[1..n] {
-        lo = lo.min(*p);
-        hi = hi.max(*p);
-    }
-    let out = Aabb {
-        min: Vec3::new(down(lo.x), down(lo.y), down(lo.z)),
-        max: Vec3::new(up(hi.x), up(hi.y), up(hi.z)),
-    }
-    .intersection(*vox);
-    (!out.is_empty()).then_some(out)
+        let b = h.boxed(&g)?.grown(m).intersection(v);
+        (!b.is_empty()).then_some(b)
+    };
+    (child(false), child(true))
 }
 
 /// The part of `tri`'s hit box ([`hit_box`]) within `vox`, as tight as clipping makes it: the
@@ -206,6 +267,41 @@ mod tests {
         assert_eq!(down(1.0), 1.0);
         assert!(up(-0.1f64) as f64 >= -0.1);
         assert!(up(1e-50) > 0.0 && down(-1e-50) < 0.0);
+    }
+
+    #[test]
+    fn a_split_clips_each_child_as_the_child_alone_is_clipped() {
+        let mut s = 0x2545_F491_4F6C_DD1Du64;
+        let mut rnd = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32 * 4.0 - 2.0
+        };
+        let mut straddled = 0;
+        for i in 0..20_000 {
+            let tri = [0; 3].map(|_| Vec3::new(rnd(), rnd(), rnd()));
+            let (a, b) = (
+                Vec3::new(rnd(), rnd(), rnd()),
+                Vec3::new(rnd(), rnd(), rnd()),
+            );
+            let vox = Aabb {
+                min: a.min(b),
+                max: a.max(b),
+            };
+            let axis = i % 3;
+            let t = (rnd() + 2.0) / 4.0;
+            let c = vox.min[axis] + t * (vox.max[axis] - vox.min[axis]);
+            let (mut vl, mut vr) = (vox, vox);
+            vl.max[axis] = c;
+            vr.min[axis] = c;
+            let (l, r) = split_clipped_hit_boxes(&tri, &vox, axis, c);
+            // The same planes in another order: the same boxes, to the bit.
+            assert_eq!(l, clipped_hit_box(&tri, &vl), "{tri:?} {vox:?} {axis} {c}");
+            assert_eq!(r, clipped_hit_box(&tri, &vr), "{tri:?} {vox:?} {axis} {c}");
+            straddled += (l.is_some() && r.is_some()) as usize;
+        }
+        assert!(straddled > 2_000, "{straddled}");
     }
 
     #[test]
