@@ -12,52 +12,86 @@ use crate::kernels::Primitive;
 use crate::kernels::primitive::hit_box;
 use glam::Vec3;
 
-/// A node of the binary tree, with its box and its triangles: a subtree holds a run of
-/// consecutive records, `first..first + count`, so any subtree can also be made one leaf. Its
-/// children are where [`split`] puts them (see [`kind`]), so it names neither.
+/// A node of the binary tree: its box and how many triangles its subtree holds, a run of
+/// consecutive records (so any subtree can also be made one leaf), and whether it is a leaf.
+/// Its children are where [`split`] puts them, and its first record follows from the walk
+/// down to it (see [`kind`]), so it names neither: 28 bytes a slot, `2n - 1` slots.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Bin {
     pub bounds: Aabb,
-    pub first: u32,
-    pub count: u32,
-    pub leaf: bool,
+    /// The count, and [`Bin::LEAF`].
+    count_leaf: u32,
 }
 
-/// What binary node `i` of `bins` is.
+/// A binary node (its index in the `Bin` list) and the first record of its subtree.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct At {
+    pub bin: u32,
+    pub first: u32,
+}
+
+/// What a binary node is.
 #[derive(Clone, Copy, Debug)]
 pub(super) enum BinKind {
-    /// The indices of the two children in the `Bin` list.
-    Inner(u32, u32),
+    /// Its two children.
+    Inner(At, At),
     Leaf(Child),
 }
 
 impl Bin {
+    const LEAF: u32 = 1 << 31;
+
     /// A slot no node was put in (a subtree of leaves of several triangles uses fewer than
     /// the slots it was given); nothing refers to it.
     const UNUSED: Bin = Bin {
         bounds: Aabb::EMPTY,
-        first: 0,
-        count: 0,
-        leaf: true,
+        count_leaf: Bin::LEAF,
     };
+
+    fn new(bounds: Aabb, count: usize, leaf: bool) -> Bin {
+        debug_assert!(count < Bin::LEAF as usize);
+        Bin {
+            bounds,
+            count_leaf: count as u32 | if leaf { Bin::LEAF } else { 0 },
+        }
+    }
+
+    pub fn count(&self) -> u32 {
+        self.count_leaf & !Bin::LEAF
+    }
+
+    pub fn is_leaf(&self) -> bool {
+        self.count_leaf & Bin::LEAF != 0
+    }
 }
 
-/// What node `i` of `bins` is: a leaf of its triangles, or an inner node whose first child
-/// follows it and whose second follows the first child's `2c - 1` slots (`c` its count).
-pub(super) fn kind(bins: &[Bin], i: u32) -> BinKind {
-    let b = &bins[i as usize];
-    if b.leaf {
-        return BinKind::Leaf(Child::leaf(b.first, b.count as usize));
+/// What node `at` of `bins` is: a leaf of its triangles, or an inner node whose first child
+/// follows it (with the same first record) and whose second follows the first child's `2c - 1`
+/// slots (`c` its count; the second's records follow the first's).
+pub(super) fn kind(bins: &[Bin], at: At) -> BinKind {
+    let b = &bins[at.bin as usize];
+    if b.is_leaf() {
+        return BinKind::Leaf(Child::leaf(at.first, b.count() as usize));
     }
-    let lo = i + 1;
-    BinKind::Inner(lo, lo + 2 * bins[lo as usize].count - 1)
+    let lo = at.bin + 1;
+    let c = bins[lo as usize].count();
+    BinKind::Inner(
+        At {
+            bin: lo,
+            first: at.first,
+        },
+        At {
+            bin: lo + 2 * c - 1,
+            first: at.first + c,
+        },
+    )
 }
 
 /// The tree over a scene's triangles: its nodes (root `root`) and the triangles in leaf order,
 /// `order[record] = triangle`.
 pub(super) struct BinaryTree {
     pub bins: Vec<Bin>,
-    pub root: u32,
+    pub root: At,
     pub order: Vec<u32>,
 }
 
@@ -125,37 +159,24 @@ pub(super) fn build(corners: &[[Vec3; 3]], block: usize) -> Result<Option<Binary
     // which parallel branches fill in place (see `split`), unused slots left as they are.
     let mut bins = try_vec::<Bin>(2 * n - 1, "wide BVH build")?;
     bins.resize(2 * n - 1, Bin::UNUSED);
-    let root = split(&mut items, 0, 0, block, &mut bins, 0);
+    split(&mut items, 0, block, &mut bins);
     let mut order = try_vec::<u32>(n, "wide BVH build")?;
     order.extend(items.iter().map(|it| it.tri));
+    let root = At { bin: 0, first: 0 };
     Ok(Some(BinaryTree { bins, root, order }))
 }
 
-/// The subtree over `items` (triangles `first..` in the final order) at `depth`, in `slots`
-/// (`2 * items.len() - 1` of them, the first numbered `at` in the whole list): its root in the
-/// first, the subtree below of the first `c` items in the next `2c - 1`, the other in the rest,
-/// so that the two are built at once without a list of their own or a copy. Returns its root,
-/// `at`. Reorders `items` into leaf order.
-fn split(
-    items: &mut [Item],
-    first: u32,
-    depth: usize,
-    block: usize,
-    slots: &mut [Bin],
-    at: u32,
-) -> u32 {
+/// The subtree over `items` at `depth`, in `slots` (`2 * items.len() - 1` of them): its root in
+/// the first, the subtree below of the first `c` items in the next `2c - 1`, the other in the
+/// rest, so that the two are built at once without a list of their own or a copy. Reorders
+/// `items` into leaf order.
+fn split(items: &mut [Item], depth: usize, block: usize, slots: &mut [Bin]) {
     let n = items.len();
     debug_assert_eq!(slots.len(), 2 * n - 1);
     let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(it.bounds));
-    let node = |leaf| Bin {
-        bounds,
-        first,
-        count: n as u32,
-        leaf,
-    };
     if n == 1 {
-        slots[0] = node(true);
-        return at;
+        slots[0] = Bin::new(bounds, n, true);
+        return;
     }
     let cut = if depth >= SAH_DEPTH {
         None
@@ -166,8 +187,8 @@ fn split(
     };
     let count = match cut {
         Some(c) if c.cost >= leaf_cost(n, block) && n <= MAX_LEAF => {
-            slots[0] = node(true);
-            return at;
+            slots[0] = Bin::new(bounds, n, true);
+            return;
         }
         Some(c) => c.count,
         // Too deep, or every centroid in one place: the median of the longest axis.
@@ -182,19 +203,16 @@ fn split(
     let (lo, hi) = items.split_at_mut(count);
     let (root, below) = slots.split_first_mut().expect("2n - 1 >= 1 slots");
     let (lo_slots, hi_slots) = below.split_at_mut(2 * count - 1);
-    let (lo_at, hi_at) = (at + 1, at + 2 * count as u32);
-    let hi_first = first + count as u32;
     if n >= PARALLEL_MIN {
         rayon::join(
-            || split(lo, first, depth + 1, block, lo_slots, lo_at),
-            || split(hi, hi_first, depth + 1, block, hi_slots, hi_at),
+            || split(lo, depth + 1, block, lo_slots),
+            || split(hi, depth + 1, block, hi_slots),
         );
     } else {
-        split(lo, first, depth + 1, block, lo_slots, lo_at);
-        split(hi, hi_first, depth + 1, block, hi_slots, hi_at);
+        split(lo, depth + 1, block, lo_slots);
+        split(hi, depth + 1, block, hi_slots);
     }
-    *root = node(false);
-    at
+    *root = Bin::new(bounds, n, false);
 }
 
 /// A split of a node's items, applied to them: the first `count` go below. `cost` in triangle

@@ -24,7 +24,7 @@ use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
 #[cfg(doc)]
 use crate::kernels::{Primitive, primitive::hit_box};
-use binary::{Bin, BinKind, kind};
+use binary::{At, Bin, BinKind, kind};
 use glam::Vec3;
 
 /// The wide nodes over a scene's records.
@@ -64,7 +64,7 @@ impl WideBvh {
             });
         };
         let bins = &tree.bins;
-        let root = &bins[tree.root as usize];
+        let root = &bins[tree.root.bin as usize];
         // Counted first, so that the nodes are one allocation of their size, which `collapse`
         // fills without growing it.
         let count = match kind(bins, tree.root) {
@@ -100,17 +100,17 @@ const SMALL_SUBTREE: usize = 12;
 /// order: the first `.1` of `.0`. The inner node of largest surface area (the one a ray most
 /// likely enters) is replaced by its two children until eight slots are used or only leaves
 /// remain.
-fn slots(bins: &[Bin], i: u32) -> ([u32; WIDTH], usize) {
+fn slots(bins: &[Bin], i: At) -> ([At; WIDTH], usize) {
     let mut slots = [i; WIDTH];
     let mut used = 1;
     while used < WIDTH {
         let open = slots[..used]
             .iter()
             .enumerate()
-            .filter(|&(_, &k)| !bins[k as usize].leaf)
+            .filter(|&(_, k)| !bins[k.bin as usize].is_leaf())
             .max_by(|a, b| {
-                let area = |k: u32| bins[k as usize].bounds.area();
-                area(*a.1).total_cmp(&area(*b.1))
+                let area = |k: &At| bins[k.bin as usize].bounds.area();
+                area(a.1).total_cmp(&area(b.1))
             })
             .map(|(at, _)| at);
         let Some(open) = open else { break };
@@ -128,22 +128,22 @@ fn slots(bins: &[Bin], i: u32) -> ([u32; WIDTH], usize) {
 
 /// Whether a binary node in a slot is made a wide node of its own; else it is one leaf.
 fn gets_node(bin: &Bin) -> bool {
-    !bin.leaf && bin.count as usize > SMALL_SUBTREE
+    !bin.is_leaf() && bin.count() as usize > SMALL_SUBTREE
 }
 
 /// How many wide nodes [`collapse`] makes for binary node `i` (an inner node).
-fn count_nodes(bins: &[Bin], i: u32) -> usize {
+fn count_nodes(bins: &[Bin], i: At) -> usize {
     let (slots, used) = slots(bins, i);
     1 + slots[..used]
         .iter()
-        .filter(|&&k| gets_node(&bins[k as usize]))
+        .filter(|k| gets_node(&bins[k.bin as usize]))
         .map(|&k| count_nodes(bins, k))
         .sum::<usize>()
 }
 
 /// The wide node for binary node `i` (an inner node) and its subtree, appended to `nodes` with
 /// its subtrees after it, within the room reserved for them ([`count_nodes`]).
-fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
+fn collapse(bins: &[Bin], i: At, nodes: &mut Vec<WideNode>) -> Child {
     let (slots, used) = slots(bins, i);
     debug_assert!(nodes.len() < nodes.capacity());
     let at = nodes.len();
@@ -151,12 +151,12 @@ fn collapse(bins: &[Bin], i: u32, nodes: &mut Vec<WideNode>) -> Child {
     let mut boxes = [Aabb::EMPTY; WIDTH];
     let mut children = [Child::EMPTY; WIDTH];
     for (s, &k) in slots[..used].iter().enumerate() {
-        let bin = &bins[k as usize];
+        let bin = &bins[k.bin as usize];
         boxes[s] = bin.bounds;
         children[s] = match kind(bins, k) {
             BinKind::Leaf(l) => l,
             _ if gets_node(bin) => collapse(bins, k, nodes),
-            _ => Child::leaf(bin.first, bin.count as usize),
+            _ => Child::leaf(k.first, bin.count() as usize),
         };
     }
     nodes[at] = WideNode::new(&boxes[..used], &children[..used]);
