@@ -176,8 +176,9 @@ typedef enum KdrIntersector {
  */
 typedef enum KdrBuildQuality {
   /**
-   * The exact SAH build (sorted events, every candidate plane, perfect splits): the best
-   * trees. The default.
+   * The SAH build with perfect splits: the exact algorithm (sorted events, every candidate
+   * plane) in every node of at most 1,024 triangles, binned above them (parallel from the
+   * root; trees within 1% of the exact algorithm's SAH cost): the best trees. The default.
    */
   KDR_BUILD_QUALITY_HIGH = 0,
   /**

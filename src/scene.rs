@@ -26,8 +26,11 @@ use std::time::Instant;
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum BuildQuality {
-    /// The exact SAH build (Wald and Havran 2006: sorted events, every candidate plane,
-    /// straddlers clipped to the child voxels): the best trees. Default.
+    /// The SAH build with perfect splits: the exact algorithm (Wald and Havran 2006: sorted
+    /// events, every candidate plane, straddlers clipped to the child voxels) in every node of
+    /// at most 1,024 triangles, the binned SAH of [`BuildQuality::Fast`] above them (parallel
+    /// from the root; trees within 1% of the exact algorithm's SAH cost on the models measured):
+    /// the best trees. Default.
     #[default]
     High = 0,
     /// A binned SAH build (Shevtsov et al. 2007; 8 to 32 bins per axis above 8 triangles, the

@@ -147,8 +147,9 @@ crate::kernels::intersector::intersectors!(kdr_intersector_from_table!());
 #[allow(non_camel_case_types)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum KdrBuildQuality {
-    /// The exact SAH build (sorted events, every candidate plane, perfect splits): the best
-    /// trees. The default.
+    /// The SAH build with perfect splits: the exact algorithm (sorted events, every candidate
+    /// plane) in every node of at most 1,024 triangles, binned above them (parallel from the
+    /// root; trees within 1% of the exact algorithm's SAH cost): the best trees. The default.
     KDR_BUILD_QUALITY_HIGH = 0,
     /// A binned SAH build, parallel from the root, for scenes rebuilt every frame: several
     /// times faster to build, its trees trace a little slower.
