@@ -47,6 +47,10 @@ pub(super) const BINS: usize = 32;
 /// Nodes of at most this many triangles sweep every plane of their boxes instead of binning.
 pub(super) const EXACT_BELOW: usize = 8;
 
+/// In the HIGH build, a node whose binned split duplicates more than `1 / DUPLICATED_FOR_EXACT`
+/// of its triangles is handed to the exact algorithm instead.
+const DUPLICATED_FOR_EXACT: usize = 32;
+
 /// Nodes of more triangles than this bin and partition in parallel chunks.
 const PAR_PRIMS: usize = 16 * 1024;
 
@@ -153,11 +157,21 @@ fn node(ctx: &Ctx, s: Set, depth: u32, out: &mut Out) -> Result<(KdNode, f64)> {
         return r;
     }
     let Some(split) = find_split(ctx, &s.prims, &meta, depth) else {
+        if ctx.exact_subtree > 0 {
+            return hand_off(ctx, s, depth, out);
+        }
         return emit_leaf(ctx, &ids(&s.prims)?, &s.vox, s.share, depth, out);
     };
     let Some((l, r)) = partition_owned(ctx, &s, &split)? else {
         return emit_leaf(ctx, &ids(&s.prims)?, &s.vox, s.share, depth, out);
     };
+    // Where a bin-boundary plane cuts many triangles (fans, needles, triangles crossing in
+    // one place), the cheap splits are at planes between the bins' boundaries, which the
+    // exact algorithm finds and binning misses.
+    if ctx.exact_subtree > 0 && l.prims.len() + r.prims.len() > n + n / DUPLICATED_FOR_EXACT {
+        drop((l, r));
+        return hand_off(ctx, s, depth, out);
+    }
     drop(s);
     let here = ctx.costs.kt * area64(&meta.vox);
     let (c, sub) = children(ctx, l, r, depth, true, out, node)?;

@@ -1025,6 +1025,46 @@ mod tests {
         assert_eq!(a.sah_cost.to_bits(), b.sah_cost.to_bits());
     }
 
+    /// `n` thin triangles in random directions through one point, and a fan of `n` slivers
+    /// sharing a vertex: the meshes where binned planes cut most triangles.
+    fn needles_and_fan(n: usize) -> [Vec<[Vec3; 3]>; 2] {
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        let mut rnd = || {
+            s ^= s >> 12;
+            s ^= s << 25;
+            s ^= s >> 27;
+            (s.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let needles = (0..n)
+            .map(|_| {
+                let c = 1e-3 * Vec3::new(rnd(), rnd(), rnd());
+                let d = Vec3::new(rnd(), rnd(), rnd());
+                let w = Vec3::new(rnd(), rnd(), rnd());
+                [c - d, c + d, c + d + 0.01 * w]
+            })
+            .collect();
+        let p = |i: usize| {
+            let a = std::f32::consts::TAU * i as f32 / (n + 2) as f32;
+            Vec3::new(a.cos(), a.sin(), 0.0)
+        };
+        let fan = (1..=n).map(|i| [p(0), p(i), p(i + 1)]).collect();
+        [needles, fan]
+    }
+
+    #[test]
+    fn meshes_that_binning_cuts_badly_get_the_exact_tree() {
+        for tris in needles_and_fan(8000) {
+            let a = build(&tris, &KdBuildParams::default(), &Progress::new()).unwrap();
+            let b = exact_from_root(&tris);
+            assert!(
+                a.sah_cost <= 1.01 * b.sah_cost,
+                "{} against {}",
+                a.sah_cost,
+                b.sah_cost
+            );
+        }
+    }
+
     #[test]
     fn binned_upper_levels_cost_within_a_percent_of_the_exact_tree() {
         let tris = bumpy_sphere(100);
