@@ -118,7 +118,13 @@ pub(super) fn split_clipped_hit_boxes(
 /// box of the triangle clipped to `vox` grown by the margin, grown by the margin and cut to
 /// `vox`. `None` when (in f64) no point within the margin of the triangle lies in `vox`.
 pub(super) fn clipped_hit_box(tri: &[Vec3; 3], vox: &Aabb) -> Option<Aabb> {
-    let m = hit_margin(&Aabb::from_points(tri));
+    let tbox = Aabb::from_points(tri);
+    let m = hit_margin(&tbox);
+    let hb = tbox.grown(m);
+    // A hit box inside the voxel is its own clip (what the clipping below gives, sooner).
+    if vox.min.cmple(hb.min).all() && hb.max.cmple(vox.max).all() {
+        return Some(hb);
+    }
     let b = clipped_box(tri, &vox.grown(m))?.grown(m).intersection(*vox);
     (!b.is_empty()).then_some(b)
 }

@@ -18,9 +18,6 @@ const IDX_MASK: u64 = (1 << 30) - 1;
 /// Triangles a node may hold: local indices have 30 bits.
 pub(super) const MAX_TRIANGLES: usize = 1 << 30;
 
-/// Placeholder that sorts after every real event (its position image is a NaN's).
-pub(super) const SENTINEL: u64 = u64::MAX;
-
 #[inline(always)]
 pub(super) fn sortable(f: f32) -> u32 {
     // `+ 0.0` turns -0 into +0: the two must be one split position.
@@ -104,6 +101,6 @@ mod tests {
         let e = make(2.0, PLANAR, 12345);
         assert_eq!((kind(e), idx(e)), (PLANAR, 12345));
         assert_eq!(idx(relabel(e, 3)), 3);
-        assert!(make(f32::MAX, START, (1 << 30) - 1) < SENTINEL);
+        assert!(make(f32::MAX, START, (1 << 30) - 1) < u64::MAX);
     }
 }
