@@ -119,3 +119,15 @@ impl Aabb {
         )
     }
 }
+
+/// The bin of a box coordinate's scaled offset `x` (`(c - lo) * B / extent`: finite, or NaN),
+/// clamped to `0..B`: what the binned builds (the kd-tree's FAST levels, the wide BVH's) sort a
+/// box into. One conversion instruction: the clamp has made `x` a float the conversion cannot
+/// overflow on.
+#[inline(always)]
+pub fn bin_index<const B: usize>(x: f32) -> usize {
+    // `max` turns NaN into 0; the clamped value is finite and in range for the conversion.
+    let c = x.max(0.0).min((B - 1) as f32);
+    // SAFETY: `c` is finite and in [0, B - 1], representable as u32.
+    (unsafe { c.to_int_unchecked::<u32>() }) as usize
+}

@@ -35,7 +35,7 @@ use super::clip::split_boxes;
 use super::event;
 use super::{KdBuildParams, KdNode, KdTree, Progress};
 use crate::error::{Error, Result, try_vec};
-use crate::geometry::Aabb;
+use crate::geometry::{Aabb, aabb::bin_index};
 use crate::kernels::primitive::{hit_box, hit_margin};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -327,15 +327,6 @@ impl<const B: usize> Bins<B> {
         }
         self
     }
-}
-
-/// The bin of a scaled offset `x` (finite, or NaN), clamped to `0..B`.
-#[inline(always)]
-fn bin_index<const B: usize>(x: f32) -> usize {
-    // `max` turns NaN into 0; the clamped value is finite and in range for the conversion.
-    let c = x.max(0.0).min((B - 1) as f32);
-    // SAFETY: `c` is finite and in [0, B - 1], representable as u32.
-    (unsafe { c.to_int_unchecked::<u32>() }) as usize
 }
 
 /// The binned SAH: bin boundaries over the occupied extent, and the two empty-space cuts.

@@ -6,11 +6,11 @@
 
 use super::{Child, MAX_LEAF};
 use crate::error::{Result, try_vec};
-use crate::geometry::Aabb;
+use crate::geometry::{Aabb, aabb::bin_index};
 #[cfg(doc)]
 use crate::kernels::Primitive;
 use crate::kernels::primitive::hit_box;
-use glam::Vec3;
+use glam::{Vec3, Vec4, Vec4Swizzles};
 
 /// A node of the binary tree: its box and how many triangles its subtree holds, a run of
 /// consecutive records (so any subtree can also be made one leaf), and whether it is a leaf.
@@ -130,17 +130,76 @@ const BINS: usize = 32;
 /// Nodes of at least this many triangles build their two subtrees in parallel.
 const PARALLEL_MIN: usize = 4096;
 
-/// A triangle: its index in the input and its hit box.
+/// A box in four lanes (x, y, z, and a fourth that is not part of it), so that a union is two
+/// vector instructions. Its lanes' minima and maxima are those of [`Aabb::union`], operand for
+/// operand (`min(a, b)` is `a < b ? a : b` in both), so the build's boxes, and its trees, are
+/// the same to the bit as with [`Aabb`]s.
+#[derive(Clone, Copy)]
+struct Box4 {
+    min: Vec4,
+    max: Vec4,
+}
+
+impl Box4 {
+    const EMPTY: Box4 = Box4 {
+        min: Vec4::INFINITY,
+        max: Vec4::NEG_INFINITY,
+    };
+
+    #[inline]
+    fn union(self, o: Box4) -> Box4 {
+        Box4 {
+            min: self.min.min(o.min),
+            max: self.max.max(o.max),
+        }
+    }
+
+    fn aabb(&self) -> Aabb {
+        Aabb {
+            min: self.min.truncate(),
+            max: self.max.truncate(),
+        }
+    }
+
+    /// [`Aabb::area`] of a box that holds an item (so is not empty), without its test for an
+    /// empty box: the same products, summed in the same order.
+    #[inline]
+    fn area(&self) -> f32 {
+        let e = self.max - self.min;
+        let p = e * e.yzxw();
+        2.0 * (p.x + p.y + p.z)
+    }
+}
+
+/// A triangle: its hit box, and its index in the input in the fourth lane of the box's minimum
+/// (as bits: moved with the box, never computed with), 32 bytes.
 #[derive(Clone, Copy)]
 struct Item {
-    bounds: Aabb,
-    tri: u32,
+    bounds: Box4,
 }
 
 impl Item {
+    fn new(bounds: Aabb, tri: u32) -> Item {
+        Item {
+            bounds: Box4 {
+                min: bounds.min.extend(f32::from_bits(tri)),
+                max: bounds.max.extend(0.0),
+            },
+        }
+    }
+
+    fn tri(&self) -> u32 {
+        self.bounds.min.w.to_bits()
+    }
+
     /// Twice the centroid of the box on axis `a` (the factor does not move a split).
     fn centroid(&self, a: usize) -> f32 {
         self.bounds.min[a] + self.bounds.max[a]
+    }
+
+    /// [`Item::centroid`] on every axis at once (the fourth lane meaningless).
+    fn centroids(&self) -> Vec4 {
+        self.bounds.min + self.bounds.max
     }
 }
 
@@ -151,17 +210,19 @@ pub(super) fn build(corners: &[[Vec3; 3]], block: usize) -> Result<Option<Binary
         return Ok(None);
     }
     let mut items = try_vec::<Item>(n, "wide BVH build")?;
-    items.extend(corners.iter().enumerate().map(|(i, p)| Item {
-        bounds: hit_box(p),
-        tri: i as u32,
-    }));
+    items.extend(
+        corners
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Item::new(hit_box(p), i as u32)),
+    );
     // A binary tree over n triangles has at most 2n - 1 nodes: one list of that many slots,
     // which parallel branches fill in place (see `split`), unused slots left as they are.
     let mut bins = try_vec::<Bin>(2 * n - 1, "wide BVH build")?;
     bins.resize(2 * n - 1, Bin::UNUSED);
     split(&mut items, 0, block, &mut bins);
     let mut order = try_vec::<u32>(n, "wide BVH build")?;
-    order.extend(items.iter().map(|it| it.tri));
+    order.extend(items.iter().map(Item::tri));
     let root = At { bin: 0, first: 0 };
     Ok(Some(BinaryTree { bins, root, order }))
 }
@@ -173,7 +234,10 @@ pub(super) fn build(corners: &[[Vec3; 3]], block: usize) -> Result<Option<Binary
 fn split(items: &mut [Item], depth: usize, block: usize, slots: &mut [Bin]) {
     let n = items.len();
     debug_assert_eq!(slots.len(), 2 * n - 1);
-    let bounds = items.iter().fold(Aabb::EMPTY, |b, it| b.union(it.bounds));
+    let bounds = items
+        .iter()
+        .fold(Box4::EMPTY, |b, it| b.union(it.bounds))
+        .aabb();
     if n == 1 {
         slots[0] = Bin::new(bounds, n, true);
         return;
@@ -224,40 +288,56 @@ struct Cut {
 }
 
 /// The cheapest cut by an exact sweep over the items sorted by centroid on each axis in turn;
-/// leaves the items sorted on the axis chosen.
+/// leaves the items sorted on the axis chosen. Sorted as keys of eight bytes (the centroid's
+/// order, then the item's place: equal centroids keep their order), not as items of 32.
 fn sweep(items: &mut [Item], bounds: &Aabb, block: usize) -> Cut {
     let n = items.len();
+    debug_assert!(n <= SWEEP_MAX);
     let inv_area = inverse_area(bounds);
     let mut best = (f32::INFINITY, 0, n / 2);
     let mut above = [0.0f32; SWEEP_MAX];
-    for axis in 0..3 {
-        sort_on(items, axis);
-        let mut b = Aabb::EMPTY;
+    let mut keys = [[0u64; SWEEP_MAX]; 3];
+    for (k, it) in items.iter().enumerate() {
+        let c = it.centroids().to_array();
+        for axis in 0..3 {
+            keys[axis][k] = u64::from(ordered(c[axis])) << 32 | k as u64;
+        }
+    }
+    for (axis, keys) in keys.iter_mut().enumerate() {
+        let keys = &mut keys[..n];
+        keys.sort_unstable();
+        let item = |k: usize| &items[keys[k] as u32 as usize];
+        let mut b = Box4::EMPTY;
         for k in (1..n).rev() {
-            b = b.union(items[k].bounds);
+            b = b.union(item(k).bounds);
             above[k] = b.area();
         }
-        let mut b = Aabb::EMPTY;
-        for k in 1..n {
-            b = b.union(items[k - 1].bounds);
+        let mut b = Box4::EMPTY;
+        for (k, &above) in above.iter().enumerate().take(n).skip(1) {
+            b = b.union(item(k - 1).bounds);
             let cost = STEP_COST
-                + (b.area() * leaf_cost(k, block) + above[k] * leaf_cost(n - k, block)) * inv_area;
+                + (b.area() * leaf_cost(k, block) + above * leaf_cost(n - k, block)) * inv_area;
             if cost < best.0 {
                 best = (cost, axis, k);
             }
         }
     }
-    if best.1 != 2 {
-        sort_on(items, best.1);
+    let mut sorted = [Item::new(Aabb::EMPTY, 0); SWEEP_MAX];
+    for (to, key) in sorted.iter_mut().zip(&keys[best.1][..n]) {
+        *to = items[*key as u32 as usize];
     }
+    items.copy_from_slice(&sorted[..n]);
     Cut {
         cost: best.0,
         count: best.2,
     }
 }
 
-fn sort_on(items: &mut [Item], axis: usize) {
-    items.sort_unstable_by(|p, q| p.centroid(axis).total_cmp(&q.centroid(axis)));
+/// An unsigned integer of the same order as `x` ([`f32::total_cmp`]'s): negatives' bits
+/// inverted, positives' sign bit set.
+fn ordered(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b >> 31 != 0 { !b } else { b | 1 << 31 }
 }
 
 fn inverse_area(bounds: &Aabb) -> f32 {
@@ -269,25 +349,31 @@ fn inverse_area(bounds: &Aabb) -> f32 {
 /// items (partitioned in place); `None` when the centroids coincide.
 fn binned(items: &mut [Item], bounds: &Aabb, block: usize) -> Option<Cut> {
     let n = items.len();
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for it in items.iter() {
-        for a in 0..3 {
-            lo[a] = lo[a].min(it.centroid(a));
-            hi[a] = hi[a].max(it.centroid(a));
-        }
-    }
+    // `c.min(lo)`, not `lo.min(c)`: where a centroid is NaN the vector minimum keeps its second
+    // operand, so the extent is that of the other centroids, as `f32::min` keeps it.
+    let (lo, hi) = items
+        .iter()
+        .fold((Vec4::INFINITY, Vec4::NEG_INFINITY), |(lo, hi), it| {
+            let c = it.centroids();
+            (c.min(lo), c.max(hi))
+        });
     // Bin of centroid c on axis a: (c - lo) * scale, the last bin closed.
-    let scale = [0, 1, 2].map(|a| {
+    let scale = Vec4::from_array([0, 1, 2, 3].map(|a| {
         let e = hi[a] - lo[a];
-        if e > 0.0 { BINS as f32 / e } else { 0.0 }
-    });
-    let bin = |it: &Item, a: usize| (((it.centroid(a) - lo[a]) * scale[a]) as usize).min(BINS - 1);
-    let mut count = [[0usize; BINS]; 3];
-    let mut boxes = [[Aabb::EMPTY; BINS]; 3];
+        if a < 3 && e > 0.0 {
+            BINS as f32 / e
+        } else {
+            0.0
+        }
+    }));
+    let bin = |it: &Item, a: usize| bin_index::<BINS>((it.centroid(a) - lo[a]) * scale[a]);
+    let mut count = [[0u32; BINS]; 3];
+    let mut boxes = [[Box4::EMPTY; BINS]; 3];
     for it in items.iter() {
+        // All three axes' offsets at once; the same values as `bin`'s.
+        let x = ((it.centroids() - lo) * scale).to_array();
         for a in 0..3 {
-            let b = bin(it, a);
+            let b = bin_index::<BINS>(x[a]);
             count[a][b] += 1;
             boxes[a][b] = boxes[a][b].union(it.bounds);
         }
@@ -296,15 +382,16 @@ fn binned(items: &mut [Item], bounds: &Aabb, block: usize) -> Option<Cut> {
     let mut best: Option<(f32, usize, usize)> = None;
     for a in (0..3).filter(|&a| scale[a] > 0.0) {
         let mut above = [0.0f32; BINS];
-        let mut b = Aabb::EMPTY;
+        let mut b = Box4::EMPTY;
         for k in (1..BINS).rev() {
             b = b.union(boxes[a][k]);
+            // Empty where no item lies at or above bin k; read only where one does.
             above[k] = b.area();
         }
-        let (mut b, mut below) = (Aabb::EMPTY, 0usize);
+        let (mut b, mut below) = (Box4::EMPTY, 0usize);
         for k in 1..BINS {
             b = b.union(boxes[a][k - 1]);
-            below += count[a][k - 1];
+            below += count[a][k - 1] as usize;
             if below == 0 || below == n {
                 continue;
             }
@@ -328,4 +415,50 @@ fn binned(items: &mut [Item], bounds: &Aabb, block: usize) -> Option<Cut> {
         }
     }
     Some(Cut { cost, count: i })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The four-lane boxes give the unions and areas of [`Aabb`]'s to the bit (the build's trees
+    /// depend on nothing else of them), NaN corners and empty boxes included, and an item keeps
+    /// its triangle's index through the moves of a build.
+    #[test]
+    fn four_lane_boxes_are_aabbs_to_the_bit() {
+        let mut s = 17u32;
+        let mut rnd = || {
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            let x = (s >> 8) as f32 / (1 << 24) as f32;
+            match s % 16 {
+                0 => f32::NAN,
+                1 => -0.0,
+                2 => 1e30 * x,
+                _ => x * 10.0 - 5.0,
+            }
+        };
+        let mut aabb = Aabb::EMPTY;
+        let mut four = Box4::EMPTY;
+        for k in 0..10_000u32 {
+            let p = [0, 1].map(|_| Vec3::new(rnd(), rnd(), rnd()));
+            let b = Aabb::from_points(&p);
+            let item = Item::new(b, k.wrapping_mul(2_654_435_761));
+            assert_eq!(item.tri(), k.wrapping_mul(2_654_435_761));
+            aabb = aabb.union(b);
+            four = four.union(item.bounds);
+            let got = four.aabb();
+            for a in 0..3 {
+                assert_eq!(got.min[a].to_bits(), aabb.min[a].to_bits());
+                assert_eq!(got.max[a].to_bits(), aabb.max[a].to_bits());
+                assert_eq!(item.centroids()[a].to_bits(), item.centroid(a).to_bits());
+            }
+            if !b.is_empty() {
+                assert_eq!(item.bounds.area().to_bits(), b.area().to_bits());
+            }
+            if k % 1000 == 999 {
+                aabb = Aabb::EMPTY;
+                four = Box4::EMPTY;
+            }
+        }
+    }
 }
