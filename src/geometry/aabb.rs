@@ -129,5 +129,8 @@ pub fn bin_index<const B: usize>(x: f32) -> usize {
     // `max` turns NaN into 0; the clamped value is finite and in range for the conversion.
     let c = x.max(0.0).min((B - 1) as f32);
     // SAFETY: `c` is finite and in [0, B - 1], representable as u32.
-    (unsafe { c.to_int_unchecked::<u32>() }) as usize
+    let i = (unsafe { c.to_int_unchecked::<u32>() }) as usize;
+    // A no-op on `i <= B - 1` for the power-of-two `B`s the builds use, which tells the
+    // compiler the index is in range: the bins' arrays are then indexed without a check.
+    if B.is_power_of_two() { i & (B - 1) } else { i }
 }
