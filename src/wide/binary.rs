@@ -171,8 +171,12 @@ impl Box4 {
     }
 }
 
-/// A triangle: its hit box, and its index in the input in the fourth lane of the box's minimum
-/// (as bits: moved with the box, never computed with), 32 bytes.
+/// A triangle: its hit box, and its index in the input in the boxes' fourth lanes, 32 bytes:
+/// the index's low and high 16 bits as the floats of those integers (exact, normal or zero).
+/// Not the index's bits as a float: most indices are then subnormal floats, which a renderer's
+/// flush-to-zero and denormals-are-zero modes (MXCSR's FTZ and DAZ, which the build's threads
+/// inherit from the caller's) turn into zeros wherever the compiler moves a lane through an
+/// arithmetic instruction; small integers pass through any exact operation unchanged.
 #[derive(Clone, Copy)]
 struct Item {
     bounds: Box4,
@@ -182,14 +186,14 @@ impl Item {
     fn new(bounds: Aabb, tri: u32) -> Item {
         Item {
             bounds: Box4 {
-                min: bounds.min.extend(f32::from_bits(tri)),
-                max: bounds.max.extend(0.0),
+                min: bounds.min.extend((tri & 0xFFFF) as f32),
+                max: bounds.max.extend((tri >> 16) as f32),
             },
         }
     }
 
     fn tri(&self) -> u32 {
-        self.bounds.min.w.to_bits()
+        (self.bounds.max.w as u32) << 16 | self.bounds.min.w as u32
     }
 
     /// Twice the centroid of the box on axis `a` (the factor does not move a split).
