@@ -36,6 +36,9 @@ pub mod scene;
 pub mod traverse;
 pub mod wide;
 
+#[cfg(test)]
+mod test_rng;
+
 pub use error::{Error, ErrorKind, Result};
 pub use geometry::{Mesh, MeshBuffers};
 pub use offset::offset_ray_origin;

@@ -93,13 +93,8 @@ mod tests {
     /// Moves between 255 and 257 ulps of the largest coordinate along the unit normal.
     #[test]
     fn moves_a_fixed_number_of_ulps_of_the_magnitude_along_the_normal() {
-        let mut seed = 0x1234_5678_9abc_def1u64;
-        let mut rnd = move || {
-            seed ^= seed >> 12;
-            seed ^= seed << 25;
-            seed ^= seed >> 27;
-            (seed.wrapping_mul(0x2545F4914F6CDD1D) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
-        };
+        let mut rng = crate::test_rng::TestRng::new(0x1234_5678_9abc_def1);
+        let mut rnd = move || rng.signed();
         for scale in [0.05f32, 1.0, 3.0e2, 1e5, 1e7, 1e20] {
             for _ in 0..2000 {
                 let p = [rnd() * scale, rnd() * scale, rnd() * scale];

@@ -122,15 +122,16 @@ impl Aabb {
 
 /// The bin of a box coordinate's scaled offset `x` (`(c - lo) * B / extent`: finite, or NaN),
 /// clamped to `0..B`: what the binned builds (the kd-tree's FAST levels, the wide BVH's) sort a
-/// box into. One conversion instruction: the clamp has made `x` a float the conversion cannot
-/// overflow on.
+/// box into, `B` a power of two. One conversion instruction: the clamp has made `x` a float the
+/// conversion cannot overflow on.
 #[inline(always)]
 pub fn bin_index<const B: usize>(x: f32) -> usize {
+    const { assert!(B.is_power_of_two()) };
     // `max` turns NaN into 0; the clamped value is finite and in range for the conversion.
     let c = x.max(0.0).min((B - 1) as f32);
     // SAFETY: `c` is finite and in [0, B - 1], representable as u32.
     let i = (unsafe { c.to_int_unchecked::<u32>() }) as usize;
-    // A no-op on `i <= B - 1` for the power-of-two `B`s the builds use, which tells the
-    // compiler the index is in range: the bins' arrays are then indexed without a check.
-    if B.is_power_of_two() { i & (B - 1) } else { i }
+    // A no-op on `i <= B - 1` that tells the compiler the index is in range: the bins' arrays
+    // are then indexed without a check.
+    i & (B - 1)
 }

@@ -962,13 +962,8 @@ mod tests {
     /// `n` thin triangles in random directions through one point, and a fan of `n` slivers
     /// sharing a vertex: the meshes where binned planes cut most triangles.
     fn needles_and_fan(n: usize) -> [Vec<[Vec3; 3]>; 2] {
-        let mut s = 0x9E37_79B9_7F4A_7C15u64;
-        let mut rnd = || {
-            s ^= s >> 12;
-            s ^= s << 25;
-            s ^= s >> 27;
-            (s.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
-        };
+        let mut rng = crate::test_rng::TestRng::new(0x9E37_79B9_7F4A_7C15);
+        let mut rnd = || rng.signed();
         let needles = (0..n)
             .map(|_| {
                 let c = 1e-3 * Vec3::new(rnd(), rnd(), rnd());

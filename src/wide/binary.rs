@@ -362,14 +362,11 @@ fn binned(items: &mut [Item], bounds: &Aabb, block: usize) -> Option<Cut> {
             (c.min(lo), c.max(hi))
         });
     // Bin of centroid c on axis a: (c - lo) * scale, the last bin closed.
-    let scale = Vec4::from_array([0, 1, 2, 3].map(|a| {
+    let scale = Vec3::from_array([0, 1, 2].map(|a| {
         let e = hi[a] - lo[a];
-        if a < 3 && e > 0.0 {
-            BINS as f32 / e
-        } else {
-            0.0
-        }
-    }));
+        if e > 0.0 { BINS as f32 / e } else { 0.0 }
+    }))
+    .extend(0.0);
     let bin = |it: &Item, a: usize| bin_index::<BINS>((it.centroid(a) - lo[a]) * scale[a]);
     let mut count = [[0u32; BINS]; 3];
     let mut boxes = [[Box4::EMPTY; BINS]; 3];
@@ -430,11 +427,10 @@ mod tests {
     /// its triangle's index through the moves of a build.
     #[test]
     fn four_lane_boxes_are_aabbs_to_the_bit() {
-        let mut s = 17u32;
+        let mut rng = crate::test_rng::TestRng::new(17);
         let mut rnd = || {
-            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-            let x = (s >> 8) as f32 / (1 << 24) as f32;
-            match s % 16 {
+            let x = rng.unit();
+            match rng.next_u64() % 16 {
                 0 => f32::NAN,
                 1 => -0.0,
                 2 => 1e30 * x,
