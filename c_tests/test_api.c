@@ -322,7 +322,9 @@ static void test_options(void) {
       CHECK_OK(kdr_scene_build(s, &o));
       CHECK_OK(kdr_scene_get_info(s, &info));
       CHECK(info.intersector == (uint32_t)all[k]);
-      CHECK(info.bytes_triangles == 2 * bytes[k]);
+      /* Two records, and the unused ones of their blocks (TRIACCEL_PLUECKER's wide leaves start
+         blocks of four records; every array is rounded up to 16 bytes). */
+      CHECK(info.bytes_triangles >= 2 * bytes[k] && info.bytes_triangles <= 4 * bytes[k]);
       CHECK_OK(kdr_intersect1(s, &r, &hit, 0));
       CHECK(hit.geom_id == id && hit.t == 1.0f && hit.ng[2] > 0.0f);
     }

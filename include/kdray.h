@@ -143,7 +143,7 @@ typedef enum KdrStatus {
  * The ray/triangle test a scene is built for (`KdrBuildOptions.intersector`). A value outside
  * this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`. All four trace every path (single,
  * packet, stream) on every ISA; `bytes_triangles` reports what each stores (48 bytes per
- * triangle for the two TriAccel tests, 44 for the others). The axis-aligned path applies to
+ * triangle for the two TriAccel tests, 44 for the others, and the blocks' unused records). The axis-aligned path applies to
  * `KDR_INTERSECTOR_TRIACCEL_PLUECKER` only.
  */
 typedef enum KdrIntersector {
@@ -322,7 +322,9 @@ typedef struct KdrSceneInfo {
   uint32_t intersector;
   /**
    * Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
-   * for WATERTIGHT and MOLLER_TRUMBORE.
+   * for WATERTIGHT and MOLLER_TRUMBORE, and the unused records of blocks: with the wide BVH,
+   * TRIACCEL_PLUECKER's records are stored in blocks of four that single rays test at once,
+   * each leaf starting a block (a few percent more), and every array is rounded up to 16 bytes.
    */
   uint64_t bytes_triangles;
   /**

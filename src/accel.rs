@@ -6,7 +6,7 @@
 use crate::error::{Result, try_vec};
 use crate::geometry::Aabb;
 use crate::kdtree::KdTree;
-use crate::wide::{Built, WideBvh};
+use crate::wide::{Built, PADDING, WideBvh};
 
 /// What the traversals walk: at least one of the two structures
 /// ([`crate::BuildOptions::structures`]).
@@ -32,8 +32,8 @@ pub struct Ordered {
 impl Structures {
     /// The structures over the `triangles` triangles (in scene order) of box `bounds`. The
     /// records are numbered so that neighbouring triangles share cache lines: in the wide BVH's
-    /// leaf order when there is one (its leaves are then runs of records), else in the kd-tree's
-    /// walk order ([`KdTree::renumber`]).
+    /// leaf order when there is one (its leaves are then runs of records, with the padding of
+    /// its order, [`PADDING`]), else in the kd-tree's walk order ([`KdTree::renumber`]).
     pub fn order(
         kd: Option<KdTree>,
         wide: Option<Built>,
@@ -54,10 +54,12 @@ impl Structures {
         };
         let kd = match kd {
             Some(mut kd) => {
-                let mut new_of = try_vec::<u32>(built.order.len(), "triangle order")?;
-                new_of.resize(built.order.len(), 0);
+                let mut new_of = try_vec::<u32>(triangles, "triangle order")?;
+                new_of.resize(triangles, 0);
                 for (new, &old) in built.order.iter().enumerate() {
-                    new_of[old as usize] = new as u32;
+                    if old != PADDING {
+                        new_of[old as usize] = new as u32;
+                    }
                 }
                 kd.remap(&new_of);
                 Some(kd)

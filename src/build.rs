@@ -5,11 +5,11 @@ use crate::accel::{Ordered, Structures};
 use crate::error::{Result, try_copy, try_vec};
 use crate::geometry::{Aabb, Mesh};
 use crate::kdtree::{self, Progress};
-use crate::kernels::Primitive;
 use crate::kernels::intersector::{records_for, with_records};
 use crate::kernels::primitive::hit_box;
+use crate::kernels::{Blocks, Primitive};
 use crate::scene::{Accel, BuildOptions, BuildQuality, Prims, SceneInfo};
-use crate::wide::WideBvh;
+use crate::wide::{PADDING, WideBvh};
 use glam::Vec3;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -97,7 +97,7 @@ fn records_and_structures<P: Primitive>(
     options: &BuildOptions,
     progress: &Progress,
     info: &mut SceneInfo,
-) -> Result<(Vec<P>, Structures)> {
+) -> Result<(Blocks<P>, Structures)> {
     let valid = valid_triangles::<P>(meshes, total, info)?;
     let built = build_structures(
         &valid.corners,
@@ -108,15 +108,23 @@ fn records_and_structures<P: Primitive>(
     )?;
     let ValidTriangles { corners, ids } = valid;
     let Ordered { structures, order } = built;
-    let mut recs = try_vec::<P>(order.len(), "triangle records")?;
+    let mut recs = Blocks::<P>::with_capacity(order.len(), "triangle records")?;
     // From the corners the builds read (one cache line each, where the mesh's are an index and
     // three vertices away). Not in parallel: rayon's queues would grow and keep memory that is
-    // not the scene's, and the pass is a small part of a build.
-    recs.extend(order.iter().map(|&k| {
-        let [g, i] = ids[k as usize];
-        P::new(corners[k as usize], i, g)
-            .expect("the triangle was valid when the structures were built")
-    }));
+    // not the scene's, and the pass is a small part of a build. A slot of the order that fills a
+    // leaf's last block holds the triangle before it without ids ([`padding`]).
+    let mut last = 0;
+    for &k in &order {
+        let (k, [g, i]) = match k {
+            PADDING => (last, [PADDING, PADDING]),
+            k => (k as usize, ids[k as usize]),
+        };
+        last = k;
+        recs.push(
+            P::new(corners[k], i, g)
+                .expect("the triangle was valid when the structures were built"),
+        );
+    }
     Ok((recs, structures))
 }
 
@@ -153,9 +161,11 @@ fn valid_triangles<P: Primitive>(
     Ok(ValidTriangles { corners, ids })
 }
 
-/// What a vector holds on the heap.
-fn heap_bytes<T>(v: &Vec<T>) -> usize {
-    v.capacity() * std::mem::size_of::<T>()
+/// Whether a record fills a wide leaf's last block and is no triangle: a copy of the record
+/// before it, whose ids are [`PADDING`]. The single-ray leaf test leaves its lane inactive, the
+/// kd-tree does not reference it, and a refit leaves it as it is.
+fn padding<P: Primitive>(rec: &P) -> bool {
+    rec.geom_id() == PADDING
 }
 
 /// The figures of a built scene's holdings into `info` (its counts of triangles and the build's
@@ -167,7 +177,7 @@ fn describe(
     meshes: &[Mesh],
     options: &BuildOptions,
 ) {
-    info.bytes_triangles = with_records!(prims, p => heap_bytes(p)) as u64;
+    info.bytes_triangles = with_records!(prims, p => p.bytes()) as u64;
     if let Some(tree) = &structures.kd {
         info.nodes = tree.nodes.len() as u64;
         info.leaves = tree.leaves;
@@ -230,7 +240,7 @@ pub(crate) fn refit_or_build(
 /// A copy of what a refit changes of a build another scene holds too (it instances this one):
 /// the records and the wide BVH (the kd-tree is built again).
 fn copy_for_refit(shared: &Accel) -> Result<Accel> {
-    let prims: Prims = with_records!(&shared.prims, p => try_copy(p, "triangle records")?.into());
+    let prims: Prims = with_records!(&shared.prims, p => p.try_clone()?.into());
     let wide = match &shared.structures.wide {
         Some(w) => Some(WideBvh {
             nodes: try_copy(&w.nodes, "wide BVH nodes")?,
@@ -264,23 +274,13 @@ fn refit(
     progress: &Progress,
 ) -> Result<bool> {
     check_indices(meshes)?;
-    let count = with_records!(&accel.prims, p => p.len());
-    // The kd-tree's build reads the corners in record order; without it nothing per triangle
-    // is allocated: the boxes read the moved triangles from the meshes.
-    let want_kd = options.structures.kd_tree;
-    let mut corners = Vec::new();
-    if want_kd {
-        corners = try_vec::<[Vec3; 3]>(count, "triangle corners")?;
-        corners.resize(count, [Vec3::ZERO; 3]);
-    }
-    let moved = with_records!(&mut accel.prims, p => {
-        remake_records(p, meshes, want_kd.then_some(&mut corners[..]))
-    });
+    let moved = with_records!(&mut accel.prims, p => remake_records(p, meshes));
     let Some(axis_aligned) = moved else {
         return Ok(false);
     };
+    let records = accel.info.triangles - accel.info.invalid_triangles;
     if accel.info.invalid_triangles != 0
-        && records_for!(options.intersector, P => valid_count::<P>(meshes)) != count
+        && records_for!(options.intersector, P => valid_count::<P>(meshes)) as u64 != records
     {
         return Ok(false);
     }
@@ -290,17 +290,16 @@ fn refit(
         .as_mut()
         .expect("refit needs a wide BVH");
     accel.structures.bounds = with_records!(&accel.prims, p => {
-        let corners_of = |r: usize| match want_kd {
-            true => corners[r],
-            false => meshes[p[r].geom_id() as usize].triangle(p[r].prim_id() as usize),
-        };
         wide.refit(&|records: std::ops::Range<usize>| {
-            records.fold(Aabb::EMPTY, |a, r| a.union(hit_box(&corners_of(r))))
+            records.fold(Aabb::EMPTY, |a, r| {
+                let rec = p.get(r);
+                let corners = meshes[rec.geom_id() as usize].triangle(rec.prim_id() as usize);
+                a.union(hit_box(&corners))
+            })
         })
     });
-    // Over the corners in record order: its references are record indices as they are.
-    accel.structures.kd = if want_kd {
-        Some(kdtree::build_fast(&corners, &options.kd, progress)?)
+    accel.structures.kd = if options.structures.kd_tree {
+        Some(with_records!(&accel.prims, p => kd_over_records(p, meshes, options, progress))?)
     } else {
         None
     };
@@ -319,40 +318,38 @@ fn refit(
     Ok(true)
 }
 
-/// Each record of `recs` made again from its triangle in `meshes` (and, if asked, the
-/// triangle's corners into `corners` at the record's index); the count of axis-aligned
-/// triangles. `None` if a triangle can be hit no more.
-fn remake_records<P: Primitive>(
-    recs: &mut [P],
-    meshes: &[Mesh],
-    corners: Option<&mut [[Vec3; 3]]>,
-) -> Option<u64> {
-    const CHUNK: usize = 4096;
-    let remake = |recs: &mut [P], mut corners: Option<&mut [[Vec3; 3]]>| {
-        let mut axis_aligned = 0;
-        for (k, rec) in recs.iter_mut().enumerate() {
-            let (g, i) = (rec.geom_id(), rec.prim_id());
-            let c = meshes[g as usize].triangle(i as usize);
-            *rec = P::new(c, i, g)?;
-            if let Some(out) = corners.as_deref_mut() {
-                out[k] = c;
-            }
-            axis_aligned += rec.is_axis_aligned() as u64;
+/// Each record of `recs` made again from its triangle in `meshes` (a [`padding`] record left as
+/// it is); the count of axis-aligned triangles. `None` if a triangle can be hit no more.
+fn remake_records<P: Primitive>(recs: &mut Blocks<P>, meshes: &[Mesh]) -> Option<u64> {
+    recs.par_update(4096, |_, rec| {
+        if padding(rec) {
+            return Some(0);
         }
-        Some(axis_aligned)
-    };
-    let sum = |a: u64, b: u64| Some(a + b);
-    match corners {
-        Some(c) => recs
-            .par_chunks_mut(CHUNK)
-            .zip(c.par_chunks_mut(CHUNK))
-            .map(|(r, c)| remake(r, Some(c)))
-            .try_reduce(|| 0, sum),
-        None => recs
-            .par_chunks_mut(CHUNK)
-            .map(|r| remake(r, None))
-            .try_reduce(|| 0, sum),
+        let (g, i) = (rec.geom_id(), rec.prim_id());
+        *rec = P::new(meshes[g as usize].triangle(i as usize), i, g)?;
+        Some(rec.is_axis_aligned() as u64)
+    })
+}
+
+/// The kd-tree ([`BuildQuality::Fast`]) over the triangles of records `recs` (the [`padding`]
+/// left out), its references the records' indices.
+fn kd_over_records<P: Primitive>(
+    recs: &Blocks<P>,
+    meshes: &[Mesh],
+    options: &BuildOptions,
+    progress: &Progress,
+) -> Result<kdtree::KdTree> {
+    let mut corners = try_vec::<[Vec3; 3]>(recs.len(), "triangle corners")?;
+    let mut slots = try_vec::<u32>(recs.len(), "triangle order")?;
+    for (r, rec) in recs.iter().enumerate() {
+        if !padding(&rec) {
+            corners.push(meshes[rec.geom_id() as usize].triangle(rec.prim_id() as usize));
+            slots.push(r as u32);
+        }
     }
+    let mut kd = kdtree::build_fast(&corners, &options.kd, progress)?;
+    kd.remap(&slots);
+    Ok(kd)
 }
 
 /// How many triangles of `meshes` test `P` can hit.

@@ -10,7 +10,7 @@ use crate::instance::{InstanceDef, Instances, LaneRays, Published, Snapshot, Tra
 use crate::kdtree::{self, KdBuildParams, Progress};
 pub use crate::kernels::Intersector;
 use crate::kernels::intersector::{Records, with_records};
-use crate::kernels::{Context, NO_HIT, Primitive};
+use crate::kernels::{Blocks, Context, NO_HIT, Primitive};
 use crate::ray::{Hit, HitPacket16, INVALID_ID, Ray, RayPacket16, TraceArgs, flags};
 use crate::traverse::hooks::{Filter, Hooks, MeshHooks, NoHooks};
 use crate::traverse::{self, packet, stream};
@@ -336,7 +336,11 @@ pub struct SceneInfo {
     /// The test the scene was built for.
     pub intersector: Intersector,
     /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
-    /// (the vertices, or a vertex and two edges, and the ids) for WATERTIGHT and MOLLER_TRUMBORE.
+    /// (the vertices, or a vertex and two edges, and the ids) for WATERTIGHT and MOLLER_TRUMBORE,
+    /// and the unused records of blocks: with the wide BVH, TRIACCEL_PLUECKER's records are
+    /// stored in blocks of four that single rays test at once, each leaf starting a block (a few
+    /// percent more; Bunny 1.5 bytes per triangle), and every intersector's array is rounded up
+    /// to 16 bytes.
     pub bytes_triangles: u64,
     /// Bytes of the nodes: the kd-tree's (8 each), the wide BVH's (112 each) and the instances'
     /// hierarchy's, of the structures the scene has.
@@ -971,7 +975,11 @@ impl Scene {
     #[doc(hidden)]
     pub fn tie_order(&self) -> Result<Vec<(u32, u32)>> {
         let a = self.accel()?;
-        Ok(with_prims!(a, p => p.iter().map(|r| (r.geom_id(), r.prim_id())).collect()))
+        Ok(with_prims!(a, p => p
+            .iter()
+            .map(|r| (r.geom_id(), r.prim_id()))
+            .filter(|&(g, _)| g != crate::wide::PADDING)
+            .collect()))
     }
 
     pub(crate) fn accel(&self) -> Result<&Accel> {
@@ -1562,8 +1570,8 @@ impl Accel {
 
 /// The user-facing hit from the kernel's `(t, u, v, record index)`.
 #[inline(always)]
-fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
-    let tri = &p[id as usize];
+fn record<P: Primitive>(p: &Blocks<P>, t: f32, u: f32, v: f32, id: u32) -> Hit {
+    let tri = p.get(id as usize);
     let (u, v) = crate::kernels::primitive::onto_triangle(u, v);
     Hit {
         t,
@@ -1579,7 +1587,12 @@ fn record<P: Primitive>(p: &[P], t: f32, u: f32, v: f32, id: u32) -> Hit {
 /// The lanes `lanes` of a packet's kernel hits into `out`. A whole packet (the usual call) starts
 /// from 16 misses, written as whole arrays, and then visits only its hits.
 #[inline]
-fn write_back(p: &[impl Primitive], h: &packet::PacketHits, lanes: u32, out: &mut HitPacket16) {
+fn write_back(
+    p: &Blocks<impl Primitive>,
+    h: &packet::PacketHits,
+    lanes: u32,
+    out: &mut HitPacket16,
+) {
     let mut hits = 0u32;
     for i in 0..16 {
         hits |= ((h.id[i] != NO_HIT) as u32) << i;

@@ -43,7 +43,27 @@ fn every_intersector_builds_and_says_what_it_stores() {
         assert_eq!(i.triangles, 209);
         assert_eq!(i.invalid_triangles, 1, "{k:?}");
         assert_eq!(i.axis_aligned_triangles, 8, "{k:?}: the grid's");
-        assert_eq!(i.bytes_triangles, 208 * bytes, "{k:?}");
+        // 208 records; with the wide BVH, the default test's records lie in blocks of four,
+        // each leaf starting one: a few records more.
+        let records = 208 * bytes;
+        if k.leaf_block() == 1 {
+            assert_eq!(i.bytes_triangles, records, "{k:?}");
+        } else {
+            assert!(i.bytes_triangles >= records, "{k:?}");
+            assert!(i.bytes_triangles <= records + records / 4, "{k:?}");
+        }
+        // Without the wide BVH, no block is filled up.
+        let mut kd = Scene::new();
+        for m in &all {
+            kd.add_mesh(m.clone()).unwrap();
+        }
+        kd.build(&BuildOptions {
+            intersector: k,
+            structures: kdray::StructureSet::KD_TREE,
+            ..BuildOptions::default()
+        })
+        .unwrap();
+        assert_eq!(kd.info().unwrap().bytes_triangles, records, "{k:?}");
         assert!(i.bytes_total > i.bytes_triangles + i.bytes_nodes);
     }
 }

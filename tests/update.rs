@@ -245,9 +245,11 @@ fn refit_traces_as_the_brute_force_on_every_path() {
             assert_eq!(a.triangles, b.triangles, "{what}");
             assert_eq!(a.invalid_triangles, b.invalid_triangles, "{what}");
             assert_eq!(a.axis_aligned_triangles, b.axis_aligned_triangles, "{what}");
+            // (The records' bytes are the build's: with the wide BVH its leaves start blocks of
+            // records, and a fresh tree fills a different number of them up.)
             assert_eq!(
-                a.bytes_total - a.bytes_nodes - a.bytes_references,
-                b.bytes_total - b.bytes_nodes - b.bytes_references,
+                a.bytes_total - a.bytes_nodes - a.bytes_references - a.bytes_triangles,
+                b.bytes_total - b.bytes_nodes - b.bytes_references - b.bytes_triangles,
                 "{what}"
             );
         }

@@ -97,7 +97,7 @@ pub enum KdrStatus {
 /// The ray/triangle test a scene is built for (`KdrBuildOptions.intersector`). A value outside
 /// this list is rejected with `KDR_ERROR_INVALID_ARGUMENT`. All four trace every path (single,
 /// packet, stream) on every ISA; `bytes_triangles` reports what each stores (48 bytes per
-/// triangle for the two TriAccel tests, 44 for the others). The axis-aligned path applies to
+/// triangle for the two TriAccel tests, 44 for the others, and the blocks' unused records). The axis-aligned path applies to
 /// `KDR_INTERSECTOR_TRIACCEL_PLUECKER` only.
 #[repr(C)]
 #[allow(non_camel_case_types)]
@@ -239,7 +239,9 @@ pub struct KdrSceneInfo {
     /// The `KdrIntersector` the scene was built for.
     pub intersector: u32,
     /// Bytes of the per-triangle records: 48 per valid triangle for the two TriAccel tests, 44
-    /// for WATERTIGHT and MOLLER_TRUMBORE.
+    /// for WATERTIGHT and MOLLER_TRUMBORE, and the unused records of blocks: with the wide BVH,
+    /// TRIACCEL_PLUECKER's records are stored in blocks of four that single rays test at once,
+    /// each leaf starting a block (a few percent more), and every array is rounded up to 16 bytes.
     pub bytes_triangles: u64,
     /// Bytes of the nodes: the kd-tree's, the wide BVH's and the instances' hierarchy's.
     pub bytes_nodes: u64,

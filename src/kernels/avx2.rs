@@ -84,6 +84,11 @@ unsafe impl Lanes for __m256 {
         unsafe { _mm256_xor_ps(self, o) }
     }
     #[inline(always)]
+    unsafe fn and(self, o: Self) -> Self {
+        // SAFETY: AVX under the trait's contract.
+        unsafe { _mm256_and_ps(self, o) }
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
         // SAFETY: AVX2 under the trait's contract.
         unsafe {

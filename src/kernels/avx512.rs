@@ -92,6 +92,16 @@ unsafe impl Lanes for __m512 {
         }
     }
     #[inline(always)]
+    unsafe fn and(self, o: Self) -> Self {
+        // SAFETY: AVX-512F under the trait's contract (integer logic, as above).
+        unsafe {
+            _mm512_castsi512_ps(_mm512_and_si512(
+                _mm512_castps_si512(self),
+                _mm512_castps_si512(o),
+            ))
+        }
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
         // SAFETY: AVX-512F under the trait's contract (integer logic: the float forms are
         // AVX-512DQ).

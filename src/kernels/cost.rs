@@ -9,7 +9,7 @@
 
 use super::dispatch::{CpuFeatures, Isa, simd_isas};
 use super::intersector::{Intersector, Records, records_for, with_records};
-use super::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use super::{Blocks, Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::geometry::{Aabb, Mesh};
 use crate::ray::RayPacket16;
 use glam::Vec3;
@@ -20,11 +20,13 @@ use std::time::Instant;
 #[doc(hidden)]
 pub struct CostTriangles(Records, [Mesh; 1]);
 
-fn records<P: Primitive>(tris: &[[Vec3; 3]]) -> Option<Vec<P>> {
-    tris.iter()
+fn records<P: Primitive>(tris: &[[Vec3; 3]]) -> Option<Blocks<P>> {
+    let recs: Vec<P> = tris
+        .iter()
         .enumerate()
         .map(|(i, &p)| P::new(p, i as u32, 0))
-        .collect()
+        .collect::<Option<_>>()?;
+    Blocks::from_records(&recs).ok()
 }
 
 impl CostTriangles {
@@ -108,7 +110,7 @@ pub fn run(
 
 fn run_with<P: Primitive>(
     isa: Isa,
-    t: &[P],
+    t: &Blocks<P>,
     rays: &RayPacket16,
     passes: u32,
     cx: &Context<'_>,
@@ -133,7 +135,7 @@ fn run_with<P: Primitive>(
 /// `L`'s instruction set must be available, and this inlined into code compiled with it.
 #[inline(always)]
 unsafe fn passes_of<P: Primitive, L: Lanes, const G: usize>(
-    tris: &[P],
+    tris: &Blocks<P>,
     rays: &RayPacket16,
     passes: u32,
     cx: &Context<'_>,
@@ -199,7 +201,7 @@ macro_rules! cost_entries {
                 #[doc = concat!("`", $feature, "` must be available.")]
                 #[target_feature(enable = $feature)]
                 pub unsafe fn passes<P: Primitive>(
-                    tris: &[P],
+                    tris: &Blocks<P>,
                     rays: &RayPacket16,
                     passes: u32,
                     cx: &Context<'_>,
@@ -218,7 +220,7 @@ macro_rules! cost_entries {
         /// The CPU has `isa`.
         unsafe fn passes_for<P: Primitive>(
             isa: Isa,
-            tris: &[P],
+            tris: &Blocks<P>,
             rays: &RayPacket16,
             passes: u32,
             cx: &Context<'_>,

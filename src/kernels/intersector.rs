@@ -86,17 +86,27 @@ macro_rules! define {
                     $(Intersector::$v => std::mem::size_of::<$r>(),)*
                 }
             }
+
+            /// Records a single ray tests at once in a wide-BVH leaf, and so the size of the
+            /// blocks its records are stored in ([`crate::kernels::Primitive::LEAF_BLOCK`]).
+            #[doc(hidden)]
+            pub fn leaf_block(self) -> usize {
+                use $crate::kernels::Primitive;
+                match self {
+                    $(Intersector::$v => <$r>::LEAF_BLOCK,)*
+                }
+            }
         }
 
         /// Triangles precomputed into one intersector's records: one array, of its type.
         #[derive(Debug)]
         pub(crate) enum Records {
-            $($v(Vec<$r>),)*
+            $($v($crate::kernels::Blocks<$r>),)*
         }
 
         $(
-            impl From<Vec<$r>> for Records {
-                fn from(r: Vec<$r>) -> Records {
+            impl From<$crate::kernels::Blocks<$r>> for Records {
+                fn from(r: $crate::kernels::Blocks<$r>) -> Records {
                     Records::$v(r)
                 }
             }

@@ -6,6 +6,7 @@
 pub mod avx2;
 #[cfg(target_arch = "x86_64")]
 pub mod avx512;
+pub mod blocks;
 pub mod cost;
 pub mod dispatch;
 pub mod edge;
@@ -20,6 +21,7 @@ pub mod sse;
 pub mod triaccel;
 pub mod watertight;
 
+pub use blocks::Blocks;
 pub use intersector::Intersector;
 pub use primitive::{Context, HitLanes, NO_HIT, Primitive, RayLanes};
 
@@ -92,6 +94,8 @@ pub unsafe trait Lanes: Copy {
     unsafe fn sign(self) -> Self;
     /// The bits of `self` XOR those of `o` (with `o` a [`Lanes::sign`]: `self` times that sign).
     unsafe fn xor(self, o: Self) -> Self;
+    /// The bits of `self` AND those of `o` (`o` a mask: a field packed in a record's word).
+    unsafe fn and(self, o: Self) -> Self;
 }
 
 /// Whether a kernel leaves early because no lane of `m` is left. Only for one lane (a single

@@ -45,7 +45,9 @@ fn max_abs(v: &[f32; 3]) -> f32 {
     v[0].abs().max(v[1].abs()).max(v[2].abs())
 }
 
-impl Primitive for TriEdges {
+// SAFETY: `TriEdges` is `repr(C)`, `f32`s and `u32`s, its size their sum (asserted where it is
+// defined).
+unsafe impl Primitive for TriEdges {
     /// [`edge::ray_scale`].
     type RayPre<L: Lanes> = RayScale<L>;
 

@@ -3,7 +3,7 @@
 //! record every test ends with. The traversals are generic over [`Primitive`] as well as over
 //! [`Lanes`], so each intersector exists in every width and every path from one kernel.
 
-use super::Lanes;
+use super::{Blocks, Lanes};
 use crate::geometry::{Aabb, Mesh};
 use glam::Vec3;
 use std::mem::MaybeUninit;
@@ -63,7 +63,11 @@ impl Context<'_> {
 ///
 /// Each record stores only what its test reads, plus the user's ids. Records are built once per
 /// scene ([`Primitive::new`]); the test runs over any [`Lanes`] width.
-pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
+///
+/// # Safety
+/// The record is `f32`s and `u32`s (4-byte words of which any bits are a value) without padding:
+/// the scene stores it a word at a time, in blocks ([`super::Blocks`]).
+pub unsafe trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     /// What the test precomputes per ray, once for all the triangles the ray meets (the
     /// watertight test's shear); `()` for the others.
     type RayPre<L: Lanes>: Copy;
@@ -109,35 +113,39 @@ pub trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
     ) -> L::Mask;
 
     /// Records the single-ray walk's test takes at once ([`Primitive::intersect_lanes`]): the
-    /// wide build sizes its leaves by it. One for a test without that form.
+    /// wide build sizes its leaves by it and starts each at a block of that many, and the
+    /// records are stored in blocks of it ([`Blocks`]). One for a test without that form.
     const LEAF_BLOCK: usize = 1;
 
-    /// One ray against records `tris` (one to `B::WIDTH` of them, consecutive, the first
-    /// numbered `first`), with the arithmetic of [`Primitive::intersect`] for each: the closest
-    /// hit among them (with `ANY`, the first in record order) folded into the ray's running
-    /// `hit`, and `hit.pending` set where one was left near an edge (the caller then tests the
-    /// records again with `EXACT`, which decides such lanes from the corners; with `ANY`, only
-    /// if none hit). Returns whether one of them hit. A test with
-    /// [`Primitive::LEAF_BLOCK`] above one tests them at once, a record per lane of `B`; this
-    /// default tests them one after another.
+    /// One ray against records `first..first + count` of `tris` (one to `B::WIDTH` of them; `first`
+    /// a multiple of `B::WIDTH` within one block, [`Blocks::lanes`]), with the arithmetic of
+    /// [`Primitive::intersect`] for each: the closest hit among them (with `ANY`, the first in
+    /// record order) folded into the ray's running `hit`, and `hit.pending` set where one was left
+    /// near an edge (the caller then tests the records again with `EXACT`, which decides such
+    /// lanes from the corners; with `ANY`, only if none hit). Returns whether one of them hit. A
+    /// test with [`Primitive::LEAF_BLOCK`] above one tests them at once, a record per lane of `B`;
+    /// this default tests them one after another.
     ///
     /// # Safety
-    /// `B`'s instruction set must be available (see [`Lanes`]), and `tris` must hold one to
-    /// `B::WIDTH` records.
+    /// `B`'s instruction set must be available (see [`Lanes`]), and records `first..first +
+    /// count` must be held, `1 <= count <= B::WIDTH`, `first` as above.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn intersect_lanes<B: Lanes, const ANY: bool, const EXACT: bool>(
-        tris: &[Self],
-        first: u32,
+        tris: &Blocks<Self>,
+        first: usize,
+        count: usize,
         ray: &RayLanes<f32>,
         pre: &Self::RayPre<f32>,
         hit: &mut HitLanes<f32>,
         cx: &Context<'_>,
     ) -> bool {
         let mut any = false;
-        for (k, tri) in tris.iter().enumerate() {
+        for r in first..first + count {
             // SAFETY: the scalar lanes need no particular CPU.
             any |= unsafe {
-                tri.intersect::<f32, false, EXACT>(first + k as u32, ray, pre, hit, true, cx)
+                tris.get(r)
+                    .intersect::<f32, false, EXACT>(r as u32, ray, pre, hit, true, cx)
             };
             if ANY && any {
                 break;

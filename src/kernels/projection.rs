@@ -12,7 +12,9 @@ use crate::geometry::ProjAccel;
 use crate::geometry::projaccel::UV_OF_K;
 use glam::Vec3;
 
-impl Primitive for ProjAccel {
+// SAFETY: `ProjAccel` is `repr(C)`, `f32`s and `u32`s, its size their sum (asserted where it is
+// defined).
+unsafe impl Primitive for ProjAccel {
     /// [`edge::ray_scale`].
     type RayPre<L: Lanes> = RayScale<L>;
 

@@ -69,6 +69,10 @@ unsafe impl Lanes for f32 {
         f32::from_bits(self.to_bits() ^ o.to_bits())
     }
     #[inline(always)]
+    unsafe fn and(self, o: f32) -> f32 {
+        f32::from_bits(self.to_bits() & o.to_bits())
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: f32, b: f32, c: f32, s: f32) -> bool {
         let (a, b, c, s) = (a.to_bits(), b.to_bits(), c.to_bits(), s.to_bits());
         ((a ^ s) | (b ^ s) | (c ^ s)) >> 31 == 0

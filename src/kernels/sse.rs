@@ -86,6 +86,11 @@ unsafe impl Lanes for __m128 {
         unsafe { _mm_xor_ps(self, o) }
     }
     #[inline(always)]
+    unsafe fn and(self, o: Self) -> Self {
+        // SAFETY: SSE under the trait's contract.
+        unsafe { _mm_and_ps(self, o) }
+    }
+    #[inline(always)]
     unsafe fn signs_agree(a: Self, b: Self, c: Self, s: Self) -> Self::Mask {
         // SAFETY: SSE2 under the trait's contract.
         unsafe {

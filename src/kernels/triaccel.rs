@@ -7,11 +7,12 @@
 //! decided from the triangle's corners (module [`edge`]), so that no ray passes between two
 //! triangles that share an edge.
 
+use super::Blocks;
 use super::edge::{self, RayScale};
 use super::primitive::{Context, Primitive, accept_ids, corners_axis_aligned, fold_lanes};
 use super::{Lanes, none_left};
 use crate::geometry::TriAccel;
-use crate::geometry::triaccel::UV_OF_W;
+use crate::geometry::triaccel::{CI_EDGE_SCALE, CI_W_MASK, UV_OF_W};
 use glam::Vec3;
 
 // The types of `intersect`'s signature, public beside it as well: code that calls this kernel
@@ -59,65 +60,55 @@ impl<L: Lanes> Fields<L> {
         }
     }
 
-    /// Records `tris` (one to `L::WIDTH` of them, numbered from `first`) in lanes `0..`; the
-    /// lanes past them repeat the last record's fields, their indices running on past it (such
-    /// lanes are left inactive by the tests, so no hit ever names them; the indices then cost a
-    /// broadcast and an add).
+    /// Records `first..first + L::WIDTH` of `tris` in lanes `0..` (a run that starts a block, or
+    /// lies in one at a multiple of `L::WIDTH`: [`Blocks::lanes`]), each field one load. The
+    /// lanes past the records a leaf holds read other words of the block, and are left inactive
+    /// by the test, so no hit ever names them.
     ///
     /// # Safety
-    /// `L`'s instruction set must be available (see [`Lanes`]), and `tris` must not be empty.
+    /// `L`'s instruction set must be available (see [`Lanes`]), and `first` as
+    /// [`Blocks::lanes`] asks.
     #[inline(always)]
-    pub unsafe fn gather(tris: &[TriAccel], first: u32) -> Fields<L> {
-        debug_assert!(!tris.is_empty() && tris.len() <= L::WIDTH);
-        // SAFETY: lane operations under the caller's ISA contract; each load reads `L::WIDTH`
-        // of a 16-value array.
+    pub unsafe fn load(tris: &Blocks<TriAccel>, first: usize) -> Fields<L> {
+        // SAFETY: lane operations under the caller's ISA contract, which also gives the run
+        // that the loads need; a load of `L::WIDTH <= 16` of 16 values.
         unsafe {
+            let field = |j: usize| tris.lanes::<L>(first, j);
             let mut ids = [0u32; 16];
             for (k, id) in ids.iter_mut().enumerate().take(L::WIDTH) {
-                *id = first.wrapping_add(k as u32);
+                *id = (first + k) as u32;
             }
             Fields {
-                nu: lanes_of(tris, |t| t.nu),
-                nv: lanes_of(tris, |t| t.nv),
-                pw: lanes_of(tris, |t| t.pw),
-                pu: lanes_of(tris, |t| t.pu),
-                pv: lanes_of(tris, |t| t.pv),
-                e0u: lanes_of(tris, |t| t.e0u),
-                e0v: lanes_of(tris, |t| t.e0v),
-                e1u: lanes_of(tris, |t| t.e1u),
-                e1v: lanes_of(tris, |t| t.e1v),
-                edge_scale: lanes_of(tris, TriAccel::edge_scale),
+                nu: field(word::NU),
+                nv: field(word::NV),
+                pw: field(word::PW),
+                pu: field(word::PU),
+                pv: field(word::PV),
+                e0u: field(word::E0U),
+                e0v: field(word::E0V),
+                e1u: field(word::E1U),
+                e1v: field(word::E1V),
+                edge_scale: field(word::CI).and(L::splat(f32::from_bits(CI_EDGE_SCALE))),
                 ids: L::ids_load(ids.as_ptr()),
             }
         }
     }
 }
 
-/// Field `f` of each record of `tris` in its lane, the last repeated past them.
-///
-/// # Safety
-/// `L`'s instruction set must be available (see [`Lanes`]), and `tris` must not be empty.
-#[inline(always)]
-unsafe fn lanes_of<L: Lanes>(tris: &[TriAccel], f: impl Fn(&TriAccel) -> f32) -> L {
-    let mut x = [0.0f32; 16];
-    for (k, x) in x.iter_mut().enumerate().take(L::WIDTH) {
-        // SAFETY: `tris` is not empty (the caller's contract).
-        *x = f(unsafe { lane_record(tris, k) });
-    }
-    // SAFETY: `L::WIDTH <= 16` values, under the caller's ISA contract.
-    unsafe { L::load(x.as_ptr()) }
-}
-
-/// The record in lane `k` of a block of records: its own, the last repeated past them. Read
-/// without a bounds check, which the gather of a block would otherwise make three times.
-///
-/// # Safety
-/// `tris` must not be empty.
-#[inline(always)]
-unsafe fn lane_record(tris: &[TriAccel], k: usize) -> &TriAccel {
-    debug_assert!(!tris.is_empty());
-    // SAFETY: `k.min(len - 1) < len` for a non-empty `tris` (the caller's contract).
-    unsafe { tris.get_unchecked(k.min(tris.len() - 1)) }
+/// Where each field the test reads lies in a record, in words.
+mod word {
+    use crate::geometry::TriAccel;
+    use std::mem::offset_of;
+    pub const NU: usize = offset_of!(TriAccel, nu) / 4;
+    pub const NV: usize = offset_of!(TriAccel, nv) / 4;
+    pub const PW: usize = offset_of!(TriAccel, pw) / 4;
+    pub const PU: usize = offset_of!(TriAccel, pu) / 4;
+    pub const PV: usize = offset_of!(TriAccel, pv) / 4;
+    pub const E0U: usize = offset_of!(TriAccel, e0u) / 4;
+    pub const E0V: usize = offset_of!(TriAccel, e0v) / 4;
+    pub const E1U: usize = offset_of!(TriAccel, e1u) / 4;
+    pub const E1V: usize = offset_of!(TriAccel, e1v) / 4;
+    pub const CI: usize = offset_of!(TriAccel, ci) / 4;
 }
 
 /// Where the lanes' triangles lie: each lane's projection axes `(u, v, w)` (the record's `w`),
@@ -180,27 +171,33 @@ impl<L: Lanes> Projection<L> for OneTriangle {
 pub struct LaneTriangles<'a, L: Lanes> {
     /// Lanes whose `w` is 0, 1 and 2.
     w_is: [L::Mask; 3],
-    tris: &'a [TriAccel],
+    tris: &'a Blocks<TriAccel>,
+    first: usize,
 }
 
 impl<'a, L: Lanes> LaneTriangles<'a, L> {
-    /// The records `tris` as [`Fields::gather`] puts them in lanes.
+    /// Records `first..` of `tris` as [`Fields::load`] puts them in lanes.
     ///
     /// # Safety
-    /// `L`'s instruction set must be available (see [`Lanes`]), and `tris` must not be empty.
+    /// `L`'s instruction set must be available (see [`Lanes`]), and `first` as [`Fields::load`]
+    /// asks.
     #[inline(always)]
-    pub unsafe fn new(tris: &'a [TriAccel]) -> LaneTriangles<'a, L> {
-        // SAFETY: lane operations under the caller's ISA contract; a load of `L::WIDTH` of 16;
-        // `tris` is not empty (the caller's contract).
+    pub unsafe fn new(tris: &'a Blocks<TriAccel>, first: usize) -> LaneTriangles<'a, L> {
+        // SAFETY: lane operations under the caller's ISA contract, which gives the run the
+        // load reads.
         unsafe {
-            let mut w = [0u32; 16];
-            for (k, w) in w.iter_mut().enumerate().take(L::WIDTH) {
-                *w = lane_record(tris, k).w() as u32;
-            }
-            let w = L::ids_load(w.as_ptr());
+            // `w` in the low bits of a float 1.0 (`w` ulps above it): a normal float, so that
+            // the compare is exact under FTZ/DAZ too (the bits of `w` alone are subnormals, which
+            // DAZ reads as zero).
+            let one = 1.0f32.to_bits();
+            let ci = tris.lanes::<L>(first, word::CI);
+            let w = ci
+                .and(L::splat(f32::from_bits(CI_W_MASK)))
+                .xor(L::splat(f32::from_bits(one)));
             LaneTriangles {
-                w_is: [0, 1, 2].map(|a| L::ids_eq(w, L::ids_splat(a))),
+                w_is: [0, 1, 2].map(|a| w.eq(L::splat(f32::from_bits(one + a)))),
                 tris,
+                first,
             }
         }
     }
@@ -226,7 +223,7 @@ impl<L: Lanes> Projection<L> for LaneTriangles<'_, L> {
     }
     #[inline(always)]
     fn triangle(&self, k: usize) -> [u32; 2] {
-        let t = &self.tris[k];
+        let t = self.tris.get(self.first + k);
         [t.geom_id, t.prim_id]
     }
 }
@@ -312,7 +309,9 @@ pub unsafe fn intersect<L: Lanes, A: Projection<L>, const ANY: bool, const EXACT
     }
 }
 
-impl Primitive for TriAccel {
+// SAFETY: `TriAccel` is `repr(C)`, `f32`s and `u32`s, its size their sum (asserted where it is
+// defined).
+unsafe impl Primitive for TriAccel {
     /// [`edge::ray_scale`].
     type RayPre<L: Lanes> = RayScale<L>;
 
@@ -370,16 +369,17 @@ impl Primitive for TriAccel {
 
     #[inline(always)]
     unsafe fn intersect_lanes<B: Lanes, const ANY: bool, const EXACT: bool>(
-        tris: &[TriAccel],
-        first: u32,
+        tris: &Blocks<TriAccel>,
+        first: usize,
+        count: usize,
         ray: &RayLanes<f32>,
         pre: &RayScale<f32>,
         hit: &mut HitLanes<f32>,
         cx: &Context<'_>,
     ) -> bool {
-        debug_assert!(!tris.is_empty() && tris.len() <= B::WIDTH);
-        // SAFETY: lane operations under the caller's ISA contract, which also gives the one to
-        // `B::WIDTH` records that the gather needs.
+        debug_assert!((1..=B::WIDTH).contains(&count));
+        // SAFETY: lane operations under the caller's ISA contract, which also gives the run of
+        // one to `B::WIDTH` records that the loads need.
         unsafe {
             let [ox, oy, oz] = ray.org;
             let [dx, dy, dz] = ray.dir;
@@ -400,9 +400,9 @@ impl Primitive for TriAccel {
                 id: B::ids_splat(hit.id),
                 pending: B::mask_from_bits(0),
             };
-            let active = B::mask_from_bits((1 << tris.len()) - 1);
-            let axes = LaneTriangles::<B>::new(tris);
-            let fields = Fields::gather(tris, first);
+            let active = B::mask_from_bits((1 << count) - 1);
+            let axes = LaneTriangles::<B>::new(tris, first);
+            let fields = Fields::load(tris, first);
             let m = intersect::<B, _, false, EXACT>(
                 &fields, &axes, &rays, &scale, &mut lanes, active, cx,
             );
@@ -504,6 +504,9 @@ mod tests {
                     for first in 0..tris.len() {
                         let len = 1 + (first * 7 + 3) % 4;
                         let block = &tris[first..(first + len).min(tris.len())];
+                        // The block in blocks of its own, numbered from 0, its first record
+                        // starting one, as a leaf's does.
+                        let blocks = Blocks::from_records(block).unwrap();
                         let tfar = if first % 3 == 0 { f32::INFINITY } else { 1.0 };
                         for any in [false, true] {
                             let start = HitLanes {
@@ -519,12 +522,7 @@ mod tests {
                                 // SAFETY: the scalar lanes need no particular CPU.
                                 hit_one |= unsafe {
                                     tri.intersect::<f32, false, false>(
-                                        (first + k) as u32,
-                                        ray,
-                                        &pre,
-                                        &mut one,
-                                        true,
-                                        &cx,
+                                        k as u32, ray, &pre, &mut one, true, &cx,
                                     )
                                 };
                                 if any && hit_one {
@@ -533,7 +531,7 @@ mod tests {
                             }
                             let call = BlockCall {
                                 block,
-                                first: first as u32,
+                                blocks: &blocks,
                                 ray,
                                 pre: &pre,
                                 cx: &cx,
@@ -562,7 +560,7 @@ mod tests {
     /// The arguments of one [`TriAccel::intersect_lanes`] call.
     struct BlockCall<'a> {
         block: &'a [TriAccel],
-        first: u32,
+        blocks: &'a Blocks<TriAccel>,
         ray: &'a RayLanes<f32>,
         pre: &'a RayScale<f32>,
         cx: &'a Context<'a>,
@@ -574,14 +572,14 @@ mod tests {
     /// `B`'s instruction set must be available.
     #[inline(always)]
     unsafe fn run<B: Lanes>(c: &BlockCall<'_>, hit: &mut HitLanes<f32>, any: bool) -> bool {
-        let (b, first, ray, pre, cx) = (c.block, c.first, c.ray, c.pre, c.cx);
+        let (b, len, ray, pre, cx) = (c.blocks, c.block.len(), c.ray, c.pre, c.cx);
         // Called, not taken as a pointer: each call is inlined into the caller's instruction set.
         // SAFETY: under the caller's ISA contract.
         unsafe {
             if any {
-                TriAccel::intersect_lanes::<B, true, false>(b, first, ray, pre, hit, cx)
+                TriAccel::intersect_lanes::<B, true, false>(b, 0, len, ray, pre, hit, cx)
             } else {
-                TriAccel::intersect_lanes::<B, false, false>(b, first, ray, pre, hit, cx)
+                TriAccel::intersect_lanes::<B, false, false>(b, 0, len, ray, pre, hit, cx)
             }
         }
     }

@@ -139,7 +139,9 @@ unsafe fn mask_select<L: Lanes>(m: L::Mask, a: L::Mask, b: L::Mask) -> L::Mask {
     unsafe { L::mask_or(L::mask_and(m, a), L::mask_andnot(b, m)) }
 }
 
-impl Primitive for TriVerts {
+// SAFETY: `TriVerts` is `repr(C)`, `f32`s and `u32`s, its size their sum (asserted where it is
+// defined).
+unsafe impl Primitive for TriVerts {
     type RayPre<L: Lanes> = Shear<L>;
 
     fn new(p: [Vec3; 3], prim_id: u32, geom_id: u32) -> Option<TriVerts> {

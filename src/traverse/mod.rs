@@ -10,7 +10,7 @@ pub mod stream;
 pub mod wide;
 
 use crate::accel::Structures;
-use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
+use crate::kernels::{Blocks, Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes};
 use crate::ray::Ray;
 use hooks::Hooks;
 use stats as counters;
@@ -27,7 +27,7 @@ pub type KernelHit = (f32, f32, f32, u32);
 #[inline(always)]
 pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
     s: &Structures,
-    tris: &[P],
+    tris: &Blocks<P>,
     ray: &Ray,
     cx: &Context<'_>,
     hooks: H,
@@ -42,7 +42,7 @@ pub fn trace1<P: Primitive, H: Hooks, const ANY: bool>(
 /// [`SingleRay::exact_run`] compiled for an instruction set, which [`SingleRay::test_run`] calls
 /// for a ray left near an edge.
 pub(crate) type ExactRun<P, H> =
-    unsafe fn(&mut SingleRay<P, H>, std::ops::Range<usize>, &[P], &Context<'_>) -> bool;
+    unsafe fn(&mut SingleRay<P, H>, std::ops::Range<usize>, &Blocks<P>, &Context<'_>) -> bool;
 
 /// A single ray as the kernels see it: one lane, the test's per-ray precomputation, and the
 /// running hit (from `tfar`, no triangle yet), and the hooks asked before a hit is taken.
@@ -85,7 +85,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     pub fn test<const ANY: bool>(
         &mut self,
         prims: impl IntoIterator<Item = u32> + Clone,
-        tris: &[P],
+        tris: &Blocks<P>,
         cx: &Context<'_>,
     ) -> bool {
         self.prepare(cx);
@@ -111,7 +111,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     pub unsafe fn test_run<B: Lanes, const ANY: bool>(
         &mut self,
         records: std::ops::Range<usize>,
-        tris: &[P],
+        tris: &Blocks<P>,
         cx: &Context<'_>,
         exact: ExactRun<P, H>,
     ) -> bool {
@@ -141,7 +141,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     pub unsafe fn exact_run<B: Lanes, const ANY: bool>(
         &mut self,
         records: std::ops::Range<usize>,
-        tris: &[P],
+        tris: &Blocks<P>,
         cx: &Context<'_>,
     ) -> bool {
         // SAFETY: under the caller's ISA contract.
@@ -156,20 +156,22 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     unsafe fn blocks<B: Lanes, const ANY: bool, const EXACT: bool>(
         &mut self,
         records: std::ops::Range<usize>,
-        tris: &[P],
+        tris: &Blocks<P>,
         cx: &Context<'_>,
     ) -> bool {
         // SAFETY: written by `prepare`, which the callers made before.
         let pre = unsafe { self.pre.assume_init_ref() };
         let mut first = records.start;
-        for block in tris[records].chunks(B::WIDTH) {
-            counters::bump(|s| s.single_tests += block.len() as u64);
-            // SAFETY: under the caller's ISA contract; `chunks` makes blocks of one to
-            // `B::WIDTH` records.
+        while first < records.end {
+            let count = (records.end - first).min(B::WIDTH);
+            counters::bump(|s| s.single_tests += count as u64);
+            // SAFETY: under the caller's ISA contract; a run starts a block (the wide BVH's
+            // leaves do), so each `B::WIDTH` from it lie in one.
             let hit = unsafe {
                 P::intersect_lanes::<B, ANY, EXACT>(
-                    block,
-                    first as u32,
+                    tris,
+                    first,
+                    count,
                     &self.lanes,
                     pre,
                     &mut self.hit,
@@ -179,7 +181,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
             if ANY && hit {
                 return true;
             }
-            first += block.len();
+            first += count;
         }
         false
     }
@@ -201,7 +203,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     fn retest<const ANY: bool>(
         &mut self,
         prims: impl IntoIterator<Item = u32>,
-        tris: &[P],
+        tris: &Blocks<P>,
         cx: &Context<'_>,
     ) -> bool {
         self.pass::<ANY, true>(prims, tris, cx)
@@ -211,7 +213,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
     fn pass<const ANY: bool, const EXACT: bool>(
         &mut self,
         prims: impl IntoIterator<Item = u32>,
-        tris: &[P],
+        tris: &Blocks<P>,
         cx: &Context<'_>,
     ) -> bool {
         // SAFETY: written by `test`, which alone calls `pass` (through `retest` too), before
@@ -222,7 +224,7 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
             // SAFETY: the scalar lanes need no particular CPU.
             let m = unsafe {
                 hooks::test::<P, f32, H, false, EXACT>(
-                    &tris[p as usize],
+                    &tris.get(p as usize),
                     p,
                     &self.lanes,
                     pre,

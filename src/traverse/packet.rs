@@ -21,7 +21,7 @@ use crate::accel::Structures;
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
 use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
 use crate::kernels::mailbox::Mailbox;
-use crate::kernels::{Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes, valid_rays};
+use crate::kernels::{Blocks, Context, HitLanes, Lanes, NO_HIT, Primitive, RayLanes, valid_rays};
 use crate::ray::RayPacket16;
 use crate::traverse::hooks::{self, Hooks};
 use crate::traverse::{single, stats};
@@ -126,7 +126,7 @@ pub fn set_mixed_sign_min_lanes(n: u32) {
 /// A whole packet call under one ISA ([`packet16`]): the hits of the lanes `lanes` into the
 /// `PacketHits`, or (with `ANY`) the lanes blocked.
 type Packet16Fn<P, H> =
-    unsafe fn(&Structures, &[P], &RayPacket16, u32, Opts<'_>, H, &mut PacketHits) -> u32;
+    unsafe fn(&Structures, &Blocks<P>, &RayPacket16, u32, Opts<'_>, H, &mut PacketHits) -> u32;
 
 struct PacketFns<P, H> {
     intersect: Packet16Fn<P, H>,
@@ -150,7 +150,7 @@ macro_rules! packet_entries {
                 #[target_feature(enable = $feature)]
                 pub unsafe fn packet16<P: Primitive, H: Hooks, const ANY: bool>(
                     s: &Structures,
-                    tris: &[P],
+                    tris: &Blocks<P>,
                     rays: &RayPacket16,
                     lanes: u32,
                     opts: Opts<'_>,
@@ -240,7 +240,7 @@ fn by_octant(p: &Prepared) -> Octants {
 #[inline(always)]
 pub fn intersect16<P: Primitive, H: Hooks>(
     s: &Structures,
-    tris: &[P],
+    tris: &Blocks<P>,
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts<'_>,
@@ -256,7 +256,7 @@ pub fn intersect16<P: Primitive, H: Hooks>(
 #[inline(always)]
 pub fn occluded16<P: Primitive, H: Hooks>(
     s: &Structures,
-    tris: &[P],
+    tris: &Blocks<P>,
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts<'_>,
@@ -276,7 +276,7 @@ pub fn occluded16<P: Primitive, H: Hooks>(
 #[inline(always)]
 unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: bool>(
     s: &Structures,
-    tris: &[P],
+    tris: &Blocks<P>,
     rays: &RayPacket16,
     lanes: u32,
     opts: Opts<'_>,
@@ -311,7 +311,7 @@ unsafe fn packet16<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: 
 #[inline(always)]
 fn by_lane<P: Primitive, H: Hooks, const ANY: bool>(
     s: &Structures,
-    tris: &[P],
+    tris: &Blocks<P>,
     rays: &RayPacket16,
     mut lanes: u32,
     opts: Opts<'_>,
@@ -445,7 +445,7 @@ struct Entry<L, const G: usize> {
 #[allow(clippy::too_many_arguments)]
 unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: bool>(
     tree: &KdTree,
-    tris: &[P],
+    tris: &Blocks<P>,
     packet: &RayPacket16,
     p: &Prepared,
     mut active: u32,
@@ -620,7 +620,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
                     }
                     stats::bump(|s| s.packet_tests += 1);
                     let tm = masks::<L, G>(test);
-                    let tri = &tris[prim as usize];
+                    let tri = &tris.get(prim as usize);
                     let mut hits = 0u32;
                     for g in 0..G {
                         let m = hooks::test::<P, L, H, ANY, false>(
@@ -664,7 +664,7 @@ unsafe fn trace<P: Primitive, L: Lanes, const G: usize, H: Hooks, const ANY: boo
                     let pm = masks::<L, G>(pending);
                     let mut hits = 0u32;
                     for &prim in n.prims(&tree.refs) {
-                        let tri = &tris[prim as usize];
+                        let tri = &tris.get(prim as usize);
                         for g in 0..G {
                             let m = hooks::test::<P, L, H, ANY, true>(
                                 tri,

@@ -2,7 +2,7 @@
 //! interval ends beyond the closest hit.
 
 use crate::kdtree::{KdTree, MAX_DEPTH_LIMIT};
-use crate::kernels::{Context, NO_HIT, Primitive};
+use crate::kernels::{Blocks, Context, NO_HIT, Primitive};
 use crate::ray::Ray;
 use crate::traverse::{SingleRay, hooks::Hooks, stats};
 use glam::Vec3;
@@ -17,7 +17,7 @@ use std::mem::MaybeUninit;
 #[inline(never)]
 pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     tree: &KdTree,
-    tris: &[P],
+    tris: &Blocks<P>,
     ray: &Ray,
     cx: &Context<'_>,
     hooks: H,

@@ -7,7 +7,7 @@
 use super::hooks::Hooks;
 use super::packet::{self, Opts};
 use crate::accel::Structures;
-use crate::kernels::{NO_HIT, Primitive};
+use crate::kernels::{Blocks, NO_HIT, Primitive};
 use crate::ray::{Ray, RayPacket16};
 
 use super::KernelHit;
@@ -133,7 +133,7 @@ fn gather<S: ?Sized>(
 /// are asked before each hit is taken, ray `i` numbered `i`.
 pub fn intersect<P: Primitive, H: Hooks>(
     s: &Structures,
-    tris: &[P],
+    tris: &Blocks<P>,
     rays: &[Ray],
     opts: Opts<'_>,
     hooks: H,
@@ -163,7 +163,7 @@ pub fn intersect<P: Primitive, H: Hooks>(
 /// Occlusion: `emit(i, blocked)` once for every ray `i`; `hooks` as for [`intersect`].
 pub fn occluded<P: Primitive, H: Hooks>(
     s: &Structures,
-    tris: &[P],
+    tris: &Blocks<P>,
     rays: &[Ray],
     opts: Opts<'_>,
     hooks: H,

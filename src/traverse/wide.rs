@@ -1,17 +1,18 @@
 //! Single-ray traversal of the wide BVH ([`crate::wide`]): at each node the ray is tested
 //! against all eight child boxes at once, the children it enters are visited nearest first (the
 //! others stacked with their entry distance), and the walk ends when no stacked box starts
-//! before the closest hit. A leaf is a run of consecutive records, tested in blocks of four at
-//! once where the intersector has that form (a record per lane, [`Primitive::intersect_lanes`])
-//! and one at a time otherwise, with the arithmetic every path shares, so single rays, packets
-//! and streams report the same hits.
+//! before the closest hit. A leaf is a run of consecutive records that starts a block of the
+//! records' storage ([`Blocks`]), tested four at once where the intersector has that form (a
+//! record per lane, each field one load, [`Primitive::intersect_lanes`]) and one at a time
+//! otherwise, with the arithmetic every path shares, so single rays, packets and streams report
+//! the same hits.
 //!
 //! Written once over [`Lanes`]: the eight boxes are `8 / WIDTH` vectors (AVX2 one, SSE two,
 //! scalar eight); each ISA's entry point is this code compiled with its features.
 
 use super::KernelHit;
 use crate::kernels::dispatch::{Isa, isa_or_scalar, simd_isas};
-use crate::kernels::{Context, Lanes, Primitive};
+use crate::kernels::{Blocks, Context, Lanes, Primitive};
 use crate::ray::Ray;
 use crate::traverse::{SingleRay, hooks::Hooks, stats};
 use crate::wide::{Child, MAX_DEPTH, WIDTH, WideBvh, WideNode};
@@ -24,7 +25,7 @@ use std::ops::Range;
 #[inline]
 pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     w: &WideBvh,
-    tris: &[P],
+    tris: &Blocks<P>,
     ray: &Ray,
     cx: &Context<'_>,
     hooks: H,
@@ -34,7 +35,7 @@ pub fn trace<P: Primitive, H: Hooks, const ANY: bool>(
     unsafe { walk_fn::<P, H, ANY>()(w, tris, ray, cx, hooks) }
 }
 
-type WalkFn<P, H> = unsafe fn(&WideBvh, &[P], &Ray, &Context<'_>, H) -> Option<KernelHit>;
+type WalkFn<P, H> = unsafe fn(&WideBvh, &Blocks<P>, &Ray, &Context<'_>, H) -> Option<KernelHit>;
 
 /// The walk compiled for each SIMD instruction set (one module per row of
 /// [`simd_isas`]), and [`walk_fn`], the entry point of the ISA in force.
@@ -52,7 +53,7 @@ macro_rules! walk_entries {
                 #[target_feature(enable = $feature)]
                 pub unsafe fn walk<P: Primitive, H: Hooks, const ANY: bool>(
                     w: &WideBvh,
-                    tris: &[P],
+                    tris: &Blocks<P>,
                     ray: &Ray,
                     cx: &Context<'_>,
                     hooks: H,
@@ -70,7 +71,7 @@ macro_rules! walk_entries {
                 unsafe fn leaf<P: Primitive, H: Hooks, const ANY: bool>(
                     r: &mut SingleRay<P, H>,
                     records: Range<usize>,
-                    tris: &[P],
+                    tris: &Blocks<P>,
                     cx: &Context<'_>,
                 ) -> bool {
                     // SAFETY: compiled with the feature, which the caller guarantees; each
@@ -88,7 +89,7 @@ macro_rules! walk_entries {
                 unsafe fn exact<P: Primitive, H: Hooks, const ANY: bool>(
                     r: &mut SingleRay<P, H>,
                     records: Range<usize>,
-                    tris: &[P],
+                    tris: &Blocks<P>,
                     cx: &Context<'_>,
                 ) -> bool {
                     // SAFETY: as `leaf`.
@@ -235,7 +236,7 @@ impl<L: Lanes> BoxLanes<L> {
 const STACK: usize = (WIDTH - 1) * MAX_DEPTH + 2;
 
 /// A leaf's test, out of line: the walk's loop over nodes keeps its registers.
-type LeafFn<P, H> = unsafe fn(&mut SingleRay<P, H>, Range<usize>, &[P], &Context<'_>) -> bool;
+type LeafFn<P, H> = unsafe fn(&mut SingleRay<P, H>, Range<usize>, &Blocks<P>, &Context<'_>) -> bool;
 
 /// A leaf's test in scalar lanes ([`SingleRay::test_run`]; the SIMD entry points have their
 /// own, in four lanes). Its records are not prefetched again here: the block's loads are
@@ -244,7 +245,7 @@ type LeafFn<P, H> = unsafe fn(&mut SingleRay<P, H>, Range<usize>, &[P], &Context
 fn scalar_leaf<P: Primitive, H: Hooks, const ANY: bool>(
     r: &mut SingleRay<P, H>,
     records: Range<usize>,
-    tris: &[P],
+    tris: &Blocks<P>,
     cx: &Context<'_>,
 ) -> bool {
     // SAFETY: the scalar lanes need no particular CPU (and their exact pass is the one
@@ -259,7 +260,7 @@ fn scalar_leaf<P: Primitive, H: Hooks, const ANY: bool>(
 #[inline(always)]
 unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
     w: &WideBvh,
-    tris: &[P],
+    tris: &Blocks<P>,
     ray: &Ray,
     cx: &Context<'_>,
     hooks: H,
@@ -290,7 +291,7 @@ unsafe fn walk<P: Primitive, L: Lanes, H: Hooks, const ANY: bool>(
 #[inline(always)]
 unsafe fn walk_from<P: Primitive, L: Lanes, H: Hooks, const ANY: bool, const PLAIN: bool>(
     w: &WideBvh,
-    tris: &[P],
+    tris: &Blocks<P>,
     ray: &Ray,
     br: &BoxRay,
     cx: &Context<'_>,
@@ -433,9 +434,9 @@ const SLACK: f32 = 4.0 * f32::EPSILON;
 /// and carry the slot ([`order_key`]), more (rare) by sorting the same keys. A mispredicted
 /// branch costs as much as the box test of a node.
 #[inline(always)]
-fn order<P, const ANY: bool>(
+fn order<P: Primitive, const ANY: bool>(
     w: &WideBvh,
-    tris: &[P],
+    tris: &Blocks<P>,
     n: &WideNode,
     e: &Entered,
     stack: &mut [MaybeUninit<(Child, f32)>; STACK],
@@ -514,9 +515,9 @@ fn order<P, const ANY: bool>(
 /// Stacks child `c`, entered at distance `d`, and starts loading what it reads first, to be
 /// there when the nearer children have been walked.
 #[inline(always)]
-fn push<P>(
+fn push<P: Primitive>(
     w: &WideBvh,
-    tris: &[P],
+    tris: &Blocks<P>,
     c: Child,
     d: f32,
     stack: &mut [MaybeUninit<(Child, f32)>; STACK],
@@ -528,8 +529,8 @@ fn push<P>(
     if c.is_node() {
         prefetch_node(w.nodes.as_ptr().wrapping_add(c.word as usize));
     } else {
-        let r = c.records();
-        prefetch_records(tris.as_ptr().wrapping_add(r.start), r.len());
+        let (start, end) = tris.span(c.records());
+        prefetch_records(start, end);
     }
 }
 
@@ -556,13 +557,12 @@ fn prefetch_line(p: *const u8) {
     let _ = p;
 }
 
-/// Starts loading the cache lines of the `count` records from `first` (consecutive in memory):
-/// the first [`PREFETCH_LINES`] and the last, without a loop (whose exit, at a leaf's own
-/// length, is a branch the predictor misses). A prefetch past the records' end never faults.
+/// Starts loading the cache lines of the records from address `start` to `end` (a run, in
+/// its blocks): the first [`PREFETCH_LINES`] and the last, without a loop (whose exit, at a
+/// leaf's own length, is a branch the predictor misses). A prefetch past the records' end never
+/// faults.
 #[inline(always)]
-fn prefetch_records<P>(first: *const P, count: usize) {
-    let start = first as usize;
-    let end = start + count * std::mem::size_of::<P>();
+fn prefetch_records(start: usize, end: usize) {
     for k in 0..PREFETCH_LINES {
         prefetch_line((start + 64 * k) as *const u8);
     }
@@ -625,7 +625,7 @@ mod tests {
             nodes: vec![node],
             root: Child::node(0),
         };
-        let tris = [0u8; 128];
+        let tris = Blocks::<crate::geometry::TriAccel>::with_capacity(0, "none").unwrap();
         let mut seed = 1u32;
         for bits in 0..1u32 << WIDTH {
             for ties in [false, true] {
@@ -643,8 +643,7 @@ mod tests {
                 // Occlusion: every entered child once, each with its own distance.
                 let mut any_sp = 0;
                 let mut any_stack = [MaybeUninit::<(Child, f32)>::uninit(); STACK];
-                if let Some(c) =
-                    order::<u8, true>(&w, &tris, &node, &e, &mut any_stack, &mut any_sp)
+                if let Some(c) = order::<_, true>(&w, &tris, &node, &e, &mut any_stack, &mut any_sp)
                 {
                     let mut seen = 1u32 << (c.word - 100);
                     for x in &any_stack[..any_sp] {
@@ -655,7 +654,7 @@ mod tests {
                     }
                     assert_eq!((seen, any_sp + 1), (bits, bits.count_ones() as usize));
                 }
-                let next = order::<u8, false>(&w, &tris, &node, &e, &mut stack, &mut sp);
+                let next = order::<_, false>(&w, &tris, &node, &e, &mut stack, &mut sp);
                 if bits == 0 {
                     assert!(next.is_none());
                     continue;
@@ -755,19 +754,21 @@ mod tests {
             Vec3::new(1.0, -1.0, 2.0),
             Vec3::new(0.0, 1.0, 2.0),
         ];
-        let tris: Vec<TriAccel> = (0..2)
+        // Copies of one triangle in two blocks of four (a leaf starts a block).
+        let tris: Vec<TriAccel> = (0..8)
             .map(|prim| TriAccel::new(corners, prim, 0).unwrap())
             .collect();
+        let blocks = Blocks::from_records(&tris).unwrap();
         let slab = |z0: f32| Aabb {
             min: Vec3::new(-1.0, -1.0, z0),
             max: Vec3::new(1.0, 1.0, 3.0),
         };
-        // Record 1 in a box entered at 1; record 0 in one entered 6 ulps beyond the hit at 2,
+        // Record 4 in a box entered at 1; record 0 in one entered 6 ulps beyond the hit at 2,
         // which the slack widens back to 2 ulps beyond it, less than the 4 the far end gets.
         let late = 2.0 + 6.0 * 2.0 * f32::EPSILON;
         let node = WideNode::new(
             &[slab(1.0), slab(late)],
-            &[Child::leaf(1, 1), Child::leaf(0, 1)],
+            &[Child::leaf(4, 1), Child::leaf(0, 1)],
         );
         let w = WideBvh {
             nodes: vec![node],
@@ -780,7 +781,7 @@ mod tests {
         };
         for dir in [[0.0, 0.0, 1.0], [1e-3, 2e-3, 1.0]] {
             let ray = Ray::new([0.0; 3], dir);
-            let hit = trace::<TriAccel, NoHooks, false>(&w, &tris, &ray, &cx, NoHooks);
+            let hit = trace::<TriAccel, NoHooks, false>(&w, &blocks, &ray, &cx, NoHooks);
             let (t, _, _, id) = hit.expect("a hit");
             assert_eq!(id, 0, "the lower record of the tie, at t = {t}");
             assert!(t < late * (1.0 - SLACK), "{t}: not a test of the slack");

@@ -7,6 +7,8 @@
 //! few levels at a time, into nodes of up to eight children whose boxes a ray tests at once.
 //! Each triangle is in one leaf, and the records are numbered in leaf order, so a leaf is a run
 //! of consecutive records: no reference list, and the triangles of a leaf share cache lines.
+//! Each leaf starts a block of the records' storage ([`crate::kernels::Blocks`]), so that the
+//! single-ray test loads a field of a leaf's records in lanes with one instruction.
 //!
 //! Every box is a triangle's hit box ([`hit_box`]): widened by a margin that covers where the hit
 //! tests still report a hit. A ray whose test reports a hit on a triangle then enters the box of
@@ -36,11 +38,17 @@ pub struct WideBvh {
     pub root: Child,
 }
 
-/// A wide BVH and the record order its leaves assume: `order[record] = triangle`.
+/// A wide BVH and the record order its leaves assume: `order[record] = triangle`, or
+/// [`PADDING`].
 pub struct Built {
     pub bvh: WideBvh,
     pub order: Vec<u32>,
 }
+
+/// A record of [`Built::order`] that is no triangle: it fills up a leaf's last block (the leaves
+/// start blocks of [`crate::kernels::Primitive::LEAF_BLOCK`] records). Its record carries this
+/// as its ids.
+pub const PADDING: u32 = u32::MAX;
 
 impl WideBvh {
     /// No triangle.
@@ -55,7 +63,9 @@ impl WideBvh {
 
     /// Builds the wide BVH over triangles `corners`, for a single-ray test of `block` records
     /// at once ([`Primitive::LEAF_BLOCK`]). Its leaves name records in the order it returns,
-    /// which the records must then be put in. The same for any thread count.
+    /// which the records must then be put in; each leaf starts a block of `block` records,
+    /// the order's [`PADDING`] filling the last block of a leaf where the leaf does not. The
+    /// same for any thread count.
     pub fn build(corners: &[[Vec3; 3]], block: usize) -> Result<Built> {
         let Some(tree) = binary::build(corners, block)? else {
             return Ok(Built {
@@ -83,11 +93,66 @@ impl WideBvh {
             BinKind::Inner(..) => collapse(bins, tree.root, &mut nodes),
         };
         debug_assert_eq!(nodes.len(), count);
+        let order = if block > 1 {
+            align_leaves(&mut nodes, &tree.order, block)?
+        } else {
+            tree.order
+        };
         Ok(Built {
             bvh: WideBvh { nodes, root },
-            order: tree.order,
+            order,
         })
     }
+}
+
+/// Where a leaf is: slot `slot` of node `node`.
+struct LeafAt {
+    first: u32,
+    node: u32,
+    slot: u8,
+}
+
+/// The leaves of `nodes` (runs of records that together are `0..order.len()`, each once) moved
+/// to start blocks of `block` records, and the record order that follows: `order` with each
+/// leaf's last block filled up by [`PADDING`].
+fn align_leaves(nodes: &mut [WideNode], order: &[u32], block: usize) -> Result<Vec<u32>> {
+    fn leaves_of(n: &WideNode) -> impl Iterator<Item = usize> + '_ {
+        (0..WIDTH).filter(|&s| !n.child(s).is_node() && !n.child(s).is_empty())
+    }
+    let count: usize = nodes.iter().map(|n| leaves_of(n).count()).sum();
+    let mut leaves = try_vec::<LeafAt>(count, "wide BVH leaves")?;
+    for (i, n) in nodes.iter().enumerate() {
+        leaves.extend(leaves_of(n).map(|s| LeafAt {
+            first: n.word[s],
+            node: i as u32,
+            slot: s as u8,
+        }));
+    }
+    leaves.sort_unstable_by_key(|l| l.first);
+    let slots: usize = leaves
+        .iter()
+        .map(|l| {
+            nodes[l.node as usize]
+                .child(l.slot as usize)
+                .records()
+                .len()
+        })
+        .map(|len| len.next_multiple_of(block))
+        .sum();
+    let mut aligned = try_vec::<u32>(slots, "triangle order")?;
+    for l in &leaves {
+        let n = &mut nodes[l.node as usize];
+        let records = n.child(l.slot as usize).records();
+        n.word[l.slot as usize] = aligned.len() as u32;
+        let padded = aligned.len() + records.len().next_multiple_of(block);
+        aligned.extend_from_slice(&order[records]);
+        aligned.resize(padded, PADDING);
+    }
+    debug_assert_eq!(
+        aligned.iter().filter(|&&k| k != PADDING).count(),
+        order.len()
+    );
+    Ok(aligned)
 }
 
 /// Subtrees of at most this many triangles left below a wide node's slots are made one leaf
@@ -242,6 +307,35 @@ mod tests {
         let built = check(&vec![one; 5000]);
         assert!(built.bvh.nodes.len() < 5000);
         assert!(WideBvh::build(&[], 1).unwrap().bvh.root.is_empty());
+    }
+
+    /// With blocks of four, every leaf starts a block and the order holds each triangle once,
+    /// its padding only where a leaf's last block is not full; the leaves are those of blocks of
+    /// one moved, with the same records.
+    #[test]
+    fn leaves_start_blocks() {
+        for tris in [soup(3000, 11), soup(5, 2), vec![soup(1, 4)[0]; 700]] {
+            let built = WideBvh::build(&tris, 4).unwrap();
+            let mut seen = vec![false; tris.len()];
+            let mut slots = 0;
+            for (leaf, lo, hi) in leaves(&built.bvh) {
+                let r = leaf.records();
+                assert_eq!(r.start % 4, 0);
+                slots += r.len().next_multiple_of(4);
+                for k in r.clone() {
+                    let t = built.order[k] as usize;
+                    assert!(!std::mem::replace(&mut seen[t], true));
+                    let b = Aabb::from_points(&tris[t]);
+                    for a in 0..3 {
+                        assert!(lo[a] <= b.min[a] as f64 && b.max[a] as f64 <= hi[a]);
+                    }
+                }
+                let pad = r.end..r.end.next_multiple_of(4);
+                assert!(built.order[pad].iter().all(|&k| k == PADDING));
+            }
+            assert!(seen.iter().all(|&s| s));
+            assert_eq!(built.order.len(), slots);
+        }
     }
 
     #[test]
