@@ -274,7 +274,18 @@ fn refit(
     progress: &Progress,
 ) -> Result<bool> {
     check_indices(meshes)?;
-    let moved = with_records!(&mut accel.prims, p => remake_records(p, meshes));
+    let count = with_records!(&accel.prims, p => p.len());
+    // The kd-tree's build reads the corners in record order; without it nothing per triangle
+    // is allocated: the boxes read the moved triangles from the meshes.
+    let want_kd = options.structures.kd_tree;
+    let mut corners = Vec::new();
+    if want_kd {
+        corners = try_vec::<[Vec3; 3]>(count, "triangle corners")?;
+        corners.resize(count, [Vec3::ZERO; 3]);
+    }
+    let moved = with_records!(&mut accel.prims, p => {
+        remake_records(p, meshes, want_kd.then_some(&mut corners[..]))
+    });
     let Some(axis_aligned) = moved else {
         return Ok(false);
     };
@@ -290,16 +301,19 @@ fn refit(
         .as_mut()
         .expect("refit needs a wide BVH");
     accel.structures.bounds = with_records!(&accel.prims, p => {
-        wide.refit(&|records: std::ops::Range<usize>| {
-            records.fold(Aabb::EMPTY, |a, r| {
+        let corners_of = |r: usize| match want_kd {
+            true => corners[r],
+            false => {
                 let rec = p.get(r);
-                let corners = meshes[rec.geom_id() as usize].triangle(rec.prim_id() as usize);
-                a.union(hit_box(&corners))
-            })
+                meshes[rec.geom_id() as usize].triangle(rec.prim_id() as usize)
+            }
+        };
+        wide.refit(&|records: std::ops::Range<usize>| {
+            records.fold(Aabb::EMPTY, |a, r| a.union(hit_box(&corners_of(r))))
         })
     });
-    accel.structures.kd = if options.structures.kd_tree {
-        Some(with_records!(&accel.prims, p => kd_over_records(p, meshes, options, progress))?)
+    accel.structures.kd = if want_kd {
+        Some(with_records!(&accel.prims, p => kd_over_records(p, corners, options, progress))?)
     } else {
         None
     };
@@ -319,34 +333,61 @@ fn refit(
 }
 
 /// Each record of `recs` made again from its triangle in `meshes` (a [`padding`] record left as
-/// it is); the count of axis-aligned triangles. `None` if a triangle can be hit no more.
-fn remake_records<P: Primitive>(recs: &mut Blocks<P>, meshes: &[Mesh]) -> Option<u64> {
-    recs.par_update(4096, |_, rec| {
+/// it is), and, if asked, the triangle's corners into `corners` at the record's index; the count
+/// of axis-aligned triangles. `None` if a triangle can be hit no more.
+fn remake_records<P: Primitive>(
+    recs: &mut Blocks<P>,
+    meshes: &[Mesh],
+    corners: Option<&mut [[Vec3; 3]]>,
+) -> Option<u64> {
+    const CHUNK: usize = 4096;
+    let remake = |rec: &mut P| {
         if padding(rec) {
-            return Some(0);
+            return None;
         }
         let (g, i) = (rec.geom_id(), rec.prim_id());
-        *rec = P::new(meshes[g as usize].triangle(i as usize), i, g)?;
-        Some(rec.is_axis_aligned() as u64)
-    })
+        let c = meshes[g as usize].triangle(i as usize);
+        Some((c, P::new(c, i, g)))
+    };
+    match corners {
+        Some(corners) => recs.par_update(CHUNK, corners, |_, rec, out| match remake(rec) {
+            None => Some(0),
+            Some((c, new)) => {
+                *rec = new?;
+                *out = c;
+                Some(rec.is_axis_aligned() as u64)
+            }
+        }),
+        None => {
+            let mut none = vec![(); recs.len()];
+            recs.par_update(CHUNK, &mut none, |_, rec, _| match remake(rec) {
+                None => Some(0),
+                Some((_, new)) => {
+                    *rec = new?;
+                    Some(rec.is_axis_aligned() as u64)
+                }
+            })
+        }
+    }
 }
 
 /// The kd-tree ([`BuildQuality::Fast`]) over the triangles of records `recs` (the [`padding`]
-/// left out), its references the records' indices.
+/// left out), their `corners` in record order; its references are the records' indices.
 fn kd_over_records<P: Primitive>(
     recs: &Blocks<P>,
-    meshes: &[Mesh],
+    mut corners: Vec<[Vec3; 3]>,
     options: &BuildOptions,
     progress: &Progress,
 ) -> Result<kdtree::KdTree> {
-    let mut corners = try_vec::<[Vec3; 3]>(recs.len(), "triangle corners")?;
     let mut slots = try_vec::<u32>(recs.len(), "triangle order")?;
-    for (r, rec) in recs.iter().enumerate() {
-        if !padding(&rec) {
-            corners.push(meshes[rec.geom_id() as usize].triangle(rec.prim_id() as usize));
+    // The padding's slots taken out in place: a triangle's corners move down to its rank.
+    for r in 0..recs.len() {
+        if !padding(&recs.get(r)) {
+            corners[slots.len()] = corners[r];
             slots.push(r as u32);
         }
     }
+    corners.truncate(slots.len());
     let mut kd = kdtree::build_fast(&corners, &options.kd, progress)?;
     kd.remap(&slots);
     Ok(kd)

@@ -115,30 +115,34 @@ impl<P: Primitive> Blocks<P> {
         })
     }
 
-    /// Each record `r` replaced by `f(r, record)`, in parallel over runs of `chunk` records (a
-    /// multiple of the block size); `None` as soon as one `f` is, else the sum of the `f`s'
-    /// counts. The records are then changed in part.
-    pub fn par_update(
+    /// Each record `r` replaced by `f(r, record, &mut side[r])`, in parallel over runs of `chunk`
+    /// records (a multiple of the block size); `None` as soon as one `f` is, else the sum of the
+    /// `f`s' counts. The records are then changed in part. `side` holds a value per record (`()`
+    /// for none).
+    pub fn par_update<T: Send>(
         &mut self,
         chunk: usize,
-        f: impl Fn(usize, &mut P) -> Option<u64> + Sync,
+        side: &mut [T],
+        f: impl Fn(usize, &mut P, &mut T) -> Option<u64> + Sync,
     ) -> Option<u64> {
         use rayon::prelude::*;
         assert!(
             chunk.is_multiple_of(Self::W) && (chunk * Self::WORDS).is_multiple_of(4) && chunk > 0
         );
-        let len = self.len;
+        assert_eq!(side.len(), self.len);
         let quads = chunk * Self::WORDS / 4;
         self.words
             .par_chunks_mut(quads)
+            .zip(side.par_chunks_mut(chunk))
             .enumerate()
-            .map(|(c, words)| {
+            .map(|(c, (words, side))| {
                 let first = c * chunk;
                 let mut sum = 0;
-                for local in 0..chunk.min(len.saturating_sub(first)) {
-                    // SAFETY: the chunk holds whole blocks, records `first..first + chunk`.
+                for (local, t) in side.iter_mut().enumerate() {
+                    // SAFETY: the chunk holds whole blocks, records `first..first + chunk`, of
+                    // which `side` names those held.
                     let mut rec = unsafe { read::<P>(words, local) };
-                    sum += f(first + local, &mut rec)?;
+                    sum += f(first + local, &mut rec, t)?;
                     // SAFETY: as the read.
                     unsafe { write::<P>(words, local, rec) };
                 }
@@ -275,11 +279,14 @@ mod tests {
                 b.set(2, recs[2]);
             }
             let other = records::<P>(n, &mut rng);
-            let sum = b.par_update(4096, |r, rec| {
+            let mut side = vec![0usize; n];
+            let sum = b.par_update(4096, &mut side, |r, rec, t| {
                 assert!(*rec == recs[r]);
                 *rec = other[r];
+                *t = r;
                 Some(r as u64)
             });
+            assert!(side.iter().enumerate().all(|(r, &t)| t == r));
             assert_eq!(sum, Some((0..n as u64).sum()));
             assert!(b.iter().eq(other.iter().copied()));
             assert!(b.try_clone().unwrap().iter().eq(other.iter().copied()));
