@@ -9,7 +9,7 @@ use crate::kernels::intersector::{records_for, with_records};
 use crate::kernels::primitive::hit_box;
 use crate::kernels::{Blocks, Primitive};
 use crate::scene::{Accel, BuildOptions, BuildQuality, Prims, SceneInfo};
-use crate::wide::{PADDING, WideBvh};
+use crate::wide::{PADDING, WideBvh, is_padding};
 use glam::Vec3;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -112,7 +112,7 @@ fn records_and_structures<P: Primitive>(
     // From the corners the builds read (one cache line each, where the mesh's are an index and
     // three vertices away). Not in parallel: rayon's queues would grow and keep memory that is
     // not the scene's, and the pass is a small part of a build. A slot of the order that fills a
-    // leaf's last block holds the triangle before it without ids ([`padding`]).
+    // leaf's last block holds the triangle before it without ids ([`is_padding`]).
     let mut last = 0;
     for &k in &order {
         let (k, [g, i]) = match k {
@@ -159,13 +159,6 @@ fn valid_triangles<P: Primitive>(
         }
     }
     Ok(ValidTriangles { corners, ids })
-}
-
-/// Whether a record fills a wide leaf's last block and is no triangle: a copy of the record
-/// before it, whose ids are [`PADDING`]. The single-ray leaf test leaves its lane inactive, the
-/// kd-tree does not reference it, and a refit leaves it as it is.
-fn padding<P: Primitive>(rec: &P) -> bool {
-    rec.geom_id() == PADDING
 }
 
 /// The figures of a built scene's holdings into `info` (its counts of triangles and the build's
@@ -332,7 +325,7 @@ fn refit(
     Ok(true)
 }
 
-/// Each record of `recs` made again from its triangle in `meshes` (a [`padding`] record left as
+/// Each record of `recs` made again from its triangle in `meshes` (an [`is_padding`] record left as
 /// it is), and, if asked, the triangle's corners into `corners` at the record's index; the count
 /// of axis-aligned triangles. `None` if a triangle can be hit no more.
 fn remake_records<P: Primitive>(
@@ -340,38 +333,32 @@ fn remake_records<P: Primitive>(
     meshes: &[Mesh],
     corners: Option<&mut [[Vec3; 3]]>,
 ) -> Option<u64> {
-    const CHUNK: usize = 4096;
-    let remake = |rec: &mut P| {
-        if padding(rec) {
-            return None;
-        }
-        let (g, i) = (rec.geom_id(), rec.prim_id());
-        let c = meshes[g as usize].triangle(i as usize);
-        Some((c, P::new(c, i, g)))
-    };
     match corners {
-        Some(corners) => recs.par_update(CHUNK, corners, |_, rec, out| match remake(rec) {
-            None => Some(0),
-            Some((c, new)) => {
-                *rec = new?;
-                *out = c;
-                Some(rec.is_axis_aligned() as u64)
-            }
-        }),
-        None => {
-            let mut none = vec![(); recs.len()];
-            recs.par_update(CHUNK, &mut none, |_, rec, _| match remake(rec) {
-                None => Some(0),
-                Some((_, new)) => {
-                    *rec = new?;
-                    Some(rec.is_axis_aligned() as u64)
-                }
-            })
-        }
+        Some(corners) => remake_into(recs, meshes, corners, |out, c| *out = c),
+        None => remake_into(recs, meshes, &mut vec![(); recs.len()], |_, _| ()),
     }
 }
 
-/// The kd-tree ([`BuildQuality::Fast`]) over the triangles of records `recs` (the [`padding`]
+/// [`remake_records`], each triangle's corners handed to `keep` with the record's `side` value.
+fn remake_into<P: Primitive, T: Send>(
+    recs: &mut Blocks<P>,
+    meshes: &[Mesh],
+    side: &mut [T],
+    keep: impl Fn(&mut T, [Vec3; 3]) + Sync,
+) -> Option<u64> {
+    recs.par_update(4096, side, |_, rec, out| {
+        if is_padding(rec) {
+            return Some(0);
+        }
+        let (g, i) = (rec.geom_id(), rec.prim_id());
+        let c = meshes[g as usize].triangle(i as usize);
+        *rec = P::new(c, i, g)?;
+        keep(out, c);
+        Some(rec.is_axis_aligned() as u64)
+    })
+}
+
+/// The kd-tree ([`BuildQuality::Fast`]) over the triangles of records `recs` (the [`is_padding`]
 /// left out), their `corners` in record order; its references are the records' indices.
 fn kd_over_records<P: Primitive>(
     recs: &Blocks<P>,
@@ -382,7 +369,7 @@ fn kd_over_records<P: Primitive>(
     let mut slots = try_vec::<u32>(recs.len(), "triangle order")?;
     // The padding's slots taken out in place: a triangle's corners move down to its rank.
     for r in 0..recs.len() {
-        if !padding(&recs.get(r)) {
+        if !is_padding(&recs.get(r)) {
             corners[slots.len()] = corners[r];
             slots.push(r as u32);
         }

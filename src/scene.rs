@@ -977,8 +977,8 @@ impl Scene {
         let a = self.accel()?;
         Ok(with_prims!(a, p => p
             .iter()
+            .filter(|r| !crate::wide::is_padding(r))
             .map(|r| (r.geom_id(), r.prim_id()))
-            .filter(|&(g, _)| g != crate::wide::PADDING)
             .collect()))
     }
 

@@ -190,17 +190,6 @@ impl<P: Primitive> Blocks<P> {
         // under the caller's ISA contract.
         unsafe { L::load(self.words.as_ptr().cast::<f32>().add(Self::word(first, j))) }
     }
-
-    /// [`Blocks::lanes`] as integers.
-    ///
-    /// # Safety
-    /// As [`Blocks::lanes`].
-    #[inline(always)]
-    pub unsafe fn id_lanes<L: Lanes>(&self, first: usize, j: usize) -> L::Ids {
-        debug_assert!(first < self.len && first.is_multiple_of(L::WIDTH) && L::WIDTH <= Self::W);
-        // SAFETY: as `lanes`.
-        unsafe { L::ids_load(self.words.as_ptr().cast::<u32>().add(Self::word(first, j))) }
-    }
 }
 
 /// Record `r` of the words of whole blocks `words` (a [`Blocks`]' or a run of its blocks').
@@ -309,7 +298,7 @@ mod tests {
             for lane in 0..4.min(recs.len() - first) {
                 // SAFETY: the scalar lanes need no particular CPU; `first + lane` is held.
                 let nu = unsafe { b.lanes::<f32>(first + lane, 0) };
-                let ci = unsafe { b.id_lanes::<f32>(first + lane, 9) };
+                let ci = unsafe { b.lanes::<f32>(first + lane, 9) }.to_bits();
                 assert_eq!(nu.to_bits(), recs[first + lane].nu.to_bits());
                 assert_eq!(ci, recs[first + lane].ci);
             }
