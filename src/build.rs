@@ -112,7 +112,8 @@ fn records_and_structures<P: Primitive>(
     // From the corners the builds read (one cache line each, where the mesh's are an index and
     // three vertices away). Not in parallel: rayon's queues would grow and keep memory that is
     // not the scene's, and the pass is a small part of a build. A slot of the order that fills a
-    // leaf's last block holds the triangle before it without ids ([`is_padding`]).
+    // leaf's last block holds the triangle before it without ids ([`is_padding`]), as filler
+    // ([`Primitive::filler`]).
     let mut last = 0;
     for &k in &order {
         let (k, [g, i]) = match k {
@@ -120,10 +121,9 @@ fn records_and_structures<P: Primitive>(
             k => (k as usize, ids[k as usize]),
         };
         last = k;
-        recs.push(
-            P::new(corners[k], i, g)
-                .expect("the triangle was valid when the structures were built"),
-        );
+        let rec = P::new(corners[k], i, g)
+            .expect("the triangle was valid when the structures were built");
+        recs.push(if g == PADDING { rec.filler() } else { rec });
     }
     Ok((recs, structures))
 }

@@ -60,7 +60,8 @@ impl<P: Primitive> Blocks<P> {
         Ok(b)
     }
 
-    /// Records held (in blocks that may have room for more: their last lanes are not records).
+    /// Records held (in blocks that may have room for more: their last lanes hold
+    /// [`Primitive::filler`]s).
     pub fn len(&self) -> usize {
         self.len
     }
@@ -81,6 +82,14 @@ impl<P: Primitive> Blocks<P> {
             Self::last_word(r) < 4 * self.words.len(),
             "no room for record {r}"
         );
+        if r.is_multiple_of(Self::W) {
+            // A new block: its lanes after this record hold filler until records take them, so
+            // that the leaf test may take any block whole.
+            for k in r + 1..r + Self::W {
+                // SAFETY: within the block of record `r`, for which `with_capacity` made room.
+                unsafe { write::<P>(&mut self.words, k, rec.filler()) }
+            }
+        }
         self.len += 1;
         self.set(r, rec);
     }
@@ -176,7 +185,7 @@ impl<P: Primitive> Blocks<P> {
     /// Word `j` of records `first..first + L::WIDTH` in lanes: a field of a run of records in
     /// one load. `first` starts a block, or (in lanes narrower than the block) lies in one at a
     /// multiple of `L::WIDTH`, so the lanes are one block's; lanes past the records held read
-    /// the block's unused words.
+    /// the block's filler ([`Primitive::filler`]).
     ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]); `first < len`,
@@ -185,6 +194,9 @@ impl<P: Primitive> Blocks<P> {
     pub unsafe fn lanes<L: Lanes>(&self, first: usize, j: usize) -> L {
         debug_assert!(first < self.len && first.is_multiple_of(L::WIDTH) && L::WIDTH <= Self::W);
         debug_assert!(j < Self::WORDS);
+        // SAFETY: the caller's contract; told to the compiler, the offset of `first` within its
+        // block is known to be a whole run of lanes, and is not computed.
+        unsafe { std::hint::assert_unchecked(first.is_multiple_of(L::WIDTH)) };
         // SAFETY: the block of `first` lies within `words` (`first < len`), and the lanes from
         // `first` to the end of its `L::WIDTH`-aligned run stay in it (the caller's contract);
         // under the caller's ISA contract.
@@ -288,7 +300,8 @@ mod tests {
         round_trip::<TriVerts>(1);
     }
 
-    /// A field of a block's records in four lanes is that field of each record, in order.
+    /// A field of a block's records in four lanes is that field of each record, in order, and
+    /// filler after the records.
     #[test]
     fn a_field_of_a_block_loads_in_lanes() {
         let mut rng = TestRng::new(9);
@@ -312,6 +325,16 @@ mod tests {
                     assert_eq!(x.to_bits(), recs[first + k].e0u.to_bits());
                 }
             }
+        }
+        // Past the records, the last block's lanes hold filler (its first record's, `push`).
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::*;
+            let mut nu = [0f32; 4];
+            // SAFETY: SSE2 is part of x86_64; record 8 starts the last block.
+            unsafe { b.lanes::<__m128>(8, 0).store(nu.as_mut_ptr()) };
+            assert_eq!(nu[3].to_bits(), recs[8].filler().nu.to_bits());
+            assert!(nu[3].is_nan());
         }
         let (start, end) = b.span(4..9);
         assert_eq!(end - start, 2 * 4 * size_of::<TriAccel>());

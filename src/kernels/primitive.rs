@@ -112,13 +112,21 @@ pub unsafe trait Primitive: Copy + Send + Sync + std::fmt::Debug + 'static {
         cx: &Context<'_>,
     ) -> L::Mask;
 
+    /// This record as the filling of a leaf's last block ([`Primitive::LEAF_BLOCK`] above one):
+    /// a record that [`Primitive::intersect_lanes`] never reports, whatever the ray, so that the
+    /// test takes the block whole. A test whose blocks hold one record has no filling.
+    fn filler(self) -> Self {
+        self
+    }
+
     /// Records the single-ray walk's test takes at once ([`Primitive::intersect_lanes`]): the
     /// wide build sizes its leaves by it and starts each at a block of that many, and the
     /// records are stored in blocks of it ([`Blocks`]). One for a test without that form.
     const LEAF_BLOCK: usize = 1;
 
     /// One ray against records `first..first + count` of `tris` (one to `B::WIDTH` of them; `first`
-    /// a multiple of `B::WIDTH` within one block, [`Blocks::lanes`]), with the arithmetic of
+    /// a multiple of `B::WIDTH` within one block, [`Blocks::lanes`], whose records after the
+    /// `count` are [`Primitive::filler`]s where the test takes a block whole), with the arithmetic of
     /// [`Primitive::intersect`] for each: the closest hit among them (with `ANY`, the first in
     /// record order) folded into the ray's running `hit`, and `hit.pending` set where one was left
     /// near an edge (the caller then tests the records again with `EXACT`, which decides such

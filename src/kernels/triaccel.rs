@@ -365,6 +365,16 @@ unsafe impl Primitive for TriAccel {
         }
     }
 
+    /// NaN plane coefficients: the determinant and every term of the test are NaN in its lane,
+    /// which no compare of the test passes.
+    fn filler(self) -> TriAccel {
+        TriAccel {
+            nu: f32::NAN,
+            nv: f32::NAN,
+            ..self
+        }
+    }
+
     const LEAF_BLOCK: usize = 4;
 
     #[inline(always)]
@@ -400,7 +410,8 @@ unsafe impl Primitive for TriAccel {
                 id: B::ids_splat(hit.id),
                 pending: B::mask_from_bits(0),
             };
-            let active = B::mask_from_bits((1 << count) - 1);
+            // The whole block: its lanes after `count` hold filler, which never hits.
+            let active = B::mask_from_bits((1 << B::WIDTH) - 1);
             let axes = LaneTriangles::<B>::new(tris, first);
             let fields = Fields::load(tris, first);
             let m = intersect::<B, _, false, EXACT>(
@@ -485,7 +496,9 @@ mod tests {
 
     /// One ray against one to four consecutive records in the lanes of a block reports what
     /// testing them one after another with the scalar kernel does, bit for bit: the hit, its
-    /// record, the records left near an edge, and (for occlusion) the first hit in order.
+    /// record, the records left near an edge, and (for occlusion) the first hit in order. The
+    /// block's lanes after its records hold filler made from its first record (`Blocks::push`),
+    /// which the rays aimed at that record cross and which is never reported.
     #[test]
     fn a_block_of_records_tests_as_the_records_one_by_one() {
         let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
@@ -555,6 +568,56 @@ mod tests {
         }
         // The cases reach hits, edges left pending and blocks of several records.
         assert!(seen.iter().all(|&n| n > 100), "{seen:?}");
+    }
+
+    /// A block's filler ([`Primitive::filler`]) is never reported, nor left near an edge: in
+    /// the lane after a record the ray misses, a triangle the ray hits (in the same lane without
+    /// being made filler) is not hit once it is filler.
+    #[test]
+    fn filler_is_never_hit() {
+        let mut rng = Rng(0x2545_F491_4F6C_DD1D);
+        let (tris, rays, bounds) = cases(&mut rng, false);
+        let far = Vec3::splat(1e4);
+        let missed = TriAccel::new([far, far + Vec3::X, far + Vec3::Y], 0, 0).unwrap();
+        let cx = Context {
+            meshes: &[],
+            bounds,
+            axis_aligned_path: false,
+        };
+        let start = HitLanes {
+            t: f32::INFINITY,
+            u: 0.0,
+            v: 0.0,
+            id: NO_HIT,
+            pending: false,
+        };
+        let mut tested = 0;
+        for ray in &rays {
+            // SAFETY: the scalar lanes need no particular CPU.
+            let pre = unsafe { TriAccel::prepare::<f32>(ray, true, &cx) };
+            for tri in &tris {
+                let pair = [missed, *tri];
+                let real = Blocks::from_records(&pair).unwrap();
+                let call = |blocks| BlockCall {
+                    block: &pair,
+                    blocks,
+                    ray,
+                    pre: &pre,
+                    cx: &cx,
+                };
+                let mut hit = start;
+                if !block_test(&call(&real), &mut hit, false) {
+                    continue;
+                }
+                tested += 1;
+                let filler = Blocks::from_records(&[missed, tri.filler()]).unwrap();
+                let mut hit = start;
+                // Both lanes tested, the second holding filler.
+                assert!(!block_test(&call(&filler), &mut hit, false), "{ray:?}");
+                assert!(hit.id == NO_HIT && !hit.pending, "{ray:?}");
+            }
+        }
+        assert!(tested > 100, "{tested}");
     }
 
     /// The arguments of one [`TriAccel::intersect_lanes`] call.

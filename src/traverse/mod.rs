@@ -181,7 +181,8 @@ impl<P: Primitive, H: Hooks> SingleRay<P, H> {
             if ANY && hit {
                 return true;
             }
-            first += count;
+            // A whole block: past `count`, the run ends.
+            first += B::WIDTH;
         }
         false
     }

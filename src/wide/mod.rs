@@ -50,9 +50,10 @@ pub struct Built {
 /// as its ids.
 pub const PADDING: u32 = u32::MAX;
 
-/// Whether a record fills a leaf's last block and is no triangle: a copy of the record before
-/// it, whose ids are [`PADDING`]. The single-ray leaf test leaves its lane inactive, the kd-tree
-/// does not reference it, a refit leaves it as it is, and no listing of the records names it.
+/// Whether a record fills a leaf's last block and is no triangle: the record before it made
+/// filler ([`crate::kernels::Primitive::filler`]), whose ids are [`PADDING`]. The single-ray leaf
+/// test never reports it, the kd-tree does not reference it, a refit leaves it as it is, and no
+/// listing of the records names it.
 pub fn is_padding<P: crate::kernels::Primitive>(rec: &P) -> bool {
     rec.geom_id() == PADDING
 }
