@@ -62,8 +62,8 @@ impl<L: Lanes> Fields<L> {
 
     /// Records `first..first + L::WIDTH` of `tris` in lanes `0..` (a run that starts a block, or
     /// lies in one at a multiple of `L::WIDTH`: [`Blocks::lanes`]), each field one load. The
-    /// lanes past the records a leaf holds read other words of the block, and are left inactive
-    /// by the test, so no hit ever names them.
+    /// lanes past the records a leaf holds read the block's filler ([`Primitive::filler`]), which
+    /// the test never reports, so no hit ever names them.
     ///
     /// # Safety
     /// `L`'s instruction set must be available (see [`Lanes`]), and `first` as
@@ -497,8 +497,9 @@ mod tests {
     /// One ray against one to four consecutive records in the lanes of a block reports what
     /// testing them one after another with the scalar kernel does, bit for bit: the hit, its
     /// record, the records left near an edge, and (for occlusion) the first hit in order. The
-    /// block's lanes after its records hold filler made from its first record (`Blocks::push`),
-    /// which the rays aimed at that record cross and which is never reported.
+    /// block's lanes after its records hold filler made from its first record (`Blocks::push`);
+    /// that filler never being reported is `filler_is_never_hit`'s to show (here a copy of the
+    /// first record would lose every tie to it).
     #[test]
     fn a_block_of_records_tests_as_the_records_one_by_one() {
         let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
